@@ -1,0 +1,5 @@
+"""`python -m holocon` runs the command-line tool."""
+
+from holocon.cli import main
+
+main()

@@ -1,0 +1,134 @@
+"""Frozen records that flow between the stages: System, Derivation, Solution."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import sympy
+
+from holocon.errors import SourcePosition
+
+
+def frozen_mapping(items: Mapping | None = None) -> Mapping:
+    """A read-only mapping (keeps insertion order)."""
+    return MappingProxyType(dict(items or {}))
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A constant of the system, with its default value (None when the file leaves it open)."""
+
+    name: str
+    symbol: sympy.Symbol
+    value: float | None
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class System:
+    """A validated system file: every expression already in coordinates, velocities and t."""
+
+    name: str
+    source: str
+    time: sympy.Symbol
+    mu: sympy.Symbol
+    coordinates: tuple[sympy.Symbol, ...]
+    velocities: tuple[sympy.Symbol, ...]
+    accelerations: tuple[sympy.Symbol, ...]
+    lagrangian0: sympy.Expr  # the natural Lagrangian L0 = T - V
+    kinetic: sympy.Expr | None = None
+    potential: sympy.Expr | None = None
+    constraints: tuple[sympy.Expr, ...] = ()  # f_k(q, t), each meaning f_k = 0
+    forces: tuple[sympy.Expr, ...] = ()  # Q_i, one per coordinate
+    parameters: tuple[Parameter, ...] = ()
+    mu_value: float = 0.0
+    title: str = ""
+    description: str = ""
+    definitions: tuple[tuple[str, sympy.Expr], ...] = ()  # name -> expression in coordinates
+    independent: tuple[sympy.Symbol, ...] | None = None
+    initial: Mapping[str, sympy.Expr] = field(default_factory=frozen_mapping)  # "q"/"dot(q)" -> value
+    positions: Mapping[str, SourcePosition] = field(default_factory=frozen_mapping)  # key path -> place
+    text: str = ""  # the file's text, for `show` and cache keys
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        """Coordinate names in file order."""
+        return tuple(symbol.name for symbol in self.coordinates)
+
+    @property
+    def multiplier_names(self) -> tuple[str, ...]:
+        """lambda_1 ... lambda_m, in the order of the constraints."""
+        return tuple(f"lambda_{index + 1}" for index in range(len(self.constraints)))
+
+    @property
+    def parameter_values(self) -> Mapping[str, float | None]:
+        """Parameter name -> default value."""
+        return {parameter.name: parameter.value for parameter in self.parameters}
+
+    def position(self, key: str) -> SourcePosition | None:
+        """Where `key` (a dotted path such as 'constraints.0') stands in the file."""
+        while key:
+            if key in self.positions:
+                return self.positions[key]
+            key = key.rpartition(".")[0]
+        return self.positions.get("", None)
+
+
+@dataclass(frozen=True)
+class Equation:
+    """One Euler-Lagrange equation: lhs = d/dt dL/dqdot - dL/dq, rhs = exp(mu t) Q + sum lambda df/dq."""
+
+    coordinate: sympy.Symbol
+    lhs: sympy.Expr
+    rhs: sympy.Expr
+
+
+@dataclass(frozen=True)
+class MuZero:
+    """The mu -> 0 limit and whether it matches the derivation from L0 alone."""
+
+    accelerations: tuple[sympy.Expr, ...]
+    multipliers: tuple[sympy.Expr, ...]
+    agrees_with_natural_lagrangian: bool
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """Everything derived from a System; expressions are sympy, written on the constraint manifold."""
+
+    system: System
+    mu: sympy.Expr  # the symbol mu, or the number forced by --mu
+    lagrangian: sympy.Expr  # L = L0 * exp(mu t)
+    multiplier_symbols: tuple[sympy.Symbol, ...]
+    equations: tuple[Equation, ...]
+    accelerations: tuple[sympy.Expr, ...]  # qdd_i on the manifold
+    multipliers: tuple[sympy.Expr, ...]  # lambda_k on the manifold
+    constraint_forces: tuple[sympy.Expr, ...]  # sum_k lambda_k df_k/dq_i
+    momenta: tuple[sympy.Expr, ...]  # p_i = dL/dqdot_i
+    independent: tuple[sympy.Symbol, ...]
+    dependent_velocities: Mapping[sympy.Symbol, sympy.Expr]  # eliminated velocity -> expression
+    mass_matrix: sympy.Matrix  # of L0: d2 L0 / dqdot_i dqdot_j
+    constraint_jacobian: sympy.Matrix  # df_k/dq_i
+    mu_zero: MuZero
+    canonical: object | None = None  # holocon.canonical.Canonical, when derived
+
+    @property
+    def mu_value(self) -> float | None:
+        """The number forced for mu, or None while it is symbolic."""
+        return None if isinstance(self.mu, sympy.Symbol) else float(self.mu)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """The motion of a system for one value of mu: samples, closed form and diagnostics."""
+
+    system: System
+    mu: float
+    parameters: Mapping[str, float]
+    initial: Mapping[str, float]  # consistent initial state actually used
+    times: tuple[float, ...]
+    samples: Mapping[str, tuple[float, ...]]  # "q", "dot(q)", "lambda_k" -> values at times
+    closed_form: Mapping[str, sympy.Expr] | None
+    diagnostics: Mapping[str, object]

@@ -1,0 +1,18 @@
+name: bead-on-rotating-wire
+title: Bead on a straight wire rotating uniformly in a horizontal plane
+description: >
+  A bead of mass m slides without friction on a straight wire that turns with constant angular
+  velocity omega about a vertical axis through one end. In polar coordinates (r, phi) the
+  constraint phi = omega*t depends explicitly on time; its multiplier is the torque the wire
+  applies.
+coordinates: [r, phi]
+parameters:
+  m: {value: 0.1, description: mass of the bead (kg)}
+  omega: {value: 2.0, description: angular velocity of the wire (rad/s)}
+mu: 0.1
+kinetic: m*(dot(r)**2 + r**2*dot(phi)**2)/2
+constraints:
+  - phi = omega*t
+initial:
+  r: 0.1
+  dot(r): 0
