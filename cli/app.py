@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import pickle
 import sys
 import tempfile
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
 import click
+from click.shell_completion import CompletionItem
 
 from holocon import __version__
 from holocon.budget import stage, time_limit
@@ -19,7 +24,10 @@ from holocon.load import load_system, load_system_text, resolve_system_path
 from holocon.model import System
 
 DEFAULT_TIMEOUT = 600.0
-EXIT_STATUS_HELP = "Exit status: 0 every file succeeded, 1 a system could not be processed, 2 the command line is wrong."
+EXIT_STATUS_HELP = (
+    "Exit status: 0 every file succeeded; 1 at least one file failed (its error is on stderr, naming it; the other"
+    " results are still written, in order); 2 the command line is wrong (unknown option, a file that does not exist)."
+)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP)
@@ -53,8 +61,46 @@ def output_option(function: Callable) -> Callable:
     )(function)
 
 
+def jobs_option(function: Callable) -> Callable:
+    """-j/--jobs N: worker processes for a batch."""
+    return click.option(
+        "-j", "--jobs", type=click.IntRange(min=0), default=1, show_default=True, metavar="N",
+        help="Process the files in N worker processes (0: one per core); the output is the same as with 1, in input order.",
+    )(function)
+
+
+def quiet_option(function: Callable) -> Callable:
+    """-q/--quiet: no progress bar and no notes."""
+    return click.option(
+        "-q", "--quiet", is_flag=True, help="No progress bar and no notes on stderr (errors are still reported; the exit status tells)."
+    )(function)
+
+
+def cache_option(function: Callable) -> Callable:
+    """--no-cache: derive from scratch, neither reading nor writing the derivation cache."""
+    return click.option(
+        "--cache/--no-cache", "use_cache", default=True, show_default=True,
+        help="Reuse derivations cached on disk for unchanged files (see `holocon cache info`).",
+    )(function)
+
+
+def complete_systems(context: click.Context, parameter: click.Parameter, incomplete: str) -> list[CompletionItem]:
+    """Shell completion for FILES: built-in system names, then the shell's own file completion."""
+    from holocon.load import builtin_systems
+
+    names = [CompletionItem(name) for name in builtin_systems() if name.startswith(incomplete)]
+    return names + [CompletionItem(incomplete, type="file")]
+
+
+def files_argument(function: Callable) -> Callable:
+    """FILES...: paths, built-in system names, or - for standard input."""
+    return click.argument("files", nargs=-1, required=True, shell_complete=complete_systems)(function)
+
+
 def check_inputs(files: Sequence[str]) -> None:
     """Refuse missing files before any work (a wrong command line, exit status 2)."""
+    if list(files).count("-") > 1:
+        raise UsageError("'-' (standard input) is given more than once", "standard input holds one system")
     for name in files:
         if name != "-" and not resolve_system_path(name).is_file():
             raise UsageError(f"no such file or built-in system: '{name}'", "`holocon list` names the built-in systems")
@@ -70,44 +116,105 @@ def read_system(name: str) -> System:
 
 @dataclass(frozen=True)
 class Outcome:
-    """What one file produced: its rendered text, or the error that stopped it."""
+    """What one file produced: its rendered text, or the message of the error that stopped it.
+
+    Only strings cross the process boundary, so that workers never need to pickle an exception.
+    """
 
     name: str
     text: str | None = None
-    error: HoloconError | None = None
+    error: str | None = None  # as printed on stderr, naming the file
+    trace: str | None = None  # the traceback, with --debug
+
+
+def describe(error: HoloconError, name: str) -> str:
+    """An error as printed on stderr, naming the file."""
+    message = error.format()
+    if not isinstance(error, SystemFileError) or error.position is None:
+        message = f"{name}: {message}" if name else message
+    return message
 
 
 def report(error: HoloconError, name: str) -> None:
     """Print an error on stderr, naming the file."""
-    message = error.format()
-    if not isinstance(error, SystemFileError) or error.position is None:
-        message = f"{name}: {message}" if name else message
-    click.echo(message, err=True)
+    click.echo(describe(error, name), err=True)
+
+
+def worker_count(jobs: int, files: int) -> int:
+    """Worker processes for a batch: N, or one per usable core for 0, never more than the files."""
+    if jobs == 0:
+        jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(jobs, files))
 
 
 def run_batch(
-    files: Sequence[str], process: Callable[[str], str], *, output: Path | None, timeout: float, debug: bool
+    files: Sequence[str],
+    process: Callable[[str], str],
+    *,
+    output: Path | None,
+    timeout: float,
+    debug: bool,
+    jobs: int = 1,
+    quiet: bool = False,
 ) -> None:
-    """Process files in order, write the good outputs, report the bad ones, and exit with the status."""
+    """Process files in order, write the good outputs, report the bad ones, and exit with the status.
+
+    `process(name) -> str` must be picklable (a module-level function or a functools.partial of one)
+    when jobs != 1: files then run in worker processes, but results are written in input order, so the
+    bytes written do not depend on the number of workers. Standard input is always read here.
+    """
     try:
         check_inputs(files)
     except UsageError as error:
         report(error, "")
         sys.exit(EXIT_USAGE)
-    outcomes = []
-    for name in files:
-        outcome = run_one(name, process, timeout, debug)
-        if outcome.error is not None:
-            report(outcome.error, name)
-        elif output is None:
-            click.echo(outcome.text, nl=False)
-        outcomes.append(outcome)
-    if output is not None:
-        texts = [o.text for o in outcomes if o.text is not None]
-        if texts:
-            write_atomically(output, "".join(texts))
-    failed = any(o.error is not None for o in outcomes)
+    workers = worker_count(jobs, sum(name != "-" for name in files))
+    if workers > 1:
+        try:
+            pickle.dumps(process)
+        except Exception as error:
+            raise TypeError(f"run_batch with jobs={jobs} needs a picklable process, got {process!r}") from error
+    texts: list[str] = []
+    failed = False
+    with _Display(len(files), enabled=show_progress(len(files), output, quiet)) as display:
+        for outcome in _outcomes(files, process, timeout, debug, workers):
+            if outcome.trace:
+                display.error(outcome.trace.rstrip("\n"))
+            if outcome.error is not None:
+                failed = True
+                display.error(outcome.error)
+            elif output is None:
+                display.result(outcome.text or "")
+            else:
+                texts.append(outcome.text or "")
+            display.advance(outcome.name)
+    if output is not None and texts:
+        write_atomically(output, "".join(texts))
     sys.exit(EXIT_SYSTEM if failed else EXIT_OK)
+
+
+def _outcomes(files: Sequence[str], process: Callable[[str], str], timeout: float, debug: bool, workers: int) -> Iterator[Outcome]:
+    """Outcomes in input order; with workers > 1 the files other than '-' run in a process pool."""
+    if workers <= 1:
+        for name in files:
+            yield run_one(name, process, timeout, debug)
+        return
+    # fork keeps the already imported sympy (spawn would re-import it in every worker); the pool starts
+    # all its workers before any thread of its own, so fork is safe here.
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+    try:
+        futures = {index: pool.submit(run_one, name, process, timeout, debug) for index, name in enumerate(files) if name != "-"}
+        for index, name in enumerate(files):
+            if name == "-":
+                yield run_one(name, process, timeout, debug)
+                continue
+            try:
+                yield futures[index].result()
+            except BrokenProcessPool:
+                yield Outcome(name, error=f"{name}: error: internal error: a worker process died\n  hint: run with --jobs 1 and report it")
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_one(name: str, process: Callable[[str], str], timeout: float, debug: bool) -> Outcome:
@@ -116,15 +223,63 @@ def run_one(name: str, process: Callable[[str], str], timeout: float, debug: boo
         with time_limit(timeout):
             return Outcome(name, text=process(name))
     except HoloconError as error:
-        if debug:
-            traceback.print_exc()
-        return Outcome(name, error=error)
+        return Outcome(name, error=describe(error, name), trace=traceback.format_exc() if debug else None)
     except RecursionError:
-        return Outcome(name, error=HoloconError("the system is too deeply nested to process"))
+        return Outcome(name, error=describe(HoloconError("the system is too deeply nested to process"), name))
     except Exception as error:  # a bug in holocon: say so plainly, without a traceback unless asked
-        if debug:
-            traceback.print_exc()
-        return Outcome(name, error=HoloconError(f"internal error: {type(error).__name__}: {error}", "run with --debug and report it"))
+        internal = HoloconError(f"internal error: {type(error).__name__}: {error}", "run with --debug and report it")
+        return Outcome(name, error=describe(internal, name), trace=traceback.format_exc() if debug else None)
+
+
+def show_progress(count: int, output: Path | None, quiet: bool) -> bool:
+    """A progress bar for batches, only on a terminal stderr and only when results do not go to that screen."""
+    if quiet or count < 2 or not sys.stderr.isatty():
+        return False
+    # Results printed on a terminal are progress enough, and interleaving them with a live bar garbles both.
+    return output is not None or not sys.stdout.isatty()
+
+
+class _Display:
+    """Where a batch writes: results on stdout, diagnostics on stderr, and a rich progress bar when enabled."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total = total
+        self.enabled = enabled
+        self.progress = None
+        self.task = None
+
+    def __enter__(self) -> _Display:
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            console = Console(stderr=True)
+            self.progress = Progress(
+                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                console=console, transient=True, redirect_stdout=False, redirect_stderr=False,
+            )
+            self.progress.start()
+            self.task = self.progress.add_task("holocon", total=self.total)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+    def result(self, text: str) -> None:
+        click.echo(text, nl=False)
+
+    def error(self, message: str) -> None:
+        if self.progress is not None:
+            from rich.text import Text
+
+            self.progress.console.print(Text(message), soft_wrap=True)
+        else:
+            click.echo(message, err=True)
+
+    def advance(self, name: str) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, advance=1, description=name)
 
 
 def write_atomically(path: Path, text: str) -> None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -33,3 +35,15 @@ def derived(path: str) -> Derivation:
 def system_path(request: pytest.FixtureRequest) -> Path:
     """Each file in systems/."""
     return request.param
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _hermetic_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Point the derivation cache at a session directory, so tests never read or fill the user's cache."""
+    previous = os.environ.get("HOLOCON_CACHE_DIR")
+    os.environ["HOLOCON_CACHE_DIR"] = str(tmp_path_factory.mktemp("holocon-cache"))
+    yield
+    if previous is None:
+        os.environ.pop("HOLOCON_CACHE_DIR", None)
+    else:
+        os.environ["HOLOCON_CACHE_DIR"] = previous

@@ -132,3 +132,4 @@ class Solution:
     samples: Mapping[str, tuple[float, ...]]  # "q", "dot(q)", "lambda_k" -> values at times
     closed_form: Mapping[str, sympy.Expr] | None
     diagnostics: Mapping[str, object]
+    warnings: tuple[str, ...] = ()  # notes for stderr, e.g. how the initial state was made consistent

@@ -6,6 +6,8 @@ import json
 import math
 from typing import Any
 
+import sympy
+
 from holocon import __version__
 from holocon.expr import to_text
 from holocon.model import Derivation
@@ -47,7 +49,83 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
             "agrees_with_natural_lagrangian": derivation.mu_zero.agrees_with_natural_lagrangian,
         },
     }
+    if derivation.canonical is not None:
+        document.update(canonical_document(derivation.canonical))
     return document
+
+
+def _texts(pairs) -> dict[str, str]:
+    return {to_text(key): to_text(value) for key, value in pairs}
+
+
+def _legendre_document(transform, note: str) -> tuple[dict[str, Any], list[dict[str, str]]]:
+    """A Legendre transform as the `hamiltonian` mapping and the `hamilton_equations` list."""
+    if transform is None:
+        return {"available": False, "note": note, "momenta": {}, "velocities": {}, "hamiltonian": None}, []
+    velocities = [sympy.Symbol(f"dot({q.name})") for q in transform.coordinates]
+    document = {
+        "available": True,
+        "note": note,
+        "momenta": _texts(zip(transform.momentum_symbols, transform.momenta)),
+        "velocities": _texts(zip(velocities, transform.velocities)),
+        "hamiltonian": to_text(transform.hamiltonian),
+    }
+    equations = [
+        {
+            "coordinate": e.coordinate.name,
+            "momentum": e.momentum.name,
+            "dot_coordinate": to_text(e.coordinate_rate),
+            "dot_momentum": to_text(e.momentum_rate),
+        }
+        for e in transform.equations
+    ]
+    return document, equations
+
+
+def canonical_document(canonical) -> dict[str, Any]:
+    """The keys `hamiltonian`, `hamilton_equations`, `reduced`, `energy` of a holocon.canonical.Canonical."""
+    hamiltonian, equations = _legendre_document(canonical.hamiltonian.transform, canonical.hamiltonian.note)
+    hamiltonian["multipliers"] = {f"lambda_{k + 1}": to_text(value) for k, value in enumerate(canonical.hamiltonian.multipliers)}
+    reduced = canonical.reduced
+    reduced_hamiltonian, reduced_equations = _legendre_document(reduced.hamiltonian, reduced.hamiltonian_note)
+    energy = canonical.energy
+    return {
+        "hamiltonian": hamiltonian,
+        "hamilton_equations": equations,
+        "reduced": {
+            "available": reduced.available,
+            "note": reduced.note,
+            "independent": [q.name for q in reduced.independent],
+            "dependent": _texts(reduced.dependent.items()),
+            "lagrangian": None if reduced.lagrangian is None else to_text(reduced.lagrangian),
+            "equations": [{"coordinate": e.coordinate.name, "lhs": to_text(e.lhs), "rhs": to_text(e.rhs)} for e in reduced.equations],
+            "accelerations": {q.name: to_text(a) for q, a in zip(reduced.independent, reduced.accelerations)},
+            "hamiltonian": reduced_hamiltonian if reduced.available else None,
+            "hamilton_equations": reduced_equations,
+        },
+        "energy": {
+            "source": energy.source,
+            "kinetic": None if energy.kinetic is None else to_text(energy.kinetic),
+            "potential": None if energy.potential is None else to_text(energy.potential),
+            "energy": to_text(energy.energy),
+            "rate": {
+                "dissipation": to_text(energy.dissipation),
+                "forces": to_text(energy.forces),
+                "constraints": to_text(energy.constraints),
+                "constraints_in_multipliers": to_text(energy.constraints_in_multipliers),
+                "explicit_time": to_text(energy.explicit_time),
+                "remainder": to_text(energy.remainder),
+                "total": to_text(energy.rate),
+            },
+            "energy_function": to_text(energy.energy_function),
+            "energy_function_rate": {
+                "explicit_time": to_text(energy.energy_function_explicit_time),
+                "forces": to_text(energy.energy_function_forces),
+                "constraints": to_text(energy.energy_function_constraints),
+                "total": to_text(energy.energy_function_rate),
+            },
+        },
+    }
 
 
 def dumps(document: dict[str, Any], lines: bool = False) -> str:
@@ -60,3 +138,55 @@ def dumps(document: dict[str, Any], lines: bool = False) -> str:
 def render_derivation(derivation: Derivation, lines: bool = False) -> str:
     """The derivation as JSON text (one line when `lines`)."""
     return dumps(derivation_document(derivation), lines)
+
+
+def _json_safe(value: Any) -> Any:
+    """Diagnostics as JSON values: finite floats, None for NaN/inf, nested mappings and lists kept."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (int, float)):
+        return _number(float(value)) if isinstance(value, float) else int(value)
+    if isinstance(value, dict) or hasattr(value, "items"):
+        return {str(key): _json_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(item) for item in value]
+    return str(value)
+
+
+def solution_document(solution) -> dict[str, Any]:
+    """A holocon.model.Solution as the JSON-ready mapping of json-output.md (`holocon solve`)."""
+    system = solution.system
+    closed = solution.closed_form
+    samples: dict[str, Any] = {"t": [_number(t) for t in solution.times]}
+    samples.update({name: [_number(v) for v in values] for name, values in solution.samples.items()})
+    return {
+        "format": "holocon/solution",
+        "version": 1,
+        "holocon": __version__,
+        "system": system.name,
+        "title": system.title,
+        "source": system.source,
+        "mu": float(solution.mu),
+        "parameters": {name: _number(value) for name, value in solution.parameters.items()},
+        "initial": {name: _number(value) for name, value in solution.initial.items()},
+        "closed_form": None if closed is None else {name: to_text(expr) for name, expr in closed.items()},
+        "samples": samples,
+        "diagnostics": _json_safe(dict(solution.diagnostics)),
+        "warnings": list(solution.warnings),
+    }
+
+
+def render_solution(solution, lines: bool = False) -> str:
+    """A solution as JSON text (one line when `lines`)."""
+    return dumps(solution_document(solution), lines)
+
+
+def render_solutions(solutions, lines: bool = False) -> str:
+    """Several solutions of one system (several --mu): one line each for JSON Lines, else a `holocon/solutions` document."""
+    solutions = list(solutions)
+    if lines:
+        return "".join(render_solution(solution, lines=True) for solution in solutions)
+    if len(solutions) == 1:
+        return render_solution(solutions[0])
+    return dumps({"format": "holocon/solutions", "version": 1, "holocon": __version__,
+                  "solutions": [solution_document(solution) for solution in solutions]})

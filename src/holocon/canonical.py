@@ -1,0 +1,346 @@
+"""The canonical method: Legendre transform, Hamilton's equations with multipliers, reduced equations, energy.
+
+With L = L0 exp(mu t) the momenta are p_i = dL/d(dot(q_i)) = exp(mu t) dL0/d(dot(q_i)) (the paper's
+equation 8). For L0 quadratic in the velocities, L0 = qd.M.qd/2 + a.qd + L0(q, 0, t), they solve
+linearly: dot(q) = M^-1 (p exp(-mu t) - a), and H = sum p_i dot(q_i) - L. Hamilton's equations carry
+the constraint terms of the paper's equation (2):
+
+    dot(q_i) = dH/dp_i,    dot(p_i) = -dH/dq_i + exp(mu t) Q_i + sum_k lambda_k df_k/dq_i.
+
+Where the constraints are linear in the dependent coordinates (y = R theta) they are substituted into
+L for the reduced Lagrangian; otherwise (x**2 + y**2 = l**2) no branch is guessed and a note says so.
+The energy balance follows from the equations divided by exp(mu t) (E_i = Q_i + sum Lambda_k J_ki):
+
+    d/dt(sum qd p0 - L0) = -mu sum qd_i dL0/dqd_i + sum Q_i qd_i - sum_k Lambda_k df_k/dt - dL0/dt|explicit,
+
+using sum_i J_ki qd_i = -df_k/dt|explicit on the motion; Lambda_k = lambda_k exp(-mu t).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import sympy
+
+from holocon.calculus import total_derivative
+from holocon.derive import CANCEL_MAX_OPS, _choose_manifold, _generic_rank, _Kinematics, _solve_linear, tidy
+from holocon.errors import DerivationError
+from holocon.model import Derivation, Equation, System, frozen_mapping
+
+SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
+
+
+@dataclass(frozen=True)
+class HamiltonEquation:
+    """Hamilton's equations of one coordinate: dot(q) = dH/dp, dot(p) = -dH/dq + forces + constraint terms."""
+
+    coordinate: sympy.Symbol
+    momentum: sympy.Symbol
+    coordinate_rate: sympy.Expr  # dot(q_i) = dH/dp_i
+    momentum_rate: sympy.Expr  # dot(p_i), with the multiplier symbols lambda_k
+
+
+@dataclass(frozen=True)
+class Legendre:
+    """A Legendre transform: velocities in canonical variables, H(q, p, t) and Hamilton's equations."""
+
+    coordinates: tuple[sympy.Symbol, ...]
+    momentum_symbols: tuple[sympy.Symbol, ...]  # p_<coordinate>
+    momenta: tuple[sympy.Expr, ...]  # p_i = dL/d(dot(q_i)) in (q, dot(q), t)
+    velocities: tuple[sympy.Expr, ...]  # dot(q_i) in (q, p, t)
+    hamiltonian: sympy.Expr  # H(q, p, t)
+    equations: tuple[HamiltonEquation, ...]
+
+
+@dataclass(frozen=True)
+class Hamiltonian:
+    """The Hamiltonian of the unreduced system (all coordinates, with multipliers), or why there is none."""
+
+    transform: Legendre | None
+    multipliers: tuple[sympy.Expr, ...]  # lambda_k in (q, p, t); empty without a transform
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Reduced:
+    """The system in its independent coordinates, where the constraints solve explicitly, or why not."""
+
+    available: bool
+    note: str
+    independent: tuple[sympy.Symbol, ...]
+    dependent: Mapping[sympy.Symbol, sympy.Expr]  # dependent coordinate -> expression in independent ones and t
+    lagrangian: sympy.Expr | None = None
+    equations: tuple[Equation, ...] = ()
+    accelerations: tuple[sympy.Expr, ...] = ()
+    hamiltonian: Legendre | None = None
+    hamiltonian_note: str = ""
+
+
+@dataclass(frozen=True)
+class EnergyBalance:
+    """E = T + V, the split of dE/dt along the motion, and the energy function h with dh/dt."""
+
+    source: str  # how E was formed
+    kinetic: sympy.Expr | None
+    potential: sympy.Expr | None
+    energy: sympy.Expr  # E(q, dot(q), t)
+    dissipation: sympy.Expr  # -mu sum dot(q_i) dL0/d(dot(q_i)): the power dissipated through mu
+    forces: sympy.Expr  # sum Q_i dot(q_i)
+    constraints: sympy.Expr  # -exp(-mu t) sum lambda_k df_k/dt, with the derived multipliers
+    constraints_in_multipliers: sympy.Expr  # the same with the symbols lambda_k
+    explicit_time: sympy.Expr  # -dL0/dt at fixed q, dot(q)
+    remainder: sympy.Expr  # d/dt(E - h0) along the motion; 0 when T is quadratic and V velocity-free
+    rate: sympy.Expr  # dE/dt along the motion: the sum of the parts above
+    energy_function: sympy.Expr  # h = sum dot(q) dL/d(dot(q)) - L = exp(mu t) h0
+    energy_function_explicit_time: sympy.Expr  # -dL/dt at fixed q, dot(q)
+    energy_function_forces: sympy.Expr  # exp(mu t) sum Q_i dot(q_i)
+    energy_function_constraints: sympy.Expr  # -sum lambda_k df_k/dt, with the derived multipliers
+    energy_function_rate: sympy.Expr  # dh/dt along the motion
+
+
+@dataclass(frozen=True)
+class Canonical:
+    """The canonical part of a derivation: Hamiltonian, reduced system and energy balance."""
+
+    hamiltonian: Hamiltonian
+    reduced: Reduced
+    energy: EnergyBalance
+
+
+def _light(expr: sympy.Expr) -> sympy.Expr:
+    """tidy without sympy.simplify: cancel and factor_terms only, for the many small intermediate results."""
+    expr = sympy.sympify(expr)
+    if expr.is_Atom or sympy.count_ops(expr) > CANCEL_MAX_OPS:
+        return expr
+    cancelled = sympy.cancel(expr)
+    return min([expr, cancelled, sympy.factor_terms(cancelled)], key=lambda e: (sympy.count_ops(e), len(str(e))))
+
+
+def momentum_symbol(coordinate: sympy.Symbol) -> sympy.Symbol:
+    """The canonical momentum of a coordinate, named p_<coordinate>."""
+    return sympy.Symbol(f"p_{coordinate.name}", real=True)
+
+
+def by_growth(
+    expr: sympy.Expr, time: sympy.Symbol, mu: sympy.Expr, simplifier: Callable[[sympy.Expr], sympy.Expr] = tidy
+) -> sympy.Expr:
+    """Collect an expression by its factors exp(k mu t) (exp(-mu t) T + exp(mu t) V), each coefficient tidied."""
+    expr = sympy.sympify(expr)
+    if expr.is_Atom or mu == 0:
+        return simplifier(expr)
+    # exp(k mu t) becomes G**k first: expand would otherwise push exp(-mu t) into denominators.
+    growth = sympy.Dummy("G", positive=True)
+
+    def is_growth(e: sympy.Expr) -> bool:
+        return isinstance(e, sympy.exp) and not sympy.cancel(e.args[0] / (mu * time)).has(time)
+
+    marked = expr.replace(is_growth, lambda e: growth ** sympy.cancel(e.args[0] / (mu * time)))
+    if sympy.count_ops(marked) > SPLIT_MAX_OPS:
+        return simplifier(expr)
+    groups: dict[sympy.Expr, sympy.Expr] = {}
+    for term in sympy.Add.make_args(sympy.expand(marked)):
+        coefficient, power = term.as_coeff_exponent(growth)
+        if coefficient.has(growth):
+            return simplifier(expr)
+        groups[power] = groups.get(power, sympy.Integer(0)) + coefficient
+    return sympy.Add(*[sympy.exp(power * mu * time) * simplifier(c) for power, c in sorted(groups.items(), key=lambda item: str(item[0]))])
+
+
+def _name_clash(system: System, symbols: Sequence[sympy.Symbol]) -> str:
+    taken = {system.time.name, "mu", *system.coordinate_names, *(p.name for p in system.parameters), *(n for n, _ in system.definitions)}
+    clashes = [s.name for s in symbols if s.name in taken]
+    return f"the momentum name(s) {', '.join(clashes)} are already taken by the system; rename them to get a Hamiltonian" if clashes else ""
+
+
+def _legendre(
+    system: System,
+    lagrangian0: sympy.Expr,
+    mu: sympy.Expr,
+    coordinates: Sequence[sympy.Symbol],
+    velocities: Sequence[sympy.Symbol],
+    forces: Sequence[sympy.Expr],
+    constraint_terms: Sequence[sympy.Expr],
+) -> Legendre | str:
+    """Legendre transform of L = L0 exp(mu t) in the given coordinates, or the reason it is not explicit."""
+    t = system.time
+    n = len(coordinates)
+    grow = sympy.exp(mu * t)
+    momentum_symbols = tuple(momentum_symbol(q) for q in coordinates)
+    clash = _name_clash(system, momentum_symbols)
+    if clash:
+        return clash
+    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(lagrangian0, velocities[i], velocities[j]))
+    if mass.has(*velocities):
+        return "the momenta are not linear in the velocities (L0 is not quadratic in them): no explicit Legendre transform"
+    rank = _generic_rank(mass)
+    if rank < n:
+        return (
+            f"the Lagrangian is singular (d2L0/d(dot(q))2 has rank {rank} < {n}): the momenta do not determine the"
+            " velocities, so there is no Hamiltonian in these coordinates"
+        )
+    at_rest = {qd: 0 for qd in velocities}
+    linear = sympy.Matrix([sympy.diff(lagrangian0, qd).xreplace(at_rest) for qd in velocities])
+    # Solve for the scaled momenta s = p exp(-mu t) first: the matrix is then free of exp(mu t).
+    scaled = [sympy.Dummy(f"s_{q.name}") for q in coordinates]
+    solved = _solve_linear(mass, sympy.Matrix(scaled) - linear)
+    to_canonical = {s: p * sympy.exp(-mu * t) for s, p in zip(scaled, momentum_symbols)}
+    velocity_of = dict(zip(velocities, solved))
+    hamiltonian0 = sum((s * v for s, v in zip(scaled, solved)), sympy.Integer(0)) - lagrangian0.xreplace(velocity_of)
+    hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu)
+    in_momenta = {qd: v.xreplace(to_canonical) for qd, v in velocity_of.items()}
+    equations = tuple(
+        HamiltonEquation(
+            q,
+            p,
+            by_growth(sympy.diff(hamiltonian, p), t, mu, _light),
+            by_growth(-sympy.diff(hamiltonian, q) + grow * force.xreplace(in_momenta), t, mu, _light) + constraint_term,
+        )
+        for q, p, force, constraint_term in zip(coordinates, momentum_symbols, forces, constraint_terms)
+    )
+    momenta = tuple(grow * sympy.factor_terms(sympy.diff(lagrangian0, qd)) for qd in velocities)
+    return Legendre(
+        tuple(coordinates), momentum_symbols, momenta, tuple(by_growth(in_momenta[qd], t, mu, _light) for qd in velocities), hamiltonian, equations
+    )
+
+
+def _hamiltonian(derivation: Derivation) -> Hamiltonian:
+    system = derivation.system
+    jacobian = derivation.constraint_jacobian
+    terms = [
+        sum((lam * jacobian[k, i] for k, lam in enumerate(derivation.multiplier_symbols)), sympy.Integer(0))
+        for i in range(len(system.coordinates))
+    ]
+    transform = _legendre(system, system.lagrangian0, derivation.mu, system.coordinates, system.velocities, system.forces, terms)
+    if isinstance(transform, str):
+        return Hamiltonian(None, (), transform)
+    velocity_of = dict(zip(system.velocities, transform.velocities))
+    multipliers = tuple(_light(lam.xreplace(velocity_of)) for lam in derivation.multipliers)
+    return Hamiltonian(transform, multipliers)
+
+
+def _not_reduced(system: System, independent: tuple[sympy.Symbol, ...]) -> Reduced:
+    dependent = [q.name for q in system.coordinates if q not in independent]
+    return Reduced(
+        False,
+        f"the constraints do not solve explicitly for the dependent coordinate(s) {', '.join(dependent)} (they are not"
+        " linear in them), and holocon does not guess a branch: no reduced Lagrangian; Hamilton's equations with"
+        " multipliers hold on the constraint manifold",
+        independent,
+        frozen_mapping(),
+    )
+
+
+def _reduced(derivation: Derivation) -> Reduced:
+    system = derivation.system
+    kin = _Kinematics.of(system)
+    t, mu = system.time, derivation.mu
+    grow = sympy.exp(mu * t)
+    if not system.constraints:
+        independent, dependent = system.coordinates, {}
+    else:
+        manifold = _choose_manifold(system, kin, derivation.constraint_jacobian)
+        independent, dependent = manifold.independent, manifold.dependent_coordinates
+        if independent != derivation.independent or len(dependent) != len(system.constraints):
+            return _not_reduced(system, derivation.independent)
+    index = [system.coordinates.index(q) for q in independent]
+    q_ind = tuple(system.coordinates[i] for i in index)
+    qd_ind = tuple(system.velocities[i] for i in index)
+    qdd_ind = tuple(system.accelerations[i] for i in index)
+    full = {q: dependent.get(q, q) for q in system.coordinates}
+    substitution = dict(dependent)
+    for q, qd in zip(system.coordinates, system.velocities):
+        if q in dependent:
+            substitution[qd] = total_derivative(dependent[q], t, q_ind, qd_ind, qdd_ind)
+    lagrangian0 = _light(system.lagrangian0.xreplace(substitution))
+    forces = [
+        _light(sum((system.forces[i].xreplace(substitution) * sympy.diff(full[q], qj) for i, q in enumerate(system.coordinates)), sympy.Integer(0)))
+        for qj in q_ind
+    ]
+    e = []
+    for q, qd in zip(q_ind, qd_ind):
+        momentum0 = sympy.diff(lagrangian0, qd)
+        e.append(_light(total_derivative(momentum0, t, q_ind, qd_ind, qdd_ind) + mu * momentum0 - sympy.diff(lagrangian0, q)))
+    equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
+    n = len(q_ind)
+    at_rest = {qdd: 0 for qdd in qdd_ind}
+    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(e[i], qdd_ind[j]))
+    try:
+        accelerations = tuple(tidy(a) for a in _solve_linear(mass, sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])))
+    except DerivationError:
+        accelerations = ()
+    transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n)
+    note = "no constraints: the reduced system is the system itself" if not system.constraints else (
+        "the constraints solved for " + ", ".join(f"{q.name} = {value}" for q, value in dependent.items())
+    )
+    return Reduced(
+        True,
+        note,
+        q_ind,
+        frozen_mapping(dependent),
+        grow * lagrangian0,
+        equations,
+        accelerations,
+        None if isinstance(transform, str) else transform,
+        transform if isinstance(transform, str) else "",
+    )
+
+
+def _energy(derivation: Derivation) -> EnergyBalance:
+    system = derivation.system
+    t, mu = system.time, derivation.mu
+    q, qd = system.coordinates, system.velocities
+    grow = sympy.exp(mu * t)
+    lagrangian0 = system.lagrangian0
+    momenta0 = [sympy.diff(lagrangian0, v) for v in qd]
+    h0 = sum((v * p for v, p in zip(qd, momenta0)), sympy.Integer(0)) - lagrangian0
+    if system.kinetic is not None:
+        kinetic, potential = system.kinetic, system.potential if system.potential is not None else sympy.Integer(0)
+        energy, source = kinetic + potential, "T + V"
+    else:
+        kinetic = potential = None
+        energy, source = _light(h0), "the energy function of L0 (the file gives L0, not T and V)"
+    on_manifold = dict(derivation.dependent_velocities)
+
+    def put(expr: sympy.Expr) -> sympy.Expr:
+        return _light(sympy.sympify(expr).xreplace(on_manifold))
+
+    explicit = [sympy.diff(f, t) for f in system.constraints]
+    constraint_sum = sum((lam * ft for lam, ft in zip(derivation.multipliers, explicit)), sympy.Integer(0))
+    symbol_sum = sum((lam * ft for lam, ft in zip(derivation.multiplier_symbols, explicit)), sympy.Integer(0))
+    dissipation = put(-mu * sum((v * p for v, p in zip(qd, momenta0)), sympy.Integer(0)))
+    forces = put(sum((force * v for force, v in zip(system.forces, qd)), sympy.Integer(0)))
+    constraints = put(sympy.expand(-sympy.exp(-mu * t) * constraint_sum))
+    explicit_time = put(-sympy.diff(lagrangian0, t))
+    remainder = sympy.Integer(0)
+    difference = energy - h0
+    if sympy.expand(difference) != 0:
+        rate = total_derivative(difference, t, q, qd, system.accelerations)
+        remainder = put(rate.xreplace(dict(zip(system.accelerations, derivation.accelerations))))
+    total = _light(dissipation + forces + constraints + explicit_time + remainder)
+    h_explicit = by_growth(put(-sympy.diff(grow * lagrangian0, t)), t, mu, _light)
+    h_forces = by_growth(grow * forces, t, mu, _light)
+    h_constraints = by_growth(put(-constraint_sum), t, mu, _light)
+    return EnergyBalance(
+        source=source,
+        kinetic=kinetic,
+        potential=potential,
+        energy=energy,
+        dissipation=dissipation,
+        forces=forces,
+        constraints=constraints,
+        constraints_in_multipliers=by_growth(-sympy.exp(-mu * t) * symbol_sum, t, mu, _light),
+        explicit_time=explicit_time,
+        remainder=remainder,
+        rate=total,
+        energy_function=by_growth(grow * h0, t, mu, _light),
+        energy_function_explicit_time=h_explicit,
+        energy_function_forces=h_forces,
+        energy_function_constraints=h_constraints,
+        energy_function_rate=by_growth(h_explicit + h_forces + h_constraints, t, mu, _light),
+    )
+
+
+def canonical(derivation: Derivation) -> Canonical:
+    """The Hamiltonian with Hamilton's equations, the reduced system and the energy balance of a derivation."""
+    return Canonical(_hamiltonian(derivation), _reduced(derivation), _energy(derivation))

@@ -1,0 +1,17 @@
+name: caldirola-kanai
+title: Caldirola-Kanai oscillator (damped harmonic oscillator, no constraints)
+description: >
+  A mass m on a spring of stiffness k with no constraint at all. The Lagrangian
+  (m*dot(x)^2/2 - k*x^2/2)*exp(mu*t) is the Caldirola-Kanai one: its Euler-Lagrange equation
+  is the damped oscillator ddot(x) = -mu*dot(x) - (k/m)*x, so mu plays the role of a damping
+  rate, and as mu -> 0 it becomes the undamped oscillator.
+coordinates: [x]
+parameters:
+  m: {value: 1.0, description: mass (kg)}
+  k: {value: 4.0, description: stiffness of the spring (N/m)}
+mu: 0.3
+kinetic: m*dot(x)**2/2
+potential: k*x**2/2
+initial:
+  x: 1.0
+  dot(x): 0

@@ -1,0 +1,22 @@
+name: particle-in-cone
+title: Particle sliding on the inside of an upright cone
+description: >
+  A particle of mass m slides without friction on the inner surface of a cone with its vertex
+  down and half-opening angle alpha, in cylindrical coordinates (rho, phi, z). The surface is
+  the constraint z = rho/tan(alpha); the multiplier is the normal force of the surface. With
+  some angular momentum the particle circles between two heights instead of falling to the vertex.
+coordinates: [rho, phi, z]
+parameters:
+  m: {value: 1.0, description: mass of the particle (kg)}
+  alpha: {value: 0.7853981633974483, description: half-opening angle of the cone (rad)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.05
+kinetic: m*(dot(rho)**2 + rho**2*dot(phi)**2 + dot(z)**2)/2
+potential: m*g*z
+constraints:
+  - z*tan(alpha) = rho
+independent: [rho, phi]
+initial:
+  rho: 1.0
+  dot(rho): 0
+  dot(phi): 2.5

@@ -1,0 +1,23 @@
+name: cylinder-in-cylinder
+title: Solid cylinder rolling without slipping inside a fixed hollow cylinder
+description: >
+  A uniform solid cylinder of mass M and radius a rolls inside a fixed hollow cylinder of radius
+  R > a. phi is the angle of the line from the big cylinder's axis to the small one's, from the
+  downward vertical, and psi the small cylinder's rotation angle; rolling without slipping is
+  the constraint (R - a)*phi + a*psi = 0. Small oscillations have the frequency
+  sqrt(2*g/(3*(R - a))), and the multiplier is the friction force at the contact.
+coordinates: [phi, psi]
+parameters:
+  M: {value: 1.0, description: mass of the rolling cylinder (kg)}
+  a: {value: 0.1, description: radius of the rolling cylinder (m)}
+  R: {value: 1.0, description: inner radius of the fixed cylinder (m)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.1
+kinetic: M*(R - a)**2*dot(phi)**2/2 + M*a**2*dot(psi)**2/4
+potential: -M*g*(R - a)*cos(phi)
+constraints:
+  - (R - a)*phi + a*psi = 0
+independent: [phi]
+initial:
+  phi: 0.5
+  dot(phi): 0

@@ -1,0 +1,25 @@
+name: pendulum-with-drag
+title: Cartesian pendulum with linear air drag (a non-conservative force)
+description: >
+  The simple pendulum x^2 + y^2 = l^2 with a drag force -c*v on the bob, given as the
+  generalized forces Q_x = -c*dot(x), Q_y = -c*dot(y) under `forces:`. They enter the
+  equations as exp(mu*t)*Q_i, so drag (rate c/m) and the time parameter mu add up to one
+  damping, and the multiplier, the rod tension per -2*l, is unchanged by drag because drag is
+  perpendicular to the rod.
+coordinates: [x, y]
+parameters:
+  m: {value: 1.0, description: mass of the bob (kg)}
+  l: {value: 1.0, description: length of the rod (m)}
+  c: {value: 0.2, description: drag coefficient (kg/s)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.05
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: m*g*y
+constraints:
+  - x**2 + y**2 = l**2
+forces:
+  x: -c*dot(x)
+  y: -c*dot(y)
+initial:
+  x: 0.8
+  dot(x): 0

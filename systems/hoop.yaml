@@ -1,0 +1,22 @@
+name: hoop-on-incline
+title: Thin hoop rolling down an inclined plane without slipping
+description: >
+  A thin hoop (all its mass m at radius R, moment of inertia m*R^2) rolls down an incline of
+  angle alpha. As for the paper's disk, y is the distance travelled down the incline and theta
+  the rotation angle, tied by rolling, y = R*theta. Half the energy goes into rotation, so the
+  hoop accelerates at g*sin(alpha)/2, slower than the disk (2/3) and the sphere (5/7);
+  the multiplier is the friction force at the contact, -m*g*sin(alpha)*exp(mu*t)/2.
+coordinates: [y, theta]
+parameters:
+  m: {value: 1.0, description: mass of the hoop (kg)}
+  R: {value: 0.5, description: radius of the hoop (m)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  alpha: {value: 0.5235987755982988, description: angle of the incline (rad)}
+mu: 0.1
+kinetic: m*dot(y)**2/2 + m*R**2*dot(theta)**2/2
+potential: -m*g*y*sin(alpha)
+constraints:
+  - y = R*theta
+initial:
+  theta: 0
+  dot(theta): 0

@@ -1,0 +1,25 @@
+name: pendulum-oscillating-support
+title: Pendulum whose support oscillates vertically
+description: >
+  A point mass m on a rod of length l whose pivot is driven up and down, at height
+  a*cos(nu*t), in the Cartesian coordinates x (horizontal) and y (vertical, up) of the bob. The
+  one constraint x^2 + (y - a*cos(nu*t))^2 = l^2 depends explicitly on time. Driven fast
+  enough (a*nu > sqrt(2*g*l)) the inverted position becomes stable: Kapitza's pendulum.
+coordinates: [x, y]
+parameters:
+  m: {value: 1.0, description: mass of the bob (kg)}
+  l: {value: 0.5, description: length of the rod (m)}
+  a: {value: 0.05, description: amplitude of the support's motion (m)}
+  nu: {value: 200.0, description: angular frequency of the support's motion (rad/s)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.05
+definitions:
+  h: a*cos(nu*t)
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: m*g*y
+constraints:
+  - x**2 + (y - h)**2 = l**2
+initial:
+  x: 0.1
+  y: 0.53989794855663561
+  dot(x): 0

@@ -1,0 +1,21 @@
+name: sphere-on-incline
+title: Solid sphere rolling down an inclined plane without slipping
+description: >
+  A uniform solid ball of mass m and radius R (moment of inertia 2*m*R^2/5) rolls down an
+  incline of angle alpha; y is the distance travelled, theta the rotation angle, y = R*theta.
+  It accelerates at 5*g*sin(alpha)/7, faster than the disk and the hoop, and the friction
+  force (the multiplier) is -2*m*g*sin(alpha)*exp(mu*t)/7.
+coordinates: [y, theta]
+parameters:
+  m: {value: 1.0, description: mass of the sphere (kg)}
+  R: {value: 0.1, description: radius of the sphere (m)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  alpha: {value: 0.5235987755982988, description: angle of the incline (rad)}
+mu: 0.1
+kinetic: m*dot(y)**2/2 + m*R**2*dot(theta)**2/5
+potential: -m*g*y*sin(alpha)
+constraints:
+  - y = R*theta
+initial:
+  theta: 0
+  dot(theta): 0

@@ -1,0 +1,30 @@
+name: spring-masses-on-incline
+title: Two masses joined by a spring sliding on a smooth incline
+description: >
+  Two blocks of masses m1 and m2, joined by a spring of stiffness k and natural length L0 that
+  lies along the slope, slide without friction on a plane inclined at alpha. Each block has a
+  coordinate s_i down the slope and n_i, its height above the plane (perpendicular to it); the
+  constraints n_i = 0 hold the blocks on the plane and their multipliers are the normal forces
+  of the plane, m_i*g*cos(alpha)*exp(mu*t). The centre of mass accelerates at g*sin(alpha)
+  while the blocks oscillate about it at sqrt(k*(m1 + m2)/(m1*m2)).
+coordinates: [s1, n1, s2, n2]
+parameters:
+  m1: {value: 1.0, description: mass of the upper block (kg)}
+  m2: {value: 2.0, description: mass of the lower block (kg)}
+  k: {value: 20.0, description: stiffness of the spring (N/m)}
+  L0: {value: 0.5, description: natural length of the spring (m)}
+  alpha: {value: 0.5235987755982988, description: angle of the incline (rad)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.05
+definitions:
+  h1: n1*cos(alpha) - s1*sin(alpha)
+  h2: n2*cos(alpha) - s2*sin(alpha)
+kinetic: m1*(dot(s1)**2 + dot(n1)**2)/2 + m2*(dot(s2)**2 + dot(n2)**2)/2
+potential: m1*g*h1 + m2*g*h2 + k*(s2 - s1 - L0)**2/2
+constraints:
+  - n1 = 0
+  - n2 = 0
+independent: [s1, s2]
+initial:
+  s1: 0
+  s2: 0.7

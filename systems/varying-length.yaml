@@ -1,0 +1,23 @@
+name: pendulum-varying-length
+title: Pendulum whose length is driven in time
+description: >
+  A point mass m hangs on a string pulled through a hole at the pivot so that its length is
+  l(t) = l0*(1 + epsilon*sin(nu*t)), a prescribed, time-dependent constraint on the polar
+  radius r. The angle phi is measured from the downward vertical. Pumping the length at twice
+  the natural frequency (nu near 2*sqrt(g/l0)) is the swing's parametric resonance. The
+  multiplier is the string force, which also does work on the mass.
+coordinates: [r, phi]
+parameters:
+  m: {value: 1.0, description: mass of the bob (kg)}
+  l0: {value: 1.0, description: mean length of the string (m)}
+  epsilon: {value: 0.1, description: relative amplitude of the length modulation (1)}
+  nu: {value: 6.26, description: angular frequency of the length modulation (rad/s)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.05
+kinetic: m*(dot(r)**2 + r**2*dot(phi)**2)/2
+potential: -m*g*r*cos(phi)
+constraints:
+  - r = l0*(1 + epsilon*sin(nu*t))
+initial:
+  phi: 0.2
+  dot(phi): 0

@@ -1,0 +1,22 @@
+name: yo-yo
+title: Yo-yo unwinding from a string whose upper end is held fixed
+description: >
+  A yo-yo of mass M, moment of inertia I about its axis, winds its string on an axle of radius
+  r. The upper end of the string is held still, so while the yo-yo falls a distance y (measured
+  downwards) it turns by theta with y = r*theta. It falls with the constant acceleration
+  g/(1 + I/(M*r^2)) and the multiplier is the string tension (with sign), which is smaller than
+  the weight.
+coordinates: [y, theta]
+parameters:
+  M: {value: 0.2, description: mass of the yo-yo (kg)}
+  I: {value: 2.0e-4, description: moment of inertia about the axle (kg m^2)}
+  r: {value: 0.01, description: radius of the axle the string winds on (m)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.05
+kinetic: M*dot(y)**2/2 + I*dot(theta)**2/2
+potential: -M*g*y
+constraints:
+  - y = r*theta
+initial:
+  theta: 0
+  dot(theta): 0

@@ -1,0 +1,338 @@
+"""The canonical method: Hamiltonian, Hamilton's equations, reduced equations and the energy balance."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy
+
+from conftest import SYSTEMS_DIR, derived
+from holocon.calculus import total_derivative
+from holocon.canonical import Canonical, canonical, momentum_symbol
+from holocon.derive import derive, with_mu
+from holocon.load import load_system_text
+from holocon.model import Derivation
+from holocon.render.json import render_derivation
+from holocon.solve import solve
+
+OSCILLATOR = """
+name: caldirola-kanai-inline
+coordinates: [q]
+parameters:
+  m: 1.0
+  k: 4.0
+mu: 0.2
+kinetic: m*dot(q)**2/2
+potential: k*q**2/2
+"""
+
+
+@functools.lru_cache(maxsize=None)
+def canonical_of(path: str) -> Canonical:
+    """The canonical part of a shipped system, computed once."""
+    return canonical(derived(path))
+
+
+def vanishes(expr: sympy.Expr) -> bool:
+    """Exactly zero: expanded, cancelled, and simplified only if still needed (trigonometric identities)."""
+    expr = sympy.expand(sympy.powsimp(sympy.expand(expr)))
+    if expr == 0:
+        return True
+    expr = sympy.cancel(sympy.together(expr))
+    return expr == 0 or sympy.simplify(expr) == 0
+
+
+def names(expr: sympy.Expr) -> set[str]:
+    return {symbol.name for symbol in expr.free_symbols}
+
+
+def symbols_of(derivation: Derivation) -> dict[str, sympy.Symbol]:
+    system = derivation.system
+    found = {s.name: s for s in (system.time, system.mu, *system.coordinates, *system.velocities, *system.accelerations)}
+    found.update({p.name: p.symbol for p in system.parameters})
+    return found
+
+
+# --- Hamilton's equations against the Euler-Lagrange equations, for every shipped system ---------------
+
+
+def test_hamilton_equations_are_the_euler_lagrange_equations(system_path: Path) -> None:
+    derivation = derived(str(system_path))
+    system = derivation.system
+    transform = canonical_of(str(system_path)).hamiltonian.transform
+    assert transform is not None, canonical_of(str(system_path)).hamiltonian.note
+    assert transform.momentum_symbols == tuple(momentum_symbol(q) for q in system.coordinates)
+    # Substitute p = dL/d(dot(q)) (the derivation's momenta) into Hamilton's equations.
+    to_state = dict(zip(transform.momentum_symbols, derivation.momenta))
+    for i, (hamilton, equation) in enumerate(zip(transform.equations, derivation.equations)):
+        assert hamilton.coordinate == equation.coordinate == system.coordinates[i]
+        assert vanishes(hamilton.coordinate_rate.xreplace(to_state) - system.velocities[i]), hamilton.coordinate
+        momentum = derivation.momenta[i]
+        dot_p = total_derivative(momentum, system.time, system.coordinates, system.velocities, system.accelerations)
+        # dot(p_i) - (-dH/dq_i + exp(mu t) Q_i + sum lambda_k df_k/dq_i) is the Euler-Lagrange residual lhs - rhs.
+        residual = dot_p - hamilton.momentum_rate.xreplace(to_state)
+        assert vanishes(residual - (equation.lhs - equation.rhs)), hamilton.coordinate
+
+
+def test_hamiltonian_is_the_energy_function_in_canonical_variables(system_path: Path) -> None:
+    derivation = derived(str(system_path))
+    found = canonical_of(str(system_path))
+    to_state = dict(zip(found.hamiltonian.transform.momentum_symbols, derivation.momenta))
+    assert vanishes(found.hamiltonian.transform.hamiltonian.xreplace(to_state) - found.energy.energy_function)
+    # The Hamiltonian is a function of (q, p, t) only.
+    assert not found.hamiltonian.transform.hamiltonian.has(*derivation.system.velocities)
+
+
+def test_reduced_system_agrees_with_the_full_derivation(system_path: Path) -> None:
+    derivation = derived(str(system_path))
+    system = derivation.system
+    reduced = canonical_of(str(system_path)).reduced
+    linear = all(
+        not sympy.Matrix([f]).jacobian([q for q in system.coordinates if q not in derivation.independent]).has(*system.coordinates)
+        for f in system.constraints
+    )
+    if not linear:
+        assert not reduced.available
+        assert "do not solve explicitly" in reduced.note and reduced.lagrangian is None
+        return
+    assert reduced.available, reduced.note
+    assert reduced.independent == derivation.independent
+    index = {q: i for i, q in enumerate(system.coordinates)}
+    dependent_rates = {qd: value for qd, value in derivation.dependent_velocities.items()}
+    for q, acceleration in zip(reduced.independent, reduced.accelerations):
+        full = derivation.accelerations[index[q]].xreplace(dependent_rates).xreplace(dict(reduced.dependent))
+        assert vanishes(acceleration - full), q
+    # The reduced Hamilton equations are the reduced Euler-Lagrange equations.
+    transform = reduced.hamiltonian
+    assert transform is not None, reduced.hamiltonian_note
+    to_state = dict(zip(transform.momentum_symbols, transform.momenta))
+    q_ind = reduced.independent
+    qd_ind = tuple(system.velocities[index[q]] for q in q_ind)
+    qdd_ind = tuple(system.accelerations[index[q]] for q in q_ind)
+    for hamilton, equation, qd in zip(transform.equations, reduced.equations, qd_ind):
+        assert vanishes(hamilton.coordinate_rate.xreplace(to_state) - qd)
+        dot_p = total_derivative(to_state[hamilton.momentum], system.time, q_ind, qd_ind, qdd_ind)
+        assert vanishes(dot_p - hamilton.momentum_rate.xreplace(to_state) - (equation.lhs - equation.rhs))
+
+
+def test_energy_split_is_the_time_derivative_of_the_energy(system_path: Path) -> None:
+    """dE/dt = mu part + forces + constraints + explicit, identically in q, dot(q), ddot(q) and the multipliers."""
+    derivation = derived(str(system_path))
+    system = derivation.system
+    energy = canonical_of(str(system_path)).energy
+    t, q, qd, qdd = system.time, system.coordinates, system.velocities, system.accelerations
+    mu = derivation.mu
+    direct = total_derivative(energy.energy, t, q, qd, qdd)
+    h0 = sum((v * sympy.diff(system.lagrangian0, v) for v in qd), sympy.Integer(0)) - system.lagrangian0
+    remainder = total_derivative(energy.energy - h0, t, q, qd, qdd)  # 0 unless T has terms not quadratic in dot(q)
+    # On the motion E_i = Q_i + sum_k Lambda_k df_k/dq_i and sum_i df_k/dq_i dot(q_i) = -df_k/dt.
+    grow = sympy.exp(mu * t)
+    lambdas = derivation.multiplier_symbols
+    motion = sum(
+        (qd[i] * ((e.lhs - e.rhs) / grow) for i, e in enumerate(derivation.equations)), sympy.Integer(0)
+    )  # = sum qd_i (E_i - Q_i - sum Lambda J), zero on the motion
+    velocity_constraints = sum(
+        (lam / grow * total_derivative(f, t, q, qd, qdd) for lam, f in zip(lambdas, system.constraints)), sympy.Integer(0)
+    )  # = sum Lambda_k (J qd + df/dt), zero on the motion
+    split = (
+        -mu * sum((v * sympy.diff(system.lagrangian0, v) for v in qd), sympy.Integer(0))
+        + sum((force * v for force, v in zip(system.forces, qd)), sympy.Integer(0))
+        + energy.constraints_in_multipliers
+        + energy.explicit_time
+    )
+    assert vanishes(direct - motion - velocity_constraints - split - remainder)
+
+
+# --- The paper's disk and the Caldirola-Kanai oscillator -------------------------------------------------
+
+
+def test_oscillator_hamiltonian_is_caldirola_kanai_exactly() -> None:
+    derivation = derive(load_system_text(OSCILLATOR))
+    found = canonical(derivation)
+    s = symbols_of(derivation)
+    q, t, mu, m, k = s["q"], s["t"], s["mu"], s["m"], s["k"]
+    p = sympy.Symbol("p_q", real=True)
+    expected = sympy.exp(-mu * t) * p**2 / (2 * m) + sympy.exp(mu * t) * k * q**2 / 2
+    transform = found.hamiltonian.transform
+    assert transform.momentum_symbols == (p,)
+    assert transform.hamiltonian == expected  # structurally, not only up to simplification
+    (equation,) = transform.equations
+    assert equation.coordinate_rate == sympy.exp(-mu * t) * p / m
+    assert equation.momentum_rate == -sympy.exp(mu * t) * k * q
+    # Without constraints the reduced system is the system itself.
+    assert found.reduced.available and found.reduced.hamiltonian.hamiltonian == expected
+    # The energy function h = exp(mu t) E, and dh/dt = -dL/dt = -mu L.
+    assert vanishes(found.energy.energy_function - sympy.exp(mu * t) * (m * s["dot(q)"] ** 2 / 2 + k * q**2 / 2))
+    assert vanishes(found.energy.energy_function_rate + mu * derivation.lagrangian)
+    assert vanishes(found.energy.rate + mu * m * s["dot(q)"] ** 2)
+
+
+def test_disk_momenta_and_hamiltonian_are_the_papers() -> None:
+    derivation = derived(str(SYSTEMS_DIR / "disk.yaml"))
+    found = canonical_of(str(SYSTEMS_DIR / "disk.yaml"))
+    s = symbols_of(derivation)
+    m, R, g, alpha, mu, t = s["m"], s["R"], s["g"], s["alpha"], s["mu"], s["t"]
+    grow = sympy.exp(mu * t)
+    transform = found.hamiltonian.transform
+    # Equations 27 and 28: p_y = m dot(y) exp(mu t), p_theta = m R**2 dot(theta) exp(mu t) / 2.
+    assert vanishes(transform.momenta[0] - m * s["dot(y)"] * grow)
+    assert vanishes(transform.momenta[1] - m * R**2 * s["dot(theta)"] * grow / 2)
+    p_y, p_theta = transform.momentum_symbols
+    expected = sympy.exp(-mu * t) * (p_y**2 / (2 * m) + p_theta**2 / (m * R**2)) - grow * m * g * s["y"] * sympy.sin(alpha)
+    assert vanishes(transform.hamiltonian - expected)
+    # dot(p_theta) carries the constraint term lambda_1 df/dtheta = -R lambda_1.
+    lam = derivation.multiplier_symbols[0]
+    assert vanishes(transform.equations[1].momentum_rate + R * lam)
+    assert vanishes(found.hamiltonian.multipliers[0] + m * g * sympy.sin(alpha) * grow / 3)
+
+
+def test_disk_reduced_equation_is_equation_16() -> None:
+    derivation = derived(str(SYSTEMS_DIR / "disk.yaml"))
+    reduced = canonical_of(str(SYSTEMS_DIR / "disk.yaml")).reduced
+    s = symbols_of(derivation)
+    m, R, g, alpha, mu, t = s["m"], s["R"], s["g"], s["alpha"], s["mu"], s["t"]
+    theta, theta_d, theta_dd = s["theta"], s["dot(theta)"], s["ddot(theta)"]
+    assert reduced.available and reduced.independent == (theta,)
+    assert reduced.dependent == {s["y"]: R * theta}
+    (equation,) = reduced.equations
+    equation16 = sympy.Rational(3, 2) * m * R**2 * (theta_dd + mu * theta_d) - m * g * R * sympy.sin(alpha)
+    assert vanishes((equation.lhs - equation.rhs) - sympy.exp(mu * t) * equation16)
+    assert vanishes(reduced.accelerations[0] - (sympy.Rational(2, 3) * g / R * sympy.sin(alpha) - mu * theta_d))
+    p_theta = sympy.Symbol("p_theta", real=True)
+    expected = sympy.exp(-mu * t) * p_theta**2 / (3 * m * R**2) - sympy.exp(mu * t) * m * g * R * theta * sympy.sin(alpha)
+    assert vanishes(reduced.hamiltonian.hamiltonian - expected)
+    assert not reduced.hamiltonian.hamiltonian.has(s["y"], s["dot(theta)"])
+
+
+def test_pendulum_says_it_has_no_explicit_reduction() -> None:
+    derivation = derived(str(SYSTEMS_DIR / "pendulum.yaml"))
+    found = canonical_of(str(SYSTEMS_DIR / "pendulum.yaml"))
+    assert not found.reduced.available
+    assert found.reduced.lagrangian is None and found.reduced.hamiltonian is None and found.reduced.equations == ()
+    assert "do not solve explicitly" in found.reduced.note and "branch" in found.reduced.note
+    # The unreduced Hamiltonian still exists, with the multiplier in dot(p).
+    x, y = derivation.system.coordinates
+    lam = derivation.multiplier_symbols[0]
+    p_x_rate = found.hamiltonian.transform.equations[0].momentum_rate
+    assert vanishes(p_x_rate - 2 * lam * x)
+
+
+def test_singular_lagrangian_says_so() -> None:
+    """A coordinate with no kinetic term, fixed by a constraint: no Hamiltonian in all coordinates, a reduced one."""
+    text = """
+name: massless-coordinate
+coordinates: [x, s]
+parameters: {m: 1.0, a: 2.0}
+kinetic: m*dot(x)**2/2
+potential: x**2/2
+constraints:
+  - s = a*t
+"""
+    derivation = derive(load_system_text(text))
+    found = canonical(derivation)
+    assert found.hamiltonian.transform is None and "singular" in found.hamiltonian.note
+    assert found.reduced.available and found.reduced.hamiltonian is not None
+    document = json.loads(render_derivation(dataclasses.replace(derivation, canonical=found)))
+    assert document["hamiltonian"]["available"] is False and document["hamilton_equations"] == []
+    assert document["reduced"]["hamiltonian"]["hamiltonian"] is not None
+
+
+def test_numeric_mu_is_substituted() -> None:
+    derivation = with_mu(derive(load_system_text(OSCILLATOR)), 0.5)
+    found = canonical(derivation)
+    s = symbols_of(derivation)
+    p = sympy.Symbol("p_q", real=True)
+    half = sympy.Rational(1, 2)
+    expected = sympy.exp(-half * s["t"]) * p**2 / (2 * s["m"]) + sympy.exp(half * s["t"]) * s["k"] * s["q"] ** 2 / 2
+    assert found.hamiltonian.transform.hamiltonian == expected
+    assert not found.energy.rate.has(s["mu"])
+
+
+# --- dE/dt against a numerical solution -------------------------------------------------------------------
+
+
+def _along_path(derivation: Derivation, expr: sympy.Expr, times: np.ndarray, samples: dict[str, np.ndarray], mu: float) -> np.ndarray:
+    """Evaluate an expression in (t, q, dot(q), lambda_k, parameters) along sampled values."""
+    system = derivation.system
+    values = {p.symbol: p.value for p in system.parameters}
+    expr = sympy.sympify(expr).xreplace(values).xreplace({system.mu: mu})
+    state = [system.time, *system.coordinates, *system.velocities, *derivation.multiplier_symbols]
+    columns = [times] + [samples[s.name] for s in state[1:]]
+    function = sympy.lambdify(state, expr, "numpy")
+    return np.broadcast_to(np.asarray(function(*columns), dtype=float), times.shape)
+
+
+@pytest.mark.parametrize("name", ["disk", "rotating-wire", "varying-length"])
+def test_energy_rate_matches_a_numerical_solution(name: str) -> None:
+    path = str(SYSTEMS_DIR / f"{name}.yaml")
+    derivation = derived(path)
+    energy = canonical_of(path).energy
+    system = derivation.system
+    mu = system.mu_value
+    solution = solve(system, method="numeric", t_end=2.0, samples=2001, rtol=1e-11, atol=1e-12)
+    times = np.array(solution.times)
+    samples = {key: np.array(value) for key, value in solution.samples.items()}
+    step = times[1] - times[0]
+    for quantity, rate, parts in (
+        (energy.energy, energy.rate, (energy.dissipation, energy.forces, energy.constraints, energy.explicit_time, energy.remainder)),
+        (
+            energy.energy_function,
+            energy.energy_function_rate,
+            (energy.energy_function_explicit_time, energy.energy_function_forces, energy.energy_function_constraints),
+        ),
+    ):
+        value = _along_path(derivation, quantity, times, samples, mu)
+        # Fourth-order central differences at interior samples: truncation error ~ step**4 * d5E/dt5 / 30.
+        finite_difference = (value[:-4] - 8 * value[1:-3] + 8 * value[3:-1] - value[4:]) / (12 * step)
+        predicted = _along_path(derivation, rate, times, samples, mu)[2:-2]
+        scale = np.abs(predicted).max()
+        assert scale > 1e-3  # the balance is not trivially 0 = 0
+        assert np.abs(finite_difference - predicted).max() < 1e-5 * scale + 1e-9
+        parts_sum = sum(_along_path(derivation, part, times, samples, mu) for part in parts)[2:-2]
+        assert np.allclose(parts_sum, predicted, rtol=1e-9, atol=1e-12)
+    # The constraint power from the solver's own multipliers equals the one from the derived multipliers.
+    from_solver = _along_path(derivation, energy.constraints_in_multipliers, times, samples, mu)
+    derived_power = _along_path(derivation, energy.constraints, times, samples, mu)
+    assert np.allclose(from_solver, derived_power, rtol=1e-7, atol=1e-9 * max(1.0, np.abs(derived_power).max()))
+    if name != "disk":  # the time-dependent constraints do work
+        assert np.abs(derived_power).max() > 1e-3
+
+
+# --- JSON ---------------------------------------------------------------------------------------------------
+
+
+def test_json_keys_and_shapes() -> None:
+    derivation = derived(str(SYSTEMS_DIR / "disk.yaml"))
+    document = json.loads(render_derivation(dataclasses.replace(derivation, canonical=canonical_of(str(SYSTEMS_DIR / "disk.yaml")))))
+    hamiltonian = document["hamiltonian"]
+    assert hamiltonian["available"] is True
+    assert list(hamiltonian["momenta"]) == ["p_y", "p_theta"]
+    assert list(hamiltonian["velocities"]) == ["dot(y)", "dot(theta)"]
+    assert list(hamiltonian["multipliers"]) == ["lambda_1"]
+    assert [e["momentum"] for e in document["hamilton_equations"]] == ["p_y", "p_theta"]
+    assert set(document["hamilton_equations"][0]) == {"coordinate", "momentum", "dot_coordinate", "dot_momentum"}
+    reduced = document["reduced"]
+    assert reduced["available"] is True and reduced["independent"] == ["theta"] and reduced["dependent"] == {"y": "R*theta"}
+    assert list(reduced["accelerations"]) == ["theta"] and list(reduced["hamiltonian"]["momenta"]) == ["p_theta"]
+    energy = document["energy"]
+    assert set(energy["rate"]) == {"dissipation", "forces", "constraints", "constraints_in_multipliers", "explicit_time", "remainder", "total"}
+    assert set(energy["energy_function_rate"]) == {"explicit_time", "forces", "constraints", "total"}
+    # Every expression reads back (sympify of holocon's own output) to the same expression.
+    locals_ = {name: sympy.Symbol(name, real=True) for name in ("m", "R", "g", "alpha", "mu", "t", "y", "theta", "p_y", "p_theta", "lambda_1")}
+    back = sympy.sympify(hamiltonian["hamiltonian"], locals=locals_)
+    assert vanishes(back - canonical_of(str(SYSTEMS_DIR / "disk.yaml")).hamiltonian.transform.hamiltonian)
+    assert "dot(theta)" in reduced["equations"][0]["lhs"] and "ddot(theta)" in reduced["equations"][0]["lhs"]
+
+
+def test_json_of_a_non_reducible_system() -> None:
+    path = str(SYSTEMS_DIR / "pendulum.yaml")
+    document = json.loads(render_derivation(dataclasses.replace(derived(path), canonical=canonical_of(path))))
+    reduced = document["reduced"]
+    assert reduced["available"] is False and "do not solve explicitly" in reduced["note"]
+    assert reduced["lagrangian"] is None and reduced["hamiltonian"] is None and reduced["equations"] == []
+    assert reduced["dependent"] == {}

@@ -1,0 +1,313 @@
+"""The derivation engine: the paper's disk exactly (equations 11-16, 22-28), then the engine's features."""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import pytest
+import sympy
+
+from conftest import SYSTEMS_DIR, derived, loaded
+from holocon.derive import derive, with_mu
+from holocon.errors import DerivationError
+from holocon.load import load_system_text
+
+DISK = str(SYSTEMS_DIR / "disk.yaml")
+
+
+def _same(a: sympy.Expr, b: sympy.Expr) -> bool:
+    """Symbolic equality after simplification."""
+    return sympy.simplify(sympy.sympify(a) - sympy.sympify(b)) == 0
+
+
+@pytest.fixture(scope="module")
+def disk():
+    """The disk's derivation and its symbols by name."""
+    derivation = derived(DISK)
+    system = derivation.system
+    symbols = {symbol.name: symbol for symbol in (*system.coordinates, *system.velocities, *system.accelerations)}
+    symbols |= {parameter.name: parameter.symbol for parameter in system.parameters}
+    symbols |= {"t": system.time, "mu": system.mu, "lambda_1": derivation.multiplier_symbols[0]}
+    return derivation, symbols
+
+
+# --- the paper's disk ------------------------------------------------------------------------------
+
+
+def test_disk_lagrangian_is_equation_9(disk) -> None:
+    d, s = disk
+    m, R, g, alpha, mu, t = s["m"], s["R"], s["g"], s["alpha"], s["mu"], s["t"]
+    expected = (m * s["dot(y)"] ** 2 / 2 + m * R**2 * s["dot(theta)"] ** 2 / 4 + m * g * s["y"] * sympy.sin(alpha)) * sympy.exp(mu * t)
+    assert _same(d.lagrangian, expected)
+    assert d.system.constraints == (s["y"] - R * s["theta"],)  # equation 10
+
+
+def test_disk_y_equation_is_equation_11(disk) -> None:
+    d, s = disk
+    m, g, alpha, mu, t = s["m"], s["g"], s["alpha"], s["mu"], s["t"]
+    y_equation = d.equations[0]
+    assert y_equation.coordinate == s["y"]
+    assert _same(y_equation.lhs, (m * mu * s["dot(y)"] + m * s["ddot(y)"] - m * g * sympy.sin(alpha)) * sympy.exp(mu * t))
+    assert y_equation.rhs == s["lambda_1"]
+
+
+def test_disk_theta_equation_is_equation_15(disk) -> None:
+    d, s = disk
+    m, R, mu, t = s["m"], s["R"], s["mu"], s["t"]
+    theta_equation = d.equations[1]
+    assert theta_equation.coordinate == s["theta"]
+    expected = (mu * m * R**2 * s["dot(theta)"] / 2 + m * R**2 * s["ddot(theta)"] / 2) * sympy.exp(mu * t)
+    assert _same(theta_equation.lhs, expected)
+    assert _same(theta_equation.rhs, -R * s["lambda_1"])
+
+
+def test_eliminating_lambda_gives_equation_16(disk) -> None:
+    d, s = disk
+    m, R, g, alpha, mu, t = s["m"], s["R"], s["g"], s["alpha"], s["mu"], s["t"]
+    y_eq, theta_eq = d.equations
+    # R * (y-equation) + (theta-equation): the lambda terms cancel; then roll, y = R theta.
+    combined_rhs = sympy.expand(R * y_eq.rhs + theta_eq.rhs)
+    assert combined_rhs == 0
+    rolling = {s["dot(y)"]: R * s["dot(theta)"], s["ddot(y)"]: R * s["ddot(theta)"]}
+    combined = (R * y_eq.lhs + theta_eq.lhs).xreplace(rolling) * sympy.exp(-mu * t)
+    equation_16 = sympy.Rational(3, 2) * m * R**2 * (s["ddot(theta)"] + mu * s["dot(theta)"]) - m * g * R * sympy.sin(alpha)
+    assert _same(combined, equation_16)
+
+
+def test_disk_accelerations_are_equations_22_23_exactly(disk) -> None:
+    d, s = disk
+    R, g, alpha, mu = s["R"], s["g"], s["alpha"], s["mu"]
+    y_dd, theta_dd = d.accelerations
+    assert _same(theta_dd, sympy.Rational(2, 3) * g / R * sympy.sin(alpha) - mu * s["dot(theta)"])
+    assert _same(y_dd, sympy.Rational(2, 3) * g * sympy.sin(alpha) - R * mu * s["dot(theta)"])
+    # Written on the manifold: dot(y) = R dot(theta) eliminated, no exp(mu t) left.
+    assert d.independent == (s["theta"],)
+    assert dict(d.dependent_velocities) == {s["dot(y)"]: R * s["dot(theta)"]}
+    for acceleration in d.accelerations:
+        assert not acceleration.has(s["dot(y)"], s["y"], sympy.exp)
+
+
+def test_disk_multiplier_is_minus_a_third_of_m_g_sin_alpha(disk) -> None:
+    d, s = disk
+    m, g, alpha, mu, t = s["m"], s["g"], s["alpha"], s["mu"], s["t"]
+    (lam,) = d.multipliers
+    expected = -m * g * sympy.sin(alpha) * sympy.exp(mu * t) / 3
+    assert sympy.expand(lam - expected) == 0  # equal as written, not only after simplify
+    assert lam.free_symbols == {m, g, alpha, mu, t}  # no velocities, no coordinates
+    forces = d.constraint_forces
+    assert _same(forces[0], expected) and _same(forces[1], -s["R"] * expected)
+
+
+def test_disk_mu_zero_limits_are_equations_24_26(disk) -> None:
+    d, s = disk
+    m, R, g, alpha = s["m"], s["R"], s["g"], s["alpha"]
+    limit = d.mu_zero
+    assert _same(limit.multipliers[0], -m * g * sympy.sin(alpha) / 3)  # (24)
+    assert _same(limit.accelerations[1], sympy.Rational(2, 3) * g / R * sympy.sin(alpha))  # (25)
+    assert _same(limit.accelerations[0], sympy.Rational(2, 3) * g * sympy.sin(alpha))  # (26)
+    assert limit.agrees_with_natural_lagrangian is True
+
+
+def test_disk_momenta_are_equations_27_28(disk) -> None:
+    d, s = disk
+    m, R, mu, t = s["m"], s["R"], s["mu"], s["t"]
+    p_y, p_theta = d.momenta
+    assert _same(p_y, m * s["dot(y)"] * sympy.exp(mu * t))
+    assert _same(p_theta, m * R**2 * s["dot(theta)"] * sympy.exp(mu * t) / 2)
+
+
+def test_disk_closed_form_solves_the_acceleration(disk) -> None:
+    """NOTES.md's theta(t) = theta0 + c t/mu + (omega0 - c/mu)(1 - exp(-mu t))/mu solves theta'' = c - mu theta'."""
+    d, s = disk
+    R, g, alpha, mu, t = s["R"], s["g"], s["alpha"], s["mu"], s["t"]
+    theta0, omega0 = sympy.symbols("theta0 omega0", real=True)
+    c = sympy.Rational(2, 3) * g / R * sympy.sin(alpha)
+    theta = theta0 + c * t / mu + (omega0 - c / mu) * (1 - sympy.exp(-mu * t)) / mu
+    acceleration = d.accelerations[1].xreplace({s["dot(theta)"]: sympy.diff(theta, t)})
+    assert _same(sympy.diff(theta, t, 2), acceleration)
+    assert _same(theta.subs(t, 0), theta0) and _same(sympy.diff(theta, t).subs(t, 0), omega0)
+
+
+def test_disk_with_numeric_mu(disk) -> None:
+    d, s = disk
+    fixed = with_mu(d, 0.1)
+    assert fixed.mu == sympy.Rational(1, 10) and fixed.mu_value == pytest.approx(0.1)
+    assert _same(fixed.accelerations[1], sympy.Rational(2, 3) * s["g"] / s["R"] * sympy.sin(s["alpha"]) - s["dot(theta)"] / 10)
+    assert _same(fixed.multipliers[0], -s["m"] * s["g"] * sympy.sin(s["alpha"]) * sympy.exp(s["t"] / 10) / 3)
+    assert d.mu_value is None
+    for derivation in (fixed, derive(d.system, mu=0.1)):
+        for expr in (*derivation.accelerations, *derivation.multipliers, *derivation.momenta, derivation.lagrangian):
+            assert s["mu"] not in expr.free_symbols
+    direct = derive(d.system, mu=0.1)
+    for a, b in zip(direct.accelerations + direct.multipliers, fixed.accelerations + fixed.multipliers):
+        assert _same(a, b)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), "0.1"])
+def test_with_mu_refuses_non_finite_numbers(disk, bad) -> None:
+    d, _ = disk
+    with pytest.raises(DerivationError, match="finite number"):
+        with_mu(d, bad)
+
+
+# --- the engine ------------------------------------------------------------------------------------
+
+
+def _symbols(system) -> dict[str, sympy.Symbol]:
+    found = {symbol.name: symbol for symbol in (*system.coordinates, *system.velocities, *system.accelerations)}
+    return found | {p.name: p.symbol for p in system.parameters} | {"t": system.time, "mu": system.mu}
+
+
+DRIVEN = """
+name: driven-oscillator
+coordinates: [x]
+parameters: {m: 2.0, k: 3.0, F: 1.0, w: 1.5, c: 0.1}
+mu: 0.2
+kinetic: m*dot(x)**2/2
+potential: k*x**2/2
+forces:
+  x: F*cos(w*t) - c*dot(x)
+"""
+
+
+def test_forces_enter_as_exp_mu_t_times_q() -> None:
+    system = load_system_text(DRIVEN, "driven.yaml")
+    d = derive(system)
+    s = _symbols(system)
+    x, xd, m, k, F, w, c, mu, t = (s[name] for name in ("x", "dot(x)", "m", "k", "F", "w", "c", "mu", "t"))
+    force = F * sympy.cos(w * t) - c * xd
+    (equation,) = d.equations
+    assert _same(equation.rhs, sympy.exp(mu * t) * force)
+    assert _same(equation.lhs, (m * s["ddot(x)"] + m * mu * xd + k * x) * sympy.exp(mu * t))
+    assert _same(d.accelerations[0], (force - k * x) / m - mu * xd)
+    assert d.multipliers == () and d.constraint_forces == (0,)
+
+
+def test_forces_with_a_constraint_leave_the_multiplier_of_a_perpendicular_force() -> None:
+    """Drag on the pendulum is perpendicular to the rod: lambda is the drag-free one."""
+    with_drag = derived(str(SYSTEMS_DIR / "drag-pendulum.yaml"))
+    plain = derived(str(SYSTEMS_DIR / "pendulum.yaml"))
+    s = _symbols(with_drag.system)
+    c, mu, t = s["c"], s["mu"], s["t"]
+    x_eq, y_eq = with_drag.equations
+    lam = with_drag.multiplier_symbols[0]
+    assert _same(x_eq.rhs, sympy.exp(mu * t) * (-c * s["dot(x)"]) + 2 * s["x"] * lam)
+    assert _same(y_eq.rhs, sympy.exp(mu * t) * (-c * s["dot(y)"]) + 2 * s["y"] * lam)
+    # On the manifold (x dot(x) + y dot(y) = 0, x^2 + y^2 = l^2) the two multipliers are equal.
+    difference = with_drag.multipliers[0] - plain.multipliers[0].xreplace(
+        {plain.system.coordinates[i]: with_drag.system.coordinates[i] for i in range(2)}
+        | {plain.system.velocities[i]: with_drag.system.velocities[i] for i in range(2)}
+        | {p.symbol: s[p.name] for p in plain.system.parameters}
+    )
+    x, y, xd, l_ = s["x"], s["y"], s["dot(x)"], s["l"]
+    phi, omega = sympy.symbols("phi omega", real=True)
+    on_circle = {x: l_ * sympy.sin(phi), y: -l_ * sympy.cos(phi), xd: l_ * omega * sympy.cos(phi), s["dot(y)"]: l_ * omega * sympy.sin(phi)}
+    assert sympy.simplify(difference.xreplace(on_circle)) == 0
+
+
+def test_time_dependent_constraint_rotating_wire() -> None:
+    d = derived(str(SYSTEMS_DIR / "rotating-wire.yaml"))
+    s = _symbols(d.system)
+    r, rd, m, omega, mu, t = s["r"], s["dot(r)"], s["m"], s["omega"], s["mu"], s["t"]
+    assert d.system.constraints == (s["phi"] - omega * t,)
+    assert dict(d.dependent_velocities) == {s["dot(phi)"]: omega}
+    r_dd, phi_dd = d.accelerations
+    assert _same(r_dd, r * omega**2 - mu * rd)
+    assert phi_dd == 0
+    # The torque the wire applies: d/dt(m r^2 omega) + mu m r^2 omega, times exp(mu t).
+    assert _same(d.multipliers[0], m * (2 * r * rd * omega + mu * r**2 * omega) * sympy.exp(mu * t))
+    assert d.mu_zero.agrees_with_natural_lagrangian
+
+
+DEFINITIONS = """
+name: pendulum-by-definitions
+coordinates: [phi]
+parameters: {m: 1.0, l: 1.0, g: 9.81, a: 0.1, nu: 5.0}
+definitions:
+  h: a*cos(nu*t)
+  px: l*sin(phi)
+  py: h - l*cos(phi)
+  v2: dot(px)**2 + dot(py)**2
+kinetic: m*v2/2
+potential: m*g*py
+"""
+
+
+def test_definitions_dot_is_the_total_derivative() -> None:
+    """dot() of a definition is its total time derivative, through earlier definitions and explicit t."""
+    system = load_system_text(DEFINITIONS, "definitions.yaml")
+    s = _symbols(system)
+    phi, phid, m, l_, g, a, nu, t = (s[name] for name in ("phi", "dot(phi)", "m", "l", "g", "a", "nu", "t"))
+    px_dot = l_ * sympy.cos(phi) * phid
+    py_dot = -a * nu * sympy.sin(nu * t) + l_ * sympy.sin(phi) * phid
+    expected = m * (px_dot**2 + py_dot**2) / 2 - m * g * (a * sympy.cos(nu * t) - l_ * sympy.cos(phi))
+    assert _same(system.lagrangian0, expected)
+    names = {symbol.name for symbol in system.lagrangian0.free_symbols}
+    assert not names & {"h", "px", "py", "v2"}, "outputs are written in coordinates, never in definitions"
+    d = derive(system)
+    # The pendulum with a vertically driven support, in its angle: the textbook result
+    # (gravity g + h'' with h = a cos(nu t)) at mu = 0; for
+    # mu != 0 the mu*dL0/dqdot term also carries the support's velocity, -m*l*a*nu*sin(nu t)*sin(phi).
+    mu = s["mu"]
+    want = -(g + sympy.diff(a * sympy.cos(nu * t), t, 2)) * sympy.sin(phi) / l_ - mu * phid + mu * a * nu * sympy.sin(nu * t) * sympy.sin(phi) / l_
+    assert _same(d.accelerations[0], want)
+    assert _same(d.mu_zero.accelerations[0], -(g + sympy.diff(a * sympy.cos(nu * t), t, 2)) * sympy.sin(phi) / l_)
+
+
+SPHERICAL = """
+name: spherical
+coordinates: [x, y, z]
+parameters: {m: 1.0, l: 1.0, g: 9.81}
+kinetic: m*(dot(x)**2 + dot(y)**2 + dot(z)**2)/2
+potential: m*g*z
+constraints:
+  - x**2 + y**2 + z**2 = l**2
+"""
+
+DISK_BY_Y = (SYSTEMS_DIR / "disk.yaml").read_text() + "independent: [y]\n"
+
+
+def test_independent_is_honoured() -> None:
+    plain = derive(load_system_text(SPHERICAL, "spherical.yaml"))
+    chosen = derive(load_system_text(SPHERICAL + "independent: [x, y]\n", "spherical.yaml"))
+    s = _symbols(chosen.system)
+    assert chosen.independent == (s["x"], s["y"])
+    assert set(chosen.dependent_velocities) == {s["dot(z)"]}
+    assert _same(chosen.dependent_velocities[s["dot(z)"]], -(s["x"] * s["dot(x)"] + s["y"] * s["dot(y)"]) / s["z"])
+    for expr in (*chosen.accelerations, *chosen.multipliers):
+        assert s["dot(z)"] not in expr.free_symbols
+    assert plain.independent != chosen.independent or plain.dependent_velocities
+
+    disk_y = derive(load_system_text(DISK_BY_Y, "disk.yaml"))
+    d = _symbols(disk_y.system)
+    assert disk_y.independent == (d["y"],)
+    assert _same(disk_y.dependent_velocities[d["dot(theta)"]], d["dot(y)"] / d["R"])
+    assert _same(disk_y.accelerations[0], sympy.Rational(2, 3) * d["g"] * sympy.sin(d["alpha"]) - d["mu"] * d["dot(y)"])
+    for expr in disk_y.accelerations:
+        assert d["dot(theta)"] not in expr.free_symbols
+
+
+def test_agrees_with_natural_lagrangian_for_every_system(system_path: Path) -> None:
+    d = derived(str(system_path))
+    assert d.mu_zero.agrees_with_natural_lagrangian is True
+    mu = d.system.mu
+    rng = random.Random(system_path.stem)
+    for limit, full in zip(d.mu_zero.accelerations + d.mu_zero.multipliers, d.accelerations + d.multipliers):
+        assert mu not in limit.free_symbols
+        # Equal as functions (tidy may pick a different trigonometric form): compare at random points.
+        for _ in range(3):
+            point = {symbol: sympy.Rational(rng.randint(1, 99), rng.randint(10, 60)) for symbol in full.free_symbols}
+            assert abs(float((limit - full.subs(mu, 0)).xreplace(point).evalf(30))) < 1e-20
+
+
+def test_every_system_is_documented(system_path: Path) -> None:
+    """Issue 8: name, title, description, parameter descriptions with units, mu, initial values."""
+    system = loaded(str(system_path))
+    assert system.name and system.title and len(system.description) > 40
+    for parameter in system.parameters:
+        assert parameter.description, f"{parameter.name} has no description"
+        assert parameter.description.rstrip().endswith(")"), f"{parameter.name}: give the unit in parentheses"
+        assert parameter.value is not None
+    assert "mu:" in system.text and system.mu_value > 0
+    assert system.initial, "initial values for solve"

@@ -1,0 +1,48 @@
+"""Regenerate the golden renderer outputs in tests/golden/ for every systems/*.yaml: `python tests/update_golden.py`."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+from holocon.derive import derive
+from holocon.load import load_system
+from holocon.model import Derivation
+from holocon.render import latex, text
+
+REPO = Path(__file__).resolve().parent.parent
+GOLDEN_DIR = REPO / "tests" / "golden"
+UPDATE_HINT = "run python tests/update_golden.py"
+
+
+def portable(derivation: Derivation, path: Path) -> Derivation:
+    """The derivation with its source written as systems/<file>, so goldens do not depend on the checkout's place."""
+    system = dataclasses.replace(derivation.system, source=f"systems/{path.name}")
+    return dataclasses.replace(derivation, system=system)
+
+
+def golden_outputs(derivation: Derivation, path: Path) -> dict[str, str]:
+    """Golden file name -> expected content, for one system file."""
+    fixed = portable(derivation, path)
+    return {
+        f"{path.stem}.txt": text.render_derivation(fixed, styled=False),
+        f"{path.stem}.tex": latex.render_derivation(fixed),
+    }
+
+
+def main() -> int:
+    """Write every golden file (and say which changed)."""
+    GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
+    for path in sorted((REPO / "systems").glob("*.yaml")):
+        for name, content in golden_outputs(derive(load_system(path)), path).items():
+            target = GOLDEN_DIR / name
+            old = target.read_text(encoding="utf-8") if target.exists() else None
+            if old != content:
+                target.write_text(content, encoding="utf-8")
+                print(("updated " if old is not None else "created ") + str(target.relative_to(REPO)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
