@@ -125,6 +125,7 @@ class Outcome:
     text: str | None = None
     error: str | None = None  # as printed on stderr, naming the file
     trace: str | None = None  # the traceback, with --debug
+    status: int = EXIT_OK  # the exit status this file asks for
 
 
 def describe(error: HoloconError, name: str) -> str:
@@ -175,13 +176,13 @@ def run_batch(
         except Exception as error:
             raise TypeError(f"run_batch with jobs={jobs} needs a picklable process, got {process!r}") from error
     texts: list[str] = []
-    failed = False
+    status = EXIT_OK
     with _Display(len(files), enabled=show_progress(len(files), output, quiet)) as display:
         for outcome in _outcomes(files, process, timeout, debug, workers):
             if outcome.trace:
                 display.error(outcome.trace.rstrip("\n"))
             if outcome.error is not None:
-                failed = True
+                status = max(status, outcome.status)
                 display.error(outcome.error)
             elif output is None:
                 display.result(outcome.text or "")
@@ -190,7 +191,7 @@ def run_batch(
             display.advance(outcome.name)
     if output is not None and texts:
         write_atomically(output, "".join(texts))
-    sys.exit(EXIT_SYSTEM if failed else EXIT_OK)
+    sys.exit(status)
 
 
 def _outcomes(files: Sequence[str], process: Callable[[str], str], timeout: float, debug: bool, workers: int) -> Iterator[Outcome]:
@@ -212,7 +213,11 @@ def _outcomes(files: Sequence[str], process: Callable[[str], str], timeout: floa
             try:
                 yield futures[index].result()
             except BrokenProcessPool:
-                yield Outcome(name, error=f"{name}: error: internal error: a worker process died\n  hint: run with --jobs 1 and report it")
+                yield Outcome(
+                    name,
+                    error=f"{name}: error: internal error: a worker process died\n  hint: run with --jobs 1 and report it",
+                    status=EXIT_SYSTEM,
+                )
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -223,12 +228,12 @@ def run_one(name: str, process: Callable[[str], str], timeout: float, debug: boo
         with time_limit(timeout):
             return Outcome(name, text=process(name))
     except HoloconError as error:
-        return Outcome(name, error=describe(error, name), trace=traceback.format_exc() if debug else None)
+        return Outcome(name, error=describe(error, name), trace=traceback.format_exc() if debug else None, status=error.exit_code)
     except RecursionError:
-        return Outcome(name, error=describe(HoloconError("the system is too deeply nested to process"), name))
+        return Outcome(name, error=describe(HoloconError("the system is too deeply nested to process"), name), status=EXIT_SYSTEM)
     except Exception as error:  # a bug in holocon: say so plainly, without a traceback unless asked
         internal = HoloconError(f"internal error: {type(error).__name__}: {error}", "run with --debug and report it")
-        return Outcome(name, error=describe(internal, name), trace=traceback.format_exc() if debug else None)
+        return Outcome(name, error=describe(internal, name), trace=traceback.format_exc() if debug else None, status=EXIT_SYSTEM)
 
 
 def show_progress(count: int, output: Path | None, quiet: bool) -> bool:
@@ -289,6 +294,10 @@ def write_atomically(path: Path, text: str) -> None:
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as stream:
             stream.write(text)
+        # mkstemp makes the file 0600; give it the mode a plain open() would have.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)

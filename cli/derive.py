@@ -14,6 +14,9 @@ from holocon.cli.app import (
     run_batch, stdout_is_terminal, timeout_option,
 )
 from holocon.render import json as render_json
+from holocon.render.sections import SECTIONS
+
+CANONICAL_SECTIONS = ("hamiltonian", "reduced", "energy")  # the ones that need holocon.canonical
 
 FORMATS = ("text", "latex", "json", "jsonl")
 
@@ -23,6 +26,10 @@ FORMATS = ("text", "latex", "json", "jsonl")
 @click.option("-f", "--format", "output_format", type=click.Choice(FORMATS), default="text", show_default=True, help="Output format.")
 @click.option("--standalone", is_flag=True, help="With --format latex: a complete document that compiles with pdflatex.")
 @click.option("--mu", type=float, default=None, help="Substitute this number for mu (default: mu stays symbolic).")
+@click.option(
+    "-s", "--section", "sections", multiple=True, type=click.Choice(list(SECTIONS)),
+    help="Print only this part of the report (repeatable, in the order given; text and latex formats).",
+)
 @output_option
 @jobs_option
 @cache_option
@@ -30,20 +37,24 @@ FORMATS = ("text", "latex", "json", "jsonl")
 @timeout_option
 @debug_option
 def derive_command(
-    files: tuple[str, ...], output_format: str, standalone: bool, mu: float | None, output: Path | None,
-    jobs: int, use_cache: bool, quiet: bool, timeout: float, debug: bool,
+    files: tuple[str, ...], output_format: str, standalone: bool, mu: float | None, sections: tuple[str, ...],
+    output: Path | None, jobs: int, use_cache: bool, quiet: bool, timeout: float, debug: bool,
 ) -> None:
     """Derive the equations of motion of FILES (paths, built-in names, or - for stdin).
 
     Prints the Lagrangian L = L0 exp(mu t), the Euler-Lagrange equations with multipliers
     (d/dt dL/dqdot - dL/dq = exp(mu t) Q + sum lambda_k df_k/dq), accelerations, multipliers,
-    constraint forces, momenta and the mu -> 0 limit.
+    constraint forces, momenta, the mu -> 0 limit, the Hamiltonian with Hamilton's equations, the
+    reduced system in the independent coordinates and the energy balance.
 
-    Example: holocon derive systems/disk.yaml --format json
+    Example: holocon derive systems/disk.yaml --section reduced --section hamiltonian
     """
+    if sections and output_format in ("json", "jsonl"):
+        raise click.UsageError("--section selects parts of the text and latex reports; JSON always holds every key")
     styled = stdout_is_terminal() and output is None
     process = functools.partial(
-        derive_file, output_format=output_format, standalone=standalone, styled=styled, mu=mu, use_cache=use_cache
+        derive_file, output_format=output_format, standalone=standalone, styled=styled, mu=mu, use_cache=use_cache,
+        sections=sections or None,
     )
     run_batch(files, process, output=output, timeout=timeout, debug=debug, jobs=jobs, quiet=quiet)
 
@@ -51,23 +62,28 @@ def derive_command(
 derive_command.name = "derive"
 
 
-def derive_file(name: str, *, output_format: str, standalone: bool, styled: bool, mu: float | None, use_cache: bool) -> str:
+def derive_file(
+    name: str, *, output_format: str, standalone: bool, styled: bool, mu: float | None, use_cache: bool,
+    sections: tuple[str, ...] | None = None,
+) -> str:
     """Load, derive (through the cache) and render one file; module-level so that worker processes can run it."""
     system = read_system(name)
     with stage("deriving"):
-        derivation = cached_derive(system, mu, use_cache=use_cache)
+        # The canonical part is cached with the derivation: it costs about as much again.
+        with_canonical = sections is None or any(name in CANONICAL_SECTIONS for name in sections)
+        derivation = cached_derive(system, mu, use_cache=use_cache, with_canonical=with_canonical)
     with stage("rendering"):
-        return render(derivation, output_format, standalone, styled)
+        return render(derivation, output_format, standalone, styled, sections)
 
 
-def render(derivation, output_format: str, standalone: bool, styled: bool) -> str:
-    """Render a derivation in the chosen format."""
+def render(derivation, output_format: str, standalone: bool, styled: bool, sections: tuple[str, ...] | None = None) -> str:
+    """Render a derivation in the chosen format (text and latex: only `sections` when given)."""
     if output_format in ("json", "jsonl"):
         return render_json.render_derivation(derivation, lines=output_format == "jsonl")
     if output_format == "latex":
         from holocon.render import latex
 
-        return latex.render_derivation(derivation, standalone=standalone)
+        return latex.render_derivation(derivation, standalone=standalone, sections=sections)
     from holocon.render import text
 
-    return text.render_derivation(derivation, styled=styled)
+    return text.render_derivation(derivation, styled=styled, sections=sections)

@@ -10,11 +10,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import click
+import numpy as np
 import sympy
 
 from holocon.budget import stage
 from holocon.cli.app import (
-    EXIT_STATUS_HELP, complete_systems, debug_option, main, output_option, quiet_option, read_system, report, run_batch,
+    EXIT_STATUS_HELP, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system, report, run_batch,
     stdout_is_terminal, timeout_option,
 )
 from holocon.errors import EXIT_USAGE, ExpressionError, HoloconError, UsageError
@@ -68,13 +69,14 @@ def _assignments(context: click.Context, parameter: click.Parameter, values: Seq
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write a PNG of coordinates and multipliers against time (one per file: FILE-<system>.png for several).")
 @output_option
+@jobs_option
 @quiet_option
 @timeout_option
 @debug_option
 def solve_command(
     files: tuple[str, ...], mus: tuple[float, ...], sets: dict[str, float], initial: dict[str, float], t_end: float, samples: int,
     method: str, rtol: float, atol: float, output_format: str, rows: int | None, plot: Path | None, output: Path | None,
-    quiet: bool, timeout: float, debug: bool,
+    jobs: int, quiet: bool, timeout: float, debug: bool,
 ) -> None:
     """Solve the motion of FILES (paths, built-in names, or - for stdin; default: the built-in disk).
 
@@ -96,7 +98,7 @@ def solve_command(
         solve_file, mus=mus, sets=sets, initial=initial, t_end=t_end, samples=samples, method=method, rtol=rtol, atol=atol,
         output_format=output_format, rows=rows, styled=styled, plot=plot, several=len(files) > 1, quiet=quiet,
     )
-    run_batch(files, process, output=output, timeout=timeout, debug=debug, quiet=quiet)
+    run_batch(files, process, output=output, timeout=timeout, debug=debug, jobs=jobs, quiet=quiet)
 
 
 solve_command.name = "solve"
@@ -126,8 +128,6 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
             if initial:
                 values = parameter_values(system, sets)
                 model = build_numeric_model(system)
-                import numpy as np
-
                 p = np.array([values[parameter.name] for parameter in system.parameters], dtype=float)
                 consistent_initial_state(model, p, initial_values(system, values, initial), list(initial))
         except UsageError as error:
@@ -150,7 +150,7 @@ def solve_file(
     for mu in mus or (None,):
         with stage("solving" if mu is None else f"solving for mu = {mu:g}"):
             solutions.append(solve(
-                system, mu=mu, parameters=sets, initial=initial, initial_from_cli=list(initial), t_end=t_end, samples=samples,
+                system, mu=mu, parameters=sets, initial=initial, t_end=t_end, samples=samples,
                 method=method, rtol=rtol, atol=atol, model=model,
             ))
     if not quiet:

@@ -3,7 +3,8 @@ title: Particle sliding on the inside of an upright cone
 description: >
   A particle of mass m slides without friction on the inner surface of a cone with its vertex
   down and half-opening angle alpha, in cylindrical coordinates (rho, phi, z). The surface is
-  the constraint z = rho/tan(alpha); the multiplier is the normal force of the surface. With
+  the constraint z*tan(alpha) = rho. The surface pushes with lambda_1*(-1, 0, tan(alpha)) in
+  (rho, phi, z), a normal force of size lambda_1/cos(alpha). With
   some angular momentum the particle circles between two heights instead of falling to the vertex.
 coordinates: [rho, phi, z]
 parameters:

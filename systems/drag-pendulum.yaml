@@ -4,8 +4,8 @@ description: >
   The simple pendulum x^2 + y^2 = l^2 with a drag force -c*v on the bob, given as the
   generalized forces Q_x = -c*dot(x), Q_y = -c*dot(y) under `forces:`. They enter the
   equations as exp(mu*t)*Q_i, so drag (rate c/m) and the time parameter mu add up to one
-  damping, and the multiplier, the rod tension per -2*l, is unchanged by drag because drag is
-  perpendicular to the rod.
+  damping. The multiplier (the rod tension is -2*l*lambda_1) is that of the drag-free pendulum
+  in the same state, because drag is perpendicular to the rod.
 coordinates: [x, y]
 parameters:
   m: {value: 1.0, description: mass of the bob (kg)}

@@ -3,7 +3,8 @@ title: Simple pendulum in Cartesian coordinates
 description: >
   A point mass m on a massless rod of length l, written in the Cartesian coordinates x
   (horizontal) and y (vertical, up) of the bob with the holonomic constraint x^2 + y^2 = l^2.
-  The multiplier is the rod tension per unit length, up to the factor 2.
+  The rod pulls on the bob with 2*lambda_1*(x, y), so the tension is -2*l*lambda_1; at rest at
+  the bottom lambda_1 = -m*g/(2*l).
 coordinates: [x, y]
 parameters:
   m: {value: 1.0, description: mass of the bob (kg)}

@@ -5,6 +5,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +105,7 @@ def test_reduced_system_agrees_with_the_full_derivation(system_path: Path) -> No
         return
     assert reduced.available, reduced.note
     assert reduced.independent == derivation.independent
+    assert derivation.form == "explicit" and len(derivation.accelerations) == len(system.coordinates)
     index = {q: i for i, q in enumerate(system.coordinates)}
     dependent_rates = {qd: value for qd, value in derivation.dependent_velocities.items()}
     for q, acceleration in zip(reduced.independent, reduced.accelerations):
@@ -336,3 +340,107 @@ def test_json_of_a_non_reducible_system() -> None:
     assert reduced["available"] is False and "do not solve explicitly" in reduced["note"]
     assert reduced["lagrangian"] is None and reduced["hamiltonian"] is None and reduced["equations"] == []
     assert reduced["dependent"] == {}
+
+
+# --- The command line -----------------------------------------------------------------------------------------
+
+
+def _holocon(*arguments: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "holocon", *arguments], capture_output=True, text=True, timeout=300)
+
+
+def _read_back(text: str) -> sympy.Expr:
+    """holocon's own text output as sympy (ddot/dot names first, so that the plain names stay symbols)."""
+    for kind in ("ddot", "dot"):
+        text = re.sub(rf"\b{kind}\((\w+)\)", rf"\1_{kind}", text)
+    return sympy.sympify(text, locals={name: sympy.Symbol(name) for name in ("R", "m", "g", "alpha", "mu", "t", "theta", "p_theta", "E")})
+
+
+def test_cli_prints_equation_16_and_the_reduced_hamiltonian() -> None:
+    result = _holocon("derive", str(SYSTEMS_DIR / "disk.yaml"), "--section", "reduced", "--section", "hamiltonian", "--no-cache")
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    assert out.index("Reduced system") < out.index("Hamiltonian H(q, p, t)")
+    assert "Energy balance" not in out and "Accelerations" not in out  # only the chosen sections
+    lines = [line.strip() for line in out.splitlines()]
+    (equation,) = [line for line in lines if line.startswith("theta:") and "ddot(theta)" in line]
+    lhs, rhs = equation.removeprefix("theta:").split(" = ")
+    R, m, g, alpha, mu, t = sympy.symbols("R m g alpha mu t")
+    theta, theta_d, theta_dd = sympy.symbols("theta theta_dot theta_ddot")
+    equation16 = sympy.Rational(3, 2) * m * R**2 * (theta_dd + mu * theta_d) - m * g * R * sympy.sin(alpha)
+    assert vanishes(_read_back(lhs) - _read_back(rhs) - sympy.exp(mu * t) * equation16)
+    (hamiltonian,) = [line for line in lines if line.startswith("H_red = ")]
+    p_theta = sympy.Symbol("p_theta")
+    expected = sympy.exp(-mu * t) * p_theta**2 / (3 * m * R**2) - sympy.exp(mu * t) * m * g * R * theta * sympy.sin(alpha)
+    assert vanishes(_read_back(hamiltonian.removeprefix("H_red = ")) - expected)
+
+
+def test_cli_json_carries_the_canonical_keys_and_refuses_sections() -> None:
+    result = _holocon("derive", str(SYSTEMS_DIR / "rotating-wire.yaml"), "--format", "json", "--no-cache")
+    assert result.returncode == 0, result.stderr
+    document = json.loads(result.stdout)
+    assert {"hamiltonian", "hamilton_equations", "reduced", "energy"} <= set(document)
+    assert document["reduced"]["dependent"] == {"phi": "omega*t"}
+    assert document["energy"]["rate"]["constraints"] != "0"  # the wire does work on the bead
+    refused = _holocon("derive", str(SYSTEMS_DIR / "disk.yaml"), "--format", "json", "--section", "energy", "--no-cache")
+    assert refused.returncode == 2 and "--section" in refused.stderr
+    unknown = _holocon("derive", str(SYSTEMS_DIR / "disk.yaml"), "--section", "hamiltonain", "--no-cache")
+    assert unknown.returncode == 2 and "hamiltonian" in unknown.stderr
+
+
+# --- Lagrangians with velocity-linear terms --------------------------------------------------------------------
+
+
+def test_magnetic_lagrangian_momenta_have_the_linear_term() -> None:
+    """L0 = m v**2/2 + B (x dot(y) - y dot(x))/2 (given as `lagrangian`): p = exp(mu t)(m v + A), E is h0."""
+    text = """
+name: charge-in-field
+coordinates: [x, y]
+parameters: {m: 1.0, B: 0.5}
+lagrangian: m*(dot(x)**2 + dot(y)**2)/2 + B*(x*dot(y) - y*dot(x))/2
+"""
+    derivation = derive(load_system_text(text))
+    found = canonical(derivation)
+    s = symbols_of(derivation)
+    m, B, mu, t, x, y = s["m"], s["B"], s["mu"], s["t"], s["x"], s["y"]
+    p_x, p_y = found.hamiltonian.transform.momentum_symbols
+    grow = sympy.exp(mu * t)
+    expected = ((p_x + grow * B * y / 2) ** 2 + (p_y - grow * B * x / 2) ** 2) / (2 * m * grow)
+    assert vanishes(found.hamiltonian.transform.hamiltonian - expected)
+    assert found.energy.kinetic is None and "energy function" in found.energy.source
+    assert found.energy.remainder == 0
+    # E = h0 = m v**2/2; its rate from the derived accelerations is the mu part -mu dot(q).p0 (p0 includes the field term).
+    system = derivation.system
+    assert vanishes(found.energy.energy - m * (s["dot(x)"] ** 2 + s["dot(y)"] ** 2) / 2)
+    direct = total_derivative(found.energy.energy, t, system.coordinates, system.velocities, system.accelerations)
+    direct = direct.xreplace(dict(zip(system.accelerations, derivation.accelerations)))
+    assert vanishes(found.energy.rate - direct)
+    assert vanishes(found.energy.dissipation + mu * (m * (s["dot(x)"] ** 2 + s["dot(y)"] ** 2) + B * (x * s["dot(y)"] - y * s["dot(x)"]) / 2))
+
+
+def test_energy_rate_when_t_is_not_quadratic() -> None:
+    """T = m (dot(x) - u)**2/2 (a moving frame): E = T + V differs from h0 and the remainder makes up the rate."""
+    text = """
+name: moving-frame
+coordinates: [x]
+parameters: {m: 1.0, k: 3.0, u: 0.7}
+kinetic: m*(dot(x) - u)**2/2
+potential: k*x**2/2
+"""
+    derivation = derive(load_system_text(text))
+    energy = canonical(derivation).energy
+    system = derivation.system
+    assert energy.remainder != 0
+    direct = total_derivative(energy.energy, system.time, system.coordinates, system.velocities, system.accelerations)
+    direct = direct.xreplace(dict(zip(system.accelerations, derivation.accelerations)))
+    assert vanishes(energy.rate - direct)
+
+
+def test_mass_matrix_form_keeps_the_multipliers_symbolic() -> None:
+    """With accelerations and multipliers left implicit, the constraint power is written in lambda_k, never dropped."""
+    derivation = derive(derived(str(SYSTEMS_DIR / "rotating-wire.yaml")).system, explicit=False)
+    assert derivation.form == "mass_matrix" and derivation.multipliers == ()
+    energy = canonical(derivation).energy
+    lam = derivation.multiplier_symbols[0]
+    assert energy.constraints.has(lam) and vanishes(energy.constraints - energy.constraints_in_multipliers)
+    assert vanishes(energy.rate - energy.dissipation - energy.constraints)

@@ -36,7 +36,7 @@ class Case:
     constraints: Callable[..., list[sympy.Expr]]  # (q functions, parameter symbols) -> [f_k]
     chart: Callable[..., dict[str, sympy.Expr]]  # (minimal symbols, parameter symbols, t) -> q
     minimal: int
-    ranges: Mapping[str, tuple[float, float]] = None  # parameters with a narrower range than (0.5, 2)
+    ranges: Mapping[str, tuple[float, float]] | None = None  # parameters with a narrower range than (0.5, 2)
 
 
 def _d(f: sympy.Expr) -> sympy.Expr:
@@ -164,7 +164,7 @@ def prepared(stem: str) -> Prepared:
     return _PREPARED[stem]
 
 
-def _state(case: Case, prep: Prepared, rng: random.Random) -> tuple[dict, dict, float]:
+def _state(case: Case, rng: random.Random) -> tuple[dict, dict, float]:
     """Random parameters, time and a state on the manifold: name -> (q, dot(q))."""
     ranges = case.ranges or {}
     values = {name: rng.uniform(*ranges.get(name, (0.5, 2.0))) for name in case.parameters}
@@ -193,8 +193,7 @@ def _mechanics_solution(prep: Prepared, case: Case, values: dict, state: dict, t
         replace[q.diff(t, 2)] = a
         replace[q.diff(t)] = sympy.Float(state[name][1], 30)
     for q, name in zip(prep.q, case.coordinates):
-        replace_q = {q: sympy.Float(state[name][0], 30)}
-        replace |= replace_q
+        replace[q] = sympy.Float(state[name][0], 30)
     replace |= dict(zip(prep.multipliers, lams))
     numbers = {prep.parameters[name]: sympy.Float(v, 30) for name, v in values.items()} | {mu: sympy.Float(mu_value, 30)}
     # Derivatives first (outermost), then the functions themselves, then t.
@@ -238,7 +237,7 @@ def test_against_lagranges_method(stem: str, mu_case: str) -> None:
     rng = random.Random(f"mechanics-{stem}-{mu_case}")
     for _ in range(POINTS):
         mu_value = 0.0 if mu_case == "mu=0" else rng.uniform(0.1, 0.9)
-        values, state, time = _state(case, prep, rng)
+        values, state, time = _state(case, rng)
         want_accelerations, sympy_multipliers = _mechanics_solution(prep, case, values, state, time, mu_value)
         got_accelerations, got_multipliers = _holocon_values(stem, values, state, time, mu_value)
         for name, want, got in zip(case.coordinates, want_accelerations, got_accelerations):

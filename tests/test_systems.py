@@ -23,7 +23,7 @@ import numpy
 import pytest
 import sympy
 
-from conftest import SYSTEM_FILES, derived, loaded
+from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
 from holocon.derive import with_mu
 
 Embedding = Callable[[Mapping[str, sympy.Symbol], sympy.Symbol, tuple[sympy.Expr, ...]], dict[str, sympy.Expr]]
@@ -326,12 +326,17 @@ def test_numeric_mu_and_mu_zero_limit(system_path: Path) -> None:
     assert derivation.mu_zero.agrees_with_natural_lagrangian is True
 
 
-def test_symbolic_agreement_where_small(system_path: Path) -> None:
-    """For the small systems the accelerations and multipliers agree exactly, with mu symbolic."""
-    chart = _chart(system_path)
-    if not chart.symbolic:
-        # Cartesian charts with trigonometric parametrizations: the numeric test above covers them.
-        return
+SYMBOLIC = sorted(stem for stem, chart in CHARTS.items() if chart.symbolic)
+
+
+@pytest.mark.parametrize("stem", SYMBOLIC)
+def test_symbolic_agreement_where_small(stem: str) -> None:
+    """For the small systems the accelerations and multipliers agree exactly, with mu symbolic.
+
+    The charts marked symbolic=False (Cartesian double and spherical pendulum, the shaken pendulum)
+    give trigonometric expressions too large to simplify quickly; the numeric tests cover them.
+    """
+    system_path = SYSTEMS_DIR / f"{stem}.yaml"
     system, derivation, ref = loaded(str(system_path)), derived(str(system_path)), reference(system_path)
     on_manifold = dict(zip(system.coordinates, ref.coordinates)) | dict(zip(system.velocities, ref.coordinate_velocities))
     for name, want, got in zip(system.coordinate_names, ref.accelerations, derivation.accelerations):

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from holocon.derive import derive
+from holocon.errors import HoloconError
 from holocon.load import load_system
 from holocon.model import Derivation
 from holocon.render import latex, text
@@ -34,14 +35,21 @@ def golden_outputs(derivation: Derivation, path: Path) -> dict[str, str]:
 def main() -> int:
     """Write every golden file (and say which changed)."""
     GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
+    failed = 0
     for path in sorted((REPO / "systems").glob("*.yaml")):
-        for name, content in golden_outputs(derive(load_system(path)), path).items():
+        try:
+            outputs = golden_outputs(derive(load_system(path)), path)
+        except HoloconError as error:
+            print(f"FAILED {path.relative_to(REPO)}: {error}", file=sys.stderr)
+            failed += 1
+            continue
+        for name, content in outputs.items():
             target = GOLDEN_DIR / name
             old = target.read_text(encoding="utf-8") if target.exists() else None
             if old != content:
                 target.write_text(content, encoding="utf-8")
                 print(("updated " if old is not None else "created ") + str(target.relative_to(REPO)))
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -100,11 +100,22 @@ def cache_key(system: System, options: Mapping[str, object]) -> str:
     return hashlib.sha256(material.encode("utf-8")).hexdigest()
 
 
-def cached_derive(system: System, mu: float | None = None, *, use_cache: bool = True, directory: Path | None = None) -> Derivation:
-    """`derive(system, mu)`, served from the cache when an intact entry for the same text and options exists."""
+def cached_derive(
+    system: System, mu: float | None = None, *, use_cache: bool = True, with_canonical: bool = False, directory: Path | None = None
+) -> Derivation:
+    """`derive(system, mu)` (with its canonical part when asked), from the cache when an intact entry exists."""
+
+    def compute() -> Derivation:
+        derivation = derive(system, mu=mu)
+        if with_canonical and derivation.canonical is None:
+            from holocon.canonical import canonical
+
+            derivation = dataclasses.replace(derivation, canonical=canonical(derivation))
+        return derivation
+
     derivation = cached(
-        "derive", system, {"mu": None if mu is None else repr(float(mu))}, lambda: derive(system, mu=mu), Derivation,
-        use_cache=use_cache, directory=directory,
+        "derive+canonical" if with_canonical else "derive", system, {"mu": None if mu is None else repr(float(mu))},
+        compute, Derivation, use_cache=use_cache, directory=directory,
     )
     # The text is identical; only the name it was read under may differ, so the fresh System is kept.
     return derivation if derivation.system is system else dataclasses.replace(derivation, system=system)

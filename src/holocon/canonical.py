@@ -24,8 +24,9 @@ from dataclasses import dataclass
 import sympy
 
 from holocon.calculus import total_derivative
-from holocon.derive import CANCEL_MAX_OPS, _choose_manifold, _generic_rank, _Kinematics, _solve_linear, tidy
+from holocon.derive import CANCEL_MAX_OPS, EXPLICIT_MAX_UNKNOWNS, _choose_manifold, _generic_rank, _Kinematics, _solve_linear, tidy
 from holocon.errors import DerivationError
+from holocon.expr import to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
@@ -144,13 +145,17 @@ def by_growth(
         if coefficient.has(growth):
             return simplifier(expr)
         groups[power] = groups.get(power, sympy.Integer(0)) + coefficient
-    return sympy.Add(*[sympy.exp(power * mu * time) * simplifier(c) for power, c in sorted(groups.items(), key=lambda item: str(item[0]))])
+    ordered = sorted(groups.items(), key=lambda item: str(item[0]))
+    return sympy.Add(*[sympy.exp(power * mu * time) * simplifier(c) for power, c in ordered])
 
 
 def _name_clash(system: System, symbols: Sequence[sympy.Symbol]) -> str:
-    taken = {system.time.name, "mu", *system.coordinate_names, *(p.name for p in system.parameters), *(n for n, _ in system.definitions)}
+    taken = {system.time.name, "mu", *system.coordinate_names, *(p.name for p in system.parameters)}
+    taken.update(name for name, _ in system.definitions)
     clashes = [s.name for s in symbols if s.name in taken]
-    return f"the momentum name(s) {', '.join(clashes)} are already taken by the system; rename them to get a Hamiltonian" if clashes else ""
+    if not clashes:
+        return ""
+    return f"the momentum name(s) {', '.join(clashes)} are already taken by the system; rename them to get a Hamiltonian"
 
 
 def _legendre(
@@ -173,6 +178,8 @@ def _legendre(
     mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(lagrangian0, velocities[i], velocities[j]))
     if mass.has(*velocities):
         return "the momenta are not linear in the velocities (L0 is not quadratic in them): no explicit Legendre transform"
+    if n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal():
+        return f"{n} coordinates with a full mass matrix: the Legendre transform is left implicit (p = exp(mu t) dL0/d(dot q))"
     rank = _generic_rank(mass)
     if rank < n:
         return (
@@ -199,9 +206,8 @@ def _legendre(
         for q, p, force, constraint_term in zip(coordinates, momentum_symbols, forces, constraint_terms)
     )
     momenta = tuple(grow * sympy.factor_terms(sympy.diff(lagrangian0, qd)) for qd in velocities)
-    return Legendre(
-        tuple(coordinates), momentum_symbols, momenta, tuple(by_growth(in_momenta[qd], t, mu, _light) for qd in velocities), hamiltonian, equations
-    )
+    canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, _light) for qd in velocities)
+    return Legendre(tuple(coordinates), momentum_symbols, momenta, canonical_velocities, hamiltonian, equations)
 
 
 def _hamiltonian(derivation: Derivation) -> Hamiltonian:
@@ -253,8 +259,9 @@ def _reduced(derivation: Derivation) -> Reduced:
         if q in dependent:
             substitution[qd] = total_derivative(dependent[q], t, q_ind, qd_ind, qdd_ind)
     lagrangian0 = _light(system.lagrangian0.xreplace(substitution))
+    # Generalized forces of the independent coordinates: Q_j = sum_i Q_i dq_i/dq_j (virtual work).
     forces = [
-        _light(sum((system.forces[i].xreplace(substitution) * sympy.diff(full[q], qj) for i, q in enumerate(system.coordinates)), sympy.Integer(0)))
+        _light(sum((Q.xreplace(substitution) * sympy.diff(full[q], qj) for Q, q in zip(system.forces, system.coordinates)), sympy.Integer(0)))
         for qj in q_ind
     ]
     e = []
@@ -266,12 +273,13 @@ def _reduced(derivation: Derivation) -> Reduced:
     at_rest = {qdd: 0 for qdd in qdd_ind}
     mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(e[i], qdd_ind[j]))
     try:
-        accelerations = tuple(tidy(a) for a in _solve_linear(mass, sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])))
+        bias = sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])
+        accelerations = tuple(tidy(a) for a in _solve_linear(mass, bias))
     except DerivationError:
         accelerations = ()
     transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n)
     note = "no constraints: the reduced system is the system itself" if not system.constraints else (
-        "the constraints solved for " + ", ".join(f"{q.name} = {value}" for q, value in dependent.items())
+        "the constraints solved for " + ", ".join(f"{q.name} = {to_text(value)}" for q, value in dependent.items())
     )
     return Reduced(
         True,
@@ -306,7 +314,10 @@ def _energy(derivation: Derivation) -> EnergyBalance:
         return _light(sympy.sympify(expr).xreplace(on_manifold))
 
     explicit = [sympy.diff(f, t) for f in system.constraints]
-    constraint_sum = sum((lam * ft for lam, ft in zip(derivation.multipliers, explicit)), sympy.Integer(0))
+    # In the mass-matrix form the multipliers are left implicit: the constraint power keeps the symbols lambda_k.
+    solved = derivation.form == "explicit"
+    multipliers = derivation.multipliers if solved else derivation.multiplier_symbols
+    constraint_sum = sum((lam * ft for lam, ft in zip(multipliers, explicit)), sympy.Integer(0))
     symbol_sum = sum((lam * ft for lam, ft in zip(derivation.multiplier_symbols, explicit)), sympy.Integer(0))
     dissipation = put(-mu * sum((v * p for v, p in zip(qd, momenta0)), sympy.Integer(0)))
     forces = put(sum((force * v for force, v in zip(system.forces, qd)), sympy.Integer(0)))
@@ -316,7 +327,7 @@ def _energy(derivation: Derivation) -> EnergyBalance:
     difference = energy - h0
     if sympy.expand(difference) != 0:
         rate = total_derivative(difference, t, q, qd, system.accelerations)
-        remainder = put(rate.xreplace(dict(zip(system.accelerations, derivation.accelerations))))
+        remainder = put(rate.xreplace(dict(zip(system.accelerations, derivation.accelerations))) if solved else rate)
     total = _light(dissipation + forces + constraints + explicit_time + remainder)
     h_explicit = by_growth(put(-sympy.diff(grow * lagrangian0, t)), t, mu, _light)
     h_forces = by_growth(grow * forces, t, mu, _light)

@@ -8,7 +8,11 @@ E = M qdd - b, and the constraints differentiated twice give J qdd + c = 0, so
     [ M  -J^T ] [ qdd    ]   [ b + Q ]
     [ J   0   ] [ Lambda ] = [  -c   ]
 
-is solved once, symbolically, and the results are rewritten on the constraint manifold.
+is solved once, symbolically, and the results are rewritten on the constraint manifold. Above
+EXPLICIT_MAX_UNKNOWNS unknowns (n + m) the exact solve grows too fast (the 3-link Cartesian chain, 9
+unknowns, took minutes), so the derivation stops at the mass-matrix form: M, J, forcing b + Q and bias c
+(`form == "mass_matrix"`), and accelerations and multipliers are left implicit, for a numeric linear
+solve per step. `derive(..., explicit=True)` forces the exact solve, `explicit=False` the implicit form.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ from holocon.errors import DerivationError, SystemFileError
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
-SIMPLIFY_MAX_OPS = 80  # sympy.simplify only on small expressions: its cost explodes with size
+SIMPLIFY_MAX_OPS = 80  # (kept for importers) sympy.simplify is no longer used: it cost ~0.4 s even on the disk
+FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
+EXPLICIT_MAX_UNKNOWNS = 6  # n + m above this: mass-matrix form unless explicit=True
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 
 
@@ -69,19 +75,40 @@ class Manifold:
 
 
 def tidy(expr: sympy.Expr) -> sympy.Expr:
-    """A bounded-effort simplification: the shortest of a few cheap rewritings."""
+    """A bounded-effort simplification: the shortest of a few cheap rewritings (no sympy.simplify)."""
     expr = sympy.sympify(expr)
     if expr.is_Atom:
         return expr
     ops = sympy.count_ops(expr)
     if ops > CANCEL_MAX_OPS:
         return expr
-    candidates = [expr]
     cancelled = sympy.cancel(expr)
-    candidates += [cancelled, sympy.factor_terms(cancelled)]
-    if sympy.count_ops(cancelled) <= SIMPLIFY_MAX_OPS:
-        candidates.append(sympy.simplify(cancelled))
+    # expand splits (a + b)/c into a/c + b/c, which is how the paper writes the disk's accelerations
+    candidates = [expr, cancelled, sympy.factor_terms(cancelled)]
+    small = sympy.count_ops(cancelled)
+    if small <= FACTOR_MAX_OPS:
+        candidates += [sympy.expand(cancelled), _over_primitive(cancelled), sympy.factor(cancelled)]
+    if small <= SIMPLIFY_MAX_OPS and _has_trig_identities(cancelled):
+        candidates.append(sympy.factor_terms(sympy.trigsimp(cancelled)))
     return min(candidates, key=_size)
+
+
+def _over_primitive(expr: sympy.Expr) -> sympy.Expr:
+    """n/d with the numeric content and sign of d moved into n: (3a + 2b)/(-3c) -> (-a - 2b/3)/c."""
+    numerator, denominator = sympy.fraction(expr)
+    content, primitive = denominator.as_content_primitive()
+    if primitive.could_extract_minus_sign():
+        content, primitive = -content, -primitive
+    return sympy.expand(numerator / content) / primitive
+
+
+def _has_trig_identities(expr: sympy.Expr) -> bool:
+    """Whether trigsimp can pay: a trigonometric function squared, or two of them with one argument."""
+    trig = [f for f in expr.atoms(sympy.Function) if isinstance(f, sympy.functions.elementary.trigonometric.TrigonometricFunction)]
+    arguments = [f.args for f in trig]
+    if len(set(arguments)) < len(arguments):
+        return True
+    return any(power.base in trig and abs(power.exp) >= 2 for power in expr.atoms(sympy.Pow))
 
 
 def _size(expr: sympy.Expr) -> tuple[int, int]:
@@ -117,27 +144,84 @@ def _generic_rank(matrix: sympy.Matrix) -> int:
 
 
 def _check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) -> None:
-    """Name the redundant constraints or the coordinate that makes the equations singular."""
-    m = jacobian.rows
-    if m and _generic_rank(jacobian) < m:
-        for k in range(m):
-            rows = [row for row in range(m) if row != k]
-            if _generic_rank(jacobian.extract(rows, list(range(jacobian.cols)))) == _generic_rank(jacobian):
-                raise SystemFileError(
-                    f"constraint {k + 1} is redundant or contradicts the others (the constraint Jacobian has rank"
-                    f" {_generic_rank(jacobian)} < {m})",
-                    system.position(f"constraints.{k}"),
-                    "remove the constraint or fix it so that each one removes a degree of freedom",
-                )
+    """Name the redundant or contradictory constraints, a motionless system, or the coordinate that makes the equations singular."""
+    m, n = jacobian.rows, jacobian.cols
+    columns = list(range(n))
+
+    def rank_of(rows: list[int]) -> int:
+        return _generic_rank(jacobian.extract(rows, columns)) if rows else 0
+
+    def names(indices: list[int]) -> str:
+        numbers = [str(k + 1) for k in indices]
+        return numbers[0] if len(numbers) == 1 else ", ".join(numbers[:-1]) + " and " + numbers[-1]
+
+    def verdict(indices: list[int]) -> str:
+        """'redundant' or 'contradictory' where that can be decided exactly, else both words."""
+        constraints = [system.constraints[k] for k in indices]
+        if not jacobian.extract(indices, columns).has(*system.coordinates):  # linear in the coordinates
+            solutions = sympy.linsolve(constraints, list(system.coordinates))
+            return "contradictory" if solutions == sympy.EmptySet else "redundant"
+        if len(indices) == 2:  # the same surface, or two parallel ones: f2 = c f1 + d with numbers c, d
+            first, second = constraints
+            q = next(q for q in system.coordinates if sympy.diff(first, q) != 0)
+            ratio = sympy.cancel(sympy.diff(second, q) / sympy.diff(first, q))
+            rest = sympy.simplify(second - ratio * first) if not ratio.has(*system.coordinates) else None
+            if rest is not None and not rest.has(*system.coordinates):
+                return "redundant" if rest == 0 else "contradictory"
+        return "redundant or contradictory"
+
+    rank = rank_of(list(range(m)))
+    if rank < m:
+        # The first constraint that depends on the ones above it, and the fewest of those it depends on.
+        k = next(k for k in range(m) if rank_of(list(range(k + 1))) < k + 1)
+        others = list(range(k))
+        for j in list(others):
+            trial = [i for i in others if i != j]
+            if rank_of(trial + [k]) < len(trial) + 1:
+                others = trial
+        if not others:
+            raise SystemFileError(
+                f"constraint {k + 1} does not restrict the coordinates: its derivatives by the coordinates vanish",
+                system.position(f"constraints.{k}"),
+                "a constraint f(q, t) = 0 must depend on the coordinates; remove it or fix it",
+            )
+        group = others + [k]
+        kind = verdict(group)
+        against = ("constraint " if len(others) == 1 else "constraints ") + names(others)
+        relation = {"redundant": f"is redundant: it follows from {against}", "contradictory": f"contradicts {against}"}
+        raise SystemFileError(
+            f"constraint {k + 1} {relation.get(kind, f'is redundant with or contradicts {against}')}"
+            f" (the Jacobian of constraints {names(group)} has rank {len(group) - 1} < {len(group)})",
+            system.position(f"constraints.{k}"),
+            "remove the repeated constraint" if kind == "redundant"
+            else "fix the constraints: they cannot all hold at once" if kind == "contradictory"
+            else "remove or fix it so that each constraint removes one degree of freedom",
+        )
+    if m >= n:
+        raise SystemFileError(
+            f"{m} independent constraints for {n} coordinates fix every coordinate: there is no motion left",
+            system.position(f"constraints.{m - 1}"),
+            "a system needs fewer independent constraints than coordinates: remove a constraint or add a coordinate",
+        )
     augmented = sympy.BlockMatrix([[mass, -jacobian.T], [jacobian, sympy.zeros(m, m)]]).as_explicit() if m else mass
     if _generic_rank(augmented) < augmented.rows:
-        for index, q in enumerate(system.coordinates):
-            if all(value == 0 for value in mass.row(index)) and all(value == 0 for value in jacobian.col(index)):
-                raise SystemFileError(
-                    f"the mass matrix is singular: the velocity of '{q.name}' appears in no kinetic term and no constraint fixes '{q.name}'",
-                    system.position(f"coordinates.{index}"),
-                    f"give '{q.name}' a kinetic term, add a constraint for it, or remove it",
-                )
+        massless = [i for i in range(n) if all(value == 0 for value in mass.row(i))]
+        free = [i for i in massless if all(value == 0 for value in jacobian.col(i))]
+        for index in free:
+            q = system.coordinates[index]
+            raise SystemFileError(
+                f"the mass matrix is singular: the velocity of '{q.name}' appears in no quadratic kinetic term and no constraint fixes '{q.name}'",
+                system.position(f"coordinates.{index}"),
+                f"give '{q.name}' a kinetic term, add a constraint for it, or remove it",
+            )
+        if massless:
+            quoted = ", ".join(f"'{system.coordinates[i].name}'" for i in massless)
+            raise SystemFileError(
+                f"the mass matrix is singular: the velocities of {quoted} appear in no quadratic kinetic term and the constraints"
+                " do not fix them",
+                system.position(f"coordinates.{massless[0]}"),
+                "give each of them a kinetic term, or add a constraint that determines it",
+            )
         raise SystemFileError(
             "the equations of motion are singular: the mass matrix is not invertible on the constraint manifold",
             system.position("kinetic") or system.position("lagrangian"),
@@ -157,45 +241,68 @@ def _choose_manifold(system: System, kin: _Kinematics, jacobian: sympy.Matrix) -
         chosen = tuple(i for i in columns if kin.q[i] not in system.independent)
         block = jacobian.extract(list(range(m)), list(chosen))
         if _generic_rank(block) < m:
+            left_out = ", ".join(f"'{kin.q[i].name}'" for i in chosen)
+            workable = next(
+                (
+                    subset
+                    for subset in itertools.islice(itertools.combinations(columns, m), MAX_DEPENDENT_CHOICES)
+                    if _generic_rank(jacobian.extract(list(range(m)), list(subset))) == m
+                ),
+                None,
+            )
+            example = (
+                "for example independent: [" + ", ".join(q.name for i, q in enumerate(kin.q) if i not in workable) + "]"
+                if workable is not None else "choose independent coordinates whose complement the constraints determine"
+            )
             raise SystemFileError(
-                "the constraints cannot be solved for the coordinates left out of 'independent'",
+                f"the constraints do not determine {left_out}, the coordinate{'s' if len(chosen) > 1 else ''} left out of 'independent'"
+                f" (their Jacobian block has rank {_generic_rank(block)} < {m})",
                 system.position("independent"),
-                "choose independent coordinates whose complement the constraints determine",
+                example,
             )
         eliminate = True
     else:
-        generic: tuple[int, ...] | None = None
-        for tried, subset in enumerate(itertools.combinations(columns, m)):
-            if tried >= MAX_DEPENDENT_CHOICES:
-                break
+        # First a block whose determinant is free of the coordinates (exact elimination), else the
+        # first generically invertible one; the cheap test goes first so that large systems stay fast.
+        subsets = list(itertools.islice(itertools.combinations(columns, m), MAX_DEPENDENT_CHOICES))
+        for subset in subsets:
             block = jacobian.extract(list(range(m)), list(subset))
-            if _generic_rank(block) < m:
-                continue
-            generic = generic or subset
-            if not sympy.simplify(block.det()).has(*kin.q):
+            if _determinant_free_of(block, kin.q) and _generic_rank(block) == m:
                 chosen, eliminate = subset, True
                 break
-        chosen = chosen or generic
-        if chosen is None:
-            chosen = tuple(columns[:m])
+        else:
+            chosen = next(
+                (subset for subset in subsets if _generic_rank(jacobian.extract(list(range(m)), list(subset))) == m),
+                tuple(columns[:m]),
+            )
     dependent = [kin.q[i] for i in chosen]
     independent = tuple(q for q in kin.q if q not in dependent)
     velocities: dict[sympy.Symbol, sympy.Expr] = {}
     coordinates: dict[sympy.Symbol, sympy.Expr] = {}
     if eliminate:
-        velocity_constraints = [kin.d_dt(f) for f in system.constraints]
+        # The velocity constraints are linear in the velocities: J_dep qd_dep = -(J_ind qd_ind + df/dt).
         dependent_qd = [kin.qd[i] for i in chosen]
-        solution = sympy.solve(velocity_constraints, dependent_qd, dict=True)
-        if solution:
-            velocities = {symbol: tidy(value) for symbol, value in solution[0].items()}
         block = jacobian.extract(list(range(m)), list(chosen))
+        rates = sympy.Matrix([kin.d_dt(f).xreplace({v: 0 for v in dependent_qd}) for f in system.constraints])
+        velocities = {v: tidy(value) for v, value in zip(dependent_qd, _solve_linear(block, -rates))}
         if not block.has(*kin.q):  # linear in the dependent coordinates: a unique, exact elimination
-            position_solution = sympy.solve(list(system.constraints), dependent, dict=True)
-            if len(position_solution) == 1:
-                coordinates = {symbol: tidy(value) for symbol, value in position_solution[0].items()}
+            rest = sympy.Matrix([f.xreplace({q: 0 for q in dependent}) for f in system.constraints])
+            coordinates = {q: tidy(value) for q, value in zip(dependent, _solve_linear(block, -rest))}
     remaining = () if coordinates else system.constraints
     polynomial = tuple(f for f in remaining if f.is_polynomial(*kin.q) and not f.has(kin.time))
     return Manifold(independent, velocities, coordinates, polynomial)
+
+
+def _determinant_free_of(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol]) -> bool:
+    """Whether det(block) is free of the coordinates, tested cheaply (determinants only up to 3 x 3)."""
+    if not block.has(*coordinates):
+        return True
+    if block.rows > 3:
+        return False
+    determinant = sympy.cancel(block.det())
+    if determinant.has(*coordinates) and determinant.has(sympy.sin, sympy.cos):
+        determinant = sympy.trigsimp(determinant)
+    return not determinant.has(*coordinates)
 
 
 def _euler_lagrange(system: System, kin: _Kinematics, mu: sympy.Expr) -> tuple[sympy.Expr, ...]:
@@ -217,14 +324,18 @@ def _solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     return list(reduced.to_Matrix()[:, -1])
 
 
-def _solve_augmented(
-    system: System, kin: _Kinematics, equations_e: Sequence[sympy.Expr], jacobian: sympy.Matrix, bias: sympy.Matrix
-) -> list[sympy.Expr]:
-    """Accelerations then scaled multipliers Lambda_k, as exact rational functions."""
-    n, m = len(kin.q), jacobian.rows
+def _linear_form(system: System, kin: _Kinematics, equations_e: Sequence[sympy.Expr]) -> tuple[sympy.Matrix, sympy.Matrix]:
+    """M and the forcing b + Q of E = M qdd - b, so that M qdd - J^T Lambda = b + Q."""
+    n = len(kin.q)
     accel_zero = {qdd: 0 for qdd in kin.qdd}
     mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(equations_e[i], kin.qdd[j]))
     forcing = sympy.Matrix([-e.xreplace(accel_zero) + force for e, force in zip(equations_e, system.forces)])
+    return mass, forcing
+
+
+def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
+    """Accelerations then scaled multipliers Lambda_k, as exact rational functions."""
+    m = jacobian.rows
     if m:
         matrix = sympy.BlockMatrix([[mass, -jacobian.T], [jacobian, sympy.zeros(m, m)]]).as_explicit()
         rhs = sympy.Matrix.vstack(forcing, -bias)
@@ -233,8 +344,17 @@ def _solve_augmented(
     return _solve_linear(matrix, rhs)
 
 
-def derive(system: System, mu: float | None = None) -> Derivation:
-    """Derive equations of motion, accelerations, multipliers, momenta and the mu -> 0 limit."""
+def _vanishes(matrix: sympy.Matrix) -> bool:
+    """Whether every entry is identically zero (expand first: cancel only where expand is not enough)."""
+    return all(sympy.expand(entry) == 0 or sympy.cancel(entry) == 0 for entry in matrix)
+
+
+def derive(system: System, mu: float | None = None, explicit: bool | None = None) -> Derivation:
+    """Derive equations of motion, accelerations, multipliers, momenta and the mu -> 0 limit.
+
+    explicit=None solves for the accelerations exactly up to EXPLICIT_MAX_UNKNOWNS unknowns and gives the
+    mass-matrix form above; True or False forces one or the other.
+    """
     kin = _Kinematics.of(system)
     mu_symbol = system.mu
     t = kin.time
@@ -246,18 +366,32 @@ def derive(system: System, mu: float | None = None) -> Derivation:
     mass0 = sympy.Matrix(n, n, lambda i, j: sympy.diff(system.lagrangian0, kin.qd[i], kin.qd[j]))
     _check_solvable(system, mass0, jacobian)
     manifold = _choose_manifold(system, kin, jacobian)
+    explicit = n + m <= EXPLICIT_MAX_UNKNOWNS if explicit is None else explicit
 
     equations_e = _euler_lagrange(system, kin, mu_symbol)
-    raw = _solve_augmented(system, kin, equations_e, jacobian, bias)
-    natural = _solve_augmented(system, kin, _euler_lagrange(system, kin, sympy.Integer(0)), jacobian, bias)
-    # The paper's claim, checked exactly before any rewriting: the mu -> 0 limit is the natural result.
-    agrees = all(sympy.cancel(value.subs(mu_symbol, 0) - plain) == 0 for value, plain in zip(raw, natural))
-    solved = [manifold.apply(value, kin.q) for value in raw]
-    accelerations, scaled_multipliers = tuple(solved[:n]), tuple(solved[n:])
+    mass, forcing = _linear_form(system, kin, equations_e)
+    natural_mass, natural_forcing = _linear_form(system, kin, _euler_lagrange(system, kin, sympy.Integer(0)))
+    # The paper's claim, checked on the linear system itself: J and c do not involve mu and the solution
+    # is unique (_check_solvable), so M and b + Q agreeing at mu = 0 with those of L0 alone means the
+    # accelerations and multipliers agree, in either form, without solving twice.
+    agrees = _vanishes(mass.subs(mu_symbol, 0) - natural_mass) and _vanishes(forcing.subs(mu_symbol, 0) - natural_forcing)
 
     multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
+    if explicit:
+        raw = _solve_augmented(mass, forcing, jacobian, bias)
+        solved = [manifold.apply(value, kin.q) for value in raw]
+        accelerations, scaled_multipliers = tuple(solved[:n]), tuple(solved[n:])
+        multipliers = tuple(grow * value for value in scaled_multipliers)
+        constraint_forces = tuple(
+            grow * tidy(sum((scaled_multipliers[k] * jacobian[k, i] for k in range(m)), sympy.Integer(0)))
+            for i in range(n)
+        )
+        limit_accelerations = tuple(tidy(a.subs(mu_symbol, 0)) for a in accelerations)
+        limit_multipliers = tuple(tidy(lam.subs(mu_symbol, 0)) for lam in multipliers)
+    else:
+        accelerations = multipliers = constraint_forces = limit_accelerations = limit_multipliers = ()
+
     lagrangian = system.lagrangian0 * grow
-    multipliers = tuple(grow * value for value in scaled_multipliers)
     equations = tuple(
         Equation(
             q,
@@ -266,14 +400,7 @@ def derive(system: System, mu: float | None = None) -> Derivation:
         )
         for i, q in enumerate(kin.q)
     )
-    constraint_forces = tuple(
-        grow * tidy(sum((scaled_multipliers[k] * jacobian[k, i] for k in range(m)), sympy.Integer(0)))
-        for i in range(n)
-    )
     momenta = tuple(grow * sympy.factor_terms(sympy.diff(system.lagrangian0, qd)) for qd in kin.qd)
-
-    limit_accelerations = tuple(tidy(a.subs(mu_symbol, 0)) for a in accelerations)
-    limit_multipliers = tuple(tidy(lam.subs(mu_symbol, 0)) for lam in multipliers)
     derivation = Derivation(
         system=system,
         mu=mu_symbol,
@@ -289,6 +416,9 @@ def derive(system: System, mu: float | None = None) -> Derivation:
         mass_matrix=mass0,
         constraint_jacobian=jacobian,
         mu_zero=MuZero(limit_accelerations, limit_multipliers, agrees),
+        form="explicit" if explicit else "mass_matrix",
+        forcing=tuple(forcing),
+        constraint_bias=tuple(sympy.expand(entry) for entry in bias),  # a polynomial in the velocities
     )
     return with_mu(derivation, mu) if mu is not None else derivation
 
@@ -319,4 +449,7 @@ def with_mu(derivation: Derivation, mu: float) -> Derivation:
         constraint_jacobian=derivation.constraint_jacobian,
         mu_zero=derivation.mu_zero,
         canonical=derivation.canonical,
+        form=derivation.form,
+        forcing=tuple(put(f) for f in derivation.forcing),
+        constraint_bias=derivation.constraint_bias,
     )

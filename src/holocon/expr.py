@@ -2,6 +2,8 @@
 
 User text is parsed with Python's `ast` and every node is checked against a whitelist before a
 sympy object is built from it; nothing is ever passed to eval, exec, sympify or parse_expr.
+Every size that could make sympy work hard (length, nodes, nesting, digits, exponents) is
+bounded before sympy evaluates anything, so a hostile expression fails fast with a message.
 """
 
 from __future__ import annotations
@@ -10,10 +12,13 @@ import ast
 import difflib
 import keyword
 import math
-from collections.abc import Callable, Mapping
+import re
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import sympy
+from sympy.core.parameters import distribute
+from sympy.core.sympify import _sympify
 from sympy.printing.str import StrPrinter
 
 from holocon.errors import ExpressionError
@@ -43,13 +48,21 @@ CONSTANTS: Mapping[str, sympy.Expr] = {"pi": sympy.pi, "E": sympy.E}
 DERIVATIVE_FUNCTIONS = ("dot", "ddot")
 RESERVED_NAMES = frozenset({"mu", *DERIVATIVE_FUNCTIONS, *FUNCTIONS, *CONSTANTS})
 
-MAX_LENGTH = 5000
-MAX_NODES = 2000
-MAX_DEPTH = 60
-MAX_INTEGER_DIGITS = 40
-MAX_FLOAT = 1e300
-MAX_EXPONENT = 100  # |n| in x**n for a numeric n
-MAX_RESULT_DIGITS = 100  # digits of a number computed from literals (9**9**9 is refused)
+MAX_LENGTH = 5000  # characters of one expression
+MAX_NODES = 2000  # syntax-tree nodes of one expression
+MAX_DEPTH = 60  # nesting levels (a long sum or product a + b + c + ... counts as one level)
+MAX_DIGITS = 100  # digits of any number, written or computed (1e999 and 9**9**9 are refused)
+MAX_INTEGER_DIGITS = MAX_DIGITS  # kept for importers
+MAX_RESULT_DIGITS = MAX_DIGITS  # kept for importers
+MAX_EXPONENT = 100  # |n| of every numeric exponent, written or produced by (x**a)**b
+MAX_NAME_LENGTH = 64  # characters of a name
+
+# The only numerals of the language: 12, 0.5, .5, 5., 1e-3, 2.5E+2 (no 0x1F, 0o17, 1_000, 1j).
+_DECIMAL = re.compile(r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_NUMERAL_TOKEN = re.compile(r"(?<![A-Za-z_0-9.])(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?[A-Za-z_0-9.]*")
+_DIGIT_RUN = re.compile(r"\d{%d,}" % (MAX_DIGITS + 1))
+_BARE_EQUALS = re.compile(r"(?<![:<>!=])=(?!=)")
+_UNDEFINED = (sympy.zoo, sympy.nan, sympy.oo, -sympy.oo)
 
 
 @dataclass(frozen=True)
@@ -59,7 +72,7 @@ class Namespace:
     names: Mapping[str, sympy.Expr]
     velocities: Mapping[str, sympy.Expr] = field(default_factory=dict)
     accelerations: Mapping[str, sympy.Expr] = field(default_factory=dict)
-    kinds: Mapping[str, str] = field(default_factory=dict)  # name -> "coordinate", "parameter", ...
+    kinds: Mapping[str, str] = field(default_factory=dict)  # name -> "a coordinate", "a parameter", ...
 
     def known_names(self) -> list[str]:
         """Every name an expression may use, for suggestions."""
@@ -67,10 +80,12 @@ class Namespace:
 
 
 def is_valid_name(name: str) -> bool:
-    """An ASCII identifier that is not a Python keyword and has no leading underscore."""
+    """An ASCII identifier (at most MAX_NAME_LENGTH long), not a Python keyword, no leading underscore."""
+    # isascii() first: Python folds some Unicode letters (NFKC, e.g. U+FB01 'fi') into ASCII names.
     return (
         name.isascii()
         and name.isidentifier()
+        and len(name) <= MAX_NAME_LENGTH
         and not keyword.iskeyword(name)
         and not name.startswith("_")
     )
@@ -87,57 +102,78 @@ def _did_you_mean(name: str, candidates: list[str]) -> str | None:
     return f"did you mean '{best}'?" if best else None
 
 
+def as_expr(value: object) -> sympy.Expr:
+    """A sympy object from a sympy object or a Python number; refuses strings (never parses text)."""
+    return _sympify(value)
+
+
 _REFUSED_NODES: Mapping[type, str] = {
-    ast.Attribute: "attribute access",
-    ast.Subscript: "subscripts",
-    ast.Lambda: "lambda",
-    ast.ListComp: "comprehensions",
-    ast.SetComp: "comprehensions",
-    ast.DictComp: "comprehensions",
-    ast.GeneratorExp: "comprehensions",
-    ast.Starred: "starred arguments",
-    ast.NamedExpr: "the walrus operator :=",
-    ast.Compare: "comparisons",
-    ast.BoolOp: "boolean operators",
-    ast.IfExp: "conditional expressions",
-    ast.Tuple: "tuples",
-    ast.List: "lists",
-    ast.Dict: "dicts",
-    ast.Set: "sets",
-    ast.JoinedStr: "strings",
-    ast.Await: "await",
-    ast.Yield: "yield",
-    ast.Slice: "slices",
+    ast.Attribute: "attribute access (a.b) is",
+    ast.Subscript: "subscripts (a[i]) are",
+    ast.Lambda: "lambda is",
+    ast.ListComp: "comprehensions are",
+    ast.SetComp: "comprehensions are",
+    ast.DictComp: "comprehensions are",
+    ast.GeneratorExp: "comprehensions are",
+    ast.Starred: "starred arguments (*a) are",
+    ast.NamedExpr: "the walrus operator := is",
+    ast.Compare: "comparisons are",
+    ast.BoolOp: "boolean operators (and, or) are",
+    ast.IfExp: "conditional expressions (a if b else c) are",
+    ast.Tuple: "tuples (a, b) are",
+    ast.List: "lists [a, b] are",
+    ast.Dict: "dicts are",
+    ast.Set: "sets are",
+    ast.JoinedStr: "strings are",
+    ast.FormattedValue: "strings are",
+    ast.Await: "await is",
+    ast.Yield: "yield is",
+    ast.YieldFrom: "yield is",
+    ast.Slice: "slices are",
 }
 
-_BINARY_OPERATORS: Mapping[type, str] = {
-    ast.Add: "+",
-    ast.Sub: "-",
-    ast.Mult: "*",
-    ast.Div: "/",
-    ast.Pow: "**",
-}
+_OPERATOR_SYMBOLS: Mapping[type, str] = {
+    ast.FloorDiv: "//", ast.Mod: "%", ast.MatMult: "@", ast.LShift: "<<", ast.RShift: ">>",
+    ast.BitAnd: "&", ast.BitOr: "|", ast.BitXor: "^", ast.Invert: "~", ast.Not: "not",
+}  # fmt: skip
+_SUMS = (ast.Add, ast.Sub)
+_PRODUCTS = (ast.Mult, ast.Div)
+
+
+def _chain_group(node: ast.AST) -> tuple[type, ...] | None:
+    """The operator group of a BinOp that continues a left-associated chain (a + b - c, a * b / c)."""
+    if isinstance(node, ast.BinOp):
+        for group in (_SUMS, _PRODUCTS):
+            if isinstance(node.op, group):
+                return group
+    return None
 
 
 class _Source:
     """The text after `^` -> `**`, with a map from its offsets back to the user's text."""
 
-    def __init__(self, text: str) -> None:
+    def __init__(self, text: str, leading: int) -> None:
         pieces: list[str] = []
         self.origin: list[int] = []
         for index, char in enumerate(text):
             if char == "^":
                 pieces.append("**")
-                self.origin += [index, index]
+                self.origin += [index + leading, index + leading]
             else:
-                pieces.append(char)
-                self.origin.append(index)
-        self.origin.append(len(text))
+                pieces.append(" " if char in "\n\t\r" else char)
+                self.origin.append(index + leading)
+        self.origin.append(len(text) + leading)
         self.text = "".join(pieces)
 
+    def at(self, column: int) -> int:
+        """The user's offset of a column of the rewritten text."""
+        return self.origin[max(0, min(column, len(self.origin) - 1))]
+
     def offset(self, node: ast.AST) -> int:
-        column = getattr(node, "col_offset", 0) or 0
-        return self.origin[min(column, len(self.origin) - 1)]
+        return self.at(getattr(node, "col_offset", 0) or 0)
+
+    def segment(self, node: ast.AST) -> str:
+        return self.text[node.col_offset : node.end_col_offset]  # type: ignore[attr-defined]
 
 
 def _check_shape(tree: ast.AST, source: _Source) -> None:
@@ -147,9 +183,12 @@ def _check_shape(tree: ast.AST, source: _Source) -> None:
     while stack:
         node, depth = stack.pop()
         count += 1
+        if isinstance(node, ast.Name) and node.id.startswith("__"):
+            # Named first, before whatever surrounds it: __import__('os').system(...) is refused for its name.
+            raise ExpressionError(f"'{node.id}': double-underscore names are never allowed", source.offset(node))
         if count > MAX_NODES:
             raise ExpressionError(
-                f"expression has more than {MAX_NODES} nodes (limit {MAX_NODES})",
+                f"expression is too large: more than {MAX_NODES} syntax nodes (limit {MAX_NODES})",
                 source.offset(node),
                 "split it into definitions",
             )
@@ -159,13 +198,55 @@ def _check_shape(tree: ast.AST, source: _Source) -> None:
                 source.offset(node),
                 "split it into definitions",
             )
-        stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
+        group = _chain_group(node)
+        for child in ast.iter_child_nodes(node):
+            # The left operand of a + b + c is the same sum continued, not a deeper level.
+            same_chain = group is not None and child is node.left and _chain_group(child) == group  # type: ignore[attr-defined]
+            stack.append((child, depth if same_chain else depth + 1))
 
 
-def _literal_magnitude_digits(value: sympy.Expr) -> float:
-    """Decimal digits of a numeric literal value (0 for zero), for growth limits."""
-    magnitude = abs(float(value)) if value.is_finite else math.inf
-    return math.log10(magnitude) if magnitude > 0 else 0.0
+def _digits(number: sympy.Rational) -> int:
+    """Decimal digits of the larger of numerator and denominator."""
+    return max(len(str(abs(number.p))), len(str(number.q)))
+
+
+def _log10(value: int) -> float:
+    """log10 of a positive integer of any size (no float overflow)."""
+    text = str(value)
+    head = text[:15]
+    return len(text) - len(head) + math.log10(int(head))
+
+
+def _log10_size(number: sympy.Rational) -> float:
+    """log10 of the larger of |numerator| and denominator: a power n of it has about n times that many digits."""
+    return max(_log10(abs(number.p)) if number.p else 0.0, _log10(number.q))
+
+
+def _rationals(expr: sympy.Expr) -> Iterator[sympy.Rational]:
+    return (atom for atom in expr.atoms(sympy.Rational))
+
+
+def _powered_parts(base: sympy.Expr) -> tuple[list[sympy.Rational], list[sympy.Expr]]:
+    """The numbers a power of `base` raises (not those in exponents) and the numeric exponents it multiplies."""
+    numbers: list[sympy.Rational] = []
+    exponents: list[sympy.Expr] = []
+    stack = [base]
+    while stack:
+        current = stack.pop()
+        if isinstance(current, sympy.Rational):
+            numbers.append(current)
+        elif isinstance(current, sympy.Pow):
+            stack.append(current.base)
+            if current.exp.is_Number:
+                exponents.append(current.exp)
+        elif isinstance(current, sympy.Mul):
+            stack.extend(current.args)
+        # A sum, function or symbol is raised as a whole: sympy does not distribute the power into it.
+    return numbers, exponents
+
+
+def _exponents(expr: sympy.Expr) -> Iterator[tuple[sympy.Expr, sympy.Expr]]:
+    return ((power, power.exp) for power in expr.atoms(sympy.Pow) if power.exp.is_Number)
 
 
 class _Builder:
@@ -180,28 +261,42 @@ class _Builder:
 
     def build(self, node: ast.AST) -> sympy.Expr:
         if type(node) in _REFUSED_NODES:
-            raise self.fail(f"{_REFUSED_NODES[type(node)]} are not allowed in expressions", node)
+            raise self.fail(f"{_REFUSED_NODES[type(node)]} not allowed in expressions", node)
         method = getattr(self, f"build_{type(node).__name__}", None)
         if method is None:
-            raise self.fail(f"'{type(node).__name__}' is not allowed in expressions", node)
+            raise self.fail(f"'{self.source.segment(node) or type(node).__name__}' is not allowed in expressions", node)
         return method(node)
 
     def build_Constant(self, node: ast.Constant) -> sympy.Expr:
         value = node.value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            kind = "strings" if isinstance(value, (str, bytes)) else f"the literal {value!r}"
-            raise self.fail(f"{kind} are not allowed in expressions; only numbers", node)
-        if isinstance(value, int):
-            if len(str(value)) > MAX_INTEGER_DIGITS:
-                raise self.fail(
-                    f"integer literal has more than {MAX_INTEGER_DIGITS} digits"
-                    f" (limit {MAX_INTEGER_DIGITS})",
-                    node,
-                )
-            return sympy.Integer(value)
-        if not math.isfinite(value) or abs(value) > MAX_FLOAT:
-            raise self.fail(f"number literal is too large (limit {MAX_FLOAT:g})", node)
-        return sympy.Rational(repr(value))
+        if isinstance(value, (str, bytes)):
+            raise self.fail("strings are not allowed in expressions; only numbers and names", node)
+        if isinstance(value, bool) or value is None or value is Ellipsis:
+            raise self.fail(f"'{self.source.segment(node)}' is not allowed in expressions; only numbers and names", node)
+        return self.numeral(self.source.segment(node), node)
+
+    def numeral(self, token: str, node: ast.AST) -> sympy.Expr:
+        """A decimal numeral read exactly (0.1 is 1/10), within MAX_DIGITS."""
+        if not _DECIMAL.fullmatch(token):
+            raise self.fail(
+                f"'{token}' is not a decimal number",
+                node,
+                "numbers are written like 12, 0.5 or 1e-3 (no 0x, 0o, 0b, _ or j)",
+            )
+        mantissa, _, exponent = token.lower().partition("e")
+        significant = mantissa.replace(".", "").lstrip("0")
+        scale = (int(exponent) if exponent else 0) + len(mantissa.split(".")[0].lstrip("0"))
+        # Checked on the text, before Rational('1e999999999') would build a billion-digit integer.
+        if significant and (abs(scale) > MAX_DIGITS or len(significant) > MAX_DIGITS):
+            raise self.fail(
+                f"number '{token}' is out of range (limit {MAX_DIGITS} digits)",
+                node,
+                f"numbers must be smaller than 1e{MAX_DIGITS} and, unless 0, larger than 1e-{MAX_DIGITS}",
+            )
+        number = sympy.Rational(token) if significant else sympy.Integer(0)
+        if _digits(number) > MAX_DIGITS:
+            raise self.fail(f"number '{token}' has more than {MAX_DIGITS} digits (limit {MAX_DIGITS})", node)
+        return number
 
     def build_Name(self, node: ast.Name) -> sympy.Expr:
         name = node.id
@@ -211,50 +306,90 @@ class _Builder:
             return CONSTANTS[name]
         if name in FUNCTIONS or name in DERIVATIVE_FUNCTIONS:
             raise self.fail(f"function '{name}' used without arguments", node, f"write {name}(...)")
-        raise self.fail(
-            f"unknown name '{name}'", node, _did_you_mean(name, self.namespace.known_names())
-        )
+        if name.startswith("__"):
+            raise self.fail(f"'{name}': double-underscore names are never allowed", node)
+        raise self.fail(f"unknown name '{name}'", node, _did_you_mean(name, self.namespace.known_names()))
 
     def build_UnaryOp(self, node: ast.UnaryOp) -> sympy.Expr:
-        operand = self.build(node.operand)
         if isinstance(node.op, ast.USub):
-            return -operand
+            return -self.build(node.operand)
         if isinstance(node.op, ast.UAdd):
-            return operand
-        raise self.fail("only unary + and - are allowed", node)
+            return self.build(node.operand)
+        raise self.fail(f"operator '{_OPERATOR_SYMBOLS.get(type(node.op), '?')}' is not allowed; only unary + and -", node)
 
     def build_BinOp(self, node: ast.BinOp) -> sympy.Expr:
-        if type(node.op) not in _BINARY_OPERATORS:
-            raise self.fail(
-                f"operator '{type(node.op).__name__}' is not allowed; use + - * / ** (or ^)", node
-            )
-        left = self.build(node.left)
-        right = self.build(node.right)
-        if isinstance(node.op, ast.Pow):
-            self.check_power(left, right, node)
-            return left**right
-        if isinstance(node.op, ast.Div) and right == 0:
-            raise self.fail("division by zero", node)
-        return {
-            ast.Add: lambda: left + right,
-            ast.Sub: lambda: left - right,
-            ast.Mult: lambda: left * right,
-            ast.Div: lambda: left / right,
-        }[type(node.op)]()
+        group = _chain_group(node)
+        if group is not None:
+            return self.build_chain(node, group)
+        if not isinstance(node.op, ast.Pow):
+            symbol = _OPERATOR_SYMBOLS.get(type(node.op), type(node.op).__name__)
+            raise self.fail(f"operator '{symbol}' is not allowed; use + - * / ** (or ^)", node)
+        base = self.build(node.left)
+        exponent = self.build(node.right)
+        self.check_power(base, exponent, node)
+        result = base**exponent
+        self.check_exponents(result, node)
+        return result
+
+    def build_chain(self, node: ast.BinOp, group: tuple[type, ...]) -> sympy.Expr:
+        """a + b - c + ... (or a * b / c ...) built iteratively: long sums never recurse deeply."""
+        links: list[tuple[ast.operator, ast.AST]] = []
+        current: ast.AST = node
+        while _chain_group(current) == group:
+            links.append((current.op, current.right))  # type: ignore[attr-defined]
+            current = current.left  # type: ignore[attr-defined]
+        terms = [self.build(current)]
+        for operator, operand in reversed(links):
+            value = self.build(operand)
+            if isinstance(operator, ast.Sub):
+                value = -value
+            elif isinstance(operator, ast.Div):
+                if value == 0:
+                    raise self.fail("division by zero", operand)
+                value = 1 / value
+            terms.append(value)
+        result = sympy.Add(*terms) if group is _SUMS else sympy.Mul(*terms)
+        if group is _PRODUCTS:
+            self.check_exponents(result, node)
+        return result
 
     def check_power(self, base: sympy.Expr, exponent: sympy.Expr, node: ast.AST) -> None:
-        if exponent.is_number:
-            if not exponent.is_finite or abs(float(exponent)) > MAX_EXPONENT:
-                raise self.fail(f"exponent is larger than {MAX_EXPONENT} (limit {MAX_EXPONENT})", node)
-            if base.is_number and base.is_finite:
-                if base == 0 and exponent.is_negative:
-                    raise self.fail("division by zero (0 to a negative power)", node)
-                digits = abs(float(exponent)) * _literal_magnitude_digits(base)
-                if digits > MAX_RESULT_DIGITS:
-                    raise self.fail(
-                        f"number grows past {MAX_RESULT_DIGITS} digits (limit {MAX_RESULT_DIGITS})",
-                        node,
-                    )
+        """Refuse, before sympy evaluates base**exponent, powers whose numbers would grow past the limits."""
+        if not exponent.is_Number:
+            return
+        if abs(exponent) > MAX_EXPONENT:
+            raise self.fail(
+                f"exponent {exponent} is larger than {MAX_EXPONENT} (limit {MAX_EXPONENT})",
+                node,
+                "large powers such as 2**2**2**2**2 or 9**9**9 are refused before they are computed",
+            )
+        if base.is_zero and exponent.is_negative:
+            raise self.fail("division by zero (0 to a negative power)", node)
+        # (c * x**a)**n computes c**n and x**(a*n): bound both before sympy does either.
+        coefficients, exponents = _powered_parts(base)
+        largest = max((_log10_size(number) for number in coefficients), default=0.0)
+        if float(abs(exponent)) * largest > MAX_DIGITS:
+            raise self.fail(
+                f"the power would produce a number with more than {MAX_DIGITS} digits (limit {MAX_DIGITS})",
+                node,
+                "large powers such as ((9**9)**9)**9 are refused before they are computed",
+            )
+        combined = max((abs(inner) for inner in exponents), default=sympy.Integer(1)) * abs(exponent)
+        if combined > MAX_EXPONENT:
+            raise self.fail(
+                f"powers combine into exponent {combined}, larger than {MAX_EXPONENT} (limit {MAX_EXPONENT})",
+                node,
+                "(x**a)**b is x**(a*b): large powers are refused before they are computed",
+            )
+
+    def check_exponents(self, result: sympy.Expr, node: ast.AST) -> None:
+        """(x**a)**b and x**a * x**b combine into one exponent: that one is bounded too."""
+        for _, exponent in _exponents(result):
+            if abs(exponent) > MAX_EXPONENT:
+                raise self.fail(
+                    f"powers combine into exponent {exponent}, larger than {MAX_EXPONENT} (limit {MAX_EXPONENT})",
+                    node,
+                )
 
     def build_Call(self, node: ast.Call) -> sympy.Expr:
         if not isinstance(node.func, ast.Name):
@@ -264,31 +399,36 @@ class _Builder:
             raise self.fail(f"keyword arguments are not allowed (in {name}())", node.keywords[0])
         for argument in node.args:
             if isinstance(argument, ast.Starred):
-                raise self.fail("starred arguments are not allowed", argument)
+                raise self.fail("starred arguments (*a) are not allowed", argument)
         if name in DERIVATIVE_FUNCTIONS:
             return self.build_derivative(name, node)
         if name not in FUNCTIONS:
-            dunder = name.startswith("__")
+            if name.startswith("__"):
+                raise self.fail(f"'{name}': double-underscore names are never allowed", node)
             raise self.fail(
-                f"unknown function '{name}'" + (" (double-underscore names are never allowed)" if dunder else ""),
+                f"unknown function '{name}'",
                 node,
                 _did_you_mean(name, list(FUNCTIONS)) or "functions: " + " ".join(FUNCTIONS),
             )
         arity = FUNCTION_ARITY[name]
         if len(node.args) != arity:
             raise self.fail(f"{name}() takes {arity} argument{'s' if arity > 1 else ''}, got {len(node.args)}", node)
-        return FUNCTIONS[name](*(self.build(argument) for argument in node.args))
+        arguments = [self.build(argument) for argument in node.args]
+        with distribute(True):  # a function's own simplification (cosh(-a) = cosh(a)) loops without it
+            return FUNCTIONS[name](*arguments)
 
     def build_derivative(self, name: str, node: ast.Call) -> sympy.Expr:
         table = self.namespace.velocities if name == "dot" else self.namespace.accelerations
         if len(node.args) != 1 or not isinstance(node.args[0], ast.Name):
-            raise self.fail(f"{name}() takes one coordinate or definition name", node)
+            raise self.fail(f"{name}() takes one coordinate or definition name, for example {name}(x)", node)
         target = node.args[0].id
         if target in table:
             return table[target]
         kind = self.namespace.kinds.get(target)
         if kind is not None:
             raise self.fail(f"{name}() takes a coordinate or a definition; '{target}' is {kind}", node.args[0])
+        if target in self.namespace.names or target in CONSTANTS:
+            raise self.fail(f"{name}() takes a coordinate or a definition; '{target}' is neither", node.args[0])
         if name == "ddot" and target in self.namespace.velocities:
             raise self.fail("ddot() is not allowed here", node)
         raise self.fail(
@@ -298,51 +438,114 @@ class _Builder:
         )
 
 
+def _scan(text: str) -> None:
+    """Refuse, character by character, what the language never contains (before Python's parser sees it)."""
+    for index, char in enumerate(text):
+        if not char.isascii():
+            # Python would fold some of these (NFKC: U+FB01 'fi' -> 'fi') into ASCII names.
+            raise ExpressionError(
+                f"non-ASCII character {char!r} (U+{ord(char):04X}) in expression", index, "names are ASCII identifiers"
+            )
+        if not char.isprintable() and char not in "\n\t\r":
+            raise ExpressionError(f"control character {char!r} in expression", index)
+        if char == "#":
+            # Python would read the rest as a comment and silently drop it.
+            raise ExpressionError("'#' is not allowed in expressions (it would start a comment)", index)
+        if char == "\\":
+            raise ExpressionError("backslashes are not allowed in expressions", index)
+    equals = _BARE_EQUALS.search(text)
+    if equals and _paren_depth(text, equals.start()) == 0:
+        raise ExpressionError("'=' is not allowed in an expression", equals.start(), "only a constraint may be an equation 'lhs = rhs'")
+    run = _DIGIT_RUN.search(text)
+    if run:
+        raise ExpressionError(f"number has more than {MAX_DIGITS} digits (limit {MAX_DIGITS})", run.start())
+    depth = 0
+    for index, char in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(char, 0)
+        if depth > MAX_DEPTH:
+            raise ExpressionError(f"expression is nested more than {MAX_DEPTH} levels deep (limit {MAX_DEPTH})", index)
+
+
+def _paren_depth(text: str, end: int) -> int:
+    return text.count("(", 0, end) - text.count(")", 0, end)
+
+
+def _numeral_at(text: str, column: int) -> str | None:
+    """The numeral-like token (digits, letters, dots) that covers `column`, if any."""
+    for match in _NUMERAL_TOKEN.finditer(text):
+        if match.start() <= column <= match.end():
+            return match.group(0)
+    return None
+
+
+def _syntax_error(error: SyntaxError, source: _Source) -> ExpressionError:
+    """A short message for Python's syntax errors, at the offending column."""
+    column = (error.offset or 0) - 1
+    if column < 0 or column >= len(source.text):
+        column = len(source.text.rstrip())
+    detail = (error.msg or "invalid syntax").split(" (")[0].split(";")[0]
+    token = _numeral_at(source.text, column)
+    hint = None
+    if "leading zeros" in detail:
+        detail, hint = "numbers cannot have leading zeros (012)", "write 12 (YAML 1.1 would read 012 as 10)"
+    elif "decimal literal" in detail and token:
+        detail = f"'{token}' is not a number"
+    elif detail.startswith("invalid syntax"):
+        detail = "invalid syntax"
+    return ExpressionError(f"syntax error: {detail}", source.at(column), hint)
+
+
 def parse_expression(text: str, namespace: Namespace) -> sympy.Expr:
     """Parse `text` in the input language into sympy, refusing everything off the whitelist."""
     if not isinstance(text, str):
         raise ExpressionError(f"expected an expression, got {type(text).__name__}")
     if len(text) > MAX_LENGTH:
         raise ExpressionError(f"expression is longer than {MAX_LENGTH} characters (limit {MAX_LENGTH})")
-    for index, char in enumerate(text):
-        if not char.isascii():
-            raise ExpressionError(
-                f"non-ASCII character {char!r} in expression", index, "names are ASCII identifiers"
-            )
-        if not char.isprintable() and char not in "\n\t":
-            raise ExpressionError(f"control character {char!r} in expression", index)
-    if text.count("(") > MAX_DEPTH:
-        depth = 0
-        for index, char in enumerate(text):
-            depth += {"(": 1, ")": -1}.get(char, 0)
-            if depth > MAX_DEPTH:
-                raise ExpressionError(
-                    f"expression is nested more than {MAX_DEPTH} levels deep (limit {MAX_DEPTH})", index
-                )
-    if not text.strip():
+    _scan(text)
+    stripped = text.strip()
+    if not stripped:
         raise ExpressionError("empty expression")
-    source = _Source(text.strip().replace("\n", " ").replace("\t", " "))
-    leading = len(text) - len(text.lstrip())
-    source.origin = [offset + leading for offset in source.origin]
+    source = _Source(stripped, len(text) - len(text.lstrip()))
     try:
         tree = ast.parse(source.text, mode="eval")
     except SyntaxError as error:
-        column = max((error.offset or 1) - 1, 0)
-        detail = (error.msg or "invalid syntax").split(" (")[0]
-        if "leading zeros" in detail:
-            detail = "numbers cannot have leading zeros (012); write 12"
-        raise ExpressionError(f"syntax error: {detail}", source.origin[min(column, len(source.origin) - 1)]) from None
+        raise _syntax_error(error, source) from None
     except (RecursionError, MemoryError, ValueError):
         raise ExpressionError(f"expression is too complex to parse (limit {MAX_DEPTH} levels)") from None
     _check_shape(tree, source)
-    return _Builder(source, namespace).build(tree.body)
+    # Without distribution 2*(a + b) stays a product, as sympy keeps it in results such as
+    # factor_terms((a + b)/2): so every expression holocon prints reads back to the same tree.
+    # (A thread-local sympy setting, restored on leaving the block.)
+    with distribute(False):
+        result = _Builder(source, namespace).build(tree.body)
+    _check_result(result, source)
+    return result
+
+
+def _check_result(result: sympy.Expr, source: _Source) -> None:
+    """What sympy made of the text: finite, and every number and exponent within the limits."""
+    if result.has(*_UNDEFINED):
+        raise ExpressionError(
+            "expression is undefined or infinite (a division by zero, log(0), tan(pi/2), ...)", source.at(0)
+        )
+    for number in _rationals(result):
+        if _digits(number) > MAX_DIGITS:
+            raise ExpressionError(f"expression computes a number with more than {MAX_DIGITS} digits (limit {MAX_DIGITS})", source.at(0))
+    for _, exponent in _exponents(result):
+        if abs(exponent) > MAX_EXPONENT:
+            raise ExpressionError(
+                f"powers combine into exponent {exponent}, larger than {MAX_EXPONENT} (limit {MAX_EXPONENT})", source.at(0)
+            )
 
 
 class _InputLanguagePrinter(StrPrinter):
-    """sympy's str printer, with floats printed so that they read back to the same double."""
+    """sympy's str printer, with the few atoms it prints outside the input language rewritten."""
 
     def _print_Float(self, expr: sympy.Float) -> str:
         return repr(float(expr))
+
+    def _print_ImaginaryUnit(self, expr: sympy.Expr) -> str:
+        return "sqrt(-1)"
 
 
 _PRINTER = _InputLanguagePrinter({"order": None})
@@ -350,4 +553,4 @@ _PRINTER = _InputLanguagePrinter({"order": None})
 
 def to_text(expr: sympy.Expr) -> str:
     """Print a sympy expression in the input language (reads back with parse_expression)."""
-    return _PRINTER.doprint(sympy.sympify(expr))
+    return _PRINTER.doprint(as_expr(expr))

@@ -7,8 +7,10 @@ errors instead of YAML 1.1's False, 90 and 10.
 
 from __future__ import annotations
 
+import keyword
+import math
 import re
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -23,6 +25,7 @@ from holocon.expr import (
     DERIVATIVE_FUNCTIONS,
     FUNCTIONS,
     Namespace,
+    MAX_NAME_LENGTH,
     closest,
     is_valid_name,
     parse_expression,
@@ -41,6 +44,7 @@ STANDARD_TAGS = {
     "tag:yaml.org,2002:seq", "tag:yaml.org,2002:timestamp",
 }  # fmt: skip
 YAML_BOOLEANS = {"yes", "no", "on", "off", "true", "false", "y", "n"}
+SEXAGESIMAL = re.compile(r"^[-+]?[0-9][0-9_]*(:[0-5]?[0-9])+(\.[0-9_]*)?$")
 SYSTEM_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 MULTIPLIER_NAME = re.compile(r"^lambda_[0-9]+$")
 BUILTIN_PACKAGE = "holocon.systems"
@@ -48,17 +52,63 @@ BUILTIN_PACKAGE = "holocon.systems"
 
 @dataclass(frozen=True)
 class _Context:
-    """The file being read, for positions in messages."""
+    """The file being read (its name and text), for positions in messages."""
 
     source: str
+    text: str = ""
+
+    def place(self, index: int) -> SourcePosition:
+        """The 1-based line and column of a character index into the text."""
+        index = max(0, min(index, len(self.text)))
+        line = self.text.count("\n", 0, index) + 1
+        column = index - (self.text.rfind("\n", 0, index) + 1) + 1
+        return SourcePosition(self.source, line, column)
 
     def at(self, node: yaml.Node, offset: int = 0) -> SourcePosition:
+        """Where character `offset` of a scalar's value stands in the file (plain, quoted or block)."""
         mark = node.start_mark
-        shift = 1 if getattr(node, "style", None) in ("'", '"') else 0
-        return SourcePosition(self.source, mark.line + 1, mark.column + 1 + shift + offset)
+        if not self.text or not isinstance(node, yaml.ScalarNode):
+            return SourcePosition(self.source, mark.line + 1, mark.column + 1)
+        index = _value_index(node, self.text, offset)
+        return self.place(index)
 
     def error(self, node: yaml.Node, message: str, hint: str | None = None, offset: int = 0) -> SystemFileError:
         return SystemFileError(message, self.at(node, offset), hint)
+
+
+def _value_index(node: yaml.ScalarNode, text: str, offset: int) -> int:
+    """The index in `text` of character `offset` of the node's value.
+
+    The value is aligned with the raw text between the node's marks: equal characters match, a
+    folded line break (value space, raw newline and indentation) matches a run of raw white space,
+    and raw characters the value does not have (quotes, escapes, indentation) are skipped.
+    """
+    start, end = node.start_mark.index, node.end_mark.index
+    style = getattr(node, "style", None)
+    if style in ("'", '"'):
+        start += 1
+    elif style in ("|", ">"):
+        newline = text.find("\n", start, end)
+        start = newline + 1 if newline >= 0 else start
+    value, raw = node.value, text[start:end]
+    where: list[int] = []  # raw index of each value character, as far as needed
+    j = 0
+    while len(where) <= offset and len(where) < len(value) and j < len(raw):
+        char = value[len(where)]
+        if raw[j] == char:
+            where.append(j)
+            j += 1
+        elif char in " \n" and raw[j] in " \t\r\n":
+            where.append(j)
+            while j < len(raw) and raw[j] in " \t\r\n":
+                j += 1
+        else:
+            j += 1
+    if offset < len(where):
+        return start + where[offset]
+    if where and len(where) == len(value):  # just after the value's last character
+        return start + where[-1] + 1
+    return node.start_mark.index  # alignment lost (escape sequences): the start of the value
 
 
 # --- YAML nodes ------------------------------------------------------------------------------------
@@ -67,17 +117,17 @@ class _Context:
 def _decode(data: bytes, source: str) -> str:
     if len(data) > MAX_FILE_BYTES:
         raise SystemFileError(
-            f"file is larger than {MAX_FILE_BYTES // 1024} KiB (limit {MAX_FILE_BYTES} bytes)",
+            f"the file is larger than {MAX_FILE_BYTES // 1024} KiB (limit {MAX_FILE_BYTES} bytes)",
             SourcePosition(source, 1, 1),
         )
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
-        before = data[: error.start]
-        line = before.count(b"\n") + 1
-        column = len(before) - (before.rfind(b"\n") + 1) + 1
+        before = data[: error.start].decode("utf-8")  # valid up to the error
+        line = before.count("\n") + 1
+        column = len(before) - (before.rfind("\n") + 1) + 1
         raise SystemFileError(
-            f"invalid UTF-8 (byte 0x{data[error.start]:02x})",
+            f"the file is not valid UTF-8 (byte 0x{data[error.start]:02x})",
             SourcePosition(source, line, column),
             "save the file as UTF-8",
         ) from None
@@ -86,38 +136,68 @@ def _decode(data: bytes, source: str) -> str:
 
 def _compose(text: str, context: _Context) -> yaml.Node:
     try:
+        # Events first: an alias is refused before the composer could expand it ("billion laughs").
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
                 raise SystemFileError(
                     "YAML anchors and aliases (&name, *name) are not allowed",
-                    SourcePosition(context.source, event.start_mark.line + 1, event.start_mark.column + 1),
+                    context.place(event.start_mark.index),
                     "write the value out in full",
                 )
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
-        position = SourcePosition(context.source, mark.line + 1, mark.column + 1) if mark else None
+        position = context.place(mark.index) if mark else SourcePosition(context.source, 1, 1)
         raise SystemFileError(f"invalid YAML: {error.problem or error.context}", position) from None
+    except yaml.reader.ReaderError as error:
+        raise SystemFileError(
+            f"invalid character {chr(error.character)!r} (U+{error.character:04X}) in the file"
+            if isinstance(error.character, int) else f"invalid YAML: {error.reason}",
+            context.place(error.position), "remove the control character",
+        ) from None
     except yaml.YAMLError as error:
         raise SystemFileError(f"invalid YAML: {error}", SourcePosition(context.source, 1, 1)) from None
     if node is None:
-        raise SystemFileError("the file is empty", SourcePosition(context.source, 1, 1), "see the example in the README")
-    _check_tags(node, context)
+        raise SystemFileError("the file is empty", SourcePosition(context.source, 1, 1), "a system file is a YAML mapping; see the example in the README")
+    _check_tree(node, context)
     if not isinstance(node, yaml.MappingNode):
-        raise context.error(node, "the top level of a system file must be a mapping of keys")
+        kind = "a list" if isinstance(node, yaml.SequenceNode) else "a single value"
+        raise context.error(node, f"the top level of a system file must be a mapping of keys, not {kind}", "start with lines such as 'name: my-system'")
     return node
 
 
-def _check_tags(node: yaml.Node, context: _Context) -> None:
+def _check_tree(node: yaml.Node, context: _Context) -> None:
+    """Refuse custom tags (!!python/..., !foo, merge keys) and duplicate keys at every level."""
     stack = [node]
     while stack:
         current = stack.pop()
         if current.tag not in STANDARD_TAGS:
-            raise context.error(current, f"YAML tag '{current.tag}' is not allowed", "remove the tag")
+            tag = current.tag.replace("tag:yaml.org,2002:", "!!")
+            what = "YAML merge keys (<<) are" if tag == "!!merge" else f"the YAML tag '{tag}' is"
+            index = current.start_mark.index
+            line_start = context.text.rfind("\n", 0, index) + 1
+            bang = context.text.rfind("!", line_start, index + 1)  # a scalar's mark is after its tag
+            place = context.place(bang) if bang >= 0 and tag != "!!merge" else context.at(current)
+            raise SystemFileError(f"{what} not allowed", place, "system files use plain YAML: remove the tag")
         if isinstance(current, yaml.MappingNode):
+            seen: dict[str, yaml.Node] = {}
+            for key_node, _ in current.value:
+                if isinstance(key_node, yaml.ScalarNode):
+                    first = seen.setdefault(key_node.value, key_node)
+                    if first is not key_node:
+                        raise _duplicate(key_node, first, context)
             stack.extend(part for pair in current.value for part in pair)
         elif isinstance(current, yaml.SequenceNode):
             stack.extend(current.value)
+
+
+def _duplicate(key_node: yaml.Node, first: yaml.Node, context: _Context, shown: str | None = None) -> SystemFileError:
+    one, two = context.at(first), context.at(key_node)
+    where = (
+        f"first at line {one.line}, column {one.column}; again at column {two.column}"
+        if one.line == two.line else f"first at line {one.line}, again at line {two.line}"
+    )
+    return SystemFileError(f"duplicate key '{shown or key_node.value}' ({where})", two, "keep one of them")
 
 
 def _items(node: yaml.Node, context: _Context, what: str) -> list[tuple[str, yaml.Node, yaml.Node]]:
@@ -131,11 +211,7 @@ def _items(node: yaml.Node, context: _Context, what: str) -> list[tuple[str, yam
             raise context.error(key_node, f"keys of {what} must be plain names")
         key = key_node.value
         if key in seen:
-            first = context.at(seen[key])
-            raise context.error(
-                key_node, f"duplicate key '{key}' in {what} (first at line {first.line}, here at line {key_node.start_mark.line + 1})",
-                "keep one of them",
-            )
+            raise _duplicate(key_node, seen[key], context)
         seen[key] = key_node
         items.append((key, key_node, value_node))
     return items
@@ -169,15 +245,33 @@ def _expression(node: yaml.Node, namespace: Namespace, context: _Context, what: 
 
 
 def _parse_at(text: str, node: yaml.Node, namespace: Namespace, context: _Context, what: str, offset: int = 0) -> sympy.Expr:
+    """Parse an expression taken from `node` (from character `offset` of its value), errors at their column."""
+    if offset == 0 and text == getattr(node, "value", None):
+        _refuse_yaml_accidents(text, node, namespace, context, what)
     try:
         return parse_expression(text, namespace)
     except ExpressionError as error:
-        single_line = node.start_mark.line == node.end_mark.line and getattr(node, "style", None) in (None, "'", '"')
-        shift = offset + error.offset if single_line else 0
-        message = error.message
-        if text.strip().lower() in YAML_BOOLEANS:
-            message = f"'{text.strip()}' is not a number or an expression"
-        raise context.error(node, f"in {what}: {message}", error.hint, shift) from None
+        raise context.error(node, f"in {what}: {error.message}", error.hint, offset + error.offset) from None
+
+
+def _refuse_yaml_accidents(text: str, node: yaml.Node, namespace: Namespace, context: _Context, what: str) -> None:
+    """Whole scalars YAML 1.1 reads as something else (no -> False, 1:30 -> 90) are errors, said plainly."""
+    word = text.strip()
+    column = len(text) - len(text.lstrip())
+    if not isinstance(node, yaml.ScalarNode) or node.style in ("'", '"') or word in namespace.names:
+        return  # quoted text, or a name such as a coordinate 'y': the expression parser speaks for itself
+    if word.lower() in YAML_BOOLEANS:
+        raise context.error(
+            node, f"in {what}: '{word}' is not a number or an expression",
+            "YAML 1.1 reads it as a boolean; holocon does not: write 0 or 1, or quote the name", column,
+        )
+    if SEXAGESIMAL.match(word):
+        raise context.error(
+            node, f"in {what}: '{word}' is not a number",
+            "YAML 1.1 reads it as a base-60 number; holocon does not: write the value as a decimal number", column,
+        )
+    if word.lower().lstrip("+-") in (".inf", ".nan"):
+        raise context.error(node, f"in {what}: '{word}' is not a finite number", "give a finite value", column)
 
 
 def _constant(node: yaml.Node, context: _Context, what: str, namespace: Namespace | None = None) -> sympy.Expr:
@@ -185,8 +279,15 @@ def _constant(node: yaml.Node, context: _Context, what: str, namespace: Namespac
     value = _expression(node, namespace or Namespace({}), context, what)
     if not value.is_number and namespace is None:
         raise context.error(node, f"{what} must be a number or a constant expression such as pi/6")
-    if value.is_number and not value.is_real:
-        raise context.error(node, f"{what} is not a real number")
+    if value.is_number:
+        try:
+            number = complex(value.evalf(30))
+        except (TypeError, ValueError, OverflowError):
+            raise context.error(node, f"{what} is not a real number") from None
+        if number.imag != 0 or value.is_real is False:
+            raise context.error(node, f"{what} is not a real number")
+        if not math.isfinite(number.real):
+            raise context.error(node, f"{what} is too large: it is not a finite floating-point number")
     return value
 
 
@@ -232,13 +333,15 @@ class _Reader:
 
     def declare(self, name: str, node: yaml.Node, kind: str, reserved: set[str]) -> None:
         context = self.context
-        if not is_valid_name(name):
+        problem = _name_problem(name)
+        if problem:
             raise context.error(
-                node, f"'{name}' is not a valid {kind} name",
+                node, f"'{name}' is not a valid {kind} name: {problem}",
                 "use an ASCII identifier: letters, digits and _, not starting with a digit or _, not a Python keyword",
             )
-        if name in reserved or MULTIPLIER_NAME.match(name):
-            raise context.error(node, f"'{name}' is a reserved name and cannot be a {kind}", "choose another name")
+        role = _reserved_role(name, reserved)
+        if role:
+            raise context.error(node, f"'{name}' is reserved ({role}) and cannot be a {kind}", "choose another name")
         if name in self.declared:
             first = self.declared[name]
             raise context.error(
@@ -248,11 +351,45 @@ class _Reader:
         self.kinds[name] = {"coordinate": "a coordinate", "parameter": "a parameter", "definition": "a definition"}[kind]
 
 
+def _name_problem(name: str) -> str | None:
+    """Why `name` is not a valid name, or None."""
+    if is_valid_name(name):
+        return None
+    if not name:
+        return "it is empty"
+    if not name.isascii():
+        # Python itself would accept many of these and fold some (NFKC: U+FB01 'fi') into ASCII names.
+        char = next(c for c in name if not c.isascii())
+        return f"non-ASCII character {char!r} (U+{ord(char):04X})"
+    if keyword.iskeyword(name):
+        return "it is a Python keyword"
+    if name.startswith("_"):
+        return "it starts with '_'"
+    if len(name) > MAX_NAME_LENGTH:
+        return f"it is longer than {MAX_NAME_LENGTH} characters (limit {MAX_NAME_LENGTH})"
+    return "names are letters, digits and _, not starting with a digit"
+
+
+def _reserved_role(name: str, reserved: set[str]) -> str | None:
+    """What a reserved name already means, or None."""
+    if name in FUNCTIONS or name in DERIVATIVE_FUNCTIONS:
+        return "a function of the expression language"
+    if name in CONSTANTS:
+        return "a constant of the expression language"
+    if name == "mu":
+        return "the time parameter mu"
+    if MULTIPLIER_NAME.match(name):
+        return "the name of a Lagrange multiplier"
+    if name in reserved:
+        return "the time variable"
+    return None
+
+
 def load_system_text(text: str | bytes, source: str = "<string>") -> System:
     """Parse and validate the text of a system file."""
     data = text.encode("utf-8") if isinstance(text, str) else text
     decoded = _decode(data, source)
-    context = _Context(source)
+    context = _Context(source, decoded)
     reader = _Reader(_compose(decoded, context), context)
     return _build_system(reader, decoded)
 
@@ -261,7 +398,8 @@ def load_system(path: str | Path) -> System:
     """Read and validate a system file (a path, or the name of a built-in system)."""
     resolved = resolve_system_path(path)
     try:
-        data = Path(resolved).read_bytes()
+        with Path(resolved).open("rb") as stream:
+            data = stream.read(MAX_FILE_BYTES + 1)  # never more: a huge file is refused, not read whole
     except OSError as error:
         raise SystemFileError(f"cannot read the file: {error.strerror}", None) from None
     return load_system_text(data, str(path))
@@ -301,8 +439,10 @@ def _build_system(reader: _Reader, text: str) -> System:
     time_name = reader.text("time", "t").strip()
     time_node = reader.node("time")
     reserved = {"mu", *DERIVATIVE_FUNCTIONS, *FUNCTIONS, *CONSTANTS}
-    if time_node is not None and (not is_valid_name(time_name) or time_name in reserved):
-        raise context.error(time_node, f"'{time_name}' cannot be the time variable", "use an identifier such as t or tau")
+    if time_node is not None:
+        why = _name_problem(time_name) or _reserved_role(time_name, reserved)
+        if why:
+            raise context.error(time_node, f"'{time_name}' cannot be the time variable: {why}", "use an identifier such as t or tau")
     time = sympy.Symbol(time_name, real=True)
     mu = sympy.Symbol("mu", real=True)
     reserved.add(time_name)
@@ -487,9 +627,12 @@ def _read_constraints(
         return ()
     namespace = reader.namespace()
     constraints = []
-    for index, entry in enumerate(_sequence(node, context, "'constraints'")):
+    entries = _sequence(node, context, "'constraints'")
+    for index, entry in enumerate(entries):
         what = f"constraint {index + 1}"
         reader.positions[f"constraints.{index}"] = context.at(entry)
+        if isinstance(entry, yaml.MappingNode):
+            raise context.error(entry, f"{what} is a mapping (key: value), not an equation", "write it as '- lhs = rhs' (with '=', not ':')")
         text = _scalar(entry, context, what)
         if _is_null(entry) or not text.strip():
             raise context.error(entry, f"{what} is empty")
@@ -505,10 +648,13 @@ def _read_constraints(
         if not constraint.has(*coordinates):
             raise context.error(entry, f"{what} involves no coordinate", "a constraint must relate coordinates (and maybe time)")
         constraints.append(constraint)
-    if len(constraints) >= len(coordinates):
+    n, m = len(coordinates), len(constraints)
+    if m > n:
+        # At most n constraints can be independent. n independent ones (m == n) are refused by the
+        # derivation, which first names any redundant or contradictory one.
         raise context.error(
-            node, f"{len(constraints)} constraints for {len(coordinates)} coordinates leave no motion",
-            "there must be fewer constraints than coordinates",
+            entries[n], f"{m} constraints for {n} coordinates: more constraints than coordinates",
+            f"at most {n - 1} independent constraints leave some motion; remove the redundant or contradictory ones",
         )
     return tuple(constraints)
 
@@ -561,9 +707,13 @@ def _read_initial(reader: _Reader, coordinates: tuple[sympy.Symbol, ...], parame
         return {}
     allowed = [q.name for q in coordinates] + [f"dot({q.name})" for q in coordinates]
     namespace = Namespace({p.name: p.symbol for p in parameters}, kinds={p.name: "a parameter" for p in parameters})
-    initial = {}
+    initial: dict[str, sympy.Expr] = {}
+    seen: dict[str, yaml.Node] = {}
     for key, key_node, value_node in _items(node, context, "'initial'"):
         normalized = key.replace(" ", "")
+        if normalized in initial:
+            raise _duplicate(key_node, seen[normalized], context, normalized)
+        seen[normalized] = key_node
         if normalized not in allowed:
             suggestion = closest(normalized, allowed)
             raise context.error(

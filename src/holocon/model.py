@@ -113,6 +113,11 @@ class Derivation:
     constraint_jacobian: sympy.Matrix  # df_k/dq_i
     mu_zero: MuZero
     canonical: object | None = None  # holocon.canonical.Canonical, when derived
+    # "explicit": accelerations and multipliers solved; "mass_matrix": left implicit in
+    # M qdd - J^T Lambda = forcing, J qdd = -constraint_bias, lambda_k = Lambda_k exp(mu t)
+    form: str = "explicit"
+    forcing: tuple[sympy.Expr, ...] = ()  # Q_i - E_i at qdd = 0 (E_i the equation over exp(mu t)), mu symbolic
+    constraint_bias: tuple[sympy.Expr, ...] = ()  # c_k = d^2 f_k/dt^2 at qdd = 0
 
     @property
     def mu_value(self) -> float | None:

@@ -217,6 +217,8 @@ def _project_given(
         _refuse(system, f"the initial values violate {_describe_constraint(system, worst)}: residual {residual[worst]:.3g} at t = {t:g}"
                 + (f"; the nearest consistent state is {moved:.3g} away" if math.isfinite(moved) else "; no consistent state was found near them"),
                 from_cli)
+    if moved <= 1e-12 * scale:
+        return projected, ""  # consistent to double precision already: nothing worth a warning
     note = (
         f"initial values projected onto the constraints (moved by {moved:.2g}): "
         + ", ".join(f"{names[i]} = {projected[i]:.12g}" for i in given)
@@ -271,7 +273,8 @@ def consistent_initial_state(
         q = chosen
     else:
         q, note = _project_given(model, t, q, given, p, names, positions_from_cli)
-        warnings.append(note)
+        if note:
+            warnings.append(note)
 
     jacobian = model.jacobian_matrix(t, q, p)
     rate = model.rate_values(t, q, p)
@@ -301,10 +304,11 @@ def consistent_initial_state(
             _refuse(system, f"the initial velocities violate the time derivative of {_describe_constraint(system, worst)}:"
                     f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in from_cli for i in given_v))
         qd = qd - correction
-        warnings.append(
-            f"initial velocities projected onto the velocity constraints (moved by {moved:.2g}): "
-            + ", ".join(f"dot({names[i]}) = {qd[i]:.12g}" for i in given_v)
-        )
+        if moved > 1e-12 * scale:
+            warnings.append(
+                f"initial velocities projected onto the velocity constraints (moved by {moved:.2g}): "
+                + ", ".join(f"dot({names[i]}) = {qd[i]:.12g}" for i in given_v)
+            )
     return InitialState(q, qd, tuple(warnings))
 
 
@@ -410,10 +414,10 @@ def _multipliers(model: NumericModel, mu: float, p: np.ndarray, times: np.ndarra
 
 
 def _energy_drift(model: NumericModel, p: np.ndarray, times: np.ndarray, q: np.ndarray, qd: np.ndarray) -> float:
-    """max |h(t) - h(0)| relative to the energy exchanged: max of |T| and |V(t) - V(0)| along the path."""
+    """max |h(t) - h(0)| relative to max(|h(0)|, |T|, |V(t) - V(0)|) over the samples (|h(0)| is 0 for a disk at rest)."""
     h = np.array([float(model.energy(float(t), qi, qdi, p)) for t, qi, qdi in zip(times, q, qd)])
     v = np.array([float(model.potential(float(t), qi, p)) for t, qi in zip(times, q)])
-    scale = max(float(np.abs(h - v).max()), float(np.abs(v - v[0]).max()), 1e-300)
+    scale = max(abs(float(h[0])), float(np.abs(h - v).max()), float(np.abs(v - v[0]).max()), 1e-300)
     return float(np.abs(h - h[0]).max() / scale)
 
 
@@ -558,7 +562,6 @@ def solve(
     mu: float | None = None,
     parameters: Mapping[str, float] | None = None,
     initial: Mapping[str, float] | None = None,
-    initial_from_cli: Sequence[str] = (),
     t_end: float = 10.0,
     samples: int = 101,
     method: str = "auto",
@@ -566,7 +569,11 @@ def solve(
     atol: float = DEFAULT_ATOL,
     model: NumericModel | None = None,
 ) -> Solution:
-    """Solve a system for one mu: consistent initial state, closed form where possible, DOP853 otherwise/as a check."""
+    """Solve a system for one mu: consistent initial state, closed form where possible, DOP853 otherwise/as a check.
+
+    `parameters` and `initial` override the file's values; an override that violates the constraints is the
+    caller's mistake (UsageError), a file value that does is the file's (SystemFileError).
+    """
     if method not in METHODS:
         raise UsageError(f"unknown method '{method}'", f"use one of: {', '.join(METHODS)}")
     if not t_end > 0 or not math.isfinite(t_end):
@@ -579,7 +586,7 @@ def solve(
     values = parameter_values(system, parameters)
     model = model or build_numeric_model(system)
     p = np.array([values[parameter.name] for parameter in system.parameters], dtype=float)
-    state = consistent_initial_state(model, p, initial_values(system, values, initial), initial_from_cli)
+    state = consistent_initial_state(model, p, initial_values(system, values, initial), list(initial or {}))
     times = np.linspace(0.0, float(t_end), int(samples))
 
     closed = find_closed_form(system, mu, values, state)

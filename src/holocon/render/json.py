@@ -48,6 +48,15 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
             "multipliers": dict(zip(system.multiplier_names, map(to_text, derivation.mu_zero.multipliers))),
             "agrees_with_natural_lagrangian": derivation.mu_zero.agrees_with_natural_lagrangian,
         },
+        # M qdd - J^T Lambda = forcing, J qdd = -constraint_bias (always present; the only form of the
+        # accelerations when "form" is "mass_matrix", where accelerations and multipliers are {})
+        "form": derivation.form,
+        "mass_matrix": [[to_text(entry) for entry in derivation.mass_matrix.row(i)] for i in range(derivation.mass_matrix.rows)],
+        "forcing": dict(zip(names, map(to_text, derivation.forcing))),
+        "constraint_jacobian": [
+            [to_text(entry) for entry in derivation.constraint_jacobian.row(k)] for k in range(derivation.constraint_jacobian.rows)
+        ],
+        "constraint_bias": list(map(to_text, derivation.constraint_bias)),
     }
     if derivation.canonical is not None:
         document.update(canonical_document(derivation.canonical))

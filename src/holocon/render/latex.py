@@ -28,6 +28,9 @@ TITLES: Mapping[str, str] = {
     "constraint-forces": r"Constraint forces $F_i = \sum_k \lambda_k\, \partial f_k / \partial q_i$",
     "momenta": r"Canonical momenta $p_i = \partial L / \partial \dot{q}_i$",
     "mu-zero": r"Limit $\mu \to 0$",
+    "hamiltonian": r"Hamiltonian $H(q, p, t) = \sum_i p_i \dot{q}_i - L$ and Hamilton's equations with multipliers",
+    "reduced": "Reduced system in the independent coordinates",
+    "energy": r"Energy balance $E = T + V$, $\dot{E} = P_\mu + P_Q + P_f + P_t$",
 }
 
 PREAMBLE = r"""\documentclass[11pt]{article}
@@ -178,10 +181,18 @@ def _annotation(row: Relation) -> str:
     return " && " + r"\quad ".join(parts) if parts else ""
 
 
-def _relation_rows(row: Relation) -> list[str]:
+def _too_wide(row: Relation | Line) -> bool:
+    """Whether `lhs = rhs` of a row does not fit on one line with its left-hand side."""
+    if not isinstance(row, Relation) or isinstance(row.lhs, Label):
+        return False
+    left = _width(_lhs(row.lhs))
+    return left > LINE_LIMIT // 3 and left + _width(display_lines(row.rhs)[0]) + _width(_annotation(row)) + 4 > LINE_LIMIT
+
+
+def _relation_rows(row: Relation, split: bool) -> list[str]:
     lines = display_lines(row.rhs)
     lhs = _lhs(row.lhs)
-    if isinstance(row.lhs, Label) or _width(lhs) + _width(lines[0]) <= LINE_LIMIT:
+    if not split or isinstance(row.lhs, Label):
         first = f"{lhs} &= {lines[0]}{_annotation(row)}"
         return [first] + [rf"&\quad {line}" for line in lines[1:]]
     # a long left-hand side (an equation of motion) gets lines of its own, '=' starts the next one
@@ -210,6 +221,9 @@ def block_body(block: Block) -> str:
     """A section's content: prose as paragraphs, formulas in align* environments."""
     out: list[str] = []
     math_rows: list[str] = []
+    # one long left-hand side puts every row of the section on the split layout: align* sets the
+    # column left of & as wide as the widest left-hand side
+    split = any(_too_wide(row) for row in block.rows)
 
     def flush() -> None:
         if math_rows:
@@ -223,7 +237,7 @@ def block_body(block: Block) -> str:
         elif isinstance(row, Line):
             math_rows.append(_line_row(row))
         else:
-            math_rows.extend(_relation_rows(row))
+            math_rows.extend(_relation_rows(row, split))
     flush()
     return "\n".join(out) + "\n"
 

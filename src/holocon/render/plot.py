@@ -49,6 +49,9 @@ def write_plot(solutions: Sequence[Solution], path: Path) -> None:
     os.close(handle)
     try:
         figure.savefig(temporary, format="png")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; a plot is an ordinary file
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)

@@ -161,6 +161,72 @@ def mu_zero_section(derivation: Derivation) -> Block:
     return Block("mu-zero", "Limit mu -> 0", tuple(rows))
 
 
+def _legendre_rows(transform, note: str, name: str) -> list[Row]:
+    """Velocities in canonical variables, the Hamiltonian `name` and Hamilton's equations of a holocon.canonical.Legendre."""
+    if transform is None:
+        return [Line((note,))]
+    rows: list[Row] = [
+        Relation(sympy.Symbol(f"dot({q.name})"), v, note="from the momenta")
+        for q, v in zip(transform.coordinates, transform.velocities)
+    ]
+    rows.append(Relation(sympy.Symbol(name), transform.hamiltonian))
+    for e in transform.equations:
+        rows.append(Relation(sympy.Symbol(f"dot({e.coordinate.name})"), e.coordinate_rate, tag=e.coordinate, note="dH/dp"))
+        rows.append(Relation(sympy.Symbol(f"dot({e.momentum.name})"), e.momentum_rate, tag=e.coordinate))
+    return rows
+
+
+def hamiltonian_section(derivation: Derivation) -> Block | None:
+    """H(q, p, t) = sum p dot(q) - L and Hamilton's equations dot(p) = -dH/dq + exp(mu t) Q + sum lambda_k df_k/dq."""
+    if derivation.canonical is None:
+        return None
+    hamiltonian = derivation.canonical.hamiltonian
+    rows = _legendre_rows(hamiltonian.transform, hamiltonian.note, "H")
+    for symbol, value in zip(derivation.multiplier_symbols, hamiltonian.multipliers):
+        rows.append(Relation(symbol, value, note="in canonical variables"))
+    return Block("hamiltonian", "Hamiltonian H(q, p, t) = sum p dot(q) - L; Hamilton's equations with multipliers", tuple(rows))
+
+
+def reduced_section(derivation: Derivation) -> Block | None:
+    """The reduced Lagrangian, equations, accelerations and Hamiltonian in the independent coordinates, or why not."""
+    if derivation.canonical is None:
+        return None
+    reduced = derivation.canonical.reduced
+    title = "Reduced system in the independent coordinates"
+    if not reduced.available:
+        return Block("reduced", title, (Line((reduced.note,)),))
+    rows: list[Row] = [Relation(q, value, note="from the constraints") for q, value in reduced.dependent.items()]
+    rows.append(Relation(sympy.Symbol("L_red"), reduced.lagrangian))
+    rows.extend(Relation(e.lhs, e.rhs, tag=e.coordinate) for e in reduced.equations)
+    system = derivation.system
+    index = {q: i for i, q in enumerate(system.coordinates)}
+    rows.extend(Relation(system.accelerations[index[q]], a) for q, a in zip(reduced.independent, reduced.accelerations))
+    if reduced.hamiltonian is not None:
+        rows.extend(Relation(Label("p", q), p) for q, p in zip(reduced.hamiltonian.coordinates, reduced.hamiltonian.momenta))
+    rows.extend(_legendre_rows(reduced.hamiltonian, reduced.hamiltonian_note, "H_red"))
+    return Block("reduced", title, tuple(rows))
+
+
+def energy_section(derivation: Derivation) -> Block | None:
+    """E = T + V, dE/dt split into the powers of mu, forces and constraints, and h with dh/dt."""
+    if derivation.canonical is None:
+        return None
+    energy = derivation.canonical.energy
+    rows: list[Row] = [
+        Relation(sympy.Symbol("E"), energy.energy, note=energy.source),
+        Relation(sympy.Symbol("dot(E)"), energy.rate, note="dE/dt along the motion"),
+        Relation(sympy.Symbol("P_mu"), energy.dissipation, note="power dissipated through mu"),
+        Relation(sympy.Symbol("P_Q"), energy.forces, note="power of the forces"),
+        Relation(sympy.Symbol("P_f"), energy.constraints, note="power of the time-dependent constraints"),
+        Relation(sympy.Symbol("P_t"), energy.explicit_time, note="explicit time dependence of L0"),
+    ]
+    if energy.remainder != 0:
+        rows.append(Relation(sympy.Symbol("P_other"), energy.remainder, note="d/dt(E - h0): T not quadratic in the velocities"))
+    rows.append(Relation(sympy.Symbol("h"), energy.energy_function, note="energy function"))
+    rows.append(Relation(sympy.Symbol("dot(h)"), energy.energy_function_rate, note="-dL/dt at fixed state, plus the work of forces and constraints"))
+    return Block("energy", "Energy balance E = T + V; dE/dt = P_mu + P_Q + P_f + P_t", tuple(rows))
+
+
 SECTIONS: Mapping[str, SectionFunction] = {
     "system": system_section,
     "lagrangian": lagrangian_section,
@@ -171,6 +237,9 @@ SECTIONS: Mapping[str, SectionFunction] = {
     "constraint-forces": constraint_forces_section,
     "momenta": momenta_section,
     "mu-zero": mu_zero_section,
+    "hamiltonian": hamiltonian_section,
+    "reduced": reduced_section,
+    "energy": energy_section,
 }
 
 

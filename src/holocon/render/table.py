@@ -130,6 +130,7 @@ def render_table(solutions: Sequence[Solution], styled: bool, rows: int | None =
         table.add_row(*row)
     console.print()
     console.print(table)
+    console.print()
     for line in diagnostic_lines(solutions):
         console.print(Text(line, style="dim"))
     return stream.getvalue()

@@ -1,0 +1,200 @@
+"""holocon against `import sympy` and the sympy.physics.mechanics pipeline, in one run on one machine.
+
+    python benchmarks/run.py                       # everything: disk, derive and solve for n = 1..10
+    python benchmarks/run.py --part derive --sizes 1,2,4,6 --runs 3
+
+Every measurement is a whole process (python -m holocon ..., python benchmarks/lagrange.py ...), timed
+with time.perf_counter around subprocess.run. The compared commands are interleaved round by round
+(A B A B ...) so that load from other processes hits both alike; the first round is a warm-up (page
+cache, .pyc files) and is not counted. The table gives medians and the ratio holocon / reference.
+holocon runs with --no-cache (the derivation cache would otherwise answer every run after the first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from chain import chain_yaml  # noqa: E402
+from lagrange import TOLERANCE, T_END, chain_residual  # noqa: E402
+
+PYTHON = sys.executable
+
+
+def timed(command: Sequence[str], env: dict[str, str]) -> tuple[float, str]:
+    """Wall time of one process and its stdout; a failing process stops the benchmark with its stderr."""
+    started = time.perf_counter()
+    done = subprocess.run(list(command), capture_output=True, text=True, env=env, cwd=REPO)
+    elapsed = time.perf_counter() - started
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr.strip()}")
+    return elapsed, done.stdout
+
+
+def compare(commands: dict[str, Sequence[str]], runs: int, env: dict[str, str]) -> dict[str, list[tuple[float, str]]]:
+    """Run the commands round-robin, 1 warm-up round + `runs` counted rounds."""
+    results: dict[str, list[tuple[float, str]]] = {name: [] for name in commands}
+    for round_ in range(runs + 1):
+        for name, command in commands.items():
+            outcome = timed(command, env)
+            if round_:
+                results[name].append(outcome)
+    return results
+
+
+def median(samples: list[tuple[float, str]]) -> float:
+    return statistics.median(elapsed for elapsed, _ in samples)
+
+
+def holocon(*args: str) -> list[str]:
+    """`python -m holocon ARGS`; derive with --no-cache (solve has no such option: the cache lives in a scratch dir)."""
+    return [PYTHON, "-m", "holocon", *args, "--quiet"] if args[0] == "solve" else [PYTHON, "-m", "holocon", *args, "--no-cache"]
+
+
+def chain_file(directory: Path, n: int) -> Path:
+    path = directory / f"chain-{n}.yaml"
+    path.write_text(chain_yaml(n), encoding="utf-8")
+    return path
+
+
+def bench_disk(runs: int, env: dict[str, str]) -> list[str]:
+    commands = {
+        "import sympy": [PYTHON, "-c", "import sympy"],
+        "derive (no cache)": holocon("derive", "systems/disk.yaml", "--format", "json"),
+        "derive (cached)": [PYTHON, "-m", "holocon", "derive", "systems/disk.yaml", "--format", "json"],
+    }
+    results = compare(commands, runs, env)
+    floor = median(results["import sympy"])
+    lines = ["| command | median (s) | / import sympy |", "|---|---|---|"]
+    for name, samples in results.items():
+        lines.append(f"| {name} | {median(samples):.3f} | {median(samples) / floor:.2f} |")
+    return lines
+
+
+def bench_derive(sizes: Sequence[int], runs: int, env: dict[str, str], directory: Path) -> list[str]:
+    lines = [
+        "| n | coords | holocon derive (s) | LagrangesMethod form+rhs, process (s) | ratio | LM form+rhs in-process (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for n in sizes:
+        path = chain_file(directory, n)
+        results = compare(
+            {"holocon": holocon("derive", str(path), "--format", "json"), "lm": [PYTHON, str(HERE / "lagrange.py"), "derive", str(n)]},
+            runs, env,
+        )
+        inner = statistics.median(json.loads(out)["form_rhs"] for _, out in results["lm"])
+        mine, theirs = median(results["holocon"]), median(results["lm"])
+        lines.append(f"| {n} | {2 * n} | {mine:.2f} | {theirs:.2f} | {mine / theirs:.2f} | {inner:.2f} |")
+        print(lines[-1], file=sys.stderr, flush=True)
+    return lines
+
+
+def bench_solve(sizes: Sequence[int], runs: int, env: dict[str, str], directory: Path) -> list[str]:
+    lines = [
+        "| n | holocon solve (s) | LM + lambdify + solve_ivp (s) | ratio | holocon max residual | LM max residual |",
+        "|---|---|---|---|---|---|",
+    ]
+    tolerances = ["--rtol", repr(TOLERANCE), "--atol", repr(TOLERANCE)]
+    for n in sizes:
+        path = chain_file(directory, n)
+        command = holocon("solve", str(path), "--t-end", repr(T_END), *tolerances, "--method", "numeric", "--format", "json")
+        try:
+            results = compare({"holocon": command, "lm": [PYTHON, str(HERE / "lagrange.py"), "solve", str(n)]}, runs, env)
+        except RuntimeError as error:
+            lines.append(f"| {n} | FAILED: {str(error).splitlines()[-1][:120]} | | | | |")
+            print(lines[-1], file=sys.stderr, flush=True)
+            continue
+        mine, theirs = median(results["holocon"]), median(results["lm"])
+        residual = _holocon_residual(results["holocon"][-1][1], n)
+        theirs_residual = json.loads(results["lm"][-1][1])["max_constraint_residual"]
+        lines.append(f"| {n} | {mine:.2f} | {theirs:.2f} | {mine / theirs:.2f} | {residual:.1e} | {theirs_residual:.1e} |")
+        print(lines[-1], file=sys.stderr, flush=True)
+    return lines
+
+
+def _holocon_residual(output: str, n: int) -> float:
+    """The reported residual, and the one recomputed from the samples: the larger of the two."""
+    import numpy as np
+
+    document = json.loads(output)
+    samples = document["samples"]
+    positions = np.array([samples[f"{axis}{i}"] for i in range(1, n + 1) for axis in ("x", "y")])
+    return max(float(document["diagnostics"]["max_constraint_residual"]), chain_residual(n, positions))
+
+
+def growth(lines: list[str], column: int) -> str:
+    """Least-squares exponent k of time ~ n^k over the rows of a table."""
+    points = []
+    for line in lines[2:]:
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        try:
+            points.append((math.log(int(cells[0])), math.log(float(cells[column]))))
+        except ValueError:
+            continue
+    if len(points) < 2:
+        return "n/a"
+    mean_x = statistics.fmean(x for x, _ in points)
+    mean_y = statistics.fmean(y for _, y in points)
+    slope = sum((x - mean_x) * (y - mean_y) for x, y in points) / sum((x - mean_x) ** 2 for x, _ in points)
+    return f"{slope:.2f}"
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import sympy
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return (
+        f"{cpu}, {os.cpu_count()} cores, load average {load:.1f} at the end, Python {platform.python_version()},"
+        f" sympy {sympy.__version__}, {platform.system()} {platform.release()}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--part", choices=("all", "disk", "derive", "solve"), default="all")
+    parser.add_argument("--sizes", default="1,2,3,4,5,6,7,8,9,10", help="chain sizes n, comma-separated")
+    parser.add_argument("--runs", type=int, default=5, help="counted runs per command (after 1 warm-up)")
+    arguments = parser.parse_args()
+    sizes = [int(size) for size in arguments.sizes.split(",")]
+    with tempfile.TemporaryDirectory() as scratch:
+        directory = Path(scratch)
+        env = {**os.environ, "HOLOCON_CACHE_DIR": str(directory / "cache")}
+        out = [f"runs: {arguments.runs} counted + 1 warm-up per command, interleaved; medians", ""]
+        if arguments.part in ("all", "disk"):
+            out += ["### derive of the disk, whole process", "", *bench_disk(arguments.runs, env), ""]
+        if arguments.part in ("all", "derive"):
+            table = bench_derive(sizes, arguments.runs, env, directory)
+            out += ["### derive of the n-chain (2n coordinates, n constraints)", "", *table, ""]
+            out += [f"growth exponent (time ~ n^k, least squares): holocon {growth(table, 2)}, LagrangesMethod {growth(table, 3)}", ""]
+        if arguments.part in ("all", "solve"):
+            table = bench_solve(sizes, arguments.runs, env, directory)
+            out += [f"### solve of the n-chain over [0, {T_END:g}], rtol = atol = {TOLERANCE:g}", "", *table, ""]
+            out += [f"growth exponent: holocon {growth(table, 1)}, reference {growth(table, 2)}", ""]
+        out.append(f"machine: {machine()}")
+    print("\n".join(out))
+
+
+if __name__ == "__main__":
+    main()

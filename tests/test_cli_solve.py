@@ -1,0 +1,143 @@
+"""`holocon solve` through click's CliRunner, and once as a real subprocess."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import sympy
+from click.testing import CliRunner
+
+from holocon.cli import main
+from tests.conftest import SYSTEMS_DIR
+
+
+def run(*args: str, input: str | None = None):
+    return CliRunner().invoke(main, ["solve", *args], input=input)
+
+
+def test_default_is_the_disk_with_closed_form_and_table():
+    result = run("--mu", "0.1")
+    assert result.exit_code == 0, result.output
+    out = result.output
+    assert "disk-on-incline" in out
+    assert "theta(t) = 65.4*t - 654 + 654*exp(-0.1*t)" in out  # c/mu = 6.54/0.1, c/mu^2 = 654
+    assert "lambda_1(t) = -1.635*exp(0.1*t)" in out  # -m g sin(alpha)/3 exp(mu t)
+    table = [line for line in out.splitlines() if line.strip() and line.split()[0].replace(".", "", 1).isdigit()]
+    assert len(table) == 101  # piped: every sample
+    assert table[-1].split()[0] == "10"
+
+
+def test_csv_shape():
+    result = run("disk", "--mu", "0.1", "--mu", "0", "--format", "csv", "--samples", "11")
+    assert result.exit_code == 0, result.output
+    rows = list(csv.reader(io.StringIO(result.output)))
+    assert rows[0] == ["system", "mu", "t", "y", "theta", "dot(y)", "dot(theta)", "lambda_1"]
+    assert len(rows) == 1 + 2 * 11
+    assert {row[1] for row in rows[1:]} == {"0.1", "0.0"}
+    last = rows[11]
+    c = 2 * 9.81 * math.sin(0.5235987755982988) / 3 / 0.5
+    assert float(last[4]) == __import__("pytest").approx(c * 10 / 0.1 - c / 0.01 * (1 - math.exp(-1)), rel=1e-12)
+
+
+def test_json_document_follows_the_spec():
+    result = run("disk", "--mu", "0.1", "--format", "json", "--samples", "5")
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.output)
+    for key in ("format", "version", "holocon", "system", "mu", "parameters", "initial", "closed_form", "samples", "diagnostics"):
+        assert key in document
+    assert document["format"] == "holocon/solution" and document["mu"] == 0.1
+    assert set(document["initial"]) == {"y", "theta", "dot(y)", "dot(theta)"}
+    assert set(document["samples"]) == {"t", "y", "theta", "dot(y)", "dot(theta)", "lambda_1"}
+    assert all(len(values) == 5 for values in document["samples"].values())
+    assert document["diagnostics"]["method"] == "closed-form"
+    assert document["diagnostics"]["max_constraint_residual"] < 1e-12
+    t = sympy.Symbol("t")
+    theta = sympy.sympify(document["closed_form"]["theta"], locals={"t": t})
+    assert abs(float(theta.subs(t, 10)) - document["samples"]["theta"][-1]) < 1e-9
+
+
+def test_jsonl_one_line_per_mu_and_json_set_for_several():
+    result = run("pendulum", "--mu", "0", "--mu", "0.2", "--format", "jsonl", "--t-end", "2", "--samples", "3")
+    assert result.exit_code == 0, result.output
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
+    assert [line["mu"] for line in lines] == [0.0, 0.2]
+    assert lines[0]["closed_form"] is None and lines[0]["diagnostics"]["method"] == "DOP853"
+    assert "energy_relative_drift" in lines[0]["diagnostics"] and "energy_relative_drift" not in lines[1]["diagnostics"]
+    several = json.loads(run("disk", "--mu", "0", "--mu", "1", "--format", "json", "--samples", "3").output)
+    assert several["format"] == "holocon/solutions" and len(several["solutions"]) == 2
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_plot_is_a_real_png(tmp_path: Path):
+    target = tmp_path / "disk.png"
+    result = run("--mu", "0.1", "--mu", "0.5", "--plot", str(target), "--format", "csv")
+    assert result.exit_code == 0, result.output
+    data = target.read_bytes()
+    width, height = png_size(data)
+    assert len(data) > 10_000 and 600 <= width <= 3000 and 400 <= height <= 3000
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_latex_format_has_the_closed_form():
+    result = run("--mu", "0.1", "--format", "latex")
+    assert result.exit_code == 0, result.output
+    assert "\\begin{align*}" in result.output and "e^{- 0.1 t}" in result.output and "\\begin{tabular}" in result.output
+
+
+def test_command_line_errors_exit_2():
+    unknown = run("--set", "G=1")
+    assert unknown.exit_code == 2 and "did you mean 'g'" in unknown.output
+    assert run("--set", "g=abc").exit_code == 2
+    assert run("--set", "g").exit_code == 2
+    assert run("--t-end", "0").exit_code == 2
+    assert run("--samples", "1").exit_code == 2
+    bad_initial = run("--initial", "dot(theat)=1")
+    assert bad_initial.exit_code == 2 and "dot(theta)" in bad_initial.output
+    inconsistent = run("pendulum", "--initial", "x=0.5", "--initial", "y=0.5")
+    assert inconsistent.exit_code == 2 and "violate constraint 1" in inconsistent.output
+    assert run("no-such-system").exit_code == 2
+
+
+def test_values_accept_constant_expressions_and_rounding_is_projected():
+    result = run("pendulum", "--initial", "x=sin(pi/6)", "--initial", "y=-0.866", "--samples", "3", "--t-end", "1")
+    assert result.exit_code == 0, result.output
+    assert "projected onto the constraints" in result.stderr
+
+
+def test_system_errors_exit_1(tmp_path: Path):
+    open_parameter = tmp_path / "open.yaml"
+    open_parameter.write_text((SYSTEMS_DIR / "disk.yaml").read_text().replace(
+        "g: {value: 9.81, description: gravitational acceleration (m/s^2)}", "g: {}"))
+    result = run(str(open_parameter))
+    assert result.exit_code == 1 and "parameter 'g' has no value" in result.stderr and "open.yaml:" in result.stderr
+    assert run(str(open_parameter), "--set", "g=9.81", "--samples", "3").exit_code == 0
+    failing = tmp_path / "vanishing.yaml"
+    failing.write_text("name: vanishing-mass\ncoordinates: [x]\nkinetic: (1 - t)*dot(x)**2/2\npotential: x**2/2\ninitial: {x: 1}\n")
+    output = tmp_path / "out.csv"
+    result = run(str(failing), "--t-end", "2", "--rtol", "1e-6", "--atol", "1e-8", "--format", "csv", "--output", str(output))
+    assert result.exit_code == 1 and "integration failed at t = " in result.stderr
+    assert not output.exists()
+    assert run("pendulum", "--method", "closed-form").exit_code == 1
+
+
+def test_real_subprocess_of_the_readme_command():
+    environment = {**os.environ, "NO_COLOR": "1"}
+    completed = subprocess.run(
+        [sys.executable, "-m", "holocon", "solve", "--mu", "0.1"], capture_output=True, text=True, timeout=300, env=environment
+    )
+    assert completed.returncode == 0, completed.stderr
+    assert "theta(t) = 65.4*t - 654 + 654*exp(-0.1*t)" in completed.stdout
+    assert completed.stdout.count("\n") > 101
+    assert completed.stderr == ""
