@@ -20,7 +20,7 @@ from click.shell_completion import CompletionItem
 from holocon import __version__
 from holocon.budget import stage, time_limit
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, EXIT_USAGE, HoloconError, SystemFileError, UsageError
-from holocon.load import load_system, load_system_text, resolve_system_path
+from holocon.load import MAX_FILE_BYTES, load_system, load_system_text, resolve_system_path
 from holocon.model import System
 
 DEFAULT_TIMEOUT = 600.0
@@ -110,7 +110,8 @@ def read_system(name: str) -> System:
     """Load a system from a path, a built-in name, or '-' for standard input."""
     with stage("loading"):
         if name == "-":
-            return load_system_text(sys.stdin.buffer.read(), "<stdin>")
+            # One byte past the limit is enough for the loader to refuse an oversized input.
+            return load_system_text(sys.stdin.buffer.read(MAX_FILE_BYTES + 1), "<stdin>")
         return load_system(name)
 
 

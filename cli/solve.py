@@ -8,23 +8,28 @@ import shutil
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
-import numpy as np
 import sympy
 
 from holocon.budget import stage
+from holocon.cache import cached_derive
 from holocon.cli.app import (
-    EXIT_STATUS_HELP, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system, report, run_batch,
-    stdout_is_terminal, timeout_option,
+    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system, report,
+    run_batch, stdout_is_terminal, timeout_option,
 )
+from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, METHODS
 from holocon.errors import EXIT_USAGE, ExpressionError, HoloconError, UsageError
 from holocon.expr import Namespace, parse_expression
 from holocon.load import resolve_system_path
-from holocon.numeric import build_numeric_model
-from holocon.solve import (
-    DEFAULT_ATOL, DEFAULT_RTOL, METHODS, check_names, consistent_initial_state, initial_values, parameter_values, solve,
-)
+from holocon.model import System
+
+if TYPE_CHECKING:
+    from holocon.numeric import NumericModel
+
+# holocon.solve and holocon.numeric (numpy, scipy) are imported inside the functions below, so that the
+# other commands, which register this module too, do not pay for them at start-up.
 
 FORMATS = ("table", "csv", "json", "jsonl", "latex")
 DEFAULT_SYSTEM = "disk"
@@ -57,8 +62,9 @@ def _assignments(context: click.Context, parameter: click.Parameter, values: Seq
 @click.option("--set", "sets", multiple=True, callback=_assignments, metavar="NAME=VALUE", help="Set a parameter (repeatable).")
 @click.option("--initial", "initial", multiple=True, callback=_assignments, metavar="NAME=VALUE",
               help="Initial value of a coordinate or velocity, e.g. theta=0.2 or 'dot(theta)=1' (repeatable).")
-@click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True, help="End time.")
-@click.option("--samples", type=click.IntRange(min=2), default=101, show_default=True, help="Evenly spaced samples, both ends included.")
+@click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_T_END, show_default=True, help="End time.")
+@click.option("--samples", type=click.IntRange(min=2), default=DEFAULT_SAMPLES, show_default=True,
+              help="Evenly spaced samples, both ends included.")
 @click.option("--method", type=click.Choice(METHODS), default="auto", show_default=True,
               help="auto: the closed form where one exists (checked against DOP853), else DOP853.")
 @click.option("--rtol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_RTOL, show_default=True, help="Relative tolerance of DOP853.")
@@ -71,12 +77,13 @@ def _assignments(context: click.Context, parameter: click.Parameter, values: Seq
 @output_option
 @jobs_option
 @quiet_option
+@cache_option
 @timeout_option
 @debug_option
 def solve_command(
     files: tuple[str, ...], mus: tuple[float, ...], sets: dict[str, float], initial: dict[str, float], t_end: float, samples: int,
     method: str, rtol: float, atol: float, output_format: str, rows: int | None, plot: Path | None, output: Path | None,
-    jobs: int, quiet: bool, timeout: float, debug: bool,
+    jobs: int, quiet: bool, use_cache: bool, timeout: float, debug: bool,
 ) -> None:
     """Solve the motion of FILES (paths, built-in names, or - for stdin; default: the built-in disk).
 
@@ -92,11 +99,12 @@ def solve_command(
         _usage_exit(UsageError("--mu must be a finite number"))
     if plot is not None and not plot.resolve().parent.is_dir():
         _usage_exit(UsageError(f"--plot {plot}: the folder {plot.resolve().parent} does not exist"))
-    _check_command_line(files, sets, initial)
+    _check_command_line(files, sets, initial, use_cache)
     styled = stdout_is_terminal() and output is None
     process = functools.partial(
         solve_file, mus=mus, sets=sets, initial=initial, t_end=t_end, samples=samples, method=method, rtol=rtol, atol=atol,
         output_format=output_format, rows=rows, styled=styled, plot=plot, several=len(files) > 1, quiet=quiet,
+        use_cache=use_cache,
     )
     run_batch(files, process, output=output, timeout=timeout, debug=debug, jobs=jobs, quiet=quiet)
 
@@ -109,13 +117,16 @@ def _usage_exit(error: UsageError) -> None:
     sys.exit(EXIT_USAGE)
 
 
-def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial: Mapping[str, float]) -> None:
+def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial: Mapping[str, float], use_cache: bool) -> None:
     """--set/--initial names, and --initial values against the constraints, before any work (exit status 2).
 
     Files that do not load are left for run_batch to report; standard input is checked when it is solved.
     """
     if not sets and not initial:
         return
+    import numpy as np
+
+    from holocon.solve import check_names, consistent_initial_state, initial_values, parameter_values
     for name in files:
         if name == "-" or not resolve_system_path(name).is_file():
             continue
@@ -127,7 +138,7 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
             check_names(system, sets, initial)
             if initial:
                 values = parameter_values(system, sets)
-                model = build_numeric_model(system)
+                model = numeric_model(system, use_cache)
                 p = np.array([values[parameter.name] for parameter in system.parameters], dtype=float)
                 consistent_initial_state(model, p, initial_values(system, values, initial), list(initial))
         except UsageError as error:
@@ -140,18 +151,19 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
 def solve_file(
     name: str, *, mus: Sequence[float], sets: Mapping[str, float], initial: Mapping[str, float], t_end: float, samples: int,
     method: str, rtol: float, atol: float, output_format: str, rows: int | None, styled: bool, plot: Path | None,
-    several: bool, quiet: bool,
+    several: bool, quiet: bool, use_cache: bool = True,
 ) -> str:
     """Load, solve for every mu, plot and render one file; module-level so that worker processes can run it."""
+    from holocon.solve import solve
+
     system = read_system(name)
-    with stage("generating the numeric functions"):
-        model = build_numeric_model(system)
+    model = numeric_model(system, use_cache)
     solutions = []
     for mu in mus or (None,):
         with stage("solving" if mu is None else f"solving for mu = {mu:g}"):
             solutions.append(solve(
                 system, mu=mu, parameters=sets, initial=initial, t_end=t_end, samples=samples,
-                method=method, rtol=rtol, atol=atol, model=model,
+                method=method, rtol=rtol, atol=atol, model=model, use_cache=use_cache,
             ))
     if not quiet:
         for warning in dict.fromkeys(w for solution in solutions for w in solution.warnings):
@@ -163,6 +175,16 @@ def solve_file(
             write_plot(solutions, plot.with_name(f"{plot.stem}-{system.name}{plot.suffix}") if several else plot)
     with stage("rendering"):
         return render(solutions, output_format, rows, styled)
+
+
+def numeric_model(system: System, use_cache: bool) -> NumericModel:
+    """The numpy functions of a system, generated from its (cached) mass-matrix-form derivation."""
+    from holocon.numeric import build_numeric_model
+
+    with stage("deriving"):
+        derivation = cached_derive(system, use_cache=use_cache, explicit=False)
+    with stage("generating the numeric functions"):
+        return build_numeric_model(system, derivation)
 
 
 def render(solutions: Sequence, output_format: str, rows: int | None, styled: bool) -> str:

@@ -90,7 +90,7 @@ def test_check_validates_without_deriving_and_quiet_is_silent(tmp_path: Path) ->
     result = run("check", "--quiet", "disk", str(redundant))
     assert result.returncode == 1
     assert result.stdout == b""
-    assert f"{redundant}:5:5: error: constraint 1" in result.stderr.decode() and "redundant" in result.stderr.decode()
+    assert f"{redundant}:6:5: error: constraint 2 is redundant" in result.stderr.decode() and "redundant" in result.stderr.decode()
     assert run("check", "-q", "disk", "pendulum").stdout == b""
 
 

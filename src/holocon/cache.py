@@ -101,21 +101,31 @@ def cache_key(system: System, options: Mapping[str, object]) -> str:
 
 
 def cached_derive(
-    system: System, mu: float | None = None, *, use_cache: bool = True, with_canonical: bool = False, directory: Path | None = None
+    system: System,
+    mu: float | None = None,
+    *,
+    use_cache: bool = True,
+    with_canonical: bool = False,
+    directory: Path | None = None,
+    explicit: bool | None = None,
 ) -> Derivation:
-    """`derive(system, mu)` (with its canonical part when asked), from the cache when an intact entry exists."""
+    """`derive(system, mu, explicit)` (with its canonical part when asked), from the cache when an intact entry exists."""
 
     def compute() -> Derivation:
-        derivation = derive(system, mu=mu)
+        derivation = derive(system, mu=mu, explicit=explicit)
         if with_canonical and derivation.canonical is None:
             from holocon.canonical import canonical
 
             derivation = dataclasses.replace(derivation, canonical=canonical(derivation))
         return derivation
 
+    options: dict[str, object] = {"mu": None if mu is None else repr(float(mu))}
+    if explicit is not None:
+        # only when forced, so that the keys of entries written without the option stay valid
+        options["explicit"] = bool(explicit)
     derivation = cached(
-        "derive+canonical" if with_canonical else "derive", system, {"mu": None if mu is None else repr(float(mu))},
-        compute, Derivation, use_cache=use_cache, directory=directory,
+        "derive+canonical" if with_canonical else "derive", system, options, compute, Derivation,
+        use_cache=use_cache, directory=directory,
     )
     # The text is identical; only the name it was read under may differ, so the fresh System is kept.
     return derivation if derivation.system is system else dataclasses.replace(derivation, system=system)
@@ -250,7 +260,9 @@ class _Unpickler(pickle.Unpickler):
             return super().find_class(module, name)
         if module.startswith(TRUSTED_PREFIXES) or module.startswith("holocon."):
             found = super().find_class(module, name)
-            if isinstance(found, type):
+            # sympy classes rebuild expression trees; of holocon only the frozen records are data.
+            holocon_record = not module.startswith("holocon.") or dataclasses.is_dataclass(found)
+            if isinstance(found, type) and holocon_record:
                 return found
         raise pickle.UnpicklingError(f"refusing {module}.{name} in a cache entry")
 

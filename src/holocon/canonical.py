@@ -26,10 +26,14 @@ import sympy
 from holocon.calculus import total_derivative
 from holocon.derive import CANCEL_MAX_OPS, EXPLICIT_MAX_UNKNOWNS, _choose_manifold, _generic_rank, _Kinematics, _solve_linear, tidy
 from holocon.errors import DerivationError
-from holocon.expr import to_text
+from holocon.expr import as_expr, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
+IMPLICIT_MULTIPLIERS = (
+    "the multipliers lambda_k are left implicit (mass-matrix form): Hamilton's equations hold with the symbols"
+    " lambda_k, whose values solve M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c (use --explicit to solve them)"
+)
 
 
 @dataclass(frozen=True)
@@ -111,7 +115,7 @@ class Canonical:
 
 def _light(expr: sympy.Expr) -> sympy.Expr:
     """tidy without sympy.simplify: cancel and factor_terms only, for the many small intermediate results."""
-    expr = sympy.sympify(expr)
+    expr = as_expr(expr)
     if expr.is_Atom or sympy.count_ops(expr) > CANCEL_MAX_OPS:
         return expr
     cancelled = sympy.cancel(expr)
@@ -127,7 +131,7 @@ def by_growth(
     expr: sympy.Expr, time: sympy.Symbol, mu: sympy.Expr, simplifier: Callable[[sympy.Expr], sympy.Expr] = tidy
 ) -> sympy.Expr:
     """Collect an expression by its factors exp(k mu t) (exp(-mu t) T + exp(mu t) V), each coefficient tidied."""
-    expr = sympy.sympify(expr)
+    expr = as_expr(expr)
     if expr.is_Atom or mu == 0:
         return simplifier(expr)
     # exp(k mu t) becomes G**k first: expand would otherwise push exp(-mu t) into denominators.
@@ -220,6 +224,9 @@ def _hamiltonian(derivation: Derivation) -> Hamiltonian:
     transform = _legendre(system, system.lagrangian0, derivation.mu, system.coordinates, system.velocities, system.forces, terms)
     if isinstance(transform, str):
         return Hamiltonian(None, (), transform)
+    if derivation.form != "explicit" and system.constraints:
+        # Hamilton's equations keep the symbols lambda_k; only their values need the solve that was skipped.
+        return Hamiltonian(transform, (), IMPLICIT_MULTIPLIERS)
     velocity_of = dict(zip(system.velocities, transform.velocities))
     multipliers = tuple(_light(lam.xreplace(velocity_of)) for lam in derivation.multipliers)
     return Hamiltonian(transform, multipliers)
@@ -272,15 +279,19 @@ def _reduced(derivation: Derivation) -> Reduced:
     n = len(q_ind)
     at_rest = {qdd: 0 for qdd in qdd_ind}
     mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(e[i], qdd_ind[j]))
+    # The same size limit as derive's: a large coupled reduced system is left for the numeric solve.
+    implicit = derivation.form != "explicit" and n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal()
     try:
         bias = sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])
-        accelerations = tuple(tidy(a) for a in _solve_linear(mass, bias))
+        accelerations = () if implicit else tuple(tidy(a) for a in _solve_linear(mass, bias))
     except DerivationError:
         accelerations = ()
     transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n)
     note = "no constraints: the reduced system is the system itself" if not system.constraints else (
         "the constraints solved for " + ", ".join(f"{q.name} = {to_text(value)}" for q, value in dependent.items())
     )
+    if implicit:
+        note += f"; the reduced accelerations are left implicit ({n} coupled coordinates > {EXPLICIT_MAX_UNKNOWNS})"
     return Reduced(
         True,
         note,
@@ -311,7 +322,7 @@ def _energy(derivation: Derivation) -> EnergyBalance:
     on_manifold = dict(derivation.dependent_velocities)
 
     def put(expr: sympy.Expr) -> sympy.Expr:
-        return _light(sympy.sympify(expr).xreplace(on_manifold))
+        return _light(as_expr(expr).xreplace(on_manifold))
 
     explicit = [sympy.diff(f, t) for f in system.constraints]
     # In the mass-matrix form the multipliers are left implicit: the constraint power keeps the symbols lambda_k.

@@ -27,6 +27,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from holocon.calculus import total_derivative
 from holocon.errors import DerivationError, SystemFileError
+from holocon.expr import as_expr
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
@@ -76,7 +77,7 @@ class Manifold:
 
 def tidy(expr: sympy.Expr) -> sympy.Expr:
     """A bounded-effort simplification: the shortest of a few cheap rewritings (no sympy.simplify)."""
-    expr = sympy.sympify(expr)
+    expr = as_expr(expr)
     if expr.is_Atom:
         return expr
     ops = sympy.count_ops(expr)

@@ -516,8 +516,11 @@ def parse_expression(text: str, namespace: Namespace) -> sympy.Expr:
     # Without distribution 2*(a + b) stays a product, as sympy keeps it in results such as
     # factor_terms((a + b)/2): so every expression holocon prints reads back to the same tree.
     # (A thread-local sympy setting, restored on leaving the block.)
-    with distribute(False):
-        result = _Builder(source, namespace).build(tree.body)
+    try:
+        with distribute(False):
+            result = _Builder(source, namespace).build(tree.body)
+    except RecursionError:  # a safety net: the shape limits above keep the builder itself shallow
+        raise ExpressionError("expression is too complex for sympy to build", source.at(0), "split it into definitions") from None
     _check_result(result, source)
     return result
 

@@ -1,6 +1,7 @@
 """Numeric form of a System: the index-1 equations and the constraint functions, generated once as numpy code.
 
-With E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i = M qdd - b (holocon.derive) the motion obeys
+The symbolic pieces come from the derivation's mass-matrix form (holocon.derive, cached on disk by the
+CLI): with E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i = M qdd - b the motion obeys
 
     [ M  -J^T ] [ qdd    ]   [ b + Q ]
     [ J   0   ] [ Lambda ] = [  -c   ],       J qdd + c = d^2 f/dt^2,
@@ -18,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy
 
-from holocon.derive import _euler_lagrange, _Kinematics
-from holocon.model import System
+from holocon.derive import derive
+from holocon.model import Derivation, System
 
 Vector = np.ndarray
 
@@ -78,22 +79,23 @@ def _lambdify(args: list, expr: object) -> Callable:
     return sympy.lambdify(args, expr, modules="numpy", cse=True)
 
 
-def build_numeric_model(system: System) -> NumericModel:
-    """Generate the numpy functions of a system once (lambdify with cse)."""
-    kin = _Kinematics.of(system)
+def build_numeric_model(system: System, derivation: Derivation | None = None) -> NumericModel:
+    """Generate the numpy functions of a system once (lambdify with cse), from its derivation with mu symbolic."""
+    if derivation is None:
+        derivation = derive(system, explicit=False)
+    if derivation.mu_value is not None:
+        raise ValueError("the numeric model needs a derivation with mu symbolic")
     t, mu = system.time, system.mu
-    q, qd, qdd = list(kin.q), list(kin.qd), list(kin.qdd)
+    q, qd = list(system.coordinates), list(system.velocities)
     p = [parameter.symbol for parameter in system.parameters]
     n, m = len(q), len(system.constraints)
-    accel_zero = {a: 0 for a in qdd}
 
-    equations = _euler_lagrange(system, kin, mu)
-    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(equations[i], qdd[j]))
-    forcing = sympy.Matrix([-e.xreplace(accel_zero) + force for e, force in zip(equations, system.forces)])
+    mass = derivation.mass_matrix
+    forcing = sympy.Matrix(list(derivation.forcing))
     constraints = sympy.Matrix(list(system.constraints)) if m else sympy.Matrix([0])
-    jacobian = constraints.jacobian(q) if m else sympy.zeros(1, n)
+    jacobian = derivation.constraint_jacobian if m else sympy.zeros(1, n)
     rate = constraints.diff(t) if m else sympy.Matrix([0])
-    bias = sympy.Matrix([kin.d_dt(kin.d_dt(f)).xreplace(accel_zero) for f in system.constraints]) if m else sympy.Matrix([0])
+    bias = sympy.Matrix(list(derivation.constraint_bias)) if m else sympy.Matrix([0])
 
     lagrangian0 = system.lagrangian0
     energy = sum((v * sympy.diff(lagrangian0, v) for v in qd), sympy.Integer(0)) - lagrangian0
@@ -101,7 +103,7 @@ def build_numeric_model(system: System) -> NumericModel:
     conservative = (
         not lagrangian0.has(t)
         and not any(f.has(t) for f in system.constraints)
-        and all(sympy.sympify(force) == 0 for force in system.forces)
+        and all(force == 0 for force in system.forces)
     )
     state = [t, q, qd, mu, p]
     return NumericModel(

@@ -22,20 +22,15 @@ import sympy
 from scipy.integrate import solve_ivp
 
 from holocon.budget import stage
+from holocon.cache import cached
+from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, METHODS
 from holocon.calculus import total_derivative
 from holocon.derive import _choose_manifold, _euler_lagrange, _Kinematics
 from holocon.errors import SolveError, SystemFileError, UsageError
-from holocon.expr import closest, to_text
+from holocon.expr import as_expr, closest, to_text
 from holocon.model import Solution, System, frozen_mapping
 from holocon.numeric import NumericModel, build_numeric_model
 
-METHODS = ("auto", "closed-form", "numeric")
-INTEGRATOR = "DOP853"
-# DOP853 is of order 8, so tight tolerances cost few extra steps; 1e-10 keeps the global error of a
-# typical run near 1e-9 relative (the closed forms are matched to 1e-8), and atol 1e-12 bounds the
-# error of components that pass through zero (a disk starting from rest).
-DEFAULT_RTOL = 1e-10
-DEFAULT_ATOL = 1e-12
 # Given initial values may be off the manifold by rounding (x = 0.5, y = -0.866 for a unit rod):
 # a projection that moves them by at most this fraction of their scale is accepted with a warning.
 PROJECTION_TOLERANCE = 1e-3
@@ -118,7 +113,7 @@ def initial_values(system: System, parameters: Mapping[str, float], overrides: M
     values: dict[str, float] = {}
     for key, expr in system.initial.items():
         try:
-            value = float(sympy.sympify(expr).xreplace(numbers).evalf())
+            value = float(as_expr(expr).xreplace(numbers).evalf())
         except TypeError:
             raise SystemFileError(f"the initial value of '{key}' is not a number", system.position(f"initial.{key}")) from None
         if not math.isfinite(value):
@@ -562,12 +557,13 @@ def solve(
     mu: float | None = None,
     parameters: Mapping[str, float] | None = None,
     initial: Mapping[str, float] | None = None,
-    t_end: float = 10.0,
-    samples: int = 101,
+    t_end: float = DEFAULT_T_END,
+    samples: int = DEFAULT_SAMPLES,
     method: str = "auto",
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
     model: NumericModel | None = None,
+    use_cache: bool = False,
 ) -> Solution:
     """Solve a system for one mu: consistent initial state, closed form where possible, DOP853 otherwise/as a check.
 
@@ -589,7 +585,11 @@ def solve(
     state = consistent_initial_state(model, p, initial_values(system, values, initial), list(initial or {}))
     times = np.linspace(0.0, float(t_end), int(samples))
 
-    closed = find_closed_form(system, mu, values, state)
+    closed = cached(
+        "closed-form", system,
+        {"mu": repr(mu), "parameters": {k: repr(v) for k, v in values.items()}, "q": state.q.tolist(), "qd": state.qd.tolist()},
+        lambda: find_closed_form(system, mu, values, state), ClosedForm, use_cache=use_cache,
+    )
     if method == "closed-form" and closed.expressions is None:
         raise SolveError(f"no closed form for '{system.name}': {closed.reason}", "use --method numeric or auto")
     use_closed = closed.expressions is not None and method != "numeric"

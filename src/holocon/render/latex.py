@@ -9,7 +9,7 @@ from collections.abc import Mapping, Sequence
 import sympy
 
 from holocon.model import Derivation
-from holocon.render.sections import Block, Label, Line, Relation, blocks, display_names
+from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
 
 NUMBER = re.compile(r"-?\d+(\.\d*)?(e[-+]?\d+)?")
 LINE_LIMIT = 72  # glyphs (estimated by `_width`) on one display line before a long sum is broken
@@ -24,6 +24,7 @@ TITLES: Mapping[str, str] = {
     "constraints": r"Constraints $f_k(q, t) = 0$",
     "equations": r"Equations of motion (Euler--Lagrange with multipliers $\lambda_k$)",
     "accelerations": "Accelerations",
+    "linear-system": r"Accelerations left implicit: $M \ddot{q} - J^T \Lambda = F$, $J \ddot{q} = -c$",
     "multipliers": r"Multipliers $\lambda_k$",
     "constraint-forces": r"Constraint forces $F_i = \sum_k \lambda_k\, \partial f_k / \partial q_i$",
     "momenta": r"Canonical momenta $p_i = \partial L / \partial \dot{q}_i$",
@@ -84,7 +85,11 @@ def math(expr: sympy.Basic) -> str:
     return sympy.latex(expr, symbol_names=names)
 
 
-def _lhs(lhs: sympy.Expr | Label) -> str:
+def _lhs(lhs: sympy.Expr | Label | Entry) -> str:
+    if isinstance(lhs, Entry):
+        # the forcing vector is F in the displayed equation M qdd - J^T Lambda = F
+        base = "F" if lhs.base == "forcing" else lhs.base
+        return f"{base}_{{{', '.join(str(i) if isinstance(i, int) else math(i) for i in lhs.indices)}}}"
     if isinstance(lhs, Label):
         return f"{lhs.base}_{{{math(lhs.index)}}}"
     return math(lhs)
@@ -156,7 +161,7 @@ def display_lines(expr: sympy.Expr | str) -> list[str]:
     whole = math(expr)
     if _width(whole) <= LINE_LIMIT:
         return [whole]
-    numerator, denominator = sympy.fraction(sympy.sympify(expr))
+    numerator, denominator = sympy.fraction(as_expr(expr))
     below = math(denominator)
     short = _width(below) <= LINE_LIMIT // 2
     top = _factored_lines(numerator, _width(below) + 2 if short and denominator != 1 else 0)
@@ -183,7 +188,7 @@ def _annotation(row: Relation) -> str:
 
 def _too_wide(row: Relation | Line) -> bool:
     """Whether `lhs = rhs` of a row does not fit on one line with its left-hand side."""
-    if not isinstance(row, Relation) or isinstance(row.lhs, Label):
+    if not isinstance(row, Relation) or isinstance(row.lhs, (Label, Entry)):
         return False
     left = _width(_lhs(row.lhs))
     return left > LINE_LIMIT // 3 and left + _width(display_lines(row.rhs)[0]) + _width(_annotation(row)) + 4 > LINE_LIMIT
@@ -192,7 +197,7 @@ def _too_wide(row: Relation | Line) -> bool:
 def _relation_rows(row: Relation, split: bool) -> list[str]:
     lines = display_lines(row.rhs)
     lhs = _lhs(row.lhs)
-    if not split or isinstance(row.lhs, Label):
+    if not split or isinstance(row.lhs, (Label, Entry)):
         first = f"{lhs} &= {lines[0]}{_annotation(row)}"
         return [first] + [rf"&\quad {line}" for line in lines[1:]]
     # a long left-hand side (an equation of motion) gets lines of its own, '=' starts the next one

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import sympy
 
+from holocon.derive import EXPLICIT_MAX_UNKNOWNS
 from holocon.errors import UsageError
 from holocon.model import Derivation
 
@@ -28,10 +29,18 @@ class Label:
 
 
 @dataclass(frozen=True)
+class Entry:
+    """An entry of a matrix or vector, such as M[y1,y1] or c[1]: indices are coordinates or constraint numbers."""
+
+    base: str
+    indices: tuple[sympy.Symbol | int, ...]
+
+
+@dataclass(frozen=True)
 class Relation:
     """One row `lhs = rhs`, optionally tagged (the coordinate of an equation) and annotated."""
 
-    lhs: sympy.Expr | Label
+    lhs: sympy.Expr | Label | Entry
     rhs: sympy.Expr | str  # a str is shown verbatim (numbers exactly as given, 'not set')
     tag: sympy.Expr | None = None
     note: str = ""
@@ -117,8 +126,51 @@ def equations_section(derivation: Derivation) -> Block:
     return Block("equations", "Equations of motion d/dt dL/d(dot q) - dL/dq = exp(mu t) Q + sum_k lambda_k df_k/dq", rows)
 
 
+def implicit_note(derivation: Derivation) -> str:
+    """Why accelerations and multipliers are not shown solved (the mass-matrix form), and how to get them."""
+    unknowns = len(derivation.system.coordinates) + len(derivation.system.constraints)
+    reason = f"{unknowns} unknowns > {EXPLICIT_MAX_UNKNOWNS}" if unknowns > EXPLICIT_MAX_UNKNOWNS else (
+        f"{unknowns} unknowns, mass-matrix form requested"
+    )
+    return f"accelerations left implicit: {reason} (use --explicit to solve them symbolically)"
+
+
+def is_implicit(derivation: Derivation) -> bool:
+    """Whether the derivation is in the mass-matrix form (accelerations and multipliers not solved)."""
+    return derivation.form == "mass_matrix"
+
+
+def scaled_multiplier(symbol: sympy.Symbol) -> sympy.Symbol:
+    """Lambda_k = lambda_k exp(-mu t), the unknown of the linear system, for the multiplier symbol lambda_k."""
+    return sympy.Symbol("L" + symbol.name[1:], real=True)
+
+
+def linear_system_section(derivation: Derivation) -> Block:
+    """The mass-matrix form: nonzero entries of M, forcing, J and c of M qdd - J^T Lambda = forcing, J qdd = -c."""
+    system = derivation.system
+    q = system.coordinates
+    grow = sympy.exp(derivation.mu * system.time)
+    rows: list[Row] = [Line((implicit_note(derivation),))]
+    rows.extend(Relation(lam, scaled_multiplier(lam) * grow) for lam in derivation.multiplier_symbols)
+    mass, jacobian = derivation.mass_matrix, derivation.constraint_jacobian
+    rows.extend(
+        Relation(Entry("M", (q[i], q[j])), mass[i, j]) for i in range(mass.rows) for j in range(mass.cols) if mass[i, j] != 0
+    )
+    rows.extend(Relation(Entry("forcing", (qi,)), f) for qi, f in zip(q, derivation.forcing) if f != 0)
+    rows.extend(
+        Relation(Entry("J", (k + 1, q[i])), jacobian[k, i])
+        for k in range(jacobian.rows) for i in range(jacobian.cols) if jacobian[k, i] != 0
+    )
+    rows.extend(Relation(Entry("c", (k + 1,)), c) for k, c in enumerate(derivation.constraint_bias) if c != 0)
+    rows.append(Line(("entries not listed are 0",)))
+    title = "Accelerations left implicit: M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c"
+    return Block("linear-system", title, tuple(rows))
+
+
 def accelerations_section(derivation: Derivation) -> Block:
-    """ddot(q_i) on the constraint manifold."""
+    """ddot(q_i) on the constraint manifold, or the linear system they solve in the mass-matrix form."""
+    if is_implicit(derivation):
+        return linear_system_section(derivation)
     system = derivation.system
     rows = tuple(Relation(a, value) for a, value in zip(system.accelerations, derivation.accelerations))
     return Block("accelerations", "Accelerations", rows)
@@ -132,13 +184,19 @@ def _multiplier_rows(derivation: Derivation, values: Sequence[sympy.Expr]) -> tu
 
 def multipliers_section(derivation: Derivation) -> Block:
     """lambda_k on the constraint manifold."""
+    if is_implicit(derivation) and derivation.multiplier_symbols:
+        return Block("multipliers", "Multipliers", (Line((implicit_note(derivation),)),))
     return Block("multipliers", "Multipliers", _multiplier_rows(derivation, derivation.multipliers))
 
 
 def constraint_forces_section(derivation: Derivation) -> Block:
     """F_i = sum_k lambda_k df_k/dq_i."""
     system = derivation.system
-    rows = tuple(Relation(Label("F", q), force) for q, force in zip(system.coordinates, derivation.constraint_forces))
+    if is_implicit(derivation):
+        # in the multiplier symbols they are the right-hand sides of the equations of motion already
+        rows: tuple[Row, ...] = (Line((implicit_note(derivation),)),)
+    else:
+        rows = tuple(Relation(Label("F", q), force) for q, force in zip(system.coordinates, derivation.constraint_forces))
     return Block("constraint-forces", "Constraint forces F_i = sum_k lambda_k df_k/dq_i", rows)
 
 
@@ -154,7 +212,9 @@ def mu_zero_section(derivation: Derivation) -> Block:
     system = derivation.system
     limit = derivation.mu_zero
     rows: list[Row] = [Relation(a, value) for a, value in zip(system.accelerations, limit.accelerations)]
-    if derivation.multiplier_symbols:
+    if is_implicit(derivation):
+        rows.append(Line((implicit_note(derivation),)))
+    elif derivation.multiplier_symbols:
         rows.extend(_multiplier_rows(derivation, limit.multipliers))
     verdict = "yes" if limit.agrees_with_natural_lagrangian else "NO"
     rows.append(Line((f"agrees with the natural Lagrangian L0: {verdict}",)))
@@ -182,6 +242,8 @@ def hamiltonian_section(derivation: Derivation) -> Block | None:
         return None
     hamiltonian = derivation.canonical.hamiltonian
     rows = _legendre_rows(hamiltonian.transform, hamiltonian.note, "H")
+    if hamiltonian.transform is not None and hamiltonian.note:
+        rows.append(Line((hamiltonian.note,)))  # e.g. why the multipliers are not in canonical variables
     for symbol, value in zip(derivation.multiplier_symbols, hamiltonian.multipliers):
         rows.append(Relation(symbol, value, note="in canonical variables"))
     return Block("hamiltonian", "Hamiltonian H(q, p, t) = sum p dot(q) - L; Hamilton's equations with multipliers", tuple(rows))
@@ -201,6 +263,8 @@ def reduced_section(derivation: Derivation) -> Block | None:
     system = derivation.system
     index = {q: i for i, q in enumerate(system.coordinates)}
     rows.extend(Relation(system.accelerations[index[q]], a) for q, a in zip(reduced.independent, reduced.accelerations))
+    if reduced.equations and not reduced.accelerations:
+        rows.append(Line((reduced.note,)))  # why the accelerations are missing
     if reduced.hamiltonian is not None:
         rows.extend(Relation(Label("p", q), p) for q, p in zip(reduced.hamiltonian.coordinates, reduced.hamiltonian.momenta))
     rows.extend(_legendre_rows(reduced.hamiltonian, reduced.hamiltonian_note, "H_red"))

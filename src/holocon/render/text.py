@@ -14,9 +14,9 @@ from rich.text import Text
 from sympy.printing.pretty.pretty import PrettyPrinter
 from sympy.printing.pretty.stringpict import prettyForm
 
-from holocon.expr import to_text
+from holocon.expr import as_expr, to_text
 from holocon.model import Derivation
-from holocon.render.sections import Block, Label, Line, Relation, blocks, display_names
+from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
 
 HEADING_STYLE = "bold cyan"
 NOTE_STYLE = "dim"
@@ -49,7 +49,9 @@ def _plain_value(value: sympy.Expr | str | tuple[sympy.Expr, ...]) -> str:
     return to_text(value)
 
 
-def _plain_lhs(lhs: sympy.Expr | Label) -> str:
+def _plain_lhs(lhs: sympy.Expr | Label | Entry) -> str:
+    if isinstance(lhs, Entry):
+        return f"{lhs.base}[{','.join(str(i) if isinstance(i, int) else to_text(i) for i in lhs.indices)}]"
     return f"{lhs.base}_{lhs.index.name}" if isinstance(lhs, Label) else to_text(lhs)
 
 
@@ -86,9 +88,15 @@ def _dotted(expr: sympy.Basic) -> sympy.Basic:
     return expr.xreplace(display_names(expr))
 
 
-def _pretty_form(value: sympy.Expr | str | Label | tuple[sympy.Expr, ...], printer: PrettyPrinter) -> prettyForm:
+def _pretty_form(value: sympy.Expr | str | Label | Entry | tuple[sympy.Expr, ...], printer: PrettyPrinter) -> prettyForm:
     if isinstance(value, str):
         return prettyForm(clean_text(value))
+    if isinstance(value, Entry):
+        form = prettyForm(value.base + "[")
+        for position, index in enumerate(value.indices):
+            piece = prettyForm(str(index)) if isinstance(index, int) else printer._print(index)
+            form = prettyForm(*form.right("," if position else "", piece))
+        return prettyForm(*form.right("]"))
     if isinstance(value, Label):
         # p_θ rather than sympy's pₜₕₑₜₐ: few letters have unicode subscripts
         return prettyForm(*prettyForm(value.base + "_").right(printer._print(value.index)))
@@ -99,7 +107,7 @@ def _pretty_form(value: sympy.Expr | str | Label | tuple[sympy.Expr, ...], print
         for item in value[1:]:
             form = prettyForm(*form.right(", ", printer._print(_dotted(item))))
         return form
-    return printer._print(_dotted(sympy.sympify(value)))
+    return printer._print(_dotted(as_expr(value)))
 
 
 def _pretty_row(row: Relation | Line, printer: PrettyPrinter, width: int) -> str:

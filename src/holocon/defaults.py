@@ -1,0 +1,13 @@
+"""Defaults shared by the library and the command line, importable without numpy or scipy."""
+
+from __future__ import annotations
+
+METHODS = ("auto", "closed-form", "numeric")
+INTEGRATOR = "DOP853"
+# DOP853 is of order 8, so tight tolerances cost few extra steps; 1e-10 keeps the global error of a
+# typical run near 1e-9 relative (the closed forms are matched to 1e-8), and atol 1e-12 bounds the
+# error of components that pass through zero (a disk starting from rest).
+DEFAULT_RTOL = 1e-10
+DEFAULT_ATOL = 1e-12
+DEFAULT_T_END = 10.0
+DEFAULT_SAMPLES = 101
