@@ -6,14 +6,12 @@ import functools
 import sys
 
 import click
-import sympy
 
 from holocon.cache import cache_info, clear_cache
 from holocon.cli.app import EXIT_STATUS_HELP, debug_option, files_argument, jobs_option, main, quiet_option, read_system, run_batch, timeout_option
-from holocon.derive import _check_solvable
+from holocon.derive import check_system
 from holocon.errors import EXIT_USAGE, UsageError
 from holocon.load import builtin_systems, load_system
-from holocon.model import System
 
 
 @main.command(epilog=EXIT_STATUS_HELP)
@@ -37,7 +35,7 @@ def check(files: tuple[str, ...], jobs: int, quiet: bool, timeout: float, debug:
 def check_file(name: str, *, quiet: bool) -> str:
     """Load one file and run the cheap solvability tests; module-level so that workers can run it."""
     system = read_system(name)
-    check_solvable(system)
+    check_system(system)
     if quiet:
         return ""
     constraints = len(system.constraints)
@@ -45,15 +43,6 @@ def check_file(name: str, *, quiet: bool) -> str:
         f"{name}: ok ({system.name}: {len(system.coordinates)} coordinate{'s' * (len(system.coordinates) != 1)},"
         f" {constraints} constraint{'s' * (constraints != 1)})\n"
     )
-
-
-def check_solvable(system: System) -> None:
-    """The derivation's own generic-rank tests, on the mass matrix and constraint Jacobian only."""
-    q, qd = system.coordinates, system.velocities
-    n, m = len(q), len(system.constraints)
-    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(system.lagrangian0, qd[i], qd[j]))
-    jacobian = sympy.Matrix(m, n, lambda k, i: sympy.diff(system.constraints[k], q[i])) if m else sympy.zeros(0, n)
-    _check_solvable(system, mass, jacobian)
 
 
 @main.command("list")

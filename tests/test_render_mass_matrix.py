@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 import sympy
 
 from conftest import REPO, SYSTEMS_DIR, loaded
@@ -144,7 +143,7 @@ def test_text_lists_every_nonzero_entry_of_the_linear_system() -> None:
         base: {key: parse_expression(value, space) for key, value in entries(report, base).items()}
         for base in ("M", "forcing", "J", "c")
     }
-    mass, jacobian = derivation.mass_matrix, derivation.constraint_jacobian
+    mass = derivation.mass_matrix
     expected_mass = {f"M[{names[i]},{names[j]}]": mass[i, j] for i in range(2) for j in range(2) if mass[i, j] != 0}
     assert set(read["M"]) == set(expected_mass) == {"M[x,x]", "M[y,y]"}
     assert all(vanishes(read["M"][key] - value) for key, value in expected_mass.items())

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import sympy
 
 from holocon.calculus import total_derivative
-from holocon.derive import CANCEL_MAX_OPS, EXPLICIT_MAX_UNKNOWNS, _choose_manifold, _generic_rank, _Kinematics, _solve_linear, tidy
+from holocon.derive import CANCEL_MAX_OPS, EXPLICIT_MAX_UNKNOWNS, choose_manifold, generic_rank, Kinematics, solve_linear, tidy
 from holocon.errors import DerivationError
 from holocon.expr import as_expr, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
@@ -184,7 +184,7 @@ def _legendre(
         return "the momenta are not linear in the velocities (L0 is not quadratic in them): no explicit Legendre transform"
     if n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal():
         return f"{n} coordinates with a full mass matrix: the Legendre transform is left implicit (p = exp(mu t) dL0/d(dot q))"
-    rank = _generic_rank(mass)
+    rank = generic_rank(mass)
     if rank < n:
         return (
             f"the Lagrangian is singular (d2L0/d(dot(q))2 has rank {rank} < {n}): the momenta do not determine the"
@@ -194,7 +194,7 @@ def _legendre(
     linear = sympy.Matrix([sympy.diff(lagrangian0, qd).xreplace(at_rest) for qd in velocities])
     # Solve for the scaled momenta s = p exp(-mu t) first: the matrix is then free of exp(mu t).
     scaled = [sympy.Dummy(f"s_{q.name}") for q in coordinates]
-    solved = _solve_linear(mass, sympy.Matrix(scaled) - linear)
+    solved = solve_linear(mass, sympy.Matrix(scaled) - linear)
     to_canonical = {s: p * sympy.exp(-mu * t) for s, p in zip(scaled, momentum_symbols)}
     velocity_of = dict(zip(velocities, solved))
     hamiltonian0 = sum((s * v for s, v in zip(scaled, solved)), sympy.Integer(0)) - lagrangian0.xreplace(velocity_of)
@@ -246,13 +246,13 @@ def _not_reduced(system: System, independent: tuple[sympy.Symbol, ...]) -> Reduc
 
 def _reduced(derivation: Derivation) -> Reduced:
     system = derivation.system
-    kin = _Kinematics.of(system)
+    kin = Kinematics.of(system)
     t, mu = system.time, derivation.mu
     grow = sympy.exp(mu * t)
     if not system.constraints:
         independent, dependent = system.coordinates, {}
     else:
-        manifold = _choose_manifold(system, kin, derivation.constraint_jacobian)
+        manifold = choose_manifold(system, kin, derivation.constraint_jacobian)
         independent, dependent = manifold.independent, manifold.dependent_coordinates
         if independent != derivation.independent or len(dependent) != len(system.constraints):
             return _not_reduced(system, derivation.independent)
@@ -283,7 +283,7 @@ def _reduced(derivation: Derivation) -> Reduced:
     implicit = derivation.form != "explicit" and n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal()
     try:
         bias = sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])
-        accelerations = () if implicit else tuple(tidy(a) for a in _solve_linear(mass, bias))
+        accelerations = () if implicit else tuple(tidy(a) for a in solve_linear(mass, bias))
     except DerivationError:
         accelerations = ()
     transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n)

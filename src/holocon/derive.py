@@ -38,7 +38,7 @@ MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the depend
 
 
 @dataclass(frozen=True)
-class _Kinematics:
+class Kinematics:
     """The state symbols of a system and the total time derivative along its motion."""
 
     time: sympy.Symbol
@@ -50,7 +50,7 @@ class _Kinematics:
         return total_derivative(expr, self.time, self.q, self.qd, self.qdd)
 
     @classmethod
-    def of(cls, system: System) -> _Kinematics:
+    def of(cls, system: System) -> Kinematics:
         return cls(system.time, system.coordinates, system.velocities, system.accelerations)
 
 
@@ -137,20 +137,20 @@ def _generic_point(symbols: set[sympy.Symbol], seed: int = 20261213) -> dict[sym
     return {symbol: sympy.Rational(rng.randint(11, 97), rng.randint(7, 31)) for symbol in sorted(symbols, key=str)}
 
 
-def _generic_rank(matrix: sympy.Matrix) -> int:
+def generic_rank(matrix: sympy.Matrix) -> int:
     if matrix.rows == 0 or matrix.cols == 0:
         return 0
     point = _generic_point(matrix.free_symbols)
     return matrix.xreplace(point).evalf(30).rank(iszerofunc=lambda value: abs(value) < 1e-20)
 
 
-def _check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) -> None:
+def check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) -> None:
     """Name the redundant or contradictory constraints, a motionless system, or the coordinate that makes the equations singular."""
     m, n = jacobian.rows, jacobian.cols
     columns = list(range(n))
 
     def rank_of(rows: list[int]) -> int:
-        return _generic_rank(jacobian.extract(rows, columns)) if rows else 0
+        return generic_rank(jacobian.extract(rows, columns)) if rows else 0
 
     def names(indices: list[int]) -> str:
         numbers = [str(k + 1) for k in indices]
@@ -205,7 +205,7 @@ def _check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) 
             "a system needs fewer independent constraints than coordinates: remove a constraint or add a coordinate",
         )
     augmented = sympy.BlockMatrix([[mass, -jacobian.T], [jacobian, sympy.zeros(m, m)]]).as_explicit() if m else mass
-    if _generic_rank(augmented) < augmented.rows:
+    if generic_rank(augmented) < augmented.rows:
         massless = [i for i in range(n) if all(value == 0 for value in mass.row(i))]
         free = [i for i in massless if all(value == 0 for value in jacobian.col(i))]
         for index in free:
@@ -230,7 +230,7 @@ def _check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) 
         )
 
 
-def _choose_manifold(system: System, kin: _Kinematics, jacobian: sympy.Matrix) -> Manifold:
+def choose_manifold(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> Manifold:
     """Pick the dependent coordinates and the substitutions that write results on the manifold."""
     n, m = len(kin.q), jacobian.rows
     if m == 0:
@@ -241,13 +241,13 @@ def _choose_manifold(system: System, kin: _Kinematics, jacobian: sympy.Matrix) -
     if system.independent is not None:
         chosen = tuple(i for i in columns if kin.q[i] not in system.independent)
         block = jacobian.extract(list(range(m)), list(chosen))
-        if _generic_rank(block) < m:
+        if generic_rank(block) < m:
             left_out = ", ".join(f"'{kin.q[i].name}'" for i in chosen)
             workable = next(
                 (
                     subset
                     for subset in itertools.islice(itertools.combinations(columns, m), MAX_DEPENDENT_CHOICES)
-                    if _generic_rank(jacobian.extract(list(range(m)), list(subset))) == m
+                    if generic_rank(jacobian.extract(list(range(m)), list(subset))) == m
                 ),
                 None,
             )
@@ -257,7 +257,7 @@ def _choose_manifold(system: System, kin: _Kinematics, jacobian: sympy.Matrix) -
             )
             raise SystemFileError(
                 f"the constraints do not determine {left_out}, the coordinate{'s' if len(chosen) > 1 else ''} left out of 'independent'"
-                f" (their Jacobian block has rank {_generic_rank(block)} < {m})",
+                f" (their Jacobian block has rank {generic_rank(block)} < {m})",
                 system.position("independent"),
                 example,
             )
@@ -268,12 +268,12 @@ def _choose_manifold(system: System, kin: _Kinematics, jacobian: sympy.Matrix) -
         subsets = list(itertools.islice(itertools.combinations(columns, m), MAX_DEPENDENT_CHOICES))
         for subset in subsets:
             block = jacobian.extract(list(range(m)), list(subset))
-            if _determinant_free_of(block, kin.q) and _generic_rank(block) == m:
+            if _determinant_free_of(block, kin.q) and generic_rank(block) == m:
                 chosen, eliminate = subset, True
                 break
         else:
             chosen = next(
-                (subset for subset in subsets if _generic_rank(jacobian.extract(list(range(m)), list(subset))) == m),
+                (subset for subset in subsets if generic_rank(jacobian.extract(list(range(m)), list(subset))) == m),
                 tuple(columns[:m]),
             )
     dependent = [kin.q[i] for i in chosen]
@@ -285,10 +285,10 @@ def _choose_manifold(system: System, kin: _Kinematics, jacobian: sympy.Matrix) -
         dependent_qd = [kin.qd[i] for i in chosen]
         block = jacobian.extract(list(range(m)), list(chosen))
         rates = sympy.Matrix([kin.d_dt(f).xreplace({v: 0 for v in dependent_qd}) for f in system.constraints])
-        velocities = {v: tidy(value) for v, value in zip(dependent_qd, _solve_linear(block, -rates))}
+        velocities = {v: tidy(value) for v, value in zip(dependent_qd, solve_linear(block, -rates))}
         if not block.has(*kin.q):  # linear in the dependent coordinates: a unique, exact elimination
             rest = sympy.Matrix([f.xreplace({q: 0 for q in dependent}) for f in system.constraints])
-            coordinates = {q: tidy(value) for q, value in zip(dependent, _solve_linear(block, -rest))}
+            coordinates = {q: tidy(value) for q, value in zip(dependent, solve_linear(block, -rest))}
     remaining = () if coordinates else system.constraints
     polynomial = tuple(f for f in remaining if f.is_polynomial(*kin.q) and not f.has(kin.time))
     return Manifold(independent, velocities, coordinates, polynomial)
@@ -306,7 +306,7 @@ def _determinant_free_of(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol
     return not determinant.has(*coordinates)
 
 
-def _euler_lagrange(system: System, kin: _Kinematics, mu: sympy.Expr) -> tuple[sympy.Expr, ...]:
+def euler_lagrange(system: System, kin: Kinematics, mu: sympy.Expr) -> tuple[sympy.Expr, ...]:
     """E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i, i.e. the paper's (5)-(6) over exp(mu t)."""
     lagrangian0 = system.lagrangian0
     result = []
@@ -316,7 +316,7 @@ def _euler_lagrange(system: System, kin: _Kinematics, mu: sympy.Expr) -> tuple[s
     return tuple(result)
 
 
-def _solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
+def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     """Exact solution of matrix * x = rhs over the rational functions of its symbols (cancelled)."""
     augmented = DomainMatrix.from_Matrix(matrix.row_join(rhs)).to_field()
     reduced, pivots = augmented.rref()
@@ -325,7 +325,7 @@ def _solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     return list(reduced.to_Matrix()[:, -1])
 
 
-def _linear_form(system: System, kin: _Kinematics, equations_e: Sequence[sympy.Expr]) -> tuple[sympy.Matrix, sympy.Matrix]:
+def _linear_form(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> tuple[sympy.Matrix, sympy.Matrix]:
     """M and the forcing b + Q of E = M qdd - b, so that M qdd - J^T Lambda = b + Q."""
     n = len(kin.q)
     accel_zero = {qdd: 0 for qdd in kin.qdd}
@@ -342,12 +342,26 @@ def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.
         rhs = sympy.Matrix.vstack(forcing, -bias)
     else:
         matrix, rhs = mass, forcing
-    return _solve_linear(matrix, rhs)
+    return solve_linear(matrix, rhs)
 
 
 def _vanishes(matrix: sympy.Matrix) -> bool:
     """Whether every entry is identically zero (expand first: cancel only where expand is not enough)."""
     return all(sympy.expand(entry) == 0 or sympy.cancel(entry) == 0 for entry in matrix)
+
+
+def _mass_and_jacobian(system: System) -> tuple[sympy.Matrix, sympy.Matrix]:
+    """The mass matrix d2 L0/dqdot_i dqdot_j and the constraint Jacobian df_k/dq_i."""
+    q, qd = system.coordinates, system.velocities
+    n, m = len(q), len(system.constraints)
+    jacobian = sympy.Matrix(m, n, lambda k, i: sympy.diff(system.constraints[k], q[i])) if m else sympy.zeros(0, n)
+    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(system.lagrangian0, qd[i], qd[j]))
+    return mass, jacobian
+
+
+def check_system(system: System) -> None:
+    """The solvability checks derive() starts with, without deriving (for `holocon check`)."""
+    check_solvable(system, *_mass_and_jacobian(system))
 
 
 def derive(system: System, mu: float | None = None, explicit: bool | None = None) -> Derivation:
@@ -356,24 +370,23 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
     explicit=None solves for the accelerations exactly up to EXPLICIT_MAX_UNKNOWNS unknowns and gives the
     mass-matrix form above; True or False forces one or the other.
     """
-    kin = _Kinematics.of(system)
+    kin = Kinematics.of(system)
     mu_symbol = system.mu
     t = kin.time
     n, m = len(kin.q), len(system.constraints)
     grow = sympy.exp(mu_symbol * t)
-    jacobian = sympy.Matrix(m, n, lambda k, i: sympy.diff(system.constraints[k], kin.q[i])) if m else sympy.zeros(0, n)
+    mass0, jacobian = _mass_and_jacobian(system)
+    check_solvable(system, mass0, jacobian)
     accel_zero = {qdd: 0 for qdd in kin.qdd}
     bias = sympy.Matrix([kin.d_dt(kin.d_dt(f)).xreplace(accel_zero) for f in system.constraints]) if m else sympy.zeros(0, 1)
-    mass0 = sympy.Matrix(n, n, lambda i, j: sympy.diff(system.lagrangian0, kin.qd[i], kin.qd[j]))
-    _check_solvable(system, mass0, jacobian)
-    manifold = _choose_manifold(system, kin, jacobian)
+    manifold = choose_manifold(system, kin, jacobian)
     explicit = n + m <= EXPLICIT_MAX_UNKNOWNS if explicit is None else explicit
 
-    equations_e = _euler_lagrange(system, kin, mu_symbol)
+    equations_e = euler_lagrange(system, kin, mu_symbol)
     mass, forcing = _linear_form(system, kin, equations_e)
-    natural_mass, natural_forcing = _linear_form(system, kin, _euler_lagrange(system, kin, sympy.Integer(0)))
+    natural_mass, natural_forcing = _linear_form(system, kin, euler_lagrange(system, kin, sympy.Integer(0)))
     # The paper's claim, checked on the linear system itself: J and c do not involve mu and the solution
-    # is unique (_check_solvable), so M and b + Q agreeing at mu = 0 with those of L0 alone means the
+    # is unique (check_solvable), so M and b + Q agreeing at mu = 0 with those of L0 alone means the
     # accelerations and multipliers agree, in either form, without solving twice.
     agrees = _vanishes(mass.subs(mu_symbol, 0) - natural_mass) and _vanishes(forcing.subs(mu_symbol, 0) - natural_forcing)
 

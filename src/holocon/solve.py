@@ -25,7 +25,7 @@ from holocon.budget import stage
 from holocon.cache import cached
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, METHODS
 from holocon.calculus import total_derivative
-from holocon.derive import _choose_manifold, _euler_lagrange, _Kinematics
+from holocon.derive import choose_manifold, euler_lagrange, Kinematics
 from holocon.errors import SolveError, SystemFileError, UsageError
 from holocon.expr import as_expr, closest, to_text
 from holocon.model import Solution, System, frozen_mapping
@@ -126,7 +126,7 @@ def initial_values(system: System, parameters: Mapping[str, float], overrides: M
 # -------------------------------------------------------------------------------- consistent initial state
 
 
-def _generic_rank(model: NumericModel, columns: Sequence[int], t: float, base: np.ndarray, free: Sequence[int], p: np.ndarray) -> int:
+def _numeric_rank(model: NumericModel, columns: Sequence[int], t: float, base: np.ndarray, free: Sequence[int], p: np.ndarray) -> int:
     """Rank of J[:, columns] at a few pseudo-random values of the free coordinates (the best one seen)."""
     rng = np.random.default_rng(20261213)
     best = 0
@@ -148,7 +148,7 @@ def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Seq
     for count, subset in enumerate(itertools.combinations(ordered, m)):
         if count > 200:
             break
-        if _generic_rank(model, subset, t, base, unknown, p) == m:
+        if _numeric_rank(model, subset, t, base, unknown, p) == m:
             return list(subset)
     return None
 
@@ -425,11 +425,11 @@ def _exact(value: float) -> sympy.Expr:
 
 def find_closed_form(system: System, mu: float, parameters: Mapping[str, float], state: InitialState) -> ClosedForm:
     """q(t) for every coordinate (and lambda_k(t)) where the reduced equations are linear with constant coefficients."""
-    kin = _Kinematics.of(system)
+    kin = Kinematics.of(system)
     t = system.time
     n, m = len(kin.q), len(system.constraints)
     jacobian = sympy.Matrix(list(system.constraints)).jacobian(list(kin.q)) if m else sympy.zeros(0, n)
-    manifold = _choose_manifold(system, kin, jacobian)
+    manifold = choose_manifold(system, kin, jacobian)
     dependent = dict(manifold.dependent_coordinates)
     if m and len(dependent) != m:
         return ClosedForm(None, "the constraints cannot be solved explicitly for the dependent coordinates")
@@ -523,7 +523,7 @@ def _closed_multipliers(system, kin, jacobian, manifold, numbers, values) -> dic
         paths[kin.qd[i]] = sympy.diff(values[q], t)
     for i, q in enumerate(kin.q):
         paths[q] = values[q]
-    equations = _euler_lagrange(system, kin, system.mu)
+    equations = euler_lagrange(system, kin, system.mu)
     rhs = sympy.Matrix([(equations[i] - system.forces[i]).xreplace(numbers).xreplace(paths) for i in rows])
     block = jacobian.extract(list(range(m)), rows).T.xreplace(numbers).xreplace(paths)
     if block.det() == 0:

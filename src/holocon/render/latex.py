@@ -8,6 +8,7 @@ from collections.abc import Mapping, Sequence
 
 import sympy
 
+from holocon.expr import as_expr
 from holocon.model import Derivation
 from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
 
