@@ -51,7 +51,9 @@ def run(mode: str, n: int) -> dict[str, float]:
     q_symbols = sympy.symbols(f"q0:{2 * n}")
     u_symbols = sympy.symbols(f"u0:{2 * n}")
     replace = {**dict(zip(qd, u_symbols)), **dict(zip(q, q_symbols))}
-    state_rhs = rhs[: 4 * n, :].subs(replace)  # [qd; qdd]; the rows after are the multipliers
+    # [qd; qdd]; the rows after are the multipliers. xreplace, not subs: the replacement is exact and subs
+    # spent ~5 s of n = 4's 5.4 s lambdify stage (and minutes at n = 8) on checks it does not need here.
+    state_rhs = rhs[: 4 * n, :].xreplace(replace)
     function = sympy.lambdify([t, q_symbols, u_symbols, mu, parameters], state_rhs, modules="numpy", cse=True)
     result["lambdify"] = time.perf_counter() - started
 

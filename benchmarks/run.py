@@ -45,13 +45,16 @@ def timed(command: Sequence[str], env: dict[str, str]) -> tuple[float, str]:
     return elapsed, done.stdout
 
 
+WARMUP = 1  # rounds run first and not counted (page cache, .pyc files, the scratch derivation cache)
+
+
 def compare(commands: dict[str, Sequence[str]], runs: int, env: dict[str, str]) -> dict[str, list[tuple[float, str]]]:
-    """Run the commands round-robin, 1 warm-up round + `runs` counted rounds."""
+    """Run the commands round-robin, WARMUP warm-up rounds + `runs` counted rounds."""
     results: dict[str, list[tuple[float, str]]] = {name: [] for name in commands}
-    for round_ in range(runs + 1):
+    for round_ in range(runs + WARMUP):
         for name, command in commands.items():
             outcome = timed(command, env)
-            if round_:
+            if round_ >= WARMUP:
                 results[name].append(outcome)
     return results
 
@@ -60,9 +63,9 @@ def median(samples: list[tuple[float, str]]) -> float:
     return statistics.median(elapsed for elapsed, _ in samples)
 
 
-def holocon(*args: str) -> list[str]:
-    """`python -m holocon ARGS`; derive with --no-cache (solve has no such option: the cache lives in a scratch dir)."""
-    return [PYTHON, "-m", "holocon", *args, "--quiet"] if args[0] == "solve" else [PYTHON, "-m", "holocon", *args, "--no-cache"]
+def holocon(*args: str, cache: bool = False) -> list[str]:
+    """`python -m holocon ARGS`, with --no-cache unless `cache` (the cache then lives in the scratch dir)."""
+    return [PYTHON, "-m", "holocon", *args, *(("--quiet",) if args[0] == "solve" else ()), *(() if cache else ("--no-cache",))]
 
 
 def chain_file(directory: Path, n: int) -> Path:
@@ -75,7 +78,7 @@ def bench_disk(runs: int, env: dict[str, str]) -> list[str]:
     commands = {
         "import sympy": [PYTHON, "-c", "import sympy"],
         "derive (no cache)": holocon("derive", "systems/disk.yaml", "--format", "json"),
-        "derive (cached)": [PYTHON, "-m", "holocon", "derive", "systems/disk.yaml", "--format", "json"],
+        "derive (cached)": holocon("derive", "systems/disk.yaml", "--format", "json", cache=True),
     }
     results = compare(commands, runs, env)
     floor = median(results["import sympy"])
@@ -105,23 +108,34 @@ def bench_derive(sizes: Sequence[int], runs: int, env: dict[str, str], directory
 
 def bench_solve(sizes: Sequence[int], runs: int, env: dict[str, str], directory: Path) -> list[str]:
     lines = [
-        "| n | holocon solve (s) | LM + lambdify + solve_ivp (s) | ratio | holocon max residual | LM max residual |",
-        "|---|---|---|---|---|---|",
+        (
+            "| n | holocon solve, no cache (s) | LM + lambdify + solve_ivp (s) | ratio | holocon solve, cached derivation (s)"
+            " | ratio | holocon max residual | LM max residual |"
+        ),
+        "|---|---|---|---|---|---|---|---|",
     ]
     tolerances = ["--rtol", repr(TOLERANCE), "--atol", repr(TOLERANCE)]
     for n in sizes:
         path = chain_file(directory, n)
-        command = holocon("solve", str(path), "--t-end", repr(T_END), *tolerances, "--method", "numeric", "--format", "json")
+        arguments = ("solve", str(path), "--t-end", repr(T_END), *tolerances, "--method", "numeric", "--format", "json")
+        commands = {
+            "holocon": holocon(*arguments),
+            "lm": [PYTHON, str(HERE / "lagrange.py"), "solve", str(n)],
+            "cached": holocon(*arguments, cache=True),  # after the warm-up round the scratch cache holds the derivation
+        }
         try:
-            results = compare({"holocon": command, "lm": [PYTHON, str(HERE / "lagrange.py"), "solve", str(n)]}, runs, env)
+            results = compare(commands, runs, env)
         except RuntimeError as error:
-            lines.append(f"| {n} | FAILED: {str(error).splitlines()[-1][:120]} | | | | |")
+            lines.append(f"| {n} | FAILED: {str(error).splitlines()[-1][:120]} | | | | | | |")
             print(lines[-1], file=sys.stderr, flush=True)
             continue
-        mine, theirs = median(results["holocon"]), median(results["lm"])
-        residual = _holocon_residual(results["holocon"][-1][1], n)
+        mine, theirs, cached = median(results["holocon"]), median(results["lm"]), median(results["cached"])
+        residual = max(_holocon_residual(results[name][-1][1], n) for name in ("holocon", "cached"))
         theirs_residual = json.loads(results["lm"][-1][1])["max_constraint_residual"]
-        lines.append(f"| {n} | {mine:.2f} | {theirs:.2f} | {mine / theirs:.2f} | {residual:.1e} | {theirs_residual:.1e} |")
+        lines.append(
+            f"| {n} | {mine:.2f} | {theirs:.2f} | {mine / theirs:.2f} | {cached:.2f} | {cached / theirs:.2f} | {residual:.1e}"
+            f" | {theirs_residual:.1e} |"
+        )
         print(lines[-1], file=sys.stderr, flush=True)
     return lines
 
@@ -175,13 +189,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--part", choices=("all", "disk", "derive", "solve"), default="all")
     parser.add_argument("--sizes", default="1,2,3,4,5,6,7,8,9,10", help="chain sizes n, comma-separated")
-    parser.add_argument("--runs", type=int, default=5, help="counted runs per command (after 1 warm-up)")
+    parser.add_argument("--runs", type=int, default=5, help="counted runs per command (after the warm-up)")
+    parser.add_argument("--warmup", type=int, default=WARMUP, help="uncounted warm-up rounds before them")
     arguments = parser.parse_args()
+    globals()["WARMUP"] = arguments.warmup
     sizes = [int(size) for size in arguments.sizes.split(",")]
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(scratch)
-        env = {**os.environ, "HOLOCON_CACHE_DIR": str(directory / "cache")}
-        out = [f"runs: {arguments.runs} counted + 1 warm-up per command, interleaved; medians", ""]
+        # PYTHONDONTWRITEBYTECODE (set on some CI and sandbox machines) would recompile holocon's modules in every
+        # process (~50 ms each) while sympy's installed .pyc files load: users' installs have .pyc files.
+        env = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}, "HOLOCON_CACHE_DIR": str(directory / "cache")}
+        out = [f"runs: {arguments.runs} counted + {arguments.warmup} warm-up per command, interleaved; medians", ""]
         if arguments.part in ("all", "disk"):
             out += ["### derive of the disk, whole process", "", *bench_disk(arguments.runs, env), ""]
         if arguments.part in ("all", "derive"):

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import multiprocessing
+import atexit
+import gc
 import os
 import pickle
 import sys
 import tempfile
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +21,12 @@ from holocon.budget import stage, time_limit
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, EXIT_USAGE, HoloconError, SystemFileError, UsageError
 from holocon.load import MAX_FILE_BYTES, load_system, load_system_text, resolve_system_path
 from holocon.model import System
+
+# The modules imported above (sympy's hundreds of thousands of objects) live until exit. Freezing them spares
+# every later collection a scan of them, and freezing again at exit spares the interpreter's final collection:
+# about 60 ms of every command (measured: `import sympy` alone exits 0.30 -> 0.24 s with it).
+gc.freeze()
+atexit.register(gc.freeze)
 
 DEFAULT_TIMEOUT = 600.0
 EXIT_STATUS_HELP = (
@@ -201,6 +206,11 @@ def _outcomes(files: Sequence[str], process: Callable[[str], str], timeout: floa
         for name in files:
             yield run_one(name, process, timeout, debug)
         return
+    # Imported here, not at start-up: a one-file run never needs them (they cost ~10 ms of every command).
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
     # fork keeps the already imported sympy (spawn would re-import it in every worker); the pool starts
     # all its workers before any thread of its own, so fork is safe here.
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None

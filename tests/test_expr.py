@@ -141,7 +141,7 @@ def test_refused_by_name_at_its_offset(text: str, message: str, offset: int) -> 
 
 
 def test_unknown_names_suggest_the_closest_known_one() -> None:
-    assert refused("x + mm").hint == "did you mean 'm'?"
+    assert refused("x + mm").hint == "did you mean 'm'? Or declare 'mm' under parameters, coordinates or definitions."
     assert refused("coss(x)").hint == "did you mean 'cos'?"
     assert refused("dot(xx)").hint == "did you mean 'x'?"
 

@@ -190,5 +190,5 @@ def test_multiple_documents_are_refused() -> None:
 
 def test_errors_format_with_position_and_hint() -> None:
     error = error_of(BASE.replace("potential: m*g*y", "potential: m*gg*y"))
-    assert error.format() == "f.yaml:7:14: error: in 'potential': unknown name 'gg'\n  hint: did you mean 'g'?"
+    assert error.format() == "f.yaml:7:14: error: in 'potential': unknown name 'gg'\n  hint: did you mean 'g'? Or declare 'gg' under parameters, coordinates or definitions."
     assert error.exit_code == 1

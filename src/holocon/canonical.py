@@ -24,12 +24,24 @@ from dataclasses import dataclass
 import sympy
 
 from holocon.calculus import total_derivative
-from holocon.derive import CANCEL_MAX_OPS, EXPLICIT_MAX_UNKNOWNS, choose_manifold, generic_rank, Kinematics, solve_linear, tidy
+from holocon.derive import (
+    CANCEL_MAX_OPS,
+    EXPLICIT_MAX_UNKNOWNS,
+    Kinematics,
+    choose_manifold,
+    generic_rank,
+    solve_linear,
+    tidy,
+)
 from holocon.errors import DerivationError
 from holocon.expr import as_expr, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
+# _light skips cancel above this many operations x symbols: the double pendulum's multipliers in canonical
+# variables (582 ops x 14 symbols) took 0.25 s each to come back unchanged, while every expression of the
+# built-in systems that cancel does shorten stays below it (the largest, 540 x 10, in the shaken pendulum).
+LIGHT_MAX_WORK = 6000
 IMPLICIT_MULTIPLIERS = (
     "the multipliers lambda_k are left implicit (mass-matrix form): Hamilton's equations hold with the symbols"
     " lambda_k, whose values solve M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c (use --explicit to solve them)"
@@ -116,10 +128,56 @@ class Canonical:
 def _light(expr: sympy.Expr) -> sympy.Expr:
     """tidy without sympy.simplify: cancel and factor_terms only, for the many small intermediate results."""
     expr = as_expr(expr)
-    if expr.is_Atom or sympy.count_ops(expr) > CANCEL_MAX_OPS:
+    if expr.is_Atom:
+        return expr
+    ops = sympy.count_ops(expr)
+    # cancel's multivariate gcds grow with the size and with the number of symbols together
+    if ops > CANCEL_MAX_OPS or ops * len(expr.free_symbols) > LIGHT_MAX_WORK:
         return expr
     cancelled = sympy.cancel(expr)
     return min([expr, cancelled, sympy.factor_terms(cancelled)], key=lambda e: (sympy.count_ops(e), len(str(e))))
+
+
+def _cheap(expr: sympy.Expr) -> sympy.Expr:
+    """factor_terms only, near linear in the size: no cancel, whose multivariate gcds cost 40-90 ms per
+    expression of a 6-chain, and no comparison of candidates by count_ops and str (a third of the rest)."""
+    expr = as_expr(expr)
+    return expr if expr.is_Atom else sympy.factor_terms(expr)
+
+
+@dataclass(frozen=True)
+class Effort:
+    """How hard the canonical part simplifies: `full` for H and its coefficients, `light` for the rest."""
+
+    full: Callable[[sympy.Expr], sympy.Expr]
+    light: Callable[[sympy.Expr], sympy.Expr]
+
+
+EXPLICIT_EFFORT = Effort(tidy, _light)
+# Above derive's size limit (the mass-matrix form) the results are for reading and checking, not for
+# printing short: tidy's factoring and _light's cancel were ~80% of the 6-chain's canonical part (1.2 s of
+# 1.5 s in-process) and did not even shorten its JSON (14,294 characters with them, 14,248 with _cheap).
+MASS_MATRIX_EFFORT = Effort(_cheap, _cheap)
+
+
+def _remembering(simplify: Callable[[sympy.Expr], sympy.Expr]) -> Callable[[sympy.Expr], sympy.Expr]:
+    """simplify with a memo: the three parts simplify the same expressions again (half of the disk's calls)."""
+    memo: dict[sympy.Expr, sympy.Expr] = {}
+
+    def remembered(expr: sympy.Expr) -> sympy.Expr:
+        expr = as_expr(expr)
+        result = memo.get(expr)
+        if result is None:
+            result = memo[expr] = simplify(expr)
+        return result
+
+    return remembered
+
+
+def _effort(derivation: Derivation) -> Effort:
+    """The simplifiers for one derivation's canonical part, each remembering its results for that call."""
+    chosen = EXPLICIT_EFFORT if derivation.form == "explicit" else MASS_MATRIX_EFFORT
+    return Effort(_remembering(chosen.full), _remembering(chosen.light))
 
 
 def momentum_symbol(coordinate: sympy.Symbol) -> sympy.Symbol:
@@ -170,6 +228,7 @@ def _legendre(
     velocities: Sequence[sympy.Symbol],
     forces: Sequence[sympy.Expr],
     constraint_terms: Sequence[sympy.Expr],
+    effort: Effort = EXPLICIT_EFFORT,
 ) -> Legendre | str:
     """Legendre transform of L = L0 exp(mu t) in the given coordinates, or the reason it is not explicit."""
     t = system.time
@@ -179,7 +238,8 @@ def _legendre(
     clash = _name_clash(system, momentum_symbols)
     if clash:
         return clash
-    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(lagrangian0, velocities[i], velocities[j]))
+    first = [sympy.diff(lagrangian0, qd) for qd in velocities]  # dL0/d(dot(q_i)), each once (n**2 diffs of L0 were slow)
+    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(first[i], velocities[j]))
     if mass.has(*velocities):
         return "the momenta are not linear in the velocities (L0 is not quadratic in them): no explicit Legendre transform"
     if n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal():
@@ -191,44 +251,48 @@ def _legendre(
             " velocities, so there is no Hamiltonian in these coordinates"
         )
     at_rest = {qd: 0 for qd in velocities}
-    linear = sympy.Matrix([sympy.diff(lagrangian0, qd).xreplace(at_rest) for qd in velocities])
+    linear = sympy.Matrix([derivative.xreplace(at_rest) for derivative in first])
     # Solve for the scaled momenta s = p exp(-mu t) first: the matrix is then free of exp(mu t).
     scaled = [sympy.Dummy(f"s_{q.name}") for q in coordinates]
     solved = solve_linear(mass, sympy.Matrix(scaled) - linear)
     to_canonical = {s: p * sympy.exp(-mu * t) for s, p in zip(scaled, momentum_symbols)}
     velocity_of = dict(zip(velocities, solved))
     hamiltonian0 = sum((s * v for s, v in zip(scaled, solved)), sympy.Integer(0)) - lagrangian0.xreplace(velocity_of)
-    hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu)
+    hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu, effort.full)
     in_momenta = {qd: v.xreplace(to_canonical) for qd, v in velocity_of.items()}
     equations = tuple(
         HamiltonEquation(
             q,
             p,
-            by_growth(sympy.diff(hamiltonian, p), t, mu, _light),
-            by_growth(-sympy.diff(hamiltonian, q) + grow * force.xreplace(in_momenta), t, mu, _light) + constraint_term,
+            by_growth(sympy.diff(hamiltonian, p), t, mu, effort.light),
+            by_growth(-sympy.diff(hamiltonian, q) + grow * force.xreplace(in_momenta), t, mu, effort.light) + constraint_term,
         )
         for q, p, force, constraint_term in zip(coordinates, momentum_symbols, forces, constraint_terms)
     )
-    momenta = tuple(grow * sympy.factor_terms(sympy.diff(lagrangian0, qd)) for qd in velocities)
-    canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, _light) for qd in velocities)
+    momenta = tuple(grow * sympy.factor_terms(derivative) for derivative in first)
+    canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, effort.light) for qd in velocities)
     return Legendre(tuple(coordinates), momentum_symbols, momenta, canonical_velocities, hamiltonian, equations)
 
 
-def _hamiltonian(derivation: Derivation) -> Hamiltonian:
+def _hamiltonian(derivation: Derivation, effort: Effort | None = None) -> Hamiltonian:
     system = derivation.system
+    effort = effort or _effort(derivation)
     jacobian = derivation.constraint_jacobian
     terms = [
         sum((lam * jacobian[k, i] for k, lam in enumerate(derivation.multiplier_symbols)), sympy.Integer(0))
         for i in range(len(system.coordinates))
     ]
-    transform = _legendre(system, system.lagrangian0, derivation.mu, system.coordinates, system.velocities, system.forces, terms)
+    transform = _legendre(
+        system, system.lagrangian0, derivation.mu, system.coordinates, system.velocities, system.forces, terms,
+        effort,
+    )
     if isinstance(transform, str):
         return Hamiltonian(None, (), transform)
     if derivation.form != "explicit" and system.constraints:
         # Hamilton's equations keep the symbols lambda_k; only their values need the solve that was skipped.
         return Hamiltonian(transform, (), IMPLICIT_MULTIPLIERS)
     velocity_of = dict(zip(system.velocities, transform.velocities))
-    multipliers = tuple(_light(lam.xreplace(velocity_of)) for lam in derivation.multipliers)
+    multipliers = tuple(effort.light(lam.xreplace(velocity_of)) for lam in derivation.multipliers)
     return Hamiltonian(transform, multipliers)
 
 
@@ -244,13 +308,18 @@ def _not_reduced(system: System, independent: tuple[sympy.Symbol, ...]) -> Reduc
     )
 
 
-def _reduced(derivation: Derivation) -> Reduced:
+def _reduced(derivation: Derivation, effort: Effort | None = None) -> Reduced:
     system = derivation.system
     kin = Kinematics.of(system)
     t, mu = system.time, derivation.mu
     grow = sympy.exp(mu * t)
+    effort = effort or _effort(derivation)
     if not system.constraints:
         independent, dependent = system.coordinates, {}
+    elif not derivation.dependent_velocities:
+        # derive's manifold eliminated nothing: the constraints are not linear in any dependent coordinates
+        # (choose_manifold eliminates velocities whenever it eliminates coordinates), so no need to ask again.
+        return _not_reduced(system, derivation.independent)
     else:
         manifold = choose_manifold(system, kin, derivation.constraint_jacobian)
         independent, dependent = manifold.independent, manifold.dependent_coordinates
@@ -265,16 +334,16 @@ def _reduced(derivation: Derivation) -> Reduced:
     for q, qd in zip(system.coordinates, system.velocities):
         if q in dependent:
             substitution[qd] = total_derivative(dependent[q], t, q_ind, qd_ind, qdd_ind)
-    lagrangian0 = _light(system.lagrangian0.xreplace(substitution))
+    lagrangian0 = effort.light(system.lagrangian0.xreplace(substitution))
     # Generalized forces of the independent coordinates: Q_j = sum_i Q_i dq_i/dq_j (virtual work).
     forces = [
-        _light(sum((Q.xreplace(substitution) * sympy.diff(full[q], qj) for Q, q in zip(system.forces, system.coordinates)), sympy.Integer(0)))
+        effort.light(sum((Q.xreplace(substitution) * sympy.diff(full[q], qj) for Q, q in zip(system.forces, system.coordinates)), sympy.Integer(0)))
         for qj in q_ind
     ]
     e = []
     for q, qd in zip(q_ind, qd_ind):
         momentum0 = sympy.diff(lagrangian0, qd)
-        e.append(_light(total_derivative(momentum0, t, q_ind, qd_ind, qdd_ind) + mu * momentum0 - sympy.diff(lagrangian0, q)))
+        e.append(effort.light(total_derivative(momentum0, t, q_ind, qd_ind, qdd_ind) + mu * momentum0 - sympy.diff(lagrangian0, q)))
     equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
     n = len(q_ind)
     at_rest = {qdd: 0 for qdd in qdd_ind}
@@ -286,7 +355,7 @@ def _reduced(derivation: Derivation) -> Reduced:
         accelerations = () if implicit else tuple(tidy(a) for a in solve_linear(mass, bias))
     except DerivationError:
         accelerations = ()
-    transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n)
+    transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n, effort)
     note = "no constraints: the reduced system is the system itself" if not system.constraints else (
         "the constraints solved for " + ", ".join(f"{q.name} = {to_text(value)}" for q, value in dependent.items())
     )
@@ -305,12 +374,13 @@ def _reduced(derivation: Derivation) -> Reduced:
     )
 
 
-def _energy(derivation: Derivation) -> EnergyBalance:
+def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalance:
     system = derivation.system
     t, mu = system.time, derivation.mu
     q, qd = system.coordinates, system.velocities
     grow = sympy.exp(mu * t)
     lagrangian0 = system.lagrangian0
+    light = (effort or _effort(derivation)).light
     momenta0 = [sympy.diff(lagrangian0, v) for v in qd]
     h0 = sum((v * p for v, p in zip(qd, momenta0)), sympy.Integer(0)) - lagrangian0
     if system.kinetic is not None:
@@ -318,11 +388,11 @@ def _energy(derivation: Derivation) -> EnergyBalance:
         energy, source = kinetic + potential, "T + V"
     else:
         kinetic = potential = None
-        energy, source = _light(h0), "the energy function of L0 (the file gives L0, not T and V)"
+        energy, source = light(h0), "the energy function of L0 (the file gives L0, not T and V)"
     on_manifold = dict(derivation.dependent_velocities)
 
     def put(expr: sympy.Expr) -> sympy.Expr:
-        return _light(as_expr(expr).xreplace(on_manifold))
+        return light(as_expr(expr).xreplace(on_manifold))
 
     explicit = [sympy.diff(f, t) for f in system.constraints]
     # In the mass-matrix form the multipliers are left implicit: the constraint power keeps the symbols lambda_k.
@@ -339,10 +409,10 @@ def _energy(derivation: Derivation) -> EnergyBalance:
     if sympy.expand(difference) != 0:
         rate = total_derivative(difference, t, q, qd, system.accelerations)
         remainder = put(rate.xreplace(dict(zip(system.accelerations, derivation.accelerations))) if solved else rate)
-    total = _light(dissipation + forces + constraints + explicit_time + remainder)
-    h_explicit = by_growth(put(-sympy.diff(grow * lagrangian0, t)), t, mu, _light)
-    h_forces = by_growth(grow * forces, t, mu, _light)
-    h_constraints = by_growth(put(-constraint_sum), t, mu, _light)
+    total = light(dissipation + forces + constraints + explicit_time + remainder)
+    h_explicit = by_growth(put(-sympy.diff(grow * lagrangian0, t)), t, mu, light)
+    h_forces = by_growth(grow * forces, t, mu, light)
+    h_constraints = by_growth(put(-constraint_sum), t, mu, light)
     return EnergyBalance(
         source=source,
         kinetic=kinetic,
@@ -351,18 +421,19 @@ def _energy(derivation: Derivation) -> EnergyBalance:
         dissipation=dissipation,
         forces=forces,
         constraints=constraints,
-        constraints_in_multipliers=by_growth(-sympy.exp(-mu * t) * symbol_sum, t, mu, _light),
+        constraints_in_multipliers=by_growth(-sympy.exp(-mu * t) * symbol_sum, t, mu, light),
         explicit_time=explicit_time,
         remainder=remainder,
         rate=total,
-        energy_function=by_growth(grow * h0, t, mu, _light),
+        energy_function=by_growth(grow * h0, t, mu, light),
         energy_function_explicit_time=h_explicit,
         energy_function_forces=h_forces,
         energy_function_constraints=h_constraints,
-        energy_function_rate=by_growth(h_explicit + h_forces + h_constraints, t, mu, _light),
+        energy_function_rate=by_growth(h_explicit + h_forces + h_constraints, t, mu, light),
     )
 
 
 def canonical(derivation: Derivation) -> Canonical:
     """The Hamiltonian with Hamilton's equations, the reduced system and the energy balance of a derivation."""
-    return Canonical(_hamiltonian(derivation), _reduced(derivation), _energy(derivation))
+    effort = _effort(derivation)
+    return Canonical(_hamiltonian(derivation, effort), _reduced(derivation, effort), _energy(derivation, effort))

@@ -308,7 +308,9 @@ class _Builder:
             raise self.fail(f"function '{name}' used without arguments", node, f"write {name}(...)")
         if name.startswith("__"):
             raise self.fail(f"'{name}': double-underscore names are never allowed", node)
-        raise self.fail(f"unknown name '{name}'", node, _did_you_mean(name, self.namespace.known_names()))
+        declare = f"declare '{name}' under parameters, coordinates or definitions"
+        suggestion = _did_you_mean(name, self.namespace.known_names())
+        raise self.fail(f"unknown name '{name}'", node, f"{suggestion} Or {declare}." if suggestion else declare)
 
     def build_UnaryOp(self, node: ast.UnaryOp) -> sympy.Expr:
         if isinstance(node.op, ast.USub):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from typing import Any
 
 import sympy
@@ -11,6 +12,20 @@ import sympy
 from holocon import __version__
 from holocon.expr import to_text
 from holocon.model import Derivation
+
+
+def _memo_printer() -> Callable[[sympy.Expr], str]:
+    """to_text remembering its results for one document: mass matrices, equations and the canonical part
+    print the same expressions again (365 prints of 139 distinct ones for the 6-chain)."""
+    memo: dict[sympy.Expr, str] = {}
+
+    def text(expr: sympy.Expr) -> str:
+        printed = memo.get(expr)
+        if printed is None:
+            printed = memo[expr] = to_text(expr)
+        return printed
+
+    return text
 
 
 def _number(value: float | None) -> float | None:
@@ -21,6 +36,7 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
     """The derivation as the JSON-ready mapping of json-output.md."""
     system = derivation.system
     names = system.coordinate_names
+    text = _memo_printer()
     document: dict[str, Any] = {
         "format": "holocon/derivation",
         "version": 1,
@@ -33,41 +49,43 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
         "independent": [q.name for q in derivation.independent],
         "parameters": {p.name: _number(p.value) for p in system.parameters},
         "mu": "mu" if derivation.mu_value is None else derivation.mu_value,
-        "lagrangian": to_text(derivation.lagrangian),
-        "constraints": [to_text(f) for f in system.constraints],
+        "lagrangian": text(derivation.lagrangian),
+        "constraints": [text(f) for f in system.constraints],
         "equations": [
-            {"coordinate": e.coordinate.name, "lhs": to_text(e.lhs), "rhs": to_text(e.rhs)} for e in derivation.equations
+            {"coordinate": e.coordinate.name, "lhs": text(e.lhs), "rhs": text(e.rhs)} for e in derivation.equations
         ],
-        "accelerations": dict(zip(names, map(to_text, derivation.accelerations))),
-        "multipliers": dict(zip(system.multiplier_names, map(to_text, derivation.multipliers))),
-        "constraint_forces": dict(zip(names, map(to_text, derivation.constraint_forces))),
-        "momenta": dict(zip(names, map(to_text, derivation.momenta))),
-        "dependent_velocities": {to_text(k): to_text(v) for k, v in derivation.dependent_velocities.items()},
+        "accelerations": dict(zip(names, map(text, derivation.accelerations))),
+        "multipliers": dict(zip(system.multiplier_names, map(text, derivation.multipliers))),
+        "constraint_forces": dict(zip(names, map(text, derivation.constraint_forces))),
+        "momenta": dict(zip(names, map(text, derivation.momenta))),
+        "dependent_velocities": {text(k): text(v) for k, v in derivation.dependent_velocities.items()},
         "mu_zero": {
-            "accelerations": dict(zip(names, map(to_text, derivation.mu_zero.accelerations))),
-            "multipliers": dict(zip(system.multiplier_names, map(to_text, derivation.mu_zero.multipliers))),
+            "accelerations": dict(zip(names, map(text, derivation.mu_zero.accelerations))),
+            "multipliers": dict(zip(system.multiplier_names, map(text, derivation.mu_zero.multipliers))),
             "agrees_with_natural_lagrangian": derivation.mu_zero.agrees_with_natural_lagrangian,
         },
         # M qdd - J^T Lambda = forcing, J qdd = -constraint_bias (always present; the only form of the
         # accelerations when "form" is "mass_matrix", where accelerations and multipliers are {})
         "form": derivation.form,
-        "mass_matrix": [[to_text(entry) for entry in derivation.mass_matrix.row(i)] for i in range(derivation.mass_matrix.rows)],
-        "forcing": dict(zip(names, map(to_text, derivation.forcing))),
+        "mass_matrix": [[text(entry) for entry in derivation.mass_matrix.row(i)] for i in range(derivation.mass_matrix.rows)],
+        "forcing": dict(zip(names, map(text, derivation.forcing))),
         "constraint_jacobian": [
-            [to_text(entry) for entry in derivation.constraint_jacobian.row(k)] for k in range(derivation.constraint_jacobian.rows)
+            [text(entry) for entry in derivation.constraint_jacobian.row(k)] for k in range(derivation.constraint_jacobian.rows)
         ],
-        "constraint_bias": list(map(to_text, derivation.constraint_bias)),
+        "constraint_bias": list(map(text, derivation.constraint_bias)),
     }
     if derivation.canonical is not None:
-        document.update(canonical_document(derivation.canonical))
+        document.update(canonical_document(derivation.canonical, text))
     return document
 
 
-def _texts(pairs) -> dict[str, str]:
-    return {to_text(key): to_text(value) for key, value in pairs}
+def _texts(pairs, text: Callable[[sympy.Expr], str] = to_text) -> dict[str, str]:
+    return {text(key): text(value) for key, value in pairs}
 
 
-def _legendre_document(transform, note: str) -> tuple[dict[str, Any], list[dict[str, str]]]:
+def _legendre_document(
+    transform, note: str, text: Callable[[sympy.Expr], str] = to_text
+) -> tuple[dict[str, Any], list[dict[str, str]]]:
     """A Legendre transform as the `hamiltonian` mapping and the `hamilton_equations` list."""
     if transform is None:
         return {"available": False, "note": note, "momenta": {}, "velocities": {}, "hamiltonian": None}, []
@@ -75,28 +93,28 @@ def _legendre_document(transform, note: str) -> tuple[dict[str, Any], list[dict[
     document = {
         "available": True,
         "note": note,
-        "momenta": _texts(zip(transform.momentum_symbols, transform.momenta)),
-        "velocities": _texts(zip(velocities, transform.velocities)),
-        "hamiltonian": to_text(transform.hamiltonian),
+        "momenta": _texts(zip(transform.momentum_symbols, transform.momenta), text),
+        "velocities": _texts(zip(velocities, transform.velocities), text),
+        "hamiltonian": text(transform.hamiltonian),
     }
     equations = [
         {
             "coordinate": e.coordinate.name,
             "momentum": e.momentum.name,
-            "dot_coordinate": to_text(e.coordinate_rate),
-            "dot_momentum": to_text(e.momentum_rate),
+            "dot_coordinate": text(e.coordinate_rate),
+            "dot_momentum": text(e.momentum_rate),
         }
         for e in transform.equations
     ]
     return document, equations
 
 
-def canonical_document(canonical) -> dict[str, Any]:
+def canonical_document(canonical, text: Callable[[sympy.Expr], str] = to_text) -> dict[str, Any]:
     """The keys `hamiltonian`, `hamilton_equations`, `reduced`, `energy` of a holocon.canonical.Canonical."""
-    hamiltonian, equations = _legendre_document(canonical.hamiltonian.transform, canonical.hamiltonian.note)
-    hamiltonian["multipliers"] = {f"lambda_{k + 1}": to_text(value) for k, value in enumerate(canonical.hamiltonian.multipliers)}
+    hamiltonian, equations = _legendre_document(canonical.hamiltonian.transform, canonical.hamiltonian.note, text)
+    hamiltonian["multipliers"] = {f"lambda_{k + 1}": text(value) for k, value in enumerate(canonical.hamiltonian.multipliers)}
     reduced = canonical.reduced
-    reduced_hamiltonian, reduced_equations = _legendre_document(reduced.hamiltonian, reduced.hamiltonian_note)
+    reduced_hamiltonian, reduced_equations = _legendre_document(reduced.hamiltonian, reduced.hamiltonian_note, text)
     energy = canonical.energy
     return {
         "hamiltonian": hamiltonian,
@@ -105,33 +123,33 @@ def canonical_document(canonical) -> dict[str, Any]:
             "available": reduced.available,
             "note": reduced.note,
             "independent": [q.name for q in reduced.independent],
-            "dependent": _texts(reduced.dependent.items()),
-            "lagrangian": None if reduced.lagrangian is None else to_text(reduced.lagrangian),
-            "equations": [{"coordinate": e.coordinate.name, "lhs": to_text(e.lhs), "rhs": to_text(e.rhs)} for e in reduced.equations],
-            "accelerations": {q.name: to_text(a) for q, a in zip(reduced.independent, reduced.accelerations)},
+            "dependent": _texts(reduced.dependent.items(), text),
+            "lagrangian": None if reduced.lagrangian is None else text(reduced.lagrangian),
+            "equations": [{"coordinate": e.coordinate.name, "lhs": text(e.lhs), "rhs": text(e.rhs)} for e in reduced.equations],
+            "accelerations": {q.name: text(a) for q, a in zip(reduced.independent, reduced.accelerations)},
             "hamiltonian": reduced_hamiltonian if reduced.available else None,
             "hamilton_equations": reduced_equations,
         },
         "energy": {
             "source": energy.source,
-            "kinetic": None if energy.kinetic is None else to_text(energy.kinetic),
-            "potential": None if energy.potential is None else to_text(energy.potential),
-            "energy": to_text(energy.energy),
+            "kinetic": None if energy.kinetic is None else text(energy.kinetic),
+            "potential": None if energy.potential is None else text(energy.potential),
+            "energy": text(energy.energy),
             "rate": {
-                "dissipation": to_text(energy.dissipation),
-                "forces": to_text(energy.forces),
-                "constraints": to_text(energy.constraints),
-                "constraints_in_multipliers": to_text(energy.constraints_in_multipliers),
-                "explicit_time": to_text(energy.explicit_time),
-                "remainder": to_text(energy.remainder),
-                "total": to_text(energy.rate),
+                "dissipation": text(energy.dissipation),
+                "forces": text(energy.forces),
+                "constraints": text(energy.constraints),
+                "constraints_in_multipliers": text(energy.constraints_in_multipliers),
+                "explicit_time": text(energy.explicit_time),
+                "remainder": text(energy.remainder),
+                "total": text(energy.rate),
             },
-            "energy_function": to_text(energy.energy_function),
+            "energy_function": text(energy.energy_function),
             "energy_function_rate": {
-                "explicit_time": to_text(energy.energy_function_explicit_time),
-                "forces": to_text(energy.energy_function_forces),
-                "constraints": to_text(energy.energy_function_constraints),
-                "total": to_text(energy.energy_function_rate),
+                "explicit_time": text(energy.energy_function_explicit_time),
+                "forces": text(energy.energy_function_forces),
+                "constraints": text(energy.energy_function_constraints),
+                "total": text(energy.energy_function_rate),
             },
         },
     }
