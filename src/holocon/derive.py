@@ -61,7 +61,8 @@ class Manifold:
     independent: tuple[sympy.Symbol, ...]
     dependent_velocities: dict[sympy.Symbol, sympy.Expr]
     dependent_coordinates: dict[sympy.Symbol, sympy.Expr]
-    polynomial_constraints: tuple[sympy.Expr, ...]
+    polynomial_constraints: tuple[sympy.Expr, ...]  # f_k, with their velocity forms J qd (x*dot(x) + y*dot(y))
+    state: tuple[sympy.Symbol, ...] = ()  # the generators of that reduction: coordinates, then velocities
 
     def apply(self, expr: sympy.Expr, coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
         """Substitute eliminated velocities and coordinates, reduce modulo the constraints, tidy."""
@@ -71,7 +72,7 @@ class Manifold:
             expr = expr.xreplace(self.dependent_coordinates)
         expr = tidy(expr)
         if self.polynomial_constraints:
-            expr = _reduce_modulo(expr, self.polynomial_constraints, coordinates)
+            expr = _reduce_modulo(expr, self.polynomial_constraints, self.state or tuple(coordinates))
         return expr
 
 
@@ -291,7 +292,10 @@ def choose_manifold(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> 
             coordinates = {q: tidy(value) for q, value in zip(dependent, solve_linear(block, -rest))}
     remaining = () if coordinates else system.constraints
     polynomial = tuple(f for f in remaining if f.is_polynomial(*kin.q) and not f.has(kin.time))
-    return Manifold(independent, velocities, coordinates, polynomial)
+    # Their time derivatives vanish on the manifold too (x*dot(x) + y*dot(y) = 0 for the pendulum); where
+    # dependent velocities were eliminated, reducing by these would bring them back.
+    velocity_forms = () if velocities else tuple(sympy.expand(kin.d_dt(f)) for f in polynomial)
+    return Manifold(independent, velocities, coordinates, polynomial + velocity_forms, tuple(kin.q) + tuple(kin.qd))
 
 
 def _determinant_free_of(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol]) -> bool:

@@ -552,6 +552,19 @@ class _InputLanguagePrinter(StrPrinter):
     def _print_ImaginaryUnit(self, expr: sympy.Expr) -> str:
         return "sqrt(-1)"
 
+    # Functions sympy may produce that the language spells through its own (coth -> 1/tanh).
+    def _print_coth(self, expr: sympy.Expr) -> str:
+        return f"(1/tanh({self._print(expr.args[0])}))"
+
+    def _print_sech(self, expr: sympy.Expr) -> str:
+        return f"(1/cosh({self._print(expr.args[0])}))"
+
+    def _print_csch(self, expr: sympy.Expr) -> str:
+        return f"(1/sinh({self._print(expr.args[0])}))"
+
+    def _print_acot(self, expr: sympy.Expr) -> str:
+        return f"atan(1/({self._print(expr.args[0])}))"
+
 
 _PRINTER = _InputLanguagePrinter({"order": None})
 
