@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 MU = 0.1
@@ -35,6 +36,17 @@ class Chain:
     def angles(self) -> tuple[float, ...]:
         """Initial angle of each rod from the downward vertical (rad)."""
         return tuple(0.3 + 0.15 * i for i in range(self.n))
+
+    def moving_state(self, rates: Sequence[float]) -> tuple[list[float], list[float]]:
+        """(q, qd) on the manifold: bobs at the initial angles, rod i turning at rates[i] (rad/s)."""
+        q, qd = [], []
+        x = y = vx = vy = 0.0
+        for length, angle, rate in zip(self.lengths, self.angles, rates):
+            x, y = x + length * math.sin(angle), y - length * math.cos(angle)
+            vx, vy = vx + length * math.cos(angle) * rate, vy + length * math.sin(angle) * rate
+            q += [x, y]
+            qd += [vx, vy]
+        return q, qd
 
     def initial_positions(self) -> list[tuple[float, float]]:
         """(x_i, y_i) of every bob in the initial state, exactly on the constraints."""

@@ -29,16 +29,7 @@ def _numbers(system, extra: dict | None = None) -> dict:
 
 def _chain_state(n: int, seed: int = 7) -> tuple[np.ndarray, np.ndarray]:
     """A point on the n-chain's manifold with velocities tangent to it (rods rotating at random rates)."""
-    chain = Chain(n)
-    rng = np.random.default_rng(seed)
-    rates = rng.uniform(-1.5, 1.5, n)
-    q, qd = [], []
-    x = y = vx = vy = 0.0
-    for length, angle, rate in zip(chain.lengths, chain.angles, rates):
-        x, y = x + length * math.sin(angle), y - length * math.cos(angle)
-        vx, vy = vx + length * math.cos(angle) * rate, vy + length * math.sin(angle) * rate
-        q += [x, y]
-        qd += [vx, vy]
+    q, qd = Chain(n).moving_state(np.random.default_rng(seed).uniform(-1.5, 1.5, n))
     return np.array(q), np.array(qd)
 
 

@@ -88,15 +88,7 @@ def shaken_point(system: System, angle: float = 0.7, rate: float = -1.3, t: floa
 
 def chain_point(system: System, n: int, seed: int = 3) -> dict:
     """A state of the n-chain on its manifold: bobs at the file's angles, rods turning at random rates; mu = 0.1."""
-    chain = Chain(n)
-    rates = np.random.default_rng(seed).uniform(-1.5, 1.5, n)
-    q, qd = [], []
-    x = y = vx = vy = 0.0
-    for length, angle, rate in zip(chain.lengths, chain.angles, rates):
-        x, y = x + length * math.sin(angle), y - length * math.cos(angle)
-        vx, vy = vx + length * math.cos(angle) * rate, vy + length * math.sin(angle) * rate
-        q += [x, y]
-        qd += [vx, vy]
+    q, qd = Chain(n).moving_state(np.random.default_rng(seed).uniform(-1.5, 1.5, n))
     point = {p.symbol: p.value for p in system.parameters}
     point.update(dict(zip(system.coordinates, q)) | dict(zip(system.velocities, qd)))
     return point | {system.mu: 0.1, system.time: 0.9}
