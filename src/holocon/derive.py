@@ -17,9 +17,10 @@ solve per step. `derive(..., explicit=True)` forces the exact solve, `explicit=F
 
 from __future__ import annotations
 
+import cmath
 import itertools
 import random
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import sympy
@@ -34,6 +35,7 @@ CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself g
 SIMPLIFY_MAX_OPS = 80  # (kept for importers) sympy.simplify is no longer used: it cost ~0.4 s even on the disk
 FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
 EXPLICIT_MAX_UNKNOWNS = 6  # n + m above this: mass-matrix form unless explicit=True
+RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 
 
@@ -139,10 +141,53 @@ def _generic_point(symbols: set[sympy.Symbol], seed: int = 20261213) -> dict[sym
 
 
 def generic_rank(matrix: sympy.Matrix) -> int:
+    """The rank at a pseudo-random point, i.e. the rank for almost every state and parameter value."""
     if matrix.rows == 0 or matrix.cols == 0:
         return 0
     point = _generic_point(matrix.free_symbols)
-    return matrix.xreplace(point).evalf(30).rank(iszerofunc=lambda value: abs(value) < 1e-20)
+    values: dict[sympy.Expr, complex] = {}
+    try:
+        rows = [[_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
+    except (TypeError, ValueError, OverflowError, ZeroDivisionError):
+        rows = None
+    if rows is None or not all(cmath.isfinite(value) for row in rows for value in row):
+        # a singular point (1/x at the chosen x, say): sympy's exact-enough elimination at 30 digits
+        return matrix.xreplace(point).evalf(30).rank(iszerofunc=lambda value: abs(value) < 1e-20)
+    return _float_rank(rows)
+
+
+def _value_at(entry: sympy.Expr, point: Mapping[sympy.Symbol, sympy.Rational], values: dict[sympy.Expr, complex]) -> complex:
+    """An entry's value at the point (entries repeat, so each distinct one is evaluated once)."""
+    if entry == 0:
+        return 0j
+    if entry not in values:
+        values[entry] = complex(entry.xreplace(point).evalf(20))
+    return values[entry]
+
+
+def _float_rank(rows: list[list[complex]]) -> int:
+    """Rank by Gaussian elimination with partial pivoting; pivots below RANK_TOLERANCE of the largest entry count as 0.
+
+    Floating point is enough at a generic point: a dependent row leaves pivots near 1e-16 of the scale,
+    an independent one pivots of order one (the point's values lie between 1/3 and 14).
+    """
+    scale = max(abs(value) for row in rows for value in row)
+    if scale == 0:
+        return 0
+    rank = 0
+    for column in range(len(rows[0])):
+        pivot = max(range(rank, len(rows)), key=lambda r: abs(rows[r][column]))
+        if abs(rows[pivot][column]) <= RANK_TOLERANCE * scale:
+            continue
+        rows[rank], rows[pivot] = rows[pivot], rows[rank]
+        for r in range(rank + 1, len(rows)):
+            factor = rows[r][column] / rows[rank][column]
+            if factor:
+                rows[r] = [a - factor * b for a, b in zip(rows[r], rows[rank])]
+        rank += 1
+        if rank == len(rows):
+            break
+    return rank
 
 
 def check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) -> None:
