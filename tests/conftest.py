@@ -19,6 +19,20 @@ SYSTEM_FILES = sorted(SYSTEMS_DIR.glob("*.yaml"))
 SYSTEM_IDS = [path.stem for path in SYSTEM_FILES]
 
 
+# A small valid system (a unit pendulum) that the loader and hostile-input tests break one line at a time.
+PENDULUM_TEXT = """\
+name: bob
+coordinates: [x, y]
+parameters:
+  m: 1.0
+  g: 9.81
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: m*g*y
+constraints:
+  - x**2 + y**2 = 1
+"""
+
+
 @functools.lru_cache(maxsize=None)
 def loaded(path: str) -> System:
     """A shipped system, loaded once."""

@@ -14,19 +14,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from conftest import PENDULUM_TEXT
 from holocon.cli import main
 
-GOOD = """\
-name: bob
-coordinates: [x, y]
-parameters:
-  m: 1.0
-  g: 9.81
-kinetic: m*(dot(x)**2 + dot(y)**2)/2
-potential: m*g*y
-constraints:
-  - x**2 + y**2 = 1
-"""
+GOOD = PENDULUM_TEXT
 # Line numbers of GOOD, used by the replacements below: 4 '  m: 1.0', 6 'kinetic: ...', 7 'potential: ...'.
 
 

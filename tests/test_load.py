@@ -7,21 +7,11 @@ from pathlib import Path
 import pytest
 import sympy
 
-from conftest import SYSTEM_FILES, SYSTEM_IDS
+from conftest import PENDULUM_TEXT, SYSTEM_FILES, SYSTEM_IDS
 from holocon.errors import SystemFileError
 from holocon.load import MAX_FILE_BYTES, builtin_systems, load_system, load_system_text
 
-BASE = """\
-name: bob
-coordinates: [x, y]
-parameters:
-  m: 1.0
-  g: 9.81
-kinetic: m*(dot(x)**2 + dot(y)**2)/2
-potential: m*g*y
-constraints:
-  - x**2 + y**2 = 1
-"""
+BASE = PENDULUM_TEXT
 
 
 def error_of(text: str | bytes) -> SystemFileError:
