@@ -32,7 +32,7 @@ from holocon.expr import as_expr
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
-SIMPLIFY_MAX_OPS = 80  # (kept for importers) sympy.simplify is no longer used: it cost ~0.4 s even on the disk
+SIMPLIFY_MAX_OPS = 80  # trigsimp only on small expressions (sympy.simplify itself is not used: ~0.4 s even on the disk)
 FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
 EXPLICIT_MAX_UNKNOWNS = 6  # n + m above this: mass-matrix form unless explicit=True
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
