@@ -237,3 +237,15 @@ def test_the_grep_catches_what_it_should() -> None:
         assert FORBIDDEN_CALL.search(line), line
     for line in ("evaluate(x)", "as_expr(value)", "yaml.compose(text)", "evalf(30)"):
         assert not FORBIDDEN_CALL.search(line), line
+
+
+@pytest.mark.parametrize("text, order", [("250**(1/7100)", 7100), ("-((2.5E+2)^(-((1 / 7100))))", 7100), ("(250**(1/50))**(1/50)", 2500)])
+def test_roots_of_numbers_of_high_order_are_refused_before_sympy_computes_them(text: str, order: int) -> None:
+    # sympy looks for an exact root of the number; at order 7100 it fails inside its integer routines
+    error = refused(text)
+    assert f"denominator {order}" in error.message and "(limit 100)" in error.message
+
+
+def test_roots_of_symbols_and_small_roots_of_numbers_are_fine() -> None:
+    assert parse_expression("2**(1/3)", NS) == sympy.Integer(2) ** sympy.Rational(1, 3)
+    assert parse_expression("x**(1/7100)", NS) == x ** sympy.Rational(1, 7100)

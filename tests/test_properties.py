@@ -110,8 +110,7 @@ def test_printed_expressions_parse_back_to_the_same_expression(text: str) -> Non
     again = parse_expression(printed, NAMESPACE)
     # sympy's products of numeric surds are not canonical: 10*sqrt(10)*10**(3/4) built term by term stays
     # so, while reading it back combines it into 100*10**(1/4); the same number, another tree.
-    same_number = parsed.is_number and sympy.simplify(again - parsed) == 0
-    assert again == parsed or again == reevaluated(parsed) or same_number, (text, printed)
+    assert again == parsed or again == reevaluated(parsed) or same_number(again, parsed), (text, printed)
 
 
 # --- random expression trees, built directly in sympy ----------------------------------------------
@@ -145,9 +144,21 @@ def within_limits(expr: sympy.Expr) -> bool:
     """Whether the parser would accept the expression at all (finite, numbers and exponents in range)."""
     if expr.has(sympy.zoo, sympy.nan, sympy.oo, -sympy.oo):
         return False
+    # the language is real: a function of a complex number (asin(pi), sin((-1)**(1/3))) is refused by the parser
+    calls = [*expr.atoms(sympy.Function), *expr.atoms(sympy.Pow)]  # sqrt(...) is a Pow
+    if any(any(a.is_number and a.is_extended_real is False for a in call.args) for call in calls):
+        return False
     numbers_ok = all(max(len(str(abs(r.p))), len(str(r.q))) <= MAX_DIGITS for r in expr.atoms(sympy.Rational))
     powers_ok = all(abs(p.exp) <= MAX_EXPONENT for p in expr.atoms(sympy.Pow) if p.exp.is_Number)
     return numbers_ok and powers_ok
+
+
+def same_number(again: sympy.Expr, expr: sympy.Expr) -> bool:
+    """For constant expressions only: the same value to 30 digits (sympy's products of surds are not canonical)."""
+    if not (expr.is_number and again.is_number):
+        return False
+    difference, size = (again - expr).evalf(30), expr.evalf(30)
+    return bool(abs(difference) <= 1e-25 * (1 + abs(size)))
 
 
 def reevaluated(expr: sympy.Expr) -> sympy.Expr:
@@ -168,7 +179,7 @@ def test_printed_sympy_trees_parse_back_to_the_same_expression(expr: sympy.Expr)
     assume(within_limits(expr))
     printed = to_text(expr)
     again = parse_expression(printed, NAMESPACE)
-    assert again == expr or again == reevaluated(expr), printed
+    assert again == expr or again == reevaluated(expr) or same_number(again, expr), printed
 
 
 def test_nested_product_left_by_sympy_reads_back_flattened() -> None:

@@ -376,6 +376,16 @@ class _Builder:
                 node,
                 "large powers such as ((9**9)**9)**9 are refused before they are computed",
             )
+        # A root of a number is computed too (250**(1/7100) looks for an exact 7100th root): bound the order.
+        roots = [exponent * inner for inner in exponents] + [exponent]
+        order = max((int(root.q) for root in roots if root.is_Rational), default=1)
+        if coefficients and order > MAX_EXPONENT:
+            raise self.fail(
+                f"a number raised to a power with denominator {order}: roots of order above {MAX_EXPONENT}"
+                f" are refused (limit {MAX_EXPONENT})",
+                node,
+                "use a root of lower order, or make the number a parameter",
+            )
         combined = max((abs(inner) for inner in exponents), default=sympy.Integer(1)) * abs(exponent)
         if combined > MAX_EXPONENT:
             raise self.fail(
@@ -416,6 +426,11 @@ class _Builder:
         if len(node.args) != arity:
             raise self.fail(f"{name}() takes {arity} argument{'s' if arity > 1 else ''}, got {len(node.args)}", node)
         arguments = [self.build(argument) for argument in node.args]
+        for argument, argument_node in zip(arguments, node.args):
+            # Mechanics is real; and sympy's evaluation of atan2 and friends at complex numbers such as
+            # acos(3300) can run without end.
+            if argument.is_number and argument.is_extended_real is False:
+                raise self.fail(f"the argument of {name}() is not a real number", argument_node)
         with distribute(True):  # a function's own simplification (cosh(-a) = cosh(a)) loops without it
             return FUNCTIONS[name](*arguments)
 
@@ -523,6 +538,8 @@ def parse_expression(text: str, namespace: Namespace) -> sympy.Expr:
             result = _Builder(source, namespace).build(tree.body)
     except RecursionError:  # a safety net: the shape limits above keep the builder itself shallow
         raise ExpressionError("expression is too complex for sympy to build", source.at(0), "split it into definitions") from None
+    except (ValueError, OverflowError, ZeroDivisionError, MemoryError) as error:  # sympy failing on numbers past the checks
+        raise ExpressionError(f"sympy cannot evaluate this expression ({type(error).__name__})", source.at(0)) from None
     _check_result(result, source)
     return result
 
