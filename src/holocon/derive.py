@@ -28,7 +28,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from holocon.calculus import total_derivative
 from holocon.errors import DerivationError, SystemFileError
-from holocon.expr import as_expr
+from holocon.expr import as_expr, exact_number
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
@@ -491,7 +491,7 @@ def with_mu(derivation: Derivation, mu: float) -> Derivation:
     if not isinstance(mu, (int, float)) or mu != mu or mu in (float("inf"), float("-inf")):
         raise DerivationError(f"mu must be a finite number, got {mu!r}")
     symbol = derivation.system.mu
-    value = sympy.Rational(repr(float(mu))) if mu != int(mu) else sympy.Integer(int(mu))
+    value = exact_number(mu)
 
     def put(expr: sympy.Expr) -> sympy.Expr:
         return expr.subs(symbol, value)

@@ -13,7 +13,7 @@ import difflib
 import keyword
 import math
 import re
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import sympy
@@ -91,13 +91,23 @@ def is_valid_name(name: str) -> bool:
     )
 
 
-def closest(name: str, candidates: list[str]) -> str | None:
-    """The candidate most like `name`, if any is close."""
-    matches = difflib.get_close_matches(name, candidates, n=1, cutoff=0.5)
+def closest(name: str, candidates: Sequence[str]) -> str | None:
+    """The candidate most like `name`, if any is close; one differing only in case comes first ('G' -> 'g')."""
+    same = [candidate for candidate in candidates if candidate.lower() == name.lower()]
+    if same:
+        return same[0]
+    matches = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
     return matches[0] if matches else None
 
 
-def _did_you_mean(name: str, candidates: list[str]) -> str | None:
+def exact_number(value: float) -> sympy.Rational:
+    """A float as the exact decimal it prints as (0.1 -> 1/10), so that forced numbers keep results exact."""
+    value = float(value)
+    return sympy.Integer(int(value)) if value.is_integer() else sympy.Rational(repr(value))
+
+
+def did_you_mean(name: str, candidates: Sequence[str]) -> str | None:
+    """The hint "did you mean 'x'?" for the closest candidate, or None."""
     best = closest(name, candidates)
     return f"did you mean '{best}'?" if best else None
 
@@ -309,7 +319,7 @@ class _Builder:
         if name.startswith("__"):
             raise self.fail(f"'{name}': double-underscore names are never allowed", node)
         declare = f"declare '{name}' under parameters, coordinates or definitions"
-        suggestion = _did_you_mean(name, self.namespace.known_names())
+        suggestion = did_you_mean(name, self.namespace.known_names())
         raise self.fail(f"unknown name '{name}'", node, f"{suggestion} Or {declare}." if suggestion else declare)
 
     def build_UnaryOp(self, node: ast.UnaryOp) -> sympy.Expr:
@@ -420,7 +430,7 @@ class _Builder:
             raise self.fail(
                 f"unknown function '{name}'",
                 node,
-                _did_you_mean(name, list(FUNCTIONS)) or "functions: " + " ".join(FUNCTIONS),
+                did_you_mean(name, list(FUNCTIONS)) or "functions: " + " ".join(FUNCTIONS),
             )
         arity = FUNCTION_ARITY[name]
         if len(node.args) != arity:
@@ -451,7 +461,7 @@ class _Builder:
         raise self.fail(
             f"unknown name '{target}' in {name}()",
             node.args[0],
-            _did_you_mean(target, sorted(table)),
+            did_you_mean(target, sorted(table)),
         )
 
 

@@ -26,7 +26,7 @@ from holocon.expr import (
     FUNCTIONS,
     Namespace,
     MAX_NAME_LENGTH,
-    closest,
+    did_you_mean,
     is_valid_name,
     parse_expression,
 )
@@ -303,10 +303,8 @@ class _Reader:
         self.positions: dict[str, SourcePosition] = {"": SourcePosition(context.source, 1, 1)}
         for key, key_node, value_node in _items(root, context, "the system"):
             if key not in KEYS:
-                suggestion = closest(key, list(KEYS))
                 raise context.error(
-                    key_node, f"unknown key '{key}'",
-                    f"did you mean '{suggestion}'?" if suggestion else "known keys: " + ", ".join(KEYS),
+                    key_node, f"unknown key '{key}'", did_you_mean(key, KEYS) or "known keys: " + ", ".join(KEYS)
                 )
             self.values[key] = value_node
             self.positions[key] = context.at(key_node)
@@ -529,10 +527,9 @@ def _read_parameters(reader: _Reader, reserved: set[str]) -> tuple[Parameter, ..
                 elif field_name == "description":
                     description = _scalar(field_value, context, "a description")
                 else:
-                    suggestion = closest(field_name, ["value", "description"])
                     raise context.error(
                         field_key, f"unknown key '{field_name}' in parameter '{name}'",
-                        f"did you mean '{suggestion}'?" if suggestion else "a parameter has 'value' and 'description'",
+                        did_you_mean(field_name, ["value", "description"]) or "a parameter has 'value' and 'description'",
                     )
         elif _is_null(value_node):
             value_expr = None
@@ -668,8 +665,7 @@ def _read_forces(reader: _Reader, coordinates: tuple[sympy.Symbol, ...], acceler
     namespace = reader.namespace()
     for name, key_node, value_node in _items(node, context, "'forces'"):
         if name not in forces:
-            suggestion = closest(name, list(forces))
-            raise context.error(key_node, f"'forces' names '{name}', which is not a coordinate", f"did you mean '{suggestion}'?" if suggestion else None)
+            raise context.error(key_node, f"'forces' names '{name}', which is not a coordinate", did_you_mean(name, list(forces)))
         reader.positions[f"forces.{name}"] = context.at(key_node)
         forces[name] = _expression(value_node, namespace, context, f"the force on '{name}'")
         _refuse_accelerations(forces[name], accelerations, value_node, context, f"the force on '{name}'")
@@ -686,8 +682,7 @@ def _read_independent(reader: _Reader, coordinates: tuple[sympy.Symbol, ...], co
     for entry in _sequence(node, context, "'independent'"):
         name = _scalar(entry, context, "an independent coordinate").strip()
         if name not in by_name:
-            suggestion = closest(name, list(by_name))
-            raise context.error(entry, f"'{name}' in 'independent' is not a coordinate", f"did you mean '{suggestion}'?" if suggestion else None)
+            raise context.error(entry, f"'{name}' in 'independent' is not a coordinate", did_you_mean(name, list(by_name)))
         if by_name[name] in chosen:
             raise context.error(entry, f"'{name}' is listed twice in 'independent'")
         chosen.append(by_name[name])
@@ -715,10 +710,9 @@ def _read_initial(reader: _Reader, coordinates: tuple[sympy.Symbol, ...], parame
             raise _duplicate(key_node, seen[normalized], context, normalized)
         seen[normalized] = key_node
         if normalized not in allowed:
-            suggestion = closest(normalized, allowed)
             raise context.error(
                 key_node, f"'initial' names '{key}', which is not a coordinate or its velocity",
-                f"did you mean '{suggestion}'?" if suggestion else "use 'q' or 'dot(q)'",
+                did_you_mean(normalized, allowed) or "use 'q' or 'dot(q)'",
             )
         reader.positions[f"initial.{normalized}"] = context.at(key_node)
         initial[normalized] = _constant(value_node, context, f"the initial value of '{key}'", namespace)

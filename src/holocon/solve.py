@@ -27,7 +27,7 @@ from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAUL
 from holocon.calculus import total_derivative
 from holocon.derive import choose_manifold, euler_lagrange, Kinematics
 from holocon.errors import SolveError, SystemFileError, UsageError
-from holocon.expr import as_expr, closest, to_text
+from holocon.expr import as_expr, did_you_mean, exact_number, to_text
 from holocon.model import Solution, System, frozen_mapping
 from holocon.numeric import NumericModel, build_numeric_model
 
@@ -62,27 +62,19 @@ class InconsistentInitialError(SolveError):
 # ---------------------------------------------------------------------------------------------- input
 
 
-def _suggest(name: str, known: Sequence[str]) -> str | None:
-    """The closest known name, also across a difference of case only ('G' -> 'g')."""
-    same = [candidate for candidate in known if candidate.lower() == name.lower()]
-    return same[0] if same else closest(name, list(known))
-
-
 def check_names(system: System, parameters: Mapping[str, object], initial: Mapping[str, object]) -> None:
     """Refuse --set / --initial names the system does not have, with the closest known name."""
     known = [p.name for p in system.parameters]
     for name in parameters:
         if name not in known:
-            suggestion = _suggest(name, known)
-            hint = f"did you mean '{suggestion}'?" if suggestion else f"the parameters of {system.name} are: {', '.join(known) or 'none'}"
+            hint = did_you_mean(name, known) or f"the parameters of {system.name} are: {', '.join(known) or 'none'}"
             raise UsageError(f"--set {name}: '{system.name}' has no parameter '{name}'", hint)
     states = [q.name for q in system.coordinates] + [f"dot({q.name})" for q in system.coordinates]
     for name in initial:
         if name not in states:
-            suggestion = _suggest(name, states)
             raise UsageError(
                 f"--initial {name}: '{system.name}' has no coordinate or velocity '{name}'",
-                f"did you mean '{suggestion}'?" if suggestion else f"use one of: {', '.join(states)}",
+                did_you_mean(name, states) or f"use one of: {', '.join(states)}",
             )
 
 
@@ -419,10 +411,6 @@ def _energy_drift(model: NumericModel, p: np.ndarray, times: np.ndarray, q: np.n
 # ------------------------------------------------------------------------------------------ closed form
 
 
-def _exact(value: float) -> sympy.Expr:
-    return sympy.Integer(int(value)) if float(value).is_integer() else sympy.Rational(repr(float(value)))
-
-
 def find_closed_form(system: System, mu: float, parameters: Mapping[str, float], state: InitialState) -> ClosedForm:
     """q(t) for every coordinate (and lambda_k(t)) where the reduced equations are linear with constant coefficients."""
     kin = Kinematics.of(system)
@@ -436,8 +424,8 @@ def find_closed_form(system: System, mu: float, parameters: Mapping[str, float],
     independent = list(manifold.independent)
     if len(independent) > MAX_CLOSED_FORM_COORDINATES:
         return ClosedForm(None, f"more than {MAX_CLOSED_FORM_COORDINATES} independent coordinates")
-    numbers = {p.symbol: _exact(parameters[p.name]) for p in system.parameters}
-    numbers[system.mu] = _exact(mu)
+    numbers = {p.symbol: exact_number(parameters[p.name]) for p in system.parameters}
+    numbers[system.mu] = exact_number(mu)
     index = {q: i for i, q in enumerate(kin.q)}
     ind_qd = [kin.qd[index[q]] for q in independent]
     ind_qdd = [kin.qdd[index[q]] for q in independent]
@@ -471,8 +459,8 @@ def find_closed_form(system: System, mu: float, parameters: Mapping[str, float],
     ics = {}
     for q in independent:
         i = index[q]
-        ics[functions[q].subs(t, 0)] = _exact(state.q[i])
-        ics[functions[q].diff(t).subs(t, 0)] = _exact(state.qd[i])
+        ics[functions[q].subs(t, 0)] = exact_number(state.q[i])
+        ics[functions[q].diff(t).subs(t, 0)] = exact_number(state.qd[i])
     with stage("finding the closed form"):
         try:
             if len(odes) == 1:
