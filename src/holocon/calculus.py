@@ -12,13 +12,14 @@ def total_derivative(
     time: sympy.Symbol,
     coordinates: Sequence[sympy.Symbol],
     velocities: Sequence[sympy.Symbol],
-    accelerations: Sequence[sympy.Symbol],
+    accelerations: Sequence[sympy.Symbol] | None,
 ) -> sympy.Expr:
-    """d/dt of an expression in q, dot(q) and t along the motion (uses ddot(q))."""
-    result = sympy.diff(expr, time)
-    for q, qd, qdd in zip(coordinates, velocities, accelerations):
-        if expr.has(q):
+    """d/dt of an expression in q, dot(q) and t along the motion (uses ddot(q); accelerations=None: at ddot(q) = 0)."""
+    present = getattr(expr, "free_symbols", set())  # one walk over the tree, not two has() per coordinate
+    result = sympy.diff(expr, time) if time in present else sympy.Integer(0)
+    for i, (q, qd) in enumerate(zip(coordinates, velocities)):
+        if q in present:
             result += sympy.diff(expr, q) * qd
-        if expr.has(qd):
-            result += sympy.diff(expr, qd) * qdd
+        if accelerations is not None and qd in present:
+            result += sympy.diff(expr, qd) * accelerations[i]
     return result

@@ -30,6 +30,8 @@ from holocon.derive import (
     Kinematics,
     choose_manifold,
     generic_rank,
+    quick_cancel,
+    shortest,
     solve_linear,
     tidy,
 )
@@ -134,8 +136,8 @@ def _light(expr: sympy.Expr) -> sympy.Expr:
     # cancel's multivariate gcds grow with the size and with the number of symbols together
     if ops > CANCEL_MAX_OPS or ops * len(expr.free_symbols) > LIGHT_MAX_WORK:
         return expr
-    cancelled = sympy.cancel(expr)
-    return min([expr, cancelled, sympy.factor_terms(cancelled)], key=lambda e: (sympy.count_ops(e), len(str(e))))
+    cancelled = quick_cancel(expr)
+    return shortest([expr, cancelled, sympy.factor_terms(cancelled)])
 
 
 def _cheap(expr: sympy.Expr) -> sympy.Expr:
@@ -260,14 +262,16 @@ def _legendre(
     hamiltonian0 = sum((s * v for s, v in zip(scaled, solved)), sympy.Integer(0)) - lagrangian0.xreplace(velocity_of)
     hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu, effort.full)
     in_momenta = {qd: v.xreplace(to_canonical) for qd, v in velocity_of.items()}
+    # dH/dp = dot(q)(q, p) and dH/dq = -dL/dq at dot(q)(q, p), the Legendre duality: differentiating the
+    # H above instead was a third of the 6-chain's canonical part.
     equations = tuple(
         HamiltonEquation(
             q,
             p,
-            by_growth(sympy.diff(hamiltonian, p), t, mu, effort.light),
-            by_growth(-sympy.diff(hamiltonian, q) + grow * force.xreplace(in_momenta), t, mu, effort.light) + constraint_term,
+            by_growth(in_momenta[qd], t, mu, effort.light),
+            by_growth(grow * (sympy.diff(lagrangian0, q) + force).xreplace(in_momenta), t, mu, effort.light) + constraint_term,
         )
-        for q, p, force, constraint_term in zip(coordinates, momentum_symbols, forces, constraint_terms)
+        for q, qd, p, force, constraint_term in zip(coordinates, velocities, momentum_symbols, forces, constraint_terms)
     )
     momenta = tuple(grow * sympy.factor_terms(derivative) for derivative in first)
     canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, effort.light) for qd in velocities)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import cmath
 import itertools
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import sympy
@@ -50,6 +50,10 @@ class Kinematics:
 
     def d_dt(self, expr: sympy.Expr) -> sympy.Expr:
         return total_derivative(expr, self.time, self.q, self.qd, self.qdd)
+
+    def d_dt_at_rest(self, expr: sympy.Expr) -> sympy.Expr:
+        """d/dt with the accelerations set to zero (the bias c of J qdd + c)."""
+        return total_derivative(expr, self.time, self.q, self.qd, None)
 
     @classmethod
     def of(cls, system: System) -> Kinematics:
@@ -86,7 +90,7 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     ops = sympy.count_ops(expr)
     if ops > CANCEL_MAX_OPS:
         return expr
-    cancelled = sympy.cancel(expr)
+    cancelled = quick_cancel(expr)
     # expand splits (a + b)/c into a/c + b/c, which is how the paper writes the disk's accelerations
     candidates = [expr, cancelled, sympy.factor_terms(cancelled)]
     small = sympy.count_ops(cancelled)
@@ -94,7 +98,19 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
         candidates += [sympy.expand(cancelled), _over_primitive(cancelled), sympy.factor(cancelled)]
     if small <= SIMPLIFY_MAX_OPS and _has_trig_identities(cancelled):
         candidates.append(sympy.factor_terms(sympy.trigsimp(cancelled)))
-    return min(candidates, key=_size)
+    return shortest(candidates)
+
+
+def quick_cancel(expr: sympy.Expr) -> sympy.Expr:
+    """sympy.cancel, with expressions free of symbolic denominators only expanded.
+
+    For those cancel has nothing to cancel and returns the expanded polynomial; expanding is ~6 times
+    cheaper (909 of the 1,124 calls over the shipped systems, identical results, 0.62 s -> 0.10 s).
+    Exponentials of sums are the one difference: expand keeps exp(a + b), cancel splits it.
+    """
+    if any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number):
+        return sympy.cancel(expr)
+    return sympy.expand(expr, power_exp=False, power_base=False, log=False)
 
 
 def _over_primitive(expr: sympy.Expr) -> sympy.Expr:
@@ -115,8 +131,17 @@ def _has_trig_identities(expr: sympy.Expr) -> bool:
     return any(power.base in trig and abs(power.exp) >= 2 for power in expr.atoms(sympy.Pow))
 
 
-def _size(expr: sympy.Expr) -> tuple[int, int]:
-    return (sympy.count_ops(expr), len(str(expr)))
+def shortest(candidates: Sequence[sympy.Expr]) -> sympy.Expr:
+    """The candidate with the fewest operations, ties going to the shortest text, then to the first.
+
+    The text is printed only for ties between different expressions: printing every candidate was a
+    fifth of tidy's time on the disk.
+    """
+    distinct = list(dict.fromkeys(candidates))
+    ops = [sympy.count_ops(candidate) for candidate in distinct]
+    fewest = min(ops)
+    tied = [candidate for candidate, count in zip(distinct, ops) if count == fewest]
+    return tied[0] if len(tied) == 1 else min(tied, key=lambda candidate: len(str(candidate)))
 
 
 def _reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
@@ -126,43 +151,97 @@ def _reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordina
         parts = []
         for part in (numerator, denominator):
             reduced = sympy.reduced(sympy.expand(part), list(constraints), *coordinates)[1]
-            parts.append(reduced if _size(reduced) < _size(part) else part)
+            parts.append(shortest([part, reduced]) if reduced != part else part)
     except (sympy.PolynomialError, sympy.polys.polyerrors.PolificationFailed, ValueError, TypeError):
         return expr
     if parts[0] is numerator and parts[1] is denominator:
         return expr
-    return min([expr, tidy(parts[0] / parts[1])], key=_size)
+    return shortest([expr, tidy(parts[0] / parts[1])])
 
 
 def _generic_point(symbols: set[sympy.Symbol], seed: int = 20261213) -> dict[sympy.Symbol, sympy.Rational]:
     """A deterministic pseudo-random rational point, for generic rank tests."""
     rng = random.Random(seed)
-    return {symbol: sympy.Rational(rng.randint(11, 97), rng.randint(7, 31)) for symbol in sorted(symbols, key=str)}
+    return {symbol: sympy.Rational(rng.randint(11, 97), rng.randint(7, 31)) for symbol in sorted(symbols, key=lambda s: s.name)}
+
+
+@dataclass(frozen=True)
+class GenericValues:
+    """A matrix and its entries' values at one generic point, for the rank of any of its blocks."""
+
+    matrix: sympy.Matrix
+    point: Mapping[sympy.Symbol, sympy.Rational]
+    rows: list[list[complex]] | None  # None where the point is singular for an entry (1/x at the chosen x)
+
+    @classmethod
+    def of(cls, matrix: sympy.Matrix) -> GenericValues:
+        point = _generic_point(matrix.free_symbols)
+        values: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
+        try:
+            rows = [[_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
+        except (TypeError, ValueError, OverflowError, ZeroDivisionError):
+            rows = None
+        if rows is not None and not all(cmath.isfinite(value) for row in rows for value in row):
+            rows = None
+        return cls(matrix, point, rows)
+
+    def rank(self, rows: Sequence[int] | None = None, columns: Sequence[int] | None = None) -> int:
+        """The generic rank of the block with these rows and columns (all by default)."""
+        rows = range(self.matrix.rows) if rows is None else rows
+        columns = range(self.matrix.cols) if columns is None else columns
+        if not rows or not columns:
+            return 0
+        if self.rows is None:
+            # sympy's exact-enough elimination at 30 digits
+            block = self.matrix.extract(list(rows), list(columns)).xreplace(self.point).evalf(30)
+            return block.rank(iszerofunc=lambda value: abs(value) < 1e-20)
+        return _float_rank([[self.rows[i][j] for j in columns] for i in rows])
 
 
 def generic_rank(matrix: sympy.Matrix) -> int:
     """The rank at a pseudo-random point, i.e. the rank for almost every state and parameter value."""
     if matrix.rows == 0 or matrix.cols == 0:
         return 0
-    point = _generic_point(matrix.free_symbols)
-    values: dict[sympy.Expr, complex] = {}
-    try:
-        rows = [[_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
-    except (TypeError, ValueError, OverflowError, ZeroDivisionError):
-        rows = None
-    if rows is None or not all(cmath.isfinite(value) for row in rows for value in row):
-        # a singular point (1/x at the chosen x, say): sympy's exact-enough elimination at 30 digits
-        return matrix.xreplace(point).evalf(30).rank(iszerofunc=lambda value: abs(value) < 1e-20)
-    return _float_rank(rows)
+    return GenericValues.of(matrix).rank()
 
 
-def _value_at(entry: sympy.Expr, point: Mapping[sympy.Symbol, sympy.Rational], values: dict[sympy.Expr, complex]) -> complex:
-    """An entry's value at the point (entries repeat, so each distinct one is evaluated once)."""
-    if entry == 0:
-        return 0j
-    if entry not in values:
-        values[entry] = complex(entry.xreplace(point).evalf(20))
-    return values[entry]
+_COMPLEX_FUNCTIONS: Mapping[type, Callable[[complex], complex]] = {
+    sympy.sin: cmath.sin, sympy.cos: cmath.cos, sympy.tan: cmath.tan,
+    sympy.asin: cmath.asin, sympy.acos: cmath.acos, sympy.atan: cmath.atan,
+    sympy.sinh: cmath.sinh, sympy.cosh: cmath.cosh, sympy.tanh: cmath.tanh,
+    sympy.exp: cmath.exp, sympy.log: cmath.log,
+}
+
+
+def _value_at(expr: sympy.Expr, point: Mapping[sympy.Symbol, sympy.Rational], values: dict[sympy.Expr, complex]) -> complex:
+    """An expression's value at the point, in complex floating point, each distinct subexpression once.
+
+    A walk over the tree with Python's cmath: sympy's xreplace + evalf cost ~1 ms an entry, which made
+    the rank tests of a 16-coordinate chain take a third of a second. Nodes without a cmath twin
+    (sec, atan2, Abs, sign, ...) fall back to sympy's evalf.
+    """
+    if expr in values:  # the point's symbols are there from the start
+        return values[expr]
+    if expr.is_number and not expr.has(sympy.Function):
+        value = complex(expr.evalf(20)) if not expr.is_Rational else complex(expr.p / expr.q)
+    elif expr.is_Add:
+        value = sum((_value_at(arg, point, values) for arg in expr.args), 0j)
+    elif expr.is_Mul:
+        value = 1 + 0j
+        for arg in expr.args:
+            value *= _value_at(arg, point, values)
+    elif expr.is_Pow:
+        base, exponent = expr.args
+        value = (
+            _value_at(base, point, values) ** int(exponent) if exponent.is_Integer
+            else _value_at(base, point, values) ** _value_at(exponent, point, values)
+        )
+    elif type(expr) in _COMPLEX_FUNCTIONS:
+        value = _COMPLEX_FUNCTIONS[type(expr)](_value_at(expr.args[0], point, values))
+    else:
+        value = complex(expr.xreplace(point).evalf(20))
+    values[expr] = value
+    return value
 
 
 def _float_rank(rows: list[list[complex]]) -> int:
@@ -195,8 +274,10 @@ def check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) -
     m, n = jacobian.rows, jacobian.cols
     columns = list(range(n))
 
+    values = GenericValues.of(jacobian)
+
     def rank_of(rows: list[int]) -> int:
-        return generic_rank(jacobian.extract(rows, columns)) if rows else 0
+        return values.rank(rows, columns)
 
     def names(indices: list[int]) -> str:
         numbers = [str(k + 1) for k in indices]
@@ -250,7 +331,7 @@ def check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) -
             system.position(f"constraints.{m - 1}"),
             "a system needs fewer independent constraints than coordinates: remove a constraint or add a coordinate",
         )
-    augmented = sympy.BlockMatrix([[mass, -jacobian.T], [jacobian, sympy.zeros(m, m)]]).as_explicit() if m else mass
+    augmented = augmented_matrix(mass, jacobian) if m else mass
     if generic_rank(augmented) < augmented.rows:
         massless = [i for i in range(n) if all(value == 0 for value in mass.row(i))]
         free = [i for i in massless if all(value == 0 for value in jacobian.col(i))]
@@ -282,18 +363,20 @@ def choose_manifold(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> 
     if m == 0:
         return Manifold(kin.q, {}, {}, ())
     columns = list(range(n))
+    constraint_rows = list(range(m))
+    values = GenericValues.of(jacobian)
     chosen: tuple[int, ...] | None = None
     eliminate = False
     if system.independent is not None:
         chosen = tuple(i for i in columns if kin.q[i] not in system.independent)
-        block = jacobian.extract(list(range(m)), list(chosen))
-        if generic_rank(block) < m:
+        rank = values.rank(constraint_rows, chosen)
+        if rank < m:
             left_out = ", ".join(f"'{kin.q[i].name}'" for i in chosen)
             workable = next(
                 (
                     subset
                     for subset in itertools.islice(itertools.combinations(columns, m), MAX_DEPENDENT_CHOICES)
-                    if generic_rank(jacobian.extract(list(range(m)), list(subset))) == m
+                    if values.rank(constraint_rows, subset) == m
                 ),
                 None,
             )
@@ -303,7 +386,7 @@ def choose_manifold(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> 
             )
             raise SystemFileError(
                 f"the constraints do not determine {left_out}, the coordinate{'s' if len(chosen) > 1 else ''} left out of 'independent'"
-                f" (their Jacobian block has rank {generic_rank(block)} < {m})",
+                f" (their Jacobian block has rank {rank} < {m})",
                 system.position("independent"),
                 example,
             )
@@ -312,14 +395,18 @@ def choose_manifold(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> 
         # First a block whose determinant is free of the coordinates (exact elimination), else the
         # first generically invertible one; the cheap test goes first so that large systems stay fast.
         subsets = list(itertools.islice(itertools.combinations(columns, m), MAX_DEPENDENT_CHOICES))
+        coordinate_free = [not jacobian.col(j).has(*kin.q) for j in columns]
         for subset in subsets:
-            block = jacobian.extract(list(range(m)), list(subset))
-            if _determinant_free_of(block, kin.q) and generic_rank(block) == m:
+            if all(coordinate_free[j] for j in subset):
+                determinant_free = True
+            else:  # a determinant can still lose the coordinates (cos^2 + sin^2); only small blocks are tried
+                determinant_free = m <= 3 and _determinant_free_of(jacobian.extract(constraint_rows, list(subset)), kin.q)
+            if determinant_free and values.rank(constraint_rows, subset) == m:
                 chosen, eliminate = subset, True
                 break
         else:
             chosen = next(
-                (subset for subset in subsets if generic_rank(jacobian.extract(list(range(m)), list(subset))) == m),
+                (subset for subset in subsets if values.rank(constraint_rows, subset) == m),
                 tuple(columns[:m]),
             )
     dependent = [kin.q[i] for i in chosen]
@@ -344,25 +431,28 @@ def choose_manifold(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> 
 
 
 def _determinant_free_of(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol]) -> bool:
-    """Whether det(block) is free of the coordinates, tested cheaply (determinants only up to 3 x 3)."""
-    if not block.has(*coordinates):
-        return True
-    if block.rows > 3:
-        return False
+    """Whether det(block) is free of the coordinates."""
     determinant = sympy.cancel(block.det())
     if determinant.has(*coordinates) and determinant.has(sympy.sin, sympy.cos):
         determinant = sympy.trigsimp(determinant)
     return not determinant.has(*coordinates)
 
 
-def euler_lagrange(system: System, kin: Kinematics, mu: sympy.Expr) -> tuple[sympy.Expr, ...]:
+def euler_lagrange(
+    system: System, kin: Kinematics, mu: sympy.Expr, momenta0: Sequence[sympy.Expr] | None = None,
+) -> tuple[sympy.Expr, ...]:
     """E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i, i.e. the paper's (5)-(6) over exp(mu t)."""
     lagrangian0 = system.lagrangian0
-    result = []
-    for q, qd in zip(kin.q, kin.qd):
-        momentum0 = sympy.diff(lagrangian0, qd)
-        result.append(sympy.expand(kin.d_dt(momentum0) + mu * momentum0 - sympy.diff(lagrangian0, q)))
-    return tuple(result)
+    momenta0 = momenta0 or momenta_of(system)
+    return tuple(
+        sympy.expand(kin.d_dt(momentum0) + mu * momentum0 - sympy.diff(lagrangian0, q))
+        for q, momentum0 in zip(kin.q, momenta0)
+    )
+
+
+def momenta_of(system: System) -> tuple[sympy.Expr, ...]:
+    """dL0/d(dot(q_i)), the scaled momenta p_i exp(-mu t)."""
+    return tuple(sympy.diff(system.lagrangian0, qd) for qd in system.velocities)
 
 
 def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
@@ -383,11 +473,17 @@ def _linear_form(system: System, kin: Kinematics, equations_e: Sequence[sympy.Ex
     return mass, forcing
 
 
+def augmented_matrix(mass: sympy.Matrix, jacobian: sympy.Matrix) -> sympy.Matrix:
+    """[M -J^T; J 0] (joined directly: BlockMatrix.as_explicit took 60 ms for a 16-coordinate chain)."""
+    m = jacobian.rows
+    return mass.row_join(-jacobian.T).col_join(jacobian.row_join(sympy.zeros(m, m)))
+
+
 def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
     """Accelerations then scaled multipliers Lambda_k, as exact rational functions."""
     m = jacobian.rows
     if m:
-        matrix = sympy.BlockMatrix([[mass, -jacobian.T], [jacobian, sympy.zeros(m, m)]]).as_explicit()
+        matrix = augmented_matrix(mass, jacobian)
         rhs = sympy.Matrix.vstack(forcing, -bias)
     else:
         matrix, rhs = mass, forcing
@@ -399,18 +495,19 @@ def _vanishes(matrix: sympy.Matrix) -> bool:
     return all(sympy.expand(entry) == 0 or sympy.cancel(entry) == 0 for entry in matrix)
 
 
-def _mass_and_jacobian(system: System) -> tuple[sympy.Matrix, sympy.Matrix]:
-    """The mass matrix d2 L0/dqdot_i dqdot_j and the constraint Jacobian df_k/dq_i."""
+def _mass_and_jacobian(system: System, momenta0: Sequence[sympy.Expr]) -> tuple[sympy.Matrix, sympy.Matrix]:
+    """The mass matrix d2 L0/dqdot_i dqdot_j (from the momenta, by symmetry) and the constraint Jacobian df_k/dq_i."""
     q, qd = system.coordinates, system.velocities
     n, m = len(q), len(system.constraints)
     jacobian = sympy.Matrix(m, n, lambda k, i: sympy.diff(system.constraints[k], q[i])) if m else sympy.zeros(0, n)
-    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(system.lagrangian0, qd[i], qd[j]))
+    upper = {(i, j): sympy.diff(momenta0[i], qd[j]) for i in range(n) for j in range(i, n)}
+    mass = sympy.Matrix(n, n, lambda i, j: upper[min(i, j), max(i, j)])
     return mass, jacobian
 
 
 def check_system(system: System) -> None:
     """The solvability checks derive() starts with, without deriving (for `holocon check`)."""
-    check_solvable(system, *_mass_and_jacobian(system))
+    check_solvable(system, *_mass_and_jacobian(system, momenta_of(system)))
 
 
 def derive(system: System, mu: float | None = None, explicit: bool | None = None) -> Derivation:
@@ -424,16 +521,21 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
     t = kin.time
     n, m = len(kin.q), len(system.constraints)
     grow = sympy.exp(mu_symbol * t)
-    mass0, jacobian = _mass_and_jacobian(system)
+    momenta0 = momenta_of(system)
+    mass0, jacobian = _mass_and_jacobian(system, momenta0)
     check_solvable(system, mass0, jacobian)
-    accel_zero = {qdd: 0 for qdd in kin.qdd}
-    bias = sympy.Matrix([kin.d_dt(kin.d_dt(f)).xreplace(accel_zero) for f in system.constraints]) if m else sympy.zeros(0, 1)
+    # c_k = d/dt(J_k qd + df_k/dt) at qdd = 0, from the small Jacobian entries rather than f_k itself
+    bias = sympy.Matrix([
+        sum((kin.d_dt_at_rest(jacobian[k, i]) * kin.qd[i] for i in range(n)), kin.d_dt_at_rest(sympy.diff(f, t)))
+        for k, f in enumerate(system.constraints)
+    ]) if m else sympy.zeros(0, 1)
     manifold = choose_manifold(system, kin, jacobian)
     explicit = n + m <= EXPLICIT_MAX_UNKNOWNS if explicit is None else explicit
 
-    equations_e = euler_lagrange(system, kin, mu_symbol)
+    natural_e = euler_lagrange(system, kin, sympy.Integer(0), momenta0)
+    equations_e = tuple(sympy.expand(e + mu_symbol * momentum0) for e, momentum0 in zip(natural_e, momenta0))
     mass, forcing = _linear_form(system, kin, equations_e)
-    natural_mass, natural_forcing = _linear_form(system, kin, euler_lagrange(system, kin, sympy.Integer(0)))
+    natural_mass, natural_forcing = _linear_form(system, kin, natural_e)
     # The paper's claim, checked on the linear system itself: J and c do not involve mu and the solution
     # is unique (check_solvable), so M and b + Q agreeing at mu = 0 with those of L0 alone means the
     # accelerations and multipliers agree, in either form, without solving twice.
@@ -463,7 +565,7 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
         )
         for i, q in enumerate(kin.q)
     )
-    momenta = tuple(grow * sympy.factor_terms(sympy.diff(system.lagrangian0, qd)) for qd in kin.qd)
+    momenta = tuple(grow * sympy.factor_terms(momentum0) for momentum0 in momenta0)
     derivation = Derivation(
         system=system,
         mu=mu_symbol,

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy
 
-from holocon.derive import derive
+from holocon.derive import augmented_matrix, derive
 from holocon.model import Derivation, System
 
 Vector = np.ndarray
@@ -32,7 +32,8 @@ class NumericModel:
     system: System
     n: int  # coordinates
     m: int  # constraints
-    dynamics: Callable[..., tuple]  # (t, q, qd, mu, p) -> (M, b + Q, J, c)
+    dynamics: Callable[..., list]  # (t, q, qd, mu, p) -> the nonzero entries of [M -J^T; J 0], then b + Q and -c
+    nonzero: np.ndarray  # the flat positions of those entries in the (n + m) x (n + m) matrix
     constraints: Callable[..., Vector]  # (t, q, p) -> f
     jacobian: Callable[..., Vector]  # (t, q, p) -> J = df/dq
     constraint_rate: Callable[..., Vector]  # (t, q, p) -> df/dt, so that the velocity constraint is J qd + df/dt
@@ -42,15 +43,13 @@ class NumericModel:
 
     def accelerations(self, t: float, q: Vector, qd: Vector, mu: float, p: Vector) -> tuple[Vector, Vector]:
         """qdd and the scaled multipliers Lambda_k = lambda_k exp(-mu t) at one state (numpy linear solve)."""
-        mass, forcing, jacobian, bias = self.dynamics(t, q, qd, mu, p)
-        mass = np.asarray(mass, dtype=float).reshape(self.n, self.n)
-        forcing = np.asarray(forcing, dtype=float).reshape(self.n)
-        if not self.m:
-            return np.linalg.solve(mass, forcing), np.zeros(0)
-        jacobian = np.asarray(jacobian, dtype=float).reshape(self.m, self.n)
-        bias = np.asarray(bias, dtype=float).reshape(self.m)
-        matrix = np.block([[mass, -jacobian.T], [jacobian, np.zeros((self.m, self.m))]])
-        solution = np.linalg.solve(matrix, np.concatenate([forcing, -bias]))
+        size = self.n + self.m
+        values = np.asarray(self.dynamics(t, q, qd, mu, p), dtype=float)
+        # Only the nonzero entries are generated and scattered into place: building M, J (mostly zeros for
+        # a chain) as nested lists and joining them was two thirds of the time per step of an 8-chain.
+        matrix = np.zeros(size * size)
+        matrix[self.nonzero] = values[: len(self.nonzero)]
+        solution = np.linalg.solve(matrix.reshape(size, size), values[len(self.nonzero) :])
         return solution[: self.n], solution[self.n :]
 
     def residuals(self, t: float, q: Vector, qd: Vector, p: Vector) -> tuple[Vector, Vector]:
@@ -90,12 +89,12 @@ def build_numeric_model(system: System, derivation: Derivation | None = None) ->
     p = [parameter.symbol for parameter in system.parameters]
     n, m = len(q), len(system.constraints)
 
-    mass = derivation.mass_matrix
-    forcing = sympy.Matrix(list(derivation.forcing))
+    augmented = augmented_matrix(derivation.mass_matrix, derivation.constraint_jacobian)
+    nonzero = [(i, j) for i in range(n + m) for j in range(n + m) if augmented[i, j] != 0]
+    right_side = [*derivation.forcing, *(-entry for entry in derivation.constraint_bias)]
     constraints = sympy.Matrix(list(system.constraints)) if m else sympy.Matrix([0])
     jacobian = derivation.constraint_jacobian if m else sympy.zeros(1, n)
     rate = constraints.diff(t) if m else sympy.Matrix([0])
-    bias = sympy.Matrix(list(derivation.constraint_bias)) if m else sympy.Matrix([0])
 
     lagrangian0 = system.lagrangian0
     energy = sum((v * sympy.diff(lagrangian0, v) for v in qd), sympy.Integer(0)) - lagrangian0
@@ -110,7 +109,8 @@ def build_numeric_model(system: System, derivation: Derivation | None = None) ->
         system=system,
         n=n,
         m=m,
-        dynamics=_lambdify(state, (mass, forcing, jacobian, bias)),
+        dynamics=_lambdify(state, [*(augmented[i, j] for i, j in nonzero), *right_side]),
+        nonzero=np.array([i * (n + m) + j for i, j in nonzero], dtype=np.intp),
         constraints=_lambdify([t, q, p], constraints),
         jacobian=_lambdify([t, q, p], jacobian),
         constraint_rate=_lambdify([t, q, p], rate),
