@@ -29,11 +29,14 @@ from holocon.derive import (
     EXPLICIT_MAX_UNKNOWNS,
     Kinematics,
     choose_manifold,
+    energy_function,
     generic_rank,
     quick_cancel,
     shortest,
     solve_linear,
     tidy,
+    velocity_derivatives,
+    velocity_hessian,
 )
 from holocon.errors import DerivationError
 from holocon.expr import as_expr, to_text
@@ -240,8 +243,8 @@ def _legendre(
     clash = _name_clash(system, momentum_symbols)
     if clash:
         return clash
-    first = [sympy.diff(lagrangian0, qd) for qd in velocities]  # dL0/d(dot(q_i)), each once (n**2 diffs of L0 were slow)
-    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(first[i], velocities[j]))
+    first = velocity_derivatives(lagrangian0, velocities)
+    mass = velocity_hessian(first, velocities)
     if mass.has(*velocities):
         return "the momenta are not linear in the velocities (L0 is not quadratic in them): no explicit Legendre transform"
     if n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal():
@@ -385,8 +388,8 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
     grow = sympy.exp(mu * t)
     lagrangian0 = system.lagrangian0
     light = (effort or _effort(derivation)).light
-    momenta0 = [sympy.diff(lagrangian0, v) for v in qd]
-    h0 = sum((v * p for v, p in zip(qd, momenta0)), sympy.Integer(0)) - lagrangian0
+    momenta0 = velocity_derivatives(lagrangian0, qd)
+    h0 = energy_function(lagrangian0, qd, momenta0)
     if system.kinetic is not None:
         kinetic, potential = system.kinetic, system.potential if system.potential is not None else sympy.Integer(0)
         energy, source = kinetic + potential, "T + V"

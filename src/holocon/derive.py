@@ -443,16 +443,31 @@ def euler_lagrange(
 ) -> tuple[sympy.Expr, ...]:
     """E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i, i.e. the paper's (5)-(6) over exp(mu t)."""
     lagrangian0 = system.lagrangian0
-    momenta0 = momenta0 or momenta_of(system)
+    momenta0 = velocity_derivatives(lagrangian0, kin.qd) if momenta0 is None else momenta0
     return tuple(
         sympy.expand(kin.d_dt(momentum0) + mu * momentum0 - sympy.diff(lagrangian0, q))
         for q, momentum0 in zip(kin.q, momenta0)
     )
 
 
-def momenta_of(system: System) -> tuple[sympy.Expr, ...]:
+def velocity_derivatives(lagrangian0: sympy.Expr, velocities: Sequence[sympy.Symbol]) -> tuple[sympy.Expr, ...]:
     """dL0/d(dot(q_i)), the scaled momenta p_i exp(-mu t)."""
-    return tuple(sympy.diff(system.lagrangian0, qd) for qd in system.velocities)
+    return tuple(sympy.diff(lagrangian0, qd) for qd in velocities)
+
+
+def energy_function(
+    lagrangian0: sympy.Expr, velocities: Sequence[sympy.Symbol], first: Sequence[sympy.Expr] | None = None,
+) -> sympy.Expr:
+    """h0 = sum dot(q_i) dL0/d(dot(q_i)) - L0, the energy function of L0 (first: those derivatives, if known)."""
+    first = velocity_derivatives(lagrangian0, velocities) if first is None else first
+    return sum((v * p for v, p in zip(velocities, first)), sympy.Integer(0)) - lagrangian0
+
+
+def velocity_hessian(first: Sequence[sympy.Expr], velocities: Sequence[sympy.Symbol]) -> sympy.Matrix:
+    """d2 L0/d(dot(q_i)) d(dot(q_j)) from the first derivatives, each pair once (n**2 second derivatives of L0 were slow)."""
+    n = len(velocities)
+    upper = {(i, j): sympy.diff(first[i], velocities[j]) for i in range(n) for j in range(i, n)}
+    return sympy.Matrix(n, n, lambda i, j: upper[min(i, j), max(i, j)])
 
 
 def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
@@ -496,18 +511,16 @@ def _vanishes(matrix: sympy.Matrix) -> bool:
 
 
 def _mass_and_jacobian(system: System, momenta0: Sequence[sympy.Expr]) -> tuple[sympy.Matrix, sympy.Matrix]:
-    """The mass matrix d2 L0/dqdot_i dqdot_j (from the momenta, by symmetry) and the constraint Jacobian df_k/dq_i."""
-    q, qd = system.coordinates, system.velocities
+    """The mass matrix d2 L0/dqdot_i dqdot_j and the constraint Jacobian df_k/dq_i."""
+    q = system.coordinates
     n, m = len(q), len(system.constraints)
     jacobian = sympy.Matrix(m, n, lambda k, i: sympy.diff(system.constraints[k], q[i])) if m else sympy.zeros(0, n)
-    upper = {(i, j): sympy.diff(momenta0[i], qd[j]) for i in range(n) for j in range(i, n)}
-    mass = sympy.Matrix(n, n, lambda i, j: upper[min(i, j), max(i, j)])
-    return mass, jacobian
+    return velocity_hessian(momenta0, system.velocities), jacobian
 
 
 def check_system(system: System) -> None:
     """The solvability checks derive() starts with, without deriving (for `holocon check`)."""
-    check_solvable(system, *_mass_and_jacobian(system, momenta_of(system)))
+    check_solvable(system, *_mass_and_jacobian(system, velocity_derivatives(system.lagrangian0, system.velocities)))
 
 
 def derive(system: System, mu: float | None = None, explicit: bool | None = None) -> Derivation:
@@ -521,7 +534,7 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
     t = kin.time
     n, m = len(kin.q), len(system.constraints)
     grow = sympy.exp(mu_symbol * t)
-    momenta0 = momenta_of(system)
+    momenta0 = velocity_derivatives(system.lagrangian0, kin.qd)
     mass0, jacobian = _mass_and_jacobian(system, momenta0)
     check_solvable(system, mass0, jacobian)
     # c_k = d/dt(J_k qd + df_k/dt) at qdd = 0, from the small Jacobian entries rather than f_k itself

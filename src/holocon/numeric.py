@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy
 
-from holocon.derive import augmented_matrix, derive
+from holocon.derive import augmented_matrix, derive, energy_function
 from holocon.model import Derivation, System
 
 Vector = np.ndarray
@@ -97,7 +97,7 @@ def build_numeric_model(system: System, derivation: Derivation | None = None) ->
     rate = constraints.diff(t) if m else sympy.Matrix([0])
 
     lagrangian0 = system.lagrangian0
-    energy = sum((v * sympy.diff(lagrangian0, v) for v in qd), sympy.Integer(0)) - lagrangian0
+    energy = energy_function(lagrangian0, qd)
     potential = -lagrangian0.xreplace({v: 0 for v in qd})
     conservative = (
         not lagrangian0.has(t)
