@@ -1,4 +1,4 @@
-"""Calculus on the state (q, dot(q), ddot(q), t) shared by the stages: total time derivatives."""
+"""Calculus on the state (q, dot(q), ddot(q), t) shared by the stages: total time derivatives, Jacobians."""
 
 from __future__ import annotations
 
@@ -23,3 +23,16 @@ def total_derivative(
         if accelerations is not None and qd in present:
             result += sympy.diff(expr, qd) * accelerations[i]
     return result
+
+
+def derivative_matrix(exprs: Sequence[sympy.Expr], symbols: Sequence[sympy.Symbol]) -> sympy.Matrix:
+    """d exprs_i / d symbols_j; an entry whose symbol the expression lacks is 0 without differentiating.
+
+    sympy.diff takes ~0.5 ms even for a symbol that does not occur: most entries of a chain's Jacobian
+    and mass matrix are such zeros.
+    """
+    entries = []
+    for expr in exprs:
+        present = getattr(expr, "free_symbols", set())
+        entries += [sympy.diff(expr, symbol) if symbol in present else sympy.Integer(0) for symbol in symbols]
+    return sympy.Matrix(len(exprs), len(symbols), entries)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.calculus import total_derivative
+from holocon.calculus import derivative_matrix, total_derivative
 from holocon.derive import (
     CANCEL_MAX_OPS,
     EXPLICIT_MAX_UNKNOWNS,
@@ -354,7 +354,7 @@ def _reduced(derivation: Derivation, effort: Effort | None = None) -> Reduced:
     equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
     n = len(q_ind)
     at_rest = {qdd: 0 for qdd in qdd_ind}
-    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(e[i], qdd_ind[j]))
+    mass = derivative_matrix(e, qdd_ind)
     # The same size limit as derive's: a large coupled reduced system is left for the numeric solve.
     implicit = derivation.form != "explicit" and n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal()
     try:

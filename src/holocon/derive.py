@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import sympy
 from sympy.polys.matrices import DomainMatrix
 
-from holocon.calculus import total_derivative
+from holocon.calculus import derivative_matrix, total_derivative
 from holocon.errors import DerivationError, SystemFileError
 from holocon.expr import as_expr, exact_number
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
@@ -466,7 +466,11 @@ def energy_function(
 def velocity_hessian(first: Sequence[sympy.Expr], velocities: Sequence[sympy.Symbol]) -> sympy.Matrix:
     """d2 L0/d(dot(q_i)) d(dot(q_j)) from the first derivatives, each pair once (n**2 second derivatives of L0 were slow)."""
     n = len(velocities)
-    upper = {(i, j): sympy.diff(first[i], velocities[j]) for i in range(n) for j in range(i, n)}
+    present = [getattr(expr, "free_symbols", set()) for expr in first]
+    upper = {
+        (i, j): sympy.diff(first[i], velocities[j]) if velocities[j] in present[i] else sympy.Integer(0)
+        for i in range(n) for j in range(i, n)
+    }
     return sympy.Matrix(n, n, lambda i, j: upper[min(i, j), max(i, j)])
 
 
@@ -481,9 +485,8 @@ def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
 
 def _linear_form(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> tuple[sympy.Matrix, sympy.Matrix]:
     """M and the forcing b + Q of E = M qdd - b, so that M qdd - J^T Lambda = b + Q."""
-    n = len(kin.q)
     accel_zero = {qdd: 0 for qdd in kin.qdd}
-    mass = sympy.Matrix(n, n, lambda i, j: sympy.diff(equations_e[i], kin.qdd[j]))
+    mass = derivative_matrix(equations_e, kin.qdd)
     forcing = sympy.Matrix([-e.xreplace(accel_zero) + force for e, force in zip(equations_e, system.forces)])
     return mass, forcing
 
@@ -514,7 +517,7 @@ def _mass_and_jacobian(system: System, momenta0: Sequence[sympy.Expr]) -> tuple[
     """The mass matrix d2 L0/dqdot_i dqdot_j and the constraint Jacobian df_k/dq_i."""
     q = system.coordinates
     n, m = len(q), len(system.constraints)
-    jacobian = sympy.Matrix(m, n, lambda k, i: sympy.diff(system.constraints[k], q[i])) if m else sympy.zeros(0, n)
+    jacobian = derivative_matrix(system.constraints, q) if m else sympy.zeros(0, n)
     return velocity_hessian(momenta0, system.velocities), jacobian
 
 
@@ -539,7 +542,7 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
     check_solvable(system, mass0, jacobian)
     # c_k = d/dt(J_k qd + df_k/dt) at qdd = 0, from the small Jacobian entries rather than f_k itself
     bias = sympy.Matrix([
-        sum((kin.d_dt_at_rest(jacobian[k, i]) * kin.qd[i] for i in range(n)), kin.d_dt_at_rest(sympy.diff(f, t)))
+        sum((kin.d_dt_at_rest(jacobian[k, i]) * kin.qd[i] for i in range(n) if jacobian[k, i] != 0), kin.d_dt_at_rest(sympy.diff(f, t)))
         for k, f in enumerate(system.constraints)
     ]) if m else sympy.zeros(0, 1)
     manifold = choose_manifold(system, kin, jacobian)
