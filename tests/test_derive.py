@@ -9,7 +9,8 @@ import pytest
 import sympy
 
 from conftest import SYSTEMS_DIR, derived, loaded
-from holocon.derive import derive, with_mu
+from holocon.calculus import derivative_matrix, total_derivative
+from holocon.derive import GenericValues, _generic_point, derive, generic_rank, quick_cancel, shortest, with_mu
 from holocon.errors import DerivationError
 from holocon.load import load_system_text
 
@@ -311,3 +312,85 @@ def test_every_system_is_documented(system_path: Path) -> None:
         assert parameter.value is not None
     assert "mu:" in system.text and system.mu_value > 0
     assert system.initial, "initial values for solve"
+
+
+# --- the engine's cheap building blocks --------------------------------------------------------------
+
+X, Y, Z = sympy.symbols("x y z", real=True)
+
+
+def test_generic_rank_of_blocks_matches_sympy_rank() -> None:
+    """One evaluation of the matrix serves the rank of any block; a dependent row is found."""
+    matrix = sympy.Matrix([
+        [X, Y, sympy.sin(Z)],
+        [2 * X, 2 * Y, 2 * sympy.sin(Z)],  # twice the first row
+        [sympy.exp(X), sympy.cosh(Y) * Z, sympy.log(1 + X**2)],
+    ])
+    values = GenericValues.of(matrix)
+    assert values.rows is not None
+    assert values.rank() == 2 == matrix.rank(simplify=True)
+    assert values.rank([0, 2], [0, 1]) == 2
+    assert values.rank([0, 1], [0, 1, 2]) == 1
+    assert values.rank([], [0]) == 0
+    assert generic_rank(matrix) == 2
+
+
+def test_generic_rank_falls_back_to_sympy_for_functions_without_a_cmath_twin() -> None:
+    """sec, atan2, Abs and sign are evaluated by sympy: a matrix of them still gets its true rank."""
+    matrix = sympy.Matrix([[sympy.sec(X), sympy.atan2(Y, X)], [sympy.Abs(X - 5) * sympy.sec(X), sympy.Abs(X - 5) * sympy.atan2(Y, X)]])
+    assert generic_rank(matrix) == 1
+    assert generic_rank(matrix.row_join(sympy.Matrix([sympy.sign(X - Y), 1]))) == 2
+
+
+def test_generic_rank_moves_off_a_singular_point() -> None:
+    """An entry infinite at the first pseudo-random point (1/(x - x0)) makes the test take another point.
+
+    det = 1/(x - x0) is nonzero wherever it is defined, so the generic rank is 2 (sympy's own rank at the
+    first point raised "Invalid NaN comparison" before).
+    """
+    x0 = _generic_point({X, Y})[X]
+    matrix = sympy.Matrix([[1 / (X - x0) + Y, 1], [Y, 1]])
+    values = GenericValues.of(matrix)
+    assert values.rows is not None and values.point[X] != x0
+    assert values.rank() == 2 == generic_rank(matrix)
+
+
+def test_quick_cancel_is_cancel_where_there_is_nothing_to_cancel() -> None:
+    """Without symbolic denominators it expands, as cancel does; with one it is cancel itself."""
+    polynomial = X * (Y + 1) ** 2 / 3 + sympy.sin(X * (Y + Z)) * (X - 1)
+    assert quick_cancel(polynomial) == sympy.cancel(polynomial)
+    fraction = (X**2 - Y**2) / (X - Y) + Z
+    assert quick_cancel(fraction) == sympy.cancel(fraction) == X + Y + Z
+    # exp of a sum: cancel splits it, quick_cancel keeps it; both are the same function
+    growth = (X + 1) * sympy.exp(Y + Z)
+    assert sympy.expand(quick_cancel(growth) - sympy.cancel(growth)) == 0
+
+
+def test_shortest_prefers_fewer_operations_then_shorter_text_then_the_first() -> None:
+    assert shortest([X * (Y + Z), X * Y + X * Z]) == X * (Y + Z)
+    assert shortest([X + Y, Y + X]) == X + Y  # the same expression: the first
+    long_name, short_name = sympy.Symbol("a_long_name"), sympy.Symbol("b")
+    assert shortest([long_name + 1, short_name + 1]) == short_name + 1
+
+
+def test_derivative_matrix_is_the_jacobian() -> None:
+    exprs = [X**2 * Y, sympy.sin(Z), sympy.Integer(3), X + Z]
+    assert derivative_matrix(exprs, [X, Y, Z]) == sympy.Matrix(exprs).jacobian([X, Y, Z])
+
+
+def test_total_derivative_at_rest_drops_the_acceleration_terms() -> None:
+    t = sympy.Symbol("t", real=True)
+    xd, xdd = sympy.symbols("xd xdd", real=True)
+    expr = X**2 * xd + sympy.cos(t) * X
+    full = total_derivative(expr, t, [X], [xd], [xdd])
+    assert sympy.expand(full - (2 * X * xd**2 + X**2 * xdd - sympy.sin(t) * X + sympy.cos(t) * xd)) == 0
+    assert sympy.expand(total_derivative(expr, t, [X], [xd], None) - full.subs(xdd, 0)) == 0
+
+
+def test_generic_rank_of_what_cannot_be_evaluated_is_the_symbolic_rank() -> None:
+    """No number comes out of an undefined function: the rank is then sympy's symbolic one."""
+    f = sympy.Function("f")
+    matrix = sympy.Matrix([[f(X), 1], [2 * f(X), 2]])
+    assert GenericValues.of(matrix).rows is None
+    assert generic_rank(matrix) == 1
+    assert generic_rank(matrix.row_join(sympy.Matrix([f(Y), 0]))) == 2

@@ -37,6 +37,8 @@ FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
 EXPLICIT_MAX_UNKNOWNS = 6  # n + m above this: mass-matrix form unless explicit=True
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
+RANK_SEED = 20261213  # of the pseudo-random points of the generic rank tests (deterministic results)
+POINT_ATTEMPTS = 3  # points tried before the rank test falls back to sympy's arithmetic
 
 
 @dataclass(frozen=True)
@@ -159,7 +161,7 @@ def _reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordina
     return shortest([expr, tidy(parts[0] / parts[1])])
 
 
-def _generic_point(symbols: set[sympy.Symbol], seed: int = 20261213) -> dict[sympy.Symbol, sympy.Rational]:
+def _generic_point(symbols: set[sympy.Symbol], seed: int = RANK_SEED) -> dict[sympy.Symbol, sympy.Rational]:
     """A deterministic pseudo-random rational point, for generic rank tests."""
     rng = random.Random(seed)
     return {symbol: sympy.Rational(rng.randint(11, 97), rng.randint(7, 31)) for symbol in sorted(symbols, key=lambda s: s.name)}
@@ -171,19 +173,22 @@ class GenericValues:
 
     matrix: sympy.Matrix
     point: Mapping[sympy.Symbol, sympy.Rational]
-    rows: list[list[complex]] | None  # None where the point is singular for an entry (1/x at the chosen x)
+    rows: list[list[complex]] | None  # None where no point tried gave finite values
 
     @classmethod
     def of(cls, matrix: sympy.Matrix) -> GenericValues:
-        point = _generic_point(matrix.free_symbols)
-        values: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
-        try:
-            rows = [[_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
-        except (TypeError, ValueError, OverflowError, ZeroDivisionError):
-            rows = None
-        if rows is not None and not all(cmath.isfinite(value) for row in rows for value in row):
-            rows = None
-        return cls(matrix, point, rows)
+        symbols = matrix.free_symbols
+        for attempt in range(POINT_ATTEMPTS):
+            # a point where an entry is singular (1/(x - c) at x = c) is not generic: take the next one
+            point = _generic_point(symbols, seed=RANK_SEED + attempt)
+            values: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
+            try:
+                rows = [[_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
+            except (TypeError, ValueError, OverflowError, ZeroDivisionError):
+                continue
+            if all(cmath.isfinite(value) for row in rows for value in row):
+                return cls(matrix, point, rows)
+        return cls(matrix, point, None)
 
     def rank(self, rows: Sequence[int] | None = None, columns: Sequence[int] | None = None) -> int:
         """The generic rank of the block with these rows and columns (all by default)."""
@@ -192,9 +197,11 @@ class GenericValues:
         if not rows or not columns:
             return 0
         if self.rows is None:
-            # sympy's exact-enough elimination at 30 digits
-            block = self.matrix.extract(list(rows), list(columns)).xreplace(self.point).evalf(30)
-            return block.rank(iszerofunc=lambda value: abs(value) < 1e-20)
+            block = self.matrix.extract(list(rows), list(columns))
+            try:  # sympy's exact-enough elimination at 30 digits
+                return block.xreplace(self.point).evalf(30).rank(iszerofunc=lambda value: abs(value) < 1e-20)
+            except TypeError:  # still undefined there (nan): the symbolic rank, slow but sure
+                return block.rank(simplify=True)
         return _float_rank([[self.rows[i][j] for j in columns] for i in rows])
 
 
