@@ -361,6 +361,15 @@ def test_quick_cancel_is_cancel_where_there_is_nothing_to_cancel() -> None:
     assert quick_cancel(polynomial) == sympy.cancel(polynomial)
     fraction = (X**2 - Y**2) / (X - Y) + Z
     assert quick_cancel(fraction) == sympy.cancel(fraction) == X + Y + Z
+    mu, t = sympy.symbols("mu t", real=True)
+    for expr in [  # reduced in sympy's field of rational functions: the same results as cancel
+        sympy.exp(-mu * t) / (sympy.exp(mu * t) + 1),
+        sympy.sin(X) * (X**2 - 1) / ((X - 1) * sympy.cos(Y)),
+        sympy.sqrt(2) * X / (X * Y + sympy.sqrt(2) * X),
+        sympy.Float(0.5) * X / (X + sympy.Float(1.5) * X * Y),
+        sympy.sqrt(-1) * X / (X + sympy.sqrt(-1) * X),  # complex: cancel itself
+    ]:
+        assert quick_cancel(expr) == sympy.cancel(expr), expr
     # exp of a sum: cancel splits it, quick_cancel keeps it; both are the same function
     growth = (X + 1) * sympy.exp(Y + Z)
     assert sympy.expand(quick_cancel(growth) - sympy.cancel(growth)) == 0

@@ -24,7 +24,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import sympy
+from sympy.polys.fields import sfield
 from sympy.polys.matrices import DomainMatrix
+from sympy.polys.polyerrors import BasePolynomialError
 
 from holocon.calculus import derivative_matrix, total_derivative
 from holocon.errors import DerivationError, SystemFileError
@@ -95,24 +97,32 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     cancelled = quick_cancel(expr)
     # expand splits (a + b)/c into a/c + b/c, which is how the paper writes the disk's accelerations
     candidates = [expr, cancelled, sympy.factor_terms(cancelled)]
-    small = sympy.count_ops(cancelled)
+    small = ops if cancelled is expr else sympy.count_ops(cancelled)
     if small <= FACTOR_MAX_OPS:
         candidates += [sympy.expand(cancelled), _over_primitive(cancelled), sympy.factor(cancelled)]
     if small <= SIMPLIFY_MAX_OPS and _has_trig_identities(cancelled):
         candidates.append(sympy.factor_terms(sympy.trigsimp(cancelled)))
-    return shortest(candidates)
+    return shortest(candidates, {expr: ops, cancelled: small})
 
 
 def quick_cancel(expr: sympy.Expr) -> sympy.Expr:
-    """sympy.cancel, with expressions free of symbolic denominators only expanded.
+    """sympy.cancel, computed more cheaply: p/q in lowest terms, or the expanded polynomial.
 
-    For those cancel has nothing to cancel and returns the expanded polynomial; expanding is ~6 times
-    cheaper (909 of the 1,124 calls over the shipped systems, identical results, 0.62 s -> 0.10 s).
-    Exponentials of sums are the one difference: expand keeps exp(a + b), cancel splits it.
+    Without a symbolic denominator cancel has nothing to cancel and returns the expanded polynomial;
+    expanding is ~6 times cheaper (909 of the 1,124 calls over the shipped systems, identical results,
+    0.62 s -> 0.10 s; exponentials of sums are the one difference: expand keeps exp(a + b), cancel
+    splits it). With one, the fraction is reduced in sympy's sparse field of rational functions, which
+    skips cancel's expression-level passes: 952 of 952 results identical over the shipped systems,
+    2.0 s -> 0.6 s. Complex numbers go to cancel itself (the field leaves I*(1 - I)/2 unexpanded).
     """
-    if any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number):
-        return sympy.cancel(expr)
-    return sympy.expand(expr, power_exp=False, power_base=False, log=False)
+    if not any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number):
+        return sympy.expand(expr, power_exp=False, power_base=False, log=False)
+    if not expr.has(sympy.I):
+        try:
+            return sfield(expr)[1].as_expr()
+        except (BasePolynomialError, ValueError, TypeError, NotImplementedError):
+            pass
+    return sympy.cancel(expr)
 
 
 def _over_primitive(expr: sympy.Expr) -> sympy.Expr:
@@ -133,14 +143,15 @@ def _has_trig_identities(expr: sympy.Expr) -> bool:
     return any(power.base in trig and abs(power.exp) >= 2 for power in expr.atoms(sympy.Pow))
 
 
-def shortest(candidates: Sequence[sympy.Expr]) -> sympy.Expr:
+def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] | None = None) -> sympy.Expr:
     """The candidate with the fewest operations, ties going to the shortest text, then to the first.
 
-    The text is printed only for ties between different expressions: printing every candidate was a
-    fifth of tidy's time on the disk.
+    `known` holds operation counts already computed. The text is printed only for ties between
+    different expressions: printing every candidate was a fifth of tidy's time on the disk.
     """
+    known = known or {}
     distinct = list(dict.fromkeys(candidates))
-    ops = [sympy.count_ops(candidate) for candidate in distinct]
+    ops = [known[candidate] if candidate in known else sympy.count_ops(candidate) for candidate in distinct]
     fewest = min(ops)
     tied = [candidate for candidate, count in zip(distinct, ops) if count == fewest]
     return tied[0] if len(tied) == 1 else min(tied, key=lambda candidate: len(str(candidate)))
