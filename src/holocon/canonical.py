@@ -265,19 +265,19 @@ def _legendre(
     hamiltonian0 = sum((s * v for s, v in zip(scaled, solved)), sympy.Integer(0)) - lagrangian0.xreplace(velocity_of)
     hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu, effort.full)
     in_momenta = {qd: v.xreplace(to_canonical) for qd, v in velocity_of.items()}
+    canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, effort.light) for qd in velocities)
     # dH/dp = dot(q)(q, p) and dH/dq = -dL/dq at dot(q)(q, p), the Legendre duality: differentiating the
     # H above instead was a third of the 6-chain's canonical part.
     equations = tuple(
         HamiltonEquation(
             q,
             p,
-            by_growth(in_momenta[qd], t, mu, effort.light),
+            velocity,
             by_growth(grow * (sympy.diff(lagrangian0, q) + force).xreplace(in_momenta), t, mu, effort.light) + constraint_term,
         )
-        for q, qd, p, force, constraint_term in zip(coordinates, velocities, momentum_symbols, forces, constraint_terms)
+        for q, velocity, p, force, constraint_term in zip(coordinates, canonical_velocities, momentum_symbols, forces, constraint_terms)
     )
     momenta = tuple(grow * sympy.factor_terms(derivative) for derivative in first)
-    canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, effort.light) for qd in velocities)
     return Legendre(tuple(coordinates), momentum_symbols, momenta, canonical_velocities, hamiltonian, equations)
 
 
