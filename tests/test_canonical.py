@@ -82,6 +82,27 @@ def test_hamilton_equations_are_the_euler_lagrange_equations(system_path: Path) 
         assert vanishes(residual - (equation.lhs - equation.rhs)), hamilton.coordinate
 
 
+def test_hamilton_equations_are_the_derivatives_of_the_hamiltonian(system_path: Path) -> None:
+    """dot(q) = dH/dp and dot(p) = -dH/dq + exp(mu t) Q + sum lambda_k df_k/dq, differentiating the H shown.
+
+    holocon writes them through the Legendre duality (dH/dp = dot(q)(q, p), dH/dq = -dL/dq), not by
+    differentiating H: this checks that shortcut against the definition.
+    """
+    derivation = derived(str(system_path))
+    system = derivation.system
+    transform = canonical_of(str(system_path)).hamiltonian.transform
+    hamiltonian, grow = transform.hamiltonian, sympy.exp(derivation.mu * system.time)
+    velocity_of = dict(zip(system.velocities, transform.velocities))
+    for i, hamilton in enumerate(transform.equations):
+        q, p = hamilton.coordinate, hamilton.momentum
+        assert vanishes(hamilton.coordinate_rate - sympy.diff(hamiltonian, p)), q
+        constraint_term = sum(
+            (lam * derivation.constraint_jacobian[k, i] for k, lam in enumerate(derivation.multiplier_symbols)), sympy.Integer(0)
+        )
+        expected = -sympy.diff(hamiltonian, q) + grow * system.forces[i].xreplace(velocity_of) + constraint_term
+        assert vanishes(hamilton.momentum_rate - expected), q
+
+
 def test_hamiltonian_is_the_energy_function_in_canonical_variables(system_path: Path) -> None:
     derivation = derived(str(system_path))
     found = canonical_of(str(system_path))
