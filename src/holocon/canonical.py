@@ -31,7 +31,9 @@ from holocon.derive import (
     choose_manifold,
     energy_function,
     generic_rank,
+    lagrange_expressions,
     quick_cancel,
+    reduce_to_independent,
     shortest,
     solve_linear,
     tidy,
@@ -332,25 +334,11 @@ def _reduced(derivation: Derivation, effort: Effort | None = None) -> Reduced:
         independent, dependent = manifold.independent, manifold.dependent_coordinates
         if independent != derivation.independent or len(dependent) != len(system.constraints):
             return _not_reduced(system, derivation.independent)
-    index = [system.coordinates.index(q) for q in independent]
-    q_ind = tuple(system.coordinates[i] for i in index)
-    qd_ind = tuple(system.velocities[i] for i in index)
-    qdd_ind = tuple(system.accelerations[i] for i in index)
-    full = {q: dependent.get(q, q) for q in system.coordinates}
-    substitution = dict(dependent)
-    for q, qd in zip(system.coordinates, system.velocities):
-        if q in dependent:
-            substitution[qd] = total_derivative(dependent[q], t, q_ind, qd_ind, qdd_ind)
-    lagrangian0 = effort.light(system.lagrangian0.xreplace(substitution))
-    # Generalized forces of the independent coordinates: Q_j = sum_i Q_i dq_i/dq_j (virtual work).
-    forces = [
-        effort.light(sum((Q.xreplace(substitution) * sympy.diff(full[q], qj) for Q, q in zip(system.forces, system.coordinates)), sympy.Integer(0)))
-        for qj in q_ind
-    ]
-    e = []
-    for q, qd in zip(q_ind, qd_ind):
-        momentum0 = sympy.diff(lagrangian0, qd)
-        e.append(effort.light(total_derivative(momentum0, t, q_ind, qd_ind, qdd_ind) + mu * momentum0 - sympy.diff(lagrangian0, q)))
+    reduction = reduce_to_independent(system, independent, dependent)
+    q_ind, qd_ind, qdd_ind = reduction.kinematics.q, reduction.kinematics.qd, reduction.kinematics.qdd
+    lagrangian0 = effort.light(reduction.lagrangian0)
+    forces = [effort.light(force) for force in reduction.forces]
+    e = [effort.light(ei) for ei in lagrange_expressions(lagrangian0, reduction.kinematics, mu)]
     equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
     n = len(q_ind)
     at_rest = {qdd: 0 for qdd in qdd_ind}

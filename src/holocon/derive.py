@@ -456,16 +456,49 @@ def _determinant_free_of(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol
     return not determinant.has(*coordinates)
 
 
+def lagrange_expressions(
+    lagrangian0: sympy.Expr, kin: Kinematics, mu: sympy.Expr, momenta0: Sequence[sympy.Expr] | None = None,
+) -> tuple[sympy.Expr, ...]:
+    """d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i over kin's coordinates, as formed (not expanded)."""
+    momenta0 = velocity_derivatives(lagrangian0, kin.qd) if momenta0 is None else momenta0
+    return tuple(kin.d_dt(momentum0) + mu * momentum0 - sympy.diff(lagrangian0, q) for q, momentum0 in zip(kin.q, momenta0))
+
+
 def euler_lagrange(
     system: System, kin: Kinematics, mu: sympy.Expr, momenta0: Sequence[sympy.Expr] | None = None,
 ) -> tuple[sympy.Expr, ...]:
-    """E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i, i.e. the paper's (5)-(6) over exp(mu t)."""
-    lagrangian0 = system.lagrangian0
-    momenta0 = velocity_derivatives(lagrangian0, kin.qd) if momenta0 is None else momenta0
-    return tuple(
-        sympy.expand(kin.d_dt(momentum0) + mu * momentum0 - sympy.diff(lagrangian0, q))
-        for q, momentum0 in zip(kin.q, momenta0)
+    """E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i, i.e. the paper's (5)-(6) over exp(mu t), expanded."""
+    return tuple(sympy.expand(e) for e in lagrange_expressions(system.lagrangian0, kin, mu, momenta0))
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """A system written in its independent coordinates, where the constraints give the others explicitly."""
+
+    kinematics: Kinematics  # of the independent coordinates
+    lagrangian0: sympy.Expr  # L0 with the dependent coordinates and velocities substituted (not simplified)
+    forces: tuple[sympy.Expr, ...]  # generalized forces of the independent coordinates: Q_j = sum_i Q_i dq_i/dq_j
+
+
+def reduce_to_independent(
+    system: System, independent: Sequence[sympy.Symbol], dependent: Mapping[sympy.Symbol, sympy.Expr],
+) -> Reduction:
+    """Substitute q_dep(q_ind, t) and their total time derivatives into L0 and the forces (virtual work)."""
+    index = {q: i for i, q in enumerate(system.coordinates)}
+    kin = Kinematics(
+        system.time,
+        tuple(independent),
+        tuple(system.velocities[index[q]] for q in independent),
+        tuple(system.accelerations[index[q]] for q in independent),
     )
+    substitution = dict(dependent)
+    substitution.update({system.velocities[index[q]]: kin.d_dt(expr) for q, expr in dependent.items()})
+    full = {q: dependent.get(q, q) for q in system.coordinates}
+    forces = tuple(
+        sum((Q.xreplace(substitution) * sympy.diff(full[q], qj) for Q, q in zip(system.forces, system.coordinates)), sympy.Integer(0))
+        for qj in kin.q
+    )
+    return Reduction(kin, system.lagrangian0.xreplace(substitution), forces)
 
 
 def velocity_derivatives(lagrangian0: sympy.Expr, velocities: Sequence[sympy.Symbol]) -> tuple[sympy.Expr, ...]:

@@ -24,8 +24,7 @@ from scipy.integrate import solve_ivp
 from holocon.budget import stage
 from holocon.cache import cached
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, METHODS
-from holocon.calculus import total_derivative
-from holocon.derive import choose_manifold, euler_lagrange, Kinematics
+from holocon.derive import Kinematics, choose_manifold, euler_lagrange, lagrange_expressions, reduce_to_independent
 from holocon.errors import SolveError, SystemFileError, UsageError
 from holocon.expr import as_expr, did_you_mean, exact_number, to_text
 from holocon.model import Solution, System, frozen_mapping
@@ -427,23 +426,12 @@ def find_closed_form(system: System, mu: float, parameters: Mapping[str, float],
     numbers = {p.symbol: exact_number(parameters[p.name]) for p in system.parameters}
     numbers[system.mu] = exact_number(mu)
     index = {q: i for i, q in enumerate(kin.q)}
-    ind_qd = [kin.qd[index[q]] for q in independent]
-    ind_qdd = [kin.qdd[index[q]] for q in independent]
-
-    def d_dt(expr: sympy.Expr) -> sympy.Expr:
-        return total_derivative(expr, t, independent, ind_qd, ind_qdd)
-
-    # q_i as functions of the independent coordinates and t, and their velocities
-    coordinates = {q: dependent.get(q, q) for q in kin.q}
-    elimination = {**{q: expr for q, expr in dependent.items()}, **{kin.qd[index[q]]: d_dt(expr) for q, expr in dependent.items()}}
-    reduced = system.lagrangian0.xreplace(elimination)
-    forces = [force.xreplace(elimination) for force in system.forces]
-    equations = []
-    for q, qd, in zip(independent, ind_qd):
-        momentum = sympy.diff(reduced, qd)
-        generalized = sum((forces[i] * sympy.diff(coordinates[c], q) for i, c in enumerate(kin.q)), sympy.Integer(0))
-        equation = d_dt(momentum) + system.mu * momentum - sympy.diff(reduced, q) - generalized
-        equations.append(sympy.expand(equation.xreplace(numbers)))
+    reduction = reduce_to_independent(system, independent, dependent)
+    ind_qd, ind_qdd = list(reduction.kinematics.qd), list(reduction.kinematics.qdd)
+    equations = [
+        sympy.expand((e - force).xreplace(numbers))
+        for e, force in zip(lagrange_expressions(reduction.lagrangian0, reduction.kinematics, system.mu), reduction.forces)
+    ]
     state_symbols = independent + ind_qd + ind_qdd
     for equation in equations:
         if not equation.is_polynomial(*state_symbols) or sympy.Poly(equation, *state_symbols).total_degree() > 1:
