@@ -56,10 +56,7 @@ class NumericModel:
         """Position and velocity constraint residuals f(q, t) and J qd + df/dt."""
         if not self.m:
             return np.zeros(0), np.zeros(0)
-        f = np.asarray(self.constraints(t, q, p), dtype=float).reshape(self.m)
-        jacobian = np.asarray(self.jacobian(t, q, p), dtype=float).reshape(self.m, self.n)
-        rate = np.asarray(self.constraint_rate(t, q, p), dtype=float).reshape(self.m)
-        return f, jacobian @ qd + rate
+        return self.constraint_values(t, q, p), self.jacobian_matrix(t, q, p) @ qd + self.rate_values(t, q, p)
 
     def jacobian_matrix(self, t: float, q: Vector, p: Vector) -> np.ndarray:
         """J as an m x n array."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,6 +117,11 @@ def initial_values(system: System, parameters: Mapping[str, float], overrides: M
 # -------------------------------------------------------------------------------- consistent initial state
 
 
+def _rank(block: np.ndarray) -> int:
+    """Numerical rank, with singular values below 1e-9 of the block's scale counted as zero."""
+    return int(np.linalg.matrix_rank(block, tol=1e-9 * max(1.0, np.abs(block).max())))
+
+
 def _numeric_rank(model: NumericModel, columns: Sequence[int], t: float, base: np.ndarray, free: Sequence[int], p: np.ndarray) -> int:
     """Rank of J[:, columns] at a few pseudo-random values of the free coordinates (the best one seen)."""
     rng = np.random.default_rng(20261213)
@@ -126,22 +131,28 @@ def _numeric_rank(model: NumericModel, columns: Sequence[int], t: float, base: n
         q[list(free)] = rng.uniform(-1.3, 1.7, size=len(free))
         block = model.jacobian_matrix(t, q, p)[:, list(columns)]
         if np.all(np.isfinite(block)):
-            best = max(best, int(np.linalg.matrix_rank(block, tol=1e-9 * max(1.0, np.abs(block).max()))))
+            best = max(best, _rank(block))
     return best
 
 
-def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Sequence[int], t: float, base: np.ndarray, p: np.ndarray) -> list[int] | None:
-    """m of the unknown coordinates whose Jacobian block is generically invertible, preferring `preferred`."""
-    m = model.m
+def _first_full_rank(
+    unknown: Sequence[int], preferred: Sequence[int], m: int, rank_of: Callable[[list[int]], int]
+) -> list[int] | None:
+    """The first m of the unknown indices (preferred ones first, at most 201 subsets tried) whose block has rank m."""
     if len(unknown) < m:
         return None
     ordered = [i for i in preferred if i in unknown] + [i for i in unknown if i not in preferred]
     for count, subset in enumerate(itertools.combinations(ordered, m)):
         if count > 200:
             break
-        if _numeric_rank(model, subset, t, base, unknown, p) == m:
+        if rank_of(list(subset)) == m:
             return list(subset)
     return None
+
+
+def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Sequence[int], t: float, base: np.ndarray, p: np.ndarray) -> list[int] | None:
+    """m of the unknown coordinates whose Jacobian block is generically invertible, preferring `preferred`."""
+    return _first_full_rank(unknown, preferred, model.m, lambda subset: _numeric_rank(model, subset, t, base, unknown, p))
 
 
 def _newton(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray | None:
@@ -266,17 +277,7 @@ def consistent_initial_state(
     rate = model.rate_values(t, q, p)
     given_v = [i for i, name in enumerate(names) if f"dot({name})" in values]
     unknown_v = [i for i in range(n) if i not in given_v]
-    solved_first = (subset or []) + preferred
-    ordered = [i for i in solved_first if i in unknown_v] + [i for i in unknown_v if i not in solved_first]
-    chosen_v = None
-    if len(unknown_v) >= m:
-        for count, cols in enumerate(itertools.combinations(ordered, m)):
-            block = jacobian[:, list(cols)]
-            if count > 200:
-                break
-            if np.linalg.matrix_rank(block, tol=1e-9 * max(1.0, np.abs(block).max())) == m:
-                chosen_v = list(cols)
-                break
+    chosen_v = _first_full_rank(unknown_v, (subset or []) + preferred, m, lambda cols: _rank(jacobian[:, cols]))
     if chosen_v is not None:
         others = [i for i in range(n) if i not in chosen_v]
         qd[chosen_v] = np.linalg.solve(jacobian[:, chosen_v], -(rate + jacobian[:, others] @ qd[others]))
