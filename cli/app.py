@@ -7,7 +7,6 @@ import gc
 import os
 import pickle
 import sys
-import tempfile
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from click.shell_completion import CompletionItem
 from holocon import __version__
 from holocon.budget import stage, time_limit
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, EXIT_USAGE, HoloconError, SystemFileError, UsageError
+from holocon.files import replacing
 from holocon.load import MAX_FILE_BYTES, load_system, load_system_text, resolve_system_path
 from holocon.model import System
 
@@ -300,19 +300,8 @@ class _Display:
 
 def write_atomically(path: Path, text: str) -> None:
     """Write text to path through a temporary file and a rename."""
-    directory = path.resolve().parent
-    handle, temporary = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        # mkstemp makes the file 0600; give it the mode a plain open() would have.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with replacing(path) as temporary:
+        temporary.write_text(text, encoding="utf-8")
 
 
 def stdout_is_terminal() -> bool:

@@ -26,7 +26,6 @@ import io
 import json
 import os
 import pickle
-import tempfile
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -36,6 +35,7 @@ from typing import TypeVar
 import sympy
 
 from holocon.derive import derive
+from holocon.files import replacing
 from holocon.model import Derivation, System, frozen_mapping
 
 T = TypeVar("T")
@@ -192,16 +192,10 @@ def write_entry(path: Path, key: str, value: object) -> None:
 
     header = f"{MAGIC} {CACHE_FORMAT} {__version__} {key} {len(payload)} {hashlib.sha256(payload).hexdigest()}\n"
     path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{key[:16]}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(header.encode("ascii") + payload)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with replacing(path, private=True, prefix=f".{key[:16]}.") as temporary, open(temporary, "wb") as stream:
+        stream.write(header.encode("ascii") + payload)
+        stream.flush()
+        os.fsync(stream.fileno())
 
 
 def cache_info(directory: Path | None = None) -> CacheInfo:

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from holocon.files import replacing
 from holocon.model import Solution
 
 LINE_STYLES = ("-", "--", ":", "-.")
@@ -44,15 +43,5 @@ def write_plot(solutions: Sequence[Solution], path: Path) -> None:
     axes[-1].set_xlabel(f"time {system.time.name}")
     mus = ", ".join(_short(solution.mu) for solution in solutions)
     figure.suptitle(f"{system.title or system.name}\n{system.name}, mu = {mus}", fontsize="medium")
-    directory = path.resolve().parent
-    handle, temporary = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
-    try:
+    with replacing(path) as temporary:
         figure.savefig(temporary, format="png")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; a plot is an ordinary file
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
