@@ -51,9 +51,7 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
         "mu": "mu" if derivation.mu_value is None else derivation.mu_value,
         "lagrangian": text(derivation.lagrangian),
         "constraints": [text(f) for f in system.constraints],
-        "equations": [
-            {"coordinate": e.coordinate.name, "lhs": text(e.lhs), "rhs": text(e.rhs)} for e in derivation.equations
-        ],
+        "equations": _equations(derivation.equations, text),
         "accelerations": dict(zip(names, map(text, derivation.accelerations))),
         "multipliers": dict(zip(system.multiplier_names, map(text, derivation.multipliers))),
         "constraint_forces": dict(zip(names, map(text, derivation.constraint_forces))),
@@ -67,16 +65,22 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
         # M qdd - J^T Lambda = forcing, J qdd = -constraint_bias (always present; the only form of the
         # accelerations when "form" is "mass_matrix", where accelerations and multipliers are {})
         "form": derivation.form,
-        "mass_matrix": [[text(entry) for entry in derivation.mass_matrix.row(i)] for i in range(derivation.mass_matrix.rows)],
+        "mass_matrix": _rows(derivation.mass_matrix, text),
         "forcing": dict(zip(names, map(text, derivation.forcing))),
-        "constraint_jacobian": [
-            [text(entry) for entry in derivation.constraint_jacobian.row(k)] for k in range(derivation.constraint_jacobian.rows)
-        ],
+        "constraint_jacobian": _rows(derivation.constraint_jacobian, text),
         "constraint_bias": list(map(text, derivation.constraint_bias)),
     }
     if derivation.canonical is not None:
         document.update(canonical_document(derivation.canonical, text))
     return document
+
+
+def _equations(equations, text: Callable[[sympy.Expr], str]) -> list[dict[str, str]]:
+    return [{"coordinate": e.coordinate.name, "lhs": text(e.lhs), "rhs": text(e.rhs)} for e in equations]
+
+
+def _rows(matrix: sympy.Matrix, text: Callable[[sympy.Expr], str]) -> list[list[str]]:
+    return [[text(entry) for entry in matrix.row(i)] for i in range(matrix.rows)]
 
 
 def _texts(pairs, text: Callable[[sympy.Expr], str] = to_text) -> dict[str, str]:
@@ -125,7 +129,7 @@ def canonical_document(canonical, text: Callable[[sympy.Expr], str] = to_text) -
             "independent": [q.name for q in reduced.independent],
             "dependent": _texts(reduced.dependent.items(), text),
             "lagrangian": None if reduced.lagrangian is None else text(reduced.lagrangian),
-            "equations": [{"coordinate": e.coordinate.name, "lhs": text(e.lhs), "rhs": text(e.rhs)} for e in reduced.equations],
+            "equations": _equations(reduced.equations, text),
             "accelerations": {q.name: text(a) for q, a in zip(reduced.independent, reduced.accelerations)},
             "hamiltonian": reduced_hamiltonian if reduced.available else None,
             "hamilton_equations": reduced_equations,
