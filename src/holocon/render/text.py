@@ -7,16 +7,21 @@ import shutil
 import textwrap
 import unicodedata
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import sympy
-from rich.console import Console
-from rich.text import Text
 from sympy.printing.pretty.pretty import PrettyPrinter
 from sympy.printing.pretty.stringpict import prettyForm
 
 from holocon.expr import as_expr, to_text
 from holocon.model import Derivation
 from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+# rich is imported by the styled functions only: the plain report, the default when piped, does not need
+# its ~35 ms of imports.
 
 HEADING_STYLE = "bold cyan"
 NOTE_STYLE = "dim"
@@ -129,6 +134,8 @@ def _pretty_row(row: Relation | Line, printer: PrettyPrinter, width: int) -> str
 
 def styled_block(block: Block, console: Console, width: int) -> None:
     """One section printed to `console`: a styled heading and unicode 2-D expressions."""
+    from rich.text import Text
+
     printer = PrettyPrinter({"use_unicode": True, "num_columns": width - len(INDENT), "wrap_line": True})
     console.print(Text(block.title, style=HEADING_STYLE), soft_wrap=True)
     for row in block.rows:
@@ -141,6 +148,8 @@ def styled_block(block: Block, console: Console, width: int) -> None:
 
 
 def _console(width: int) -> tuple[Console, io.StringIO]:
+    from rich.console import Console
+
     buffer = io.StringIO()
     # Every setting explicit so the result does not depend on NO_COLOR, TERM or COLUMNS.
     console = Console(
