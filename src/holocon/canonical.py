@@ -202,10 +202,8 @@ def by_growth(
     # exp(k mu t) becomes G**k first: expand would otherwise push exp(-mu t) into denominators.
     growth = sympy.Dummy("G", positive=True)
 
-    def is_growth(e: sympy.Expr) -> bool:
-        return isinstance(e, sympy.exp) and not sympy.cancel(e.args[0] / (mu * time)).has(time)
-
-    marked = expr.replace(is_growth, lambda e: growth ** sympy.cancel(e.args[0] / (mu * time)))
+    rates = {e: sympy.cancel(e.args[0] / (mu * time)) for e in expr.atoms(sympy.exp)}  # exp(k mu t) -> k
+    marked = expr.xreplace({e: growth**rate for e, rate in rates.items() if not rate.has(time)})
     if sympy.count_ops(marked) > SPLIT_MAX_OPS:
         return simplifier(expr)
     groups: dict[sympy.Expr, sympy.Expr] = {}
