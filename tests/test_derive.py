@@ -403,3 +403,15 @@ def test_generic_rank_of_what_cannot_be_evaluated_is_the_symbolic_rank() -> None
     assert GenericValues.of(matrix).rows is None
     assert generic_rank(matrix) == 1
     assert generic_rank(matrix.row_join(sympy.Matrix([f(Y), 0]))) == 2
+
+
+@pytest.mark.parametrize("kinetic, potential", [
+    ("(1 + mu)*m*dot(x)**2/2", "k*x**2/2"),  # mu in the mass matrix
+    ("m*dot(x)**2/2", "(1 + mu)*k*x**2/2"),  # mu in the forcing only
+])
+def test_a_lagrangian_that_involves_mu_does_not_agree_with_its_natural_limit(kinetic: str, potential: str) -> None:
+    """The mu -> 0 check compares the equations at mu = 0 with those of L0 itself: mu inside L0 breaks it."""
+    text = f"name: mu-inside\ncoordinates: [x]\nparameters: {{m: 1.0, k: 2.0}}\nmu: 0.1\nkinetic: {kinetic}\npotential: {potential}\n"
+    assert derive(load_system_text(text)).mu_zero.agrees_with_natural_lagrangian is False
+    plain = text.replace("(1 + mu)*", "")
+    assert derive(load_system_text(plain)).mu_zero.agrees_with_natural_lagrangian is True

@@ -534,12 +534,13 @@ def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     return list(reduced.to_Matrix()[:, -1])
 
 
-def _linear_form(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> tuple[sympy.Matrix, sympy.Matrix]:
-    """M and the forcing b + Q of E = M qdd - b, so that M qdd - J^T Lambda = b + Q."""
+def _forcing(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> sympy.Matrix:
+    """The forcing b + Q of E = M qdd - b, so that M qdd - J^T Lambda = b + Q.
+
+    M itself is the Hessian of L0 in the velocities (dE_i/dqdd_j = d2 L0/dqdot_i dqdot_j), computed once.
+    """
     accel_zero = {qdd: 0 for qdd in kin.qdd}
-    mass = derivative_matrix(equations_e, kin.qdd)
-    forcing = sympy.Matrix([-e.xreplace(accel_zero) + force for e, force in zip(equations_e, system.forces)])
-    return mass, forcing
+    return sympy.Matrix([-e.xreplace(accel_zero) + force for e, force in zip(equations_e, system.forces)])
 
 
 def augmented_matrix(mass: sympy.Matrix, jacobian: sympy.Matrix) -> sympy.Matrix:
@@ -601,16 +602,16 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
 
     natural_e = euler_lagrange(system, kin, sympy.Integer(0), momenta0)
     equations_e = tuple(sympy.expand(e + mu_symbol * momentum0) for e, momentum0 in zip(natural_e, momenta0))
-    mass, forcing = _linear_form(system, kin, equations_e)
-    natural_mass, natural_forcing = _linear_form(system, kin, natural_e)
+    forcing, natural_forcing = _forcing(system, kin, equations_e), _forcing(system, kin, natural_e)
     # The paper's claim, checked on the linear system itself: J and c do not involve mu and the solution
     # is unique (check_solvable), so M and b + Q agreeing at mu = 0 with those of L0 alone means the
-    # accelerations and multipliers agree, in either form, without solving twice.
-    agrees = _vanishes(mass.subs(mu_symbol, 0) - natural_mass) and _vanishes(forcing.subs(mu_symbol, 0) - natural_forcing)
+    # accelerations and multipliers agree, in either form, without solving twice. M (mass0) is the same
+    # Hessian of L0 for both: it agrees when mu does not occur in it.
+    agrees = _vanishes(mass0.subs(mu_symbol, 0) - mass0) and _vanishes(forcing.subs(mu_symbol, 0) - natural_forcing)
 
     multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
     if explicit:
-        raw = _solve_augmented(mass, forcing, jacobian, bias)
+        raw = _solve_augmented(mass0, forcing, jacobian, bias)
         solved = [manifold.apply(value, kin.q) for value in raw]
         accelerations, scaled_multipliers = tuple(solved[:n]), tuple(solved[n:])
         multipliers = tuple(grow * value for value in scaled_multipliers)
