@@ -11,6 +11,7 @@ import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import click
 from click.shell_completion import CompletionItem
@@ -147,6 +148,12 @@ def report(error: HoloconError, name: str) -> None:
     click.echo(describe(error, name), err=True)
 
 
+def usage_exit(error: UsageError, name: str = "") -> NoReturn:
+    """Report a wrong command line (naming the file it concerns, if any) and exit with status 2."""
+    report(error, name)
+    sys.exit(EXIT_USAGE)
+
+
 def worker_count(jobs: int, files: int) -> int:
     """Worker processes for a batch: N, or one per usable core for 0, never more than the files."""
     if jobs == 0:
@@ -173,8 +180,7 @@ def run_batch(
     try:
         check_inputs(files)
     except UsageError as error:
-        report(error, "")
-        sys.exit(EXIT_USAGE)
+        usage_exit(error)
     workers = worker_count(jobs, sum(name != "-" for name in files))
     if workers > 1:
         try:

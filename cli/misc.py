@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import functools
-import sys
 
 import click
 
 from holocon.cache import cache_info, clear_cache
-from holocon.cli.app import EXIT_STATUS_HELP, debug_option, files_argument, jobs_option, main, quiet_option, read_system, run_batch, timeout_option
+from holocon.cli.app import EXIT_STATUS_HELP, debug_option, files_argument, jobs_option, main, quiet_option, read_system, run_batch, timeout_option, usage_exit
 from holocon.derive import check_system
-from holocon.errors import EXIT_USAGE, UsageError
+from holocon.errors import UsageError
 from holocon.load import builtin_systems, load_system
 
 
@@ -58,8 +57,7 @@ def show(name: str) -> None:
     """Print the file of the built-in system NAME, to start a new system from it."""
     systems = builtin_systems()
     if name not in systems:
-        click.echo(UsageError(f"no built-in system '{name}'", "built-in systems: " + ", ".join(systems)).format(), err=True)
-        sys.exit(EXIT_USAGE)
+        usage_exit(UsageError(f"no built-in system '{name}'", "built-in systems: " + ", ".join(systems)))
     click.echo(systems[name].read_text(encoding="utf-8"), nl=False)
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import math
 import shutil
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -16,11 +15,11 @@ import sympy
 from holocon.budget import stage
 from holocon.cache import cached_derive
 from holocon.cli.app import (
-    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system, report,
-    run_batch, stdout_is_terminal, timeout_option,
+    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system,
+    run_batch, stdout_is_terminal, timeout_option, usage_exit,
 )
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, METHODS
-from holocon.errors import EXIT_USAGE, ExpressionError, HoloconError, UsageError
+from holocon.errors import ExpressionError, HoloconError, UsageError
 from holocon.expr import Namespace, parse_expression
 from holocon.load import resolve_system_path
 from holocon.model import System
@@ -96,9 +95,9 @@ def solve_command(
     """
     files = files or (DEFAULT_SYSTEM,)
     if any(not math.isfinite(mu) for mu in mus):
-        _usage_exit(UsageError("--mu must be a finite number"))
+        usage_exit(UsageError("--mu must be a finite number"))
     if plot is not None and not plot.resolve().parent.is_dir():
-        _usage_exit(UsageError(f"--plot {plot}: the folder {plot.resolve().parent} does not exist"))
+        usage_exit(UsageError(f"--plot {plot}: the folder {plot.resolve().parent} does not exist"))
     _check_command_line(files, sets, initial, use_cache)
     styled = stdout_is_terminal() and output is None
     process = functools.partial(
@@ -110,11 +109,6 @@ def solve_command(
 
 
 solve_command.name = "solve"
-
-
-def _usage_exit(error: UsageError) -> None:
-    report(error, "")
-    sys.exit(EXIT_USAGE)
 
 
 def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial: Mapping[str, float], use_cache: bool) -> None:
@@ -142,8 +136,7 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
                 p = np.array([values[parameter.name] for parameter in system.parameters], dtype=float)
                 consistent_initial_state(model, p, initial_values(system, values, initial), list(initial))
         except UsageError as error:
-            report(error, name)
-            sys.exit(EXIT_USAGE)
+            usage_exit(error, name)
         except HoloconError:
             continue
 
