@@ -20,6 +20,7 @@ from holocon.expr import (
     as_expr,
     is_valid_name,
     parse_expression,
+    remembering,
     to_text,
 )
 
@@ -249,3 +250,16 @@ def test_roots_of_numbers_of_high_order_are_refused_before_sympy_computes_them(t
 def test_roots_of_symbols_and_small_roots_of_numbers_are_fine() -> None:
     assert parse_expression("2**(1/3)", NS) == sympy.Integer(2) ** sympy.Rational(1, 3)
     assert parse_expression("x**(1/7100)", NS) == x ** sympy.Rational(1, 7100)
+
+
+def test_remembering_calls_the_function_once_per_expression() -> None:
+    calls: list[sympy.Expr] = []
+    x = sympy.Symbol("x")
+
+    def printed(expr: sympy.Expr) -> str:
+        calls.append(expr)
+        return to_text(expr)
+
+    text = remembering(printed)
+    assert [text(x + 1), text(1 + x), text(x), text(2)] == ["x + 1", "x + 1", "x", "2"]
+    assert calls == [x + 1, x, sympy.Integer(2)]

@@ -41,7 +41,7 @@ from holocon.derive import (
     velocity_hessian,
 )
 from holocon.errors import DerivationError
-from holocon.expr import as_expr, to_text
+from holocon.expr import as_expr, remembering, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
@@ -167,24 +167,13 @@ EXPLICIT_EFFORT = Effort(tidy, _light)
 MASS_MATRIX_EFFORT = Effort(_cheap, _cheap)
 
 
-def _remembering(simplify: Callable[[sympy.Expr], sympy.Expr]) -> Callable[[sympy.Expr], sympy.Expr]:
-    """simplify with a memo: the three parts simplify the same expressions again (half of the disk's calls)."""
-    memo: dict[sympy.Expr, sympy.Expr] = {}
-
-    def remembered(expr: sympy.Expr) -> sympy.Expr:
-        expr = as_expr(expr)
-        result = memo.get(expr)
-        if result is None:
-            result = memo[expr] = simplify(expr)
-        return result
-
-    return remembered
-
-
 def _effort(derivation: Derivation) -> Effort:
-    """The simplifiers for one derivation's canonical part, each remembering its results for that call."""
+    """The simplifiers for one derivation's canonical part, each remembering its results for that call.
+
+    The three parts simplify the same expressions again (half of the disk's calls).
+    """
     chosen = EXPLICIT_EFFORT if derivation.form == "explicit" else MASS_MATRIX_EFFORT
-    return Effort(_remembering(chosen.full), _remembering(chosen.light))
+    return Effort(remembering(chosen.full), remembering(chosen.light))
 
 
 def momentum_symbol(coordinate: sympy.Symbol) -> sympy.Symbol:

@@ -14,6 +14,7 @@ import keyword
 import math
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import TypeVar
 from dataclasses import dataclass, field
 
 import sympy
@@ -22,6 +23,8 @@ from sympy.core.sympify import _sympify
 from sympy.printing.str import StrPrinter
 
 from holocon.errors import ExpressionError
+
+T = TypeVar("T")
 
 FUNCTIONS: Mapping[str, Callable[..., sympy.Expr]] = {
     "sin": sympy.sin,
@@ -110,6 +113,19 @@ def did_you_mean(name: str, candidates: Sequence[str]) -> str | None:
     """The hint "did you mean 'x'?" for the closest candidate, or None."""
     best = closest(name, candidates)
     return f"did you mean '{best}'?" if best else None
+
+
+def remembering(function: Callable[[sympy.Expr], T]) -> Callable[[sympy.Expr], T]:
+    """`function` with a memo of its results, for one document or one derivation (expressions recur)."""
+    memo: dict[sympy.Expr, T] = {}
+
+    def remembered(expr: sympy.Expr) -> T:
+        expr = as_expr(expr)
+        if expr not in memo:
+            memo[expr] = function(expr)
+        return memo[expr]
+
+    return remembered
 
 
 def as_expr(value: object) -> sympy.Expr:

@@ -10,40 +10,35 @@ from typing import Any
 import sympy
 
 from holocon import __version__
-from holocon.expr import to_text
-from holocon.model import Derivation
-
-
-def _memo_printer() -> Callable[[sympy.Expr], str]:
-    """to_text remembering its results for one document: mass matrices, equations and the canonical part
-    print the same expressions again (365 prints of 139 distinct ones for the 6-chain)."""
-    memo: dict[sympy.Expr, str] = {}
-
-    def text(expr: sympy.Expr) -> str:
-        printed = memo.get(expr)
-        if printed is None:
-            printed = memo[expr] = to_text(expr)
-        return printed
-
-    return text
+from holocon.expr import remembering, to_text
+from holocon.model import Derivation, System
 
 
 def _number(value: float | None) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
 
 
-def derivation_document(derivation: Derivation) -> dict[str, Any]:
-    """The derivation as the JSON-ready mapping of json-output.md."""
-    system = derivation.system
-    names = system.coordinate_names
-    text = _memo_printer()
-    document: dict[str, Any] = {
-        "format": "holocon/derivation",
+def _header(kind: str, system: System) -> dict[str, Any]:
+    """The keys every document starts with: what it is, which holocon wrote it, and about which system."""
+    return {
+        "format": kind,
         "version": 1,
         "holocon": __version__,
         "system": system.name,
         "title": system.title,
         "source": system.source,
+    }
+
+
+def derivation_document(derivation: Derivation) -> dict[str, Any]:
+    """The derivation as the JSON-ready mapping of json-output.md."""
+    system = derivation.system
+    names = system.coordinate_names
+    # mass matrices, equations and the canonical part print the same expressions again (365 prints of 139
+    # distinct ones for the 6-chain)
+    text = remembering(to_text)
+    document: dict[str, Any] = {
+        **_header("holocon/derivation", system),
         "time": system.time.name,
         "coordinates": list(names),
         "independent": [q.name for q in derivation.independent],
@@ -191,12 +186,7 @@ def solution_document(solution) -> dict[str, Any]:
     samples: dict[str, Any] = {"t": [_number(t) for t in solution.times]}
     samples.update({name: [_number(v) for v in values] for name, values in solution.samples.items()})
     return {
-        "format": "holocon/solution",
-        "version": 1,
-        "holocon": __version__,
-        "system": system.name,
-        "title": system.title,
-        "source": system.source,
+        **_header("holocon/solution", system),
         "mu": float(solution.mu),
         "parameters": {name: _number(value) for name, value in solution.parameters.items()},
         "initial": {name: _number(value) for name, value in solution.initial.items()},
