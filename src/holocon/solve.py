@@ -5,299 +5,33 @@ interval at a time; at the end of each interval the state is projected back onto
 manifold (positions by Gauss-Newton steps with J, velocities onto J qd + df/dt = 0), so drift cannot
 accumulate. The residuals reported are the ones measured *before* each projection.
 
-Closed form: where the constraints are linear in the dependent coordinates they are eliminated, the
-reduced Euler-Lagrange equations are formed, and sympy's dsolve is called only when they are linear with
-constant coefficients (dsolve on nonlinear equations has unbounded cost).
+The initial state is holocon.initial's, the closed form holocon.closed_form's.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import sympy
 from scipy.integrate import solve_ivp
 
-from holocon.budget import stage
 from holocon.cache import cached
+from holocon.closed_form import ClosedForm, evaluate_on, find_closed_form
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, METHODS
-from holocon.derive import Kinematics, choose_manifold, euler_lagrange, lagrange_expressions, reduce_to_independent
-from holocon.errors import SolveError, SystemFileError, UsageError
-from holocon.expr import as_expr, did_you_mean, exact_number, to_text
+from holocon.errors import SolveError, UsageError
+from holocon.initial import (  # noqa: F401  (re-exported: callers import them from here)
+    InconsistentInitialError,
+    InitialState,
+    check_names,
+    consistent_initial_state,
+    initial_values,
+    parameter_values,
+)
 from holocon.model import Solution, System, frozen_mapping
 from holocon.numeric import NumericModel, build_numeric_model
-
-# Given initial values may be off the manifold by rounding (x = 0.5, y = -0.866 for a unit rod):
-# a projection that moves them by at most this fraction of their scale is accepted with a warning.
-PROJECTION_TOLERANCE = 1e-3
-NEWTON_ITERATIONS = 60
-MAX_CLOSED_FORM_COORDINATES = 3
-
-
-@dataclass(frozen=True)
-class InitialState:
-    """A consistent initial state and the notes on how it was obtained."""
-
-    q: np.ndarray
-    qd: np.ndarray
-    warnings: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class ClosedForm:
-    """Closed-form q(t) (and lambda_k(t) where they follow), or why there is none."""
-
-    expressions: Mapping[str, sympy.Expr] | None
-    reason: str = ""
-
-
-class InconsistentInitialError(SolveError):
-    """Initial values that violate a constraint by more than rounding."""
-
-
-# ---------------------------------------------------------------------------------------------- input
-
-
-def check_names(system: System, parameters: Mapping[str, object], initial: Mapping[str, object]) -> None:
-    """Refuse --set / --initial names the system does not have, with the closest known name."""
-    known = [p.name for p in system.parameters]
-    for name in parameters:
-        if name not in known:
-            hint = did_you_mean(name, known) or f"the parameters of {system.name} are: {', '.join(known) or 'none'}"
-            raise UsageError(f"--set {name}: '{system.name}' has no parameter '{name}'", hint)
-    states = [q.name for q in system.coordinates] + [f"dot({q.name})" for q in system.coordinates]
-    for name in initial:
-        if name not in states:
-            raise UsageError(
-                f"--initial {name}: '{system.name}' has no coordinate or velocity '{name}'",
-                did_you_mean(name, states) or f"use one of: {', '.join(states)}",
-            )
-
-
-def parameter_values(system: System, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-    """Parameter values from the file, overridden by `overrides`; a parameter with no value is an error."""
-    overrides = dict(overrides or {})
-    check_names(system, overrides, {})
-    values: dict[str, float] = {}
-    for parameter in system.parameters:
-        value = overrides.get(parameter.name, parameter.value)
-        if value is None:
-            raise SystemFileError(
-                f"parameter '{parameter.name}' has no value",
-                system.position(f"parameters.{parameter.name}"),
-                f"give it a value in the file or on the command line: --set {parameter.name}=VALUE",
-            )
-        if not math.isfinite(float(value)):
-            raise UsageError(f"parameter '{parameter.name}' must be a finite number, got {value!r}")
-        values[parameter.name] = float(value)
-    return values
-
-
-def initial_values(system: System, parameters: Mapping[str, float], overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-    """The file's `initial` values (evaluated with the parameters), overridden by `overrides`."""
-    overrides = dict(overrides or {})
-    check_names(system, {}, overrides)
-    numbers = {p.symbol: sympy.Float(parameters[p.name]) for p in system.parameters}
-    values: dict[str, float] = {}
-    for key, expr in system.initial.items():
-        try:
-            value = float(as_expr(expr).xreplace(numbers).evalf())
-        except TypeError:
-            raise SystemFileError(f"the initial value of '{key}' is not a number", system.position(f"initial.{key}")) from None
-        if not math.isfinite(value):
-            raise SystemFileError(f"the initial value of '{key}' is not finite", system.position(f"initial.{key}"))
-        values[key] = value
-    values.update({key: float(value) for key, value in overrides.items()})
-    return values
-
-
-# -------------------------------------------------------------------------------- consistent initial state
-
-
-def _rank(block: np.ndarray) -> int:
-    """Numerical rank, with singular values below 1e-9 of the block's scale counted as zero."""
-    return int(np.linalg.matrix_rank(block, tol=1e-9 * max(1.0, np.abs(block).max())))
-
-
-def _numeric_rank(model: NumericModel, columns: Sequence[int], t: float, base: np.ndarray, free: Sequence[int], p: np.ndarray) -> int:
-    """Rank of J[:, columns] at a few pseudo-random values of the free coordinates (the best one seen)."""
-    rng = np.random.default_rng(20261213)
-    best = 0
-    for _ in range(3):
-        q = base.copy()
-        q[list(free)] = rng.uniform(-1.3, 1.7, size=len(free))
-        block = model.jacobian_matrix(t, q, p)[:, list(columns)]
-        if np.all(np.isfinite(block)):
-            best = max(best, _rank(block))
-    return best
-
-
-def _first_full_rank(
-    unknown: Sequence[int], preferred: Sequence[int], m: int, rank_of: Callable[[list[int]], int]
-) -> list[int] | None:
-    """The first m of the unknown indices (preferred ones first, at most 201 subsets tried) whose block has rank m."""
-    if len(unknown) < m:
-        return None
-    ordered = [i for i in preferred if i in unknown] + [i for i in unknown if i not in preferred]
-    for count, subset in enumerate(itertools.combinations(ordered, m)):
-        if count > 200:
-            break
-        if rank_of(list(subset)) == m:
-            return list(subset)
-    return None
-
-
-def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Sequence[int], t: float, base: np.ndarray, p: np.ndarray) -> list[int] | None:
-    """m of the unknown coordinates whose Jacobian block is generically invertible, preferring `preferred`."""
-    return _first_full_rank(unknown, preferred, model.m, lambda subset: _numeric_rank(model, subset, t, base, unknown, p))
-
-
-def _newton(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray | None:
-    """Gauss-Newton on f(q, t) = 0 moving only `columns` (minimum-norm steps); None if it does not converge."""
-    q = q.copy()
-    columns = list(columns)
-    for _ in range(NEWTON_ITERATIONS):
-        f = model.constraint_values(t, q, p)
-        if not np.all(np.isfinite(f)):
-            return None
-        scale = max(1.0, float(np.abs(q).max(initial=0.0)))
-        if np.abs(f).max() <= 1e-14 * scale:
-            return q
-        block = model.jacobian_matrix(t, q, p)[:, columns]
-        if not np.all(np.isfinite(block)):
-            return None
-        step = np.linalg.lstsq(block, -f, rcond=None)[0]
-        q[columns] += step
-        if np.abs(step).max() <= 1e-15 * scale:
-            break
-    f = model.constraint_values(t, q, p)
-    return q if np.all(np.isfinite(f)) and np.abs(f).max() <= 1e-11 * max(1.0, float(np.abs(q).max())) else None
-
-
-def _roots(model: NumericModel, t: float, guess: np.ndarray, columns: Sequence[int], p: np.ndarray) -> list[np.ndarray]:
-    """Distinct solutions for `columns` from several starting points (the constraints may allow several)."""
-    scale = max(1.0, float(np.abs(guess).max(initial=0.0)))
-    levels = sorted({0.0, 1.0, -1.0, scale, -scale})
-    if len(columns) <= 4:
-        starts = [np.array(point) for point in itertools.product(levels, repeat=len(columns))]
-    else:
-        rng = np.random.default_rng(7)
-        starts = [np.zeros(len(columns))] + [rng.uniform(-scale, scale, len(columns)) for _ in range(300)]
-    found: list[np.ndarray] = []
-    for start in starts:
-        q = guess.copy()
-        q[list(columns)] = start
-        root = _newton(model, t, q, columns, p)
-        if root is not None and not any(np.abs(root - other).max() <= 1e-7 * scale for other in found):
-            found.append(root)
-    return found
-
-
-def _describe_constraint(system: System, k: int) -> str:
-    return f"constraint {k + 1} ({to_text(system.constraints[k])} = 0)"
-
-
-def _project_given(
-    model: NumericModel, t: float, guess: np.ndarray, given: Sequence[int], p: np.ndarray, names: Sequence[str], from_cli: bool
-) -> tuple[np.ndarray, str]:
-    """Project over-determined positions onto the manifold; refuse if that moves given values beyond rounding."""
-    system = model.system
-    residual = model.constraint_values(t, guess, p)
-    worst = int(np.argmax(np.abs(residual)))
-    projected = _newton(model, t, guess, range(model.n), p)
-    scale = max(1.0, float(np.abs(guess).max()))
-    moved = float(np.abs(projected - guess)[list(given)].max(initial=0.0)) if projected is not None else math.inf
-    if moved > PROJECTION_TOLERANCE * scale:
-        _refuse(system, f"the initial values violate {_describe_constraint(system, worst)}: residual {residual[worst]:.3g} at t = {t:g}"
-                + (f"; the nearest consistent state is {moved:.3g} away" if math.isfinite(moved) else "; no consistent state was found near them"),
-                from_cli)
-    if moved <= 1e-12 * scale:
-        return projected, ""  # consistent to double precision already: nothing worth a warning
-    note = (
-        f"initial values projected onto the constraints (moved by {moved:.2g}): "
-        + ", ".join(f"{names[i]} = {projected[i]:.12g}" for i in given)
-    )
-    return projected, note
-
-
-def _refuse(system: System, message: str, from_cli: bool) -> None:
-    hint = "give fewer initial values: dependent coordinates and velocities are solved from the constraints"
-    if from_cli:
-        raise UsageError(message, hint)
-    position = system.position("initial")
-    raise SystemFileError(message, position, hint) if position else InconsistentInitialError(message, hint)
-
-
-def consistent_initial_state(
-    model: NumericModel, p: np.ndarray, values: Mapping[str, float], from_cli: Sequence[str] = (), t: float = 0.0
-) -> InitialState:
-    """Initial q and qd on the constraint manifold: given values kept, missing independent ones 0, dependent ones solved.
-
-    Where the constraints allow several positions, the one of lowest potential energy is taken (a warning
-    says so). Given values that over-determine the state are projected if that moves them by at most
-    PROJECTION_TOLERANCE of their scale, else refused, naming the violated constraint.
-    """
-    system = model.system
-    names = system.coordinate_names
-    n, m = model.n, model.m
-    q = np.array([values.get(name, 0.0) for name in names], dtype=float)
-    qd = np.array([values.get(f"dot({name})", 0.0) for name in names], dtype=float)
-    if not m:
-        return InitialState(q, qd)
-    warnings: list[str] = []
-    given = [i for i, name in enumerate(names) if name in values]
-    unknown = [i for i in range(n) if i not in given]
-    preferred = [i for i, symbol in enumerate(system.coordinates) if system.independent is not None and symbol not in system.independent]
-    positions_from_cli = any(names[i] in from_cli for i in given)
-
-    subset = _solvable_subset(model, unknown, preferred, t, q, p)
-    roots = _roots(model, t, q, subset, p) if subset else []
-    if roots:
-        energies = [float(model.potential(t, root, p)) for root in roots]
-        lowest = min(energies)
-        tolerance = 1e-9 * max(1.0, abs(lowest))
-        candidates = [root for root, energy in zip(roots, energies) if energy <= lowest + tolerance]
-        chosen = min(candidates, key=lambda root: float(np.abs(root[subset] - q[subset]).sum()))
-        if len(roots) > 1:
-            others = "; ".join(", ".join(f"{names[i]} = {root[i]:.6g}" for i in subset) for root in roots if root is not chosen)
-            warnings.append(
-                f"the constraints allow several initial positions; took {', '.join(f'{names[i]} = {chosen[i]:.6g}' for i in subset)}"
-                f" (lowest potential energy) over {others}; give {', '.join(names[i] for i in subset)} in the initial values to choose"
-            )
-        q = chosen
-    else:
-        q, note = _project_given(model, t, q, given, p, names, positions_from_cli)
-        if note:
-            warnings.append(note)
-
-    jacobian = model.jacobian_matrix(t, q, p)
-    rate = model.rate_values(t, q, p)
-    given_v = [i for i, name in enumerate(names) if f"dot({name})" in values]
-    unknown_v = [i for i in range(n) if i not in given_v]
-    chosen_v = _first_full_rank(unknown_v, (subset or []) + preferred, m, lambda cols: _rank(jacobian[:, cols]))
-    if chosen_v is not None:
-        others = [i for i in range(n) if i not in chosen_v]
-        qd[chosen_v] = np.linalg.solve(jacobian[:, chosen_v], -(rate + jacobian[:, others] @ qd[others]))
-    else:
-        residual = jacobian @ qd + rate
-        correction = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
-        moved = float(np.abs(correction)[given_v].max(initial=0.0))
-        scale = max(1.0, float(np.abs(qd).max()))
-        if moved > PROJECTION_TOLERANCE * scale:
-            worst = int(np.argmax(np.abs(residual)))
-            _refuse(system, f"the initial velocities violate the time derivative of {_describe_constraint(system, worst)}:"
-                    f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in from_cli for i in given_v))
-        qd = qd - correction
-        if moved > 1e-12 * scale:
-            warnings.append(
-                f"initial velocities projected onto the velocity constraints (moved by {moved:.2g}): "
-                + ", ".join(f"dot({names[i]}) = {qd[i]:.12g}" for i in given_v)
-            )
-    return InitialState(q, qd, tuple(warnings))
-
 
 # --------------------------------------------------------------------------------------------- numerics
 
@@ -408,123 +142,6 @@ def _energy_drift(model: NumericModel, p: np.ndarray, times: np.ndarray, q: np.n
     return float(np.abs(h - h[0]).max() / scale)
 
 
-# ------------------------------------------------------------------------------------------ closed form
-
-
-def find_closed_form(system: System, mu: float, parameters: Mapping[str, float], state: InitialState) -> ClosedForm:
-    """q(t) for every coordinate (and lambda_k(t)) where the reduced equations are linear with constant coefficients."""
-    kin = Kinematics.of(system)
-    t = system.time
-    n, m = len(kin.q), len(system.constraints)
-    jacobian = sympy.Matrix(list(system.constraints)).jacobian(list(kin.q)) if m else sympy.zeros(0, n)
-    manifold = choose_manifold(system, kin, jacobian)
-    dependent = dict(manifold.dependent_coordinates)
-    if m and len(dependent) != m:
-        return ClosedForm(None, "the constraints cannot be solved explicitly for the dependent coordinates")
-    independent = list(manifold.independent)
-    if len(independent) > MAX_CLOSED_FORM_COORDINATES:
-        return ClosedForm(None, f"more than {MAX_CLOSED_FORM_COORDINATES} independent coordinates")
-    numbers = {p.symbol: exact_number(parameters[p.name]) for p in system.parameters}
-    numbers[system.mu] = exact_number(mu)
-    index = {q: i for i, q in enumerate(kin.q)}
-    reduction = reduce_to_independent(system, independent, dependent)
-    ind_qd, ind_qdd = list(reduction.kinematics.qd), list(reduction.kinematics.qdd)
-    equations = [
-        sympy.expand((e - force).xreplace(numbers))
-        for e, force in zip(lagrange_expressions(reduction.lagrangian0, reduction.kinematics, system.mu), reduction.forces)
-    ]
-    state_symbols = independent + ind_qd + ind_qdd
-    for equation in equations:
-        if not equation.is_polynomial(*state_symbols) or sympy.Poly(equation, *state_symbols).total_degree() > 1:
-            return ClosedForm(None, "the reduced equations of motion are nonlinear")
-        if any(sympy.diff(equation, s).has(t) for s in state_symbols):
-            return ClosedForm(None, "the reduced equations of motion have time-dependent coefficients")
-    functions = {q: sympy.Function(q.name)(t) for q in independent}
-    replace = {}
-    for q, qd, qdd in zip(independent, ind_qd, ind_qdd):
-        replace.update({qdd: functions[q].diff(t, 2), qd: functions[q].diff(t), q: functions[q]})
-    odes = [sympy.Eq(equation.xreplace(replace), 0) for equation in equations]
-    targets = [functions[q] for q in independent]
-    ics = {}
-    for q in independent:
-        i = index[q]
-        ics[functions[q].subs(t, 0)] = exact_number(state.q[i])
-        ics[functions[q].diff(t).subs(t, 0)] = exact_number(state.qd[i])
-    with stage("finding the closed form"):
-        try:
-            if len(odes) == 1:
-                # The check above already proved linearity with constant coefficients; naming the hint makes
-                # dsolve classify once (a full classify_ode tries every hint and costs seconds).
-                solved = _dsolve_linear(odes[0], targets[0], ics)
-                if solved is None:
-                    return ClosedForm(None, "sympy does not classify the reduced equation as linear with constant coefficients")
-            else:
-                solved = sympy.dsolve(odes, targets, ics=ics)
-        except (NotImplementedError, ValueError, TypeError) as error:
-            return ClosedForm(None, f"sympy's dsolve could not solve the reduced equations ({error})")
-    solved = solved if isinstance(solved, list) else [solved]
-    paths = {eq.lhs: eq.rhs for eq in solved}
-    if any(functions[q] not in paths for q in independent) or any(rhs.has(*functions.values()) for rhs in paths.values()):
-        return ClosedForm(None, "sympy's dsolve gave no explicit solution")
-    values = {q: paths[functions[q]] for q in independent}
-    for q, expr in dependent.items():
-        values[q] = expr.xreplace(numbers).xreplace(values)
-    result = {q.name: _tidy_closed(values[q]) for q in kin.q}
-    result.update(_closed_multipliers(system, kin, jacobian, manifold, numbers, values))
-    return ClosedForm(frozen_mapping({name: _numeric(expr) for name, expr in result.items()}))
-
-
-def _dsolve_linear(ode: sympy.Eq, function: sympy.Expr, ics: dict) -> sympy.Eq | None:
-    """dsolve with the constant-coefficient hint that matches (homogeneous first), or None."""
-    for hint in ("nth_linear_constant_coeff_homogeneous", "nth_linear_constant_coeff_undetermined_coefficients",
-                 "nth_linear_constant_coeff_variation_of_parameters"):
-        try:
-            return sympy.dsolve(ode, function, hint=hint, ics=ics)
-        except ValueError as error:
-            if "match hint" in str(error):
-                continue
-            raise
-    return None
-
-
-def _closed_multipliers(system, kin, jacobian, manifold, numbers, values) -> dict[str, sympy.Expr]:
-    """lambda_k(t) from the rows of the dependent coordinates: J_S^T Lambda = E_S - Q_S, lambda = Lambda exp(mu t)."""
-    m = len(system.constraints)
-    if not m:
-        return {}
-    t = system.time
-    rows = [i for i, q in enumerate(kin.q) if q not in manifold.independent]
-    paths = {}
-    for i, q in enumerate(kin.q):
-        paths[kin.qdd[i]] = sympy.diff(values[q], t, 2)
-        paths[kin.qd[i]] = sympy.diff(values[q], t)
-    for i, q in enumerate(kin.q):
-        paths[q] = values[q]
-    equations = euler_lagrange(system, kin, system.mu)
-    rhs = sympy.Matrix([(equations[i] - system.forces[i]).xreplace(numbers).xreplace(paths) for i in rows])
-    block = jacobian.extract(list(range(m)), rows).T.xreplace(numbers).xreplace(paths)
-    if block.det() == 0:
-        return {}
-    scaled = block.LUsolve(rhs)
-    grow = sympy.exp(numbers[system.mu] * t)
-    return {name: _tidy_closed(grow * scaled[k]) for k, name in enumerate(system.multiplier_names)}
-
-
-def _tidy_closed(expr: sympy.Expr) -> sympy.Expr:
-    """A sum of terms with their exponentials merged: c1*t + c0 + c2*exp(k*t) reads best for these solutions."""
-    return sympy.powsimp(sympy.expand(expr), combine="exp")
-
-
-def _numeric(expr: sympy.Expr) -> sympy.Expr:
-    """Every number as a double-precision Float (inside exp too), so that JSON and tables show numbers."""
-    return sympy.nfloat(expr, n=17)
-
-
-def _evaluate(expr: sympy.Expr, t: sympy.Symbol, times: np.ndarray) -> np.ndarray:
-    function = sympy.lambdify(t, expr, modules="numpy")
-    return np.broadcast_to(np.asarray(function(times), dtype=float), times.shape).copy()
-
-
 # ------------------------------------------------------------------------------------------------ solve
 
 
@@ -577,10 +194,10 @@ def solve(
     if use_closed:
         exprs = closed.expressions
         t = system.time
-        q = np.column_stack([_evaluate(exprs[name], t, times) for name in names])
-        qd = np.column_stack([_evaluate(sympy.diff(exprs[name], t), t, times) for name in names])
+        q = np.column_stack([evaluate_on(exprs[name], t, times) for name in names])
+        qd = np.column_stack([evaluate_on(sympy.diff(exprs[name], t), t, times) for name in names])
         if all(name in exprs for name in system.multiplier_names):
-            lam = np.column_stack([_evaluate(exprs[name], t, times) for name in system.multiplier_names]) if model.m else np.zeros((len(times), 0))
+            lam = np.column_stack([evaluate_on(exprs[name], t, times) for name in system.multiplier_names]) if model.m else np.zeros((len(times), 0))
         else:
             lam = _multipliers(model, mu, p, times, q, qd)
         residuals = [model.residuals(float(ti), qi, qdi, p) for ti, qi, qdi in zip(times, q, qd)]
@@ -630,7 +247,7 @@ def _deviation(exprs: Mapping[str, sympy.Expr], t: sympy.Symbol, names: Sequence
     worst = 0.0
     for i, name in enumerate(names):
         for numeric, expr in ((path.q[:, i], exprs[name]), (path.qd[:, i], sympy.diff(exprs[name], t))):
-            exact = _evaluate(expr, t, times)
+            exact = evaluate_on(expr, t, times)
             scale = max(float(np.abs(exact).max()), 1e-300)
             worst = max(worst, float(np.abs(numeric - exact).max()) / scale if scale > 1e-12 else float(np.abs(numeric - exact).max()))
     return worst
