@@ -30,13 +30,13 @@ from holocon.expr import (
     is_valid_name,
     parse_expression,
 )
-from holocon.model import Parameter, System, frozen_mapping
+from holocon.model import Drawing, Parameter, Shape, System, frozen_mapping
 
 MAX_FILE_BYTES = 256 * 1024
 SUPPORTED_FORMAT = 1
 KEYS = (
     "format", "name", "title", "description", "time", "coordinates", "independent", "parameters",
-    "mu", "definitions", "kinetic", "potential", "lagrangian", "constraints", "forces", "initial",
+    "mu", "definitions", "kinetic", "potential", "lagrangian", "constraints", "forces", "initial", "draw",
 )  # fmt: skip
 STANDARD_TAGS = {
     "tag:yaml.org,2002:str", "tag:yaml.org,2002:int", "tag:yaml.org,2002:float",
@@ -465,6 +465,7 @@ def _build_system(reader: _Reader, text: str) -> System:
     forces = _read_forces(reader, coordinates, accelerations)
     independent = _read_independent(reader, coordinates, len(constraints))
     initial = _read_initial(reader, coordinates, parameters)
+    drawing = _read_drawing(reader, velocities)
 
     return System(
         name=name,
@@ -488,6 +489,7 @@ def _build_system(reader: _Reader, text: str) -> System:
         initial=frozen_mapping(initial),
         positions=frozen_mapping(reader.positions),
         text=text,
+        drawing=drawing,
     )
 
 
@@ -718,3 +720,127 @@ def _read_initial(reader: _Reader, coordinates: tuple[sympy.Symbol, ...], parame
         initial[normalized] = _constant(value_node, context, f"the initial value of '{key}'", namespace)
     return initial
 
+
+
+# --- draw: --------------------------------------------------------------------------------------------
+
+DRAW_KEYS = ("points", "shapes", "view")
+VIEW_KEYS = ("follow", "width", "height")
+# shape kind -> (fewest points, most points or None for no limit, what it is for the messages)
+DRAW_SHAPES: dict[str, tuple[int, int | None, str]] = {
+    "rod": (2, 2, "a rod joins 2 points"),
+    "spring": (2, 2, "a spring joins 2 points"),
+    "line": (2, 2, "a line (ground, incline or wire, drawn across the whole view) passes through 2 points"),
+    "string": (2, None, "a string runs through 2 or more points"),
+    "mass": (1, None, "a mass is drawn at 1 or more points"),
+    "trace": (1, None, "a trace follows the path of 1 or more points"),
+    "circle": (1, 1, "a circle is drawn around 1 centre point"),
+}
+CIRCLE_KEYS = ("radius", "angle")
+
+
+def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Drawing | None:
+    """The optional `draw:` key: points as expressions of coordinates, parameters and time, and shapes through them."""
+    context = reader.context
+    node = reader.node("draw")
+    if node is None or _is_null(node):
+        return None
+    namespace = reader.namespace()
+
+    def expression(value_node: yaml.Node, what: str) -> sympy.Expr:
+        value = _expression(value_node, namespace, context, what)
+        if value.has(*velocities):
+            raise context.error(value_node, f"{what} contains a velocity", "a drawing is made of positions: coordinates, parameters and time")
+        return value
+
+    parts: dict[str, tuple[yaml.Node, yaml.Node]] = {}
+    for key, key_node, value_node in _items(node, context, "'draw'"):
+        if key not in DRAW_KEYS:
+            raise context.error(key_node, f"unknown key '{key}' in 'draw'", did_you_mean(key, DRAW_KEYS) or "'draw' has 'points', 'shapes' and 'view'")
+        parts[key] = (key_node, value_node)
+        reader.positions[f"draw.{key}"] = context.at(key_node)
+    if "points" not in parts:
+        raise context.error(node, "'draw' has no 'points'", "name the points to draw, for example 'points: {pivot: [0, 0], bob: [x, y]}'")
+
+    points = []
+    for name, key_node, value_node in _items(parts["points"][1], context, "'points' of 'draw'"):
+        problem = _name_problem(name)
+        if problem:
+            raise context.error(key_node, f"'{name}' is not a valid point name: {problem}", "use an ASCII identifier such as bob or pivot")
+        what = f"point '{name}'"
+        if not isinstance(value_node, yaml.SequenceNode) or len(value_node.value) != 2:
+            got = f"a list of {len(value_node.value)}" if isinstance(value_node, yaml.SequenceNode) else "a single value" if isinstance(value_node, yaml.ScalarNode) else "a mapping"
+            raise context.error(value_node, f"{what} must be [x, y] (2 expressions), not {got}", "project a point in space onto the drawing's plane, for example [x, z]")
+        x_node, y_node = value_node.value
+        points.append((name, expression(x_node, f"the x of {what}"), expression(y_node, f"the y of {what}")))
+        reader.positions[f"draw.points.{name}"] = context.at(key_node)
+    names = [name for name, _, _ in points]
+
+    def point(value_node: yaml.Node, what: str) -> str:
+        name = _scalar(value_node, context, what).strip()
+        if name not in names:
+            raise context.error(value_node, f"{what}: '{name}' is not a point of 'draw'", did_you_mean(name, names) or "points: " + ", ".join(names))
+        return name
+
+    shapes = []
+    shapes_node = parts.get("shapes", (None, None))[1]
+    entries = [] if shapes_node is None or _is_null(shapes_node) else _sequence(shapes_node, context, "'shapes' of 'draw'")
+    for index, entry in enumerate(entries):
+        if not isinstance(entry, yaml.MappingNode):
+            raise context.error(entry, f"shape {index + 1} of 'draw' must be a mapping such as '{{rod: [pivot, bob]}}'", "kinds: " + ", ".join(DRAW_SHAPES))
+        items = _items(entry, context, f"shape {index + 1} of 'draw'")
+        kinds = [(key, key_node, value_node) for key, key_node, value_node in items if key in DRAW_SHAPES]
+        if len(kinds) != 1:
+            unknown = next((key_node for key, key_node, _ in items if key not in DRAW_SHAPES and key not in CIRCLE_KEYS), None)
+            if unknown is not None:
+                raise context.error(unknown, f"unknown shape '{unknown.value}' in 'draw'", did_you_mean(unknown.value, list(DRAW_SHAPES)) or "kinds: " + ", ".join(DRAW_SHAPES))
+            message = f"shape {index + 1} of 'draw' has " + ("no kind" if not kinds else f"{len(kinds)} kinds ({', '.join(k for k, _, _ in kinds)})")
+            raise context.error(entry, message, "give exactly one of " + ", ".join(DRAW_SHAPES))
+        kind, kind_node, value_node = kinds[0]
+        fewest, most, meaning = DRAW_SHAPES[kind]
+        options = {key: (key_node, value) for key, key_node, value in items if key != kind}
+        allowed = CIRCLE_KEYS if kind == "circle" else ()
+        for key, (key_node, _) in options.items():
+            if key not in allowed:
+                hint = did_you_mean(key, list(allowed)) or ("a circle has 'radius' and 'angle'" if allowed else f"a {kind} takes no other keys")
+                raise context.error(key_node, f"unknown key '{key}' in a {kind} of 'draw'", hint)
+        members = [value_node] if isinstance(value_node, yaml.ScalarNode) and not _is_null(value_node) else _sequence(value_node, context, f"the points of a {kind}")
+        if len(members) < fewest or (most is not None and len(members) > most):
+            raise context.error(value_node, f"a {kind} of 'draw' names {len(members)} point{'s' if len(members) != 1 else ''}: {meaning}", f"for example {_shape_example(kind)}")
+        members_names = tuple(point(member, f"a {kind} of 'draw'") for member in members)
+        radius = angle = None
+        if kind == "circle":
+            if "radius" not in options:
+                raise context.error(kind_node, "a circle of 'draw' needs a 'radius'", f"for example {_shape_example(kind)}")
+            radius = expression(options["radius"][1], "the radius of a circle")
+            if "angle" in options:
+                angle = expression(options["angle"][1], "the angle of a circle")
+        reader.positions[f"draw.shapes.{index}"] = context.at(entry)
+        shapes.append(Shape(kind, members_names, radius, angle))
+
+    follow = width = height = None
+    view_node = parts.get("view", (None, None))[1]
+    if view_node is not None and not _is_null(view_node):
+        view = {key: (key_node, value) for key, key_node, value in _items(view_node, context, "'view' of 'draw'")}
+        for key, (key_node, _) in view.items():
+            if key not in VIEW_KEYS:
+                raise context.error(key_node, f"unknown key '{key}' in 'view' of 'draw'", did_you_mean(key, VIEW_KEYS) or "'view' has 'follow', 'width' and 'height'")
+        if "follow" in view:
+            follow = point(view["follow"][1], "'follow' of 'view'")
+            if "width" not in view:
+                raise context.error(view["follow"][0], "a view that follows a point needs a 'width'", "for example 'view: {follow: centre, width: 4}'")
+        for key in ("width", "height"):
+            if key in view:
+                value = expression(view[key][1], f"the {key} of 'view'")
+                if value.free_symbols - {reader.names[name] for name, kind in reader.kinds.items() if kind == "a parameter"}:
+                    raise context.error(view[key][1], f"the {key} of 'view' must be a constant (numbers and parameters)", "the view keeps its size during the motion")
+                width, height = (value, height) if key == "width" else (width, value)
+    return Drawing(tuple(points), tuple(shapes), follow, width, height)
+
+
+def _shape_example(kind: str) -> str:
+    return {
+        "rod": "'- rod: [pivot, bob]'", "spring": "'- spring: [wall, block]'", "line": "'- line: [top, foot]'",
+        "string": "'- string: [left, pulley, right]'", "mass": "'- mass: bob' or '- mass: [bob1, bob2]'",
+        "trace": "'- trace: bob'", "circle": "'- {circle: centre, radius: R, angle: -theta}'",
+    }[kind]

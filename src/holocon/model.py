@@ -27,6 +27,27 @@ class Parameter:
 
 
 @dataclass(frozen=True)
+class Shape:
+    """One element of a drawing: a rod, string, spring, line, mass, trace or circle through named points."""
+
+    kind: str  # one of holocon.load.DRAW_SHAPES
+    points: tuple[str, ...]  # names of Drawing.points
+    radius: sympy.Expr | None = None  # circle only
+    angle: sympy.Expr | None = None  # circle only: a marker at this angle (rad, counter-clockwise from +x)
+
+
+@dataclass(frozen=True)
+class Drawing:
+    """The optional `draw:` key: named points (x, y) as expressions of coordinates, parameters and time, and shapes."""
+
+    points: tuple[tuple[str, sympy.Expr, sympy.Expr], ...]  # name, x, y
+    shapes: tuple[Shape, ...]
+    follow: str | None = None  # a point the view moves with, or None for a view that holds the whole motion
+    width: sympy.Expr | None = None  # the view's width (and height), in the drawing's length unit
+    height: sympy.Expr | None = None
+
+
+@dataclass(frozen=True)
 class System:
     """A validated system file: every expression already in coordinates, velocities and t."""
 
@@ -51,6 +72,7 @@ class System:
     initial: Mapping[str, sympy.Expr] = field(default_factory=frozen_mapping)  # "q"/"dot(q)" -> value
     positions: Mapping[str, SourcePosition] = field(default_factory=frozen_mapping)  # key path -> place
     text: str = ""  # the file's text, for `show` and cache keys
+    drawing: Drawing | None = None  # the `draw:` key, for `solve --animate`; derivations never read it
 
     @property
     def coordinate_names(self) -> tuple[str, ...]:
