@@ -1,0 +1,889 @@
+"""Ensembles: one system solved for a grid (or zip, or random sample) of mu, parameter and initial values.
+
+A sweep is planned (SweepPlan: the axes, how they combine, the integration settings), cut into batches of
+consecutive runs, and each batch integrated by holocon.ensemble in one go. Batches run in this process or
+on a dask.distributed cluster (--jobs N starts a LocalCluster of N worker processes); the system travels
+to the workers once, as its file text, and each worker builds its numeric model once. Results come back
+in run order and every run's numbers depend only on that run's values, so the rows (and the files
+written from them) are the same whatever the engine, the number of workers or the batch size.
+
+numpy, pandas, pyarrow, xarray and dask are imported inside the functions that need them: `import holocon`
+and `holocon derive` never load them.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import hashlib
+import io
+import itertools
+import json
+import math
+import shutil
+import sys
+import types
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
+from holocon.errors import ExpressionError, HoloconError, UsageError
+from holocon.files import replacing
+from holocon.model import System
+
+if TYPE_CHECKING:
+    import numpy as np
+    import pandas
+    import xarray
+
+    from holocon.ensemble import BatchResult, ConstraintFunctions
+    from holocon.numeric import NumericModel
+
+DEFAULT_BATCH_SIZE = 512
+TRAJECTORY_RUNS_PER_GROUP = 64  # Parquet row groups of the trajectories: a fixed number of runs, not a batch
+OUTPUT_ROWS_PER_GROUP = 65536
+FORMATS = ("csv", "jsonl", "parquet")
+KINDS = ("mu", "parameter", "initial")
+
+# ---------------------------------------------------------------------------------------------- planning
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept quantity: mu, a parameter or an initial value, with its values (and range, for --random)."""
+
+    kind: str  # "mu", "parameter" or "initial"
+    name: str  # "mu", the parameter's name, or "theta" / "dot(theta)"
+    values: tuple[float, ...]
+    bounds: tuple[float, float] | None = None  # start and stop of a range, for uniform sampling
+
+    @property
+    def column(self) -> str:
+        """The column of the swept value in the rows."""
+        return f"initial.{self.name}" if self.kind == "initial" else self.name
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How every run is integrated."""
+
+    t_end: float = DEFAULT_T_END
+    samples: int = DEFAULT_SAMPLES
+    rtol: float = DEFAULT_RTOL
+    atol: float = DEFAULT_ATOL
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run: its index and the values it sets (mu None: the file's)."""
+
+    index: int
+    mu: float | None
+    parameters: tuple[tuple[str, float], ...]
+    initial: tuple[tuple[str, float], ...]
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """The axes, how they combine (grid, zip or random), and the integration settings."""
+
+    axes: tuple[Axis, ...]
+    combine: str = "grid"  # "grid", "zip" or "random"
+    count: int | None = None  # runs of a random sweep
+    seed: int = 0
+    settings: Settings = field(default_factory=Settings)
+
+    @property
+    def swept_columns(self) -> tuple[str, ...]:
+        """The columns of the swept values, in axis order."""
+        return tuple(axis.column for axis in self.axes)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Values per axis of a grid (the heat map's shape)."""
+        return tuple(len(axis.values) for axis in self.axes)
+
+    def size(self) -> int:
+        """The number of runs."""
+        if self.combine == "random":
+            return int(self.count or 0)
+        if self.combine == "zip":
+            return len(self.axes[0].values) if self.axes else 1
+        return math.prod(len(axis.values) for axis in self.axes)
+
+    def values(self) -> list[tuple[float, ...]]:
+        """The swept values of every run, in run order (a grid's last axis varies fastest)."""
+        if not self.axes:
+            return [()]
+        if self.combine == "zip":
+            return list(zip(*(axis.values for axis in self.axes)))
+        if self.combine == "random":
+            import numpy as np
+
+            rng = np.random.default_rng(self.seed)
+            columns = []
+            for axis in self.axes:
+                if axis.bounds is not None:
+                    columns.append(rng.uniform(axis.bounds[0], axis.bounds[1], int(self.count or 0)))
+                else:
+                    columns.append(rng.choice(np.array(axis.values, dtype=float), int(self.count or 0)))
+            return [tuple(float(column[i]) for column in columns) for i in range(int(self.count or 0))]
+        return list(itertools.product(*(axis.values for axis in self.axes)))
+
+    def runs(self) -> list[Run]:
+        """Every run of the sweep."""
+        result = []
+        for index, values in enumerate(self.values()):
+            mu = None
+            parameters, initial = [], []
+            for axis, value in zip(self.axes, values):
+                if axis.kind == "mu":
+                    mu = value
+                elif axis.kind == "parameter":
+                    parameters.append((axis.name, value))
+                else:
+                    initial.append((axis.name, value))
+            result.append(Run(index, mu, tuple(parameters), tuple(initial)))
+        return result
+
+
+def parse_number(text: str, what: str) -> float:
+    """A number or a constant expression such as pi/6 (the whitelist parser, never eval)."""
+    import sympy
+
+    from holocon.expr import Namespace, parse_expression
+
+    text = text.strip()
+    try:
+        value = parse_expression(text, Namespace({}))
+    except ExpressionError as error:
+        raise UsageError(f"{what}: '{text}' is not a number ({error.message})") from None
+    if value.free_symbols or not value.is_number:
+        raise UsageError(f"{what}: '{text}' is not a number")
+    number = float(sympy.N(value))
+    if not math.isfinite(number):
+        raise UsageError(f"{what}: '{text}' is not a finite number")
+    return number
+
+
+def parse_values(text: str, what: str) -> tuple[tuple[float, ...], tuple[float, float] | None]:
+    """START:STOP:COUNT (COUNT evenly spaced values, both ends included), V1,V2,... or one value."""
+    text = text.strip()
+    if ":" in text:
+        pieces = text.split(":")
+        if len(pieces) != 3:
+            raise UsageError(f"{what}: '{text}' is not START:STOP:COUNT", "for example 0:1:21 (21 values from 0 to 1)")
+        start, stop = parse_number(pieces[0], what), parse_number(pieces[1], what)
+        count_text = pieces[2].strip()
+        if not count_text.isdigit() or int(count_text) < 1:
+            raise UsageError(f"{what}: the count in '{text}' must be a positive whole number")
+        count = int(count_text)
+        if count == 1:
+            return (start,), (start, stop)
+        import numpy as np
+
+        return tuple(float(v) for v in np.linspace(start, stop, count)), (start, stop)
+    pieces = [piece for piece in text.split(",")]
+    if any(not piece.strip() for piece in pieces):
+        raise UsageError(f"{what}: '{text}' has an empty value", "use V1,V2,... or START:STOP:COUNT")
+    return tuple(parse_number(piece, what) for piece in pieces), None
+
+
+def axis_from(kind: str, name: str, values: object) -> Axis:
+    """An axis from a spec string, a number or a sequence of numbers."""
+    what = {"mu": "--mu", "parameter": f"--set {name}", "initial": f"--initial {name}"}[kind]
+    if isinstance(values, str):
+        numbers, bounds = parse_values(values, what)
+        return Axis(kind, name, numbers, bounds)
+    if isinstance(values, (int, float)):
+        numbers = (float(values),)
+    else:
+        numbers = tuple(float(v) for v in values)  # type: ignore[union-attr]
+    if not numbers:
+        raise UsageError(f"{what}: no values given")
+    if not all(math.isfinite(v) for v in numbers):
+        raise UsageError(f"{what}: every value must be a finite number")
+    return Axis(kind, name, numbers, (min(numbers), max(numbers)) if len(numbers) > 1 else None)
+
+
+def make_plan(
+    system: System,
+    *,
+    mu: object = None,
+    parameters: Mapping[str, object] | None = None,
+    initial: Mapping[str, object] | None = None,
+    zipped: bool = False,
+    random: int | None = None,
+    seed: int = 0,
+    settings: Settings | None = None,
+) -> SweepPlan:
+    """Check the names and values against the system and plan the sweep."""
+    from holocon.initial import check_names
+
+    parameters, initial = dict(parameters or {}), dict(initial or {})
+    check_names(system, parameters, initial)
+    axes = ([axis_from("mu", "mu", mu)] if mu is not None else [])
+    axes += [axis_from("parameter", name, value) for name, value in parameters.items()]
+    axes += [axis_from("initial", name, value) for name, value in initial.items()]
+    settings = settings or Settings()
+    if not settings.t_end > 0 or not math.isfinite(settings.t_end):
+        raise UsageError(f"the end time must be a positive number, got {settings.t_end!r}")
+    if settings.samples < 2:
+        raise UsageError(f"at least 2 samples are needed, got {settings.samples}")
+    if zipped and random is not None:
+        raise UsageError("--zip and --random exclude each other", "a random sweep draws every value independently")
+    if zipped and len({len(axis.values) for axis in axes}) > 1:
+        lengths = ", ".join(f"{axis.column}: {len(axis.values)}" for axis in axes)
+        raise UsageError(f"--zip pairs the values, so every swept quantity needs as many values ({lengths})")
+    if random is not None and random < 1:
+        raise UsageError(f"--random needs a positive number of runs, got {random}")
+    combine = "random" if random is not None else "zip" if zipped else "grid"
+    return SweepPlan(tuple(axes), combine, random, int(seed), settings)
+
+
+# ------------------------------------------------------------------------------------------- the rows
+
+
+def row_columns(system: System, plan: SweepPlan) -> list[str]:
+    """The columns of a row, in order."""
+    names = system.coordinate_names
+    columns = ["run", *plan.swept_columns, *names, *(f"dot({name})" for name in names)]
+    for name in names:
+        columns += [f"min({name})", f"max({name})"]
+    columns += [f"max_abs({name})" for name in system.multiplier_names]
+    return columns + ["constraint_residual", "velocity_residual", "energy_drift", "status", "message"]
+
+
+@dataclass(frozen=True)
+class BatchRows:
+    """The rows of one batch (column name -> values, in run order), and its trajectories when asked."""
+
+    first: int  # the index of its first run
+    columns: Mapping[str, list]
+    trajectories: Mapping[str, Any] | None = None  # long format: run, t, q, dot(q), lambda_k as numpy arrays
+
+    @property
+    def runs(self) -> list[int]:
+        """The run indices of the rows."""
+        return list(self.columns["run"])
+
+    def failures(self) -> int:
+        """Rows whose run failed."""
+        return sum(status != "ok" for status in self.columns["status"])
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """What a process needs to integrate batches of a system: the system, its numeric model, its constraint functions."""
+
+    system: System
+    model: NumericModel
+    constraints: ConstraintFunctions
+
+
+@dataclass(frozen=True)
+class SystemPayload:
+    """The system as it travels to workers: its file text and name (never generated code)."""
+
+    text: str
+    source: str
+    use_cache: bool = True
+
+
+def prepare(system: System, use_cache: bool = True) -> Prepared:
+    """Derive (through the disk cache) and generate the numeric functions once."""
+    from holocon.cache import cached_derive
+    from holocon.ensemble import constraint_functions
+    from holocon.numeric import build_numeric_model
+
+    derivation = cached_derive(system, use_cache=use_cache, explicit=False)
+    model = build_numeric_model(system, derivation)
+    return Prepared(system, model, constraint_functions(model))
+
+
+@functools.lru_cache(maxsize=4)
+def prepared_from_payload(payload: SystemPayload) -> Prepared:
+    """The prepared system of a payload, built once per process (a worker's cache of its numeric model)."""
+    from holocon.load import load_system_text
+
+    return prepare(load_system_text(payload.text, payload.source), payload.use_cache)
+
+
+def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with_trajectories: bool) -> BatchRows:
+    """Integrate one batch of runs and summarise each run in a row."""
+    import numpy as np
+
+    from holocon.ensemble import BatchInput, energy_drift, integrate_batch
+    from holocon.initial import consistent_initial_state, initial_values, parameter_values
+
+    system, model = prepared.system, prepared.model
+    settings = plan.settings
+    n, m = model.n, model.m
+    order = [parameter.name for parameter in system.parameters]
+    states: dict[tuple, object] = {}  # the initial state depends on the parameters and initial values, not on mu
+    mus, ps, q0, qd0, notes = [], [], [], [], []
+    usable = []
+    for run in runs:
+        try:
+            values = parameter_values(system, dict(run.parameters))
+            p = np.array([values[name] for name in order], dtype=float)
+            key = (tuple(p.tolist()), run.initial)
+            if key not in states:
+                try:
+                    states[key] = consistent_initial_state(model, p, initial_values(system, values, dict(run.initial)), [name for name, _ in run.initial])
+                except HoloconError as error:
+                    states[key] = error
+            state = states[key]
+            if isinstance(state, HoloconError):
+                raise state
+        except HoloconError as error:
+            notes.append(f"the initial state failed: {error.message}")
+            usable.append(False)
+            mus.append(0.0)
+            ps.append(np.zeros(len(order)))
+            q0.append(np.zeros(n))
+            qd0.append(np.zeros(n))
+            continue
+        usable.append(True)
+        mus.append(system.mu_value if run.mu is None else run.mu)
+        ps.append(p)
+        q0.append(state.q)
+        qd0.append(state.qd)
+        notes.append("; ".join(state.warnings))
+    good = np.flatnonzero(usable)
+    count = len(runs)
+    times = np.linspace(0.0, float(settings.t_end), int(settings.samples))
+    samples = len(times)
+    q = np.full((samples, n, count), np.nan)
+    qd = np.full((samples, n, count), np.nan)
+    lam = np.full((samples, m, count), np.nan)
+    position = np.full(count, np.nan)
+    velocity = np.full(count, np.nan)
+    reached = np.zeros(count, dtype=np.intp)
+    messages = list(notes)
+    status = ["ok" if flag else "failed" for flag in usable]
+    mu_array = np.array(mus, dtype=float)
+    p_array = np.array(ps, dtype=float).reshape(count, len(order)).T.copy()
+    if len(good):
+        batch = BatchInput(
+            mu=mu_array[good], p=np.ascontiguousarray(p_array[:, good]),
+            q0=np.array(q0)[good].T.copy(), qd0=np.array(qd0)[good].T.copy(),
+        )
+        result = integrate_batch(model, batch, times, rtol=settings.rtol, atol=settings.atol, constraints=prepared.constraints)
+        q[:, :, good], qd[:, :, good], lam[:, :, good] = result.q, result.qd, result.multipliers
+        position[good], velocity[good] = result.position_residual, result.velocity_residual
+        reached[good] = result.reached
+        for slot, run in enumerate(good):
+            if result.messages[slot]:
+                status[run] = "failed"
+                messages[run] = result.messages[slot] + (f"; {messages[run]}" if messages[run] else "")
+    ok = np.array([s == "ok" for s in status], dtype=bool)
+    drift = np.full(count, np.nan)
+    conservative_runs = np.flatnonzero(ok & (mu_array == 0.0)) if model.conservative else np.array([], dtype=np.intp)
+    if len(conservative_runs):
+        from holocon.ensemble import BatchResult
+
+        subset = BatchResult(times, q[:, :, conservative_runs], qd[:, :, conservative_runs], lam[:, :, conservative_runs],
+                             position[conservative_runs], velocity[conservative_runs], reached[conservative_runs],
+                             ("",) * len(conservative_runs), reached[conservative_runs], reached[conservative_runs])
+        drift[conservative_runs] = energy_drift(model, subset, np.ascontiguousarray(p_array[:, conservative_runs]))
+    final_q = np.where(ok, q[-1], np.nan)
+    final_qd = np.where(ok, qd[-1], np.nan)
+    with np.errstate(all="ignore"):
+        low = np.where(ok, np.nanmin(np.where(np.isnan(q), np.inf, q), axis=0), np.nan) if samples else q[0]
+        high = np.where(ok, np.nanmax(np.where(np.isnan(q), -np.inf, q), axis=0), np.nan)
+        lam_abs = np.where(ok, np.abs(np.where(np.isnan(lam), 0.0, lam)).max(axis=0), np.nan) if m else np.zeros((0, count))
+    position = np.where(ok, position, np.nan)
+    velocity = np.where(ok, velocity, np.nan)
+
+    columns: dict[str, list] = {"run": [run.index for run in runs]}
+    plan_values = {axis.column: [] for axis in plan.axes}
+    for run in runs:
+        lookup = {"mu": run.mu, **dict(run.parameters), **{f"initial.{k}": v for k, v in run.initial}}
+        for column in plan_values:
+            plan_values[column].append(float(lookup[column]))
+    columns.update(plan_values)
+    names = system.coordinate_names
+    for i, name in enumerate(names):
+        columns[name] = final_q[i].tolist()
+    for i, name in enumerate(names):
+        columns[f"dot({name})"] = final_qd[i].tolist()
+    for i, name in enumerate(names):
+        columns[f"min({name})"] = low[i].tolist()
+        columns[f"max({name})"] = high[i].tolist()
+    for k, name in enumerate(system.multiplier_names):
+        columns[f"max_abs({name})"] = lam_abs[k].tolist()
+    columns["constraint_residual"] = position.tolist()
+    columns["velocity_residual"] = velocity.tolist()
+    columns["energy_drift"] = drift.tolist()
+    columns["status"] = status
+    columns["message"] = messages
+
+    trajectories = None
+    if with_trajectories:
+        run_ids = np.repeat(np.array([run.index for run in runs], dtype=np.int64), reached)
+        picks = [(slot, s) for slot in range(count) for s in range(int(reached[slot]))]
+        slots = np.array([slot for slot, _ in picks], dtype=np.intp)
+        steps = np.array([s for _, s in picks], dtype=np.intp)
+        trajectories = {"run": run_ids, "t": times[steps] if len(steps) else np.zeros(0)}
+        for i, name in enumerate(names):
+            trajectories[name] = q[steps, i, slots]
+        for i, name in enumerate(names):
+            trajectories[f"dot({name})"] = qd[steps, i, slots]
+        for k, name in enumerate(system.multiplier_names):
+            trajectories[name] = lam[steps, k, slots]
+    return BatchRows(runs[0].index if runs else 0, columns, trajectories)
+
+
+def _worker_batch(payload: SystemPayload, plan: SweepPlan, runs: Sequence[Run], with_trajectories: bool) -> BatchRows:
+    """The task a Dask worker runs: its cached numeric model applied to one batch."""
+    return compute_batch(prepared_from_payload(payload), plan, runs, with_trajectories)
+
+
+def batches(runs: Sequence[Run], size: int) -> list[list[Run]]:
+    """Consecutive runs in batches of at most `size`."""
+    return [list(runs[i : i + size]) for i in range(0, len(runs), size)]
+
+
+# ------------------------------------------------------------------------------------------- engines
+
+
+@dataclass(frozen=True)
+class Engine:
+    """Where batches run: here (jobs 1, no scheduler), a LocalCluster of `jobs` processes, or a scheduler's address."""
+
+    jobs: int = 1
+    scheduler: str | None = None  # None, "local" or an address such as tcp://10.0.0.5:8786
+    client: object | None = None  # a dask.distributed.Client to use as is (tests, notebooks)
+
+    @property
+    def distributed(self) -> bool:
+        """Whether batches go to Dask."""
+        return self.client is not None or self.scheduler is not None or self.jobs != 1
+
+
+def _payload(system: System, use_cache: bool) -> SystemPayload:
+    if not system.text:
+        raise UsageError(
+            f"'{system.name}' has no file text, so it cannot be sent to workers",
+            "load it with holocon.load_system or load_system_text, or run the sweep in this process",
+        )
+    return SystemPayload(system.text, system.source, use_cache)
+
+
+def run_batches(
+    system: System, plan: SweepPlan, work: Sequence[list[Run]], engine: Engine, with_trajectories: bool, use_cache: bool,
+) -> Iterator[BatchRows]:
+    """The rows of every batch of `work`, in order."""
+    if not work:
+        return
+    if not engine.distributed:
+        prepared = prepared_from_payload(_payload(system, use_cache)) if system.text else prepare(system, use_cache)
+        for runs in work:
+            yield compute_batch(prepared, plan, runs, with_trajectories)
+        return
+    yield from _dask_batches(system, plan, work, engine, with_trajectories, use_cache)
+
+
+def _worker_count(jobs: int) -> int:
+    if jobs <= 0:
+        import os
+
+        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return jobs
+
+
+def _dask_batches(
+    system: System, plan: SweepPlan, work: Sequence[list[Run]], engine: Engine, with_trajectories: bool, use_cache: bool,
+) -> Iterator[BatchRows]:
+    """Batches on a Dask cluster, a bounded number in flight, yielded in order (Dask reruns those of a dead worker)."""
+    import contextlib
+    import logging
+
+    payload = _payload(system, use_cache)
+    with contextlib.ExitStack() as stack:
+        client = engine.client
+        if client is None:
+            from dask.distributed import Client, LocalCluster
+
+            if engine.scheduler in (None, "local"):
+                workers = _worker_count(engine.jobs if engine.jobs != 1 or engine.scheduler is None else 0)
+                cluster = stack.enter_context(LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                    dashboard_address=None, silence_logs=logging.ERROR,
+                ))
+                client = stack.enter_context(Client(cluster))
+            else:
+                try:
+                    client = stack.enter_context(Client(engine.scheduler, timeout="20s"))
+                except (OSError, TimeoutError) as error:
+                    raise UsageError(f"--scheduler {engine.scheduler}: cannot reach the Dask scheduler ({error})") from None
+        from dask.distributed import as_completed
+
+        shared = client.scatter(payload, broadcast=True, hash=False)
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        window = 4 * workers
+        pending = iter(enumerate(work))
+        results: dict[int, BatchRows] = {}
+        futures = as_completed()
+        for index, runs in itertools.islice(pending, window):
+            futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{id(work)}"))
+        next_index = 0
+        for future in futures:
+            rows = future.result()
+            future.release()
+            results[_index_of(future.key)] = rows
+            for index, runs in itertools.islice(pending, 1):
+                futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{id(work)}"))
+            while next_index in results:
+                yield results.pop(next_index)
+                next_index += 1
+
+
+def _index_of(key: object) -> int:
+    return int(str(key).split("-")[2])
+
+
+# ------------------------------------------------------------------------------------------- writers
+
+
+def _number(value: object) -> str:
+    """A float as the shortest text that reads back to it; NaN as an empty field."""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def csv_text(columns: Sequence[str], rows: BatchRows, header: bool) -> str:
+    """Rows as CSV (floats in shortest round-trip form, NaN empty)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    if header:
+        writer.writerow(columns)
+    data = [rows.columns[column] for column in columns]
+    for values in zip(*data):
+        writer.writerow([_number(value) for value in values])
+    return buffer.getvalue()
+
+
+def jsonl_text(columns: Sequence[str], rows: BatchRows) -> str:
+    """Rows as JSON lines (NaN as null)."""
+    data = [rows.columns[column] for column in columns]
+    lines = []
+    for values in zip(*data):
+        record = {column: (None if isinstance(value, float) and math.isnan(value) else value) for column, value in zip(columns, values)}
+        lines.append(json.dumps(record, allow_nan=False) + "\n")
+    return "".join(lines)
+
+
+def _arrow_schema(columns: Sequence[str], swept: Sequence[str]):
+    import pyarrow as pa
+
+    fields = []
+    for column in columns:
+        if column == "run":
+            fields.append(pa.field(column, pa.int64()))
+        elif column in ("status", "message"):
+            fields.append(pa.field(column, pa.string()))
+        else:
+            fields.append(pa.field(column, pa.float64()))
+    return pa.schema(fields)
+
+
+def arrow_table(columns: Sequence[str], rows: Sequence[BatchRows], fingerprint: str):
+    """The rows of several batches as one pyarrow Table (NaN stays NaN: a float column has no nulls)."""
+    import pyarrow as pa
+
+    schema = _arrow_schema(columns, ())
+    data = {column: [value for batch in rows for value in batch.columns[column]] for column in columns}
+    table = pa.table(data, schema=schema)
+    return table.replace_schema_metadata({"holocon.sweep": fingerprint})
+
+
+def fingerprint(system: System, plan: SweepPlan) -> str:
+    """What identifies a sweep's results: the system text, the plan and holocon's version."""
+    from dataclasses import asdict
+
+    from holocon import __version__
+
+    material = json.dumps({"text": system.text, "name": system.name, "plan": asdict(plan), "holocon": __version__}, sort_keys=True, default=repr)
+    return hashlib.sha256(material.encode("utf-8")).hexdigest()
+
+
+def parts_directory(output: Path) -> Path:
+    """Where a Parquet sweep keeps the batches already written, for --resume."""
+    return output.resolve().parent / f".{output.name}.parts"
+
+
+def read_done(output: Path, columns: Sequence[str], key: str) -> list[BatchRows]:
+    """The batches a previous run of the same sweep wrote (its part files, or the finished output)."""
+    import pyarrow.parquet as pq
+
+    found: list[BatchRows] = []
+    candidates = sorted(parts_directory(output).glob("runs-*.parquet")) if parts_directory(output).is_dir() else []
+    if not candidates and output.is_file():
+        candidates = [output]
+    for path in candidates:
+        try:
+            table = pq.read_table(path)
+        except Exception as error:
+            if path == output:
+                raise UsageError(f"--resume: {output} is not a Parquet file this sweep wrote ({error})") from None
+            continue  # a part is written atomically, so this is not ours: ignore it
+        metadata = table.schema.metadata or {}
+        if metadata.get(b"holocon.sweep", b"").decode() != key or table.column_names != list(columns):
+            raise UsageError(
+                f"--resume: {path} was written by a different sweep (another system, other values or settings)",
+                "remove it, or run without --resume",
+            )
+        data = table.to_pydict()
+        found.append(BatchRows(int(data["run"][0]) if data["run"] else 0, data))
+    return found
+
+
+def write_part(output: Path, columns: Sequence[str], rows: BatchRows, key: str) -> None:
+    """One batch as a part file, written atomically (a killed sweep leaves whole parts only)."""
+    import pyarrow.parquet as pq
+
+    directory = parts_directory(output)
+    directory.mkdir(exist_ok=True)
+    runs = rows.runs
+    with replacing(directory / f"runs-{runs[0]:09d}-{runs[-1]:09d}.parquet") as temporary:
+        pq.write_table(arrow_table(columns, [rows], key), temporary)
+
+
+def write_parquet(path: Path, columns: Sequence[str], rows: Sequence[BatchRows], key: str) -> None:
+    """All rows, in run order, in row groups of a fixed size (so the bytes do not depend on the batches)."""
+    import pyarrow.parquet as pq
+
+    ordered = sorted(rows, key=lambda batch: batch.first)
+    with replacing(path) as temporary:
+        pq.write_table(arrow_table(columns, ordered, key), temporary, row_group_size=OUTPUT_ROWS_PER_GROUP)
+
+
+class TrajectoryWriter:
+    """The samples of every run, long format, in Parquet row groups of a fixed number of runs (bounded memory)."""
+
+    def __init__(self, path: Path, system: System, stack: Any) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        names = system.coordinate_names
+        self.columns = ["run", "t", *names, *(f"dot({name})" for name in names), *system.multiplier_names]
+        self.schema = pa.schema([pa.field("run", pa.int64())] + [pa.field(column, pa.float64()) for column in self.columns[1:]])
+        self.temporary = stack.enter_context(replacing(path))
+        self.writer = stack.enter_context(pq.ParquetWriter(self.temporary, self.schema))
+        self.pending: list[Mapping[str, Any]] = []
+        self.pending_runs = 0
+
+    def add(self, rows: BatchRows) -> None:
+        """Queue a batch's samples; write whole groups of TRAJECTORY_RUNS_PER_GROUP runs."""
+        import numpy as np
+
+        data = rows.trajectories or {}
+        runs = np.asarray(data.get("run", np.zeros(0, dtype=np.int64)))
+        for run in rows.runs:
+            mask = runs == run
+            self.pending.append({column: np.asarray(data[column])[mask] for column in self.columns})
+            self.pending_runs += 1
+            if self.pending_runs == TRAJECTORY_RUNS_PER_GROUP:
+                self.flush()
+
+    def flush(self) -> None:
+        """Write what is queued as one row group."""
+        import numpy as np
+        import pyarrow as pa
+
+        if not self.pending:
+            return
+        table = pa.table({column: np.concatenate([part[column] for part in self.pending]) for column in self.columns}, schema=self.schema)
+        self.writer.write_table(table, row_group_size=max(1, table.num_rows))
+        self.pending, self.pending_runs = [], 0
+
+
+# ------------------------------------------------------------------------------------------- the sweep
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """Where the rows and the trajectories go (None: kept in memory and returned)."""
+
+    output: Path | None = None
+    output_format: str = "csv"
+    trajectories: Path | None = None
+    resume: bool = False
+    stream: Any = None  # a text stream for csv/jsonl without an output file (the CLI's stdout)
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep produced: every batch's rows in order (when kept), the failures and the runs computed now."""
+
+    columns: tuple[str, ...]
+    rows: tuple[BatchRows, ...]
+    failures: int
+    computed: int
+
+
+def execute(
+    system: System,
+    plan: SweepPlan,
+    *,
+    outputs: Outputs = Outputs(),
+    engine: Engine = Engine(),
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    use_cache: bool = True,
+    keep: bool = True,
+    keep_trajectories: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> SweepResult:
+    """Run the sweep batch by batch and write every output as the batches come back, in run order."""
+    import contextlib
+
+    if batch_size < 1:
+        raise UsageError(f"--batch-size must be at least 1, got {batch_size}")
+    columns = row_columns(system, plan)
+    runs = plan.runs()
+    key = fingerprint(system, plan)
+    parquet = outputs.output is not None and outputs.output_format == "parquet"
+    done: list[BatchRows] = []
+    if outputs.resume:
+        if not parquet:
+            raise UsageError("--resume needs a Parquet --output (--format parquet)", "the batches already written are read back from it")
+        if outputs.trajectories is not None:
+            raise UsageError("--resume cannot be combined with --trajectories", "the trajectories of earlier batches are not kept")
+        done = read_done(outputs.output, columns, key)
+    elif parquet and parts_directory(outputs.output).is_dir():
+        shutil.rmtree(parts_directory(outputs.output))
+    finished = {run for batch in done for run in batch.runs}
+    todo = [run for run in runs if run.index not in finished]
+    work = batches(todo, batch_size)
+    kept: list[BatchRows] = list(done) if (keep or parquet) else []
+    failures = sum(batch.failures() for batch in done)
+    completed = len(finished)
+    with contextlib.ExitStack() as stack:
+        trajectory_writer = TrajectoryWriter(outputs.trajectories, system, stack) if outputs.trajectories is not None else None
+        stream = outputs.stream
+        if outputs.output is not None and not parquet:
+            temporary = stack.enter_context(replacing(outputs.output))
+            stream = stack.enter_context(temporary.open("w", encoding="utf-8", newline=""))
+        header = True
+        if progress is not None:
+            progress(completed, len(runs))
+        for rows in run_batches(system, plan, work, engine, outputs.trajectories is not None or keep_trajectories, use_cache):
+            failures += rows.failures()
+            completed += len(rows.runs)
+            if stream is not None:
+                stream.write(csv_text(columns, rows, header) if outputs.output_format == "csv" else jsonl_text(columns, rows))
+                header = False
+            if trajectory_writer is not None:
+                trajectory_writer.add(rows)
+            if parquet:
+                write_part(outputs.output, columns, rows, key)
+            if keep or parquet:
+                kept.append(rows if keep_trajectories else BatchRows(rows.first, rows.columns))
+            if progress is not None:
+                progress(completed, len(runs))
+        if stream is not None and header and outputs.output_format == "csv":
+            stream.write(csv_text(columns, BatchRows(0, {column: [] for column in columns}), True))
+        if trajectory_writer is not None:
+            trajectory_writer.flush()
+    if parquet:
+        write_parquet(outputs.output, columns, kept, key)
+        shutil.rmtree(parts_directory(outputs.output), ignore_errors=True)
+    kept.sort(key=lambda batch: batch.first)
+    return SweepResult(tuple(columns), tuple(kept) if keep else (), failures, len(todo))
+
+
+def data_frame(result: SweepResult) -> pandas.DataFrame:
+    """The rows as a pandas DataFrame, one row per run, in run order."""
+    import pandas
+
+    data = {column: [value for batch in result.rows for value in batch.columns[column]] for column in result.columns}
+    frame = pandas.DataFrame(data, columns=list(result.columns))
+    return frame.set_index("run", drop=False)
+
+
+def trajectory_dataset(system: System, plan: SweepPlan, result: SweepResult) -> xarray.Dataset:
+    """The samples of every run as an xarray Dataset over (run, t); NaN after a failure."""
+    import numpy as np
+    import xarray
+
+    runs = [run for batch in result.rows for run in batch.runs]
+    times = np.linspace(0.0, float(plan.settings.t_end), int(plan.settings.samples))
+    names = system.coordinate_names
+    variables = [*names, *(f"dot({name})" for name in names), *system.multiplier_names]
+    data = {name: np.full((len(runs), len(times)), np.nan) for name in variables}
+    position = {run: i for i, run in enumerate(runs)}
+    for batch in result.rows:
+        traj = batch.trajectories or {}
+        rows_of = np.array([position[int(run)] for run in traj.get("run", [])], dtype=np.intp)
+        steps = np.searchsorted(times, np.asarray(traj.get("t", [])))
+        for name in variables:
+            data[name][rows_of, steps] = np.asarray(traj[name])
+    swept = {}
+    for column in plan.swept_columns:
+        swept[column] = ("run", [value for batch in result.rows for value in batch.columns[column]])
+    return xarray.Dataset(
+        {name: (("run", "t"), values) for name, values in data.items()},
+        coords={"run": runs, "t": times, **swept},
+        attrs={"system": system.name},
+    )
+
+
+def sweep(
+    system: System | str,
+    *,
+    mu: object = None,
+    parameters: Mapping[str, object] | None = None,
+    initial: Mapping[str, object] | None = None,
+    zipped: bool = False,
+    random: int | None = None,
+    seed: int = 0,
+    t_end: float = DEFAULT_T_END,
+    samples: int = DEFAULT_SAMPLES,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    trajectories: bool = False,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    client: object | None = None,
+    use_cache: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> pandas.DataFrame | tuple[pandas.DataFrame, xarray.Dataset]:
+    """Solve `system` for every combination of the given values; one DataFrame row per run (and the samples, when asked).
+
+    Each of mu, a parameter or an initial value ("theta", "dot(theta)") takes a number, a sequence of numbers
+    or a spec string ("0:1:21" for 21 values from 0 to 1, "9.7,9.81"). The values form a full grid, or are
+    paired with zipped=True, or drawn uniformly (random=N, seed=S). jobs > 1 or scheduler ("local" or an
+    address) runs the batches on Dask; the results are the same.
+    """
+    if isinstance(system, (str, Path)):
+        from holocon.load import load_system
+
+        system = load_system(system)
+    plan = make_plan(
+        system, mu=mu, parameters=parameters, initial=initial, zipped=zipped, random=random, seed=seed,
+        settings=Settings(float(t_end), int(samples), float(rtol), float(atol)),
+    )
+    result = execute(
+        system, plan, engine=Engine(jobs, scheduler, client), batch_size=batch_size, use_cache=use_cache,
+        keep_trajectories=trajectories, progress=progress,
+    )
+    frame = data_frame(result)
+    if trajectories:
+        return frame, trajectory_dataset(system, plan, result)
+    return frame
+
+
+class _CallableModule(types.ModuleType):
+    """`holocon.sweep(...)` is the function even once this module (also named holocon.sweep) is imported."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return sweep(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
