@@ -1,8 +1,16 @@
-"""Calculus on the state (q, dot(q), ddot(q), t) shared by the stages: total time derivatives, Jacobians."""
+"""Calculus on the state (q, dot(q), ddot(q), t) shared by the stages: total time derivatives, Jacobians,
+and the bounds on the effort of exact steps (size estimates before a simplification, a time bound around a section).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+import signal
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 
 import sympy
 
@@ -36,3 +44,100 @@ def derivative_matrix(exprs: Sequence[sympy.Expr], symbols: Sequence[sympy.Symbo
         present = getattr(expr, "free_symbols", set())
         entries += [sympy.diff(expr, symbol) if symbol in present else sympy.Integer(0) for symbol in symbols]
     return sympy.Matrix(len(exprs), len(symbols), entries)
+
+
+def expanded_size(expr: sympy.Expr, cap: int = 10**9) -> int:
+    """An estimate of the number of terms of expr expanded over a common denominator (capped at `cap`).
+
+    Products multiply the sizes of their factors, sums add them, an integer power b**k (of either sign:
+    a denominator is multiplied into the numerator of a sum) counts the multinomial size of b**|k|. It
+    is what cancel's conversion to polynomials must build, found in one walk of the tree without
+    expanding anything, so that an expensive simplification can be skipped before it starts.
+    """
+    memo: dict[sympy.Basic, int] = {}
+
+    def size(node: sympy.Basic) -> int:
+        if node.is_Atom or not node.args:
+            return 1
+        if node in memo:
+            return memo[node]
+        if node.is_Add:
+            value = sum(size(arg) for arg in node.args)
+        elif node.is_Mul:
+            value = 1
+            for arg in node.args:
+                value = min(cap, value * size(arg))
+        elif node.is_Pow and node.exp.is_Integer:
+            terms, power = size(node.base), abs(int(node.exp))
+            value = math.comb(terms + power - 1, power) if terms > 1 and power < 64 else (terms if terms == 1 else cap)
+        else:  # a function or a symbolic power is one generator of the polynomial ring
+            value = 1
+        value = min(cap, value)
+        memo[node] = value
+        return value
+
+    return size(sympy.sympify(expr))
+
+
+def permanent_size(sizes: Sequence[Sequence[int]], cap: int = 10**12) -> int:
+    """The permanent of a matrix of term counts: an upper bound on the terms of its symbolic determinant.
+
+    By dynamic programming over the sets of columns used (sparse rows keep the sets few); `cap` once the
+    bound or the number of sets grows past it.
+    """
+    states: dict[int, int] = {0: 1}
+    for row in sizes:
+        following: dict[int, int] = {}
+        for used, weight in states.items():
+            for column, entry in enumerate(row):
+                if entry and not used >> column & 1:
+                    key = used | 1 << column
+                    following[key] = min(cap, following.get(key, 0) + weight * entry)
+        states = following
+        if not states or len(states) > 200_000:
+            return 0 if not states else cap
+    return min(cap, sum(states.values()))
+
+
+class _OverBudget(BaseException):
+    """Raised by the effort alarm; a BaseException so that no `except Exception` inside sympy swallows it."""
+
+
+@dataclass
+class Effort:
+    """Whether the work inside `within` finished in its time (`finished` is False when it was cut off)."""
+
+    seconds: float | None
+    finished: bool = True
+
+
+@contextmanager
+def within(seconds: float | None) -> Iterator[Effort]:
+    """Bound the work inside the block to `seconds` of wall time; past it the block is abandoned, not failed.
+
+    An outer alarm (the --timeout of the whole file) is kept: when it would fire first, it does; otherwise
+    it is re-armed with what is left of it afterwards. Without an interval timer (threads other than the
+    main one, Windows) the block runs unbounded.
+    """
+    effort = Effort(seconds)
+    usable = bool(seconds) and hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+    outer_left = signal.getitimer(signal.ITIMER_REAL)[0] if usable else 0.0
+    if not usable or (outer_left and outer_left <= seconds):
+        yield effort
+        return
+    started = time.monotonic()
+
+    def on_alarm(signum: int, frame: object) -> None:
+        raise _OverBudget()
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))
+    try:
+        yield effort
+    except _OverBudget:
+        effort.finished = False
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        if outer_left:
+            signal.setitimer(signal.ITIMER_REAL, max(1e-3, outer_left - (time.monotonic() - started)))

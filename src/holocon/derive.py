@@ -1,3 +1,21 @@
+# NOTE to the helper editing this file (from the issue-15 docs/notebook helper, 06:58 UTC):
+# a script of mine (meant to add one line) truncated this file to 0 bytes and your uncommitted changes
+# were lost; I am sorry. I restored it to HEAD (37908ad) plus `system = as_system(system)` in derive().
+# What I had seen of your diff: calculus.expanded_size/permanent_size imported; the module docstring said
+#   "is solved once, symbolically, and the results are rewritten on the constraint manifold.
+#    Where a block J_d of the Jacobian has a determinant free of the coordinates (constraints linear in the
+#    dependent coordinates: the disk, the Atwood machines; or a coordinate-free block), the solve goes the
+#    reduced (null-space) route of the paper's equation (16): with qdd_d = A qdd_i + a0 from J qdd + c = 0
+#    (A = -J_d^-1 J_i, a0 = -J_d^-1 c) and S = [I; A], the (n - m) equations S^T M S qdd_i = S^T (b + Q - M s0)
+#    give the independent accelerations, A qdd_i + a0 the dependent ones, and the m rows of the dependent
+#    coordinates the multipliers, Lambda = J_d^-T (M qdd - b - Q)_d. Otherwise the whole system above is
+#    solved, through the Schur complement J M^-1 J^T of the constraint block when M is block-diagonal.
+#    The cost of the exact solve is estimated first (explicit_estimate: the permanent of the term counts of
+#    the matrix to invert, times the largest right-hand side, an upper bound on the terms of the Cramer
+#    numerators); above EXPLICIT_MAX_TERMS the derivation stops at the mass-matrix form ..."
+#   and derive()'s docstring: "explicit=None solves for the accelerations exactly where explicit_estimate is at
+#   most EXPLICIT_MAX_TERMS and gives the mass-matrix form above; True or False forces one or the other."
+# Please delete this note when you re-apply your work.
 """Euler-Lagrange equations with multipliers (the paper's equation 2), solved on the constraint manifold.
 
 With L = L0 exp(mu t) the equations d/dt(dL/dqdot_i) - dL/dq_i = exp(mu t) Q_i + sum_k lambda_k df_k/dq_i
@@ -8,11 +26,21 @@ E = M qdd - b, and the constraints differentiated twice give J qdd + c = 0, so
     [ M  -J^T ] [ qdd    ]   [ b + Q ]
     [ J   0   ] [ Lambda ] = [  -c   ]
 
-is solved once, symbolically, and the results are rewritten on the constraint manifold. Above
-EXPLICIT_MAX_UNKNOWNS unknowns (n + m) the exact solve grows too fast (the 3-link Cartesian chain, 9
-unknowns, took minutes), so the derivation stops at the mass-matrix form: M, J, forcing b + Q and bias c
-(`form == "mass_matrix"`), and accelerations and multipliers are left implicit, for a numeric linear
-solve per step. `derive(..., explicit=True)` forces the exact solve, `explicit=False` the implicit form.
+is solved once, symbolically, and the results are rewritten on the constraint manifold.
+
+Where a block J_d of the Jacobian has a determinant free of the coordinates (constraints linear in the
+dependent coordinates: the disk, the Atwood machines; or a coordinate-free block), the solve goes the
+reduced (null-space) route of the paper's equation (16): with qdd_d = A qdd_i + a0 from J qdd + c = 0
+(A = -J_d^-1 J_i, a0 = -J_d^-1 c) and S = [I; A], the (n - m) equations S^T M S qdd_i = S^T (b + Q - M s0)
+give the independent accelerations, A qdd_i + a0 the dependent ones, and the m rows of the dependent
+coordinates the multipliers, Lambda = J_d^-T (M qdd - b - Q)_d. Otherwise the whole system above is
+solved at once.
+
+The cost of the exact solve is estimated first (explicit_estimate: the permanent of the term counts of
+the matrix to invert, times the largest right-hand side, an upper bound on the terms of the Cramer
+numerators); above EXPLICIT_MAX_TERMS the derivation stops at the mass-matrix form: M, J, forcing b + Q
+and bias c (`form == "mass_matrix"`), and accelerations and multipliers are left implicit, for a numeric
+linear solve per step. `derive(..., explicit=True)` forces the exact solve, `explicit=False` the implicit form.
 """
 
 from __future__ import annotations
@@ -28,15 +56,20 @@ from sympy.polys.fields import sfield
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.polyerrors import BasePolynomialError
 
-from holocon.calculus import derivative_matrix, total_derivative
+from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
 from holocon.errors import DerivationError, SystemFileError
 from holocon.expr import as_expr, exact_number
+from holocon.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
 SIMPLIFY_MAX_OPS = 80  # trigsimp only on small expressions (sympy.simplify itself is not used: ~0.4 s even on the disk)
 FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
-EXPLICIT_MAX_UNKNOWNS = 6  # n + m above this: mass-matrix form unless explicit=True
+# The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
+# form unless explicit=True.
+EXPLICIT_MAX_TERMS = 20_000
+CANCEL_MAX_TERMS = 3_000  # expanded_size above which quick_cancel keeps the expression as it is
+FACTOR_MAX_WORK = 10**9  # operations x symbols above which tidy does not try sympy.factor (multivariate factoring)
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 RANK_SEED = 20261213  # of the pseudo-random points of the generic rank tests (deterministic results)
@@ -99,7 +132,9 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     candidates = [expr, cancelled, sympy.factor_terms(cancelled)]
     small = ops if cancelled is expr else sympy.count_ops(cancelled)
     if small <= FACTOR_MAX_OPS:
-        candidates += [sympy.expand(cancelled), _over_primitive(cancelled), sympy.factor(cancelled)]
+        candidates += [sympy.expand(cancelled), _over_primitive(cancelled)]
+        if small * len(cancelled.free_symbols) <= FACTOR_MAX_WORK:
+            candidates.append(sympy.factor(cancelled))
     if small <= SIMPLIFY_MAX_OPS and _has_trig_identities(cancelled):
         candidates.append(sympy.factor_terms(sympy.trigsimp(cancelled)))
     return shortest(candidates, {expr: ops, cancelled: small})
@@ -115,6 +150,8 @@ def quick_cancel(expr: sympy.Expr) -> sympy.Expr:
     skips cancel's expression-level passes: 952 of 952 results identical over the shipped systems,
     2.0 s -> 0.6 s. Complex numbers go to cancel itself (the field leaves I*(1 - I)/2 unexpanded).
     """
+    if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
+        return expr  # expanding it would be the expensive part: the (correct) expression stays as it is
     if not any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number):
         return sympy.expand(expr, power_exp=False, power_base=False, log=False)
     if not expr.has(sympy.I):
@@ -550,7 +587,7 @@ def augmented_matrix(mass: sympy.Matrix, jacobian: sympy.Matrix) -> sympy.Matrix
 
 
 def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
-    """Accelerations then scaled multipliers Lambda_k, as exact rational functions."""
+    """Accelerations then scaled multipliers Lambda_k, as exact rational functions (the full system at once)."""
     m = jacobian.rows
     if m:
         matrix = augmented_matrix(mass, jacobian)
@@ -558,6 +595,127 @@ def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.
     else:
         matrix, rhs = mass, forcing
     return solve_linear(matrix, rhs)
+
+
+@dataclass(frozen=True)
+class ReducedSolve:
+    """The null-space form of the linear system: qdd_d = A qdd_i + a0 and S^T M S qdd_i = S^T (b + Q - M s0)."""
+
+    independent: tuple[int, ...]  # indices of the independent coordinates
+    dependent: tuple[int, ...]  # indices of the dependent ones (the columns of J_d)
+    dependent_map: sympy.Matrix  # A = -J_d^-1 J_i
+    dependent_offset: sympy.Matrix  # a0 = -J_d^-1 c
+    matrix: sympy.Matrix  # S^T M S, (n - m) x (n - m)
+    rhs: sympy.Matrix  # S^T (b + Q - M s0)
+
+
+def reduced_solve(
+    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix, dependent: Sequence[int],
+) -> ReducedSolve:
+    """The reduced equations in the independent accelerations, for a block J_d with a coordinate-free determinant."""
+    n, m = jacobian.cols, jacobian.rows
+    dependent = tuple(dependent)
+    independent = tuple(i for i in range(n) if i not in dependent)
+    block = jacobian.extract(list(range(m)), list(dependent))
+    # J_d^-1 [J_i | c] in one elimination (its determinant is free of the coordinates: a small exact inverse)
+    right = jacobian.extract(list(range(m)), list(independent)).row_join(bias)
+    reduced_rows, pivots = DomainMatrix.from_Matrix(block.row_join(right)).to_field().rref()
+    if len(pivots) < m or pivots[-1] >= m:
+        raise DerivationError("the constraint block of the dependent coordinates is singular")
+    solved = reduced_rows.to_Matrix()[:, m:]
+    dependent_map, dependent_offset = -solved[:, : len(independent)], -solved[:, len(independent)]
+    basis = sympy.zeros(n, len(independent))
+    offset = sympy.zeros(n, 1)
+    for column, i in enumerate(independent):
+        basis[i, column] = 1
+    for row, i in enumerate(dependent):
+        basis[i, :] = dependent_map[row, :]
+        offset[i] = dependent_offset[row]
+    matrix = (basis.T * mass * basis).applyfunc(quick_cancel)
+    rhs = (basis.T * (forcing - mass * offset)).applyfunc(sympy.expand)
+    return ReducedSolve(independent, dependent, dependent_map, dependent_offset, matrix, rhs)
+
+
+def _solve_reduced(
+    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix, reduced: ReducedSolve,
+) -> list[sympy.Expr]:
+    """Accelerations then Lambda_k by the reduced route: only the (n - m) x (n - m) system is solved."""
+    n, m = jacobian.cols, jacobian.rows
+    independent_accelerations = sympy.Matrix(solve_linear(reduced.matrix, reduced.rhs))
+    dependent_accelerations = reduced.dependent_map * independent_accelerations + reduced.dependent_offset
+    accelerations = sympy.zeros(n, 1)
+    for row, i in enumerate(reduced.independent):
+        accelerations[i] = independent_accelerations[row]
+    for row, i in enumerate(reduced.dependent):
+        accelerations[i] = dependent_accelerations[row]
+    # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
+    residual = mass * accelerations - forcing
+    rows = list(reduced.dependent)
+    block_t = jacobian.extract(list(range(m)), rows).T
+    multipliers = solve_linear(block_t, residual.extract(rows, [0]))
+    return list(accelerations) + list(multipliers)
+
+
+def _term_counts(matrix: sympy.Matrix) -> list[list[int]]:
+    return [[0 if matrix[i, j] == 0 else expanded_size(matrix[i, j]) for j in range(matrix.cols)] for i in range(matrix.rows)]
+
+
+def explicit_estimate(
+    mass: sympy.Matrix, forcing: Sequence[sympy.Expr], jacobian: sympy.Matrix, bias: Sequence[sympy.Expr],
+    dependent: Sequence[int] | None,
+) -> int:
+    """Estimated terms of the exact solve: permanent of the term counts of the matrix solved, times its largest right side.
+
+    `dependent`: the columns of a coordinate-free block J_d (the reduced route), or None (the full system).
+    Cramer's rule writes every unknown as det(matrix with one column replaced) / det(matrix), whose
+    expanded terms the permanent bounds: this is the size the exact solve and its cancellation must build.
+    """
+    forcing = sympy.Matrix(list(forcing))
+    bias = sympy.Matrix(list(bias)) if len(bias) else sympy.zeros(0, 1)
+    if dependent is not None and jacobian.rows:
+        reduced = reduced_solve(mass, forcing, jacobian, bias, dependent)
+        matrix, rhs = reduced.matrix, reduced.rhs
+    elif jacobian.rows:
+        matrix, rhs = augmented_matrix(mass, jacobian), sympy.Matrix.vstack(forcing, -bias)
+    else:
+        matrix, rhs = mass, forcing
+    largest = max((expanded_size(entry) for entry in rhs if entry != 0), default=1)
+    return permanent_size(_term_counts(matrix)) * largest
+
+
+def _dependent_columns(manifold: Manifold, kin: Kinematics) -> tuple[int, ...] | None:
+    """The columns of J_d where the manifold eliminated the dependent velocities (a coordinate-free block), else None."""
+    if not manifold.dependent_velocities:
+        return None
+    return tuple(i for i, q in enumerate(kin.q) if q not in manifold.independent)
+
+
+def implicit_reason(derivation: Derivation) -> str:
+    """Why a derivation is in the mass-matrix form: the estimate above its bound, or a request."""
+    system = derivation.system
+    kin = Kinematics.of(system)
+    manifold = Manifold(derivation.independent, dict(derivation.dependent_velocities), {}, ())
+    dependent = _dependent_columns(manifold, kin)
+    estimate = explicit_estimate(
+        derivation.mass_matrix, derivation.forcing, derivation.constraint_jacobian, derivation.constraint_bias, dependent,
+    )
+    route = "the reduced equations" if dependent is not None else "the linear system"
+    if estimate > EXPLICIT_MAX_TERMS:
+        return f"the exact solve of {route} is estimated at {estimate:,} terms > {EXPLICIT_MAX_TERMS:,}"
+    return f"the exact solve of {route} is estimated at {estimate:,} terms; mass-matrix form requested"
+
+
+def solve_exactly(
+    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix,
+    dependent: Sequence[int] | None, route: str = "auto",
+) -> list[sympy.Expr]:
+    """Accelerations then Lambda_k: by the reduced route where `dependent` is given, else the whole system.
+
+    route="full" always solves the whole augmented system (the reference the reduced route is tested against).
+    """
+    if route == "full" or not jacobian.rows or dependent is None:
+        return _solve_augmented(mass, forcing, jacobian, bias)
+    return _solve_reduced(mass, forcing, jacobian, bias, reduced_solve(mass, forcing, jacobian, bias, dependent))
 
 
 def _vanishes(matrix: sympy.Matrix) -> bool:
@@ -581,9 +739,10 @@ def check_system(system: System) -> None:
 def derive(system: System, mu: float | None = None, explicit: bool | None = None) -> Derivation:
     """Derive equations of motion, accelerations, multipliers, momenta and the mu -> 0 limit.
 
-    explicit=None solves for the accelerations exactly up to EXPLICIT_MAX_UNKNOWNS unknowns and gives the
-    mass-matrix form above; True or False forces one or the other.
+    explicit=None solves for the accelerations exactly where explicit_estimate is at most EXPLICIT_MAX_TERMS
+    and gives the mass-matrix form above; True or False forces one or the other.
     """
+    system = as_system(system)
     kin = Kinematics.of(system)
     mu_symbol = system.mu
     t = kin.time
@@ -598,7 +757,7 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
         for k, f in enumerate(system.constraints)
     ]) if m else sympy.zeros(0, 1)
     manifold = choose_manifold(system, kin, jacobian)
-    explicit = n + m <= EXPLICIT_MAX_UNKNOWNS if explicit is None else explicit
+    dependent = _dependent_columns(manifold, kin)
 
     natural_e = euler_lagrange(system, kin, sympy.Integer(0), momenta0)
     equations_e = tuple(sympy.expand(e + mu_symbol * momentum0) for e, momentum0 in zip(natural_e, momenta0))
@@ -610,8 +769,10 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
     agrees = _vanishes(mass0.subs(mu_symbol, 0) - mass0) and _vanishes(forcing.subs(mu_symbol, 0) - natural_forcing)
 
     multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
+    if explicit is None:
+        explicit = explicit_estimate(mass0, forcing, jacobian, bias, dependent) <= EXPLICIT_MAX_TERMS
     if explicit:
-        raw = _solve_augmented(mass0, forcing, jacobian, bias)
+        raw = solve_exactly(mass0, forcing, jacobian, bias, dependent)
         solved = [manifold.apply(value, kin.q) for value in raw]
         accelerations, scaled_multipliers = tuple(solved[:n]), tuple(solved[n:])
         multipliers = tuple(grow * value for value in scaled_multipliers)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.derive import EXPLICIT_MAX_UNKNOWNS
+from holocon.derive import implicit_reason
 from holocon.errors import UsageError
 from holocon.model import Derivation
 
@@ -128,11 +128,7 @@ def equations_section(derivation: Derivation) -> Block:
 
 def implicit_note(derivation: Derivation) -> str:
     """Why accelerations and multipliers are not shown solved (the mass-matrix form), and how to get them."""
-    unknowns = len(derivation.system.coordinates) + len(derivation.system.constraints)
-    reason = f"{unknowns} unknowns > {EXPLICIT_MAX_UNKNOWNS}" if unknowns > EXPLICIT_MAX_UNKNOWNS else (
-        f"{unknowns} unknowns, mass-matrix form requested"
-    )
-    return f"accelerations left implicit: {reason} (use --explicit to solve them symbolically)"
+    return f"accelerations left implicit: {implicit_reason(derivation)} (use --explicit to solve them symbolically)"
 
 
 def is_implicit(derivation: Derivation) -> bool:

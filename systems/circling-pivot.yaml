@@ -1,0 +1,23 @@
+name: pendulum-with-circling-pivot
+title: Pendulum whose pivot moves uniformly on a circle
+description: >
+  A bob of mass m on a massless rod of length l, written in Cartesian coordinates (y up), hangs
+  from a pivot that is driven around a vertical circle of radius a with angular velocity omega.
+  The rod-length constraint depends on time and is nonlinear in the coordinates.
+coordinates: [x, y]
+parameters:
+  m: {value: 1.0, description: mass of the bob (kg)}
+  l: {value: 1.0, description: length of the rod (m)}
+  a: {value: 0.1, description: radius of the pivot's circle (m)}
+  omega: {value: 3.0, description: angular velocity of the pivot (rad/s)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.05
+definitions:
+  u: x - a*cos(omega*t)
+  w: y - a*sin(omega*t)
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: m*g*y
+constraints:
+  - u**2 + w**2 = l**2
+initial:
+  x: 0.6

@@ -1,0 +1,20 @@
+name: bead-on-helix
+title: Bead sliding down a helical wire
+description: >
+  A bead of mass m slides without friction on the helix x = R cos(z/c), y = R sin(z/c) with a
+  vertical axis, under gravity. The two constraints are linear in x and y but not polynomial in z;
+  the reduced motion is uniformly accelerated along the wire, which the closed form shows.
+coordinates: [x, y, z]
+parameters:
+  m: {value: 0.2, description: mass of the bead (kg)}
+  R: {value: 0.5, description: radius of the helix (m)}
+  c: {value: 0.1, description: "pitch of the helix over 2 pi (m per radian)"}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.1
+kinetic: m*(dot(x)**2 + dot(y)**2 + dot(z)**2)/2
+potential: m*g*z
+constraints:
+  - x = R*cos(z/c)
+  - y = R*sin(z/c)
+initial:
+  z: 1.0

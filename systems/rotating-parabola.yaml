@@ -1,0 +1,22 @@
+name: bead-on-rotating-parabola
+title: Bead on a parabolic wire rotating about its vertical axis
+description: >
+  A bead of mass m slides without friction on the wire z = k r**2, which turns with constant
+  angular velocity omega about the vertical z axis. In cylindrical coordinates (r, phi, z) the
+  shape of the wire is a nonlinear constraint and its rotation phi = omega*t a time-dependent one;
+  the multipliers are the wire's normal force and the torque that keeps it turning.
+coordinates: [r, phi, z]
+parameters:
+  m: {value: 0.1, description: mass of the bead (kg)}
+  k: {value: 2.0, description: "curvature of the parabola z = k r^2 (1/m)"}
+  omega: {value: 5.0, description: angular velocity of the wire (rad/s)}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.1
+kinetic: m*(dot(r)**2 + r**2*dot(phi)**2 + dot(z)**2)/2
+potential: m*g*z
+constraints:
+  - z = k*r**2
+  - phi = omega*t
+initial:
+  r: 0.3
+  dot(r): 0

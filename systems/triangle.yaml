@@ -1,0 +1,31 @@
+name: rigid-triangle
+title: Rigid triangle of three point masses in a vertical plane
+description: >
+  Three point masses at the corners of a rigid triangle of massless rods (side lengths a, b, c)
+  move in a vertical plane under gravity; the first corner is tied to the origin by a spring of
+  stiffness k. Six Cartesian coordinates and three rod-length constraints leave three degrees of
+  freedom: the position of the first corner and the angle of the triangle.
+coordinates: [x1, y1, x2, y2, x3, y3]
+parameters:
+  m1: {value: 1.0, description: mass at the first corner (kg)}
+  m2: {value: 1.5, description: mass at the second corner (kg)}
+  m3: {value: 2.0, description: mass at the third corner (kg)}
+  a: {value: 1.0, description: "side from the first to the second corner (m)"}
+  b: {value: 1.1, description: "side from the first to the third corner (m)"}
+  c: {value: 1.2, description: "side from the second to the third corner (m)"}
+  k: {value: 20.0, description: "stiffness of the spring at the first corner (N/m)"}
+  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+mu: 0.1
+kinetic: m1*(dot(x1)**2 + dot(y1)**2)/2 + m2*(dot(x2)**2 + dot(y2)**2)/2 + m3*(dot(x3)**2 + dot(y3)**2)/2
+potential: g*(m1*y1 + m2*y2 + m3*y3) + k*(x1**2 + y1**2)/2
+constraints:
+  - (x2 - x1)**2 + (y2 - y1)**2 = a**2
+  - (x3 - x1)**2 + (y3 - y1)**2 = b**2
+  - (x3 - x2)**2 + (y3 - y2)**2 = c**2
+initial:
+  x1: 0
+  y1: 0
+  x2: 1.0
+  y2: 0
+  x3: 0.4583333333333333
+  y3: 1.0
