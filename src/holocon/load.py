@@ -403,6 +403,11 @@ def load_system(path: str | Path) -> System:
     return load_system_text(data, str(path))
 
 
+def as_system(system_or_name: System | str | Path) -> System:
+    """A System as given, or the system a path or built-in name holds (derive and solve accept either)."""
+    return system_or_name if isinstance(system_or_name, System) else load_system(system_or_name)
+
+
 def builtin_systems() -> dict[str, Path]:
     """The systems shipped with holocon: name (file stem) -> path inside the installed package."""
     folder = resources.files(BUILTIN_PACKAGE)

@@ -146,6 +146,22 @@ class Derivation:
         """The number forced for mu, or None while it is symbolic."""
         return None if isinstance(self.mu, sympy.Symbol) else float(self.mu)
 
+    # Jupyter shows the report typeset (holocon.render.notebook); IPython's text form is the plain report.
+    def _repr_markdown_(self) -> str:
+        from holocon.render.notebook import derivation_markdown
+
+        return derivation_markdown(self)
+
+    def _repr_latex_(self) -> str:
+        from holocon.render.notebook import derivation_latex
+
+        return derivation_latex(self)
+
+    def _repr_pretty_(self, printer, cycle: bool) -> None:
+        from holocon.render.notebook import derivation_text
+
+        printer.text(derivation_text(self))
+
 
 @dataclass(frozen=True)
 class Solution:
@@ -160,3 +176,30 @@ class Solution:
     closed_form: Mapping[str, sympy.Expr] | None
     diagnostics: Mapping[str, object]
     warnings: tuple[str, ...] = ()  # notes for stderr, e.g. how the initial state was made consistent
+
+    def to_pandas(self):
+        """The samples as a pandas DataFrame: one row per sample, indexed by time."""
+        from holocon.render.notebook import solution_frame
+
+        return solution_frame(self)
+
+    def to_xarray(self):
+        """The samples as an xarray Dataset along the time dimension."""
+        from holocon.render.notebook import solution_dataset
+
+        return solution_dataset(self)
+
+    def _repr_markdown_(self) -> str:
+        from holocon.render.notebook import solution_markdown
+
+        return solution_markdown(self)
+
+    def _repr_latex_(self) -> str:
+        from holocon.render.notebook import solution_latex
+
+        return solution_latex(self)
+
+    def _repr_pretty_(self, printer, cycle: bool) -> None:
+        from holocon.render.notebook import solution_text
+
+        printer.text(solution_text(self))

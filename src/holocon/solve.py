@@ -30,6 +30,7 @@ from holocon.initial import (  # noqa: F401  (re-exported: callers import them f
     initial_values,
     parameter_values,
 )
+from holocon.load import as_system
 from holocon.model import Solution, System, frozen_mapping
 from holocon.numeric import NumericModel, build_numeric_model
 
@@ -164,6 +165,7 @@ def solve(
     `parameters` and `initial` override the file's values; an override that violates the constraints is the
     caller's mistake (UsageError), a file value that does is the file's (SystemFileError).
     """
+    system = as_system(system)
     if method not in METHODS:
         raise UsageError(f"unknown method '{method}'", f"use one of: {', '.join(METHODS)}")
     if not t_end > 0 or not math.isfinite(t_end):
