@@ -73,6 +73,10 @@ def _assignments(context: click.Context, parameter: click.Parameter, values: Seq
               help="Rows of the table/latex format (default: 11 in a terminal, every sample when piped).")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write a PNG of coordinates and multipliers against time (one per file: FILE-<system>.png for several).")
+@click.option("--animate", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write a GIF of the motion, drawn as the file's 'draw:' key says (one per file: FILE-<system>.gif for several).")
+@click.option("--speed", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="With --animate: seconds of motion per second of animation (default 1, real time).")
 @output_option
 @jobs_option
 @quiet_option
@@ -81,8 +85,8 @@ def _assignments(context: click.Context, parameter: click.Parameter, values: Seq
 @debug_option
 def solve_command(
     files: tuple[str, ...], mus: tuple[float, ...], sets: dict[str, float], initial: dict[str, float], t_end: float, samples: int,
-    method: str, rtol: float, atol: float, output_format: str, rows: int | None, plot: Path | None, output: Path | None,
-    jobs: int, quiet: bool, use_cache: bool, timeout: float, debug: bool,
+    method: str, rtol: float, atol: float, output_format: str, rows: int | None, plot: Path | None, animate: Path | None,
+    speed: float | None, output: Path | None, jobs: int, quiet: bool, use_cache: bool, timeout: float, debug: bool,
 ) -> None:
     """Solve the motion of FILES (paths, built-in names, or - for stdin; default: the built-in disk).
 
@@ -98,12 +102,16 @@ def solve_command(
         usage_exit(UsageError("--mu must be a finite number"))
     if plot is not None and not plot.resolve().parent.is_dir():
         usage_exit(UsageError(f"--plot {plot}: the folder {plot.resolve().parent} does not exist"))
+    from holocon.render.animate import command_line_problem
+
+    if (problem := command_line_problem(files, animate, speed, mus)) is not None:
+        usage_exit(*problem)
     _check_command_line(files, sets, initial, use_cache)
     styled = stdout_is_terminal() and output is None
     process = functools.partial(
         solve_file, mus=mus, sets=sets, initial=initial, t_end=t_end, samples=samples, method=method, rtol=rtol, atol=atol,
         output_format=output_format, rows=rows, styled=styled, plot=plot, several=len(files) > 1, quiet=quiet,
-        use_cache=use_cache,
+        use_cache=use_cache, animate=animate, speed=speed or 1.0,
     )
     run_batch(files, process, output=output, timeout=timeout, debug=debug, jobs=jobs, quiet=quiet)
 
@@ -144,7 +152,7 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
 def solve_file(
     name: str, *, mus: Sequence[float], sets: Mapping[str, float], initial: Mapping[str, float], t_end: float, samples: int,
     method: str, rtol: float, atol: float, output_format: str, rows: int | None, styled: bool, plot: Path | None,
-    several: bool, quiet: bool, use_cache: bool = True,
+    several: bool, quiet: bool, use_cache: bool = True, animate: Path | None = None, speed: float = 1.0,
 ) -> str:
     """Load, solve for every mu, plot and render one file; module-level so that worker processes can run it."""
     from holocon.solve import solve
@@ -166,6 +174,19 @@ def solve_file(
             from holocon.render.plot import write_plot
 
             write_plot(solutions, plot.with_name(f"{plot.stem}-{system.name}{plot.suffix}") if several else plot)
+    if animate is not None:
+        with stage("animating"):
+            from holocon.render.animate import animate as write_gif
+
+            solve_at = functools.partial(
+                solve, system, mu=solutions[0].mu, parameters=sets, initial=initial, t_end=t_end, method=method, rtol=rtol,
+                atol=atol, model=model, use_cache=use_cache,
+            )
+            target = animate.with_name(f"{animate.stem}-{system.name}{animate.suffix}") if several else animate
+            report = write_gif(system, lambda count: solve_at(samples=count), target, t_end=t_end, speed=speed,
+                               solution=solutions[0], progress=not quiet and not several)
+            if report.note and not quiet:
+                click.echo(f"{name}: note: {report.note}", err=True)
     with stage("rendering"):
         return render(solutions, output_format, rows, styled)
 

@@ -1,0 +1,417 @@
+"""Animations: a system's `draw:` points placed at the solved positions, frame by frame, written as a GIF.
+
+The frames are the solution's own samples: the caller solves at exactly the frame times (evenly spaced,
+both ends included), so nothing is interpolated and every drawn point is a function of the solved
+coordinates at that instant. matplotlib draws (a bare Figure, Agg) and FuncAnimation drives the frames;
+the writer below hands them to Pillow.
+
+numpy, matplotlib and Pillow are imported inside the functions, so that importing this module (the
+command line does, to check its options) costs nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from holocon.errors import UsageError
+from holocon.files import replacing
+from holocon.model import Drawing, Solution, System
+
+if TYPE_CHECKING:
+    import numpy as np
+    from matplotlib.figure import Figure
+
+FRAME_MS = 40  # 25 frames per second; GIF delays are whole hundredths of a second, so 40 ms is exact
+MAX_FRAMES = 500  # 20 s of animation at 25 frames per second; longer motions play faster instead
+PIXELS = 400  # the longer side of a frame
+PALETTE_SHADES = 7  # of each colour, blended with white (anti-aliased edges, transparent faces)
+ANIMATE_HINT = (
+    "add a 'draw:' key to the system file, for example\n"
+    "  draw:\n    points: {pivot: [0, 0], bob: [x, y]}\n    shapes: [{rod: [pivot, bob]}, {mass: bob}]\n"
+    "  (docs/system-format.md, section 'draw')"
+)
+
+# Later kinds are drawn on top of earlier ones.
+DRAW_ORDER = ("line", "trace", "string", "spring", "rod", "circle", "mass")
+COLOURS = {
+    "line": "#7f7f7f", "trace": "#ff7f0e", "string": "#8c564b", "spring": "#2ca02c", "rod": "#303030",
+    "circle": "#1f77b4", "mass": "#d62728",
+}  # fmt: skip
+MASS_COLOUR = (0xD6, 0x27, 0x28)  # COLOURS["mass"] as RGB, for tests that look for masses in the pixels
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    """How a motion of length t_end becomes frames: their number, their delay, and the speed that results."""
+
+    count: int  # frames, both ends of the motion included
+    interval_ms: int
+    speed: float  # seconds of motion per second of animation
+    requested_speed: float
+
+    @property
+    def slowed_or_hurried(self) -> bool:
+        """Whether the speed differs from the one asked for by more than 1 % (rounding or the frame limit)."""
+        return abs(self.speed - self.requested_speed) > 0.01 * self.requested_speed
+
+
+def plan_frames(t_end: float, speed: float = 1.0, *, interval_ms: int = FRAME_MS, max_frames: int = MAX_FRAMES) -> FramePlan:
+    """Frames every interval_ms of animation, `speed` seconds of motion per second, at most max_frames of them."""
+    if not (speed > 0 and math.isfinite(speed)):
+        raise UsageError(f"--speed must be a positive number, got {speed!r}")
+    steps = max(1, min(max_frames - 1, round(t_end / (speed * interval_ms / 1000))))
+    return FramePlan(steps + 1, interval_ms, t_end / (steps * interval_ms / 1000), speed)
+
+
+def check_drawable(system: System) -> None:
+    """A UsageError (exit status 2) when the system has no `draw:` key to animate."""
+    if system.drawing is None:
+        raise UsageError(f"--animate: the system '{system.name}' has no 'draw:' key, so there is nothing to draw", ANIMATE_HINT)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Every drawn quantity of a solution in numbers, one row per sample (frame)."""
+
+    times: np.ndarray  # frames
+    points: Mapping[str, np.ndarray]  # point name -> frames x 2
+    radii: tuple[np.ndarray | None, ...]  # per shape of the drawing: the circle's radius per frame
+    angles: tuple[np.ndarray | None, ...]  # per shape: the circle's marker angle per frame
+    view: tuple[np.ndarray, np.ndarray]  # per frame: centre (frames x 2) and size (frames x 2) of the visible box
+
+
+def scene(system: System, solution: Solution) -> Scene:
+    """The drawing evaluated at every sample of the solution (numpy functions generated once, with cse)."""
+    import numpy as np
+    import sympy
+
+    drawing = _drawing(system)
+    symbols = [system.time, *system.coordinates, *(parameter.symbol for parameter in system.parameters), system.mu]
+    times = np.asarray(solution.times, dtype=float)
+    values = [
+        times, *(np.asarray(solution.samples[name], dtype=float) for name in system.coordinate_names),
+        *(float(solution.parameters[parameter.name]) for parameter in system.parameters), float(solution.mu),
+    ]  # fmt: skip
+    expressions: list[sympy.Expr] = [part for _, x, y in drawing.points for part in (x, y)]
+    for shape in drawing.shapes:
+        expressions.extend(part for part in (shape.radius, shape.angle) if part is not None)
+    expressions.extend(part for part in (drawing.width, drawing.height) if part is not None)
+    function = sympy.lambdify(symbols, expressions, modules="numpy", cse=True)
+    with np.errstate(all="ignore"):
+        results = iter([np.broadcast_to(np.asarray(value, dtype=float), times.shape) for value in function(*values)])
+    points = {name: np.column_stack([next(results), next(results)]) for name, _, _ in drawing.points}
+    radii, angles = [], []
+    for shape in drawing.shapes:
+        radii.append(next(results) if shape.radius is not None else None)
+        angles.append(next(results) if shape.angle is not None else None)
+    width = next(results) if drawing.width is not None else None
+    height = next(results) if drawing.height is not None else width
+    for name, xy in points.items():
+        if not np.all(np.isfinite(xy)):
+            frame = int(np.argmin(np.all(np.isfinite(xy), axis=1)))
+            raise UsageError(f"--animate: point '{name}' of 'draw' is not a finite number at t = {times[frame]:.6g}", "check its expression")
+    view = _view(drawing, points, radii, width, height)
+    return Scene(times, points, tuple(radii), tuple(angles), view)
+
+
+def _drawing(system: System) -> Drawing:
+    check_drawable(system)
+    assert system.drawing is not None  # for the type checker: check_drawable raised otherwise
+    return system.drawing
+
+
+def _view(
+    drawing: Drawing, points: Mapping[str, np.ndarray], radii: Sequence[np.ndarray | None], width: np.ndarray | None, height: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centre and size of the visible box per frame: following a point, or one box around the whole motion."""
+    import numpy as np
+
+    if drawing.follow is not None and width is not None and height is not None:
+        return points[drawing.follow], np.column_stack([width, height])
+    corners = list(points.values())
+    frames = len(corners[0])
+    for shape, radius in zip(drawing.shapes, radii):
+        if radius is not None:
+            centre = points[shape.points[0]]
+            corners += [centre - np.abs(radius)[:, None], centre + np.abs(radius)[:, None]]
+    stacked = np.concatenate(corners)
+    low, high = stacked.min(axis=0), stacked.max(axis=0)
+    span = high - low
+    biggest = float(span.max()) or 1.0
+    span = np.maximum(span, 0.2 * biggest) * 1.15  # a margin, and no flat box for a motion along one line
+    if width is not None:
+        span[0] = float(width[0])
+    if height is not None:
+        span[1] = float(height[0])
+    # Keep the frame between 1:2 and 2:1 by widening the narrow side.
+    span = np.maximum(span, span[::-1] / 2)
+    return np.tile((low + high) / 2, (frames, 1)), np.tile(span, (frames, 1))
+
+
+class _Stage:
+    """The figure and one artist per shape, moved to frame k by `show(k)`."""
+
+    def __init__(self, system: System, scene_: Scene, pixels: int = PIXELS) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg", force=True)
+        from matplotlib.figure import Figure
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Circle
+
+        self.scene = scene_
+        self.drawing = _drawing(system)
+        size = scene_.view[1][0]
+        aspect = float(size[0] / size[1])
+        inches = (pixels / 100, pixels / 100 / aspect) if aspect >= 1 else (pixels / 100 * aspect, pixels / 100)
+        self.figure: Figure = Figure(figsize=inches, dpi=100)
+        self.axes = self.figure.add_axes((0.09, 0.07, 0.88, 0.86))
+        self.axes.set_aspect("equal", adjustable="box")
+        self.axes.grid(True, alpha=0.25)
+        self.axes.tick_params(labelsize=7)
+        self.axes.set_title(system.title or system.name, fontsize=8)
+        self.clock = self.axes.text(0.02, 0.97, "", transform=self.axes.transAxes, va="top", fontsize=8)
+        self.artists: list[tuple[int, object, object | None]] = []  # shape index, main artist, circle marker
+        for kind in DRAW_ORDER:
+            for index, shape in enumerate(self.drawing.shapes):
+                if shape.kind != kind:
+                    continue
+                colour = COLOURS[kind]
+                if kind == "circle":
+                    patch = Circle((0, 0), 1, facecolor=colour, edgecolor=colour, alpha=0.35, lw=2)
+                    self.axes.add_patch(patch)
+                    marker = Line2D([], [], color=colour, lw=2) if shape.angle is not None else None
+                    if marker is not None:
+                        self.axes.add_line(marker)
+                    self.artists.append((index, patch, marker))
+                    continue
+                style = {
+                    "line": {"lw": 1.5}, "trace": {"lw": 1, "alpha": 0.6}, "string": {"lw": 1}, "spring": {"lw": 1.5},
+                    "rod": {"lw": 3, "solid_capstyle": "round"}, "mass": {"ls": "none", "marker": "o", "markersize": 10},
+                }[kind]  # fmt: skip
+                for _ in shape.points if kind == "trace" else (None,):
+                    self.artists.append((index, self.axes.add_line(Line2D([], [], color=colour, **style)), None))
+
+    def show(self, k: int) -> dict[int, list]:
+        """Move every artist to frame k; returns what each shape draws, as (x, y) data, by shape index."""
+        import numpy as np
+
+        points, (centres, sizes) = self.scene.points, self.scene.view
+        centre, size = centres[k], sizes[k]
+        self.axes.set_xlim(centre[0] - size[0] / 2, centre[0] + size[0] / 2)
+        self.axes.set_ylim(centre[1] - size[1] / 2, centre[1] + size[1] / 2)
+        self.clock.set_text(f"t = {self.scene.times[k]:.2f}")
+        drawn: dict[int, list] = {}
+        traced: dict[int, int] = {}
+        for index, artist, marker in self.artists:
+            shape = self.drawing.shapes[index]
+            at = [points[name][k] for name in shape.points]
+            if shape.kind == "circle":
+                radius = float(self.scene.radii[index][k])
+                artist.center, artist.radius = tuple(at[0]), abs(radius)
+                data = [tuple(at[0]), radius]
+                if marker is not None:
+                    angle = float(self.scene.angles[index][k])
+                    rim = at[0] + radius * np.array([math.cos(angle), math.sin(angle)])
+                    marker.set_data([at[0][0], rim[0]], [at[0][1], rim[1]])
+                    data.append(tuple(rim))
+                drawn[index] = data
+                continue
+            if shape.kind == "trace":
+                which = traced.get(index, 0)
+                traced[index] = which + 1
+                path = points[shape.points[which]][: k + 1]
+                artist.set_data(path[:, 0], path[:, 1])
+                drawn.setdefault(index, []).append(path)
+                continue
+            if shape.kind == "line":
+                at = _across(at[0], at[1], centre, float(np.hypot(*size)))
+            elif shape.kind == "spring":
+                at = list(_zigzag(at[0], at[1], 0.03 * float(size.min())))
+            xy = np.array(at)
+            artist.set_data(xy[:, 0], xy[:, 1])
+            drawn[index] = [tuple(point) for point in xy]
+        return drawn
+
+
+def _across(a: np.ndarray, b: np.ndarray, centre: np.ndarray, reach: float) -> list[np.ndarray]:
+    """Two points of the line through a and b, either side of the point nearest to `centre`, `reach` away."""
+    import numpy as np
+
+    direction = b - a
+    length = float(np.hypot(*direction))
+    if length == 0:
+        return [a, b]
+    direction = direction / length
+    foot = a + float(np.dot(centre - a, direction)) * direction
+    return [foot - reach * direction, foot + reach * direction]
+
+
+def _zigzag(a: np.ndarray, b: np.ndarray, amplitude: float, coils: int = 8) -> list[np.ndarray]:
+    """A spring from a to b: straight ends and `coils` zigzags across the line between them."""
+    import numpy as np
+
+    along = b - a
+    length = float(np.hypot(*along))
+    if length == 0:
+        return [a, b]
+    across = np.array([-along[1], along[0]]) / length * amplitude
+    fractions = np.linspace(0.15, 0.85, 2 * coils + 1)
+    middle = [a + f * along + (0 if i in (0, 2 * coils) else (1 if i % 2 else -1)) * across for i, f in enumerate(fractions)]
+    return [a, *middle, b]
+
+
+def frame_data(system: System, solution: Solution, frames: Sequence[int]) -> dict[int, dict[int, list]]:
+    """What the animation draws at the given frames (shape index -> its (x, y) data), read back from the artists."""
+    stage = _Stage(system, scene(system, solution))
+    return {k: stage.show(k) for k in frames}
+
+
+def pixel_of(system: System, solution: Solution, frame: int, xy: tuple[float, float]) -> tuple[int, int]:
+    """The (column, row) pixel of the GIF frame where the drawing's point xy appears."""
+    stage = _Stage(system, scene(system, solution))
+    stage.show(frame)
+    stage.figure.canvas.draw()
+    x, y = stage.axes.transData.transform(xy)
+    height = stage.figure.bbox.height
+    return math.floor(x), math.floor(height - y)
+
+
+@dataclass(frozen=True)
+class AnimationReport:
+    """What was written: the file, its frames and the speed they play at, and a note when that is not the one asked for."""
+
+    path: Path
+    frames: int
+    interval_ms: int
+    speed: float
+    bytes: int
+    note: str | None = None
+
+
+def write_animation(
+    system: System, solution: Solution, path: Path, *, interval_ms: int = FRAME_MS, progress: bool = False
+) -> AnimationReport:
+    """Draw every sample of the solution as one GIF frame, interval_ms apart, and write the file atomically."""
+    from matplotlib.animation import AbstractMovieWriter, FuncAnimation
+
+    stage = _Stage(system, scene(system, solution))
+
+    class GifWriter(AbstractMovieWriter):
+        """Frames through Pillow, palettised as they come (a third of RGB's memory), saved as GIF whatever the file's name."""
+
+        def setup(self, fig: Figure, outfile: str | Path, dpi: float | None = None) -> None:
+            super().setup(fig, outfile, dpi=dpi)
+            self.frames: list = []
+            self.palette = _palette()
+
+        def grab_frame(self, **savefig_kwargs: object) -> None:
+            from PIL import Image
+
+            buffer = io.BytesIO()
+            self.fig.savefig(buffer, format="rgba", dpi=self.dpi)
+            image = Image.frombuffer("RGBA", self.frame_size, buffer.getbuffer(), "raw", "RGBA", 0, 1)
+            # One palette for every frame and no dithering: the GIF needs no local colour tables and flat
+            # areas stay flat between frames, which halves its size.
+            self.frames.append(image.convert("RGB").quantize(palette=self.palette, dither=Image.Dither.NONE))
+
+        def finish(self) -> None:
+            self.frames[0].save(
+                self.outfile, format="GIF", save_all=True, append_images=self.frames[1:], duration=interval_ms, loop=0
+            )
+
+    count = len(solution.times)
+    animation = FuncAnimation(stage.figure, lambda k: stage.show(k) and [], frames=count, interval=interval_ms, blit=False, repeat=False)
+    with replacing(path) as temporary, _ProgressBar(count, progress, f"animating {path.name}") as advance:
+        animation.save(temporary, writer=GifWriter(fps=1000 / interval_ms), dpi=100, progress_callback=lambda i, n: advance())
+    speed = float(solution.times[-1] - solution.times[0]) / ((count - 1) * interval_ms / 1000)
+    return AnimationReport(path, count, interval_ms, speed, path.stat().st_size)
+
+
+def _palette() -> object:
+    """A Pillow palette image: the drawing's colours, black and the grid's grey, each in shades towards white."""
+    from PIL import Image
+
+    bases = [*COLOURS.values(), "#000000", "#b0b0b0"]
+    colours = [(255, 255, 255)]
+    for base in bases:
+        rgb = tuple(int(base[i : i + 2], 16) for i in (1, 3, 5))
+        for shade in range(PALETTE_SHADES):
+            weight = shade / PALETTE_SHADES  # 0: the colour itself
+            colours.append(tuple(round(c + (255 - c) * weight) for c in rgb))
+    palette = Image.new("P", (1, 1))
+    palette.putpalette([value for colour in colours for value in colour] + [255, 255, 255] * (256 - len(colours)))
+    return palette
+
+
+class _ProgressBar:
+    """A transient rich progress bar on stderr (only when asked and stderr is a terminal); yields advance()."""
+
+    def __init__(self, total: int, enabled: bool, description: str) -> None:
+        self.total, self.enabled, self.description = total, enabled and sys.stderr.isatty(), description
+        self.progress = None
+
+    def __enter__(self) -> Callable[[], None]:
+        if not self.enabled:
+            return lambda: None
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+            console=Console(stderr=True), transient=True,
+        )
+        self.progress.start()
+        task = self.progress.add_task(self.description, total=self.total)
+        return lambda: self.progress.update(task, advance=1)
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
+def animate(
+    system: System, solve_at: Callable[[int], Solution], path: Path, *, t_end: float, speed: float = 1.0,
+    solution: Solution | None = None, progress: bool = False,
+) -> AnimationReport:
+    """Solve at the frame times (`solve_at(samples)`, unless `solution` already has them) and write the GIF."""
+    check_drawable(system)
+    plan = plan_frames(t_end, speed)
+    if solution is None or len(solution.times) != plan.count:
+        solution = solve_at(plan.count)
+    report = write_animation(system, solution, path, interval_ms=plan.interval_ms, progress=progress)
+    if not plan.slowed_or_hurried:
+        return report
+    why = f"at most {MAX_FRAMES} frames" if plan.count == MAX_FRAMES else f"whole frames of {plan.interval_ms} ms"
+    note = f"--animate: the animation plays at {plan.speed:.3g} times real time, not {plan.requested_speed:g} ({why} for t_end = {t_end:g})"
+    return dataclasses.replace(report, note=note)
+
+
+def command_line_problem(files: Sequence[str], path: Path | None, speed: float | None, mus: Sequence[float]) -> tuple[UsageError, str] | None:
+    """What is wrong with --animate and --speed, before any work (exit status 2), and the file it concerns ('' for none)."""
+    from holocon.errors import HoloconError
+    from holocon.load import load_system, resolve_system_path
+
+    if path is None:
+        return (UsageError("--speed goes with --animate", "add --animate FILE.gif"), "") if speed is not None else None
+    if not path.resolve().parent.is_dir():
+        return UsageError(f"--animate {path}: the folder {path.resolve().parent} does not exist"), ""
+    if len(mus) > 1:
+        return UsageError("--animate draws one motion, but several --mu values are given", "give one --mu (or none for the file's mu)"), ""
+    for name in files:
+        if name == "-" or not resolve_system_path(name).is_file():
+            continue  # standard input is checked when it is solved, missing files by the batch
+        try:
+            check_drawable(load_system(name))
+        except UsageError as error:
+            return error, name
+        except HoloconError:
+            continue  # reported, with its position, when the file is processed
+    return None
