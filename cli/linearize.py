@@ -1,0 +1,155 @@
+"""`holocon linearize`: equilibria, small oscillations and stability; Floquet multipliers for periodic driving."""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import click
+
+from holocon.budget import stage
+from holocon.cache import cached_derive
+from holocon.cli.app import (
+    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, output_option, quiet_option, read_system, run_batch,
+    timeout_option, usage_exit,
+)
+from holocon.cli.solve import _assignments
+from holocon.errors import UsageError
+
+FORMATS = ("text", "latex", "json", "jsonl")
+
+
+def _sweep(context: click.Context, parameter: click.Parameter, value: str | None) -> tuple[str, float, float, int] | None:
+    """NAME=LO:HI:N, N evenly spaced values from LO to HI."""
+    if value is None:
+        return None
+    name, equals, text = value.partition("=")
+    parts = text.split(":")
+    try:
+        if not equals or not name.strip() or len(parts) != 3:
+            raise ValueError
+        low, high, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise click.BadParameter(f"'{value}' is not NAME=LO:HI:N (for example nu=20:150:60)", param=parameter) from None
+    if not (math.isfinite(low) and math.isfinite(high)) or count < 2 or count > 10000:
+        raise click.BadParameter(f"'{value}': LO and HI must be finite numbers and N between 2 and 10000", param=parameter)
+    return name.strip(), low, high, count
+
+
+@main.command(epilog=EXIT_STATUS_HELP)
+@click.argument("files", nargs=-1, required=True, shell_complete=complete_systems)
+@click.option("--about", "about", multiple=True, callback=_assignments, metavar="NAME=VALUE",
+              help="Start Newton's method here: a coordinate's value (repeatable); the others are solved from the constraints"
+                   " (lowest potential energy first). Default: the file's initial positions.")
+@click.option("--mu", type=float, default=None, help="Value of mu for the eigenvalues and the verdict; default: the file's mu.")
+@click.option("--set", "sets", multiple=True, callback=_assignments, metavar="NAME=VALUE", help="Set a parameter (repeatable).")
+@click.option("--floquet", is_flag=True, help="Periodic driving: the periodic orbit near the start and its Floquet multipliers.")
+@click.option("--sweep-param", "sweep", callback=_sweep, default=None, metavar="NAME=LO:HI:N",
+              help="With --floquet and --plot: the largest |multiplier| for N values of parameter NAME from LO to HI.")
+@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="With --sweep-param: write max |Floquet multiplier| against the parameter as a PNG.")
+@click.option("-f", "--format", "output_format", type=click.Choice(FORMATS), default="text", show_default=True, help="Output format.")
+@click.option("--standalone", is_flag=True, help="LaTeX: a complete document (compiles with pdflatex).")
+@output_option
+@quiet_option
+@cache_option
+@timeout_option
+@debug_option
+def linearize_command(
+    files: tuple[str, ...], about: dict[str, float], mu: float | None, sets: dict[str, float], floquet: bool,
+    sweep: tuple[str, float, float, int] | None, plot: Path | None, output_format: str, standalone: bool, output: Path | None,
+    quiet: bool, use_cache: bool, timeout: float, debug: bool,
+) -> None:
+    """Linearize FILES about an equilibrium: M, C, K, the state matrix, frequencies, eigenvalues and stability.
+
+    The equilibrium is found by Newton's method on the equations at rest, from --about (or the file's initial
+    positions). With time-independent constraints C = mu M, so every mode of natural frequency omega has the
+    eigenvalues -mu/2 +- i sqrt(omega**2 - mu**2/4). Steadily driven systems whose reduced equations do not
+    depend on t have relative equilibria (the spinning hoop). Periodically driven ones need --floquet.
+
+    Example: holocon linearize shaken-pendulum --floquet --about x=0 --about y=0.55 --mu 0
+    """
+    if mu is not None and not math.isfinite(mu):
+        usage_exit(UsageError("--mu must be a finite number"))
+    if sweep is not None and not floquet:
+        usage_exit(UsageError("--sweep-param needs --floquet", "the sweep plots the largest |Floquet multiplier|"))
+    if (sweep is None) != (plot is None):
+        usage_exit(UsageError("--plot and --sweep-param go together", "for example --sweep-param nu=20:150:60 --plot kapitza.png"))
+    if plot is not None and not plot.resolve().parent.is_dir():
+        usage_exit(UsageError(f"--plot {plot}: the folder {plot.resolve().parent} does not exist"))
+    if standalone and output_format != "latex":
+        usage_exit(UsageError("--standalone applies to --format latex only"))
+    if sweep is not None and len(files) > 1:
+        usage_exit(UsageError("--sweep-param takes one FILE"))
+    process = functools.partial(
+        linearize_file, about=about, mu=mu, sets=sets, floquet=floquet, sweep=sweep, plot=plot, output_format=output_format,
+        standalone=standalone, use_cache=use_cache, quiet=quiet,
+    )
+    run_batch(files, process, output=output, timeout=timeout, debug=debug, quiet=quiet)
+
+
+linearize_command.name = "linearize"
+
+
+def linearize_file(
+    name: str, *, about: Mapping[str, float], mu: float | None, sets: Mapping[str, float], floquet: bool,
+    sweep: tuple[str, float, float, int] | None, plot: Path | None, output_format: str, standalone: bool, use_cache: bool,
+    quiet: bool = False,
+) -> str:
+    """Load, linearize (or sweep) and render one file; module-level so that worker processes can run it."""
+    from holocon.linearize import linearize, prepare
+    from holocon.render import linearize as render
+
+    system = read_system(name)
+    with stage("deriving"):
+        derivation = cached_derive(system, use_cache=use_cache, explicit=False)
+    with stage("preparing the linearization"):
+        prepared = prepare(system, derivation)
+    if sweep is not None:
+        import numpy as np
+
+        from holocon.initial import check_names
+
+        parameter, low, high, count = sweep
+        try:
+            check_names(system, {parameter: 0.0}, {})
+        except UsageError as error:
+            raise UsageError(f"--sweep-param {error.message.partition(': ')[2]}", error.hint) from None
+        results = []
+        for value in np.linspace(low, high, count):
+            with stage(f"Floquet analysis at {parameter} = {value:g}"):
+                results.append(linearize(system, about=about, mu=mu, parameters={**sets, parameter: float(value)},
+                                         floquet=True, prepared=prepared, from_cli=True))
+        with stage("plotting"):
+            render.plot_sweep(results, parameter, plot)
+        return _sweep_text(results, parameter, output_format)
+    with stage("linearizing"):
+        result = linearize(system, about=about, mu=mu, parameters=sets, floquet=floquet, prepared=prepared, from_cli=True)
+    if not quiet:
+        for warning in result.notes:
+            if "periodic orbit starts" not in warning:
+                click.echo(f"{name}: warning: {warning}", err=True)
+    if output_format in ("json", "jsonl"):
+        return render.render_json(result, lines=output_format == "jsonl")
+    if output_format == "latex":
+        return render.render_latex(result, standalone)
+    return render.render_text(result)
+
+
+def _sweep_text(results: Sequence, parameter: str, output_format: str) -> str:
+    """The sweep as a table (text) or one document per value (JSON Lines; a list for JSON)."""
+    from holocon.render import linearize as render
+
+    if output_format == "jsonl":
+        return "".join(render.render_json(result, lines=True) for result in results)
+    if output_format == "json":
+        from holocon.render.json import dumps
+
+        return dumps({"format": "holocon/linearizations", "version": 1, "sweep": parameter,
+                      "linearizations": [render.document(result) for result in results]})
+    lines = [f"{parameter:>12}  {'max |rho|':>14}  verdict"]
+    lines += [f"{result.parameters[parameter]:12.6g}  {max(abs(v) for v in result.floquet_multipliers):14.9g}  {result.verdict}"
+              for result in results]
+    return "\n".join(lines) + "\n"

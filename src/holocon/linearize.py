@@ -1,0 +1,749 @@
+"""Equilibria, small oscillations and their stability; Floquet multipliers where the driving is periodic.
+
+With E = d/dt(dL0/dqdot) + mu dL0/dqdot - dL0/dq - Q (the equations over exp(mu t)), an equilibrium solves
+the equations at rest. Two routes lead to the linear equations M s'' + C s' + K s = 0 in independent
+coordinates s:
+
+- reduced (symbolic): where the constraints give the dependent coordinates explicitly (the disk, the hoop,
+  the spinning hoop in theta), E is formed for the reduced Lagrangian and M, C, K are its exact derivatives
+  by s'', s' and s at rest;
+- chart (numeric): where they do not (Cartesian pendulums, chains), the independent coordinates of a chart
+  with an invertible Jacobian block parametrize the manifold to first order, dq = N ds with J N = 0, and
+  virtual work gives M = N^T E_qdd N, C = N^T E_qd N, K = N^T (E_q - sum_k Lambda_k d2f_k/dq2) N from
+  holocon's exact derivative matrices evaluated at the equilibrium.
+
+Without time-dependent constraints or forces, C = mu M, so every mode of natural frequency omega has the
+eigenvalues -mu/2 +- i sqrt(omega**2 - mu**2/4). Periodically driven systems have no equilibrium but a
+periodic orbit; its stability is that of the monodromy matrix (holocon.floquet).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import sympy
+
+from holocon.calculus import derivative_matrix
+from holocon.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent, tidy
+from holocon.errors import SolveError, UsageError
+from holocon.expr import to_text
+from holocon.floquet import TimeDependence, monodromy, time_dependence
+from holocon.initial import _newton as project_positions
+from holocon.initial import check_names, consistent_initial_state, initial_values, parameter_values
+from holocon.model import Derivation, System, frozen_mapping
+from holocon.numeric import NumericModel, build_numeric_model
+
+NEWTON_ITERATIONS = 60
+FORCE_TOLERANCE = 1e-10  # relative to the forces at the start: an equilibrium's equations at rest vanish to this
+SHOOTING_ITERATIONS = 8
+SHOOTING_TOLERANCE = 1e-8  # |z(T) - z(0)| relative to |z| for a periodic orbit
+STABILITY_TOLERANCE = 1e-8  # real parts within this of zero (relative to the largest eigenvalue) count as zero
+MULTIPLIER_TOLERANCE = 1e-6  # |multiplier| within this of 1 counts as on the unit circle (integration error ~1e-10)
+CONDITION_LIMIT = 1e-6  # smallest singular value of a chart's dependent block relative to J's largest
+SYMBOLIC_STATE_MAX = 3  # independent coordinates up to which the state matrix is also given symbolically
+
+
+class LinearizeError(SolveError):
+    """No equilibrium or periodic orbit where one was asked for, or time dependence that admits neither."""
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """An equilibrium (or periodic orbit) of a system, its linear equations and their stability."""
+
+    system: System
+    mu: float
+    parameters: Mapping[str, float]
+    start: Mapping[str, float]  # the coordinates Newton's method started from
+    equilibrium: Mapping[str, float]  # every coordinate, at time `time`
+    velocities: Mapping[str, float]  # dot(q) there: zero, except for coordinates driven by the constraints
+    time: float
+    residual: float  # largest |equation at rest| (or |z(T) - z(0)| of a periodic orbit), and |f|
+    independent: tuple[str, ...]
+    route: str  # "reduced" (symbolic) or "chart" (numeric, null space of J)
+    mass_matrix: tuple[tuple[float, ...], ...]
+    damping_matrix: tuple[tuple[float, ...], ...]  # at the given mu
+    stiffness_matrix: tuple[tuple[float, ...], ...]
+    state_matrix: tuple[tuple[float, ...], ...]  # d/dt (s, s') = A (s, s') at the given mu
+    symbolic: Mapping[str, sympy.Matrix] | None  # the same matrices exactly, mu a symbol (reduced route)
+    omega_squared: tuple[float, ...]  # eigenvalues of M^-1 K at mu = 0, ascending
+    natural_frequencies: tuple[float | None, ...]  # sqrt of those (None where omega**2 < 0)
+    eigenvalues: tuple[complex, ...]  # of the state matrix at the given mu
+    stable: bool | None  # None: marginal
+    verdict: str  # "stable", "unstable" or "marginal"
+    reason: str
+    period: float | None = None  # of the driving, for Floquet
+    floquet_multipliers: tuple[complex, ...] | None = None
+    notes: tuple[str, ...] = ()
+
+    @property
+    def damping_rates(self) -> tuple[float, ...]:
+        """-Re of each eigenvalue: the decay rate of its mode (negative: growth)."""
+        return tuple(-value.real for value in self.eigenvalues)
+
+
+# --------------------------------------------------------------------------------------- preparation
+
+
+def _plain(expr: object) -> object:
+    """Matrices as nested lists, so that the generated code builds lists, not numpy arrays (plain arithmetic)."""
+    if isinstance(expr, sympy.MatrixBase):
+        return expr.tolist()
+    if isinstance(expr, (list, tuple)):
+        return [_plain(item) for item in expr]
+    return expr
+
+
+def _lambdify(args: list, expr: object) -> Callable:
+    return sympy.lambdify(args, _plain(expr), modules="numpy", cse=True)
+
+
+@dataclass(frozen=True)
+class _Reduced:
+    """The reduced system in the independent coordinates, where the constraints give the others explicitly."""
+
+    kinematics: Kinematics
+    dependent: Mapping[sympy.Symbol, sympy.Expr]
+    equations: tuple[sympy.Expr, ...]  # E over exp(mu t), forces subtracted
+    mass: sympy.Matrix  # dE/ds'' at rest
+    damping: sympy.Matrix  # dE/ds' at rest
+    stiffness: sympy.Matrix  # dE/ds at rest
+    rest: Callable  # (s, t, mu, p) -> E at rest
+    matrices: Callable  # (s, t, mu, p) -> (M, C, K) at rest
+    motion: Callable  # (s, sd, t, mu, p) -> (M, E at s'' = 0)
+    derivatives: Callable  # (s, sd, sdd, t, mu, p) -> (dE/ds, dE/ds')
+    coordinates: Callable  # (s, t, p) -> q, every coordinate
+    velocities: Callable  # (s, sd, t, p) -> dot(q), every coordinate
+
+
+@dataclass(frozen=True)
+class _Chart:
+    """Exact derivative matrices of the full equations, for linearizing in a chart of the manifold."""
+
+    rest: Callable  # (t, q, mu, p) -> E at rest
+    r1_q: Callable  # (t, q, qd, qdd, Lambda, mu, p) -> dE/dq - sum_k Lambda_k d2f_k/dq2
+    r1_qd: Callable  # (t, q, qd, qdd, mu, p) -> dE/dqdot
+    mass: Callable  # (t, q, qd, p) -> dE/dqdd
+    r2_q: Callable  # (t, q, qd, qdd, p) -> d(d2f/dt2)/dq
+    r2_qd: Callable  # (t, q, qd, p) -> d(d2f/dt2)/dqdot
+    velocity_q: Callable  # (t, q, qd, p) -> d(J qd + df/dt)/dq
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The symbolic work of linearizing one system, done once (a sweep reuses it for every parameter value)."""
+
+    system: System
+    model: NumericModel
+    reduced: _Reduced | None
+    chart: _Chart | None
+    preferred_independent: tuple[int, ...]  # the derivation's independent coordinates (indices)
+
+
+def prepare(system: System, derivation: Derivation | None = None) -> Prepared:
+    """Derive (unless given the mass-matrix-form derivation, mu symbolic) and generate the numeric pieces."""
+    if derivation is None:
+        derivation = derive(system, explicit=False)
+    model = build_numeric_model(system, derivation)
+    kin = Kinematics.of(system)
+    reduced = _reduced(system, kin, derivation.constraint_jacobian)
+    chart = None if reduced is not None else _chart(system, kin, derivation.constraint_jacobian)
+    preferred = tuple(i for i, q in enumerate(system.coordinates) if q in derivation.independent)
+    return Prepared(system, model, reduced, chart, preferred)
+
+
+def _reduced(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> _Reduced | None:
+    manifold = choose_manifold(system, kin, jacobian)
+    dependent = dict(manifold.dependent_coordinates)
+    if system.constraints and len(dependent) != len(system.constraints):
+        return None
+    reduction = reduce_to_independent(system, manifold.independent, dependent)
+    rk = reduction.kinematics
+    equations = tuple(
+        sympy.expand(e - force)
+        for e, force in zip(lagrange_expressions(reduction.lagrangian0, rk, system.mu), reduction.forces)
+    )
+    rest = {v: 0 for v in (*rk.qd, *rk.qdd)}
+    full = [derivative_matrix(equations, symbols) for symbols in (rk.qdd, rk.qd, rk.q)]
+    mass, damping, stiffness = (matrix.xreplace(rest).applyfunc(tidy) for matrix in full)
+    t, mu = system.time, system.mu
+    s, sd, sdd = list(rk.q), list(rk.qd), list(rk.qdd)
+    p = [parameter.symbol for parameter in system.parameters]
+    values = [dependent.get(q, q) for q in system.coordinates]
+    rates = [rk.d_dt(value) for value in values]
+    at_rest = [equation.xreplace(rest) for equation in equations]
+    no_acceleration = {a: 0 for a in rk.qdd}
+    return _Reduced(
+        kinematics=rk,
+        dependent=frozen_mapping(dependent),
+        equations=equations,
+        mass=mass,
+        damping=damping,
+        stiffness=stiffness,
+        rest=_lambdify([s, t, mu, p], at_rest),
+        matrices=_lambdify([s, t, mu, p], [mass, damping, stiffness]),
+        motion=_lambdify([s, sd, t, mu, p], [full[0], [e.xreplace(no_acceleration) for e in equations]]),
+        derivatives=_lambdify([s, sd, sdd, t, mu, p], [full[2], full[1]]),
+        coordinates=_lambdify([s, t, p], values),
+        velocities=_lambdify([s, sd, t, p], rates),
+    )
+
+
+def _chart(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> _Chart:
+    t, mu = system.time, system.mu
+    q, qd, qdd = list(kin.q), list(kin.qd), list(kin.qdd)
+    p = [parameter.symbol for parameter in system.parameters]
+    multipliers = [sympy.Dummy(f"Lambda_{k + 1}") for k in range(len(system.constraints))]
+    equations = [e - force for e, force in zip(lagrange_expressions(system.lagrangian0, kin, mu), system.forces)]
+    reaction = [sum((lam * jacobian[k, i] for k, lam in enumerate(multipliers)), sympy.Integer(0)) for i in range(len(q))]
+    second = [kin.d_dt(kin.d_dt(f)) for f in system.constraints]  # J qdd + c
+    velocity = [kin.d_dt(f) for f in system.constraints]  # J qd + df/dt
+    rest = {v: 0 for v in (*qd, *qdd)}
+    return _Chart(
+        rest=_lambdify([t, q, mu, p], [e.xreplace(rest) for e in equations]),
+        r1_q=_lambdify([t, q, qd, qdd, multipliers, mu, p], derivative_matrix(equations, q) - derivative_matrix(reaction, q)),
+        r1_qd=_lambdify([t, q, qd, qdd, mu, p], derivative_matrix(equations, qd)),
+        mass=_lambdify([t, q, qd, p], derivative_matrix(equations, qdd)),
+        r2_q=_lambdify([t, q, qd, qdd, p], derivative_matrix(second, q)),
+        r2_qd=_lambdify([t, q, qd, p], derivative_matrix(second, qd)),
+        velocity_q=_lambdify([t, q, qd, p], derivative_matrix(velocity, q)),
+    )
+
+
+# ------------------------------------------------------------------------------------------ helpers
+
+
+def _matrix(value: object, rows: int, columns: int) -> np.ndarray:
+    """A lambdified matrix as a float array of the right shape (constant entries broadcast)."""
+    return np.broadcast_to(np.asarray(value, dtype=float), (rows, columns)).copy() if rows * columns else np.zeros((rows, columns))
+
+
+def _vector(value: object, size: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(value, dtype=float).reshape(-1) if size else np.zeros(0), (size,)).copy()
+
+
+def _newton(residual: Callable[[np.ndarray], np.ndarray], jacobian: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
+            converged: Callable[[np.ndarray], bool]) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Newton's method with least-squares steps, halved until the residual decreases."""
+    x, r = x0.copy(), residual(x0)
+    for _ in range(NEWTON_ITERATIONS):
+        if converged(r):
+            return x, r, True
+        step = np.linalg.lstsq(jacobian(x), -r, rcond=None)[0]
+        size = 1.0
+        while size > 1e-6:
+            trial = x + size * step
+            trial_r = residual(trial)
+            if np.all(np.isfinite(trial_r)) and np.linalg.norm(trial_r) < np.linalg.norm(r):
+                break
+            size /= 2
+        else:
+            return x, r, converged(r)
+        x, r = trial, trial_r
+    return x, r, converged(r)
+
+
+def _describe(names: Sequence[str], values: Sequence[float]) -> str:
+    return ", ".join(f"{name} = {value:.6g}" for name, value in zip(names, values))
+
+
+def _state_matrix(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    d = mass.shape[0]
+    return np.block([[np.zeros((d, d)), np.eye(d)], [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping)]])
+
+
+def _cleaned(values: np.ndarray) -> list[complex]:
+    """Eigenvalues with rounding noise (parts below 1e-12 of the largest) set to zero, sorted."""
+    scale = max(1.0, float(np.abs(values).max(initial=0.0)))
+    cleaned = [complex(0.0 if abs(v.real) < 1e-12 * scale else v.real, 0.0 if abs(v.imag) < 1e-12 * scale else v.imag) for v in values]
+    return sorted(cleaned, key=lambda v: (round(v.real, 12), v.imag))
+
+
+def _frequencies(mass0: np.ndarray, stiffness0: np.ndarray) -> tuple[list[float], list[float | None]]:
+    """omega**2 (eigenvalues of M^-1 K at mu = 0, ascending) and omega = sqrt(omega**2) where it is not negative."""
+    values = np.linalg.eigvals(np.linalg.solve(mass0, stiffness0)) if mass0.size else np.zeros(0)
+    scale = max(1.0, float(np.abs(values).max(initial=0.0)))
+    squares = sorted(float(v.real) if abs(v.real) > 1e-12 * scale else 0.0 for v in values)
+    return squares, [math.sqrt(w2) if w2 >= 0 else None for w2 in squares]
+
+
+def _verdict(eigenvalues: Sequence[complex], mu: float, conservative: bool, stiffness_positive: bool) -> tuple[bool | None, str, str]:
+    """Stability from the eigenvalues of the state matrix: (stable, verdict, reason)."""
+    if not eigenvalues:
+        return None, "marginal", "no independent coordinates: nothing can move"
+    scale = max(1.0, max(abs(v) for v in eigenvalues))
+    tolerance = STABILITY_TOLERANCE * scale
+    growing = max(eigenvalues, key=lambda v: v.real)
+    if growing.real > tolerance:
+        kind = "real" if growing.imag == 0 else "complex"
+        return False, "unstable", f"the {kind} eigenvalue {_complex(growing)} has a positive real part: perturbations grow like exp({growing.real:.6g} t)"
+    if growing.real < -tolerance:
+        return True, "stable", (f"every eigenvalue has a negative real part: perturbations decay at least like exp({growing.real:.6g} t)"
+                                + (f" (mu/2 = {mu / 2:.6g})" if abs(-growing.real - mu / 2) <= 1e-9 * scale else ""))
+    zero = [v for v in eigenvalues if abs(v) <= tolerance]
+    if zero:
+        return None, "marginal", (f"{len(zero)} eigenvalue(s) zero: K is singular, a neutral direction"
+                                  " (the linear equations do not decide; look at higher orders)")
+    if conservative and stiffness_positive:
+        return None, "marginal", ("every eigenvalue is imaginary (undamped oscillations at mu = 0); K is positive definite and the"
+                                  " energy is conserved, so the equilibrium is Lyapunov-stable (Lagrange-Dirichlet), not asymptotically;"
+                                  " any mu > 0 makes it stable")
+    return None, "marginal", "the eigenvalues with the largest real part lie on the imaginary axis: the linear equations do not decide"
+
+
+def _complex(value: complex) -> str:
+    if value.imag == 0:
+        return f"{value.real:.6g}"
+    return f"{value.real:.6g} {'+' if value.imag > 0 else '-'} {abs(value.imag):.6g} i"
+
+
+def _floquet_verdict(multipliers: Sequence[complex], period: float) -> tuple[bool | None, str, str]:
+    largest = max(multipliers, key=abs)
+    size = abs(largest)
+    if size > 1 + MULTIPLIER_TOLERANCE:
+        return False, "unstable", (f"the Floquet multiplier {_complex(largest)} lies outside the unit circle (|rho| = {size:.6g}):"
+                                   f" perturbations grow by that factor every period T = {period:.6g}")
+    if size < 1 - MULTIPLIER_TOLERANCE:
+        return True, "stable", (f"every Floquet multiplier lies inside the unit circle (largest |rho| = {size:.6g}):"
+                                f" perturbations shrink at least by that factor every period T = {period:.6g}")
+    return None, "marginal", (f"the largest Floquet multiplier lies on the unit circle (|rho| = {size:.9g}, within {MULTIPLIER_TOLERANCE:g}):"
+                              " bounded, not decaying (linearly stable, not asymptotically)")
+
+
+def _exact_point(value: float) -> sympy.Expr | None:
+    """0 or a multiple of pi/2 when value is one to rounding: where a symbolic matrix can take the exact point."""
+    quarter = value / (math.pi / 2)
+    nearest = round(quarter)
+    if abs(quarter - nearest) <= 1e-12 * max(1.0, abs(quarter)):
+        return sympy.Rational(nearest, 2) * sympy.pi
+    return None
+
+
+# -------------------------------------------------------------------------------------------- main
+
+
+def linearize(
+    system: System,
+    about: Mapping[str, float] | None = None,
+    mu: float | None = None,
+    parameters: Mapping[str, float] | None = None,
+    floquet: bool = False,
+    prepared: Prepared | None = None,
+    from_cli: bool = False,
+) -> Linearization:
+    """The equilibrium near `about` (default: the file's initial positions), its linear equations and stability.
+
+    With floquet=True the system must be driven periodically: the periodic orbit near `about` is found by
+    shooting and the monodromy matrix's multipliers decide its stability.
+    """
+    prepared = prepared if prepared is not None else prepare(system)
+    system = prepared.system
+    about = dict(about or {})
+    for name in about:
+        if name not in system.coordinate_names:
+            check_names(system, {}, {name: 0.0})  # the closest name, for a misspelt one
+            raise UsageError(f"--about {name}: give coordinates only (the equilibrium is at rest)",
+                             f"use one of: {', '.join(system.coordinate_names)}")
+    values = parameter_values(system, parameters)
+    mu = system.mu_value if mu is None else float(mu)
+    if not math.isfinite(mu):
+        raise UsageError(f"mu must be a finite number, got {mu!r}")
+    p = np.array([values[parameter.name] for parameter in system.parameters], dtype=float)
+    numbers = {parameter.symbol: sympy.Float(values[parameter.name]) for parameter in system.parameters}
+    start_values = about if about else {
+        key: value for key, value in initial_values(system, values).items() if not key.startswith("dot(")
+    }
+    state = consistent_initial_state(prepared.model, p, start_values, list(about) if from_cli else ())
+    if prepared.reduced is not None:
+        dependence = time_dependence(prepared.reduced.equations, system.time, numbers)
+    else:
+        dependence = time_dependence([system.lagrangian0, *system.constraints, *system.forces], system.time, numbers)
+    _check_time_dependence(system, dependence, floquet, prepared.reduced is not None)
+    context = _Context(system, prepared, mu, p, frozen_mapping(values), state.q, tuple(state.warnings))
+    if floquet:
+        return _floquet(context, dependence)
+    if prepared.reduced is not None:
+        return _reduced_equilibrium(context)
+    return _chart_equilibrium(context)
+
+
+@dataclass(frozen=True)
+class _Context:
+    system: System
+    prepared: Prepared
+    mu: float
+    p: np.ndarray
+    parameters: Mapping[str, float]
+    start: np.ndarray  # consistent positions to start from
+    notes: tuple[str, ...]
+
+    def start_mapping(self) -> Mapping[str, float]:
+        return frozen_mapping(dict(zip(self.system.coordinate_names, map(float, self.start))))
+
+
+def _check_time_dependence(system: System, dependence: TimeDependence, floquet: bool, reduced: bool) -> None:
+    where = "the reduced equations" if reduced else "the equations (Lagrangian, constraints or forces)"
+    if dependence.kind == "other":
+        raise LinearizeError(
+            f"{where} of '{system.name}' depend on {system.time} and not periodically ({dependence.reason}):"
+            " there is no equilibrium and no periodic orbit to linearize about",
+            "linearize needs equations free of t (equilibria, relative equilibria) or periodic in t (--floquet)",
+        )
+    if dependence.kind == "periodic" and not floquet:
+        raise LinearizeError(
+            f"{where} of '{system.name}' depend on {system.time} periodically (period {dependence.period:.6g}):"
+            " there is no equilibrium at rest, only periodic orbits",
+            "use --floquet for the stability of the periodic orbit near the start (Floquet multipliers)",
+        )
+    if dependence.kind == "none" and floquet:
+        raise LinearizeError(
+            f"--floquet needs periodic driving, but {where} of '{system.name}' do not depend on {system.time}",
+            "leave out --floquet: the eigenvalues of the state matrix decide the stability of its equilibria",
+        )
+
+
+def _no_equilibrium(context: _Context, names: Sequence[str], start: Sequence[float], residual: float, hint_extra: str = "") -> LinearizeError:
+    return LinearizeError(
+        f"no equilibrium found near {_describe(names, start)}: Newton's method on the equations at rest did not converge"
+        f" (residual {residual:.3g}){hint_extra}",
+        "start elsewhere with --about NAME=VALUE (repeatable), or check that the system can be at rest",
+    )
+
+
+def _reduced_equilibrium(context: _Context) -> Linearization:
+    system, reduced, p, mu = context.system, context.prepared.reduced, context.p, context.mu
+    assert reduced is not None
+    names = [q.name for q in reduced.kinematics.q]
+    index = [system.coordinates.index(q) for q in reduced.kinematics.q]
+    d = len(index)
+    s0 = context.start[index]
+
+    def residual(s: np.ndarray) -> np.ndarray:
+        return _vector(reduced.rest(s, 0.0, mu, p), d)
+
+    def stiffness(s: np.ndarray) -> np.ndarray:
+        return _matrix(reduced.matrices(s, 0.0, mu, p)[2], d, d)
+
+    scale = max(float(np.abs(residual(s0)).max(initial=0.0)), float(np.abs(stiffness(s0)).max(initial=0.0)) * max(1.0, float(np.abs(s0).max(initial=0.0))))
+    s, r, ok = _newton(residual, stiffness, s0, lambda r: float(np.abs(r).max(initial=0.0)) <= FORCE_TOLERANCE * scale)
+    if not ok:
+        free = [e.xreplace({v: 0 for v in (*reduced.kinematics.qd, *reduced.kinematics.qdd)}) for e in reduced.equations]
+        if not any(e.has(*reduced.kinematics.q) for e in free):
+            raise LinearizeError(
+                f"'{system.name}' has no equilibrium: at rest its reduced equations "
+                + "; ".join(f"{name}: {to_text(e)} = 0" for name, e in zip(names, free))
+                + f" do not involve the coordinates and do not hold (residual {float(np.abs(r).max()):.3g})",
+                "a body that is always pushed the same way never rests: there is nothing to linearize about",
+            )
+        raise _no_equilibrium(context, names, s0, float(np.abs(r).max()))
+    mass, damping, stiff = (_matrix(value, d, d) for value in reduced.matrices(s, 0.0, mu, p))
+    mass0, _, stiff0 = (_matrix(value, d, d) for value in reduced.matrices(s, 0.0, 0.0, p))
+    symbolic = _symbolic_matrices(system, reduced, s)
+    q = _vector(reduced.coordinates(s, 0.0, p), len(system.coordinates))
+    qd = _vector(reduced.velocities(s, np.zeros(d), 0.0, p), len(system.coordinates))
+    return _static_result(context, names, "reduced", s0, q, qd, float(np.abs(r).max(initial=0.0)), mass, damping, stiff,
+                          mass0, stiff0, symbolic, conservative=_conservative(system, reduced=True))
+
+
+def _conservative(system: System, reduced: bool) -> bool:
+    """Energy conserved at mu = 0 in the coordinates linearized: no forces, and no t where it matters."""
+    if any(force != 0 for force in system.forces):
+        return False
+    return reduced or not (system.lagrangian0.has(system.time) or any(f.has(system.time) for f in system.constraints))
+
+
+def _symbolic_matrices(system: System, reduced: _Reduced, s: np.ndarray) -> Mapping[str, sympy.Matrix]:
+    """M, C, K (and A for few coordinates) exactly, at the equilibrium's coordinates where they are exact (0, pi/2, ...)."""
+    exact = {}
+    for symbol, value in zip(reduced.kinematics.q, s):
+        point = _exact_point(float(value))
+        if point is not None:
+            exact[symbol] = point
+    mass, damping, stiffness = (matrix.xreplace(exact).applyfunc(tidy) for matrix in (reduced.mass, reduced.damping, reduced.stiffness))
+    result = {"mass_matrix": mass, "damping_matrix": damping, "stiffness_matrix": stiffness}
+    d = mass.rows
+    if d <= SYMBOLIC_STATE_MAX:
+        inverse = mass.inv()
+        result["state_matrix"] = sympy.Matrix(sympy.BlockMatrix([
+            [sympy.zeros(d, d), sympy.eye(d)], [(-inverse * stiffness).applyfunc(tidy), (-inverse * damping).applyfunc(tidy)]
+        ]).as_explicit()) if d else sympy.zeros(0, 0)
+    return frozen_mapping(result)
+
+
+def _chart_columns(jacobian: np.ndarray, preferred_independent: Sequence[int]) -> tuple[list[int], list[int]]:
+    """Independent and dependent coordinate indices of a chart: the derivation's choice if its block is well conditioned."""
+    m, n = jacobian.shape
+    largest = float(np.linalg.svd(jacobian, compute_uv=False).max(initial=0.0)) if jacobian.size else 0.0
+    dependent = [i for i in range(n) if i not in preferred_independent]
+    if len(dependent) == m and m:
+        smallest = float(np.linalg.svd(jacobian[:, dependent], compute_uv=False).min())
+        if smallest > CONDITION_LIMIT * largest:
+            return list(preferred_independent), dependent
+    from scipy.linalg import qr
+
+    pivots = qr(jacobian, pivoting=True, mode="r")[1]
+    dependent = sorted(int(i) for i in pivots[:m])
+    return [i for i in range(n) if i not in dependent], dependent
+
+
+def _null_basis(jacobian: np.ndarray, independent: Sequence[int], dependent: Sequence[int]) -> np.ndarray:
+    """N with J N = 0 and the identity in the independent rows: dq = N ds."""
+    n = jacobian.shape[1]
+    basis = np.zeros((n, len(independent)))
+    basis[list(independent), range(len(independent))] = 1.0
+    basis[list(dependent)] = -np.linalg.solve(jacobian[:, dependent], jacobian[:, independent])
+    return basis
+
+
+def _chart_equilibrium(context: _Context) -> Linearization:
+    system, prepared, p, mu = context.system, context.prepared, context.p, context.mu
+    chart, model = prepared.chart, prepared.model
+    assert chart is not None
+    n, m = model.n, model.m
+    zeros = np.zeros(n)
+
+    def split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return x[:n], x[n:]
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        q, lam = split(x)
+        return np.concatenate([_vector(chart.rest(0.0, q, mu, p), n) - model.jacobian_matrix(0.0, q, p).T @ lam,
+                               model.constraint_values(0.0, q, p)])
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        q, lam = split(x)
+        J = model.jacobian_matrix(0.0, q, p)
+        return np.block([[_matrix(chart.r1_q(0.0, q, zeros, zeros, lam, mu, p), n, n), -J.T], [J, np.zeros((m, m))]])
+
+    q0 = context.start
+    forces0 = _vector(chart.rest(0.0, q0, mu, p), n)
+    J0 = model.jacobian_matrix(0.0, q0, p)
+    lam0 = np.linalg.lstsq(J0.T, forces0, rcond=None)[0]
+    force_scale = max(float(np.abs(forces0).max(initial=0.0)), 1e-300)
+    length_scale = max(1.0, float(np.abs(q0).max(initial=0.0)))
+
+    def converged(r: np.ndarray) -> bool:
+        return float(np.abs(r[:n]).max(initial=0.0)) <= FORCE_TOLERANCE * force_scale and float(np.abs(r[n:]).max(initial=0.0)) <= 1e-12 * length_scale
+
+    x, r, ok = _newton(residual, jacobian, np.concatenate([q0, lam0]), converged)
+    q, lam = split(x)
+    J = model.jacobian_matrix(0.0, q, p)
+    independent, dependent = _chart_columns(J, prepared.preferred_independent)
+    names = [system.coordinate_names[i] for i in independent]
+    if not ok:
+        raise _no_equilibrium(context, system.coordinate_names, q0, float(np.abs(r).max()))
+    basis = _null_basis(J, independent, dependent)
+
+    def reduced_matrices(at_mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        mass = basis.T @ _matrix(chart.mass(0.0, q, zeros, p), n, n) @ basis
+        damping = basis.T @ _matrix(chart.r1_qd(0.0, q, zeros, zeros, at_mu, p), n, n) @ basis
+        stiffness = basis.T @ _matrix(chart.r1_q(0.0, q, zeros, zeros, lam, at_mu, p), n, n) @ basis
+        return mass, damping, stiffness
+
+    mass, damping, stiffness = reduced_matrices(mu)
+    mass0, _, stiffness0 = reduced_matrices(0.0)
+    return _static_result(context, names, "chart", q0[independent], q, np.zeros(n), float(np.abs(r).max(initial=0.0)),
+                          mass, damping, stiffness, mass0, stiffness0, None, conservative=_conservative(system, reduced=False))
+
+
+def _static_result(
+    context: _Context, names: Sequence[str], route: str, start_independent: np.ndarray, q: np.ndarray, qd: np.ndarray, residual: float,
+    mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, mass0: np.ndarray, stiffness0: np.ndarray,
+    symbolic: Mapping[str, sympy.Matrix] | None, conservative: bool,
+) -> Linearization:
+    state = _state_matrix(mass, damping, stiffness)
+    squares, frequencies = _frequencies(mass0, stiffness0)
+    eigenvalues = _cleaned(np.linalg.eigvals(state)) if state.size else []
+    symmetric = np.allclose(stiffness0, stiffness0.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(stiffness0).max(initial=0.0))))
+    positive = symmetric and bool(squares) and min(squares) > 0
+    undamped = np.allclose(damping - context.mu * mass, 0.0, atol=1e-12 * max(1.0, float(np.abs(damping).max(initial=0.0))))
+    stable, verdict, reason = _verdict(eigenvalues, context.mu, conservative and undamped, positive)
+    names_all = context.system.coordinate_names
+    return Linearization(
+        system=context.system,
+        mu=context.mu,
+        parameters=context.parameters,
+        start=context.start_mapping(),
+        equilibrium=frozen_mapping(dict(zip(names_all, map(float, q)))),
+        velocities=frozen_mapping(dict(zip(names_all, map(float, qd)))),
+        time=0.0,
+        residual=residual,
+        independent=tuple(names),
+        route=route,
+        mass_matrix=_rows(mass),
+        damping_matrix=_rows(damping),
+        stiffness_matrix=_rows(stiffness),
+        state_matrix=_rows(state),
+        symbolic=symbolic,
+        omega_squared=tuple(squares),
+        natural_frequencies=tuple(frequencies),
+        eigenvalues=tuple(eigenvalues),
+        stable=stable,
+        verdict=verdict,
+        reason=reason,
+        notes=context.notes,
+    )
+
+
+def _rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(value) for value in row) for row in np.asarray(matrix, dtype=float))
+
+
+# ------------------------------------------------------------------------------------------ Floquet
+
+
+def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
+    """Shooting for the periodic orbit near the start, then the multipliers of its monodromy matrix."""
+    system, prepared, p, mu = context.system, context.prepared, context.p, context.mu
+    period = float(dependence.period)
+    model = prepared.model
+    n = model.n
+    if prepared.reduced is not None:
+        reduced = prepared.reduced
+        index = [system.coordinates.index(q) for q in reduced.kinematics.q]
+        names = [q.name for q in reduced.kinematics.q]
+        d = len(index)
+
+        def variational(t: float, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            s, sd = z[:d], z[d:]
+            mass_value, free = reduced.motion(s, sd, t, mu, p)
+            mass = _matrix(mass_value, d, d)
+            sdd = np.linalg.solve(mass, -_vector(free, d))
+            by_s, by_sd = (_matrix(value, d, d) for value in reduced.derivatives(s, sd, sdd, t, mu, p))
+            matrix = np.block([[np.zeros((d, d)), np.eye(d)], [-np.linalg.solve(mass, by_s), -np.linalg.solve(mass, by_sd)]])
+            return np.concatenate([sd, sdd]), matrix
+
+        def period_map(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            end, phi = monodromy(variational, z, np.eye(2 * d), 0.0, period)
+            return end, phi, variational(0.0, z)[1]
+
+        def full_state(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return _vector(reduced.coordinates(z[:d], 0.0, p), n), _vector(reduced.velocities(z[:d], z[d:], 0.0, p), n)
+
+        def mass_at(z: np.ndarray) -> np.ndarray:
+            return _matrix(reduced.motion(z[:d], z[d:], 0.0, mu, p)[0], d, d)
+
+        route = "reduced"
+    else:
+        chart = prepared.chart
+        assert chart is not None
+        J0 = model.jacobian_matrix(0.0, context.start, p)
+        independent, dependent = _chart_columns(J0, prepared.preferred_independent)
+        names = [system.coordinate_names[i] for i in independent]
+        d = len(independent)
+        guess = [context.start.copy()]
+
+        def full_state(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            q = guess[0].copy()
+            q[independent] = z[:d]
+            projected = project_positions(model, 0.0, q, dependent, p)
+            if projected is None:
+                raise LinearizeError(f"the chart of {', '.join(names)} left the constraint manifold while looking for a periodic orbit",
+                                     "start closer to the orbit with --about")
+            guess[0] = projected
+            J = model.jacobian_matrix(0.0, projected, p)
+            qd = np.zeros(n)
+            qd[independent] = z[d:]
+            qd[dependent] = np.linalg.solve(J[:, dependent], -(J[:, independent] @ z[d:] + model.rate_values(0.0, projected, p)))
+            return projected, qd
+
+        def full_variational(t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            q, qd = y[:n], y[n:]
+            qdd, lam = model.accelerations(t, q, qd, mu, p)
+            J = model.jacobian_matrix(t, q, p)
+            m = J.shape[0]
+            augmented = np.block([[_matrix(chart.mass(t, q, qd, p), n, n), -J.T], [J, np.zeros((m, m))]])
+            right = -np.block([
+                [_matrix(chart.r1_q(t, q, qd, qdd, lam, mu, p), n, n), _matrix(chart.r1_qd(t, q, qd, qdd, mu, p), n, n)],
+                [_matrix(chart.r2_q(t, q, qd, qdd, p), m, n), _matrix(chart.r2_qd(t, q, qd, p), m, n)],
+            ])
+            rows = np.linalg.solve(augmented, right)[:n]
+            return np.concatenate([qd, qdd]), np.block([[np.zeros((n, n)), np.eye(n)], [rows]])
+
+        def tangent(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+            """(ds, ds') -> (dq, dq') on the tangent space of the state manifold at t = 0."""
+            J = model.jacobian_matrix(0.0, q, p)
+            basis = _null_basis(J, independent, dependent)
+            velocity = np.zeros((n, d))
+            velocity[dependent] = -np.linalg.solve(J[:, dependent], _matrix(chart.velocity_q(0.0, q, qd, p), len(dependent), n) @ basis)
+            return np.block([[basis, np.zeros((n, d))], [velocity, basis]])
+
+        pick = np.array(independent + [n + i for i in independent])
+
+        def period_map(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            q, qd = full_state(z)
+            lift = tangent(q, qd)
+            end, phi = monodromy(full_variational, np.concatenate([q, qd]), lift, 0.0, period)
+            return end[pick], phi[pick], full_variational(0.0, np.concatenate([q, qd]))[1][pick] @ lift
+
+        def mass_at(z: np.ndarray) -> np.ndarray:
+            q, qd = full_state(z)
+            basis = _null_basis(model.jacobian_matrix(0.0, q, p), independent, dependent)
+            return basis.T @ _matrix(chart.mass(0.0, q, qd, p), n, n) @ basis
+
+        route = "chart"
+        index = independent
+
+    z = np.concatenate([context.start[index], np.zeros(d)])
+    start = z.copy()
+    for _ in range(SHOOTING_ITERATIONS):
+        end, phi, state = period_map(z)
+        gap = end - z
+        if float(np.abs(gap).max(initial=0.0)) <= SHOOTING_TOLERANCE * max(1.0, float(np.abs(z).max(initial=0.0))):
+            break
+        z = z - np.linalg.lstsq(phi - np.eye(2 * d), gap, rcond=None)[0]
+    else:
+        raise LinearizeError(
+            f"no periodic orbit found near {_describe(names, start[:d])}: shooting over the period T = {period:.6g}"
+            f" did not converge (|z(T) - z(0)| = {float(np.abs(gap).max()):.3g})",
+            "start elsewhere with --about NAME=VALUE",
+        )
+    multipliers = sorted((complex(v) for v in np.linalg.eigvals(phi)), key=lambda v: (-abs(v), v.real, v.imag))
+    stable, verdict, reason = _floquet_verdict(multipliers, period)
+    q, qd = full_state(z)
+    mass = mass_at(z)
+    damping, stiffness = -mass @ state[d:, d:], -mass @ state[d:, :d]
+    names_all = system.coordinate_names
+    return Linearization(
+        system=system,
+        mu=mu,
+        parameters=context.parameters,
+        start=context.start_mapping(),
+        equilibrium=frozen_mapping(dict(zip(names_all, map(float, q)))),
+        velocities=frozen_mapping(dict(zip(names_all, map(float, qd)))),
+        time=0.0,
+        residual=float(np.abs(gap).max(initial=0.0)),
+        independent=tuple(names),
+        route=route,
+        mass_matrix=_rows(mass),
+        damping_matrix=_rows(damping),
+        stiffness_matrix=_rows(stiffness),
+        state_matrix=_rows(state),
+        symbolic=None,
+        omega_squared=(),
+        natural_frequencies=(),
+        eigenvalues=(),
+        stable=stable,
+        verdict=verdict,
+        reason=reason,
+        period=period,
+        floquet_multipliers=tuple(multipliers),
+        notes=context.notes + (f"the periodic orbit starts at t = 0; matrices are those of the variational equation at t = 0",),
+    )
+
+
+def floquet_sweep(
+    system: System, name: str, values: Sequence[float], about: Mapping[str, float] | None = None, mu: float | None = None,
+    parameters: Mapping[str, float] | None = None, prepared: Prepared | None = None, from_cli: bool = False,
+) -> tuple[Linearization, ...]:
+    """The Floquet analysis at each value of one parameter (the symbolic work done once)."""
+    prepared = prepared if prepared is not None else prepare(system)
+    check_names(prepared.system, {name: 0.0}, {})
+    return tuple(
+        linearize(prepared.system, about=about, mu=mu, parameters={**dict(parameters or {}), name: float(value)}, floquet=True,
+                  prepared=prepared, from_cli=from_cli)
+        for value in values
+    )
