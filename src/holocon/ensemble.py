@@ -21,6 +21,7 @@ import numpy as np
 import sympy
 
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL
+from holocon.model import System
 from holocon.numeric import NumericModel
 
 # DOP853's step-size control constants, as in scipy.integrate (holocon.solve's integrator).
@@ -40,13 +41,12 @@ class ConstraintFunctions:
     rate: Callable[..., list]  # (t, q, p) -> [df_1/dt .. df_m/dt]
 
 
-def constraint_functions(model: NumericModel) -> ConstraintFunctions:
+def constraint_functions(system: System) -> ConstraintFunctions:
     """Generate the constraint functions in list form (the model's return numpy matrices, which cannot mix scalars and arrays)."""
-    system = model.system
     t, q = system.time, list(system.coordinates)
     p = [parameter.symbol for parameter in system.parameters]
     f = sympy.Matrix(list(system.constraints))
-    jacobian = f.jacobian(q) if model.m else sympy.zeros(0, model.n)
+    jacobian = f.jacobian(q) if system.constraints else sympy.zeros(0, len(q))
 
     def generate(entries: Sequence[sympy.Expr]) -> Callable[..., list]:
         return sympy.lambdify([t, q, p], list(entries), modules="numpy", cse=True)
@@ -198,10 +198,12 @@ def integrate_batch(
     *,
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
-    constraints: ConstraintFunctions | None = None,
+    constraints: ConstraintFunctions,
 ) -> BatchResult:
-    """Integrate every run of the batch over the sample times (DOP853 per interval, projection at each sample)."""
-    constraints = constraints or constraint_functions(model)
+    """Integrate every run of the batch over the sample times (DOP853 per interval, projection at each sample).
+
+    `constraints` are constraint_functions(system) of the model's system.
+    """
     method = _Dop853()
     n, m = model.n, model.m
     count = batch.mu.shape[0]

@@ -273,6 +273,10 @@ class BatchRows:
         """Rows whose run failed."""
         return sum(status != "ok" for status in self.columns["status"])
 
+    def noted(self) -> int:
+        """Rows of runs that succeeded with a note in their message."""
+        return sum(status == "ok" and bool(message) for status, message in zip(self.columns["status"], self.columns["message"]))
+
 
 @dataclass(frozen=True)
 class Prepared:
@@ -300,7 +304,7 @@ def prepare(system: System, use_cache: bool = True) -> Prepared:
 
     derivation = cached_derive(system, use_cache=use_cache, explicit=False)
     model = build_numeric_model(system, derivation)
-    return Prepared(system, model, constraint_functions(model))
+    return Prepared(system, model, constraint_functions(system))
 
 
 @functools.lru_cache(maxsize=4)
@@ -725,6 +729,7 @@ class SweepResult:
     rows: tuple[BatchRows, ...]
     failures: int
     computed: int
+    noted: int  # runs that succeeded with a note (how their initial state was made consistent)
 
 
 def execute(
@@ -762,6 +767,7 @@ def execute(
     work = batches(todo, batch_size)
     kept: list[BatchRows] = list(done) if (keep or parquet) else []
     failures = sum(batch.failures() for batch in done)
+    noted = sum(batch.noted() for batch in done)
     completed = len(finished)
     with contextlib.ExitStack() as stack:
         trajectory_writer = TrajectoryWriter(outputs.trajectories, system, stack) if outputs.trajectories is not None else None
@@ -774,6 +780,7 @@ def execute(
             progress(completed, len(runs))
         for rows in run_batches(system, plan, work, engine, outputs.trajectories is not None or keep_trajectories, use_cache):
             failures += rows.failures()
+            noted += rows.noted()
             completed += len(rows.runs)
             if stream is not None:
                 stream.write(csv_text(columns, rows, header) if outputs.output_format == "csv" else jsonl_text(columns, rows))
@@ -794,7 +801,7 @@ def execute(
         write_parquet(outputs.output, columns, kept, key)
         shutil.rmtree(parts_directory(outputs.output), ignore_errors=True)
     kept.sort(key=lambda batch: batch.first)
-    return SweepResult(tuple(columns), tuple(kept) if keep else (), failures, len(todo))
+    return SweepResult(tuple(columns), tuple(kept) if keep else (), failures, len(todo), noted)
 
 
 def data_frame(result: SweepResult) -> pandas.DataFrame:
