@@ -20,3 +20,16 @@ constraints:
   - y2 + ell/2 = r*phi
 initial:
   y2: -1.0
+draw:
+  # The pulley's centre is at height 0; the string runs down from either side of it.
+  points:
+    axle: [0, 0]
+    left: [-r, 0]
+    right: [r, 0]
+    mass1: [-r, y1]
+    mass2: [r, y2]
+  shapes:
+    - string: [left, mass1]
+    - string: [right, mass2]
+    - {circle: axle, radius: r, angle: phi}
+    - mass: [mass1, mass2]

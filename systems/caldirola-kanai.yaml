@@ -15,3 +15,14 @@ potential: k*x**2/2
 initial:
   x: 1.0
   dot(x): 0
+draw:
+  # The spring is fixed to a wall 1.5 to the left of the equilibrium x = 0.
+  points:
+    wall_top: [-1.5, 0.3]
+    wall_bottom: [-1.5, -0.3]
+    anchor: [-1.5, 0]
+    mass: [x, 0]
+  shapes:
+    - path: [wall_top, wall_bottom]
+    - spring: [anchor, mass]
+    - mass: mass

@@ -21,3 +21,16 @@ initial:
   rho: 1.0
   dot(rho): 0
   dot(phi): 2.5
+draw:
+  # From the side (x = rho*cos(phi), z) on the left, from above on the right.
+  points:
+    vertex: [0, 0]
+    rim_left: [-2*tan(alpha), 2]
+    rim_right: [2*tan(alpha), 2]
+    side: [rho*cos(phi), z]
+    axis: [5*tan(alpha), 1]
+    top: [5*tan(alpha) + rho*cos(phi), 1 + rho*sin(phi)]
+  shapes:
+    - path: [rim_left, vertex, rim_right]
+    - trace: top
+    - mass: [side, top]

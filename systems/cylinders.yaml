@@ -21,3 +21,11 @@ independent: [phi]
 initial:
   phi: 0.5
   dot(phi): 0
+draw:
+  # psi is the rolling cylinder's own rotation angle; its marker points at the contact when psi = 0.
+  points:
+    axis: [0, 0]
+    centre: [(R - a)*sin(phi), -(R - a)*cos(phi)]
+  shapes:
+    - {ring: axis, radius: R}
+    - {circle: centre, radius: a, angle: psi - pi/2}

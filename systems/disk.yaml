@@ -17,3 +17,13 @@ constraints:
 initial:
   theta: 0
   dot(theta): 0
+draw:
+  # The incline goes down to the right at alpha; the centre stands R above the contact point.
+  points:
+    top: [0, 0]
+    foot: [cos(alpha), -sin(alpha)]
+    centre: [y*cos(alpha) + R*sin(alpha), -y*sin(alpha) + R*cos(alpha)]
+  shapes:
+    - line: [top, foot]
+    - {circle: centre, radius: R, angle: pi/2 - theta}
+  view: {follow: centre, width: 8*R}

@@ -23,3 +23,10 @@ constraints:
 initial:
   x1: 0.6
   x2: 1.2
+draw:
+  points: {pivot: [0, 0], bob1: [x1, y1], bob2: [x2, y2]}
+  shapes:
+    - trace: bob2
+    - rod: [pivot, bob1]
+    - rod: [bob1, bob2]
+    - mass: [bob1, bob2]

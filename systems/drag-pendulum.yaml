@@ -23,3 +23,9 @@ forces:
 initial:
   x: 0.8
   dot(x): 0
+draw:
+  points: {pivot: [0, 0], bob: [x, y]}
+  shapes:
+    - trace: bob
+    - rod: [pivot, bob]
+    - mass: bob

@@ -20,3 +20,13 @@ constraints:
 initial:
   theta: 0
   dot(theta): 0
+draw:
+  # As for the disk: the incline goes down to the right at alpha.
+  points:
+    top: [0, 0]
+    foot: [cos(alpha), -sin(alpha)]
+    centre: [y*cos(alpha) + R*sin(alpha), -y*sin(alpha) + R*cos(alpha)]
+  shapes:
+    - line: [top, foot]
+    - {ring: centre, radius: R, angle: pi/2 - theta}
+  view: {follow: centre, width: 8*R}

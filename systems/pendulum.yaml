@@ -18,3 +18,8 @@ constraints:
 initial:
   x: 0.5
   dot(x): 0
+draw:
+  points: {pivot: [0, 0], bob: [x, y]}
+  shapes:
+    - rod: [pivot, bob]
+    - mass: bob

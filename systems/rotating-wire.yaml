@@ -16,3 +16,12 @@ constraints:
 initial:
   r: 0.1
   dot(r): 0
+draw:
+  # Seen from above; the bead runs out along the wire exponentially fast, so keep --t-end short (about 2).
+  points:
+    axis: [0, 0]
+    bead: [r*cos(phi), r*sin(phi)]
+  shapes:
+    - line: [axis, bead]
+    - trace: bead
+    - mass: bead

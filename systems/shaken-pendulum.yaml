@@ -23,3 +23,14 @@ initial:
   x: 0.1
   y: 0.53989794855663561
   dot(x): 0
+draw:
+  # The support moves on a short vertical rail; at nu = 200 rad/s it shakes faster than the frames.
+  points:
+    rail_top: [0, 2*a]
+    rail_bottom: [0, -2*a]
+    support: [0, h]
+    bob: [x, y]
+  shapes:
+    - path: [rail_top, rail_bottom]
+    - rod: [support, bob]
+    - mass: bob

@@ -21,3 +21,15 @@ initial:
   z: -0.8660254037844386
   dot(x): 0
   dot(y): 1.5
+draw:
+  # Two projections side by side: from the side (x, z) on the left, from above (x, y) on the right.
+  points:
+    pivot: [0, 0]
+    side: [x, z]
+    axis: [3*l, 0]
+    top: [3*l + x, y]
+  shapes:
+    - trace: top
+    - rod: [pivot, side]
+    - rod: [axis, top]
+    - mass: [side, top]

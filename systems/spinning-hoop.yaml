@@ -23,3 +23,14 @@ independent: [theta]
 initial:
   theta: 0.1
   dot(theta): 0
+draw:
+  # In the plane of the hoop, which turns with it: the vertical axis and the bead at r, theta.
+  points:
+    centre: [0, 0]
+    axis_top: [0, R]
+    axis_bottom: [0, -R]
+    bead: [r*sin(theta), -r*cos(theta)]
+  shapes:
+    - path: [axis_top, axis_bottom]
+    - {ring: centre, radius: R}
+    - mass: bead

@@ -28,3 +28,16 @@ independent: [s1, s2]
 initial:
   s1: 0
   s2: 0.7
+draw:
+  # s down the slope, n off it; the view follows the centre of mass, which slides at g*sin(alpha).
+  points:
+    top: [0, 0]
+    foot: [cos(alpha), -sin(alpha)]
+    block1: [s1*cos(alpha) + n1*sin(alpha), -s1*sin(alpha) + n1*cos(alpha)]
+    block2: [s2*cos(alpha) + n2*sin(alpha), -s2*sin(alpha) + n2*cos(alpha)]
+    centre: ["(m1*s1 + m2*s2)/(m1 + m2)*cos(alpha)", "-(m1*s1 + m2*s2)/(m1 + m2)*sin(alpha)"]
+  shapes:
+    - line: [top, foot]
+    - spring: [block1, block2]
+    - mass: [block1, block2]
+  view: {follow: centre, width: 4*L0}

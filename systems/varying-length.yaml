@@ -21,3 +21,9 @@ constraints:
 initial:
   phi: 0.2
   dot(phi): 0
+draw:
+  points: {pivot: [0, 0], bob: [r*sin(phi), -r*cos(phi)]}
+  shapes:
+    - trace: bob
+    - string: [pivot, bob]
+    - mass: bob

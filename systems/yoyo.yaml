@@ -20,3 +20,15 @@ constraints:
 initial:
   theta: 0
   dot(theta): 0
+draw:
+  # The string hangs from the hand at x = 0 and leaves the axle (radius r) on its left; the yo-yo's
+  # rim is drawn at the radius of a uniform disk of moment of inertia I, sqrt(2*I/M).
+  points:
+    hand: [0, 0]
+    leaves: [0, -y]
+    centre: [r, -y]
+  shapes:
+    - string: [hand, leaves]
+    - {circle: centre, radius: sqrt(2*I/M), angle: pi/2 - theta}
+    - {circle: centre, radius: r}
+  view: {follow: centre, width: 8*sqrt(2*I/M)}

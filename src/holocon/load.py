@@ -737,9 +737,11 @@ DRAW_SHAPES: dict[str, tuple[int, int | None, str]] = {
     "spring": (2, 2, "a spring joins 2 points"),
     "line": (2, 2, "a line (ground, incline or wire, drawn across the whole view) passes through 2 points"),
     "string": (2, None, "a string runs through 2 or more points"),
+    "path": (2, None, "a path (a fixed outline: wall, cone, rail) runs through 2 or more points"),
     "mass": (1, None, "a mass is drawn at 1 or more points"),
     "trace": (1, None, "a trace follows the path of 1 or more points"),
-    "circle": (1, 1, "a circle is drawn around 1 centre point"),
+    "circle": (1, 1, "a circle (a disk, filled) is drawn around 1 centre point"),
+    "ring": (1, 1, "a ring (a hoop, not filled) is drawn around 1 centre point"),
 }
 CIRCLE_KEYS = ("radius", "angle")
 
@@ -804,22 +806,22 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
         kind, kind_node, value_node = kinds[0]
         fewest, most, meaning = DRAW_SHAPES[kind]
         options = {key: (key_node, value) for key, key_node, value in items if key != kind}
-        allowed = CIRCLE_KEYS if kind == "circle" else ()
+        allowed = CIRCLE_KEYS if kind in ("circle", "ring") else ()
         for key, (key_node, _) in options.items():
             if key not in allowed:
-                hint = did_you_mean(key, list(allowed)) or ("a circle has 'radius' and 'angle'" if allowed else f"a {kind} takes no other keys")
+                hint = did_you_mean(key, list(allowed)) or (f"a {kind} has 'radius' and 'angle'" if allowed else f"a {kind} takes no other keys")
                 raise context.error(key_node, f"unknown key '{key}' in a {kind} of 'draw'", hint)
         members = [value_node] if isinstance(value_node, yaml.ScalarNode) and not _is_null(value_node) else _sequence(value_node, context, f"the points of a {kind}")
         if len(members) < fewest or (most is not None and len(members) > most):
             raise context.error(value_node, f"a {kind} of 'draw' names {len(members)} point{'s' if len(members) != 1 else ''}: {meaning}", f"for example {_shape_example(kind)}")
         members_names = tuple(point(member, f"a {kind} of 'draw'") for member in members)
         radius = angle = None
-        if kind == "circle":
+        if allowed:
             if "radius" not in options:
-                raise context.error(kind_node, "a circle of 'draw' needs a 'radius'", f"for example {_shape_example(kind)}")
-            radius = expression(options["radius"][1], "the radius of a circle")
+                raise context.error(kind_node, f"a {kind} of 'draw' needs a 'radius'", f"for example {_shape_example(kind)}")
+            radius = expression(options["radius"][1], f"the radius of a {kind}")
             if "angle" in options:
-                angle = expression(options["angle"][1], "the angle of a circle")
+                angle = expression(options["angle"][1], f"the angle of a {kind}")
         reader.positions[f"draw.shapes.{index}"] = context.at(entry)
         shapes.append(Shape(kind, members_names, radius, angle))
 
@@ -846,6 +848,7 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
 def _shape_example(kind: str) -> str:
     return {
         "rod": "'- rod: [pivot, bob]'", "spring": "'- spring: [wall, block]'", "line": "'- line: [top, foot]'",
-        "string": "'- string: [left, pulley, right]'", "mass": "'- mass: bob' or '- mass: [bob1, bob2]'",
+        "string": "'- string: [left, pulley, right]'", "path": "'- path: [rim_left, vertex, rim_right]'", "mass": "'- mass: bob' or '- mass: [bob1, bob2]'",
         "trace": "'- trace: bob'", "circle": "'- {circle: centre, radius: R, angle: -theta}'",
+        "ring": "'- {ring: centre, radius: R, angle: -theta}'",
     }[kind]

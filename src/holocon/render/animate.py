@@ -15,6 +15,7 @@ import dataclasses
 import io
 import math
 import sys
+import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,10 +40,10 @@ ANIMATE_HINT = (
 )
 
 # Later kinds are drawn on top of earlier ones.
-DRAW_ORDER = ("line", "trace", "string", "spring", "rod", "circle", "mass")
+DRAW_ORDER = ("line", "path", "trace", "string", "spring", "rod", "circle", "ring", "mass")
 COLOURS = {
-    "line": "#7f7f7f", "trace": "#ff7f0e", "string": "#8c564b", "spring": "#2ca02c", "rod": "#303030",
-    "circle": "#1f77b4", "mass": "#d62728",
+    "line": "#7f7f7f", "path": "#7f7f7f", "trace": "#ff7f0e", "string": "#8c564b", "spring": "#2ca02c", "rod": "#303030",
+    "circle": "#1f77b4", "ring": "#1f77b4", "mass": "#d62728",
 }  # fmt: skip
 MASS_COLOUR = (0xD6, 0x27, 0x28)  # COLOURS["mass"] as RGB, for tests that look for masses in the pixels
 
@@ -150,8 +151,8 @@ def _view(
         span[0] = float(width[0])
     if height is not None:
         span[1] = float(height[0])
-    # Keep the frame between 1:2 and 2:1 by widening the narrow side.
-    span = np.maximum(span, span[::-1] / 2)
+    # Keep the frame between 3:4 and 4:3 by widening the narrow side.
+    span = np.maximum(span, span[::-1] * 0.75)
     return np.tile((low + high) / 2, (frames, 1)), np.tile(span, (frames, 1))
 
 
@@ -176,7 +177,10 @@ class _Stage:
         self.axes.set_aspect("equal", adjustable="box")
         self.axes.grid(True, alpha=0.25)
         self.axes.tick_params(labelsize=7)
-        self.axes.set_title(system.title or system.name, fontsize=8)
+        self.axes.set_title(textwrap.shorten(system.title or system.name, 64, placeholder=" ..."), fontsize=8)
+        if self.drawing.follow is not None:
+            # The numbers would change in every frame (and the GIF with them); the grid shows the motion.
+            self.axes.tick_params(labelbottom=False, labelleft=False)
         self.clock = self.axes.text(0.02, 0.97, "", transform=self.axes.transAxes, va="top", fontsize=8)
         self.artists: list[tuple[int, object, object | None]] = []  # shape index, main artist, circle marker
         for kind in DRAW_ORDER:
@@ -184,8 +188,9 @@ class _Stage:
                 if shape.kind != kind:
                     continue
                 colour = COLOURS[kind]
-                if kind == "circle":
-                    patch = Circle((0, 0), 1, facecolor=colour, edgecolor=colour, alpha=0.35, lw=2)
+                if kind in ("circle", "ring"):
+                    face = colour if kind == "circle" else "none"
+                    patch = Circle((0, 0), 1, facecolor=face, edgecolor=colour, alpha=0.35 if kind == "circle" else 1.0, lw=2)
                     self.axes.add_patch(patch)
                     marker = Line2D([], [], color=colour, lw=2) if shape.angle is not None else None
                     if marker is not None:
@@ -193,7 +198,7 @@ class _Stage:
                     self.artists.append((index, patch, marker))
                     continue
                 style = {
-                    "line": {"lw": 1.5}, "trace": {"lw": 1, "alpha": 0.6}, "string": {"lw": 1}, "spring": {"lw": 1.5},
+                    "line": {"lw": 1.5}, "path": {"lw": 1.5}, "trace": {"lw": 1, "alpha": 0.6}, "string": {"lw": 1}, "spring": {"lw": 1.5},
                     "rod": {"lw": 3, "solid_capstyle": "round"}, "mass": {"ls": "none", "marker": "o", "markersize": 10},
                 }[kind]  # fmt: skip
                 for _ in shape.points if kind == "trace" else (None,):
@@ -213,7 +218,7 @@ class _Stage:
         for index, artist, marker in self.artists:
             shape = self.drawing.shapes[index]
             at = [points[name][k] for name in shape.points]
-            if shape.kind == "circle":
+            if shape.kind in ("circle", "ring"):
                 radius = float(self.scene.radii[index][k])
                 artist.center, artist.radius = tuple(at[0]), abs(radius)
                 data = [tuple(at[0]), radius]
@@ -339,7 +344,7 @@ def _palette() -> object:
     """A Pillow palette image: the drawing's colours, black and the grid's grey, each in shades towards white."""
     from PIL import Image
 
-    bases = [*COLOURS.values(), "#000000", "#b0b0b0"]
+    bases = [*dict.fromkeys(COLOURS.values()), "#000000", "#b0b0b0"]
     colours = [(255, 255, 255)]
     for base in bases:
         rgb = tuple(int(base[i : i + 2], 16) for i in (1, 3, 5))
