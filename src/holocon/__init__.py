@@ -5,6 +5,7 @@ Data flows one way: load (YAML -> System) -> derive (System -> Derivation) -> so
 """
 
 import importlib
+import os
 import sys
 import types
 
@@ -12,8 +13,10 @@ import types
 class _CallableModule(types.ModuleType):
     """The module holocon.solve, callable as its own solve function: holocon.solve(system, ...)."""
 
-    def __call__(self, *args, **kwargs):
-        return self.solve(*args, **kwargs)
+    def __call__(self, system, /, *args, **kwargs):
+        if isinstance(system, (str, os.PathLike)):  # a path or a built-in name (loading it imports sympy)
+            system = importlib.import_module("holocon.load").as_system(system)
+        return self.solve(system, *args, **kwargs)
 
 
 class _Package(types.ModuleType):
