@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -9,7 +10,8 @@ import click
 
 from holocon.budget import stage
 from holocon.cache import cached_derive
-from holocon.derive import EXPLICIT_MAX_UNKNOWNS
+from holocon.derive import EXPLICIT_MAX_TERMS
+from holocon.canonical import SECTION_SECONDS
 from holocon.cli.app import (
     EXIT_STATUS_HELP, cache_option, debug_option, files_argument, jobs_option, main, output_option, quiet_option, read_system,
     run_batch, stdout_is_terminal, timeout_option,
@@ -29,8 +31,14 @@ FORMATS = ("text", "latex", "json", "jsonl")
 @click.option("--mu", type=float, default=None, help="Substitute this number for mu (default: mu stays symbolic).")
 @click.option(
     "--explicit", is_flag=True,
-    help=f"Solve accelerations and multipliers symbolically even above {EXPLICIT_MAX_UNKNOWNS} unknowns (coordinates +"
-    " constraints), where the report otherwise stops at the mass-matrix form M, J, forcing and bias (can be slow).",
+    help=f"Solve accelerations and multipliers symbolically even where the exact solve is estimated above {EXPLICIT_MAX_TERMS:,}"
+    " terms, where the report otherwise stops at the mass-matrix form M, J, forcing and bias (can be slow).",
+)
+@click.option(
+    "--unbounded", is_flag=True,
+    help=f"Compute every part of the canonical method (Hamiltonian, reduced system, energy balance) however long it takes"
+    f" (still within --timeout), instead of marking a part that needs more than {SECTION_SECONDS:g} s unavailable;"
+    " its canonical part is not cached.",
 )
 @click.option(
     "-s", "--section", "sections", multiple=True, type=click.Choice(list(SECTIONS)),
@@ -44,16 +52,18 @@ FORMATS = ("text", "latex", "json", "jsonl")
 @debug_option
 def derive_command(
     files: tuple[str, ...], output_format: str, standalone: bool, mu: float | None, explicit: bool, sections: tuple[str, ...],
-    output: Path | None, jobs: int, use_cache: bool, quiet: bool, timeout: float, debug: bool,
+    output: Path | None, jobs: int, use_cache: bool, quiet: bool, timeout: float, debug: bool, unbounded: bool = False,
 ) -> None:
     """Derive the equations of motion of FILES (paths, built-in names, or - for stdin).
 
     Prints the Lagrangian L = L0 exp(mu t), the Euler-Lagrange equations with multipliers
     (d/dt dL/dqdot - dL/dq = exp(mu t) Q + sum lambda_k df_k/dq), accelerations, multipliers,
     constraint forces, momenta, the mu -> 0 limit, the Hamiltonian with Hamilton's equations, the
-    reduced system in the independent coordinates and the energy balance. Above 6 unknowns
-    (coordinates + constraints) the accelerations are left implicit in the linear system
-    M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c; --explicit solves them anyway.
+    reduced system in the independent coordinates and the energy balance. Where the exact solve is
+    estimated to be too large, the accelerations are left implicit in the linear system
+    M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c, with a note; --explicit solves them anyway. A
+    part of the canonical method that does not finish within its bound is marked unavailable, with a
+    note; --unbounded computes it anyway.
 
     Example: holocon derive systems/disk.yaml --section reduced --section hamiltonian
     """
@@ -62,7 +72,7 @@ def derive_command(
     styled = stdout_is_terminal() and output is None
     process = functools.partial(
         derive_file, output_format=output_format, standalone=standalone, styled=styled, mu=mu, use_cache=use_cache,
-        sections=sections or None, explicit=explicit or None,
+        sections=sections or None, explicit=explicit or None, unbounded=unbounded,
     )
     run_batch(files, process, output=output, timeout=timeout, debug=debug, jobs=jobs, quiet=quiet)
 
@@ -72,14 +82,21 @@ derive_command.name = "derive"
 
 def derive_file(
     name: str, *, output_format: str, standalone: bool, styled: bool, mu: float | None, use_cache: bool,
-    sections: tuple[str, ...] | None = None, explicit: bool | None = None,
+    sections: tuple[str, ...] | None = None, explicit: bool | None = None, unbounded: bool = False,
 ) -> str:
     """Load, derive (through the cache) and render one file; module-level so that worker processes can run it."""
     system = read_system(name)
     with stage("deriving"):
         # The canonical part is cached with the derivation: it costs about as much again.
         with_canonical = sections is None or any(name in CANONICAL_SECTIONS for name in sections)
-        derivation = cached_derive(system, mu, use_cache=use_cache, with_canonical=with_canonical, explicit=explicit)
+        if unbounded and with_canonical:
+            # the cache holds the bounded canonical part: only the derivation comes from it
+            from holocon.canonical import canonical
+
+            derivation = cached_derive(system, mu, use_cache=use_cache, with_canonical=False, explicit=explicit)
+            derivation = dataclasses.replace(derivation, canonical=canonical(derivation, seconds=None))
+        else:
+            derivation = cached_derive(system, mu, use_cache=use_cache, with_canonical=with_canonical, explicit=explicit)
     with stage("rendering"):
         return render(derivation, output_format, standalone, styled, sections)
 

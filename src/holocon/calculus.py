@@ -47,36 +47,67 @@ def derivative_matrix(exprs: Sequence[sympy.Expr], symbols: Sequence[sympy.Symbo
 
 
 def expanded_size(expr: sympy.Expr, cap: int = 10**9) -> int:
-    """An estimate of the number of terms of expr expanded over a common denominator (capped at `cap`).
+    """An estimate of the terms of expr over a common denominator, numerator plus denominator (capped at `cap`).
 
-    Products multiply the sizes of their factors, sums add them, an integer power b**k (of either sign:
-    a denominator is multiplied into the numerator of a sum) counts the multinomial size of b**|k|. It
-    is what cancel's conversion to polynomials must build, found in one walk of the tree without
-    expanding anything, so that an expensive simplification can be skipped before it starts.
+    Products multiply the sizes of their factors, sums add them after bringing each term to the common
+    denominator (the union of their denominator factors), an integer power b**k counts the multinomial
+    size of b**|k|. It is what cancel's conversion to polynomials must build, found in one walk of the
+    tree without expanding anything, so that an expensive simplification can be skipped before it starts.
     """
-    memo: dict[sympy.Basic, int] = {}
+    memo: dict[sympy.Basic, tuple[int, dict[sympy.Basic, int]]] = {}
+    base_sizes: dict[sympy.Basic, int] = {}
 
-    def size(node: sympy.Basic) -> int:
-        if node.is_Atom or not node.args:
+    def power_size(terms: int, power: int) -> int:
+        if terms <= 1:
             return 1
+        return math.comb(terms + power - 1, power) if power < 64 else cap
+
+    def denominator_size(factors: dict[sympy.Basic, int]) -> int:
+        value = 1
+        for base, power in factors.items():
+            value = min(cap, value * power_size(base_sizes[base], power))
+        return value
+
+    def size(node: sympy.Basic) -> tuple[int, dict[sympy.Basic, int]]:
+        if node.is_Atom or not node.args:
+            return 1, {}
         if node in memo:
             return memo[node]
         if node.is_Add:
-            value = sum(size(arg) for arg in node.args)
+            parts = [size(arg) for arg in node.args]
+            common: dict[sympy.Basic, int] = {}
+            for _, factors in parts:
+                for base, power in factors.items():
+                    common[base] = max(common.get(base, 0), power)
+            numerator = 0
+            for terms, factors in parts:
+                missing = {base: power - factors.get(base, 0) for base, power in common.items() if power > factors.get(base, 0)}
+                numerator = min(cap, numerator + terms * denominator_size(missing))
+            value = (numerator, common)
         elif node.is_Mul:
-            value = 1
+            numerator, factors = 1, {}
             for arg in node.args:
-                value = min(cap, value * size(arg))
+                terms, arg_factors = size(arg)
+                numerator = min(cap, numerator * terms)
+                for base, power in arg_factors.items():
+                    factors[base] = factors.get(base, 0) + power
+            value = (numerator, factors)
         elif node.is_Pow and node.exp.is_Integer:
-            terms, power = size(node.base), abs(int(node.exp))
-            value = math.comb(terms + power - 1, power) if terms > 1 and power < 64 else (terms if terms == 1 else cap)
+            terms, factors = size(node.base)
+            power = int(node.exp)
+            if power > 0:
+                value = (power_size(terms, power), {base: p * power for base, p in factors.items()})
+            else:
+                base_sizes[node.base] = terms
+                inverted = {base: p * -power for base, p in factors.items()}
+                value = (denominator_size(inverted), {node.base: -power} if terms > 1 or node.base.free_symbols else {})
         else:  # a function or a symbolic power is one generator of the polynomial ring
-            value = 1
-        value = min(cap, value)
+            value = (1, {})
         memo[node] = value
         return value
 
-    return size(sympy.sympify(expr))
+    numerator, factors = size(sympy.sympify(expr))
+    return min(cap, numerator + denominator_size(factors))
 
 
 def permanent_size(sizes: Sequence[Sequence[int]], cap: int = 10**12) -> int:

@@ -14,6 +14,13 @@ The energy balance follows from the equations divided by exp(mu t) (E_i = Q_i + 
     d/dt(sum qd p0 - L0) = -mu sum qd_i dL0/dqd_i + sum Q_i qd_i - sum_k Lambda_k df_k/dt - dL0/dt|explicit,
 
 using sum_i J_ki qd_i = -df_k/dt|explicit on the motion; Lambda_k = lambda_k exp(-mu t).
+
+Every part has a bounded effort: simplifications are skipped where their inputs are large (derive's
+size estimates; the expression is then printed as formed, which is correct), the exact solves of the
+Legendre transforms are estimated first like derive's, and each part (the Hamiltonian, the reduced
+system, the reduced Hamiltonian, the energy balance) runs within SECTION_SECONDS of wall time. A part
+that does not finish is marked unavailable with a note saying so and how to ask for it anyway
+(`holocon derive --unbounded`, or canonical(derivation, seconds=None)); the other parts are unaffected.
 """
 
 from __future__ import annotations
@@ -23,10 +30,10 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.calculus import derivative_matrix, total_derivative
+from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative, within
 from holocon.derive import (
     CANCEL_MAX_OPS,
-    EXPLICIT_MAX_UNKNOWNS,
+    EXPLICIT_MAX_TERMS,
     Kinematics,
     choose_manifold,
     energy_function,
@@ -49,6 +56,7 @@ SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression 
 # variables (582 ops x 14 symbols) took 0.25 s each to come back unchanged, while every expression of the
 # built-in systems that cancel does shorten stays below it (the largest, 540 x 10, in the shaken pendulum).
 LIGHT_MAX_WORK = 6000
+SECTION_SECONDS = 3.0  # wall time of each canonical part before it is given up as unavailable
 IMPLICIT_MULTIPLIERS = (
     "the multipliers lambda_k are left implicit (mass-matrix form): Hamilton's equations hold with the symbols"
     " lambda_k, whose values solve M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c (use --explicit to solve them)"
@@ -108,19 +116,22 @@ class EnergyBalance:
     source: str  # how E was formed
     kinetic: sympy.Expr | None
     potential: sympy.Expr | None
-    energy: sympy.Expr  # E(q, dot(q), t)
-    dissipation: sympy.Expr  # -mu sum dot(q_i) dL0/d(dot(q_i)): the power dissipated through mu
-    forces: sympy.Expr  # sum Q_i dot(q_i)
-    constraints: sympy.Expr  # -exp(-mu t) sum lambda_k df_k/dt, with the derived multipliers
-    constraints_in_multipliers: sympy.Expr  # the same with the symbols lambda_k
-    explicit_time: sympy.Expr  # -dL0/dt at fixed q, dot(q)
-    remainder: sympy.Expr  # d/dt(E - h0) along the motion; 0 when T is quadratic and V velocity-free
-    rate: sympy.Expr  # dE/dt along the motion: the sum of the parts above
-    energy_function: sympy.Expr  # h = sum dot(q) dL/d(dot(q)) - L = exp(mu t) h0
-    energy_function_explicit_time: sympy.Expr  # -dL/dt at fixed q, dot(q)
-    energy_function_forces: sympy.Expr  # exp(mu t) sum Q_i dot(q_i)
-    energy_function_constraints: sympy.Expr  # -sum lambda_k df_k/dt, with the derived multipliers
-    energy_function_rate: sympy.Expr  # dh/dt along the motion
+    # the rest is None where the balance is unavailable (it did not finish within its bound: see note)
+    energy: sympy.Expr | None  # E(q, dot(q), t)
+    dissipation: sympy.Expr | None  # -mu sum dot(q_i) dL0/d(dot(q_i)): the power dissipated through mu
+    forces: sympy.Expr | None  # sum Q_i dot(q_i)
+    constraints: sympy.Expr | None  # -exp(-mu t) sum lambda_k df_k/dt, with the derived multipliers
+    constraints_in_multipliers: sympy.Expr | None  # the same with the symbols lambda_k
+    explicit_time: sympy.Expr | None  # -dL0/dt at fixed q, dot(q)
+    remainder: sympy.Expr | None  # d/dt(E - h0) along the motion; 0 when T is quadratic and V velocity-free
+    rate: sympy.Expr | None  # dE/dt along the motion: the sum of the parts above
+    energy_function: sympy.Expr | None  # h = sum dot(q) dL/d(dot(q)) - L = exp(mu t) h0
+    energy_function_explicit_time: sympy.Expr | None  # -dL/dt at fixed q, dot(q)
+    energy_function_forces: sympy.Expr | None  # exp(mu t) sum Q_i dot(q_i)
+    energy_function_constraints: sympy.Expr | None  # -sum lambda_k df_k/dt, with the derived multipliers
+    energy_function_rate: sympy.Expr | None  # dh/dt along the motion
+    available: bool = True
+    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -236,8 +247,12 @@ def _legendre(
     mass = velocity_hessian(first, velocities)
     if mass.has(*velocities):
         return "the momenta are not linear in the velocities (L0 is not quadratic in them): no explicit Legendre transform"
-    if n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal():
-        return f"{n} coordinates with a full mass matrix: the Legendre transform is left implicit (p = exp(mu t) dL0/d(dot q))"
+    estimate = solve_estimate(mass)
+    if estimate > EXPLICIT_MAX_TERMS:
+        return (
+            f"the exact inversion of the {n} x {n} mass matrix is estimated at {estimate:,} terms > {EXPLICIT_MAX_TERMS:,}:"
+            " the Legendre transform is left implicit (p = exp(mu t) dL0/d(dot q))"
+        )
     rank = generic_rank(mass)
     if rank < n:
         return (
@@ -268,6 +283,12 @@ def _legendre(
     )
     momenta = tuple(grow * sympy.factor_terms(derivative) for derivative in first)
     return Legendre(tuple(coordinates), momentum_symbols, momenta, canonical_velocities, hamiltonian, equations)
+
+
+def solve_estimate(mass: sympy.Matrix) -> int:
+    """Estimated terms of inverting a mass matrix exactly (derive.explicit_estimate's measure, for M qd = s - a)."""
+    sizes = [[0 if mass[i, j] == 0 else expanded_size(mass[i, j]) for j in range(mass.cols)] for i in range(mass.rows)]
+    return permanent_size(sizes)
 
 
 def _hamiltonian(derivation: Derivation, effort: Effort | None = None) -> Hamiltonian:
@@ -304,7 +325,7 @@ def _not_reduced(system: System, independent: tuple[sympy.Symbol, ...]) -> Reduc
     )
 
 
-def _reduced(derivation: Derivation, effort: Effort | None = None) -> Reduced:
+def _reduced(derivation: Derivation, effort: Effort | None = None, seconds: float | None = None) -> Reduced:
     system = derivation.system
     kin = Kinematics.of(system)
     t, mu = system.time, derivation.mu
@@ -321,28 +342,35 @@ def _reduced(derivation: Derivation, effort: Effort | None = None) -> Reduced:
         independent, dependent = manifold.independent, manifold.dependent_coordinates
         if independent != derivation.independent or len(dependent) != len(system.constraints):
             return _not_reduced(system, derivation.independent)
-    reduction = reduce_to_independent(system, independent, dependent)
-    q_ind, qd_ind, qdd_ind = reduction.kinematics.q, reduction.kinematics.qd, reduction.kinematics.qdd
-    lagrangian0 = effort.light(reduction.lagrangian0)
-    forces = [effort.light(force) for force in reduction.forces]
-    e = [effort.light(ei) for ei in lagrange_expressions(lagrangian0, reduction.kinematics, mu)]
-    equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
-    n = len(q_ind)
-    at_rest = {qdd: 0 for qdd in qdd_ind}
-    mass = derivative_matrix(e, qdd_ind)
-    # The same size limit as derive's: a large coupled reduced system is left for the numeric solve.
-    implicit = derivation.form != "explicit" and n > EXPLICIT_MAX_UNKNOWNS and not mass.is_diagonal()
-    try:
-        bias = sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])
-        accelerations = () if implicit else tuple(tidy(a) for a in solve_linear(mass, bias))
-    except DerivationError:
-        accelerations = ()
-    transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n, effort)
+    with within(seconds) as bound:  # the reduced Lagrangian, equations and accelerations
+        reduction = reduce_to_independent(system, independent, dependent)
+        q_ind, qd_ind, qdd_ind = reduction.kinematics.q, reduction.kinematics.qd, reduction.kinematics.qdd
+        lagrangian0 = effort.light(reduction.lagrangian0)
+        forces = [effort.light(force) for force in reduction.forces]
+        e = [effort.light(ei) for ei in lagrange_expressions(lagrangian0, reduction.kinematics, mu)]
+        equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
+        n = len(q_ind)
+        at_rest = {qdd: 0 for qdd in qdd_ind}
+        mass = derivative_matrix(e, qdd_ind)
+        # The same size limit as derive's: a large coupled reduced system is left for the numeric solve.
+        estimate = solve_estimate(mass) * max((expanded_size(ei) for ei in e), default=1)
+        implicit = derivation.form != "explicit" and estimate > EXPLICIT_MAX_TERMS
+        try:
+            bias = sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])
+            accelerations = () if implicit else tuple(tidy(a) for a in solve_linear(mass, bias))
+        except DerivationError:
+            accelerations = ()
+    if not bound.finished:
+        return Reduced(False, unfinished("the reduced system", seconds), derivation.independent, frozen_mapping(dependent))
+    with within(seconds) as bound:
+        transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n, effort)
+    if not bound.finished:
+        transform = unfinished("the reduced Hamiltonian", seconds)
     note = "no constraints: the reduced system is the system itself" if not system.constraints else (
         "the constraints solved for " + ", ".join(f"{q.name} = {to_text(value)}" for q, value in dependent.items())
     )
     if implicit:
-        note += f"; the reduced accelerations are left implicit ({n} coupled coordinates > {EXPLICIT_MAX_UNKNOWNS})"
+        note += f"; the reduced accelerations are left implicit (their exact solve is estimated at {estimate:,} terms > {EXPLICIT_MAX_TERMS:,})"
     return Reduced(
         True,
         note,
@@ -415,7 +443,32 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
     )
 
 
-def canonical(derivation: Derivation) -> Canonical:
-    """The Hamiltonian with Hamilton's equations, the reduced system and the energy balance of a derivation."""
+def unfinished(part: str, seconds: float | None) -> str:
+    """The note of a part given up at its effort bound: why, and how to ask for it anyway."""
+    return (
+        f"{part} is not available: it did not finish within its effort bound of {seconds:g} s (bounded effort; the"
+        " rest of the derivation is unaffected). To compute it however long it takes, run `holocon derive FILE"
+        " --unbounded` (still within --timeout), or canonical(derivation, seconds=None) in Python"
+    )
+
+
+def canonical(derivation: Derivation, seconds: float | None = SECTION_SECONDS) -> Canonical:
+    """The Hamiltonian with Hamilton's equations, the reduced system and the energy balance of a derivation.
+
+    Each part gets `seconds` of wall time (None: unbounded); one that does not finish is marked unavailable.
+    """
     effort = _effort(derivation)
-    return Canonical(_hamiltonian(derivation, effort), _reduced(derivation, effort), _energy(derivation, effort))
+    with within(seconds) as bound:
+        hamiltonian = _hamiltonian(derivation, effort)
+    if not bound.finished:
+        hamiltonian = Hamiltonian(None, (), unfinished("the Hamiltonian", seconds))
+    reduced = _reduced(derivation, effort, seconds)  # its equations and its Hamiltonian are bounded separately
+    with within(seconds) as bound:
+        energy = _energy(derivation, effort)
+    if not bound.finished:
+        system = derivation.system
+        energy = EnergyBalance(
+            "T + V" if system.kinetic is not None else "the energy function of L0", system.kinetic, system.potential,
+            *([None] * 14), available=False, note=unfinished("the energy balance", seconds),
+        )
+    return Canonical(hamiltonian, reduced, energy)

@@ -66,8 +66,9 @@ CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself g
 SIMPLIFY_MAX_OPS = 80  # trigsimp only on small expressions (sympy.simplify itself is not used: ~0.4 s even on the disk)
 FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
 # The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
-# form unless explicit=True.
-EXPLICIT_MAX_TERMS = 20_000
+# form unless explicit=True: the shipped systems estimate at most 512 (the Cartesian double pendulum 256), the
+# 3-link Cartesian chain, whose exact solve took minutes, 4,096 and the rigid triangle 40,960.
+EXPLICIT_MAX_TERMS = 2_000
 CANCEL_MAX_TERMS = 3_000  # expanded_size above which quick_cancel keeps the expression as it is
 FACTOR_MAX_WORK = 10**9  # operations x symbols above which tidy does not try sympy.factor (multivariate factoring)
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero

@@ -12,6 +12,7 @@ import sympy
 from holocon import __version__
 from holocon.expr import remembering, to_text
 from holocon.model import Derivation, System
+from holocon.render.sections import implicit_note
 
 
 def _number(value: float | None) -> float | None:
@@ -60,6 +61,8 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
         # M qdd - J^T Lambda = forcing, J qdd = -constraint_bias (always present; the only form of the
         # accelerations when "form" is "mass_matrix", where accelerations and multipliers are {})
         "form": derivation.form,
+        # why the accelerations are left implicit and how to get them ("" in the explicit form)
+        "form_note": implicit_note(derivation) if derivation.form == "mass_matrix" else "",
         "mass_matrix": _rows(derivation.mass_matrix, text),
         "forcing": dict(zip(names, map(text, derivation.forcing))),
         "constraint_jacobian": _rows(derivation.constraint_jacobian, text),
@@ -115,6 +118,11 @@ def canonical_document(canonical, text: Callable[[sympy.Expr], str] = to_text) -
     reduced = canonical.reduced
     reduced_hamiltonian, reduced_equations = _legendre_document(reduced.hamiltonian, reduced.hamiltonian_note, text)
     energy = canonical.energy
+    available = getattr(energy, "available", True)
+
+    def text_or_none(expr: sympy.Expr | None) -> str | None:
+        return None if expr is None else text(expr)
+
     return {
         "hamiltonian": hamiltonian,
         "hamilton_equations": equations,
@@ -130,26 +138,28 @@ def canonical_document(canonical, text: Callable[[sympy.Expr], str] = to_text) -
             "hamilton_equations": reduced_equations,
         },
         "energy": {
+            "available": available,
+            "note": getattr(energy, "note", ""),
             "source": energy.source,
-            "kinetic": None if energy.kinetic is None else text(energy.kinetic),
-            "potential": None if energy.potential is None else text(energy.potential),
-            "energy": text(energy.energy),
+            "kinetic": text_or_none(energy.kinetic),
+            "potential": text_or_none(energy.potential),
+            "energy": text_or_none(energy.energy),
             "rate": {
-                "dissipation": text(energy.dissipation),
-                "forces": text(energy.forces),
-                "constraints": text(energy.constraints),
-                "constraints_in_multipliers": text(energy.constraints_in_multipliers),
-                "explicit_time": text(energy.explicit_time),
-                "remainder": text(energy.remainder),
-                "total": text(energy.rate),
-            },
-            "energy_function": text(energy.energy_function),
+                "dissipation": text_or_none(energy.dissipation),
+                "forces": text_or_none(energy.forces),
+                "constraints": text_or_none(energy.constraints),
+                "constraints_in_multipliers": text_or_none(energy.constraints_in_multipliers),
+                "explicit_time": text_or_none(energy.explicit_time),
+                "remainder": text_or_none(energy.remainder),
+                "total": text_or_none(energy.rate),
+            } if available else None,
+            "energy_function": text_or_none(energy.energy_function),
             "energy_function_rate": {
-                "explicit_time": text(energy.energy_function_explicit_time),
-                "forces": text(energy.energy_function_forces),
-                "constraints": text(energy.energy_function_constraints),
-                "total": text(energy.energy_function_rate),
-            },
+                "explicit_time": text_or_none(energy.energy_function_explicit_time),
+                "forces": text_or_none(energy.energy_function_forces),
+                "constraints": text_or_none(energy.energy_function_constraints),
+                "total": text_or_none(energy.energy_function_rate),
+            } if available else None,
         },
     }
 

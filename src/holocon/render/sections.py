@@ -272,6 +272,9 @@ def energy_section(derivation: Derivation) -> Block | None:
     if derivation.canonical is None:
         return None
     energy = derivation.canonical.energy
+    title = "Energy balance E = T + V; dE/dt = P_mu + P_Q + P_f + P_t"
+    if not getattr(energy, "available", True):
+        return Block("energy", title, (Line((energy.note,)),))
     rows: list[Row] = [
         Relation(sympy.Symbol("E"), energy.energy, note=energy.source),
         Relation(sympy.Symbol("dot(E)"), energy.rate, note="dE/dt along the motion"),
@@ -284,7 +287,7 @@ def energy_section(derivation: Derivation) -> Block | None:
         rows.append(Relation(sympy.Symbol("P_other"), energy.remainder, note="d/dt(E - h0): T not quadratic in the velocities"))
     rows.append(Relation(sympy.Symbol("h"), energy.energy_function, note="energy function"))
     rows.append(Relation(sympy.Symbol("dot(h)"), energy.energy_function_rate, note="-dL/dt at fixed state, plus the work of forces and constraints"))
-    return Block("energy", "Energy balance E = T + V; dE/dt = P_mu + P_Q + P_f + P_t", tuple(rows))
+    return Block("energy", title, tuple(rows))
 
 
 SECTIONS: Mapping[str, SectionFunction] = {
