@@ -130,7 +130,7 @@ def linearize_file(
     if not quiet:
         for warning in result.notes:
             if "periodic orbit starts" not in warning:
-                click.echo(f"{name}: warning: {warning}", err=True)
+                click.echo(f"{name}: warning: {warning.replace('in the initial values', 'with --about')}", err=True)
     if output_format in ("json", "jsonl"):
         return render.render_json(result, lines=output_format == "jsonl")
     if output_format == "latex":

@@ -29,7 +29,7 @@ def _g(value: float) -> str:
 def _snapped(values: Sequence[float]) -> list[float]:
     """Rounding noise (below 1e-12 of the largest entry) shown as 0."""
     scale = max((abs(v) for v in values), default=0.0)
-    return [0.0 if abs(v) <= 1e-12 * max(1.0, scale) else v for v in values]
+    return [0.0 if abs(v) <= 1e-12 * max(1.0, scale) else float(v) for v in values]
 
 
 def _complex(value: complex) -> str:
