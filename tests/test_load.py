@@ -182,3 +182,65 @@ def test_errors_format_with_position_and_hint() -> None:
     error = error_of(BASE.replace("potential: m*g*y", "potential: m*gg*y"))
     assert error.format() == "f.yaml:7:14: error: in 'potential': unknown name 'gg'\n  hint: did you mean 'g'? Or declare 'gg' under parameters, coordinates or definitions."
     assert error.exit_code == 1
+
+
+# --- draw: (the optional drawing for `solve --animate`) ------------------------------------------------
+
+DRAW = "draw:\n  points: {pivot: [0, 0], bob: [x, y]}\n  shapes:\n    - rod: [pivot, bob]\n"
+
+
+def test_a_drawing_becomes_points_and_shapes() -> None:
+    system = load_system_text(
+        BASE + DRAW + "    - {circle: bob, radius: m/10, angle: t}\n    - mass: bob\n  view: {follow: bob, width: 3}\n", "f.yaml"
+    )
+    x, y = system.coordinates
+    drawing = system.drawing
+    assert drawing is not None
+    assert drawing.points == (("pivot", 0, 0), ("bob", x, y))
+    assert [(shape.kind, shape.points) for shape in drawing.shapes] == [("rod", ("pivot", "bob")), ("circle", ("bob",)), ("mass", ("bob",))]
+    assert drawing.shapes[1].radius == sympy.Symbol("m", real=True) / 10 and drawing.shapes[1].angle == system.time
+    assert (drawing.follow, drawing.width, drawing.height) == ("bob", 3, None)
+    assert str(system.position("draw.points.bob")) == "f.yaml:11:27"
+    assert load_system_text(BASE, "f.yaml").drawing is None
+
+
+def test_a_drawing_uses_definitions_in_coordinates() -> None:
+    text = BASE + "definitions:\n  u: 2*x\n" + DRAW.replace("bob: [x, y]", "bob: [u, y]")
+    system = load_system_text(text, "f.yaml")
+    assert system.drawing.points[1][1] == 2 * system.coordinates[0]
+
+
+@pytest.mark.parametrize(
+    ("draw", "line", "column", "message", "hint"),
+    [
+        ("draw:\n  pionts: {}\n", 11, 3, "unknown key 'pionts' in 'draw'", "did you mean 'points'"),
+        ("draw:\n  shapes: []\n", 11, 3, "'draw' has no 'points'", "points:"),
+        ("draw: [1, 2]\n", 10, 7, "'draw' must be a mapping", None),
+        (DRAW.replace("[x, y]", "[x, y, 0]"), 11, 32, "point 'bob' must be [x, y] (2 expressions), not a list of 3", "project"),
+        (DRAW.replace("[x, y]", "x"), 11, 32, "point 'bob' must be [x, y] (2 expressions), not a single value", None),
+        (DRAW.replace("[x, y]", "[x, z]"), 11, 36, "in the y of point 'bob': unknown name 'z'", None),
+        (DRAW.replace("[x, y]", "[x, 2*dot(y)]"), 11, 36, "the y of point 'bob' contains a velocity", "positions"),
+        (DRAW.replace("[x, y]", "[x, __import__('os')]"), 11, 36, "in the y of point 'bob'", None),
+        (DRAW.replace("rod: [pivot, bob]", "rod: [pivot, bobb]"), 13, 20, "a rod of 'draw' names 'bobb', which is not a point of 'draw'", "did you mean 'bob'"),
+        (DRAW.replace("rod: [pivot, bob]", "rod: [pivot, bob, pivot]"), 13, 12, "a rod of 'draw' names 3 points: a rod joins 2 points", "rod: [pivot, bob]"),
+        (DRAW.replace("rod: [pivot, bob]", "rod: pivot"), 13, 12, "a rod of 'draw' names 1 point: a rod joins 2 points", None),
+        (DRAW.replace("rod: [pivot, bob]", "rdo: [pivot, bob]"), 13, 7, "unknown shape 'rdo' in 'draw'", "did you mean 'rod'"),
+        (DRAW.replace("rod: [pivot, bob]", "{rod: [pivot, bob], spring: [pivot, bob]}"), 13, 7, "2 kinds (rod, spring)", "exactly one"),
+        (DRAW.replace("rod: [pivot, bob]", "rod"), 13, 7, "shape 1 of 'draw' must be a mapping", "kinds: rod"),
+        (DRAW.replace("rod: [pivot, bob]", "{rod: [pivot, bob], radius: 1}"), 13, 27, "unknown key 'radius' in a rod of 'draw'", "takes no other keys"),
+        (DRAW.replace("rod: [pivot, bob]", "{circle: bob}"), 13, 8, "a circle of 'draw' needs a 'radius'", "radius: R"),
+        (DRAW.replace("rod: [pivot, bob]", "{ring: bob, radius: 1, angel: t}"), 13, 30, "unknown key 'angel' in a ring", "did you mean 'angle'"),
+        (DRAW.replace("rod: [pivot, bob]", "{circle: bob, radius: q}"), 13, 29, "in the radius of a circle: unknown name 'q'", None),
+        (DRAW + "  view: {follow: bob}\n", 14, 10, "a view that follows a point needs a 'width'", "width: 4"),
+        (DRAW + "  view: {follow: bob, width: x}\n", 14, 30, "the width of 'view' must be a constant", None),
+        (DRAW + "  view: {folow: bob}\n", 14, 10, "unknown key 'folow' in 'view'", "did you mean 'follow'"),
+        (DRAW + "  view: {follow: pivto, width: 2}\n", 14, 18, "'follow' of 'view' names 'pivto'", "did you mean 'pivot'"),
+        (DRAW.replace("pivot: [0, 0]", "_p: [0, 0]"), 11, 12, "'_p' is not a valid point name", None),
+    ],
+)
+def test_draw_errors_point_at_the_token(draw: str, line: int, column: int, message: str, hint: str | None) -> None:
+    error = error_of(BASE + draw)
+    assert (error.position.line, error.position.column) == (line, column), error.format()
+    assert message in error.message, error.format()
+    if hint is not None:
+        assert hint in (error.hint or ""), error.format()

@@ -786,7 +786,7 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
     def point(value_node: yaml.Node, what: str) -> str:
         name = _scalar(value_node, context, what).strip()
         if name not in names:
-            raise context.error(value_node, f"{what}: '{name}' is not a point of 'draw'", did_you_mean(name, names) or "points: " + ", ".join(names))
+            raise context.error(value_node, f"{what} names '{name}', which is not a point of 'draw'", did_you_mean(name, names) or "points: " + ", ".join(names))
         return name
 
     shapes = []

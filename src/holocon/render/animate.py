@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from holocon.errors import UsageError
+from holocon.errors import SystemFileError, UsageError
 from holocon.files import replacing
 from holocon.model import Drawing, Solution, System
 
@@ -117,7 +117,10 @@ def scene(system: System, solution: Solution) -> Scene:
     for name, xy in points.items():
         if not np.all(np.isfinite(xy)):
             frame = int(np.argmin(np.all(np.isfinite(xy), axis=1)))
-            raise UsageError(f"--animate: point '{name}' of 'draw' is not a finite number at t = {times[frame]:.6g}", "check its expression")
+            raise SystemFileError(
+                f"point '{name}' of 'draw' is not a finite number at t = {times[frame]:.6g}", system.position(f"draw.points.{name}"),
+                "check its expression along the motion",
+            )
     view = _view(drawing, points, radii, width, height)
     return Scene(times, points, tuple(radii), tuple(angles), view)
 
@@ -177,7 +180,8 @@ class _Stage:
         self.axes.set_aspect("equal", adjustable="box")
         self.axes.grid(True, alpha=0.25)
         self.axes.tick_params(labelsize=7)
-        self.axes.set_title(textwrap.shorten(system.title or system.name, 64, placeholder=" ..."), fontsize=8)
+        characters = int(inches[0] * 100 / 5.2)  # what fits across the frame at 8 points
+        self.axes.set_title(textwrap.shorten(system.title or system.name, characters, placeholder=" ..."), fontsize=8)
         if self.drawing.follow is not None:
             # The numbers would change in every frame (and the GIF with them); the grid shows the motion.
             self.axes.tick_params(labelbottom=False, labelleft=False)
