@@ -1,0 +1,114 @@
+"""`holocon report`: a typeset document of one system's derivation and motion (pdflatex)."""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import click
+from holocon.cli.app import (
+    EXIT_STATUS_HELP,
+    cache_option,
+    complete_systems,
+    debug_option,
+    main,
+    read_system,
+    run_batch,
+    timeout_option,
+    usage_exit,
+)
+
+from holocon.budget import stage
+from holocon.cache import cached_derive
+from holocon.defaults import DEFAULT_SAMPLES, DEFAULT_T_END
+from holocon.errors import UsageError
+
+FORMS = {"auto": None, "explicit": True, "mass-matrix": False}
+
+
+@main.command(epilog=EXIT_STATUS_HELP)
+@click.argument("file", shell_complete=complete_systems)
+@click.option(
+    "-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help="report.pdf (compiled with pdflatex) or report.tex (with its plot, report-solve.png, beside it);"
+    " default: SYSTEM-NAME.pdf in the current folder. Written atomically.",
+)
+@click.option("--mu", "mus", type=float, multiple=True, help="mu of the motion (repeat to overlay several); default: the file's mu.")
+@click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_T_END, show_default=True, help="End time of the motion.")
+@click.option("--samples", type=click.IntRange(min=2), default=DEFAULT_SAMPLES, show_default=True, help="Samples of the motion.")
+@click.option(
+    "--form", type=click.Choice(list(FORMS)), default="auto", show_default=True,
+    help="auto: derive's choice; explicit or mass-matrix force the solved accelerations or the mass-matrix form.",
+)
+@click.option("-q", "--quiet", is_flag=True, help="No progress and no note of the file written.")
+@cache_option
+@timeout_option
+@debug_option
+def report_command(
+    file: str, output: Path | None, mus: tuple[float, ...], t_end: float, samples: int, form: str, quiet: bool,
+    use_cache: bool, timeout: float, debug: bool,
+) -> None:
+    """Typeset FILE's derivation and motion as a PDF (or LaTeX) report.
+
+    The report has every section of `holocon derive` (system, Lagrangian, constraints, equations of
+    motion, accelerations, multipliers, constraint forces, momenta, the mu -> 0 check, Hamiltonian,
+    reduced system, energy balance), then the motion of `holocon solve` with its plot, table and
+    diagnostics. A .pdf needs pdflatex; when it is missing or fails, the .tex is still written beside it.
+
+    Example: holocon report disk -o disk.pdf
+    """
+    if any(not math.isfinite(mu) for mu in mus):
+        usage_exit(UsageError("--mu must be a finite number"))
+    if output is not None:
+        if output.suffix.lower() not in (".pdf", ".tex"):
+            usage_exit(UsageError(f"-o {output}: the report is a .pdf or a .tex file"))
+        if not output.resolve().parent.is_dir():
+            usage_exit(UsageError(f"-o {output}: the folder {output.resolve().parent} does not exist"))
+    process = functools.partial(
+        report_file, output=output, mus=mus, t_end=t_end, samples=samples, explicit=FORMS[form], quiet=quiet, use_cache=use_cache,
+    )
+    run_batch([file], process, output=None, timeout=timeout, debug=debug, quiet=quiet)
+
+
+report_command.name = "report"
+
+
+@contextlib.contextmanager
+def _status(enabled: bool) -> Iterator:
+    """A rich spinner on stderr naming the current step (only on a terminal)."""
+    if not enabled:
+        yield lambda step: None
+        return
+    from rich.console import Console
+
+    with Console(stderr=True).status("holocon report") as status:
+        yield lambda step: status.update(f"holocon report: {step}")
+
+
+def report_file(
+    name: str, *, output: Path | None, mus: tuple[float, ...], t_end: float, samples: int, explicit: bool | None, quiet: bool,
+    use_cache: bool,
+) -> str:
+    """Load, derive, solve, plot and typeset one file; a note on stderr names what was written."""
+    from holocon.report import solutions_for, write_report
+
+    system = read_system(name)
+    target = output if output is not None else Path(f"{system.name}.pdf")
+    with _status(not quiet and sys.stderr.isatty()) as show:
+        show("deriving")
+        with stage("deriving"):
+            derivation = cached_derive(system, use_cache=use_cache, with_canonical=True, explicit=explicit)
+        show("solving")
+        with stage("solving"):
+            solutions = solutions_for(system, mus, t_end=t_end, samples=samples, use_cache=use_cache)
+        with stage("typesetting"):
+            written = write_report(derivation, solutions, target, on_stage=show)
+    if not quiet:
+        pages = f" ({written.pages} page{'s' * (written.pages != 1)})" if written.pages else ""
+        extra = "".join(f" and {path}" for path in written.extra)
+        click.echo(f"{name}: wrote {written.path}{pages}{extra}", err=True)
+    return ""

@@ -1,0 +1,56 @@
+# disk-on-incline: Disk of mass m and radius R rolling down an inclined plane without slipping
+# Exported by holocon 0.1.0 from disk (holocon export --lang julia).
+#
+# Lagrangian L = (T - V) exp(mu t); equations of motion
+#   d/dt dL/d(dot q) - dL/dq = exp(mu t) Q + sum_k lambda_k df_k/dq,
+# constraints f_k(q, t) = 0 (index-1 form: J ddot(q) + c = 0).
+#
+# state (length 4): y, theta, dot(y), dot(theta)
+# parameters p (length 4): m = 1.0, R = 0.5, g = 9.81, alpha = 0.5235987755982988
+# mu: an argument (the file's value: 0.1)
+# multipliers (length 1): lambda_1
+#
+# form: explicit accelerations and multipliers, as holocon derives them on the constraint manifold:
+#   evaluate them at states with f = 0 and J dot(q) + df/dt = 0 (residuals() measures both).
+#
+# include("FILE.jl"); then rhs(t, state, mu, p), multipliers(t, state, mu, p) and
+# residuals(t, state, p) -> (f, J dot(q) + df/dt), with vectors of Float64.
+
+"""d(state)/dt = [dot(q); ddot(q)] at time t (a state on the constraint manifold)."""
+function rhs(t, state, mu, p)
+    dstate = zeros(4)
+    dstate[1:2] = state[3:4]
+    theta_dot = state[4]
+    R = p[2]
+    g = p[3]
+    alpha = p[4]
+    w0 = sin(alpha)
+    w1 = mu .* theta_dot
+    dstate[3] = -R .* w1 + (2 // 3) * g .* w0
+    dstate[4] = -w1 + (2 // 3) * g .* w0 ./ R
+    return dstate
+end
+
+"""lambda_1..lambda_m at time t (a state on the constraint manifold)."""
+function multipliers(t, state, mu, p)
+    lam = zeros(1)
+    m = p[1]
+    g = p[3]
+    alpha = p[4]
+    lam[1] = -g .* m .* exp(mu .* t) .* sin(alpha) / 3
+    return lam
+end
+
+"""(f_k(q, t), J dot(q) + df_k/dt): both vanish on the constraint manifold."""
+function residuals(t, state, p)
+    pos_residual = zeros(1)
+    vel_residual = zeros(1)
+    y = state[1]
+    theta = state[2]
+    y_dot = state[3]
+    theta_dot = state[4]
+    R = p[2]
+    pos_residual[1] = -R .* theta + y
+    vel_residual[1] = -R .* theta_dot + y_dot
+    return (pos_residual, vel_residual)
+end

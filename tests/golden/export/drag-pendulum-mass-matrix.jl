@@ -1,0 +1,69 @@
+# pendulum-with-drag: Cartesian pendulum with linear air drag (a non-conservative force)
+# Exported by holocon 0.1.0 from drag-pendulum (holocon export --lang julia).
+#
+# Lagrangian L = (T - V) exp(mu t); equations of motion
+#   d/dt dL/d(dot q) - dL/dq = exp(mu t) Q + sum_k lambda_k df_k/dq,
+# constraints f_k(q, t) = 0 (index-1 form: J ddot(q) + c = 0).
+#
+# state (length 4): x, y, dot(x), dot(y)
+# parameters p (length 4): m = 1.0, l = 1.0, c = 0.2, g = 9.81
+# mu: an argument (the file's value: 0.05)
+# multipliers (length 1): lambda_1
+#
+# form: mass-matrix; at every call [M -J^T; J 0] [ddot(q); Lambda] = [F; -c] is solved
+#   and lambda_k = Lambda_k exp(mu t). Valid at any state.
+#
+# include("FILE.jl"); then rhs(t, state, mu, p), multipliers(t, state, mu, p) and
+# residuals(t, state, p) -> (f, J dot(q) + df/dt), with vectors of Float64.
+
+"""[ddot(q); Lambda]: the solution of [M -J^T; J 0] x = [F; -c]."""
+function linear_system(t, state, mu, p)
+    aug_matrix = zeros(3, 3)
+    aug_rhs = zeros(3)
+    x = state[1]
+    y = state[2]
+    x_dot = state[3]
+    y_dot = state[4]
+    m = p[1]
+    c = p[3]
+    g = p[4]
+    w0 = 2 * x
+    w1 = 2 * y
+    w2 = m .* mu
+    aug_matrix[1, 1] = m
+    aug_matrix[1, 3] = -w0
+    aug_matrix[2, 2] = m
+    aug_matrix[2, 3] = -w1
+    aug_matrix[3, 1] = w0
+    aug_matrix[3, 2] = w1
+    aug_rhs[1] = -c .* x_dot - w2 .* x_dot
+    aug_rhs[2] = -c .* y_dot - g .* m - w2 .* y_dot
+    aug_rhs[3] = -2 * x_dot .^ 2 - 2 * y_dot .^ 2
+    solution = aug_matrix \ aug_rhs
+    return solution
+end
+
+"""d(state)/dt = [dot(q); ddot(q)] at time t."""
+function rhs(t, state, mu, p)
+    solution = linear_system(t, state, mu, p)
+    return vcat(state[3:4], solution[1:2])
+end
+
+"""lambda_1..lambda_m at time t: Lambda_k exp(mu t)."""
+function multipliers(t, state, mu, p)
+    return linear_system(t, state, mu, p)[3:3] .* exp(mu * t)
+end
+
+"""(f_k(q, t), J dot(q) + df_k/dt): both vanish on the constraint manifold."""
+function residuals(t, state, p)
+    pos_residual = zeros(1)
+    vel_residual = zeros(1)
+    x = state[1]
+    y = state[2]
+    x_dot = state[3]
+    y_dot = state[4]
+    l = p[2]
+    pos_residual[1] = -l .^ 2 + x .^ 2 + y .^ 2
+    vel_residual[1] = 2 * x .* x_dot + 2 * y .* y_dot
+    return (pos_residual, vel_residual)
+end

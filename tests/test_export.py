@@ -1,0 +1,324 @@
+"""holocon.export: the exported C (compiled with the system's C compiler, loaded with ctypes), Fortran (gfortran,
+a driver reading states from stdin) and Python (imported) against holocon's numeric model at random states;
+Julia and Octave against golden files, and run where the program exists.
+
+Regenerate the golden files after an intended change with `python tests/test_export.py --update`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import importlib.util
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from holocon.cache import cached_derive
+from holocon.errors import EXIT_USAGE
+from holocon.export import SUFFIXES, export_code, plan
+from holocon.load import load_system
+from holocon.numeric import build_numeric_model
+from holocon.solve import consistent_initial_state, initial_values, parameter_values, project
+
+REPO = Path(__file__).resolve().parent.parent
+GOLDEN = REPO / "tests" / "golden" / "export"
+TOLERANCE = 1e-12  # relative, norm-wise over each output vector
+STATES = 6
+
+# (system, explicit): explicit derivations, the mass-matrix form, time-dependent constraints, forces, no constraints
+CASES = [
+    ("disk", None),  # linear constraint, explicit
+    ("pendulum", None),  # polynomial constraint, results reduced modulo x^2 + y^2 = l^2
+    ("varying-length", None),  # r = l0 (1 + epsilon sin(nu t))
+    ("shaken-pendulum", False),  # a time-dependent constraint, mass-matrix form
+    ("drag-pendulum", None),  # forces
+    ("drag-pendulum", False),  # forces, mass-matrix form
+    ("caldirola-kanai", None),  # no constraints
+    ("double-pendulum", False),  # mass-matrix form, two constraints
+]
+GOLDEN_CASES = [("disk", None), ("drag-pendulum", False)]
+
+
+def _case_id(case: tuple[str, bool | None]) -> str:
+    return f"{case[0]}-{'mass-matrix' if case[1] is False else 'auto'}"
+
+
+@functools.cache
+def _derivation(name: str, explicit: bool | None):
+    return cached_derive(load_system(name), explicit=explicit)
+
+
+@functools.cache
+def _reference(name: str, explicit: bool | None):
+    """Random states on the constraint manifold and holocon's numeric model's qdd, lambda and residuals there."""
+    derivation = _derivation(name, explicit)
+    system = derivation.system
+    model = build_numeric_model(system)
+    values = parameter_values(system, None)
+    p = np.array([values[par.name] for par in system.parameters], dtype=float)
+    base = consistent_initial_state(model, p, initial_values(system, values, None), [])
+    # the parameters perturbed (and the states projected onto their manifold), so that no formula is right
+    # only at the file's numbers
+    rng = np.random.default_rng(15)
+    p = p * rng.uniform(0.8, 1.25, len(p))
+    rows = []
+    for _ in range(STATES):
+        t = float(rng.uniform(0.0, 3.0))
+        mu = float(rng.uniform(-0.5, 0.5))
+        q = base.q + rng.normal(0.0, 0.2, model.n)
+        qd = rng.normal(0.0, 1.0, model.n)
+        q, qd = project(model, t, q, qd, p)
+        qdd, scaled = model.accelerations(t, q, qd, mu, p)
+        f, g = model.residuals(t, q, qd, p)
+        rows.append((t, mu, np.concatenate([q, qd]), qdd, scaled * math.exp(mu * t), f, g))
+    return derivation, p, rows
+
+
+def _close(actual: np.ndarray, expected: np.ndarray, floor: float = 1e-300) -> float:
+    """max |actual - expected| / max |expected| (the residuals, near 0 on the manifold, against a floor of 1)."""
+    actual, expected = np.asarray(actual, dtype=float), np.asarray(expected, dtype=float)
+    assert actual.shape == expected.shape
+    if not expected.size:
+        return 0.0
+    return float(np.abs(actual - expected).max() / max(float(np.abs(expected).max()), floor))
+
+
+def _check(row, dstate, lam, f, g) -> None:
+    _, _, state, qdd, lam_expected, f_expected, g_expected = row
+    n = len(qdd)
+    assert np.array_equal(dstate[:n], state[n:])
+    assert _close(dstate[n:], qdd) < TOLERANCE
+    assert _close(lam, lam_expected) < TOLERANCE
+    assert _close(f, f_expected, 1.0) < TOLERANCE
+    assert _close(g, g_expected, 1.0) < TOLERANCE
+
+
+@pytest.mark.parametrize("case", CASES, ids=_case_id)
+def test_python_export_agrees_with_the_numeric_model(case, tmp_path: Path) -> None:
+    """The exported module, imported, gives holocon's accelerations, multipliers and residuals."""
+    derivation, p, rows = _reference(*case)
+    assert derivation.form == ("mass_matrix" if case[1] is False else "explicit")
+    path = tmp_path / "exported.py"
+    path.write_text(export_code(derivation, "python"))
+    spec = importlib.util.spec_from_file_location("exported", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    system = derivation.system
+    assert module.PARAMETERS == tuple(par.name for par in system.parameters)
+    assert module.STATE[: len(system.coordinates)] == system.coordinate_names
+    for row in rows:
+        t, mu, state = row[:3]
+        f, g = module.residuals(t, state, p)
+        _check(row, module.rhs(t, state, mu, p), module.multipliers(t, state, mu, p), f, g)
+
+
+def _compile_c(source: str, directory: Path) -> ctypes.CDLL:
+    (directory / "exported.c").write_text(source)
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    assert compiler, "a C compiler is needed (cc or gcc)"
+    subprocess.run(
+        [compiler, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-fPIC", "-shared",
+         str(directory / "exported.c"), "-o", str(directory / "exported.so"), "-lm"],
+        check=True, capture_output=True, text=True,
+    )
+    return ctypes.CDLL(str(directory / "exported.so"))
+
+
+@pytest.mark.parametrize("case", CASES, ids=_case_id)
+def test_c_export_compiles_and_agrees_with_the_numeric_model(case, tmp_path: Path) -> None:
+    """The exported C, compiled warning-free as C99 into a shared library, agrees to 1e-12 relative."""
+    derivation, p, rows = _reference(*case)
+    exported = plan(derivation)
+    library = _compile_c(export_code(derivation, "c"), tmp_path)
+    n, m = exported.n, exported.m
+    vector = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+    for name, arguments in (("rhs", 5), ("multipliers", 5), ("residuals", 5)):
+        function = getattr(library, f"{exported.prefix}_{name}")
+        if name == "residuals":
+            function.argtypes = [ctypes.c_double, vector, vector, vector, vector]
+        else:
+            function.argtypes = [ctypes.c_double, vector, ctypes.c_double, vector, vector]
+            function.restype = ctypes.c_int
+    prefix = exported.prefix
+    parameters = np.ascontiguousarray(p, dtype=float) if len(p) else np.zeros(1)
+    for row in rows:
+        t, mu, state = row[:3]
+        dstate, lam, f, g = np.zeros(2 * n), np.zeros(max(m, 1)), np.zeros(max(m, 1)), np.zeros(max(m, 1))
+        assert getattr(library, f"{prefix}_rhs")(t, state, mu, parameters, dstate) == 0
+        assert getattr(library, f"{prefix}_multipliers")(t, state, mu, parameters, lam) == 0
+        getattr(library, f"{prefix}_residuals")(t, state, parameters, f, g)
+        _check(row, dstate, lam[:m], f[:m], g[:m])
+
+
+def _fortran_driver(module: str, n: int, m: int, count: int) -> str:
+    """A program reading `t mu state p` lines from stdin and printing rhs, multipliers and residuals per line."""
+    return f"""program driver
+  use {module}
+  implicit none
+  integer, parameter :: dp = kind(1.0d0)
+  real(dp) :: t, mu, state({2 * n}), p({count}), dstate({2 * n}), lam({m}), f({m}), g({m})
+  integer :: info, info2, samples, s
+  read (*, *) samples
+  do s = 1, samples
+    read (*, *) t, mu, state, p
+    call rhs(t, state, mu, p, dstate, info)
+    call multipliers(t, state, mu, p, lam, info2)
+    call residuals(t, state, p, f, g)
+    write (*, '(i2, 1x, i2, *(1x, es25.17e3))') info, info2, dstate, lam, f, g
+  end do
+end program driver
+"""
+
+
+@pytest.mark.parametrize("case", CASES, ids=_case_id)
+def test_fortran_export_compiles_and_agrees_with_the_numeric_model(case, tmp_path: Path) -> None:
+    """The exported Fortran module, compiled with gfortran -std=f2008 and driven from stdin, agrees to 1e-12."""
+    compiler = shutil.which("gfortran")
+    assert compiler, "gfortran is needed (.ci/run installs it)"
+    derivation, p, rows = _reference(*case)
+    exported = plan(derivation)
+    n, m = exported.n, exported.m
+    (tmp_path / "exported.f90").write_text(export_code(derivation, "fortran"))
+    (tmp_path / "driver.f90").write_text(_fortran_driver(exported.prefix, n, m, len(p)))
+    subprocess.run(
+        [compiler, "-std=f2008", "-O2", "exported.f90", "driver.f90", "-o", "driver"],
+        check=True, capture_output=True, text=True, cwd=tmp_path,
+    )
+    lines = [str(len(rows))] + [" ".join(repr(float(v)) for v in [row[0], row[1], *row[2], *p]) for row in rows]
+    result = subprocess.run([str(tmp_path / "driver")], input="\n".join(lines) + "\n", check=True, capture_output=True, text=True)
+    outputs = result.stdout.split("\n")
+    for row, line in zip(rows, outputs):
+        numbers = line.split()
+        assert numbers[:2] == ["0", "0"]
+        values = np.array([float(v) for v in numbers[2:]])
+        assert len(values) == 2 * n + 3 * m
+        _check(row, values[: 2 * n], values[2 * n: 2 * n + m], values[2 * n + m: 2 * n + 2 * m], values[2 * n + 2 * m:])
+
+
+def _golden_path(case: tuple[str, bool | None], language: str) -> Path:
+    return GOLDEN / f"{_case_id(case)}{SUFFIXES[language]}"
+
+
+@pytest.mark.parametrize("language", ["julia", "octave"])
+@pytest.mark.parametrize("case", GOLDEN_CASES, ids=_case_id)
+def test_julia_and_octave_exports_match_the_golden_files(case, language: str) -> None:
+    """Julia and Octave are not installed here: their output is pinned by golden files (reviewed by hand)."""
+    derivation = _derivation(*case)
+    assert export_code(derivation, language) == _golden_path(case, language).read_text()
+
+
+_PROGRAMS = {"julia": ["julia", "--startup-file=no"], "octave": ["octave-cli", "--no-gui", "--quiet"]}
+
+
+@pytest.mark.parametrize("language", ["julia", "octave"])
+@pytest.mark.parametrize("case", GOLDEN_CASES, ids=_case_id)
+def test_julia_and_octave_exports_run_where_installed(case, language: str, tmp_path: Path) -> None:
+    """Where julia or octave is on PATH, the export runs and agrees with the numeric model to 1e-12."""
+    program = _PROGRAMS[language]
+    if shutil.which(program[0]) is None:
+        pytest.skip(f"{program[0]} is not installed (the golden-file test covers the text)")
+    derivation, p, rows = _reference(*case)
+    source = tmp_path / f"exported{SUFFIXES[language]}"
+    source.write_text(export_code(derivation, language))
+    vector = lambda values: "[" + "; ".join(repr(float(v)) for v in values) + "]"
+    calls = []
+    for row in rows:
+        t, mu, state = row[:3]
+        arguments = f"{t!r}, {vector(state)}, {mu!r}, {vector(p)}"
+        if language == "julia":
+            calls.append(f"f, g = residuals({t!r}, {vector(state)}, {vector(p)}); "
+                         f"println(join(map(repr, vcat(rhs({arguments}), multipliers({arguments}), f, g)), \" \"))")
+        else:
+            calls.append(f"[f, g] = residuals({t!r}, {vector(state)}, {vector(p)}); "
+                         f"printf('%.17g ', [rhs({arguments}); multipliers({arguments}); f; g]); printf('\\n');")
+    prelude = f'include("{source}")' if language == "julia" else f"source('{source}');"
+    script = tmp_path / ("run.jl" if language == "julia" else "run.m")
+    script.write_text("\n".join([prelude, *calls]) + "\n")
+    result = subprocess.run([*program, str(script)], check=True, capture_output=True, text=True, timeout=300)
+    n, m = len(derivation.system.coordinates), len(derivation.system.constraints)
+    for row, line in zip(rows, result.stdout.strip().split("\n")):
+        values = np.array([float(v) for v in line.split()])
+        _check(row, values[: 2 * n], values[2 * n: 2 * n + m], values[2 * n + m: 2 * n + 2 * m], values[2 * n + 2 * m:])
+
+
+def test_header_names_the_system_state_order_and_parameter_order() -> None:
+    """Every language's header comment gives the system name, the state ordering and the parameter order."""
+    derivation = _derivation("disk", None)
+    for language in SUFFIXES:
+        code = export_code(derivation, language)
+        head = "\n".join(code.splitlines()[:20])
+        assert "disk-on-incline" in head
+        assert "state (length 4): y, theta, dot(y), dot(theta)" in head
+        assert "parameters p (length 4): m = 1.0, R = 0.5, g = 9.81, alpha = 0.5235987755982988" in head
+        assert "mu: an argument" in head
+
+
+def test_names_that_clash_with_keywords_are_renamed(tmp_path: Path) -> None:
+    """Coordinates and parameters named like C/Python/Fortran keywords or like the code's own names still compile."""
+    text = """\
+name: clash
+coordinates: [double, lam]
+parameters:
+  int: 2.0
+  state: 0.5
+  M: 1.0
+  m: 3.0
+kinetic: M*dot(double)**2/2 + m*dot(lam)**2/2
+potential: int*double**2/2 + state*lam**2
+constraints:
+  - double = lam + sin(t)
+"""
+    from holocon.load import load_system_text
+
+    system = load_system_text(text, "clash.yaml")
+    derivation = cached_derive(system)
+    exported = plan(derivation)
+    assert exported.state_names == ("double_", "lam_", "double_dot", "lam_dot")
+    assert exported.parameter_names == ("int_", "state_", "M", "m_")
+    library = _compile_c(export_code(derivation, "c"), tmp_path)
+    assert hasattr(library, "clash_rhs")
+    (tmp_path / "clash.f90").write_text(export_code(derivation, "fortran"))
+    subprocess.run(["gfortran", "-std=f2008", "-c", "clash.f90"], check=True, capture_output=True, cwd=tmp_path)
+    namespace: dict = {}
+    exec(compile(export_code(derivation, "python"), "clash.py", "exec"), namespace)  # noqa: S102  (holocon's generated code)
+    state = np.array([math.sin(0.3) + 0.1, 0.1, math.cos(0.3) + 0.2, 0.2])
+    assert np.isfinite(namespace["rhs"](0.3, state, 0.1, np.array([2.0, 0.5, 1.0, 3.0]))).all()
+
+
+def _holocon(*arguments: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "holocon", *arguments], capture_output=True, text=True, cwd=cwd, check=False)
+
+
+def test_cli_writes_the_file_and_refuses_a_bad_language(tmp_path: Path) -> None:
+    """`holocon export disk --lang c -o disk.c` writes the C; an unknown --lang is a usage error (exit 2)."""
+    written = _holocon("export", "disk", "--lang", "c", "-o", "disk.c", cwd=tmp_path)
+    assert written.returncode == 0, written.stderr
+    assert written.stdout == ""
+    assert (tmp_path / "disk.c").read_text() == export_code(_derivation("disk", None), "c")
+    printed = _holocon("export", "pendulum", "--lang", "python", "--form", "mass-matrix", cwd=tmp_path)
+    assert printed.returncode == 0 and "np.linalg.solve(aug_matrix, aug_rhs)" in printed.stdout
+    wrong = _holocon("export", "disk", "--lang", "rust", cwd=tmp_path)
+    assert wrong.returncode == EXIT_USAGE and "rust" in wrong.stderr and "Traceback" not in wrong.stderr
+    missing = _holocon("export", "no-such-system", "--lang", "c", "-o", "x.c", cwd=tmp_path)
+    assert missing.returncode == EXIT_USAGE and "no-such-system" in missing.stderr and not (tmp_path / "x.c").exists()
+
+
+def update_golden() -> None:
+    """Rewrite tests/golden/export/* from the current code."""
+    GOLDEN.mkdir(parents=True, exist_ok=True)
+    for case in GOLDEN_CASES:
+        for language in ("julia", "octave"):
+            _golden_path(case, language).write_text(export_code(_derivation(*case), language))
+            print("wrote", _golden_path(case, language).relative_to(REPO))
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--update"]:
+        sys.exit("usage: python tests/test_export.py --update")
+    update_golden()
