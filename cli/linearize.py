@@ -8,14 +8,23 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import click
+from holocon.cli.app import (
+    EXIT_STATUS_HELP,
+    cache_option,
+    complete_systems,
+    debug_option,
+    main,
+    output_option,
+    quiet_option,
+    read_system,
+    run_batch,
+    timeout_option,
+    usage_exit,
+)
+from holocon.cli.solve import _assignments
 
 from holocon.budget import stage
 from holocon.cache import cached_derive
-from holocon.cli.app import (
-    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, output_option, quiet_option, read_system, run_batch,
-    timeout_option, usage_exit,
-)
-from holocon.cli.solve import _assignments
 from holocon.errors import UsageError
 
 FORMATS = ("text", "latex", "json", "jsonl")

@@ -11,14 +11,13 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-
 from holocon.cli import main
 
 
 def holocon(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """A real `python -m holocon` process (no cache, so that nothing outside the test is touched)."""
     env = {**os.environ, "NO_COLOR": "1"}
-    return subprocess.run([sys.executable, "-m", "holocon", *args, "--no-cache"], capture_output=True, text=True, env=env,
+    return subprocess.run([sys.executable, "-m", "holocon", *args, "--no-cache"], capture_output=True, text=True, env=env, check=False,
                           cwd=cwd, timeout=300)
 
 
@@ -114,5 +113,5 @@ def test_latex_standalone_compiles(tmp_path):
     assert result.exit_code == 0
     (tmp_path / "hoop.tex").write_text(result.stdout)
     done = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "hoop.tex"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stdout[-2000:]

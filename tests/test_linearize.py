@@ -19,7 +19,7 @@ from holocon.load import load_system, load_system_text
 from tests.conftest import SYSTEM_FILES
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def prepared(name: str):
     """A shipped system's linearization pieces, generated once per session."""
     return prepare(load_system(name))

@@ -38,8 +38,8 @@ from holocon.numeric import NumericModel, build_numeric_model
 
 NEWTON_ITERATIONS = 60
 FORCE_TOLERANCE = 1e-10  # relative to the forces at the start: an equilibrium's equations at rest vanish to this
-SHOOTING_ITERATIONS = 8
-SHOOTING_TOLERANCE = 1e-8  # |z(T) - z(0)| relative to |z| for a periodic orbit
+SHOOTING_ITERATIONS = 10
+SHOOTING_TOLERANCE = 1e-10  # |z(T) - z(0)| relative to |z| for a periodic orbit
 STABILITY_TOLERANCE = 1e-8  # real parts within this of zero (relative to the largest eigenvalue) count as zero
 MULTIPLIER_TOLERANCE = 1e-6  # |multiplier| within this of 1 counts as on the unit circle (integration error ~1e-10)
 CONDITION_LIMIT = 1e-6  # smallest singular value of a chart's dependent block relative to J's largest
@@ -731,7 +731,7 @@ def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
         reason=reason,
         period=period,
         floquet_multipliers=tuple(multipliers),
-        notes=context.notes + (f"the periodic orbit starts at t = 0; matrices are those of the variational equation at t = 0",),
+        notes=context.notes + ("the periodic orbit starts at t = 0; matrices are those of the variational equation at t = 0",),
     )
 
 

@@ -11,7 +11,6 @@ import sympy
 from holocon.expr import to_text
 from holocon.render.json import _header, _number, dumps
 from holocon.render.latex import PREAMBLE, block_body, escape
-from holocon.render.latex import math as latex_math
 from holocon.render.sections import Block, Entry, Line, Relation
 from holocon.render.text import clean_text, plain_block
 
@@ -215,7 +214,7 @@ def render_latex(result, standalone: bool = False) -> str:
                       for v in result.floquet_multipliers)
         modes_title = f"Floquet multipliers (period T = {_g(result.period)})"
     else:
-        rows = [Line((f"natural frequencies at mu = 0 (rad/s): " + (", ".join(_g(w) if w is not None else "none" for w in result.natural_frequencies) or "none"),))]
+        rows = [Line(("natural frequencies at mu = 0 (rad/s): " + (", ".join(_g(w) if w is not None else "none" for w in result.natural_frequencies) or "none"),))]
         rows += [Line((sympy.Symbol("lambda"), " = ", sympy.Float(_g(v.real)) + sympy.I * sympy.Float(_g(v.imag)))) for v in result.eigenvalues]
         modes, modes_title = tuple(rows), f"Eigenvalues of A at mu = {_g(result.mu)}"
     blocks = [
@@ -245,11 +244,17 @@ def plot_sweep(results: Sequence, parameter: str, path, title: str = "") -> None
     largest = [max(abs(v) for v in r.floquet_multipliers) for r in results]
     figure = Figure(figsize=(8, 4.5), dpi=110, layout="constrained")
     ax = figure.subplots()
-    ax.semilogy(values, largest, "o-", markersize=3)
+    ax.plot(values, largest, "-", color="0.6", linewidth=1)
+    colours = {"stable": "tab:green", "marginal": "tab:blue", "unstable": "tab:red"}
+    for verdict, colour in colours.items():
+        points = [(v, size) for v, size, r in zip(values, largest, results) if r.verdict == verdict]
+        if points:
+            ax.plot(*zip(*points), "o", markersize=3.5, color=colour, label=verdict)
     ax.axhline(1.0, color="gray", linestyle="--", linewidth=1)
     ax.set_xlabel(parameter)
     ax.set_ylabel("max |Floquet multiplier|")
-    ax.grid(True, which="both", alpha=0.3)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
     system = results[0].system
     where = ", ".join(f"{name} = {_g(v)}" for name, v in results[0].start.items())
     ax.set_title(title or f"{system.title or system.name}\n{system.name}: periodic orbit from {where}, mu = {_g(results[0].mu)}", fontsize="medium")
