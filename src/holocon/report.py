@@ -50,15 +50,14 @@ def _motion_section(solutions: Sequence[Solution], figure: str) -> str:
     from holocon.render import latex, table
 
     header = table.header_lines(solutions)
-    lines = [r"\section*{Motion}", latex.escape(header[1]) + r"\\", latex.escape(header[2]), ""]
-    lines += [r"\begin{center}", rf"\includegraphics[width=\linewidth]{{{figure}}}", r"\end{center}", ""]
+    mus = ", ".join(f"{solution.mu:g}" for solution in solutions)
+    lines = [rf"\section*{{Motion at $\mu = {mus}$}}", latex.escape(header[1]) + r"\\", latex.escape(header[2]), ""]
+    lines += [r"\begin{itemize}", *(rf"\item {latex.escape(line)}" for line in table.diagnostic_lines(solutions)), r"\end{itemize}"]
+    lines += [r"\begin{center}", rf"\includegraphics[width=0.92\linewidth]{{{figure}}}", r"\end{center}", ""]
     # render_latex gives the closed forms and a tabular of samples; a wide one (many coordinates) is shrunk to fit
     samples = table.render_latex(solutions, TABLE_ROWS)
     samples = samples.replace(r"\begin{tabular}", r"\begin{center}\resizebox{\ifdim\width>\linewidth\linewidth\else\width\fi}{!}{\begin{tabular}")
-    samples = samples.replace(r"\end{tabular}", r"\end{tabular}}\end{center}")
-    lines += [samples, r"\begin{itemize}"]
-    lines += [rf"\item {latex.escape(line)}" for line in table.diagnostic_lines(solutions)]
-    lines += [r"\end{itemize}", ""]
+    lines.append(samples.replace(r"\end{tabular}", r"\end{tabular}}\end{center}"))
     return "\n".join(lines)
 
 
@@ -81,7 +80,8 @@ def report_tex(derivation: Derivation, solutions: Sequence[Solution], figure: st
         r"\end{center}",
         "",
     ]
-    preamble = preamble + "\\usepackage{graphicx}\n"
+    # Latin Modern, where installed, gives vector fonts (T1 Computer Modern falls back to bitmaps without cm-super)
+    preamble += "\\usepackage{graphicx}\n\\IfFileExists{lmodern.sty}{\\usepackage{lmodern}}{}\n"
     middle = body[: -len(_END)]
     return preamble + _BEGIN + "\n".join(title) + middle + _motion_section(solutions, figure) + _END
 
