@@ -113,20 +113,54 @@ def accelerations(
     """qdd (n, B), the scaled multipliers Lambda (m, B) and which runs have a regular, finite system."""
     count = t.shape[0]
     size = model.n + model.m
-    with np.errstate(all="ignore"):
-        values = _entries(model.dynamics(t, q, qd, mu, p), count)
+    values = model.dynamics(t, q, qd, mu, p)
     nonzero = len(model.nonzero)
-    matrices = np.zeros((count, size * size))
+    matrices = np.zeros((size * size, count))
     for value, position in zip(values[:nonzero], model.nonzero):
-        matrices[:, position] = value
-    right = np.empty((count, size))
+        matrices[position] = value  # a constant entry comes back as a scalar: the assignment broadcasts it
+    right = np.empty((size, count))
     for row, value in enumerate(values[nonzero:]):
-        right[:, row] = value
-    finite = np.isfinite(matrices).all(axis=1) & np.isfinite(right).all(axis=1)
-    matrices[~finite] = np.eye(size).reshape(-1)  # a placeholder, so that one bad run cannot fail the stack
-    solution, ok = stacked_solve(matrices.reshape(count, size, size), np.where(finite[:, None], right, 0.0))
-    solution = np.ascontiguousarray(solution.T)
-    return solution[: model.n], solution[model.n :], ok & finite
+        right[row] = value
+    solution, ok = eliminate(matrices.reshape(size, size, count), right)
+    return solution[: model.n], solution[model.n :], ok
+
+
+def eliminate(matrices: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve matrices[:, :, b] x[:, b] = right[:, b] for every run b: (s, s, B), (s, B) -> x (s, B) and ok (B,).
+
+    Gaussian elimination without pivoting, elementwise over the runs (numpy.linalg.solve on a stack spends
+    most of its time per matrix on a 3 x 3). That is stable here: [M -J^T; J 0] with M positive definite
+    leaves the positive definite J M^-1 J^T to eliminate. A run whose pivots are not clearly nonzero (a
+    singular or indefinite M) is solved again by LAPACK with partial pivoting, on its own matrix only, so
+    every run's result depends on its own numbers alone. Overwrites both arguments.
+    """
+    size, count = right.shape
+    scale = np.abs(matrices).max(axis=(0, 1)) if size else np.zeros(count)
+    original = matrices.copy(), right.copy()
+    a, b = matrices, right
+    good = np.ones(count, dtype=bool)
+    for k in range(size):
+        pivot = a[k, k]
+        good &= np.abs(pivot) > 1e-12 * scale
+        inverse = 1.0 / pivot
+        for i in range(k + 1, size):
+            factor = a[i, k] * inverse
+            for j in range(k + 1, size):
+                a[i, j] -= factor * a[k, j]
+            b[i] -= factor * b[k]
+    x = np.empty((size, count))
+    for i in range(size - 1, -1, -1):
+        total = b[i]
+        for j in range(i + 1, size):
+            total = total - a[i, j] * x[j]
+        x[i] = total / a[i, i]
+    good &= np.isfinite(x).all(axis=0)
+    if not good.all():
+        bad = np.flatnonzero(~good)
+        retry, solved = stacked_solve(np.ascontiguousarray(original[0][:, :, bad].transpose(2, 0, 1)), np.ascontiguousarray(original[1][:, bad].T))
+        x[:, bad] = retry.T
+        good[bad] = solved
+    return x, good
 
 
 def _squared_sum(rows: np.ndarray) -> np.ndarray:
@@ -231,26 +265,25 @@ def integrate_batch(
         return np.concatenate([y[n:], qdd]), ok
 
     y = np.concatenate([batch.q0, batch.qd0]).astype(float)
-    everyone = np.arange(count)
-    _record(model, constraints, batch, everyone, float(times[0]), y, q_out, qd_out, lam_out, 0, alive, fail)
-    reached[alive] = 1
-    for sample in range(1, samples):
-        start, end = float(times[sample - 1]), float(times[sample])
-        runs = np.flatnonzero(alive)
-        if not len(runs):
-            break
-        state = _start_interval(method, rhs, runs, start, end, y[:, runs], rtol, atol, fail)
-        active = np.ones(len(runs), dtype=bool)
-        active &= alive[runs]
-        while True:
-            active &= alive[runs] & (state.t < end)
-            if not active.any():
+    with np.errstate(all="ignore"):  # once here: a failing run's NaN and inf are expected, and reported per run
+        _record(model, constraints, batch, np.arange(count), float(times[0]), y, q_out, qd_out, lam_out, 0, alive, fail)
+        reached[alive] = 1
+        for sample in range(1, samples):
+            start, end = float(times[sample - 1]), float(times[sample])
+            runs = np.flatnonzero(alive)
+            if not len(runs):
                 break
-            _attempt(method, rhs, runs, active, state, end, rtol, atol, fail, steps)
-        y[:, runs] = state.y
-        _record(model, constraints, batch, runs[alive[runs]], end, y, q_out, qd_out, lam_out, sample, alive, fail,
-                position_residual, velocity_residual)
-        reached[runs[alive[runs]]] = sample + 1
+            state = _start_interval(method, rhs, runs, start, end, y[:, runs], rtol, atol, fail)
+            active = alive[runs].copy()
+            while True:
+                active &= alive[runs] & (state.t < end)
+                if not active.any():
+                    break
+                _attempt(method, rhs, runs, active, state, end, rtol, atol, fail, steps)
+            y[:, runs] = state.y
+            _record(model, constraints, batch, runs[alive[runs]], end, y, q_out, qd_out, lam_out, sample, alive, fail,
+                    position_residual, velocity_residual)
+            reached[runs[alive[runs]]] = sample + 1
     return BatchResult(
         times=np.asarray(times, dtype=float), q=q_out, qd=qd_out, multipliers=lam_out,
         position_residual=position_residual, velocity_residual=velocity_residual, reached=reached,
