@@ -100,3 +100,27 @@ def test_the_checker_finds_broken_links_and_anchors(tmp_path):
     )
     found = problems(document, tmp_path)
     assert [line.split(":")[0] for line in found] == ["nowhere.md", "other.md#nope", "pic.png", "gone.html"]
+
+
+TUTORIAL = REPO / "docs" / "tutorial.md"
+WEDGE = REPO / "docs" / "examples" / "wedge.yaml"
+
+
+def _fenced(text: str, language: str = "") -> list[str]:
+    return [match.group(1) for match in re.finditer(rf"^```{language}\n(.*?)^```", text, re.DOTALL | re.MULTILINE)]
+
+
+def test_the_tutorial_system_is_the_example_file():
+    assert _fenced(TUTORIAL.read_text(encoding="utf-8"), "yaml")[0] == WEDGE.read_text(encoding="utf-8")
+
+
+def test_the_tutorial_shows_what_derive_prints_now():
+    from holocon.derive import derive
+    from holocon.load import load_system
+    from holocon.render.text import render_derivation
+
+    sections = ["constraints", "equations", "accelerations", "multipliers", "mu-zero"]
+    printed = render_derivation(derive(load_system(WEDGE)), styled=False, sections=sections)
+    assert printed in TUTORIAL.read_text(encoding="utf-8"), (
+        "docs/tutorial.md is stale: paste the output of its section 3 command again"
+    )
