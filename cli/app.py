@@ -20,7 +20,6 @@ from holocon import __version__
 from holocon.budget import stage, time_limit
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, EXIT_USAGE, HoloconError, SystemFileError, UsageError
 from holocon.files import replacing
-from holocon.load import MAX_FILE_BYTES, load_system, load_system_text, resolve_system_path
 from holocon.model import System
 
 # The modules imported above (sympy's hundreds of thousands of objects) live until exit. Freezing them spares
@@ -36,7 +35,26 @@ EXIT_STATUS_HELP = (
 )
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP)
+class LazyGroup(click.Group):
+    """A group whose commands' modules are imported when a command runs (or for --help), not at start-up.
+
+    A cached `holocon solve` then imports numpy and scipy but never sympy, which `derive` and the others load.
+    """
+
+    lazy_commands: dict[str, str] = {}  # command name -> the module that registers it
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*self.commands, *self.lazy_commands})
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in self.commands and cmd_name in self.lazy_commands:
+            import importlib
+
+            importlib.import_module(self.lazy_commands[cmd_name])
+        return self.commands.get(cmd_name)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP)
 @click.version_option(__version__, prog_name="holocon")
 def main() -> None:
     """Derive and solve equations of motion with time-dependent holonomic constraints.
@@ -108,12 +126,28 @@ def check_inputs(files: Sequence[str]) -> None:
     if list(files).count("-") > 1:
         raise UsageError("'-' (standard input) is given more than once", "standard input holds one system")
     for name in files:
-        if name != "-" and not resolve_system_path(name).is_file():
+        if name != "-" and system_path(name) is None:
             raise UsageError(f"no such file or built-in system: '{name}'", "`holocon list` names the built-in systems")
+
+
+def system_path(name: str) -> Path | None:
+    """The file a FILE argument names (a path, else a built-in system's), or None; as holocon.load.resolve_system_path
+    resolves it, without importing holocon.load (and sympy), so that a cached solve starts on numpy alone."""
+    candidate = Path(name)
+    if candidate.exists():
+        return candidate if candidate.is_file() else None
+    if not name or "/" in name or "\\" in name or name.startswith("."):
+        return None
+    from importlib import resources
+
+    builtin = resources.files("holocon.systems") / f"{name}.yaml"  # holocon.load.BUILTIN_PACKAGE's files
+    return Path(str(builtin)) if builtin.is_file() else None
 
 
 def read_system(name: str) -> System:
     """Load a system from a path, a built-in name, or '-' for standard input."""
+    from holocon.load import MAX_FILE_BYTES, load_system, load_system_text
+
     with stage("loading"):
         if name == "-":
             # One byte past the limit is enough for the loader to refuse an oversized input.

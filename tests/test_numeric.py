@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import derived, loaded
+from holocon.derive import derive
 from holocon.numeric import build_numeric_model
 from holocon.solve import consistent_initial_state, initial_values, parameter_values
 
@@ -27,6 +28,8 @@ def test_accelerations_are_the_explicit_ones_on_the_manifold(system_path: Path) 
     """Scattering the nonzero entries into [M -J^T; J 0] and solving gives derive's explicit qdd and lambda."""
     system, model, values, p, state = _manifold_state(system_path)
     derivation = derived(str(system_path))
+    if derivation.form != "explicit":  # derive stops at the mass-matrix form above its size limit
+        derivation = derive(system, explicit=True)
     assert derivation.form == "explicit"
     mu, t = 0.3, 0.0  # at t = 0 the file's initial state lies on time-dependent constraints too
     qdd, scaled = model.accelerations(t, state.q, state.qd, mu, p)

@@ -26,6 +26,8 @@ class _Package(types.ModuleType):
         # the import system binds a submodule on its package with setattr once it has run
         if name == "solve" and isinstance(value, types.ModuleType) and not isinstance(value, _CallableModule):
             value.__class__ = _CallableModule
+        elif name in _EXPORTS and isinstance(value, types.ModuleType) and value.__name__ == _EXPORTS[name]:
+            value = getattr(value, name)  # holocon.derive, once imported as a module, stays the function
         super().__setattr__(name, value)
 
 
@@ -33,24 +35,35 @@ class _Package(types.ModuleType):
 # holocon.solve loads, so the solve function is reached lazily through __getattr__ below.
 sys.modules[__name__].__class__ = _Package
 
-from holocon.derive import derive, with_mu
-from holocon.errors import DerivationError, HoloconError, SolveError, SystemFileError, UsageError
-from holocon.expr import parse_expression, to_text
-from holocon.load import as_system, builtin_systems, load_system, load_system_text
-from holocon.model import Derivation, Parameter, Solution, System
-
 __version__ = "0.1.0"
+
+# The public names resolve on first use too, so that importing a submodule (holocon.cli, holocon.numeric)
+# does not load sympy: a cached `holocon solve` runs on numpy and scipy alone.
+_EXPORTS = {
+    "derive": "holocon.derive", "with_mu": "holocon.derive",
+    "DerivationError": "holocon.errors", "HoloconError": "holocon.errors", "SolveError": "holocon.errors",
+    "SystemFileError": "holocon.errors", "UsageError": "holocon.errors",
+    "parse_expression": "holocon.expr", "to_text": "holocon.expr",
+    "as_system": "holocon.load", "builtin_systems": "holocon.load", "load_system": "holocon.load",
+    "load_system_text": "holocon.load",
+    "linearize": "holocon.linearize", "Linearization": "holocon.linearize",
+    "Derivation": "holocon.model", "Parameter": "holocon.model", "Solution": "holocon.model", "System": "holocon.model",
+}
 
 
 def __getattr__(name: str) -> object:
-    """holocon.solve, imported on first use."""
-    if name == "solve":
-        return importlib.import_module("holocon.solve")
+    """holocon.solve and holocon.sweep (callable modules) and the public names, imported on first use."""
+    if name in ("solve", "sweep"):
+        return importlib.import_module(f"holocon.{name}")
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'holocon' has no attribute '{name}'")
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), "solve"})
+    return sorted({*globals(), *_EXPORTS, "solve", "sweep"})
 
 
 __all__ = [
@@ -71,6 +84,7 @@ __all__ = [
     "load_system_text",
     "parse_expression",
     "solve",
+    "sweep",
     "to_text",
     "with_mu",
 ]

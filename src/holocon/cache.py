@@ -6,7 +6,12 @@ sha256 of the file's text, the derive options, holocon's version and a fingerpri
 
     holocon-cache <format> <holocon version> <key> <payload bytes> <sha256 of payload>
 
-followed by the pickled value (a Derivation, or another frozen record of sympy objects). Writes go through a temporary file and os.replace, so concurrent
+followed by the pickled value (a Derivation, or another frozen record of sympy objects). Generated numeric
+code (holocon.numeric's source text, and the closed form's evaluation code) is stored the same way under the
+magic "holocon-code", its payload JSON text, never a pickle: `cached_text` reads and writes it, keyed like
+the derivation (`text_key`: the file's text, the options, the version and the engine fingerprint), and it
+imports nothing heavier than hashlib and json, so a cached solve never loads sympy. Code read back is
+executed only after holocon.numeric.validate_source has accepted it. Writes go through a temporary file and os.replace, so concurrent
 workers never see half an entry. On reading, anything unexpected (wrong header, key, length or digest,
 an entry not owned by this user or writable by others, a pickle naming anything outside sympy, mpmath
 and holocon's record classes) makes the entry count as absent: it is rebuilt, never trusted.
@@ -32,15 +37,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TypeVar
 
-import sympy
+from typing import TYPE_CHECKING
 
-from holocon.derive import derive
 from holocon.files import replacing
-from holocon.model import Derivation, System, frozen_mapping
+from holocon.model import frozen_mapping
+
+if TYPE_CHECKING:
+    from holocon.model import Derivation, System
 
 T = TypeVar("T")
 CACHE_FORMAT = 1
 MAGIC = "holocon-cache"
+CODE_MAGIC = "holocon-code"
 ENTRY_SUFFIX = ".entry"
 ENV_DIR = "HOLOCON_CACHE_DIR"
 ENV_LOG = "HOLOCON_CACHE_LOG"
@@ -91,10 +99,15 @@ def code_fingerprint() -> str:
 
 def cache_key(system: System, options: Mapping[str, object]) -> str:
     """The entry key of a system's text under the given derive options."""
+    return text_key(system.text, options)
+
+
+def text_key(text: str, options: Mapping[str, object]) -> str:
+    """The entry key of a system file's text under the given options (what cache_key computes for a System)."""
     from holocon import __version__
 
     material = json.dumps(
-        {"format": CACHE_FORMAT, "holocon": __version__, "code": code_fingerprint(), "text": system.text, "options": dict(options)},
+        {"format": CACHE_FORMAT, "holocon": __version__, "code": code_fingerprint(), "text": text, "options": dict(options)},
         sort_keys=True, default=repr,
     )
     return hashlib.sha256(material.encode("utf-8")).hexdigest()
@@ -110,6 +123,8 @@ def cached_derive(
     explicit: bool | None = None,
 ) -> Derivation:
     """`derive(system, mu, explicit)` (with its canonical part when asked), from the cache when an intact entry exists."""
+    from holocon.derive import derive
+    from holocon.model import Derivation
 
     def compute() -> Derivation:
         derivation = derive(system, mu=mu, explicit=explicit)
@@ -166,20 +181,85 @@ def cached(
     return value
 
 
-def read_entry(path: Path, key: str, source: str = "", expected: type = Derivation) -> object | None:
+def read_entry(path: Path, key: str, source: str = "", expected: type | None = None) -> object | None:
     """The value stored under key at path, or None when it is missing, damaged, not ours or not an `expected`."""
-    try:
-        with open(path, "rb") as stream:
-            if not _is_private(os.fstat(stream.fileno())):
-                _log("foreign", key, source)
-                return None
-            data = stream.read()
-    except OSError:
+    if expected is None:
+        from holocon.model import Derivation
+
+        expected = Derivation
+    data = _read_private(path, key, source)
+    if data is None:
         return None
     value = _decode(data, key, expected)
     if value is None:
         _log("damaged", key, source)
     return value
+
+
+def _read_private(path: Path, key: str, source: str) -> bytes | None:
+    try:
+        with open(path, "rb") as stream:
+            if not _is_private(os.fstat(stream.fileno())):
+                _log("foreign", key, source)
+                return None
+            return stream.read()
+    except OSError:
+        return None
+
+
+def cached_text(
+    kind: str, text: str, source: str, options: Mapping[str, object], compute: Callable[[], str | None] | None,
+    *, use_cache: bool = True, directory: Path | None = None, check: Callable[[str], object] | None = None,
+) -> str | None:
+    """The text (generated code as JSON) stored for kind, file text and options, else compute() stored; None if neither.
+
+    `compute` None only looks up. `check` parses a stored text (raising on anything unexpected, which counts as
+    damage); it should not execute anything. Imports neither sympy nor pickle's value classes.
+    """
+    if not use_cache or not text:
+        return compute() if compute is not None else None
+    directory = cache_dir() if directory is None else directory
+    key = text_key(text, {"kind": kind, **options})
+    path = directory / f"{key}{ENTRY_SUFFIX}"
+    data = _read_private(path, key, source)
+    if data is not None:
+        stored = _decode_text(data, key)
+        if stored is not None and check is not None:
+            try:
+                check(stored)
+            except Exception:  # anything a parser of our own format raises is damage, not an error
+                stored = None
+        if stored is not None:
+            _log("hit", key, source)
+            return stored
+        _log("damaged", key, source)
+    if compute is None:
+        return None
+    _log("miss", key, source)
+    value = compute()
+    if value is None:
+        return None
+    try:
+        write_text_entry(path, key, value)
+        _log("stored", key, source)
+    except OSError:
+        _log("unwritable", key, source)
+    return value
+
+
+def write_text_entry(path: Path, key: str, value: str) -> None:
+    """Store text (generated code) under key, atomically, with the checked header of a code entry."""
+    _write(path, key, value.encode("utf-8"), CODE_MAGIC)
+
+
+def _decode_text(data: bytes, key: str) -> str | None:
+    payload = _checked_payload(data, key, CODE_MAGIC)
+    if payload is None:
+        return None
+    try:
+        return payload.decode("utf-8")
+    except UnicodeDecodeError:
+        return None
 
 
 def write_entry(path: Path, key: str, value: object) -> None:
@@ -188,9 +268,13 @@ def write_entry(path: Path, key: str, value: object) -> None:
     if _unpickle(payload) != value:
         # Structural equality is what the renderers see; an entry that would print differently is not kept.
         raise UnfaithfulEntry("the value does not survive pickling unchanged")
+    _write(path, key, payload, MAGIC)
+
+
+def _write(path: Path, key: str, payload: bytes, magic: str) -> None:
     from holocon import __version__
 
-    header = f"{MAGIC} {CACHE_FORMAT} {__version__} {key} {len(payload)} {hashlib.sha256(payload).hexdigest()}\n"
+    header = f"{magic} {CACHE_FORMAT} {__version__} {key} {len(payload)} {hashlib.sha256(payload).hexdigest()}\n"
     path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     with replacing(path, private=True, prefix=f".{key[:16]}.") as temporary, open(temporary, "wb") as stream:
         stream.write(header.encode("ascii") + payload)
@@ -229,6 +313,8 @@ class _Pickler(pickle.Pickler):
     dispatch_table = {**copyreg.dispatch_table, types.MappingProxyType: lambda mapping: (frozen_mapping, (dict(mapping),))}
 
     def reducer_override(self, obj: object) -> object:
+        import sympy
+
         if isinstance(obj, sympy.Basic) and not obj.is_Atom and isinstance(obj.func, type):
             return _rebuild, (obj.func, obj.args)
         return NotImplemented
@@ -236,6 +322,8 @@ class _Pickler(pickle.Pickler):
 
 def _rebuild(cls: type, args: tuple) -> sympy.Basic:
     """An expression node from its class and arguments, without re-evaluating it."""
+    import sympy
+
     if not (isinstance(cls, type) and issubclass(cls, sympy.Basic)):
         raise pickle.UnpicklingError(f"refusing {cls!r} in a cache entry")
     try:
@@ -267,7 +355,8 @@ def _pickle(value: object) -> bytes:
     return buffer.getvalue()
 
 
-def _decode(data: bytes, key: str, expected: type) -> object | None:
+def _checked_payload(data: bytes, key: str, magic: str) -> bytes | None:
+    """The payload after an intact header of this magic, key, version, length and digest; else None."""
     newline = data.find(b"\n", 0, MAX_HEADER)
     if newline < 0:
         return None
@@ -275,8 +364,13 @@ def _decode(data: bytes, key: str, expected: type) -> object | None:
 
     fields = data[:newline].decode("ascii", "replace").split(" ")
     payload = data[newline + 1 :]
-    header = [MAGIC, str(CACHE_FORMAT), __version__, key, str(len(payload)), hashlib.sha256(payload).hexdigest()]
-    if fields != header:
+    header = [magic, str(CACHE_FORMAT), __version__, key, str(len(payload)), hashlib.sha256(payload).hexdigest()]
+    return payload if fields == header else None
+
+
+def _decode(data: bytes, key: str, expected: type) -> object | None:
+    payload = _checked_payload(data, key, MAGIC)
+    if payload is None:
         return None
     try:
         value = _unpickle(payload)

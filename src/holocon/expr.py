@@ -613,5 +613,7 @@ _PRINTER = _InputLanguagePrinter({"order": None})
 
 
 def to_text(expr: sympy.Expr) -> str:
-    """Print a sympy expression in the input language (reads back with parse_expression)."""
+    """Print a sympy expression in the input language (reads back with parse_expression); a cached closed form as stored."""
+    if type(expr).__name__ == "PrintedExpression":  # holocon.solve's record of an expression printed by this function
+        return expr.text
     return _PRINTER.doprint(as_expr(expr))

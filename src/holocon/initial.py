@@ -12,13 +12,15 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import sympy
 
 from holocon.errors import SolveError, SystemFileError, UsageError
-from holocon.expr import as_expr, did_you_mean, to_text
-from holocon.model import System
-from holocon.numeric import NumericModel
+from holocon.numeric import NumericModel, SystemInfo
+
+if TYPE_CHECKING:
+    from holocon.model import System
 
 # Given initial values may be off the manifold by rounding (x = 0.5, y = -0.866 for a unit rod):
 # a projection that moves them by at most this fraction of their scale is accepted with a warning.
@@ -42,23 +44,29 @@ class InconsistentInitialError(SolveError):
 # ---------------------------------------------------------------------------------------------- input
 
 
-def check_names(system: System, parameters: Mapping[str, object], initial: Mapping[str, object]) -> None:
+def _did_you_mean(name: str, known: Sequence[str]) -> str | None:
+    from holocon.expr import did_you_mean  # sympy: only on the way to an error
+
+    return did_you_mean(name, known)
+
+
+def check_names(system: System | SystemInfo, parameters: Mapping[str, object], initial: Mapping[str, object]) -> None:
     """Refuse --set / --initial names the system does not have, with the closest known name."""
     known = [p.name for p in system.parameters]
     for name in parameters:
         if name not in known:
-            hint = did_you_mean(name, known) or f"the parameters of {system.name} are: {', '.join(known) or 'none'}"
+            hint = _did_you_mean(name, known) or f"the parameters of {system.name} are: {', '.join(known) or 'none'}"
             raise UsageError(f"--set {name}: '{system.name}' has no parameter '{name}'", hint)
-    states = [q.name for q in system.coordinates] + [f"dot({q.name})" for q in system.coordinates]
+    states = [*system.coordinate_names, *(f"dot({name})" for name in system.coordinate_names)]
     for name in initial:
         if name not in states:
             raise UsageError(
                 f"--initial {name}: '{system.name}' has no coordinate or velocity '{name}'",
-                did_you_mean(name, states) or f"use one of: {', '.join(states)}",
+                _did_you_mean(name, states) or f"use one of: {', '.join(states)}",
             )
 
 
-def parameter_values(system: System, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
+def parameter_values(system: System | SystemInfo, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
     """Parameter values from the file, overridden by `overrides`; a parameter with no value is an error."""
     overrides = dict(overrides or {})
     check_names(system, overrides, {})
@@ -77,21 +85,44 @@ def parameter_values(system: System, overrides: Mapping[str, float] | None = Non
     return values
 
 
-def initial_values(system: System, parameters: Mapping[str, float], overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-    """The file's `initial` values (evaluated with the parameters), overridden by `overrides`."""
+def initial_values(
+    system: System | SystemInfo, parameters: Mapping[str, float], overrides: Mapping[str, float] | None = None,
+    model: NumericModel | None = None,
+) -> dict[str, float]:
+    """The file's `initial` values (evaluated with the parameters), overridden by `overrides`.
+
+    With a model whose generated code evaluates them (NumericModel.initial), that code is used, with numpy
+    alone; otherwise sympy evaluates the expressions (a SystemInfo is then loaded as a System).
+    """
     overrides = dict(overrides or {})
     check_names(system, {}, overrides)
-    numbers = {p.symbol: sympy.Float(parameters[p.name]) for p in system.parameters}
+    p = np.array([parameters[parameter.name] for parameter in system.parameters], dtype=float)
+    with np.errstate(all="ignore"):
+        generated = model.initial_values(p) if model is not None else None
+    if generated is None or not all(math.isfinite(value) for value in generated.values()):
+        # sympy says precisely what is wrong with a value (not a number, or not finite)
+        generated = _evaluate_initial(system.load() if isinstance(system, SystemInfo) else system, parameters)
     values: dict[str, float] = {}
-    for key, expr in system.initial.items():
-        try:
-            value = float(as_expr(expr).xreplace(numbers).evalf())
-        except TypeError:
-            raise SystemFileError(f"the initial value of '{key}' is not a number", system.position(f"initial.{key}")) from None
+    for key, value in generated.items():
         if not math.isfinite(value):
             raise SystemFileError(f"the initial value of '{key}' is not finite", system.position(f"initial.{key}"))
         values[key] = value
     values.update({key: float(value) for key, value in overrides.items()})
+    return values
+
+
+def _evaluate_initial(system: System, parameters: Mapping[str, float]) -> dict[str, float]:
+    import sympy
+
+    from holocon.expr import as_expr
+
+    numbers = {p.symbol: sympy.Float(parameters[p.name]) for p in system.parameters}
+    values: dict[str, float] = {}
+    for key, expr in system.initial.items():
+        try:
+            values[key] = float(as_expr(expr).xreplace(numbers).evalf())
+        except TypeError:
+            raise SystemFileError(f"the initial value of '{key}' is not a number", system.position(f"initial.{key}")) from None
     return values
 
 
@@ -177,15 +208,15 @@ def _roots(model: NumericModel, t: float, guess: np.ndarray, columns: Sequence[i
     return found
 
 
-def _describe_constraint(system: System, k: int) -> str:
-    return f"constraint {k + 1} ({to_text(system.constraints[k])} = 0)"
+def _describe_constraint(system: SystemInfo, k: int) -> str:
+    return f"constraint {k + 1} ({system.constraint_texts[k]} = 0)"
 
 
 def _project_given(
     model: NumericModel, t: float, guess: np.ndarray, given: Sequence[int], p: np.ndarray, names: Sequence[str], from_cli: bool
 ) -> tuple[np.ndarray, str]:
     """Project over-determined positions onto the manifold; refuse if that moves given values beyond rounding."""
-    system = model.system
+    system = model.info
     residual = model.constraint_values(t, guess, p)
     worst = int(np.argmax(np.abs(residual)))
     projected = _newton(model, t, guess, range(model.n), p)
@@ -204,7 +235,7 @@ def _project_given(
     return projected, note
 
 
-def _refuse(system: System, message: str, from_cli: bool) -> None:
+def _refuse(system: SystemInfo, message: str, from_cli: bool) -> None:
     hint = "give fewer initial values: dependent coordinates and velocities are solved from the constraints"
     if from_cli:
         raise UsageError(message, hint)
@@ -221,7 +252,7 @@ def consistent_initial_state(
     says so). Given values that over-determine the state are projected if that moves them by at most
     PROJECTION_TOLERANCE of their scale, else refused, naming the violated constraint.
     """
-    system = model.system
+    system = model.info
     names = system.coordinate_names
     n, m = model.n, model.m
     q = np.array([values.get(name, 0.0) for name in names], dtype=float)
@@ -231,7 +262,8 @@ def consistent_initial_state(
     warnings: list[str] = []
     given = [i for i, name in enumerate(names) if name in values]
     unknown = [i for i in range(n) if i not in given]
-    preferred = [i for i, symbol in enumerate(system.coordinates) if system.independent is not None and symbol not in system.independent]
+    independent = system.independent_names
+    preferred = [i for i, name in enumerate(names) if independent is not None and name not in independent]
     positions_from_cli = any(names[i] in from_cli for i in given)
 
     subset = _solvable_subset(model, unknown, preferred, t, q, p)

@@ -5,10 +5,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-
-import sympy
+from typing import TYPE_CHECKING
 
 from holocon.errors import SourcePosition
+
+if TYPE_CHECKING:  # sympy only in annotations: a cached solve reads records without importing it
+    import sympy
 
 
 def frozen_mapping(items: Mapping | None = None) -> Mapping:
@@ -144,6 +146,8 @@ class Derivation:
     @property
     def mu_value(self) -> float | None:
         """The number forced for mu, or None while it is symbolic."""
+        import sympy
+
         return None if isinstance(self.mu, sympy.Symbol) else float(self.mu)
 
     # Jupyter shows the report typeset (holocon.render.notebook); IPython's text form is the plain report.
@@ -176,6 +180,8 @@ class Solution:
     closed_form: Mapping[str, sympy.Expr] | None
     diagnostics: Mapping[str, object]
     warnings: tuple[str, ...] = ()  # notes for stderr, e.g. how the initial state was made consistent
+    # plot points from the integrator's dense output: "t" and the sample keys (empty unless asked for)
+    dense: Mapping[str, tuple[float, ...]] = field(default_factory=frozen_mapping)
 
     def to_pandas(self):
         """The samples as a pandas DataFrame: one row per sample, indexed by time."""

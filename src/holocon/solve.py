@@ -1,26 +1,38 @@
 """The motion of a system: consistent initial state, closed form where one exists, numerical integration.
 
-Numerics: the index-1 equations of holocon.numeric are integrated with scipy's DOP853, one output
-interval at a time; at the end of each interval the state is projected back onto the constraint
-manifold (positions by Gauss-Newton steps with J, velocities onto J qd + df/dt = 0), so drift cannot
-accumulate. The residuals reported are the ones measured *before* each projection.
+Numerics: the index-1 equations of holocon.numeric are integrated by one scipy OdeSolver run over the whole
+interval (DOP853 by default), stepped by hand: samples and plot points come from the solver's dense output,
+and after every step the constraint residuals are measured; when they exceed PROJECTION_THRESHOLD the state
+is projected back onto the constraint manifold (positions by Gauss-Newton steps with J, velocities onto
+J qd + df/dt = 0) and the solver restarts from there, so drift cannot accumulate. Every sample is projected
+too; the residuals reported are the ones measured *before* any projection. BLAS is limited to one thread for
+the integration (threadpoolctl, scoped: the caller's process keeps its own settings), because the per-step
+linear systems are small and a multithreaded BLAS on a busy machine made them 100 times slower.
 
-The initial state is holocon.initial's, the closed form holocon.closed_form's.
+Integrator "auto" starts with DOP853 and watches for stiffness: when the evaluations would exceed
+STIFF_EVALUATIONS over the interval, or the step size collapses, it estimates the spectral radius rho of the
+right-hand side's Jacobian (power iteration on finite differences); if h rho is at DOP853's stability
+limit, the step size is bounded by stability, not accuracy, and the integration continues with Radau from
+that point, with a note in the diagnostics.
+
+The initial state is holocon.initial's, the closed form holocon.closed_form's (cached as generated code, so
+that a cached solve evaluates it without sympy).
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import sympy
-from scipy.integrate import solve_ivp
 
-from holocon.cache import cached
-from holocon.closed_form import ClosedForm, evaluate_on, find_closed_form
-from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, METHODS
+from holocon.defaults import (
+    DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, INTEGRATORS, METHODS, PLOT_POINTS,
+)
 from holocon.errors import SolveError, UsageError
 from holocon.initial import (  # noqa: F401  (re-exported: callers import them from here)
     InconsistentInitialError,
@@ -30,9 +42,17 @@ from holocon.initial import (  # noqa: F401  (re-exported: callers import them f
     initial_values,
     parameter_values,
 )
-from holocon.load import as_system
-from holocon.model import Solution, System, frozen_mapping
-from holocon.numeric import NumericModel, build_numeric_model
+from holocon.model import Solution, frozen_mapping
+from holocon.numeric import NumericModel, SystemInfo, build_numeric_model, function_from_source, system_info
+
+if TYPE_CHECKING:
+    from holocon.model import System
+
+PROJECTION_THRESHOLD = 1e-10  # residual (relative to max(1, |q|), resp. |qd|) above which the state is projected
+STIFF_EVALUATIONS = 200_000  # evaluations over the interval, extrapolated, that call for a stiffness test
+STIFF_STEP = 1e-7  # a step below this fraction of the interval calls for one too
+STIFF_RATIO = 2.5  # h rho at or above this: the step size is bounded by stability (DOP853's limit is ~3-6)
+STIFF_INTEGRATOR = "Radau"
 
 # --------------------------------------------------------------------------------------------- numerics
 
@@ -65,73 +85,199 @@ class _Path:
     qd: np.ndarray
     multipliers: np.ndarray  # samples x m, lambda_k (not the scaled Lambda_k)
     diagnostics: dict[str, object]
+    dense_q: np.ndarray | None = None  # plot points x n, unprojected (straight from the dense output)
+    dense_qd: np.ndarray | None = None
+
+
+def single_threaded_blas() -> contextlib.AbstractContextManager:
+    """BLAS limited to one thread inside the block (threadpoolctl), restored after it; no effect without threadpoolctl."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a declared dependency
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+def _solver_class(name: str) -> type:
+    from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+
+    return {"DOP853": DOP853, "RK45": RK45, "RK23": RK23, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}[name]
+
+
+def _spectral_radius(rhs: Callable[[float, np.ndarray], np.ndarray], t: float, y: np.ndarray, f0: np.ndarray) -> float:
+    """|largest eigenvalue| of d rhs/dy at (t, y), by power iteration on directional finite differences."""
+    rng = np.random.default_rng(13)
+    v = rng.standard_normal(y.shape)
+    v /= np.linalg.norm(v)
+    scale = max(1.0, float(np.linalg.norm(y)))
+    growth: list[float] = []
+    for _ in range(24):
+        eps = 1e-7 * scale
+        w = (rhs(t, y + eps * v) - f0) / eps
+        norm = float(np.linalg.norm(w))
+        if not math.isfinite(norm) or norm == 0.0:
+            break
+        growth.append(norm)
+        v = w / norm
+    # a complex pair makes single ratios oscillate; the geometric mean of the last ones is |lambda|
+    tail = growth[len(growth) // 2 :] or [0.0]
+    return float(np.exp(np.mean(np.log(np.maximum(tail, 1e-300)))))
 
 
 def _integrate(
-    model: NumericModel, mu: float, p: np.ndarray, state: InitialState, times: np.ndarray, rtol: float, atol: float
+    model: NumericModel, mu: float, p: np.ndarray, state: InitialState, times: np.ndarray, rtol: float, atol: float,
+    integrator: str = "auto", plot_times: np.ndarray | None = None,
 ) -> _Path:
-    """DOP853 over each output interval, projecting onto the manifold at its end."""
-    n = model.n
+    """One OdeSolver run over [times[0], times[-1]], projected where the residuals grow (see the module docstring)."""
+    with single_threaded_blas(), np.errstate(all="ignore"):
+        return _integrate_steps(model, mu, p, state, times, rtol, atol, integrator, plot_times)
+
+
+def _integrate_steps(
+    model: NumericModel, mu: float, p: np.ndarray, state: InitialState, times: np.ndarray, rtol: float, atol: float,
+    integrator: str, plot_times: np.ndarray | None,
+) -> _Path:
+    n, m = model.n, model.m
     evaluations = 0
+    last: list[Any] = [None, None, None]  # t, y and dynamics output of the latest evaluation (FSAL methods reuse it)
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
+        values = np.asarray(model.dynamics(t, y[:n], y[n:], mu, p), dtype=float)
         try:
-            qdd, _ = model.accelerations(t, y[:n], y[n:], mu, p)
+            qdd, _ = model._solver.solve(values)
         except np.linalg.LinAlgError:
             raise _IntegrationFailure(t, "the equations of motion are singular here (the augmented matrix [M -J^T; J 0] cannot be inverted)") from None
         if not np.all(np.isfinite(qdd)):
             raise _IntegrationFailure(t, "the accelerations are not finite (a singular or overflowing expression)")
+        last[0], last[1], last[2] = t, y, values
         return np.concatenate([y[n:], qdd])
 
-    qs, qds = [state.q], [state.qd]
+    def residuals(t: float, y: np.ndarray) -> tuple[float, float]:
+        if not m:
+            return 0.0, 0.0
+        q, qd = y[:n], y[n:]
+        f = model.constraint_values(t, q, p)
+        if last[0] == t and last[1] is y:
+            g = model._solver.jacobian_times(last[2], qd) + model.rate_values(t, q, p)
+        else:
+            g = model.jacobian_matrix(t, q, p) @ qd + model.rate_values(t, q, p)
+        return (float(np.abs(f).max()) / max(1.0, float(np.abs(q).max())),
+                float(np.abs(g).max()) / max(1.0, float(np.abs(qd).max())))
+
+    t0, t_end = float(times[0]), float(times[-1])
+    plot = np.asarray(plot_times, dtype=float) if plot_times is not None else np.zeros(0)
+    q_out, qd_out = np.empty((len(times), n)), np.empty((len(times), n))
+    q_out[0], qd_out[0] = state.q, state.qd
+    dense = np.empty((len(plot), 2 * n))
+    method = INTEGRATOR if integrator == "auto" else integrator
+    notes: list[str] = []
     position_residual = velocity_residual = correction = 0.0
-    q, qd = state.q, state.qd
-    for start, end in zip(times[:-1], times[1:]):
-        try:
-            with np.errstate(all="ignore"):
-                result = solve_ivp(rhs, (start, end), np.concatenate([q, qd]), method=INTEGRATOR, rtol=rtol, atol=atol)
-        except _IntegrationFailure as failure:
-            raise SolveError(f"the integration failed at t = {failure.time:.6g}: {failure.reason}", "check the system near that state") from None
-        if result.status != 0 or not np.all(np.isfinite(result.y[:, -1])):
-            reached = float(result.t[-1]) if len(result.t) else float(start)
-            raise SolveError(
-                f"the integration failed at t = {reached:.6g}: {result.message}",
-                "loosen --rtol/--atol, shorten --t-end, or check the system for a singularity",
-            )
-        y = result.y[:, -1]
-        f, g = model.residuals(end, y[:n], y[n:], p)
-        position_residual = max(position_residual, float(np.abs(f).max(initial=0.0)))
-        velocity_residual = max(velocity_residual, float(np.abs(g).max(initial=0.0)))
-        q, qd = project(model, end, y[:n], y[n:], p)
-        correction = max(correction, float(np.abs(np.concatenate([q, qd]) - y).max()))
-        qs.append(q)
-        qds.append(qd)
-    q_samples, qd_samples = np.array(qs), np.array(qds)
-    multipliers = _multipliers(model, mu, p, times, q_samples, qd_samples)
+    projections = restarts = steps = 0
+    next_sample, next_plot = 1, 0
+    while next_plot < len(plot) and plot[next_plot] <= t0:
+        dense[next_plot] = np.concatenate([state.q, state.qd])
+        next_plot += 1
+
+    def start(t: float, y: np.ndarray, first_step: float | None) -> Any:
+        options: dict[str, Any] = {"rtol": rtol, "atol": atol}
+        if first_step is not None:
+            options["first_step"] = min(first_step, t_end - t)
+        return _solver_class(method)(rhs, t, y, t_end, **options)
+
+    try:
+        solver = start(t0, np.concatenate([state.q, state.qd]), None)
+        stiff_check_at = 200
+        while solver.status == "running":
+            message = solver.step()
+            if solver.status == "failed":
+                raise SolveError(
+                    f"the integration failed at t = {solver.t:.6g}: {message}",
+                    "loosen --rtol/--atol, shorten --t-end, try --integrator Radau, or check the system for a singularity",
+                )
+            steps += 1
+            t_new, y_new = solver.t, solver.y
+            if not np.all(np.isfinite(y_new)):
+                raise _IntegrationFailure(t_new, "the state is not finite")
+            inside = next_sample < len(times) and times[next_sample] <= t_new
+            inside_plot = next_plot < len(plot) and plot[next_plot] <= t_new
+            interpolant = solver.dense_output() if inside or inside_plot else None
+            while next_sample < len(times) and times[next_sample] <= t_new:
+                t = float(times[next_sample])
+                y = y_new if t == t_new else interpolant(t)
+                f_res, g_res = residuals(t, y) if t != t_new else (0.0, 0.0)
+                position_residual, velocity_residual = max(position_residual, f_res), max(velocity_residual, g_res)
+                q, qd = project(model, t, y[:n], y[n:], p) if m else (y[:n], y[n:])
+                correction = max(correction, float(np.abs(np.concatenate([q, qd]) - y).max()))
+                q_out[next_sample], qd_out[next_sample] = q, qd
+                next_sample += 1
+            while next_plot < len(plot) and plot[next_plot] <= t_new:
+                dense[next_plot] = y_new if plot[next_plot] == t_new else interpolant(float(plot[next_plot]))
+                next_plot += 1
+            if solver.status != "running":
+                break
+            f_res, g_res = residuals(t_new, y_new)
+            position_residual, velocity_residual = max(position_residual, f_res), max(velocity_residual, g_res)
+            restart_with: str | None = None
+            if max(f_res, g_res) > PROJECTION_THRESHOLD:
+                q, qd = project(model, t_new, y_new[:n], y_new[n:], p)
+                y_projected = np.concatenate([q, qd])
+                correction = max(correction, float(np.abs(y_projected - y_new).max()))
+                projections += 1
+                restart_with, y_new = method, y_projected
+            if integrator == "auto" and method == INTEGRATOR and steps >= stiff_check_at:
+                span = max(t_new - t0, 1e-300)
+                expected = evaluations * (t_end - t0) / span
+                if expected > STIFF_EVALUATIONS or solver.step_size < STIFF_STEP * (t_end - t0):
+                    stiff_check_at = 2 * steps  # not stiff after all: look again much later
+                    rho = _spectral_radius(rhs, t_new, y_new, rhs(t_new, y_new))
+                    if solver.step_size * rho >= STIFF_RATIO:
+                        notes.append(
+                            f"stiff: {INTEGRATOR} took {steps} steps and {evaluations} evaluations to t = {t_new:.6g} "
+                            f"(step {solver.step_size:.3g}, spectral radius {rho:.3g}, h*rho = {solver.step_size * rho:.2f}, "
+                            f"its stability limit); continued with {STIFF_INTEGRATOR}"
+                        )
+                        method = restart_with = STIFF_INTEGRATOR
+            if restart_with is not None:
+                first = solver.step_size if restart_with == INTEGRATOR else None
+                solver = start(t_new, y_new, first)
+                restarts += 1
+    except _IntegrationFailure as failure:
+        raise SolveError(f"the integration failed at t = {failure.time:.6g}: {failure.reason}", "check the system near that state") from None
+    if next_sample < len(times):
+        raise SolveError(f"the integration stopped at t = {solver.t:.6g} before the end time", "shorten --t-end")
+    multipliers = _multipliers(model, mu, p, times, q_out, qd_out)
     diagnostics: dict[str, object] = {
-        "method": INTEGRATOR,
+        "method": method if not notes else f"{INTEGRATOR}+{STIFF_INTEGRATOR}",
         "rtol": rtol,
         "atol": atol,
         "rhs_evaluations": evaluations,
+        "steps": steps,
         "max_constraint_residual": position_residual,
         "max_velocity_constraint_residual": velocity_residual,
-        "residuals_measured": "at each sample, before the projection onto the constraint manifold",
-        "drift_control": "projection onto the constraint manifold after each output interval",
+        "residuals_measured": "at every step and sample, before any projection (relative to max(1, |q|) and max(1, |qd|))",
+        "drift_control": f"projection onto the constraint manifold where a residual exceeds {PROJECTION_THRESHOLD:g}, and of every sample",
+        "projections": projections,
         "max_projection_correction": correction,
+        "linear_algebra": model.layout,
     }
-    return _Path(q_samples, qd_samples, multipliers, diagnostics)
+    if notes:
+        diagnostics["stiffness_note"] = "; ".join(notes)
+    dense_q = dense[:, :n] if len(plot) else None
+    dense_qd = dense[:, n:] if len(plot) else None
+    return _Path(q_out, qd_out, multipliers, diagnostics, dense_q, dense_qd)
 
 
 def _multipliers(model: NumericModel, mu: float, p: np.ndarray, times: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     rows = []
-    for t, qi, qdi in zip(times, q, qd):
-        try:
-            _, scaled = model.accelerations(float(t), qi, qdi, mu, p)
-        except np.linalg.LinAlgError:
-            scaled = np.full(model.m, np.nan)
-        rows.append(scaled * math.exp(mu * t))
+    with np.errstate(all="ignore"):
+        for t, qi, qdi in zip(times, q, qd):
+            try:
+                _, scaled = model.accelerations(float(t), qi, qdi, mu, p)
+            except np.linalg.LinAlgError:
+                scaled = np.full(model.m, np.nan)
+            rows.append(scaled * math.exp(mu * t))
     return np.array(rows).reshape(len(times), model.m)
 
 
@@ -143,11 +289,107 @@ def _energy_drift(model: NumericModel, p: np.ndarray, times: np.ndarray, q: np.n
     return float(np.abs(h - h[0]).max() / scale)
 
 
+# ------------------------------------------------------------------------------------------- closed form
+
+
+@dataclass(frozen=True)
+class PrintedExpression:
+    """A closed-form expression as holocon printed it when it was cached (a cached solve has no sympy)."""
+
+    text: str  # holocon's input language (to_text)
+    short: str  # numbers to 6 digits, for tables
+    latex: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
+@dataclass(frozen=True)
+class _ClosedNumeric:
+    expressions: Mapping[str, object] | None  # sympy expressions, or PrintedExpression from the cache
+    reason: str
+    evaluate: Callable[[np.ndarray], np.ndarray] | None  # times -> rows q..., qd..., lambda... (those known)
+    multipliers: bool  # whether the closed form gives the multipliers too
+
+
+def _closed_code_options(mu: float, values: Mapping[str, float], state: InitialState) -> dict[str, object]:
+    return {"mu": repr(mu), "parameters": {k: repr(v) for k, v in values.items()}, "q": state.q.tolist(), "qd": state.qd.tolist()}
+
+
+def _parse_closed_code(text: str) -> dict[str, Any]:
+    data = json.loads(text)
+    if data.get("expressions") is not None:
+        function_from_source(data["source"], "closed form")  # validated and executable, or the entry is damage
+        for name, entry in data["expressions"]:
+            PrintedExpression(str(entry["text"]), str(entry["short"]), str(entry["latex"]))
+    return data
+
+
+def _closed_numeric(
+    system: System | SystemInfo, info: SystemInfo, mu: float, values: Mapping[str, float], state: InitialState, use_cache: bool,
+) -> _ClosedNumeric:
+    """The closed form and its evaluation code: from the code cache (no sympy), else found (sympy) and cached."""
+    from holocon.cache import cached_text
+
+    options = _closed_code_options(mu, values, state)
+    stored = cached_text("closed-form-code", info.text, info.source, options, None, use_cache=use_cache, check=_parse_closed_code)
+    if stored is not None:
+        data = json.loads(stored)
+        if data["expressions"] is None:
+            return _ClosedNumeric(None, str(data["reason"]), None, False)
+        expressions = {name: PrintedExpression(e["text"], e["short"], e["latex"]) for name, e in data["expressions"]}
+        return _ClosedNumeric(frozen_mapping(expressions), "", _evaluator(function_from_source(data["source"], "closed form")),
+                              bool(data["multipliers"]))
+    if isinstance(system, SystemInfo):
+        system = system.load()
+    from holocon.cache import cached
+    from holocon.closed_form import ClosedForm, find_closed_form
+
+    closed = cached("closed-form", system, options, lambda: find_closed_form(system, mu, dict(values), state), ClosedForm, use_cache=use_cache)
+    text, evaluate, multipliers = _closed_code(system, closed)
+    if use_cache and system.text:
+        cached_text("closed-form-code", system.text, system.source, options, lambda: text, use_cache=use_cache)
+    return _ClosedNumeric(closed.expressions, closed.reason, evaluate, multipliers)
+
+
+def _evaluator(function: Callable) -> Callable[[np.ndarray], np.ndarray]:
+    def evaluate(times: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            rows = function(times)
+        return np.array([np.broadcast_to(np.asarray(row, dtype=float), times.shape) for row in rows])
+
+    return evaluate
+
+
+def _closed_code(system: System, closed: Any) -> tuple[str, Callable | None, bool]:
+    """The code entry of a closed form (JSON: printed expressions and the evaluation source) and its evaluator."""
+    if closed.expressions is None:
+        return json.dumps({"expressions": None, "reason": closed.reason}), None, False
+    import sympy
+
+    from holocon.expr import to_text
+    from holocon.numeric import generate_source
+    from holocon.render.table import latex_expression, short_expression
+
+    t = system.time
+    exprs = closed.expressions
+    names = system.coordinate_names
+    multipliers = bool(system.multiplier_names) and all(name in exprs for name in system.multiplier_names)
+    rows = [exprs[name] for name in names] + [sympy.diff(exprs[name], t) for name in names]
+    if multipliers:
+        rows += [exprs[name] for name in system.multiplier_names]
+    source = generate_source([t], rows)
+    # a list of pairs: the order of the closed form's lines is the derivation's, not sorted
+    printed = [[name, {"text": to_text(expr), "short": short_expression(expr), "latex": latex_expression(expr)}] for name, expr in exprs.items()]
+    text = json.dumps({"expressions": printed, "source": source, "multipliers": multipliers, "reason": ""}, sort_keys=True)
+    return text, _evaluator(function_from_source(source, "closed form")), multipliers
+
+
 # ------------------------------------------------------------------------------------------------ solve
 
 
 def solve(
-    system: System,
+    system: System | SystemInfo,
     *,
     mu: float | None = None,
     parameters: Mapping[str, float] | None = None,
@@ -159,49 +401,53 @@ def solve(
     atol: float = DEFAULT_ATOL,
     model: NumericModel | None = None,
     use_cache: bool = False,
+    integrator: str = "auto",
+    plot_points: int = 0,
 ) -> Solution:
     """Solve a system for one mu: consistent initial state, closed form where possible, DOP853 otherwise/as a check.
 
     `parameters` and `initial` override the file's values; an override that violates the constraints is the
-    caller's mistake (UsageError), a file value that does is the file's (SystemFileError).
+    caller's mistake (UsageError), a file value that does is the file's (SystemFileError). `integrator` is
+    "auto" (DOP853, Radau where stiffness shows) or a scipy method name; `plot_points` > 0 also fills
+    Solution.dense with that many evenly spaced points from the dense output (for smooth plots).
+    `system` may be a SystemInfo with a model from the code cache: then nothing imports sympy unless the
+    closed form is not cached.
     """
-    system = as_system(system)
     if method not in METHODS:
         raise UsageError(f"unknown method '{method}'", f"use one of: {', '.join(METHODS)}")
+    if integrator not in INTEGRATORS:
+        raise UsageError(f"unknown integrator '{integrator}'", f"use one of: {', '.join(INTEGRATORS)}")
     if not t_end > 0 or not math.isfinite(t_end):
         raise UsageError(f"the end time must be a positive number, got {t_end!r}")
     if samples < 2:
         raise UsageError(f"at least 2 samples are needed, got {samples}")
-    mu = system.mu_value if mu is None else float(mu)
+    info = system_info(system) if model is None else model.info
+    mu = info.mu_value if mu is None else float(mu)
     if not math.isfinite(mu):
         raise UsageError(f"mu must be a finite number, got {mu!r}")
-    values = parameter_values(system, parameters)
-    model = model or build_numeric_model(system)
-    p = np.array([values[parameter.name] for parameter in system.parameters], dtype=float)
-    state = consistent_initial_state(model, p, initial_values(system, values, initial), list(initial or {}))
+    values = parameter_values(info, parameters)
+    if model is None:
+        system = system.load() if isinstance(system, SystemInfo) else system
+        model = build_numeric_model(system)
+    p = np.array([values[parameter.name] for parameter in info.parameters], dtype=float)
+    state = consistent_initial_state(model, p, initial_values(info, values, initial, model), list(initial or {}))
     times = np.linspace(0.0, float(t_end), int(samples))
+    plot_times = np.linspace(0.0, float(t_end), int(plot_points)) if plot_points else None
 
-    closed = cached(
-        "closed-form", system,
-        {"mu": repr(mu), "parameters": {k: repr(v) for k, v in values.items()}, "q": state.q.tolist(), "qd": state.qd.tolist()},
-        lambda: find_closed_form(system, mu, values, state), ClosedForm, use_cache=use_cache,
-    )
+    closed = _closed_numeric(system, info, mu, values, state, use_cache)
     if method == "closed-form" and closed.expressions is None:
-        raise SolveError(f"no closed form for '{system.name}': {closed.reason}", "use --method numeric or auto")
+        raise SolveError(f"no closed form for '{info.name}': {closed.reason}", "use --method numeric or auto")
     use_closed = closed.expressions is not None and method != "numeric"
-    path = _integrate(model, mu, p, state, times, rtol, atol) if method != "closed-form" else None
+    path = _integrate(model, mu, p, state, times, rtol, atol, integrator, plot_times) if method != "closed-form" else None
 
-    names = system.coordinate_names
+    names = info.coordinate_names
+    n, m = model.n, model.m
     diagnostics: dict[str, object]
+    dense: dict[str, tuple[float, ...]] = {}
     if use_closed:
-        exprs = closed.expressions
-        t = system.time
-        q = np.column_stack([evaluate_on(exprs[name], t, times) for name in names])
-        qd = np.column_stack([evaluate_on(sympy.diff(exprs[name], t), t, times) for name in names])
-        if all(name in exprs for name in system.multiplier_names):
-            lam = np.column_stack([evaluate_on(exprs[name], t, times) for name in system.multiplier_names]) if model.m else np.zeros((len(times), 0))
-        else:
-            lam = _multipliers(model, mu, p, times, q, qd)
+        rows = closed.evaluate(times)
+        q, qd = rows[:n].T, rows[n : 2 * n].T
+        lam = rows[2 * n :].T if closed.multipliers else _multipliers(model, mu, p, times, q, qd)
         residuals = [model.residuals(float(ti), qi, qdi, p) for ti, qi, qdi in zip(times, q, qd)]
         diagnostics = {
             "method": "closed-form",
@@ -212,11 +458,18 @@ def solve(
             diagnostics["numeric_check"] = {
                 key: path.diagnostics[key] for key in ("method", "rtol", "atol", "rhs_evaluations", "max_constraint_residual", "max_velocity_constraint_residual")
             }
+        if plot_times is not None:
+            dense_rows = closed.evaluate(plot_times)
+            dq, dqd = dense_rows[:n].T, dense_rows[n : 2 * n].T
+            dlam = dense_rows[2 * n :].T if closed.multipliers else _multipliers(model, mu, p, plot_times, dq, dqd)
+            dense = _dense_map(info, plot_times, dq, dqd, dlam)
     else:
         q, qd, lam = path.q, path.qd, path.multipliers
         diagnostics = dict(path.diagnostics)
+        if plot_times is not None:
+            dense = _dense_map(info, plot_times, path.dense_q, path.dense_qd, _multipliers(model, mu, p, plot_times, path.dense_q, path.dense_qd))
     if path is not None and closed.expressions is not None:
-        diagnostics["closed_form_max_relative_deviation"] = _deviation(closed.expressions, system.time, names, times, path)
+        diagnostics["closed_form_max_relative_deviation"] = _deviation(closed.evaluate(times), n, path)
     if mu == 0 and model.conservative:
         diagnostics["energy_relative_drift"] = _energy_drift(model, p, times, q, qd)
     if closed.expressions is None and closed.reason:
@@ -227,7 +480,7 @@ def solve(
         sample_map[name] = tuple(float(v) + 0.0 for v in q[:, i])
     for i, name in enumerate(names):
         sample_map[f"dot({name})"] = tuple(float(v) + 0.0 for v in qd[:, i])
-    for k, name in enumerate(system.multiplier_names):
+    for k, name in enumerate(info.multiplier_names):
         sample_map[name] = tuple(float(v) + 0.0 for v in lam[:, k])
     initial_used = {name: float(state.q[i]) + 0.0 for i, name in enumerate(names)}
     initial_used.update({f"dot({name})": float(state.qd[i]) + 0.0 for i, name in enumerate(names)})
@@ -241,15 +494,30 @@ def solve(
         closed_form=closed.expressions,
         diagnostics=frozen_mapping(diagnostics),
         warnings=state.warnings,
+        dense=frozen_mapping(dense),
     )
 
 
-def _deviation(exprs: Mapping[str, sympy.Expr], t: sympy.Symbol, names: Sequence[str], times: np.ndarray, path: _Path) -> float:
+def _dense_map(info: SystemInfo, times: np.ndarray, q: np.ndarray, qd: np.ndarray, lam: np.ndarray) -> dict[str, tuple[float, ...]]:
+    dense: dict[str, tuple[float, ...]] = {"t": tuple(float(v) for v in times)}
+    for i, name in enumerate(info.coordinate_names):
+        dense[name] = tuple(float(v) for v in q[:, i])
+        dense[f"dot({name})"] = tuple(float(v) for v in qd[:, i])
+    for k, name in enumerate(info.multiplier_names):
+        dense[name] = tuple(float(v) for v in lam[:, k])
+    return dense
+
+
+def _deviation(rows: np.ndarray, n: int, path: _Path) -> float:
     """max over coordinates and velocities of max|numeric - closed| / max|closed| (norm-wise relative error)."""
     worst = 0.0
-    for i, name in enumerate(names):
-        for numeric, expr in ((path.q[:, i], exprs[name]), (path.qd[:, i], sympy.diff(exprs[name], t))):
-            exact = evaluate_on(expr, t, times)
+    for i in range(n):
+        for numeric, exact in ((path.q[:, i], rows[i]), (path.qd[:, i], rows[n + i])):
             scale = max(float(np.abs(exact).max()), 1e-300)
             worst = max(worst, float(np.abs(numeric - exact).max()) / scale if scale > 1e-12 else float(np.abs(numeric - exact).max()))
     return worst
+
+
+def integrator_names() -> Sequence[str]:
+    """The --integrator choices."""
+    return INTEGRATORS

@@ -5,23 +5,31 @@ from __future__ import annotations
 import io
 from collections.abc import Sequence
 
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
 import numpy as np
-import sympy
-from sympy.printing.str import StrPrinter
 
 from holocon.model import Solution
+
+if TYPE_CHECKING:
+    import sympy
 
 TERMINAL_ROWS = 11
 
 
-class _ShortPrinter(StrPrinter):
-    """sympy's str printer with floats shortened to 6 significant digits, for people."""
+@lru_cache(maxsize=1)
+def _printer() -> object:
+    # sympy only where an expression is printed: a cached solve's closed form comes printed already
+    from sympy.printing.str import StrPrinter
 
-    def _print_Float(self, expr: sympy.Float) -> str:
-        return _short(float(expr))
+    class ShortPrinter(StrPrinter):
+        """sympy's str printer with floats shortened to 6 significant digits, for people."""
 
+        def _print_Float(self, expr: sympy.Float) -> str:
+            return _short(float(expr))
 
-_PRINTER = _ShortPrinter({"order": None})
+    return ShortPrinter({"order": None})
 
 
 def _short(value: float, digits: int = 6) -> str:
@@ -33,8 +41,19 @@ def _short(value: float, digits: int = 6) -> str:
 
 
 def short_expression(expr: sympy.Expr) -> str:
-    """An expression with its numbers printed to 6 significant digits."""
-    return _PRINTER.doprint(expr)
+    """An expression with its numbers printed to 6 significant digits (a cached PrintedExpression as stored)."""
+    if hasattr(expr, "short"):
+        return expr.short
+    return _printer().doprint(expr)
+
+
+def latex_expression(expr: sympy.Expr) -> str:
+    """An expression as LaTeX with its numbers shortened to 6 significant digits (a PrintedExpression as stored)."""
+    if hasattr(expr, "latex"):
+        return expr.latex
+    import sympy
+
+    return sympy.latex(expr.xreplace({f: sympy.Float(_short(float(f))) for f in expr.atoms(sympy.Float)}))
 
 
 def row_indices(count: int, rows: int | None) -> list[int]:
@@ -153,8 +172,7 @@ def render_latex(solutions: Sequence[Solution], rows: int | None = None) -> str:
             out.append("\\begin{align*}")
             entries = []
             for name, expr in solution.closed_form.items():
-                shortened = expr.xreplace({f: sympy.Float(_short(float(f))) for f in expr.atoms(sympy.Float)})
-                entries.append(f"  {_latex_name(name)}(t) &= {sympy.latex(shortened)}")
+                entries.append(f"  {_latex_name(name)}(t) &= {latex_expression(expr)}")
             out.append(" \\\\\n".join(entries))
             out.append("\\end{align*}")
     headers, body = _cells(solutions, TERMINAL_ROWS if rows is None else rows, 6)
@@ -166,6 +184,8 @@ def render_latex(solutions: Sequence[Solution], rows: int | None = None) -> str:
 
 
 def _latex_name(name: str) -> str:
+    import sympy
+
     label, _, rest = name.partition(" (mu=")
     if label.startswith("dot(") and label.endswith(")"):
         text = f"\\dot{{{sympy.latex(sympy.Symbol(label[4:-1]))}}}"
