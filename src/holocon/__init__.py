@@ -48,6 +48,7 @@ _EXPORTS = {
     "load_system_text": "holocon.load",
     "linearize": "holocon.linearize", "Linearization": "holocon.linearize",
     "Derivation": "holocon.model", "Parameter": "holocon.model", "Solution": "holocon.model", "System": "holocon.model",
+    "Drawing": "holocon.model", "Shape": "holocon.model",
 }
 
 
@@ -69,8 +70,10 @@ def __dir__() -> list[str]:
 __all__ = [
     "Derivation",
     "DerivationError",
+    "Drawing",
     "HoloconError",
     "Parameter",
+    "Shape",
     "Solution",
     "SolveError",
     "System",
