@@ -290,5 +290,50 @@ def test_about_names_must_be_coordinates():
 
     with pytest.raises(UsageError, match="give coordinates only"):
         run("pendulum", about={"dot(x)": 1.0})
-    with pytest.raises(UsageError, match="no coordinate"):
-        run("pendulum", about={"z": 1.0})
+    with pytest.raises(UsageError, match="has no coordinate 'X'") as caught:
+        run("pendulum", about={"X": 1.0})
+    assert "'x'" in caught.value.hint  # did you mean
+
+
+CARTESIAN_VARYING_LENGTH = """\
+name: varying-length-cartesian
+coordinates: [x, y]
+parameters:
+  m: 1.0
+  l0: 1.0
+  epsilon: 0.1
+  nu: 6.26
+  g: 9.81
+mu: 0.1
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: m*g*y
+constraints:
+  - x**2 + y**2 = (l0*(1 + epsilon*sin(nu*t)))**2
+"""
+
+
+@pytest.mark.parametrize("nu", [6.26, 4.0])
+def test_floquet_chart_route_agrees_with_the_reduced_route(nu):
+    # the length-driven pendulum in polar coordinates (r eliminated: reduced route) and in Cartesian ones (chart route)
+    polar = run("varying-length", about={"phi": 0.0}, parameters={"nu": nu}, mu=0.1, floquet=True)
+    cartesian = linearize(load_system_text(CARTESIAN_VARYING_LENGTH, "cartesian.yaml"), about={"x": 0.0, "y": -1.0},
+                          parameters={"nu": nu}, floquet=True)
+    assert polar.route == "reduced" and cartesian.route == "chart" and cartesian.independent == ("x",)
+    assert cartesian.period == pytest.approx(polar.period, rel=1e-12)
+    # x = r sin(phi): at phi = 0 the multipliers of (x, x') and (phi, phi') are the same (r(T) = r(0))
+    assert_same_eigenvalues(cartesian.floquet_multipliers, polar.floquet_multipliers, tolerance=1e-7)
+
+
+@pytest.mark.parametrize("name, about, parameters", [
+    ("shaken-pendulum", INVERTED, {"nu": 100.0}),
+    ("shaken-pendulum", INVERTED, {"nu": 40.0}),
+    ("varying-length", {"phi": 0.0}, {}),
+    ("circling-pivot", {"x": 0.1}, {"omega": 1.0}),
+])
+def test_liouville_det_of_the_monodromy_is_exp_minus_d_mu_t(name, about, parameters):
+    # p = exp(mu t) dL0/dqdot makes the flow canonical (volume-preserving in q, p), so on a periodic orbit the
+    # monodromy in (s, s') has det = exp(-d mu T), d the independent coordinates
+    mu = 0.3
+    result = run(name, about=about, parameters=parameters, mu=mu, floquet=True)
+    d = len(result.independent)
+    assert abs(np.prod(result.floquet_multipliers) - math.exp(-d * mu * result.period)) < 1e-8

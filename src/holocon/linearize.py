@@ -29,7 +29,7 @@ import sympy
 from holocon.calculus import derivative_matrix
 from holocon.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent, tidy
 from holocon.errors import SolveError, UsageError
-from holocon.expr import to_text
+from holocon.expr import did_you_mean, to_text
 from holocon.floquet import TimeDependence, monodromy, time_dependence
 from holocon.initial import _newton as project_positions
 from holocon.initial import check_names, consistent_initial_state, initial_values, parameter_values
@@ -38,11 +38,11 @@ from holocon.numeric import NumericModel, build_numeric_model
 
 NEWTON_ITERATIONS = 60
 FORCE_TOLERANCE = 1e-10  # relative to the forces at the start: an equilibrium's equations at rest vanish to this
-SHOOTING_ITERATIONS = 10
+SHOOTING_ITERATIONS = 20
 SHOOTING_TOLERANCE = 1e-10  # |z(T) - z(0)| relative to |z| for a periodic orbit
 STABILITY_TOLERANCE = 1e-8  # real parts within this of zero (relative to the largest eigenvalue) count as zero
 MULTIPLIER_TOLERANCE = 1e-6  # |multiplier| within this of 1 counts as on the unit circle (integration error ~1e-10)
-CONDITION_LIMIT = 1e-6  # smallest singular value of a chart's dependent block relative to J's largest
+CONDITION_LIMIT = 0.1  # smallest singular value of a chart's dependent block relative to J's largest (else pivoted QR)
 SYMBOLIC_STATE_MAX = 3  # independent coordinates up to which the state matrix is also given symbolically
 
 
@@ -344,9 +344,12 @@ def linearize(
     about = dict(about or {})
     for name in about:
         if name not in system.coordinate_names:
-            check_names(system, {}, {name: 0.0})  # the closest name, for a misspelt one
-            raise UsageError(f"--about {name}: give coordinates only (the equilibrium is at rest)",
-                             f"use one of: {', '.join(system.coordinate_names)}")
+            velocity = name.startswith("dot(")
+            raise UsageError(
+                f"--about {name}: " + ("give coordinates only (an equilibrium is at rest)" if velocity
+                                       else f"'{system.name}' has no coordinate '{name}'"),
+                (None if velocity else did_you_mean(name, system.coordinate_names)) or f"use one of: {', '.join(system.coordinate_names)}",
+            )
     values = parameter_values(system, parameters)
     mu = system.mu_value if mu is None else float(mu)
     if not math.isfinite(mu):
@@ -434,7 +437,7 @@ def _reduced_equilibrium(context: _Context) -> Linearization:
         if not any(e.has(*reduced.kinematics.q) for e in free):
             raise LinearizeError(
                 f"'{system.name}' has no equilibrium: at rest its reduced equations "
-                + "; ".join(f"{name}: {to_text(e)} = 0" for name, e in zip(names, free))
+                + "; ".join(f"{name}: {to_text(e)} = 0" for name, e in zip(names, free) if e != 0)
                 + f" do not involve the coordinates and do not hold (residual {float(np.abs(r).max()):.3g})",
                 "a body that is always pushed the same way never rests: there is nothing to linearize about",
             )
@@ -626,29 +629,52 @@ def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
         def mass_at(z: np.ndarray) -> np.ndarray:
             return _matrix(reduced.motion(z[:d], z[d:], 0.0, mu, p)[0], d, d)
 
+        def rechart(z: np.ndarray) -> tuple[np.ndarray, bool]:
+            return z, False
+
+        def chart_names() -> list[str]:
+            return names
+
+        start = np.concatenate([context.start[index], np.zeros(d)])
         route = "reduced"
     else:
         chart = prepared.chart
         assert chart is not None
-        J0 = model.jacobian_matrix(0.0, context.start, p)
-        independent, dependent = _chart_columns(J0, prepared.preferred_independent)
-        names = [system.coordinate_names[i] for i in independent]
-        d = len(independent)
+        # the chart's columns are chosen where the orbit is at t = 0, and chosen again as the iterate moves
+        # (the circling pivot's bob passes the bottom, where y alone cannot give x)
+        columns: dict[str, list[int]] = {}
         guess = [context.start.copy()]
 
+        def choose(q: np.ndarray) -> bool:
+            independent, dependent = _chart_columns(model.jacobian_matrix(0.0, q, p), prepared.preferred_independent)
+            changed = columns.get("independent") != independent
+            columns.update(independent=independent, dependent=dependent, pick=independent + [n + i for i in independent])
+            return changed
+
+        choose(context.start)
+        d = len(columns["independent"])
+
         def full_state(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            independent, dependent = columns["independent"], columns["dependent"]
             q = guess[0].copy()
             q[independent] = z[:d]
             projected = project_positions(model, 0.0, q, dependent, p)
             if projected is None:
-                raise LinearizeError(f"the chart of {', '.join(names)} left the constraint manifold while looking for a periodic orbit",
-                                     "start closer to the orbit with --about")
+                raise LinearizeError(
+                    f"the chart of {', '.join(system.coordinate_names[i] for i in independent)} left the constraint manifold"
+                    " while looking for a periodic orbit", "start closer to the orbit with --about")
             guess[0] = projected
             J = model.jacobian_matrix(0.0, projected, p)
             qd = np.zeros(n)
             qd[independent] = z[d:]
             qd[dependent] = np.linalg.solve(J[:, dependent], -(J[:, independent] @ z[d:] + model.rate_values(0.0, projected, p)))
             return projected, qd
+
+        def rechart(z: np.ndarray) -> tuple[np.ndarray, bool]:
+            q, qd = full_state(z)
+            changed = choose(q)
+            independent = columns["independent"]
+            return np.concatenate([q[independent], qd[independent]]), changed
 
         def full_variational(t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             q, qd = y[:n], y[n:]
@@ -665,39 +691,62 @@ def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
 
         def tangent(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
             """(ds, ds') -> (dq, dq') on the tangent space of the state manifold at t = 0."""
+            independent, dependent = columns["independent"], columns["dependent"]
             J = model.jacobian_matrix(0.0, q, p)
             basis = _null_basis(J, independent, dependent)
             velocity = np.zeros((n, d))
             velocity[dependent] = -np.linalg.solve(J[:, dependent], _matrix(chart.velocity_q(0.0, q, qd, p), len(dependent), n) @ basis)
             return np.block([[basis, np.zeros((n, d))], [velocity, basis]])
 
-        pick = np.array(independent + [n + i for i in independent])
-
         def period_map(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             q, qd = full_state(z)
             lift = tangent(q, qd)
+            pick = columns["pick"]
             end, phi = monodromy(full_variational, np.concatenate([q, qd]), lift, 0.0, period)
             return end[pick], phi[pick], full_variational(0.0, np.concatenate([q, qd]))[1][pick] @ lift
 
         def mass_at(z: np.ndarray) -> np.ndarray:
             q, qd = full_state(z)
-            basis = _null_basis(model.jacobian_matrix(0.0, q, p), independent, dependent)
+            basis = _null_basis(model.jacobian_matrix(0.0, q, p), columns["independent"], columns["dependent"])
             return basis.T @ _matrix(chart.mass(0.0, q, qd, p), n, n) @ basis
 
-        route = "chart"
-        index = independent
+        def chart_names() -> list[str]:
+            return [system.coordinate_names[i] for i in columns["independent"]]
 
-    z = np.concatenate([context.start[index], np.zeros(d)])
-    start = z.copy()
+        start = np.concatenate([context.start[columns["independent"]], np.zeros(d)])
+        route = "chart"
+
+    z = start.copy()
+    start_names = chart_names()
+
+    def gap_size(gap: np.ndarray, z: np.ndarray) -> float:
+        return float(np.abs(gap).max(initial=0.0)) / max(1.0, float(np.abs(z).max(initial=0.0)))
+
+    end, phi, state = period_map(z)
+    gap = end - z
     for _ in range(SHOOTING_ITERATIONS):
-        end, phi, state = period_map(z)
-        gap = end - z
-        if float(np.abs(gap).max(initial=0.0)) <= SHOOTING_TOLERANCE * max(1.0, float(np.abs(z).max(initial=0.0))):
+        if gap_size(gap, z) <= SHOOTING_TOLERANCE:
             break
-        z = z - np.linalg.lstsq(phi - np.eye(2 * d), gap, rcond=None)[0]
-    else:
+        step = -np.linalg.lstsq(phi - np.eye(2 * d), gap, rcond=None)[0]
+        # Newton's step on the period map, halved while it leaves the chart or does not bring z(T) closer to z(0)
+        for size in (1.0, 0.5, 0.25, 0.125, 0.0625):
+            trial = z + size * step
+            try:
+                trial_end, trial_phi, trial_state = period_map(trial)
+            except LinearizeError:
+                continue
+            if gap_size(trial_end - trial, trial) < gap_size(gap, z):
+                z, end, phi, state, gap = trial, trial_end, trial_phi, trial_state, trial_end - trial
+                z, changed = rechart(z)
+                if changed:
+                    end, phi, state = period_map(z)
+                    gap = end - z
+                break
+        else:
+            break
+    if gap_size(gap, z) > SHOOTING_TOLERANCE:
         raise LinearizeError(
-            f"no periodic orbit found near {_describe(names, start[:d])}: shooting over the period T = {period:.6g}"
+            f"no periodic orbit found near {_describe(start_names, start[:d])}: shooting over the period T = {period:.6g}"
             f" did not converge (|z(T) - z(0)| = {float(np.abs(gap).max()):.3g})",
             "start elsewhere with --about NAME=VALUE",
         )
@@ -716,7 +765,7 @@ def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
         velocities=frozen_mapping(dict(zip(names_all, map(float, qd)))),
         time=0.0,
         residual=float(np.abs(gap).max(initial=0.0)),
-        independent=tuple(names),
+        independent=tuple(chart_names()),
         route=route,
         mass_matrix=_rows(mass),
         damping_matrix=_rows(damping),
