@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import re
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO
 
 DOCUMENTS = sorted([REPO / "README.md", *(REPO / "docs").rglob("*.md")])
@@ -36,7 +35,7 @@ def slug(heading: str) -> str:
     return text.replace(" ", "-")
 
 
-@lru_cache(maxsize=None)
+@cache
 def anchors(path: Path) -> frozenset[str]:
     """The anchors of a Markdown file's headings (repeated headings get -1, -2, ... as on GitHub)."""
     seen: dict[str, int] = {}

@@ -8,14 +8,13 @@ import sys
 import textwrap
 
 import pytest
+from conftest import SYSTEMS_DIR, derived, loaded
 
 import holocon
 from holocon.render import notebook
 from holocon.render.latex import math as latex_math
 from holocon.render.sections import SECTIONS, blocks
 from holocon.render.text import render_derivation
-
-from conftest import SYSTEMS_DIR, derived, loaded
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +60,7 @@ def test_derivation_latex_compiles_with_pdflatex(tmp_path):
     document = "\\documentclass{article}\\usepackage{amsmath}\\usepackage[T1]{fontenc}\n\\begin{document}\n" + latex + "\\end{document}\n"
     (tmp_path / "d.tex").write_text(document)
     run = subprocess.run(
-        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "d.tex"], cwd=tmp_path, capture_output=True, text=True, timeout=120
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "d.tex"], cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False
     )
     assert run.returncode == 0, run.stdout[-2000:]
 
@@ -157,7 +156,7 @@ print("ok")
 )
 def test_holocon_solve_is_callable_whatever_was_imported_first(imports):
     script = CHECK.format(imports=imports)
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
     assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr
 
 
@@ -169,7 +168,7 @@ def test_import_holocon_loads_neither_numpy_nor_scipy():
         assert "solve" in dir(holocon)
         print(sorted(name for name in ("numpy", "scipy", "pandas", "holocon.solve") if name in sys.modules))
     """)
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=False)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == "[]"
 

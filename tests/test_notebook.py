@@ -6,7 +6,6 @@ import importlib.util
 import json
 
 import pytest
-
 from conftest import REPO
 
 EXAMPLES = REPO / "docs" / "examples"
