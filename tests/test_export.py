@@ -22,11 +22,13 @@ import pytest
 from holocon.cache import cached_derive
 from holocon.errors import EXIT_USAGE
 from holocon.export import SUFFIXES, export_code, plan
-from holocon.load import load_system
+from holocon.load import load_system, load_system_text
 from holocon.numeric import build_numeric_model
 from holocon.solve import consistent_initial_state, initial_values, parameter_values, project
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "benchmarks"))
+from chain import chain_yaml  # noqa: E402
 GOLDEN = REPO / "tests" / "golden" / "export"
 TOLERANCE = 1e-12  # relative, norm-wise over each output vector
 STATES = 6
@@ -41,8 +43,34 @@ CASES = [
     ("drag-pendulum", False),  # forces, mass-matrix form
     ("caldirola-kanai", None),  # no constraints
     ("double-pendulum", False),  # mass-matrix form, two constraints
+    ("chain-3", False),  # 9 x 9 linear system
+    ("function-zoo", False),  # every function of the expression language, pi and E, a moving constraint
 ]
-GOLDEN_CASES = [("disk", None), ("drag-pendulum", False)]
+# Systems written here rather than shipped: the benchmark's 3-link chain and a printer test.
+ZOO = """\
+name: function-zoo
+title: Bead on a moving catenary, with every function of the expression language (a printer test)
+coordinates: [x, y]
+parameters:
+  m: 1.0
+  g: 9.81
+  a: 0.1
+  k: 0.5
+  c: 0.3
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: >-
+  m*g*y + k*E*x**2/10 + k*sqrt(1 + x**2) + log(2 + sin(x)) + Abs(x)**3/100 + c*sec(x/3) + c*csc(x/5 + 1)
+  + cot(x/4 + 1)/9 + atan(x)/7 + atan2(1, 2 + x**2) + asin(x/9) + acos(x/11) + sinh(x/5) + tanh(x)/3
+  + tan(x/6) + cos(x)*exp(-x**2)
+constraints:
+  - y = cosh(x) - 1 + a*sin(pi*t)
+forces:
+  x: -c*tanh(dot(x)) - c*sign(dot(x))/10
+initial:
+  x: 0.3
+"""
+TEXTS = {"chain-3": chain_yaml(3), "function-zoo": ZOO}
+GOLDEN_CASES = [("disk", None), ("drag-pendulum", False), ("function-zoo", False)]
 
 
 def _case_id(case: tuple[str, bool | None]) -> str:
@@ -51,7 +79,8 @@ def _case_id(case: tuple[str, bool | None]) -> str:
 
 @functools.cache
 def _derivation(name: str, explicit: bool | None):
-    return cached_derive(load_system(name), explicit=explicit)
+    system = load_system_text(TEXTS[name], f"{name}.yaml") if name in TEXTS else load_system(name)
+    return cached_derive(system, explicit=explicit)
 
 
 @functools.cache
@@ -274,8 +303,6 @@ potential: int*double**2/2 + state*lam**2
 constraints:
   - double = lam + sin(t)
 """
-    from holocon.load import load_system_text
-
     system = load_system_text(text, "clash.yaml")
     derivation = cached_derive(system)
     exported = plan(derivation)

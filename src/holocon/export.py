@@ -497,7 +497,13 @@ def _named_constants(computation: Computation) -> Computation:
 def _fortran(plan: Plan) -> str:
     from sympy.printing.fortran import FCodePrinter
 
-    printer = FCodePrinter({"source_format": "free", "standard": 2003, "name_mangling": False})
+    class Printer(FCodePrinter):
+        def _print_sign(self, expr: sympy.Expr) -> str:
+            # sympy's prints merge(cmplx(0d0, 0d0), ...) for real arguments, which gfortran refuses
+            argument = self._print(expr.args[0])
+            return f"merge(0d0, sign(1d0, {argument}), {argument} == 0d0)"
+
+    printer = Printer({"source_format": "free", "standard": 2003, "name_mangling": False})
     n, m, size = plan.n, plan.m, plan.size
     prefix = plan.prefix
     count = len(plan.parameter_names)
@@ -653,7 +659,12 @@ def _script(plan: Plan, language: str) -> str:
     if julia:
         from sympy.printing.julia import JuliaCodePrinter
 
-        printer = JuliaCodePrinter({"inline": True})
+        class Printer(JuliaCodePrinter):
+            def _print_atan2(self, expr: sympy.Expr) -> str:
+                # Julia has no atan2 (since 0.7): the two-argument atan is it
+                return f"atan({self._print(expr.args[0])}, {self._print(expr.args[1])})"
+
+        printer = Printer({"inline": True})
     else:
         from sympy.printing.octave import OctaveCodePrinter
 
