@@ -11,7 +11,7 @@ import pytest
 import sympy
 
 from conftest import REPO, derived
-from holocon.derive import EXPLICIT_MAX_UNKNOWNS, derive, with_mu
+from holocon.derive import EXPLICIT_MAX_TERMS, derive, explicit_estimate, implicit_reason, with_mu
 from holocon.load import load_system_text
 from holocon.render.json import render_derivation
 
@@ -49,12 +49,23 @@ def _chain(n: int):
     return load_system_text(chain_yaml(n), f"chain-{n}.yaml")
 
 
-def test_threshold_picks_the_form_by_size() -> None:
+def _estimate(derivation) -> int:
+    return explicit_estimate(
+        derivation.mass_matrix, derivation.forcing, derivation.constraint_jacobian, derivation.constraint_bias, None,
+    )
+
+
+def test_cost_estimate_picks_the_form() -> None:
+    """The estimate of the exact solve, not a count of unknowns, decides; the note says why and how to force it."""
     double = derived(DOUBLE)
-    assert len(double.system.coordinates) + len(double.system.constraints) <= EXPLICIT_MAX_UNKNOWNS
+    assert _estimate(double) <= EXPLICIT_MAX_TERMS
     assert double.form == "explicit" and len(double.accelerations) == 4
     large = derive(_chain(3))
+    assert _estimate(large) > EXPLICIT_MAX_TERMS
     assert large.form == "mass_matrix"
+    reason = implicit_reason(large)
+    assert f"{_estimate(large):,} terms > {EXPLICIT_MAX_TERMS:,}" in reason
+    assert "use --explicit" in json.loads(render_derivation(large))["form_note"]
     assert large.accelerations == () and large.multipliers == () and large.mu_zero.accelerations == ()
     assert len(large.forcing) == 6 and len(large.constraint_bias) == 3
     assert large.mu_zero.agrees_with_natural_lagrangian

@@ -16,7 +16,7 @@ TOP_KEYS = {
     "format": str, "version": int, "holocon": str, "system": str, "source": str, "time": str, "coordinates": list,
     "independent": list, "parameters": dict, "mu": (str, int, float), "lagrangian": str, "constraints": list,
     "equations": list, "accelerations": dict, "multipliers": dict, "constraint_forces": dict, "momenta": dict,
-    "mu_zero": dict,
+    "mu_zero": dict, "form": str, "form_note": str,
 }
 
 
@@ -99,13 +99,19 @@ def test_json_has_every_key_with_the_right_type(system_path: Path) -> None:
     assert all(isinstance(f, str) for f in document["constraints"]) and len(document["constraints"]) == len(system.constraints)
     assert [e["coordinate"] for e in document["equations"]] == document["coordinates"]
     assert all(isinstance(e["lhs"], str) and isinstance(e["rhs"], str) for e in document["equations"])
-    for key in ("accelerations", "constraint_forces", "momenta"):
+    explicit = document["form"] == "explicit"
+    # the mass-matrix form (the rigid triangle) leaves accelerations and multipliers to the linear system, and says why
+    assert document["form"] in ("explicit", "mass_matrix")
+    assert (document["form_note"] == "") == explicit
+    assert explicit or ("estimated at" in document["form_note"] and "use --explicit" in document["form_note"])
+    solved = ("accelerations", "constraint_forces") if explicit else ()
+    for key in (*solved, "momenta"):
         assert list(document[key]) == document["coordinates"], key
         assert all(isinstance(v, str) for v in document[key].values()), key
-    assert list(document["multipliers"]) == list(system.multiplier_names)
+    assert list(document["multipliers"]) == (list(system.multiplier_names) if explicit else [])
     limit = document["mu_zero"]
-    assert list(limit["accelerations"]) == document["coordinates"]
-    assert list(limit["multipliers"]) == list(system.multiplier_names)
+    assert list(limit["accelerations"]) == (document["coordinates"] if explicit else [])
+    assert list(limit["multipliers"]) == (list(system.multiplier_names) if explicit else [])
     assert isinstance(limit["agrees_with_natural_lagrangian"], bool)
 
 

@@ -28,10 +28,15 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from chain import Chain, chain_yaml  # noqa: E402
 
 SHAKEN = str(SYSTEMS_DIR / "shaken-pendulum.yaml")
-NOTE_12 = "accelerations left implicit: 12 unknowns > 6 (use --explicit to solve them symbolically)"
+NOTE_12 = (
+    "accelerations left implicit: the exact solve of the linear system is estimated at 41,803,776 terms > 50,000"
+    " (use --explicit to solve them symbolically)"
+)
 
-# Seven unknowns (six coordinates, one constraint), yet cheap to solve exactly: over the threshold, so
-# the default is the mass-matrix form and --explicit has something to do.
+# Seven unknowns (six coordinates, one constraint) whose masses are sums of nine parameters: the reduced
+# matrix is diagonal with 9-18 terms an entry, so the estimate (its permanent, 118,098 x the largest right
+# side) is over the bound, yet the exact solve is cheap: the default is the mass-matrix form and --explicit
+# has something to do.
 TRIO = """\
 name: trio
 title: Three particles in a plane, two of them tied by a moving rule
@@ -40,11 +45,23 @@ parameters:
   m1: 1.0
   m2: 2.0
   m3: 3.0
+  a1: 0.1
+  a2: 0.1
+  a3: 0.1
+  a4: 0.1
+  a5: 0.1
+  a6: 0.1
+  a7: 0.1
+  a8: 0.1
   k: 4.0
   v: 0.5
   g: 9.81
 mu: 0.2
-kinetic: m1*(dot(x1)**2 + dot(y1)**2)/2 + m2*(dot(x2)**2 + dot(y2)**2)/2 + m3*(dot(x3)**2 + dot(y3)**2)/2
+definitions:
+  extra: a1 + a2 + a3 + a4 + a5 + a6 + a7 + a8
+kinetic: >
+  (m1 + extra)*(dot(x1)**2 + dot(y1)**2)/2 + (m2 + extra)*(dot(x2)**2 + dot(y2)**2)/2
+  + (m3 + extra)*(dot(x3)**2 + dot(y3)**2)/2
 potential: g*(m1*y1 + m2*y2 + m3*y3) + k*((x3 - x2)**2 + (y3 - y2)**2)/2
 constraints:
   - x1 = x2 + v*t
@@ -157,11 +174,12 @@ def test_text_of_the_four_chain_says_where_the_accelerations_went(tmp_path: Path
     result = run("derive", str(path), "--no-cache")
     assert result.returncode == 0, result.stderr
     report = result.stdout
+    unwrapped = " ".join(report.split())  # the plain report wraps long notes
     # in the accelerations', multipliers', constraint forces' and mu -> 0 places
-    assert report.count(NOTE_12) == 4
+    assert unwrapped.count(NOTE_12) == 4
     for heading in ("Multipliers", "Constraint forces", "Limit mu -> 0"):
         section = report.split("\n" + heading, 1)[1].split("\n\n", 1)[0]
-        assert NOTE_12 in section, heading
+        assert NOTE_12 in " ".join(section.split()), heading
     mass = entries(report, "M")
     assert len(mass) == 8 and mass["M[x1,x1]"] == "m1" and mass["M[y4,y4]"] == "m4"  # diagonal: zeros left out
     assert entries(report, "J")["J[1,x1]"] == "2*x1" and len(entries(report, "J")) == 14
@@ -187,7 +205,7 @@ def test_latex_of_the_four_chain_compiles(tmp_path: Path) -> None:
     for row in (r"M_{x_{1}, x_{1}} &= m_{1}", r"J_{1, x_{1}} &= 2 x_{1}", r"F_{y_{1}} &= - \dot{y}_{1} m_{1} \mu - g m_{1}",
                 r"\lambda_{1} &= \Lambda_{1} e^{\mu t}", "c_{4} &="):
         assert row in document, row
-    assert "accelerations left implicit: 12 unknowns \\textgreater{} 6" in document
+    assert "estimated at 41,803,776 terms \\textgreater{} 50,000" in document
     compile_document(document, tmp_path)
 
 

@@ -70,6 +70,31 @@ def _spherical(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Ex
     }
 
 
+def _circling_pivot(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Expr, ...]) -> dict[str, sympy.Expr]:
+    pivot_x, pivot_y = p["a"] * sympy.cos(p["omega"] * t), p["a"] * sympy.sin(p["omega"] * t)
+    return {"x": pivot_x + p["l"] * sympy.sin(s[0]), "y": pivot_y - p["l"] * sympy.cos(s[0])}
+
+
+def _double_atwood(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Expr, ...]) -> dict[str, sympy.Expr]:
+    pulley = (s[0] + s[1] + p["l2"]) / 2  # (y2 - yB) + (y3 - yB) = -l2
+    return {"y1": -p["l1"] - pulley, "yB": pulley, "y2": s[0], "y3": s[1]}
+
+
+def _triangle(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Expr, ...]) -> dict[str, sympy.Expr]:
+    """The first corner at (X, Y), the second at distance a along the angle theta, the third by its body coordinates."""
+    x, y, theta = s
+    along = (p["a"] ** 2 + p["b"] ** 2 - p["c"] ** 2) / (2 * p["a"])  # law of cosines
+    across = sympy.sqrt(p["b"] ** 2 - along**2)
+    cos, sin = sympy.cos(theta), sympy.sin(theta)
+    return {
+        "x1": x, "y1": y,
+        "x2": x + p["a"] * cos, "y2": y + p["a"] * sin,
+        "x3": x + along * cos - across * sin, "y3": y + along * sin + across * cos,
+    }
+
+
+SIDE_RANGE = (1.0, 1.2)  # any three such sides make a triangle
+
 CHARTS: dict[str, Chart] = {
     "disk": _rolling("R"),
     "hoop": _rolling("R"),
@@ -107,6 +132,15 @@ CHARTS: dict[str, Chart] = {
     ),
     "caldirola-kanai": Chart(("x",), lambda p, t, s: {"x": s[0]}),
     "spring-incline": Chart(("u1", "u2"), lambda p, t, s: {"s1": s[0], "n1": sympy.Integer(0), "s2": s[1], "n2": sympy.Integer(0)}),
+    "double-atwood": Chart(("y2", "y3"), _double_atwood),
+    "rotating-parabola": Chart(
+        ("r",), lambda p, t, s: {"r": s[0], "phi": p["omega"] * t, "z": p["k"] * s[0] ** 2}, ranges={"r": (0.2, 1.5)},
+    ),
+    "circling-pivot": Chart(("phi",), _circling_pivot, symbolic=False),
+    "helix": Chart(("z",), lambda p, t, s: {"x": p["R"] * sympy.cos(s[0] / p["c"]), "y": p["R"] * sympy.sin(s[0] / p["c"]), "z": s[0]}),
+    "triangle": Chart(
+        ("X", "Y", "theta"), _triangle, ranges={"a": SIDE_RANGE, "b": SIDE_RANGE, "c": SIDE_RANGE}, symbolic=False,
+    ),
 }
 
 
@@ -268,12 +302,28 @@ def _reference_values(path: Path, point: Mapping[sympy.Symbol, sympy.Expr]) -> t
     return accelerations, [float(value) * grow for value in scaled], leftover
 
 
+def _derived_values(derivation, state: Mapping[sympy.Symbol, sympy.Expr]) -> tuple[list[float], list[float]]:
+    """holocon's accelerations and lambda_k at a state: the explicit expressions, or the mass-matrix form solved numerically."""
+    if derivation.form == "explicit":
+        return [_number(a, state) for a in derivation.accelerations], [_number(lam, state) for lam in derivation.multipliers]
+    n, m = derivation.mass_matrix.rows, derivation.constraint_jacobian.rows
+    mass = numpy.array(derivation.mass_matrix.xreplace(dict(state)).evalf(30), dtype=float)
+    jacobian = numpy.array(derivation.constraint_jacobian.xreplace(dict(state)).evalf(30), dtype=float).reshape(m, n)
+    forcing = numpy.array([_number(f, state) for f in derivation.forcing])
+    bias = numpy.array([_number(c, state) for c in derivation.constraint_bias])
+    matrix = numpy.block([[mass, -jacobian.T], [jacobian, numpy.zeros((m, m))]])
+    solution = numpy.linalg.solve(matrix, numpy.concatenate([forcing, -bias]))
+    system = derivation.system
+    grow = float(sympy.exp(sympy.sympify(derivation.mu).xreplace(dict(state)) * state[system.time]))
+    return list(solution[:n]), [float(value) * grow for value in solution[n:]]
+
+
 def test_every_system_has_a_chart() -> None:
     missing = [path.name for path in SYSTEM_FILES if _stem(path) not in CHARTS]
     assert not missing, f"systems without a minimal-coordinate chart in tests/test_systems.py: {missing}"
     stale = sorted(set(CHARTS) - {_stem(path) for path in SYSTEM_FILES})
     assert not stale, f"charts for systems that do not exist: {stale}"
-    assert len(SYSTEM_FILES) >= 15
+    assert len(SYSTEM_FILES) >= 22
 
 
 def test_chart_parametrizes_the_manifold(system_path: Path) -> None:
@@ -299,10 +349,10 @@ def test_accelerations_and_multipliers_at_random_manifold_points(system_path: Pa
         state = _full_state(system_path, point)
         accelerations, multipliers, leftover = _reference_values(system_path, point)
         assert leftover < 1e-9, f"the minimal-route accelerations leave a tangential residual {leftover}"
-        got = [_number(a, state) for a in derivation.accelerations]
+        got, got_multipliers = _derived_values(derivation, state)
+        assert len(got) == len(accelerations) == len(system.coordinates)
         for name, want, value in zip(system.coordinate_names, accelerations, got):
             assert _close(value, want), f"ddot({name}): holocon {value} != minimal route {want} at {point}"
-        got_multipliers = [_number(lam, state) for lam in derivation.multipliers]
         assert len(got_multipliers) == len(multipliers) == len(system.constraints)
         for k, (want, value) in enumerate(zip(multipliers, got_multipliers)):
             assert _close(value, want), f"lambda_{k + 1}: holocon {value} != minimal route {want} at {point}"
@@ -314,6 +364,15 @@ def test_numeric_mu_and_mu_zero_limit(system_path: Path) -> None:
     rng = random.Random(f"with-mu-{system_path.stem}")
     mu_value = 0.375
     fixed = with_mu(derivation, mu_value)
+    if derivation.form == "mass_matrix":  # no explicit expressions: the linear system with mu substituted
+        point = _random_point(system_path, rng, mu_value)
+        state = _full_state(system_path, point)
+        accelerations, multipliers, _ = _reference_values(system_path, point)
+        got, got_multipliers = _derived_values(fixed, state)
+        assert all(system.mu not in sympy.sympify(f).free_symbols for f in fixed.forcing)
+        assert all(_close(value, want) for value, want in zip(got + got_multipliers, accelerations + multipliers))
+        assert derivation.mu_zero.agrees_with_natural_lagrangian is True
+        return
     for values, mu_ in ((fixed, mu_value), (derivation.mu_zero, 0.0)):
         point = _random_point(system_path, rng, mu_)
         state = _full_state(system_path, point)
