@@ -11,6 +11,7 @@ import sympy
 from holocon.expr import to_text
 from holocon.render.json import _header, _number, dumps
 from holocon.render.latex import PREAMBLE, block_body, escape
+from holocon.render.latex import math as latex_math
 from holocon.render.sections import Block, Entry, Line, Relation
 from holocon.render.text import clean_text, plain_block
 
@@ -224,8 +225,14 @@ def render_latex(result, standalone: bool = False) -> str:
         Block("modes", modes_title, modes),
         Block("stability", "Stability", (Line((f"{result.verdict}: {result.reason}",)),)),
     ]
+    coordinates = ", ".join(latex_math(system.coordinates[system.coordinate_names.index(name)]) for name in result.independent)
+    titles = {
+        "linear": rf"Linear equations $M \ddot{{s}} + C \dot{{s}} + K s = 0$ in $s = ({coordinates})$"
+                  + (" at $t = 0$" if floquet else ""),
+        "modes": escape(modes_title).replace("mu", r"$\mu$"),
+    }
     heading = r"\section*{%s}" if standalone else r"\paragraph{%s}"
-    body = "\n".join(f"{heading % escape(block.title)}\n{block_body(block)}" for block in blocks)
+    body = "\n".join(f"{heading % titles.get(block.name, escape(block.title))}\n{block_body(block)}" for block in blocks)
     if not standalone:
         return f"% holocon linearization of {escape(system.name)}\n{body}"
     return PREAMBLE + body + "\\end{document}\n"
