@@ -8,6 +8,7 @@ import sys
 import textwrap
 
 import pytest
+import sympy
 from conftest import SYSTEMS_DIR, derived, loaded
 
 import holocon
@@ -176,3 +177,17 @@ def test_import_holocon_loads_neither_numpy_nor_scipy():
 def test_unknown_attribute_is_an_attribute_error():
     with pytest.raises(AttributeError, match="no attribute 'solver'"):
         holocon.solver  # noqa: B018
+
+
+def test_a_solution_from_the_code_cache_displays_the_same(tmp_path, monkeypatch, disk_solution):
+    from holocon.numeric import system_info
+    from holocon.solve import solve
+
+    monkeypatch.setenv("HOLOCON_CACHE_DIR", str(tmp_path))
+    system = loaded(str(SYSTEMS_DIR / "disk.yaml"))
+    fresh = solve(system, mu=0.1, t_end=4.0, samples=9, use_cache=True)
+    cached = solve(system_info(system), mu=0.1, t_end=4.0, samples=9, use_cache=True)  # as `holocon solve` does
+    assert not isinstance(next(iter(cached.closed_form.values())), sympy.Basic)  # printed text, no sympy
+    assert cached._repr_markdown_() == fresh._repr_markdown_() == disk_solution._repr_markdown_()
+    assert cached._repr_latex_() == fresh._repr_latex_()
+    assert cached.to_pandas().equals(fresh.to_pandas())

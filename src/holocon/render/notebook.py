@@ -126,18 +126,25 @@ def _assignments(values: dict[str, float]) -> str:
     return ", ".join(f"{_name(name)} = {_number(value)}" for name, value in values.items())
 
 
+def _time_name(solution: Solution) -> str:
+    # a solve from the code cache carries a SystemInfo (plain names) instead of the System
+    return getattr(solution.system, "time_name", None) or solution.system.time.name
+
+
 def _closed_form(solution: Solution) -> str:
-    """The closed form at the numbers used, with its floats shortened for reading."""
-    time = math(solution.system.time)
-    rows = [rf"{_name(name)}({time}) &= {math(expr.evalf(SIGNIFICANT_DIGITS))}" for name, expr in solution.closed_form.items()]
+    """The closed form at the numbers used, its floats shortened as in the LaTeX table."""
+    from holocon.render.table import latex_expression
+
+    time = _name(_time_name(solution))
+    rows = [rf"{_name(name)}({time}) &= {latex_expression(expr)}" for name, expr in solution.closed_form.items()]
     return _display(" \\\\\n".join(rows))
 
 
 def _method_line(solution: Solution) -> str:
-    if solution.closed_form is not None:
-        return f"mu = {_number(solution.mu)}: closed form"
-    note = solution.diagnostics.get("closed_form_note", "")
-    return f"mu = {_number(solution.mu)}: no closed form" + (f" ({note})" if note else "") + "; numerical solution"
+    """The solve report's line on the method: closed form, or none and why."""
+    from holocon.render.table import header_lines
+
+    return next(line for line in header_lines([solution]) if line.startswith("mu = "))
 
 
 def _table(solution: Solution, rows: int) -> tuple[list[str], list[list[str]]]:
@@ -145,7 +152,7 @@ def _table(solution: Solution, rows: int) -> tuple[list[str], list[list[str]]]:
     from holocon.render.table import columns, row_indices
 
     spec = columns([solution])
-    headers = [_name(solution.system.time.name)] + [_name(key) for _, _, key in spec]
+    headers = [_name(_time_name(solution))] + [_name(key) for _, _, key in spec]
     body = [
         [_number(solution.times[i])] + [_number(solution.samples[key][i]) for _, _, key in spec]
         for i in row_indices(len(solution.times), rows)
@@ -225,7 +232,7 @@ def solution_frame(solution: Solution) -> pandas.DataFrame:
     """One row per sample, indexed by time; a column per coordinate, velocity dot(q) and multiplier."""
     import pandas as pd
 
-    index = pd.Index(solution.times, name=solution.system.time.name)
+    index = pd.Index(solution.times, name=_time_name(solution))
     frame = pd.DataFrame({name: list(values) for name, values in solution.samples.items()}, index=index)
     frame.attrs.update(_attributes(solution))
     return frame
@@ -236,6 +243,6 @@ def solution_dataset(solution: Solution) -> xarray.Dataset:
     import numpy as np
     import xarray as xr
 
-    time = solution.system.time.name
+    time = _time_name(solution)
     variables = {name: (time, np.asarray(values, dtype=float)) for name, values in solution.samples.items()}
     return xr.Dataset(variables, coords={time: np.asarray(solution.times, dtype=float)}, attrs=_attributes(solution))
