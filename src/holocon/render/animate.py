@@ -12,7 +12,6 @@ command line does, to check its options) costs nothing.
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 import sys
 import textwrap
@@ -175,7 +174,18 @@ class _Stage:
         size = scene_.view[1][0]
         aspect = float(size[0] / size[1])
         inches = (pixels / 100, pixels / 100 / aspect) if aspect >= 1 else (pixels / 100 * aspect, pixels / 100)
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        class Canvas(FigureCanvasAgg):
+            def draw_idle(self, *args: object, **kwargs: object) -> None:
+                """Nothing: FuncAnimation asks for a whole draw after every frame, and render() draws each frame once."""
+
         self.figure: Figure = Figure(figsize=inches, dpi=100)
+        self.canvas = Canvas(self.figure)
+        # A view that holds still is drawn once, without the moving artists, and each frame only draws
+        # those over a copy of it (blitting): the axes, ticks and labels were two thirds of a frame's time.
+        self.still = self.drawing.follow is None
+        self.background = None
         self.axes = self.figure.add_axes((0.09, 0.07, 0.88, 0.86))
         self.axes.set_aspect("equal", adjustable="box")
         self.axes.grid(True, alpha=0.25)
@@ -207,6 +217,31 @@ class _Stage:
                 }[kind]  # fmt: skip
                 for _ in shape.points if kind == "trace" else (None,):
                     self.artists.append((index, self.axes.add_line(Line2D([], [], color=colour, **style)), None))
+
+    def moving(self) -> list:
+        """The artists that change from frame to frame."""
+        return [self.clock, *(artist for _, main, marker in self.artists for artist in (main, marker) if artist is not None)]
+
+    def render(self) -> object:
+        """The figure as it stands, as a Pillow RGB image (blitted over the still background when the view holds still)."""
+        from PIL import Image
+
+        if not self.still:
+            self.canvas.draw()
+        else:
+            if self.background is None:
+                # Hidden rather than marked animated: Animation.save draws animated artists too.
+                for artist in self.moving():
+                    artist.set_visible(False)
+                self.canvas.draw()
+                self.background = self.canvas.copy_from_bbox(self.figure.bbox)
+                for artist in self.moving():
+                    artist.set_visible(True)
+            self.canvas.restore_region(self.background)
+            for artist in self.moving():
+                self.figure.draw_artist(artist)
+        width, height = self.canvas.get_width_height()
+        return Image.frombuffer("RGBA", (width, height), self.canvas.buffer_rgba(), "raw", "RGBA", 0, 1).convert("RGB")
 
     def show(self, k: int) -> dict[int, list]:
         """Move every artist to frame k; returns what each shape draws, as (x, y) data, by shape index."""
@@ -287,7 +322,7 @@ def pixel_of(system: System, solution: Solution, frame: int, xy: tuple[float, fl
     """The (column, row) pixel of the GIF frame where the drawing's point xy appears."""
     stage = _Stage(system, scene(system, solution))
     stage.show(frame)
-    stage.figure.canvas.draw()
+    stage.render()
     x, y = stage.axes.transData.transform(xy)
     height = stage.figure.bbox.height
     return math.floor(x), math.floor(height - y)
@@ -324,12 +359,9 @@ def write_animation(
         def grab_frame(self, **savefig_kwargs: object) -> None:
             from PIL import Image
 
-            buffer = io.BytesIO()
-            self.fig.savefig(buffer, format="rgba", dpi=self.dpi)
-            image = Image.frombuffer("RGBA", self.frame_size, buffer.getbuffer(), "raw", "RGBA", 0, 1)
             # One palette for every frame and no dithering: the GIF needs no local colour tables and flat
             # areas stay flat between frames, which halves its size.
-            self.frames.append(image.convert("RGB").quantize(palette=self.palette, dither=Image.Dither.NONE))
+            self.frames.append(stage.render().quantize(palette=self.palette, dither=Image.Dither.NONE))
 
         def finish(self) -> None:
             self.frames[0].save(
