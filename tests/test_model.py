@@ -191,3 +191,27 @@ def test_a_solution_from_the_code_cache_displays_the_same(tmp_path, monkeypatch,
     assert cached._repr_markdown_() == fresh._repr_markdown_() == disk_solution._repr_markdown_()
     assert cached._repr_latex_() == fresh._repr_latex_()
     assert cached.to_pandas().equals(fresh.to_pandas())
+
+
+def test_every_shipped_system_displays_and_its_latex_compiles(tmp_path):
+    import shutil
+
+    from conftest import SYSTEM_FILES
+
+    if shutil.which("pdflatex") is None:
+        pytest.fail("pdflatex is required (see the README's set-up)")
+    parts = []
+    for path in SYSTEM_FILES:
+        derivation = derived(str(path))
+        markdown = derivation._repr_markdown_()
+        assert markdown.count("\\begin{aligned}") == markdown.count("\\end{aligned}") == markdown.count("$$") // 2 > 0, path.name
+        assert "Derivative(" not in markdown and "\\begin{align*}" not in markdown, path.name
+        parts.append(derivation._repr_latex_())
+    document = "\\documentclass{article}\\usepackage{amsmath}\\usepackage[T1]{fontenc}\\usepackage[margin=1cm]{geometry}\n"
+    document += "\\begin{document}\n" + "\n\\newpage\n".join(parts) + "\\end{document}\n"
+    (tmp_path / "all.tex").write_text(document)
+    run = subprocess.run(
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "all.tex"],
+        check=False, cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-3000:]
