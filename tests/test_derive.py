@@ -8,9 +8,11 @@ from pathlib import Path
 import pytest
 import sympy
 
-from conftest import SYSTEMS_DIR, derived, loaded
+from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
 from holocon.calculus import derivative_matrix, total_derivative
-from holocon.derive import GenericValues, _generic_point, derive, generic_rank, quick_cancel, shortest, with_mu
+from holocon.derive import (
+    GenericValues, _generic_point, derive, generic_rank, quick_cancel, reduced_solve, shortest, solve_exactly, with_mu,
+)
 from holocon.errors import DerivationError
 from holocon.load import load_system_text
 
@@ -415,3 +417,39 @@ def test_a_lagrangian_that_involves_mu_does_not_agree_with_its_natural_limit(kin
     assert derive(load_system_text(text)).mu_zero.agrees_with_natural_lagrangian is False
     plain = text.replace("(1 + mu)*", "")
     assert derive(load_system_text(plain)).mu_zero.agrees_with_natural_lagrangian is True
+
+
+REDUCED_ROUTE = [
+    path for path in SYSTEM_FILES
+    if derived(str(path)).dependent_velocities and derived(str(path)).form == "explicit"
+]
+
+
+@pytest.mark.parametrize("path", REDUCED_ROUTE, ids=[path.stem for path in REDUCED_ROUTE])
+def test_reduced_route_equals_the_full_solve(path: Path) -> None:
+    """The null-space route solves the same linear system: its accelerations and Lambda_k are the same rational functions.
+
+    The system [M -J^T; J 0] [qdd; Lambda] = [b + Q; -c] has a unique solution (check_solvable), so the reduced
+    route, solving only the (n - m) reduced equations, must give exactly what the full solve gives, before the
+    results are rewritten on the manifold.
+    """
+    derivation = derived(str(path))
+    system = derivation.system
+    n, m = len(system.coordinates), len(system.constraints)
+    mass, jacobian = derivation.mass_matrix, derivation.constraint_jacobian
+    forcing, bias = sympy.Matrix(derivation.forcing), sympy.Matrix(derivation.constraint_bias)
+    dependent = [i for i, q in enumerate(system.coordinates) if q not in derivation.independent]
+    reduced = reduced_solve(mass, forcing, jacobian, bias, dependent)
+    assert reduced.matrix.shape == (n - m, n - m)  # only the independent accelerations are solved for
+    full = solve_exactly(mass, forcing, jacobian, bias, dependent, route="full")
+    routed = solve_exactly(mass, forcing, jacobian, bias, dependent)
+    assert len(full) == len(routed) == n + m
+    for k, (a, b) in enumerate(zip(full, routed)):
+        assert sympy.cancel(sympy.together(a - b)) == 0, f"unknown {k}: {a} != {b}"
+
+
+def test_every_shipped_system_with_a_coordinate_free_block_takes_the_reduced_route() -> None:
+    names = {path.stem for path in REDUCED_ROUTE}
+    # linear in the dependent coordinates (rolling, pulleys, rotating wires), or the helix's y and x
+    assert {"disk", "atwood", "double-atwood", "helix", "rotating-parabola", "yoyo", "cylinders"} <= names
+    assert not names & {"pendulum", "double-pendulum", "spherical", "circling-pivot"}  # no coordinate-free block

@@ -9,6 +9,7 @@ random states on the constraint manifold and compared with holocon's derivation 
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ import sympy
 from sympy.physics.mechanics import LagrangesMethod, dynamicsymbols
 
 from conftest import SYSTEMS_DIR, derived
+from holocon.load import load_system
 
 t = dynamicsymbols._t
 mu = sympy.Symbol("mu")
@@ -245,3 +247,34 @@ def test_against_lagranges_method(stem: str, mu_case: str) -> None:
         for k, (lam_sympy, got) in enumerate(zip(sympy_multipliers, got_multipliers)):
             # The opposite sign convention: holocon's lambda_k = -lam_k of LagrangesMethod.
             assert _close(got, -lam_sympy), f"{stem} lambda_{k + 1}: holocon {got}, -LagrangesMethod {-lam_sympy}"
+
+
+def test_helix_bead_has_a_closed_form_through_sin_squared_plus_cos_squared() -> None:
+    """The reduced Lagrangian keeps R**2 (sin(z/c)**2 + cos(z/c)**2)/c**2; the closed-form test sees it is R**2/c**2.
+
+    Textbook: along the helix the bead has the effective mass m (1 + R**2/c**2), so
+    ddot(z) = -mu dot(z) - a with a = g / (1 + R**2/c**2); from rest at z0,
+    z(t) = z0 - a t / mu + a (1 - exp(-mu t)) / mu**2.
+    """
+    import numpy as np
+
+    from holocon.closed_form import find_closed_form, pythagorean
+    from holocon.initial import InitialState
+
+    system = load_system(str(SYSTEMS_DIR / "helix.yaml"))
+    values = dict(system.parameter_values)
+    mu, z0 = 0.1, 1.0
+    x0, y0 = values["R"] * math.cos(z0 / values["c"]), values["R"] * math.sin(z0 / values["c"])
+    state = InitialState(np.array([x0, y0, z0]), np.zeros(3))
+    closed = find_closed_form(system, mu, values, state)
+    assert closed.expressions is not None, closed.reason
+    a = values["g"] / (1 + values["R"] ** 2 / values["c"] ** 2)
+    t = system.time
+    for time in (0.0, 0.7, 2.5):
+        expected = z0 - a * time / mu + a * (1 - math.exp(-mu * time)) / mu**2
+        assert math.isclose(float(closed.expressions["z"].subs(t, time)), expected, rel_tol=1e-9, abs_tol=1e-9)
+        x_expected = values["R"] * math.cos(expected / values["c"])
+        assert math.isclose(float(closed.expressions["x"].subs(t, time)), x_expected, rel_tol=1e-7, abs_tol=1e-7)
+    u = sympy.Symbol("u")
+    assert pythagorean(sympy.sin(u) ** 2 + sympy.cos(u) ** 2) == 1
+    assert pythagorean(3 * sympy.cosh(u) ** 2 - 3 * sympy.sinh(u) ** 2 + u) == u + 3
