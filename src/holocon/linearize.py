@@ -447,7 +447,7 @@ def _reduced_equilibrium(context: _Context) -> Linearization:
     symbolic = _symbolic_matrices(system, reduced, s)
     q = _vector(reduced.coordinates(s, 0.0, p), len(system.coordinates))
     qd = _vector(reduced.velocities(s, np.zeros(d), 0.0, p), len(system.coordinates))
-    return _static_result(context, names, "reduced", s0, q, qd, float(np.abs(r).max(initial=0.0)), mass, damping, stiff,
+    return _static_result(context, names, "reduced", q, qd, float(np.abs(r).max(initial=0.0)), mass, damping, stiff,
                           mass0, stiff0, symbolic, conservative=_conservative(system, reduced=True))
 
 
@@ -548,12 +548,12 @@ def _chart_equilibrium(context: _Context) -> Linearization:
 
     mass, damping, stiffness = reduced_matrices(mu)
     mass0, _, stiffness0 = reduced_matrices(0.0)
-    return _static_result(context, names, "chart", q0[independent], q, np.zeros(n), float(np.abs(r).max(initial=0.0)),
+    return _static_result(context, names, "chart", q, np.zeros(n), float(np.abs(r).max(initial=0.0)),
                           mass, damping, stiffness, mass0, stiffness0, None, conservative=_conservative(system, reduced=False))
 
 
 def _static_result(
-    context: _Context, names: Sequence[str], route: str, start_independent: np.ndarray, q: np.ndarray, qd: np.ndarray, residual: float,
+    context: _Context, names: Sequence[str], route: str, q: np.ndarray, qd: np.ndarray, residual: float,
     mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, mass0: np.ndarray, stiffness0: np.ndarray,
     symbolic: Mapping[str, sympy.Matrix] | None, conservative: bool,
 ) -> Linearization:
@@ -564,30 +564,34 @@ def _static_result(
     positive = symmetric and bool(squares) and min(squares) > 0
     undamped = np.allclose(damping - context.mu * mass, 0.0, atol=1e-12 * max(1.0, float(np.abs(damping).max(initial=0.0))))
     stable, verdict, reason = _verdict(eigenvalues, context.mu, conservative and undamped, positive)
-    names_all = context.system.coordinate_names
+    return _record(
+        context, q, qd, residual, names, route, (mass, damping, stiffness, state),
+        symbolic=symbolic, omega_squared=tuple(squares), natural_frequencies=tuple(frequencies), eigenvalues=tuple(eigenvalues),
+        stable=stable, verdict=verdict, reason=reason, notes=context.notes,
+    )
+
+
+def _record(context: _Context, q: np.ndarray, qd: np.ndarray, residual: float, independent: Sequence[str], route: str,
+            matrices: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], **fields: object) -> Linearization:
+    """The Linearization of a point (q, qd) at t = 0 with its matrices M, C, K, A; `fields` the rest."""
+    names = context.system.coordinate_names
+    mass, damping, stiffness, state = matrices
     return Linearization(
         system=context.system,
         mu=context.mu,
         parameters=context.parameters,
         start=context.start_mapping(),
-        equilibrium=frozen_mapping(dict(zip(names_all, map(float, q)))),
-        velocities=frozen_mapping(dict(zip(names_all, map(float, qd)))),
+        equilibrium=frozen_mapping(dict(zip(names, map(float, q)))),
+        velocities=frozen_mapping(dict(zip(names, map(float, qd)))),
         time=0.0,
-        residual=residual,
-        independent=tuple(names),
+        residual=float(residual),
+        independent=tuple(independent),
         route=route,
         mass_matrix=_rows(mass),
         damping_matrix=_rows(damping),
         stiffness_matrix=_rows(stiffness),
         state_matrix=_rows(state),
-        symbolic=symbolic,
-        omega_squared=tuple(squares),
-        natural_frequencies=tuple(frequencies),
-        eigenvalues=tuple(eigenvalues),
-        stable=stable,
-        verdict=verdict,
-        reason=reason,
-        notes=context.notes,
+        **fields,  # type: ignore[arg-type]
     )
 
 
@@ -755,31 +759,10 @@ def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
     q, qd = full_state(z)
     mass = mass_at(z)
     damping, stiffness = -mass @ state[d:, d:], -mass @ state[d:, :d]
-    names_all = system.coordinate_names
-    return Linearization(
-        system=system,
-        mu=mu,
-        parameters=context.parameters,
-        start=context.start_mapping(),
-        equilibrium=frozen_mapping(dict(zip(names_all, map(float, q)))),
-        velocities=frozen_mapping(dict(zip(names_all, map(float, qd)))),
-        time=0.0,
-        residual=float(np.abs(gap).max(initial=0.0)),
-        independent=tuple(chart_names()),
-        route=route,
-        mass_matrix=_rows(mass),
-        damping_matrix=_rows(damping),
-        stiffness_matrix=_rows(stiffness),
-        state_matrix=_rows(state),
-        symbolic=None,
-        omega_squared=(),
-        natural_frequencies=(),
-        eigenvalues=(),
-        stable=stable,
-        verdict=verdict,
-        reason=reason,
-        period=period,
-        floquet_multipliers=tuple(multipliers),
+    return _record(
+        context, q, qd, float(np.abs(gap).max(initial=0.0)), chart_names(), route, (mass, damping, stiffness, state),
+        symbolic=None, omega_squared=(), natural_frequencies=(), eigenvalues=(), stable=stable, verdict=verdict, reason=reason,
+        period=period, floquet_multipliers=tuple(multipliers),
         notes=context.notes + ("the periodic orbit starts at t = 0; matrices are those of the variational equation at t = 0",),
     )
 
