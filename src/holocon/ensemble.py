@@ -14,6 +14,7 @@ state, a step-size collapse) leave the batch with their message; the others go o
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -121,43 +122,64 @@ def accelerations(
     right = np.empty((size, count))
     for row, value in enumerate(values[nonzero:]):
         right[row] = value
-    solution, ok = eliminate(matrices.reshape(size, size, count), right)
+    solution, ok = eliminate(matrices.reshape(size, size, count), right, model.nonzero)
     return solution[: model.n], solution[model.n :], ok
 
 
-def eliminate(matrices: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+@functools.lru_cache(maxsize=32)
+def elimination_plan(nonzero: tuple[int, ...], size: int) -> tuple[tuple[tuple[int, int, tuple[int, ...]], ...], tuple[tuple[int, ...], ...]]:
+    """The row operations of Gaussian elimination on this sparsity pattern (fill-in included), and back substitution's columns.
+
+    Each operation (k, i, columns) subtracts a[i, k] / a[k, k] times row k from row i, on the given columns
+    only; entries that are zero in the pattern, and stay zero, are never touched.
+    """
+    pattern = np.zeros((size, size), dtype=bool)
+    pattern.reshape(-1)[list(nonzero)] = True
+    operations = []
+    for k in range(size):
+        for i in range(k + 1, size):
+            if pattern[i, k]:
+                columns = tuple(j for j in range(k + 1, size) if pattern[k, j])
+                operations.append((k, i, columns))
+                pattern[i, list(columns)] = True
+    back = tuple(tuple(j for j in range(i + 1, size) if pattern[i, j]) for i in range(size))
+    return tuple(operations), back
+
+
+def eliminate(matrices: np.ndarray, right: np.ndarray, nonzero: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
     """Solve matrices[:, :, b] x[:, b] = right[:, b] for every run b: (s, s, B), (s, B) -> x (s, B) and ok (B,).
 
-    Gaussian elimination without pivoting, elementwise over the runs (numpy.linalg.solve on a stack spends
-    most of its time per matrix on a 3 x 3). That is stable here: [M -J^T; J 0] with M positive definite
-    leaves the positive definite J M^-1 J^T to eliminate. A run whose pivots are not clearly nonzero (a
-    singular or indefinite M) is solved again by LAPACK with partial pivoting, on its own matrix only, so
-    every run's result depends on its own numbers alone. Overwrites both arguments.
+    Gaussian elimination without pivoting, elementwise over the runs and only where the sparsity pattern
+    `nonzero` (flat positions) can hold a nonzero (numpy.linalg.solve on a stack spends most of its time per
+    matrix on a 3 x 3). No pivoting is stable here: [M -J^T; J 0] with M positive definite leaves the
+    positive definite J M^-1 J^T to eliminate. A run whose pivots are not clearly nonzero (a singular or
+    indefinite M) is solved again by LAPACK with partial pivoting, on its own matrix alone, so every run's
+    result depends on its own numbers only.
     """
     size, count = right.shape
-    scale = np.abs(matrices).max(axis=(0, 1)) if size else np.zeros(count)
-    original = matrices.copy(), right.copy()
-    a, b = matrices, right
+    operations, back = elimination_plan(tuple(int(i) for i in nonzero), size)
+    a, b = matrices.copy(), right.copy()
+    # the largest entry per run, over the pattern's rows only (a contiguous block: cheaper than all s x s)
+    flat = matrices.reshape(size * size, count)
+    scale = np.abs(flat[sorted(set(nonzero))]).max(axis=0) if len(nonzero) else np.zeros(count)
+    for k, i, columns in operations:
+        factor = a[i, k] / a[k, k]
+        for j in columns:
+            a[i, j] -= factor * a[k, j]
+        b[i] -= factor * b[k]
     good = np.ones(count, dtype=bool)
-    for k in range(size):
-        pivot = a[k, k]
-        good &= np.abs(pivot) > 1e-12 * scale
-        inverse = 1.0 / pivot
-        for i in range(k + 1, size):
-            factor = a[i, k] * inverse
-            for j in range(k + 1, size):
-                a[i, j] -= factor * a[k, j]
-            b[i] -= factor * b[k]
     x = np.empty((size, count))
     for i in range(size - 1, -1, -1):
+        pivot = a[i, i]
+        good &= np.abs(pivot) > 1e-12 * scale
         total = b[i]
-        for j in range(i + 1, size):
+        for j in back[i]:
             total = total - a[i, j] * x[j]
-        x[i] = total / a[i, i]
+        x[i] = total / pivot
     good &= np.isfinite(x).all(axis=0)
     if not good.all():
         bad = np.flatnonzero(~good)
-        retry, solved = stacked_solve(np.ascontiguousarray(original[0][:, :, bad].transpose(2, 0, 1)), np.ascontiguousarray(original[1][:, bad].T))
+        retry, solved = stacked_solve(np.ascontiguousarray(matrices[:, :, bad].transpose(2, 0, 1)), np.ascontiguousarray(right[:, bad].T))
         x[:, bad] = retry.T
         good[bad] = solved
     return x, good
@@ -462,15 +484,15 @@ def _record(
     lam_out[sample][:, keep] = lam[:, finite]
 
 
-def energy_drift(model: NumericModel, result: BatchResult, p: np.ndarray) -> np.ndarray:
-    """holocon.solve's energy drift per run: max |h - h(0)| over max(|h(0)|, max |h - V|, max |V - V(0)|)."""
-    count = result.q.shape[2]
-    h = np.empty((len(result.times), count))
-    v = np.empty((len(result.times), count))
+def energy_drift(model: NumericModel, times: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """holocon.solve's energy drift per run, (S, n, B) samples: max |h - h(0)| over max(|h(0)|, max |h - V|, max |V - V(0)|)."""
+    count = q.shape[2]
+    h = np.empty((len(times), count))
+    v = np.empty((len(times), count))
     with np.errstate(all="ignore"):
-        for sample, time in enumerate(result.times):
+        for sample, time in enumerate(times):
             t = np.full(count, float(time))
-            h[sample] = np.broadcast_to(np.asarray(model.energy(t, result.q[sample], result.qd[sample], p), dtype=float), (count,))
-            v[sample] = np.broadcast_to(np.asarray(model.potential(t, result.q[sample], p), dtype=float), (count,))
+            h[sample] = model.energy(t, q[sample], qd[sample], p)  # a scalar (a constant) broadcasts
+            v[sample] = model.potential(t, q[sample], p)
         scale = np.maximum.reduce([np.abs(h[0]), np.abs(h - v).max(axis=0), np.abs(v - v[0]).max(axis=0), np.full(count, 1e-300)])
         return np.abs(h - h[0]).max(axis=0) / scale

@@ -23,6 +23,7 @@ import math
 import shutil
 import sys
 import types
+import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,7 @@ if TYPE_CHECKING:
     from holocon.numeric import NumericModel
 
 DEFAULT_BATCH_SIZE = 512
+MAX_REMEMBERED_STATES = 100_000
 TRAJECTORY_RUNS_PER_GROUP = 64  # Parquet row groups of the trajectories: a fixed number of runs, not a batch
 OUTPUT_ROWS_PER_GROUP = 65536
 FORMATS = ("csv", "jsonl", "parquet")
@@ -285,6 +287,9 @@ class Prepared:
     system: System
     model: NumericModel
     constraints: ConstraintFunctions
+    # consistent initial states by (parameters, initial values): they do not depend on mu, and a grid over mu
+    # repeats them in every batch (a pure function of its key, so the memo changes no result)
+    initial_states: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -326,7 +331,9 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
     settings = plan.settings
     n, m = model.n, model.m
     order = [parameter.name for parameter in system.parameters]
-    states: dict[tuple, object] = {}  # the initial state depends on the parameters and initial values, not on mu
+    states = prepared.initial_states
+    if len(states) > MAX_REMEMBERED_STATES:
+        states.clear()
     mus, ps, q0, qd0, notes = [], [], [], [], []
     usable = []
     for run in runs:
@@ -385,20 +392,14 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
                 messages[run] = result.messages[slot] + (f"; {messages[run]}" if messages[run] else "")
     ok = np.array([s == "ok" for s in status], dtype=bool)
     drift = np.full(count, np.nan)
-    conservative_runs = np.flatnonzero(ok & (mu_array == 0.0)) if model.conservative else np.array([], dtype=np.intp)
-    if len(conservative_runs):
-        from holocon.ensemble import BatchResult
-
-        subset = BatchResult(times, q[:, :, conservative_runs], qd[:, :, conservative_runs], lam[:, :, conservative_runs],
-                             position[conservative_runs], velocity[conservative_runs], reached[conservative_runs],
-                             ("",) * len(conservative_runs), reached[conservative_runs], reached[conservative_runs])
-        drift[conservative_runs] = energy_drift(model, subset, np.ascontiguousarray(p_array[:, conservative_runs]))
+    conserved = np.flatnonzero(ok & (mu_array == 0.0)) if model.conservative else np.array([], dtype=np.intp)
+    if len(conserved):
+        drift[conserved] = energy_drift(model, times, q[:, :, conserved], qd[:, :, conserved], np.ascontiguousarray(p_array[:, conserved]))
     final_q = np.where(ok, q[-1], np.nan)
     final_qd = np.where(ok, qd[-1], np.nan)
-    with np.errstate(all="ignore"):
-        low = np.where(ok, np.nanmin(np.where(np.isnan(q), np.inf, q), axis=0), np.nan) if samples else q[0]
-        high = np.where(ok, np.nanmax(np.where(np.isnan(q), -np.inf, q), axis=0), np.nan)
-        lam_abs = np.where(ok, np.abs(np.where(np.isnan(lam), 0.0, lam)).max(axis=0), np.nan) if m else np.zeros((0, count))
+    low = np.where(ok, q.min(axis=0), np.nan)  # a run that is ok has every sample
+    high = np.where(ok, q.max(axis=0), np.nan)
+    lam_abs = np.where(ok, np.abs(lam).max(axis=0), np.nan)  # NaN where a sample's matrix was singular
     position = np.where(ok, position, np.nan)
     velocity = np.where(ok, velocity, np.nan)
 
@@ -530,17 +531,18 @@ def _dask_batches(
         workers = max(1, len(client.scheduler_info().get("workers", {})))
         window = 4 * workers
         pending = iter(enumerate(work))
+        token = uuid.uuid4().hex  # keys unique to this sweep on a long-lived client
         results: dict[int, BatchRows] = {}
         futures = as_completed()
         for index, runs in itertools.islice(pending, window):
-            futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{id(work)}"))
+            futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{token}"))
         next_index = 0
         for future in futures:
             rows = future.result()
             future.release()
             results[_index_of(future.key)] = rows
             for index, runs in itertools.islice(pending, 1):
-                futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{id(work)}"))
+                futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{token}"))
             while next_index in results:
                 yield results.pop(next_index)
                 next_index += 1
@@ -582,7 +584,8 @@ def jsonl_text(columns: Sequence[str], rows: BatchRows) -> str:
     return "".join(lines)
 
 
-def _arrow_schema(columns: Sequence[str], swept: Sequence[str]):
+def _arrow_schema(columns: Sequence[str]):  # noqa: ANN202  (pyarrow is imported here only)
+    """int64 for the run index, strings for status and message, float64 for the rest."""
     import pyarrow as pa
 
     fields = []
@@ -596,11 +599,11 @@ def _arrow_schema(columns: Sequence[str], swept: Sequence[str]):
     return pa.schema(fields)
 
 
-def arrow_table(columns: Sequence[str], rows: Sequence[BatchRows], fingerprint: str):
+def arrow_table(columns: Sequence[str], rows: Sequence[BatchRows], fingerprint: str):  # noqa: ANN201
     """The rows of several batches as one pyarrow Table (NaN stays NaN: a float column has no nulls)."""
     import pyarrow as pa
 
-    schema = _arrow_schema(columns, ())
+    schema = _arrow_schema(columns)
     data = {column: [value for batch in rows for value in batch.columns[column]] for column in columns}
     table = pa.table(data, schema=schema)
     return table.replace_schema_metadata({"holocon.sweep": fingerprint})
