@@ -74,7 +74,7 @@ def test_disk_has_no_equilibrium_exit_1_and_nothing_on_stdout():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["linearize", "pendulum", "--about", "q=1"], "no coordinate or velocity 'q'"),
+    (["linearize", "pendulum", "--about", "q=1"], "--about q: 'pendulum-cartesian' has no coordinate 'q'"),
     (["linearize", "pendulum", "--about", "x"], "is not NAME=VALUE"),
     (["linearize", "pendulum", "--sweep-param", "l=1:2:3", "--plot", "x.png"], "--sweep-param needs --floquet"),
     (["linearize", "pendulum", "--floquet", "--sweep-param", "l=1:2"], "is not NAME=LO:HI:N"),
