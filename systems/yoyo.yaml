@@ -25,9 +25,11 @@ draw:
   # rim is drawn at the radius of a uniform disk of moment of inertia I, sqrt(2*I/M).
   points:
     hand: [0, 0]
+    below: [0, -1]
     leaves: [0, -y]
     centre: [r, -y]
   shapes:
+    - line: [hand, below]  # a fixed vertical guide: its beads show the fall in the following view
     - string: [hand, leaves]
     - {circle: centre, radius: sqrt(2*I/M), angle: pi/2 - theta}
     - {circle: centre, radius: r}

@@ -68,7 +68,7 @@ def test_drawn_points_are_the_solution_positions() -> None:
 
 @pytest.mark.parametrize(("name", "rolling_radius"), [("disk", "R"), ("hoop", "R"), ("sphere", "R"), ("yoyo", "r")])
 def test_rolling_bodies_are_drawn_rolling_without_slipping(name: str, rolling_radius: str) -> None:
-    """The marker turns clockwise by (distance travelled)/(rolling radius); an incline's body touches the incline."""
+    """The marker turns clockwise by (distance travelled)/(rolling radius), at the rolling radius from the line it rolls on."""
     system = load_system(SYSTEMS_DIR / f"{name}.yaml")
     solution = solve(system, t_end=1, samples=21)
     frames = list(range(21))
@@ -84,7 +84,7 @@ def test_rolling_bodies_are_drawn_rolling_without_slipping(name: str, rolling_ra
     np.testing.assert_allclose(np.angle(np.exp(1j * (marker - expected))), 0, rtol=0, atol=1e-9)
     lines = shapes_of(system, "line")
     for k in frames if lines else ():
-        (a, b), radius = np.array(drawn[k][lines[0]]), drawn[k][body][1]
+        (a, b), radius = np.array(drawn[k][lines[0]]), solution.parameters[rolling_radius]
         (ux, uy), (vx, vy) = b - a, centres[k] - a
         distance = abs(ux * vy - uy * vx) / np.hypot(ux, uy)
         assert distance == pytest.approx(radius, rel=1e-12)

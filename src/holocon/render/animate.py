@@ -188,13 +188,16 @@ class _Stage:
         self.background = None
         self.axes = self.figure.add_axes((0.09, 0.07, 0.88, 0.86))
         self.axes.set_aspect("equal", adjustable="box")
-        self.axes.grid(True, alpha=0.25)
+        # A view that follows a point shows the motion by what stays behind: beads along the lines
+        # (below). A grid would do it too, but would change every pixel of every frame (four times the GIF).
+        if self.drawing.follow is None:
+            self.axes.grid(True, alpha=0.25)
         self.axes.tick_params(labelsize=7)
-        characters = int(inches[0] * 100 / 5.2)  # what fits across the frame at 8 points
+        characters = int(inches[0] * 100 / 6)  # what fits across the frame at 8 points
         self.axes.set_title(textwrap.shorten(system.title or system.name, characters, placeholder=" ..."), fontsize=8)
         if self.drawing.follow is not None:
-            # The numbers would change in every frame (and the GIF with them); the grid shows the motion.
-            self.axes.tick_params(labelbottom=False, labelleft=False)
+            # Ticks and their numbers would move in every frame (and the GIF with them); the beads show the motion.
+            self.axes.tick_params(left=False, bottom=False, labelbottom=False, labelleft=False)
         self.clock = self.axes.text(0.02, 0.97, "", transform=self.axes.transAxes, va="top", fontsize=8)
         self.artists: list[tuple[int, object, object | None]] = []  # shape index, main artist, circle marker
         for kind in DRAW_ORDER:
@@ -215,8 +218,11 @@ class _Stage:
                     "line": {"lw": 1.5}, "path": {"lw": 1.5}, "trace": {"lw": 1, "alpha": 0.6}, "string": {"lw": 1}, "spring": {"lw": 1.5},
                     "rod": {"lw": 3, "solid_capstyle": "round"}, "mass": {"ls": "none", "marker": "o", "markersize": 10},
                 }[kind]  # fmt: skip
+                beads = None
+                if kind == "line" and self.drawing.follow is not None:
+                    beads = self.axes.add_line(Line2D([], [], color=colour, ls="none", marker="o", markersize=3))
                 for _ in shape.points if kind == "trace" else (None,):
-                    self.artists.append((index, self.axes.add_line(Line2D([], [], color=colour, **style)), None))
+                    self.artists.append((index, self.axes.add_line(Line2D([], [], color=colour, **style)), beads))
 
     def moving(self) -> list:
         """The artists that change from frame to frame."""
@@ -276,6 +282,8 @@ class _Stage:
                 drawn.setdefault(index, []).append(path)
                 continue
             if shape.kind == "line":
+                if marker is not None:
+                    marker.set_data(*_beads(at[0], at[1], centre, float(np.hypot(*size))).T)
                 at = _across(at[0], at[1], centre, float(np.hypot(*size)))
             elif shape.kind == "spring":
                 at = list(_zigzag(at[0], at[1], 0.03 * float(size.min())))
@@ -296,6 +304,22 @@ def _across(a: np.ndarray, b: np.ndarray, centre: np.ndarray, reach: float) -> l
     direction = direction / length
     foot = a + float(np.dot(centre - a, direction)) * direction
     return [foot - reach * direction, foot + reach * direction]
+
+
+def _beads(a: np.ndarray, b: np.ndarray, centre: np.ndarray, reach: float) -> np.ndarray:
+    """Points fixed on the line through a and b, a round distance apart, within `reach` of `centre`'s foot on it."""
+    import numpy as np
+
+    direction = b - a
+    length = float(np.hypot(*direction))
+    if length == 0:
+        return np.array([a])
+    direction = direction / length
+    step = 10 ** math.floor(math.log10(reach / 8))
+    step *= next(factor for factor in (1, 2, 5, 10) if step * factor >= reach / 8)
+    middle = float(np.dot(centre - a, direction))
+    counts = np.arange(math.ceil((middle - reach) / step), math.floor((middle + reach) / step) + 1)
+    return a + np.outer(counts * step, direction)
 
 
 def _zigzag(a: np.ndarray, b: np.ndarray, amplitude: float, coils: int = 8) -> list[np.ndarray]:
