@@ -2,7 +2,8 @@
 a driver reading states from stdin) and Python (imported) against holocon's numeric model at random states;
 Julia and Octave against golden files, and run where the program exists.
 
-Regenerate the golden files after an intended change with `python tests/test_export.py --update`.
+Regenerate the golden files after an intended change with `python tests/test_export.py --update`;
+`python tests/test_export.py --agreement 50` prints the deviations measured on 50 states per case.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ from holocon.solve import consistent_initial_state, initial_values, parameter_va
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
-from chain import chain_yaml  # noqa: E402
+from chain import chain_yaml
+
 GOLDEN = REPO / "tests" / "golden" / "export"
 TOLERANCE = 1e-12  # relative, norm-wise over each output vector
 STATES = 6
@@ -128,12 +130,12 @@ def _check(row, dstate, lam, f, g) -> None:
     assert _close(g, g_expected, 1.0) < TOLERANCE
 
 
-@pytest.mark.parametrize("case", CASES, ids=_case_id)
-def test_python_export_agrees_with_the_numeric_model(case, tmp_path: Path) -> None:
-    """The exported module, imported, gives holocon's accelerations, multipliers and residuals."""
-    derivation, p, rows = _reference(*case)
-    assert derivation.form == ("mass_matrix" if case[1] is False else "explicit")
-    path = tmp_path / "exported.py"
+Outputs = list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]  # (dstate, lambda, f, J qd + df/dt) per state
+
+
+def _run_python(derivation, p: np.ndarray, rows: list, directory: Path) -> Outputs:
+    """Import the Python export and evaluate it at every state."""
+    path = directory / "exported.py"
     path.write_text(export_code(derivation, "python"))
     spec = importlib.util.spec_from_file_location("exported", path)
     module = importlib.util.module_from_spec(spec)
@@ -141,10 +143,10 @@ def test_python_export_agrees_with_the_numeric_model(case, tmp_path: Path) -> No
     system = derivation.system
     assert module.PARAMETERS == tuple(par.name for par in system.parameters)
     assert module.STATE[: len(system.coordinates)] == system.coordinate_names
-    for row in rows:
-        t, mu, state = row[:3]
-        f, g = module.residuals(t, state, p)
-        _check(row, module.rhs(t, state, mu, p), module.multipliers(t, state, mu, p), f, g)
+    return [
+        (module.rhs(t, state, mu, p), module.multipliers(t, state, mu, p), *module.residuals(t, state, p))
+        for t, mu, state, *_ in rows
+    ]
 
 
 def _compile_c(source: str, directory: Path) -> ctypes.CDLL:
@@ -159,30 +161,27 @@ def _compile_c(source: str, directory: Path) -> ctypes.CDLL:
     return ctypes.CDLL(str(directory / "exported.so"))
 
 
-@pytest.mark.parametrize("case", CASES, ids=_case_id)
-def test_c_export_compiles_and_agrees_with_the_numeric_model(case, tmp_path: Path) -> None:
-    """The exported C, compiled warning-free as C99 into a shared library, agrees to 1e-12 relative."""
-    derivation, p, rows = _reference(*case)
+def _run_c(derivation, p: np.ndarray, rows: list, directory: Path) -> Outputs:
+    """Compile the C export warning-free as C99 into a shared library and call it through ctypes at every state."""
     exported = plan(derivation)
-    library = _compile_c(export_code(derivation, "c"), tmp_path)
+    library = _compile_c(export_code(derivation, "c"), directory)
     n, m = exported.n, exported.m
     vector = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-    for name, arguments in (("rhs", 5), ("multipliers", 5), ("residuals", 5)):
-        function = getattr(library, f"{exported.prefix}_{name}")
-        if name == "residuals":
-            function.argtypes = [ctypes.c_double, vector, vector, vector, vector]
-        else:
-            function.argtypes = [ctypes.c_double, vector, ctypes.c_double, vector, vector]
-            function.restype = ctypes.c_int
-    prefix = exported.prefix
+    rhs, multipliers, residuals = (getattr(library, f"{exported.prefix}_{name}") for name in ("rhs", "multipliers", "residuals"))
+    for function in (rhs, multipliers):
+        function.argtypes = [ctypes.c_double, vector, ctypes.c_double, vector, vector]
+        function.restype = ctypes.c_int
+    residuals.argtypes = [ctypes.c_double, vector, vector, vector, vector]
+    residuals.restype = None
     parameters = np.ascontiguousarray(p, dtype=float) if len(p) else np.zeros(1)
-    for row in rows:
-        t, mu, state = row[:3]
+    outputs = []
+    for t, mu, state, *_ in rows:
         dstate, lam, f, g = np.zeros(2 * n), np.zeros(max(m, 1)), np.zeros(max(m, 1)), np.zeros(max(m, 1))
-        assert getattr(library, f"{prefix}_rhs")(t, state, mu, parameters, dstate) == 0
-        assert getattr(library, f"{prefix}_multipliers")(t, state, mu, parameters, lam) == 0
-        getattr(library, f"{prefix}_residuals")(t, state, parameters, f, g)
-        _check(row, dstate, lam[:m], f[:m], g[:m])
+        assert rhs(t, state, mu, parameters, dstate) == 0
+        assert multipliers(t, state, mu, parameters, lam) == 0
+        residuals(t, state, parameters, f, g)
+        outputs.append((dstate, lam[:m], f[:m], g[:m]))
+    return outputs
 
 
 def _fortran_driver(module: str, n: int, m: int, count: int) -> str:
@@ -205,29 +204,43 @@ end program driver
 """
 
 
-@pytest.mark.parametrize("case", CASES, ids=_case_id)
-def test_fortran_export_compiles_and_agrees_with_the_numeric_model(case, tmp_path: Path) -> None:
-    """The exported Fortran module, compiled with gfortran -std=f2008 and driven from stdin, agrees to 1e-12."""
+def _run_fortran(derivation, p: np.ndarray, rows: list, directory: Path) -> Outputs:
+    """Compile the Fortran module with gfortran -std=f2008 and a driver, and feed it every state on stdin."""
     compiler = shutil.which("gfortran")
     assert compiler, "gfortran is needed (.ci/run installs it)"
-    derivation, p, rows = _reference(*case)
     exported = plan(derivation)
     n, m = exported.n, exported.m
-    (tmp_path / "exported.f90").write_text(export_code(derivation, "fortran"))
-    (tmp_path / "driver.f90").write_text(_fortran_driver(exported.prefix, n, m, len(p)))
+    (directory / "exported.f90").write_text(export_code(derivation, "fortran"))
+    (directory / "driver.f90").write_text(_fortran_driver(exported.prefix, n, m, len(p)))
     subprocess.run(
         [compiler, "-std=f2008", "-O2", "exported.f90", "driver.f90", "-o", "driver"],
-        check=True, capture_output=True, text=True, cwd=tmp_path,
+        check=True, capture_output=True, text=True, cwd=directory,
     )
-    lines = [str(len(rows))] + [" ".join(repr(float(v)) for v in [row[0], row[1], *row[2], *p]) for row in rows]
-    result = subprocess.run([str(tmp_path / "driver")], input="\n".join(lines) + "\n", check=True, capture_output=True, text=True)
-    outputs = result.stdout.split("\n")
-    for row, line in zip(rows, outputs):
+    lines = [str(len(rows))] + [" ".join(repr(float(v)) for v in [t, mu, *state, *p]) for t, mu, state, *_ in rows]
+    result = subprocess.run([str(directory / "driver")], input="\n".join(lines) + "\n", check=True, capture_output=True, text=True)
+    outputs = []
+    for line in result.stdout.split("\n")[: len(rows)]:
         numbers = line.split()
-        assert numbers[:2] == ["0", "0"]
+        assert numbers[:2] == ["0", "0"]  # info of rhs and multipliers: no singular matrix
         values = np.array([float(v) for v in numbers[2:]])
         assert len(values) == 2 * n + 3 * m
-        _check(row, values[: 2 * n], values[2 * n: 2 * n + m], values[2 * n + m: 2 * n + 2 * m], values[2 * n + 2 * m:])
+        outputs.append((values[: 2 * n], values[2 * n: 2 * n + m], values[2 * n + m: 2 * n + 2 * m], values[2 * n + 2 * m:]))
+    return outputs
+
+
+RUNNERS = {"python": _run_python, "c": _run_c, "fortran": _run_fortran}
+
+
+@pytest.mark.parametrize("language", list(RUNNERS))
+@pytest.mark.parametrize("case", CASES, ids=_case_id)
+def test_export_agrees_with_the_numeric_model(case, language: str, tmp_path: Path) -> None:
+    """Python imported, C compiled with the system's compiler, Fortran with gfortran: holocon's qdd, lambda, residuals."""
+    derivation, p, rows = _reference(*case)
+    assert derivation.form == ("mass_matrix" if case[1] is False else "explicit")
+    outputs = RUNNERS[language](derivation, p, rows, tmp_path)
+    assert len(outputs) == len(rows)
+    for row, (dstate, lam, f, g) in zip(rows, outputs):
+        _check(row, dstate, lam, f, g)
 
 
 def _golden_path(case: tuple[str, bool | None], language: str) -> Path:
@@ -245,20 +258,13 @@ def test_julia_and_octave_exports_match_the_golden_files(case, language: str) ->
 _PROGRAMS = {"julia": ["julia", "--startup-file=no"], "octave": ["octave-cli", "--no-gui", "--quiet"]}
 
 
-@pytest.mark.parametrize("language", ["julia", "octave"])
-@pytest.mark.parametrize("case", GOLDEN_CASES, ids=_case_id)
-def test_julia_and_octave_exports_run_where_installed(case, language: str, tmp_path: Path) -> None:
-    """Where julia or octave is on PATH, the export runs and agrees with the numeric model to 1e-12."""
-    program = _PROGRAMS[language]
-    if shutil.which(program[0]) is None:
-        pytest.skip(f"{program[0]} is not installed (the golden-file test covers the text)")
-    derivation, p, rows = _reference(*case)
-    source = tmp_path / f"exported{SUFFIXES[language]}"
+def _run_script(derivation, p: np.ndarray, rows: list, directory: Path, language: str) -> Outputs:
+    """Run the Julia or Octave export at every state with the installed program."""
+    source = directory / f"exported{SUFFIXES[language]}"
     source.write_text(export_code(derivation, language))
     vector = lambda values: "[" + "; ".join(repr(float(v)) for v in values) + "]"
     calls = []
-    for row in rows:
-        t, mu, state = row[:3]
+    for t, mu, state, *_ in rows:
         arguments = f"{t!r}, {vector(state)}, {mu!r}, {vector(p)}"
         if language == "julia":
             calls.append(f"f, g = residuals({t!r}, {vector(state)}, {vector(p)}); "
@@ -267,13 +273,28 @@ def test_julia_and_octave_exports_run_where_installed(case, language: str, tmp_p
             calls.append(f"[f, g] = residuals({t!r}, {vector(state)}, {vector(p)}); "
                          f"printf('%.17g ', [rhs({arguments}); multipliers({arguments}); f; g]); printf('\\n');")
     prelude = f'include("{source}")' if language == "julia" else f"source('{source}');"
-    script = tmp_path / ("run.jl" if language == "julia" else "run.m")
+    script = directory / ("run.jl" if language == "julia" else "run.m")
     script.write_text("\n".join([prelude, *calls]) + "\n")
-    result = subprocess.run([*program, str(script)], check=True, capture_output=True, text=True, timeout=300)
+    result = subprocess.run([*_PROGRAMS[language], str(script)], check=True, capture_output=True, text=True, timeout=300)
     n, m = len(derivation.system.coordinates), len(derivation.system.constraints)
-    for row, line in zip(rows, result.stdout.strip().split("\n")):
+    outputs = []
+    for line in result.stdout.strip().split("\n"):
         values = np.array([float(v) for v in line.split()])
-        _check(row, values[: 2 * n], values[2 * n: 2 * n + m], values[2 * n + m: 2 * n + 2 * m], values[2 * n + 2 * m:])
+        outputs.append((values[: 2 * n], values[2 * n: 2 * n + m], values[2 * n + m: 2 * n + 2 * m], values[2 * n + 2 * m:]))
+    return outputs
+
+
+@pytest.mark.parametrize("language", ["julia", "octave"])
+def test_julia_and_octave_exports_run_where_installed(language: str, tmp_path: Path) -> None:
+    """Where julia or octave is on PATH, the golden cases' exports run and agree with the numeric model to 1e-12."""
+    if shutil.which(_PROGRAMS[language][0]) is None:
+        pytest.skip(f"{_PROGRAMS[language][0]} is not installed (the golden-file test pins the text)")
+    for case in GOLDEN_CASES:
+        derivation, p, rows = _reference(*case)
+        outputs = _run_script(derivation, p, rows, tmp_path, language)
+        assert len(outputs) == len(rows)
+        for row, (dstate, lam, f, g) in zip(rows, outputs):
+            _check(row, dstate, lam, f, g)
 
 
 def test_header_names_the_system_state_order_and_parameter_order() -> None:
@@ -345,7 +366,33 @@ def update_golden() -> None:
             print("wrote", _golden_path(case, language).relative_to(REPO))
 
 
+def agreement_table(states: int) -> None:
+    """Print the largest relative deviation of each language's qdd, lambda and residuals from the numeric model."""
+    import tempfile
+
+    global STATES
+    STATES = states
+    _reference.cache_clear()
+    print(f"largest relative deviation over {states} random states: qdd, lambda, residuals")
+    for case in CASES:
+        derivation, p, rows = _reference(*case)
+        line = f"{_case_id(case):28s} {derivation.form:12s}"
+        for language, runner in RUNNERS.items():
+            with tempfile.TemporaryDirectory() as directory:
+                outputs = runner(derivation, p, rows, Path(directory))
+            worst = [0.0, 0.0, 0.0]
+            for row, (dstate, lam, f, g) in zip(rows, outputs):
+                n = len(row[3])
+                deviations = (_close(dstate[n:], row[3]), _close(lam, row[4]), _close(np.concatenate([f, g]), np.concatenate(row[5:]), 1.0))
+                worst = [max(a, b) for a, b in zip(worst, deviations)]
+            line += f" | {language} " + " ".join(f"{value:.1e}" for value in worst)
+        print(line)
+
+
 if __name__ == "__main__":
-    if sys.argv[1:] != ["--update"]:
-        sys.exit("usage: python tests/test_export.py --update")
-    update_golden()
+    if sys.argv[1:] == ["--update"]:
+        update_golden()
+    elif sys.argv[1:2] == ["--agreement"]:
+        agreement_table(int(sys.argv[2]) if len(sys.argv) > 2 else 50)
+    else:
+        sys.exit("usage: python tests/test_export.py --update | --agreement [STATES]")

@@ -140,8 +140,7 @@ def _write_tex(tex: str, plot: Path, output: Path) -> tuple[Path, Path]:
     return tex_path, figure_path
 
 
-def solutions_for(system: System, mus: Sequence[float], *, t_end: float, samples: int, use_cache: bool,
-                  explicit: bool | None = None) -> list[Solution]:
+def solutions_for(system: System, mus: Sequence[float], *, t_end: float, samples: int, use_cache: bool) -> list[Solution]:
     """The motion for each mu (default: the file's), with one numeric model for all of them."""
     from holocon.cache import cached_derive
     from holocon.numeric import build_numeric_model
