@@ -123,3 +123,46 @@ def test_the_tutorial_shows_what_derive_prints_now():
     assert printed in TUTORIAL.read_text(encoding="utf-8"), (
         "docs/tutorial.md is stale: paste the output of its section 3 command again"
     )
+
+
+JSON_REFERENCE = REPO / "docs" / "json-output.md"
+
+
+def _document_keys(document: object, data_names: set[str], found: set[str]) -> set[str]:
+    """Every key of a JSON document, except the names of the system's own quantities (coordinates, lambda_1, ...)."""
+    if isinstance(document, dict):
+        for key, value in document.items():
+            if key not in data_names:
+                found.add(key)
+            _document_keys(value, data_names, found)
+    elif isinstance(document, list):
+        for value in document:
+            _document_keys(value, data_names, found)
+    return found
+
+
+def _data_names(system) -> set[str]:
+    names = set(system.coordinate_names) | set(system.multiplier_names) | {p.name for p in system.parameters}
+    names |= {f"dot({q})" for q in system.coordinate_names} | {f"p_{q}" for q in system.coordinate_names}
+    return names | {system.time.name}
+
+
+@pytest.mark.parametrize(
+    ("name", "explicit", "mu"),
+    [("disk", None, 0.1), ("pendulum", None, 0.0), ("double-pendulum", False, 0.0)],
+    ids=["closed-form", "numeric", "mass-matrix"],
+)
+def test_every_json_key_is_in_the_reference(name, explicit, mu):
+    from holocon.cache import cached_derive
+    from holocon.load import load_system
+    from holocon.render.json import derivation_document, solution_document
+    from holocon.solve import solve
+
+    system = load_system(name)
+    derivation = cached_derive(system, use_cache=False, with_canonical=True, explicit=explicit)
+    solution = solve(system, mu=mu, t_end=1.0, samples=3)
+    keys = _document_keys(derivation_document(derivation), _data_names(system), set())
+    keys |= _document_keys(solution_document(solution), _data_names(system), set())
+    reference = JSON_REFERENCE.read_text(encoding="utf-8")
+    documented = set(re.findall(r'`"?([A-Za-z_][A-Za-z0-9_]*)"?`', reference)) | set(re.findall(r'"([A-Za-z_]\w*)":', reference))
+    assert sorted(keys - documented) == [], "document these keys in docs/json-output.md"
