@@ -166,3 +166,11 @@ def test_every_json_key_is_in_the_reference(name, explicit, mu):
     reference = JSON_REFERENCE.read_text(encoding="utf-8")
     documented = set(re.findall(r'`"?([A-Za-z_][A-Za-z0-9_]*)"?`', reference)) | set(re.findall(r'"([A-Za-z_]\w*)":', reference))
     assert sorted(keys - documented) == [], "document these keys in docs/json-output.md"
+
+
+def test_every_system_file_key_is_in_the_format_reference():
+    from holocon.load import KEYS
+
+    table = [line for line in (REPO / "docs" / "system-format.md").read_text(encoding="utf-8").splitlines() if line.startswith("| `")]
+    documented = {key for line in table for key in re.findall(r"`(\w+)`", line.split("|")[1])}
+    assert sorted(set(KEYS) - documented) == []
