@@ -186,3 +186,13 @@ def test_a_point_that_is_not_finite_fails_at_its_position_and_writes_nothing(tmp
         assert result.exit_code == 1, result.output
         assert "f.yaml:11:27: error: point 'bob' of 'draw' is not a finite number at t = 0" in result.stderr
         assert sorted(path.name for path in Path(folder).iterdir()) == ["f.yaml"]
+
+
+def test_several_files_get_one_gif_each(tmp_path: Path) -> None:
+    runner = CliRunner()
+    with runner.isolated_filesystem(temp_dir=tmp_path) as folder:
+        result = runner.invoke(main, ["solve", "pendulum", "disk", "--animate", "out.gif", "--t-end", "0.2", "--no-cache", "-q", "-f", "csv"])
+        assert result.exit_code == 0, result.output
+        written = sorted(path.name for path in Path(folder).iterdir())
+        assert written == ["out-disk-on-incline.gif", "out-pendulum-cartesian.gif"]
+        assert [Image.open(name).n_frames for name in written] == [6, 6]
