@@ -266,7 +266,11 @@ def _legendre(
     solved = solve_linear(mass, sympy.Matrix(scaled) - linear)
     to_canonical = {s: p * sympy.exp(-mu * t) for s, p in zip(scaled, momentum_symbols)}
     velocity_of = dict(zip(velocities, solved))
-    hamiltonian0 = sum((s * v for s, v in zip(scaled, solved)), sympy.Integer(0)) - lagrangian0.xreplace(velocity_of)
+    # L0 = qd.M.qd/2 + a.qd + L0(q, 0, t) (M is free of the velocities), so h0 = (s - a).qd/2 - L0(q, 0, t) at
+    # qd = M^-1 (s - a): one fraction over det M. Substituting qd into L0 instead squared those fractions, whose
+    # cancellation took minutes for the double Atwood machine's reduced Hamiltonian.
+    rest = lagrangian0.xreplace(at_rest)
+    hamiltonian0 = sum(((s - a) * v for s, a, v in zip(scaled, linear, solved)), sympy.Integer(0)) / 2 - rest
     hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu, effort.full)
     in_momenta = {qd: v.xreplace(to_canonical) for qd, v in velocity_of.items()}
     canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, effort.light) for qd in velocities)
