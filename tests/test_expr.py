@@ -16,6 +16,8 @@ from holocon.expr import (
     MAX_EXPONENT,
     MAX_LENGTH,
     MAX_NODES,
+    MAX_SUM_LENGTH,
+    MAX_SUM_TERMS,
     Namespace,
     as_expr,
     is_valid_name,
@@ -263,3 +265,57 @@ def test_remembering_calls_the_function_once_per_expression() -> None:
     text = remembering(printed)
     assert [text(x + 1), text(1 + x), text(x), text(2)] == ["x + 1", "x + 1", "x", "2"]
     assert calls == [x + 1, x, sympy.Integer(2)]
+
+
+# --- long flat sums: let through term by term, everything else keeps its limits ---------------------
+
+
+def _chain_kinetic(links: int) -> tuple[str, Namespace]:
+    """The 100-chain's kinetic energy as benchmarks/chain.py writes it, and a namespace with its names."""
+    names = [f"{axis}{i}" for i in range(1, links + 1) for axis in ("x", "y")]
+    coordinates = {name: sympy.Symbol(name, real=True) for name in names}
+    masses = {f"m{i}": sympy.Symbol(f"m{i}", positive=True) for i in range(1, links + 1)}
+    velocities = {name: sympy.Symbol(f"dot({name})", real=True) for name in names}
+    text = " + ".join(f"m{i}*(dot(x{i})**2 + dot(y{i})**2)/2" for i in range(1, links + 1))
+    return text, Namespace({**coordinates, **masses}, velocities)
+
+
+def test_the_100_chain_kinetic_energy_parses() -> None:
+    """~2,400 syntax nodes in one flat sum of 100 terms: accepted, and exactly the sum it says."""
+    text, namespace = _chain_kinetic(100)
+    assert sum(1 for _ in ast.walk(ast.parse(text, mode="eval"))) > MAX_NODES
+    kinetic = parse_expression(text, namespace)
+    assert len(kinetic.args) == 100
+    m7, xd7 = sympy.Symbol("m7", positive=True), sympy.Symbol("dot(x7)", real=True)
+    assert kinetic.coeff(m7).coeff(xd7**2) == sympy.Rational(1, 2)
+
+
+def test_a_flat_sum_longer_than_the_character_limit_parses_when_its_terms_are_short() -> None:
+    text, namespace = _chain_kinetic(150)
+    assert len(text) > MAX_LENGTH
+    assert len(parse_expression(text, namespace).args) == 150
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        # one term beyond the node limit, inside an otherwise small sum
+        ("x + " + "*".join(["x"] * (MAX_NODES // 2 + 10)), f"more than {MAX_NODES} syntax nodes (limit {MAX_NODES})"),
+        # more terms than a flat sum may have
+        ("+".join(["x*y"] * (MAX_SUM_TERMS + 1)), f"a sum of more than {MAX_SUM_TERMS} terms"),
+        # a product of two long sums is not flat: its expansion is the danger, so the plain limit holds
+        ("(" + "+".join(f"x*{i}" for i in range(1, 400)) + ")*(" + "+".join(f"y*{i}" for i in range(1, 400)) + ")",
+         f"more than {MAX_NODES} syntax nodes (limit {MAX_NODES})"),
+        # longer than the character limit without being a sum of short terms
+        ("sin(" + "x" * MAX_LENGTH + ")", f"longer than {MAX_LENGTH} characters (limit {MAX_LENGTH})"),
+        ("x + " + "y" * (MAX_LENGTH + 1), f"longer than {MAX_LENGTH} characters (limit {MAX_LENGTH})"),
+        # the whole is bounded by the file size
+        ("+".join(["x"] * (MAX_SUM_LENGTH // 2 + 1)), f"longer than {MAX_SUM_LENGTH} characters"),
+        # depth inside a term of a long sum still counts
+        (" + ".join(["x"] * 300) + " + " + "(" * (MAX_DEPTH + 1) + "x" + ")" * (MAX_DEPTH + 1), f"nested more than {MAX_DEPTH} levels"),
+        (" + ".join(["x"] * 300) + " + 9**9**9", f"larger than {MAX_EXPONENT} (limit {MAX_EXPONENT})"),
+    ],
+    ids=["big-term", "too-many-terms", "product-of-sums", "long-term", "long-term-in-sum", "file-size", "deep-term", "power-tower-term"],
+)
+def test_long_sum_limits(text: str, message: str) -> None:
+    assert message in refused(text).message

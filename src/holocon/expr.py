@@ -51,9 +51,16 @@ CONSTANTS: Mapping[str, sympy.Expr] = {"pi": sympy.pi, "E": sympy.E}
 DERIVATIVE_FUNCTIONS = ("dot", "ddot")
 RESERVED_NAMES = frozenset({"mu", *DERIVATIVE_FUNCTIONS, *FUNCTIONS, *CONSTANTS})
 
-MAX_LENGTH = 5000  # characters of one expression
-MAX_NODES = 2000  # syntax-tree nodes of one expression
+MAX_LENGTH = 5000  # characters of one expression, or of each term of a long flat sum
+MAX_NODES = 2000  # syntax-tree nodes of one expression, or of each term of a long flat sum
 MAX_DEPTH = 60  # nesting levels (a long sum or product a + b + c + ... counts as one level)
+# A long flat sum (the kinetic energy of a 100-link chain: ~2,400 nodes, 3,700 characters) is no danger:
+# sympy adds its terms in one Add. Such a sum may have up to MAX_SUM_TERMS terms (nested sums and signs
+# count as the same sum) of MAX_NODES nodes and MAX_LENGTH characters each; the whole is bounded by the file
+# size (MAX_SUM_LENGTH, holocon.load's limit) and the per-file time limit. Products, powers, depth, digits
+# and exponents keep their limits everywhere.
+MAX_SUM_TERMS = 512
+MAX_SUM_LENGTH = 256 * 1024
 MAX_DIGITS = 100  # digits of any number, written or computed (1e999 and 9**9**9 are refused)
 MAX_INTEGER_DIGITS = MAX_DIGITS  # kept for importers
 MAX_RESULT_DIGITS = MAX_DIGITS  # kept for importers
@@ -202,21 +209,44 @@ class _Source:
         return self.text[node.col_offset : node.end_col_offset]  # type: ignore[attr-defined]
 
 
-def _check_shape(tree: ast.AST, source: _Source) -> None:
-    """Refuse oversized or over-deep trees before building anything (iteratively, no recursion)."""
-    count = 0
-    stack: list[tuple[ast.AST, int]] = [(tree, 0)]
+def _is_sum(node: ast.AST) -> bool:
+    """A node that only adds or negates what is below it (a + b, a - b, -a, +a), so its terms are the sum's terms."""
+    return (isinstance(node, ast.BinOp) and isinstance(node.op, _SUMS)) or (
+        isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd))
+    )
+
+
+def _check_shape(tree: ast.AST, source: _Source, length: int) -> None:
+    """Refuse oversized or over-deep trees before building anything (iteratively, no recursion).
+
+    Nodes are counted per term of the top-level sum (see MAX_SUM_TERMS); `length` is the text's length.
+    """
+    body = tree.body if isinstance(tree, ast.Expression) else tree
+    too_large = ExpressionError(
+        f"expression is too large: more than {MAX_NODES} syntax nodes (limit {MAX_NODES})", source.offset(body), "split it into definitions"
+    )
+    total = 0
+    counts: list[int] = []  # nodes of each term of the top-level sum (one term when it is not a sum)
+    spans: list[int] = []  # characters of each term
+    # (node, depth, term): term -1 marks the top-level sum's own + - nodes, which belong to no term
+    stack: list[tuple[ast.AST, int, int]] = [(body, 1, -1 if _is_sum(body) else 0)]
+    if not _is_sum(body):
+        counts.append(0)
+        spans.append(length)
     while stack:
-        node, depth = stack.pop()
-        count += 1
+        node, depth, term = stack.pop()
+        total += 1
         if isinstance(node, ast.Name) and node.id.startswith("__"):
             # Named first, before whatever surrounds it: __import__('os').system(...) is refused for its name.
             raise ExpressionError(f"'{node.id}': double-underscore names are never allowed", source.offset(node))
-        if count > MAX_NODES:
+        if term >= 0:
+            counts[term] += 1
+            if counts[term] > MAX_NODES:
+                raise ExpressionError(too_large.message, source.offset(node) if len(counts) > 1 else too_large.offset, too_large.hint)
+        if len(counts) > MAX_SUM_TERMS and total > MAX_NODES:
             raise ExpressionError(
-                f"expression is too large: more than {MAX_NODES} syntax nodes (limit {MAX_NODES})",
-                source.offset(node),
-                "split it into definitions",
+                f"{too_large.message}: a sum of more than {MAX_SUM_TERMS} terms (limit {MAX_SUM_TERMS} terms of {MAX_NODES} nodes each)",
+                too_large.offset, too_large.hint,
             )
         if depth > MAX_DEPTH:
             raise ExpressionError(
@@ -228,7 +258,23 @@ def _check_shape(tree: ast.AST, source: _Source) -> None:
         for child in ast.iter_child_nodes(node):
             # The left operand of a + b + c is the same sum continued, not a deeper level.
             same_chain = group is not None and child is node.left and _chain_group(child) == group  # type: ignore[attr-defined]
-            stack.append((child, depth if same_chain else depth + 1))
+            child_term = term
+            if term < 0 and not isinstance(child, (ast.operator, ast.unaryop)):
+                if _is_sum(child):
+                    child_term = -1
+                else:
+                    child_term = len(counts)
+                    counts.append(0)
+                    spans.append(_span(child))
+            stack.append((child, depth if same_chain else depth + 1, child_term))
+    if length > MAX_LENGTH and (len(counts) == 1 or max(spans) > MAX_LENGTH):
+        raise ExpressionError(f"expression is longer than {MAX_LENGTH} characters (limit {MAX_LENGTH})")
+
+
+def _span(node: ast.AST) -> int:
+    """Characters of a node's text (the expression is one line by then)."""
+    start, end = getattr(node, "col_offset", None), getattr(node, "end_col_offset", None)
+    return end - start if start is not None and end is not None else 0
 
 
 def _digits(number: sympy.Rational) -> int:
@@ -542,8 +588,8 @@ def parse_expression(text: str, namespace: Namespace) -> sympy.Expr:
     """Parse `text` in the input language into sympy, refusing everything off the whitelist."""
     if not isinstance(text, str):
         raise ExpressionError(f"expected an expression, got {type(text).__name__}")
-    if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"expression is longer than {MAX_LENGTH} characters (limit {MAX_LENGTH})")
+    if len(text) > MAX_SUM_LENGTH:
+        raise ExpressionError(f"expression is longer than {MAX_SUM_LENGTH} characters (limit {MAX_SUM_LENGTH})")
     _scan(text)
     stripped = text.strip()
     if not stripped:
@@ -554,8 +600,10 @@ def parse_expression(text: str, namespace: Namespace) -> sympy.Expr:
     except SyntaxError as error:
         raise _syntax_error(error, source) from None
     except (RecursionError, MemoryError, ValueError):
+        if len(text) > MAX_LENGTH:
+            raise ExpressionError(f"expression is longer than {MAX_LENGTH} characters (limit {MAX_LENGTH})") from None
         raise ExpressionError(f"expression is too complex to parse (limit {MAX_DEPTH} levels)") from None
-    _check_shape(tree, source)
+    _check_shape(tree, source, len(stripped))
     # Without distribution 2*(a + b) stays a product, as sympy keeps it in results such as
     # factor_terms((a + b)/2): so every expression holocon prints reads back to the same tree.
     # (A thread-local sympy setting, restored on leaving the block.)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import ast
 import json
+import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -250,9 +251,11 @@ def _namespace() -> dict[str, object]:
 def function_from_source(source: str, label: str = "generated") -> Callable:
     """The function a validated generated source defines, executed with numpy's functions and nothing else."""
     name = validate_source(source)
-    namespace = _namespace()
-    exec(compile(source, f"<holocon {label}>", "exec"), namespace)  # noqa: S102 - validated arithmetic only
-    return namespace[name]  # type: ignore[return-value]
+    module = compile(source, f"<holocon {label}>", "exec")
+    # The function is made from its compiled body alone (no module is run): a validated, closure-free
+    # function of arithmetic whose only globals are numpy's elementary functions.
+    body = next(const for const in module.co_consts if isinstance(const, types.CodeType) and const.co_name == name)
+    return types.FunctionType(body, _namespace(), name)
 
 
 def generate_source(args: list, expr: object) -> str:
@@ -351,7 +354,9 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
         "energy": generate_source([t, q, qd, p], energy),
         "potential": generate_source([t, q, p], potential),
     }
-    initial = [sympy.sympify(value) for value in system.initial.values()]
+    from holocon.expr import as_expr
+
+    initial = [as_expr(value) for value in system.initial.values()]
     if all(value.free_symbols <= set(p) for value in initial):
         # the file's initial values as numbers of the parameters, so that a cached solve with --set needs no sympy
         sources["initial"] = generate_source([p], [*initial, 0])
