@@ -37,8 +37,8 @@ potential: k*q**2/2
 
 @functools.lru_cache(maxsize=None)
 def canonical_of(path: str) -> Canonical:
-    """The canonical part of a shipped system, computed once."""
-    return canonical(derived(path))
+    """The canonical part of a shipped system, computed once (unbounded: these tests check results, not effort)."""
+    return canonical(derived(path), seconds=None)
 
 
 def vanishes(expr: sympy.Expr) -> bool:
@@ -465,3 +465,54 @@ def test_mass_matrix_form_keeps_the_multipliers_symbolic() -> None:
     lam = derivation.multiplier_symbols[0]
     assert energy.constraints.has(lam) and vanishes(energy.constraints - energy.constraints_in_multipliers)
     assert vanishes(energy.rate - energy.dissipation - energy.constraints)
+
+
+# --- bounded effort: a part that does not finish is unavailable, never a failure ---------------------------
+
+
+def test_parts_past_their_bound_are_unavailable_with_a_note_in_every_format() -> None:
+    from holocon.render import latex, text
+
+    derivation = derived(str(SYSTEMS_DIR / "disk.yaml"))
+    part = canonical(derivation, seconds=1e-4)  # far less than any part needs
+    assert part.hamiltonian.transform is None and "--unbounded" in part.hamiltonian.note
+    assert not part.reduced.available and "did not finish within its effort bound" in part.reduced.note
+    assert not part.energy.available and part.energy.energy is None and "--unbounded" in part.energy.note
+    bounded = dataclasses.replace(derivation, canonical=part)
+    document = json.loads(render_derivation(bounded))
+    for key in ("hamiltonian", "reduced", "energy"):
+        assert document[key]["available"] is False, key
+        assert "not available" in document[key]["note"] and "--unbounded" in document[key]["note"], key
+    assert document["energy"]["rate"] is None and document["hamilton_equations"] == []
+    assert document["accelerations"]  # the equations of motion are unaffected
+    report = " ".join(text.render_derivation(bounded, styled=False).split())
+    assert report.count("did not finish within its effort bound of 0.0001 s") == 3
+    fragment = " ".join(latex.render_derivation(bounded).split())
+    assert fragment.count("did not finish within its effort bound") == 3
+
+
+def test_effort_bound_keeps_the_files_time_limit() -> None:
+    """Inside the --timeout alarm, a section bound re-arms the outer alarm with what is left of it."""
+    import signal
+    import time
+
+    from holocon.budget import time_limit
+    from holocon.calculus import within
+
+    with time_limit(30):
+        with within(0.05) as bound:
+            started = time.monotonic()
+            while time.monotonic() - started < 1:
+                pass
+        left = signal.getitimer(signal.ITIMER_REAL)[0]
+    assert not bound.finished
+    assert 28 < left < 30
+    assert signal.getitimer(signal.ITIMER_REAL)[0] == 0  # and the file's limit is gone after it
+
+
+def test_unbounded_option_computes_every_part() -> None:
+    result = _holocon("derive", "disk", "--format", "json", "--no-cache", "--unbounded")
+    assert result.returncode == 0, result.stderr
+    document = json.loads(result.stdout)
+    assert document["hamiltonian"]["available"] and document["reduced"]["available"] and document["energy"]["available"]
+    assert document["energy"]["note"] == "" and document["form_note"] == ""

@@ -56,7 +56,7 @@ SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression 
 # variables (582 ops x 14 symbols) took 0.25 s each to come back unchanged, while every expression of the
 # built-in systems that cancel does shorten stays below it (the largest, 540 x 10, in the shaken pendulum).
 LIGHT_MAX_WORK = 6000
-SECTION_SECONDS = 3.0  # wall time of each canonical part before it is given up as unavailable
+SECTION_SECONDS = 5.0  # wall time of each canonical part before it is given up as unavailable
 IMPLICIT_MULTIPLIERS = (
     "the multipliers lambda_k are left implicit (mass-matrix form): Hamilton's equations hold with the symbols"
     " lambda_k, whose values solve M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c (use --explicit to solve them)"
@@ -473,6 +473,6 @@ def canonical(derivation: Derivation, seconds: float | None = SECTION_SECONDS) -
         system = derivation.system
         energy = EnergyBalance(
             "T + V" if system.kinetic is not None else "the energy function of L0", system.kinetic, system.potential,
-            *([None] * 14), available=False, note=unfinished("the energy balance", seconds),
+            *([None] * 13), available=False, note=unfinished("the energy balance", seconds),
         )
     return Canonical(hamiltonian, reduced, energy)
