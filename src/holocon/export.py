@@ -281,12 +281,12 @@ def _python(plan: Plan) -> str:
         "",
     ]
 
-    def body(computation: Computation, targets: Mapping[str, str]) -> list[str]:
+    def body(computation: Computation) -> list[str]:
         lines = [f"    {name} = {source}[{index}]" for name, source, index in plan.unpacking(computation)]
         for symbol, expr in computation.temporaries:
             lines.append(f"    {symbol.name} = {printer.doprint(expr)}")
         for array, index, expr in computation.outputs:
-            lines.append(f"    {targets[array]}[{', '.join(map(str, index))}] = {printer.doprint(expr)}")
+            lines.append(f"    {array}[{', '.join(map(str, index))}] = {printer.doprint(expr)}")
         return lines
 
     if plan.form == "explicit":
@@ -296,14 +296,14 @@ def _python(plan: Plan) -> str:
             '    """d(state)/dt = [dot(q), ddot(q)] at time t (a state on the constraint manifold)."""',
             f"    dstate = np.empty({2 * n})",
             f"    dstate[:{n}] = state[{n}:]",
-            *body(plan.dynamics, {"dstate": "dstate"}),
+            *body(plan.dynamics),
             "    return dstate",
             "",
             "",
             "def multipliers(t, state, mu, p):",
             '    """lambda_1..lambda_m at time t (a state on the constraint manifold)."""',
             f"    lam = np.empty({m})",
-            *body(plan.multipliers, {"lam": "lam"}),  # type: ignore[arg-type]
+            *body(plan.multipliers),  # type: ignore[arg-type]
             "    return lam",
         ]
     else:
@@ -313,7 +313,7 @@ def _python(plan: Plan) -> str:
             '    """[ddot(q), Lambda]: the solution of [M -J^T; J 0] x = [F; -c] (numpy.linalg.solve)."""',
             f"    aug_matrix = np.zeros(({size}, {size}))",
             f"    aug_rhs = np.empty({size})",
-            *body(plan.dynamics, {"aug_matrix": "aug_matrix", "aug_rhs": "aug_rhs"}),
+            *body(plan.dynamics),
             "    return np.linalg.solve(aug_matrix, aug_rhs)",
             "",
             "",
@@ -334,7 +334,7 @@ def _python(plan: Plan) -> str:
         '    """(f_k(q, t), J dot(q) + df_k/dt): both vanish on the constraint manifold."""',
         f"    pos_residual = np.empty({m})",
         f"    vel_residual = np.empty({m})",
-        *body(plan.residuals, {"pos_residual": "pos_residual", "vel_residual": "vel_residual"}),
+        *body(plan.residuals),
         "    return pos_residual, vel_residual",
     ]
     return "\n".join(out) + "\n"
@@ -470,22 +470,18 @@ def _c(plan: Plan) -> str:
 # ------------------------------------------------------------------------------------------------ Fortran
 
 
-def _constants(computation: Computation) -> dict[sympy.Basic, sympy.Symbol]:
-    """pi and E as named constants, for printers that would otherwise declare them themselves (or misname E)."""
+_CONSTANT_NAMES = {sympy.pi: "pi", sympy.E: "euler_e"}
+
+
+def _named_constants(computation: Computation, which: frozenset = frozenset(_CONSTANT_NAMES)) -> Computation:
+    """pi and/or E as the named constants pi and euler_e, for printers that would declare them themselves or misname E."""
     atoms: set[sympy.Basic] = set()
-    for _, expr in computation.temporaries:
+    for expr in [*(e for _, e in computation.temporaries), *(e for _, _, e in computation.outputs)]:
         atoms |= expr.atoms(sympy.NumberSymbol)
-    for _, _, expr in computation.outputs:
-        atoms |= expr.atoms(sympy.NumberSymbol)
-    names = {sympy.pi: "pi", sympy.E: "euler_e"}
-    unknown = [atom for atom in atoms if atom not in names]
+    unknown = [atom for atom in atoms if atom not in _CONSTANT_NAMES]
     if unknown:
         raise ExportError(f"the constant {unknown[0]} has no export", "write it as a number or a parameter")
-    return {atom: sympy.Symbol(names[atom], real=True) for atom in atoms}
-
-
-def _named_constants(computation: Computation) -> Computation:
-    constants = _constants(computation)
+    constants = {atom: sympy.Symbol(_CONSTANT_NAMES[atom], real=True) for atom in atoms if atom in which}
     if not constants:
         return computation
     return Computation(
@@ -691,13 +687,7 @@ def _script(plan: Plan, language: str) -> str:
 
     def body(computation: Computation) -> list[str]:
         if julia:
-            constants = {sympy.E: sympy.Symbol("euler_e", real=True)} if any(
-                expr.has(sympy.E) for expr in [*(e for _, e in computation.temporaries), *(e for _, _, e in computation.outputs)]
-            ) else {}
-            computation = Computation(
-                tuple((s, e.xreplace(constants)) for s, e in computation.temporaries),
-                tuple((a, i, e.xreplace(constants)) for a, i, e in computation.outputs),
-            )
+            computation = _named_constants(computation, frozenset({sympy.E}))  # Julia has pi but no e
         lines = ["    euler_e = exp(1.0)"] if julia and plan.uses(computation, "euler_e") else []
         lines += [f"    {name} = {source}[{index + 1}]" if julia else f"    {name} = {source}({index + 1});"
                   for name, source, index in plan.unpacking(computation)]
