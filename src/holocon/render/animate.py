@@ -26,6 +26,7 @@ from holocon.model import Drawing, Solution, System
 
 if TYPE_CHECKING:
     import numpy as np
+    import sympy
     from matplotlib.figure import Figure
 
 FRAME_MS = 40  # 25 frames per second; GIF delays are whole hundredths of a second, so 40 ms is exact
@@ -88,9 +89,8 @@ class Scene:
 
 
 def scene(system: System, solution: Solution) -> Scene:
-    """The drawing evaluated at every sample of the solution (numpy functions generated once, with cse)."""
+    """The drawing evaluated at every sample of the solution (one numpy function, generated and validated as holocon.numeric's)."""
     import numpy as np
-    import sympy
 
     drawing = _drawing(system)
     symbols = [system.time, *system.coordinates, *(parameter.symbol for parameter in system.parameters), system.mu]
@@ -103,7 +103,9 @@ def scene(system: System, solution: Solution) -> Scene:
     for shape in drawing.shapes:
         expressions.extend(part for part in (shape.radius, shape.angle) if part is not None)
     expressions.extend(part for part in (drawing.width, drawing.height) if part is not None)
-    function = sympy.lambdify(symbols, expressions, modules="numpy", cse=True)
+    from holocon.numeric import function_from_source, generate_source
+
+    function = function_from_source(generate_source(symbols, expressions), "drawing")
     with np.errstate(all="ignore"):
         results = iter([np.broadcast_to(np.asarray(value, dtype=float), times.shape) for value in function(*values)])
     points = {name: np.column_stack([next(results), next(results)]) for name, _, _ in drawing.points}
