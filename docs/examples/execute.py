@@ -51,9 +51,12 @@ def execute(path: Path, timeout: float = 120):
     from nbclient import NotebookClient
 
     notebook = nbformat.read(path, as_version=4)
+    for cell in notebook.cells:
+        cell.metadata.pop("execution", None)  # timestamps of an earlier run
     with kernel_environment() as kernel_name:
         client = NotebookClient(
-            notebook, timeout=timeout, kernel_name=kernel_name, resources={"metadata": {"path": str(path.parent)}}
+            notebook, timeout=timeout, kernel_name=kernel_name, record_timing=False,  # no timestamps: re-runs diff cleanly
+            resources={"metadata": {"path": str(path.parent)}},
         )
         client.execute()
     notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
