@@ -49,6 +49,7 @@ _EXPORTS = {
     "linearize": "holocon.linearize", "Linearization": "holocon.linearize",
     "Derivation": "holocon.model", "Parameter": "holocon.model", "Solution": "holocon.model", "System": "holocon.model",
     "Drawing": "holocon.model", "Shape": "holocon.model",
+    "export_code": "holocon.export", "ReportError": "holocon.report", "write_report": "holocon.report",
 }
 
 
