@@ -178,13 +178,20 @@ def test_animate_usage_errors_exit_2_and_write_nothing(tmp_path: Path, args: lis
         assert sorted(path.name for path in Path(folder).iterdir()) == ["f.yaml"]
 
 
-def test_a_point_that_is_not_finite_fails_at_its_position_and_writes_nothing(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("draw", "message"),
+    [
+        (DRAW.replace("bob: [x, y]", "bob: [log(x - 5), y]"), "f.yaml:11:27: error: the x of point 'bob' of 'draw' is not a finite number at t = 0"),
+        (DRAW + "    - {circle: bob, radius: sqrt(x - 5)}\n", "f.yaml:15:7: error: the radius of shape 3 of 'draw' is not a finite number at t = 0"),
+    ],
+)
+def test_what_is_not_finite_fails_at_its_position_and_writes_nothing(tmp_path: Path, draw: str, message: str) -> None:
     runner = CliRunner()
     with runner.isolated_filesystem(temp_dir=tmp_path) as folder:
-        Path("f.yaml").write_text(PENDULUM_TEXT + DRAW.replace("bob: [x, y]", "bob: [log(x - 5), y]"))
+        Path("f.yaml").write_text(PENDULUM_TEXT + draw)
         result = runner.invoke(main, ["solve", "f.yaml", "--animate", "out.gif", "--no-cache", "-q"])
         assert result.exit_code == 1, result.output
-        assert "f.yaml:11:27: error: point 'bob' of 'draw' is not a finite number at t = 0" in result.stderr
+        assert message in result.stderr, result.stderr
         assert sorted(path.name for path in Path(folder).iterdir()) == ["f.yaml"]
 
 

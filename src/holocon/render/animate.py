@@ -99,15 +99,30 @@ def scene(system: System, solution: Solution) -> Scene:
         times, *(np.asarray(solution.samples[name], dtype=float) for name in system.coordinate_names),
         *(float(solution.parameters[parameter.name]) for parameter in system.parameters), float(solution.mu),
     ]  # fmt: skip
-    expressions: list[sympy.Expr] = [part for _, x, y in drawing.points for part in (x, y)]
-    for shape in drawing.shapes:
-        expressions.extend(part for part in (shape.radius, shape.angle) if part is not None)
-    expressions.extend(part for part in (drawing.width, drawing.height) if part is not None)
+    # Every expression with what it is and where it stands in the file, for a message if it is not finite.
+    labelled: list[tuple[sympy.Expr, str, str]] = [
+        (part, f"the {axis} of point '{name}' of 'draw'", f"draw.points.{name}")
+        for name, x, y in drawing.points for axis, part in (("x", x), ("y", y))
+    ]  # fmt: skip
+    for index, shape in enumerate(drawing.shapes):
+        for what, part in (("radius", shape.radius), ("angle", shape.angle)):
+            if part is not None:
+                labelled.append((part, f"the {what} of shape {index + 1} of 'draw'", f"draw.shapes.{index}"))
+    for what, part in (("width", drawing.width), ("height", drawing.height)):
+        if part is not None:
+            labelled.append((part, f"the {what} of 'view'", "draw.view"))
     from holocon.numeric import function_from_source, generate_source
 
-    function = function_from_source(generate_source(symbols, expressions), "drawing")
+    function = function_from_source(generate_source(symbols, [part for part, _, _ in labelled]), "drawing")
     with np.errstate(all="ignore"):
-        results = iter([np.broadcast_to(np.asarray(value, dtype=float), times.shape) for value in function(*values)])
+        evaluated = [np.broadcast_to(np.asarray(value, dtype=float), times.shape) for value in function(*values)]
+    for array, (_, what, key) in zip(evaluated, labelled):
+        if not np.all(np.isfinite(array)):
+            raise SystemFileError(
+                f"{what} is not a finite number at t = {times[int(np.argmin(np.isfinite(array)))]:.6g}", system.position(key),
+                "check its expression along the motion",
+            )
+    results = iter(evaluated)
     points = {name: np.column_stack([next(results), next(results)]) for name, _, _ in drawing.points}
     radii, angles = [], []
     for shape in drawing.shapes:
@@ -115,13 +130,6 @@ def scene(system: System, solution: Solution) -> Scene:
         angles.append(next(results) if shape.angle is not None else None)
     width = next(results) if drawing.width is not None else None
     height = next(results) if drawing.height is not None else width
-    for name, xy in points.items():
-        if not np.all(np.isfinite(xy)):
-            frame = int(np.argmin(np.all(np.isfinite(xy), axis=1)))
-            raise SystemFileError(
-                f"point '{name}' of 'draw' is not a finite number at t = {times[frame]:.6g}", system.position(f"draw.points.{name}"),
-                "check its expression along the motion",
-            )
     view = _view(drawing, points, radii, width, height)
     return Scene(times, points, tuple(radii), tuple(angles), view)
 
