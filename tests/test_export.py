@@ -311,23 +311,24 @@ def test_header_names_the_system_state_order_and_parameter_order() -> None:
 
 def test_names_that_clash_with_keywords_are_renamed(tmp_path: Path) -> None:
     """Coordinates and parameters named like C/Python/Fortran keywords or like the code's own names still compile."""
-    text = """\
+    long = "q" * 64  # a valid holocon name (64 characters), too long for Fortran (63)
+    text = f"""\
 name: clash
-coordinates: [double, lam]
+coordinates: [double, lam, {long}]
 parameters:
   int: 2.0
   state: 0.5
   M: 1.0
   m: 3.0
-kinetic: M*dot(double)**2/2 + m*dot(lam)**2/2
-potential: int*double**2/2 + state*lam**2
+kinetic: M*dot(double)**2/2 + m*dot(lam)**2/2 + dot({long})**2/2
+potential: int*double**2/2 + state*lam**2 + {long}**2
 constraints:
   - double = lam + sin(t)
 """
     system = load_system_text(text, "clash.yaml")
     derivation = cached_derive(system)
     exported = plan(derivation)
-    assert exported.state_names == ("double_", "lam_", "double_dot", "lam_dot")
+    assert exported.state_names == ("double_", "lam_", long[:55] + "_2", "double_dot", "lam_dot", long[:55] + "_5")
     assert exported.parameter_names == ("int_", "state_", "M", "m_")
     library = _compile_c(export_code(derivation, "c"), tmp_path)
     assert hasattr(library, "clash_rhs")
@@ -335,7 +336,7 @@ constraints:
     subprocess.run(["gfortran", "-std=f2008", "-c", "clash.f90"], check=True, capture_output=True, cwd=tmp_path)
     namespace: dict = {}
     exec(compile(export_code(derivation, "python"), "clash.py", "exec"), namespace)  # noqa: S102  (holocon's generated code)
-    state = np.array([math.sin(0.3) + 0.1, 0.1, math.cos(0.3) + 0.2, 0.2])
+    state = np.array([math.sin(0.3) + 0.1, 0.1, 0.4, math.cos(0.3) + 0.2, 0.2, 0.5])
     assert np.isfinite(namespace["rhs"](0.3, state, 0.1, np.array([2.0, 0.5, 1.0, 3.0]))).all()
 
 

@@ -124,14 +124,22 @@ class Plan:
         return any(symbol.name == name for symbol in computation.free())
 
 
+MAX_IDENTIFIER = 63  # characters of a Fortran 2003 name (holocon allows 64, and velocities add "_dot")
+
+
 def _identifiers(names: Sequence[str]) -> list[str]:
-    """Each name, with '_' appended until it is no reserved word and differs (ignoring case) from the others."""
+    """Each name, with '_' appended until it is no reserved word and differs (ignoring case) from the others.
+
+    A name too long for Fortran is cut and numbered by its position instead.
+    """
     taken = set(RESERVED)
     result = []
-    for name in names:
+    for index, name in enumerate(names):
         candidate = re.sub(r"\W", "_", name)
+        if len(candidate) > MAX_IDENTIFIER:
+            candidate = f"{candidate[: MAX_IDENTIFIER - 8]}_{index}"
         while candidate.lower() in taken:
-            candidate += "_"
+            candidate = candidate + "_" if len(candidate) < MAX_IDENTIFIER else f"{candidate[:-2]}_{len(result)}"
         taken.add(candidate.lower())
         result.append(candidate)
     return result
@@ -528,8 +536,13 @@ def _fortran(plan: Plan) -> str:
         lines = [f"    real(dp), parameter :: {name} = {value}" for name, value in (
             ("pi", "3.14159265358979323846264338327950288_dp"), ("euler_e", "2.71828182845904523536028747135266250_dp"),
         ) if plan.uses(computation, name)]
-        for start in range(0, len(locals_), 8):
-            lines.append("    real(dp) :: " + ", ".join(locals_[start:start + 8]))
+        declaration = ""
+        for name in locals_:  # lines well inside free form's 132 characters
+            if declaration and len(declaration) + len(name) > 100:
+                lines.append(declaration)
+                declaration = ""
+            declaration = f"{declaration}, {name}" if declaration else f"    real(dp) :: {name}"
+        lines += [declaration] if declaration else []
         lines += [f"    {name} = {source}({index + 1})" for name, source, index in plan.unpacking(computation)]
         for symbol, expr in computation.temporaries:
             lines += assign(symbol.name, expr)
