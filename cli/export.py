@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import click
 from holocon.cli.app import (
@@ -36,7 +37,9 @@ FORMS = {"auto": None, "explicit": True, "mass-matrix": False}
 @cache_option
 @timeout_option
 @debug_option
-def export_command(file: str, language: str, form: str, output, use_cache: bool, timeout: float, debug: bool) -> None:
+def export_command(
+    file: str, language: str, form: str, output: Path | None, use_cache: bool, timeout: float, debug: bool,
+) -> None:
     """Write FILE's index-1 right-hand side, multipliers and constraint residuals as LANG source code.
 
     The code is self-contained (numpy for Python, <math.h> for C), takes mu and the parameters as
