@@ -6,20 +6,12 @@ import functools
 from pathlib import Path
 
 import click
-from holocon.cli.app import (
-    EXIT_STATUS_HELP,
-    cache_option,
-    complete_systems,
-    debug_option,
-    main,
-    output_option,
-    read_system,
-    run_batch,
-    timeout_option,
-)
 
 from holocon.budget import stage
 from holocon.cache import cached_derive
+from holocon.cli.app import (
+    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, output_option, read_system, run_batch, timeout_option,
+)
 
 LANGUAGES = ("python", "c", "fortran", "julia", "octave")  # holocon.export.LANGUAGES, without importing sympy's printers here
 FORMS = {"auto": None, "explicit": True, "mass-matrix": False}

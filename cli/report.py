@@ -10,20 +10,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import click
-from holocon.cli.app import (
-    EXIT_STATUS_HELP,
-    cache_option,
-    complete_systems,
-    debug_option,
-    main,
-    read_system,
-    run_batch,
-    timeout_option,
-    usage_exit,
-)
 
 from holocon.budget import stage
 from holocon.cache import cached_derive
+from holocon.cli.app import (
+    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, read_system, run_batch, timeout_option, usage_exit,
+)
 from holocon.defaults import DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import UsageError
 
