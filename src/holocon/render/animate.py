@@ -5,8 +5,8 @@ both ends included), so nothing is interpolated and every drawn point is a funct
 coordinates at that instant. matplotlib draws (a bare Figure, Agg) and FuncAnimation drives the frames;
 the writer below hands them to Pillow.
 
-numpy, matplotlib and Pillow are imported inside the functions, so that importing this module (the
-command line does, to check its options) costs nothing.
+numpy, matplotlib and Pillow are imported inside the functions that need them: the command line imports
+this module to check its options before anything is solved.
 """
 
 from __future__ import annotations
@@ -45,7 +45,15 @@ COLOURS = {
     "line": "#7f7f7f", "path": "#7f7f7f", "trace": "#ff7f0e", "string": "#8c564b", "spring": "#2ca02c", "rod": "#303030",
     "circle": "#1f77b4", "ring": "#1f77b4", "mass": "#d62728",
 }  # fmt: skip
-MASS_COLOUR = (0xD6, 0x27, 0x28)  # COLOURS["mass"] as RGB, for tests that look for masses in the pixels
+
+
+def _rgb(colour: str) -> tuple[int, int, int]:
+    """'#rrggbb' as a triple of 0-255 integers."""
+    red, green, blue = (int(colour[i : i + 2], 16) for i in (1, 3, 5))
+    return red, green, blue
+
+
+MASS_COLOUR = _rgb(COLOURS["mass"])  # for tests that look for masses in the pixels
 
 
 @dataclass(frozen=True)
@@ -122,6 +130,8 @@ def scene(system: System, solution: Solution) -> Scene:
                 f"{what} is not a finite number at t = {times[int(np.argmin(np.isfinite(array)))]:.6g}", system.position(key),
                 "check its expression along the motion",
             )
+        if key == "draw.view" and array[0] <= 0:
+            raise SystemFileError(f"{what} is {array[0]:.6g}, not a positive length", system.position(key), "give the view's size")
     results = iter(evaluated)
     points = {name: np.column_stack([next(results), next(results)]) for name, _, _ in drawing.points}
     radii, angles = [], []
@@ -172,9 +182,8 @@ class _Stage:
     """The figure and one artist per shape, moved to frame k by `show(k)`."""
 
     def __init__(self, system: System, scene_: Scene, pixels: int = PIXELS) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg", force=True)
+        # A bare Figure on its own Agg canvas: no pyplot, and no change to matplotlib's global backend.
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
         from matplotlib.lines import Line2D
         from matplotlib.patches import Circle
@@ -184,7 +193,6 @@ class _Stage:
         size = scene_.view[1][0]
         aspect = float(size[0] / size[1])
         inches = (pixels / 100, pixels / 100 / aspect) if aspect >= 1 else (pixels / 100 * aspect, pixels / 100)
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         class Canvas(FigureCanvasAgg):
             def draw_idle(self, *args: object, **kwargs: object) -> None:
@@ -417,7 +425,7 @@ def _palette() -> object:
     bases = [*dict.fromkeys(COLOURS.values()), "#000000", "#b0b0b0"]
     colours = [(255, 255, 255)]
     for base in bases:
-        rgb = tuple(int(base[i : i + 2], 16) for i in (1, 3, 5))
+        rgb = _rgb(base)
         for shade in range(PALETTE_SHADES):
             weight = shade / PALETTE_SHADES  # 0: the colour itself
             colours.append(tuple(round(c + (255 - c) * weight) for c in rgb))
