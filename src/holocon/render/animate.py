@@ -217,7 +217,7 @@ class _Stage:
             # Ticks and their numbers would move in every frame (and the GIF with them); the beads show the motion.
             self.axes.tick_params(left=False, bottom=False, labelbottom=False, labelleft=False)
         self.clock = self.axes.text(0.02, 0.97, "", transform=self.axes.transAxes, va="top", fontsize=8)
-        self.artists: list[tuple[int, object, object | None]] = []  # shape index, main artist, circle marker
+        self.artists: list[tuple[int, object, object | None]] = []  # shape index, artist, its companion: a spoke, beads
         for kind in DRAW_ORDER:
             for index, shape in enumerate(self.drawing.shapes):
                 if shape.kind != kind:
