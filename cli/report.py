@@ -16,10 +16,9 @@ from holocon.cache import cached_derive
 from holocon.cli.app import (
     EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, read_system, run_batch, timeout_option, usage_exit,
 )
+from holocon.cli.export import FORMS  # the same --form choices (importing it registers `export` too, which is harmless)
 from holocon.defaults import DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import UsageError
-
-FORMS = {"auto": None, "explicit": True, "mass-matrix": False}
 
 
 @main.command(epilog=EXIT_STATUS_HELP)
