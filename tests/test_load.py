@@ -244,3 +244,30 @@ def test_draw_errors_point_at_the_token(draw: str, line: int, column: int, messa
     assert message in error.message, error.format()
     if hint is not None:
         assert hint in (error.hint or ""), error.format()
+
+
+DRAW_PIECES = (
+    "draw:", "draw: null", "draw: 3", "  points:", "  points: null", "  points: {a: [1, 2], a: [3, 4]}", "    a: [x, y]", "    b: [0, 0]",
+    "    c: x", "    d: [[1], 2]", "    e: {x: 1}", "    f: []", "  shapes:", "  shapes: null", "  shapes: {rod: [a, b]}", "    - rod: [a, b]",
+    "    - {circle: a}", "    - {circle: a, radius: [1]}", "    - {ring: [a, b], radius: 1}", "    - mass: null", "    - mass: ''",
+    "    - trace: {a: 1}", "    - [rod, a]", "    - null", "    - {rod: [a, b], spring: [a, b]}", "    - {}", "    - path: [a]",
+    "    - {circle: a, radius: 1, angle: dot(x)}", "  view:", "  view: {follow: a}", "  view: {follow: [a], width: 1}",
+    "  view: {width: x}", "  view: [1]",
+)  # fmt: skip
+
+
+def test_scrambled_drawings_give_a_system_or_a_positioned_error() -> None:
+    """Random stacks of draw: lines, valid or not: never anything but a System or a SystemFileError with a position."""
+    import random
+
+    rng = random.Random(15)
+    outcomes = set()
+    for _ in range(400):
+        start = ["draw:", "  points:", "    a: [x, y]", "    b: [0, 0]", "  shapes:"] if rng.random() < 0.5 else []
+        text = BASE + "\n".join(start + [rng.choice(DRAW_PIECES) for _ in range(rng.randint(1, 8))]) + "\n"
+        try:
+            outcomes.add(type(load_system_text(text, "f.yaml").drawing).__name__)
+        except SystemFileError as error:
+            assert error.position is not None and error.position.line >= 10, error.format()
+            outcomes.add("error")
+    assert outcomes >= {"error", "Drawing"}
