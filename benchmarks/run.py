@@ -2,6 +2,7 @@
 
     python benchmarks/run.py                       # everything: disk, derive and solve for n = 1..10
     python benchmarks/run.py --part derive --sizes 1,2,4,6 --runs 3
+    python benchmarks/run.py --part systems --runs 3   # every systems/*.yaml and benchmarks/systems/*.yaml
 
 Every measurement is a whole process (python -m holocon ..., python benchmarks/lagrange.py ...), timed
 with time.perf_counter around subprocess.run. The compared commands are interleaved round by round
@@ -86,6 +87,38 @@ def bench_disk(runs: int, env: dict[str, str]) -> list[str]:
     for name, samples in results.items():
         lines.append(f"| {name} | {median(samples):.3f} | {median(samples) / floor:.2f} |")
     return lines
+
+
+SYSTEM_TARGET = 3.0  # issue 12: every shipped system derives in at most 3 x `import sympy`
+
+
+def system_files() -> list[Path]:
+    """Every shipped system and the benchmark-only rows (issue 12's flywheel pendulum and Atwood machine)."""
+    return sorted((REPO / "systems").glob("*.yaml")) + sorted((HERE / "systems").glob("*.yaml"))
+
+
+def bench_systems(runs: int, env: dict[str, str]) -> list[str]:
+    """`holocon derive FILE --format json --no-cache` for every system file, interleaved with `import sympy`."""
+    files = system_files()
+    commands = {"import sympy": [PYTHON, "-c", "import sympy"]}
+    commands.update({str(path.relative_to(REPO)): holocon("derive", str(path.relative_to(REPO)), "--format", "json") for path in files})
+    results = compare(commands, runs, env)
+    floor = median(results["import sympy"])
+    lines = [f"| file | median (s) | / import sympy | <= {SYSTEM_TARGET:g}? | unavailable parts |", "|---|---|---|---|---|"]
+    for name, samples in results.items():
+        ratio = median(samples) / floor
+        missing = "" if name == "import sympy" else ", ".join(_unavailable(samples[-1][1])) or "none"
+        verdict = "" if name == "import sympy" else ("yes" if ratio <= SYSTEM_TARGET else "no")
+        lines.append(f"| {name} | {median(samples):.3f} | {ratio:.2f} | {verdict} | {missing} |")
+    return lines
+
+
+def _unavailable(output: str) -> list[str]:
+    """The parts a derivation document marks unavailable (past their effort bound), and the mass-matrix form."""
+    document = json.loads(output)
+    parts = [key for key in ("hamiltonian", "reduced", "energy") if not document[key].get("available", True)]
+    parts += ["reduced hamiltonian"] if document["reduced"].get("hamiltonian") and not document["reduced"]["hamiltonian"]["available"] else []
+    return parts + (["accelerations (mass-matrix form)"] if document["form"] == "mass_matrix" else [])
 
 
 def bench_derive(sizes: Sequence[int], runs: int, env: dict[str, str], directory: Path) -> list[str]:
@@ -187,7 +220,7 @@ def machine() -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--part", choices=("all", "disk", "derive", "solve"), default="all")
+    parser.add_argument("--part", choices=("all", "disk", "derive", "solve", "systems"), default="all")
     parser.add_argument("--sizes", default="1,2,3,4,5,6,7,8,9,10", help="chain sizes n, comma-separated")
     parser.add_argument("--runs", type=int, default=5, help="counted runs per command (after the warm-up)")
     parser.add_argument("--warmup", type=int, default=WARMUP, help="uncounted warm-up rounds before them")
@@ -202,6 +235,8 @@ def main() -> None:
         out = [f"runs: {arguments.runs} counted + {arguments.warmup} warm-up per command, interleaved; medians", ""]
         if arguments.part in ("all", "disk"):
             out += ["### derive of the disk, whole process", "", *bench_disk(arguments.runs, env), ""]
+        if arguments.part in ("all", "systems"):
+            out += ["### derive of every system file, whole process, `--format json --no-cache`", "", *bench_systems(arguments.runs, env), ""]
         if arguments.part in ("all", "derive"):
             table = bench_derive(sizes, arguments.runs, env, directory)
             out += ["### derive of the n-chain (2n coordinates, n constraints)", "", *table, ""]

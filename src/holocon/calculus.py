@@ -46,6 +46,29 @@ def derivative_matrix(exprs: Sequence[sympy.Expr], symbols: Sequence[sympy.Symbo
     return sympy.Matrix(len(exprs), len(symbols), entries)
 
 
+def _is_even_power_of(function: type, expr: sympy.Expr) -> bool:
+    return expr.is_Pow and isinstance(expr.base, function) and expr.exp.is_Integer and expr.exp >= 2
+
+
+def pythagorean(expr: sympy.Expr) -> sympy.Expr:
+    """expr with sin(u)**2 -> 1 - cos(u)**2 and cosh(u)**2 -> 1 + sinh(u)**2, expanded: sin**2 + cos**2 becomes 1.
+
+    A helix's reduced Lagrangian carries R**2 (sin(z/c)**2 + cos(z/c)**2) dot(z)**2 / c**2: without this the
+    test below saw a nonlinear equation where the motion is uniformly accelerated.
+    """
+    def sine(power: sympy.Pow) -> sympy.Expr:
+        u = power.base.args[0]
+        return (1 - sympy.cos(u) ** 2) ** (power.exp // 2) * sympy.sin(u) ** (power.exp % 2)
+
+    def hyperbolic(power: sympy.Pow) -> sympy.Expr:
+        u = power.base.args[0]
+        return (1 + sympy.sinh(u) ** 2) ** (power.exp // 2) * sympy.cosh(u) ** (power.exp % 2)
+
+    rewritten = expr.replace(lambda e: _is_even_power_of(sympy.sin, e), sine)
+    rewritten = rewritten.replace(lambda e: _is_even_power_of(sympy.cosh, e), hyperbolic)
+    return expr if rewritten == expr else sympy.expand(rewritten)
+
+
 def expanded_size(expr: sympy.Expr, cap: int = 10**9) -> int:
     """An estimate of the terms of expr over a common denominator, numerator plus denominator (capped at `cap`).
 

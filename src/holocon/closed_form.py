@@ -12,6 +12,7 @@ import numpy as np
 import sympy
 
 from holocon.budget import stage
+from holocon.calculus import pythagorean
 from holocon.derive import Kinematics, choose_manifold, euler_lagrange, lagrange_expressions, reduce_to_independent
 from holocon.expr import exact_number
 from holocon.initial import InitialState
@@ -89,29 +90,6 @@ def find_closed_form(system: System, mu: float, parameters: Mapping[str, float],
     result = {q.name: _tidy_closed(values[q]) for q in kin.q}
     result.update(_closed_multipliers(system, kin, jacobian, manifold, numbers, values))
     return ClosedForm(frozen_mapping({name: _numeric(expr) for name, expr in result.items()}))
-
-
-def _is_even_power_of(function: type, expr: sympy.Expr) -> bool:
-    return expr.is_Pow and isinstance(expr.base, function) and expr.exp.is_Integer and expr.exp >= 2
-
-
-def pythagorean(expr: sympy.Expr) -> sympy.Expr:
-    """expr with sin(u)**2 -> 1 - cos(u)**2 and cosh(u)**2 -> 1 + sinh(u)**2, expanded: sin**2 + cos**2 becomes 1.
-
-    A helix's reduced Lagrangian carries R**2 (sin(z/c)**2 + cos(z/c)**2) dot(z)**2 / c**2: without this the
-    test below saw a nonlinear equation where the motion is uniformly accelerated.
-    """
-    def sine(power: sympy.Pow) -> sympy.Expr:
-        u = power.base.args[0]
-        return (1 - sympy.cos(u) ** 2) ** (power.exp // 2) * sympy.sin(u) ** (power.exp % 2)
-
-    def hyperbolic(power: sympy.Pow) -> sympy.Expr:
-        u = power.base.args[0]
-        return (1 + sympy.sinh(u) ** 2) ** (power.exp // 2) * sympy.cosh(u) ** (power.exp % 2)
-
-    rewritten = expr.replace(lambda e: _is_even_power_of(sympy.sin, e), sine)
-    rewritten = rewritten.replace(lambda e: _is_even_power_of(sympy.cosh, e), hyperbolic)
-    return expr if rewritten == expr else sympy.expand(rewritten)
 
 
 def _dsolve_linear(ode: sympy.Eq, function: sympy.Expr, ics: dict) -> sympy.Eq | None:

@@ -56,7 +56,7 @@ from sympy.polys.fields import sfield
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.polyerrors import BasePolynomialError
 
-from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
+from holocon.calculus import derivative_matrix, expanded_size, permanent_size, pythagorean, total_derivative
 from holocon.errors import DerivationError, SystemFileError
 from holocon.expr import as_expr, exact_number
 from holocon.load import as_system
@@ -66,11 +66,11 @@ CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself g
 SIMPLIFY_MAX_OPS = 80  # trigsimp only on small expressions (sympy.simplify itself is not used: ~0.4 s even on the disk)
 FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
 # The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
-# form unless explicit=True: the shipped systems estimate at most 512 (the Cartesian double pendulum 256), the
-# 3-link Cartesian chain, whose exact solve took minutes, 4,096 and the rigid triangle 40,960.
-EXPLICIT_MAX_TERMS = 2_000
+# form unless explicit=True: the shipped systems estimate at most ~10,000 (the Cartesian double pendulum
+# 8,064); the 3-link Cartesian chain, whose exact solve took minutes, 580,608; the rigid triangle 3,265,920.
+EXPLICIT_MAX_TERMS = 50_000
 CANCEL_MAX_TERMS = 3_000  # expanded_size above which quick_cancel keeps the expression as it is
-FACTOR_MAX_WORK = 10**9  # operations x symbols above which tidy does not try sympy.factor (multivariate factoring)
+FACTOR_MAX_WORK = 2000  # operations x symbols above which tidy does not try sympy.factor (multivariate factoring)
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 RANK_SEED = 20261213  # of the pseudo-random points of the generic rank tests (deterministic results)
@@ -136,8 +136,14 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
         candidates += [sympy.expand(cancelled), _over_primitive(cancelled)]
         if small * len(cancelled.free_symbols) <= FACTOR_MAX_WORK:
             candidates.append(sympy.factor(cancelled))
-    if small <= SIMPLIFY_MAX_OPS and _has_trig_identities(cancelled):
-        candidates.append(sympy.factor_terms(sympy.trigsimp(cancelled)))
+    if small <= FACTOR_MAX_OPS and _has_trig_identities(cancelled):
+        # sin**2 + cos**2 = 1 at a fraction of trigsimp's cost (which was 70 % of the helix's derive); trigsimp
+        # itself only where that rewriting finds nothing
+        rewritten = pythagorean(cancelled)
+        if rewritten is not cancelled:
+            candidates.append(sympy.factor_terms(quick_cancel(rewritten)))
+        elif small <= SIMPLIFY_MAX_OPS:
+            candidates.append(sympy.factor_terms(sympy.trigsimp(cancelled)))
     return shortest(candidates, {expr: ops, cancelled: small})
 
 
@@ -770,8 +776,9 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
     agrees = _vanishes(mass0.subs(mu_symbol, 0) - mass0) and _vanishes(forcing.subs(mu_symbol, 0) - natural_forcing)
 
     multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
-    if explicit is None:
-        explicit = explicit_estimate(mass0, forcing, jacobian, bias, dependent) <= EXPLICIT_MAX_TERMS
+    constraint_bias = tuple(sympy.expand(entry) for entry in bias)  # a polynomial in the velocities
+    if explicit is None:  # estimated on the stored (expanded) bias, as implicit_reason estimates it again
+        explicit = explicit_estimate(mass0, forcing, jacobian, constraint_bias, dependent) <= EXPLICIT_MAX_TERMS
     if explicit:
         raw = solve_exactly(mass0, forcing, jacobian, bias, dependent)
         solved = [manifold.apply(value, kin.q) for value in raw]
@@ -813,7 +820,7 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
         mu_zero=MuZero(limit_accelerations, limit_multipliers, agrees),
         form="explicit" if explicit else "mass_matrix",
         forcing=tuple(forcing),
-        constraint_bias=tuple(sympy.expand(entry) for entry in bias),  # a polynomial in the velocities
+        constraint_bias=constraint_bias,
     )
     return with_mu(derivation, mu) if mu is not None else derivation
 
