@@ -102,14 +102,17 @@ class Plan:
 
     @property
     def n(self) -> int:
+        """Coordinates."""
         return len(self.system.coordinates)
 
     @property
     def m(self) -> int:
+        """Constraints."""
         return len(self.system.constraints)
 
     @property
     def size(self) -> int:
+        """Unknowns of the linear system: accelerations and scaled multipliers."""
         return self.n + self.m
 
     def unpacking(self, computation: Computation) -> list[tuple[str, str, int]]:
