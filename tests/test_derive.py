@@ -453,3 +453,16 @@ def test_every_shipped_system_with_a_coordinate_free_block_takes_the_reduced_rou
     # linear in the dependent coordinates (rolling, pulleys, rotating wires), or the helix's y and x
     assert {"disk", "atwood", "double-atwood", "helix", "rotating-parabola", "yoyo", "cylinders"} <= names
     assert not names & {"pendulum", "double-pendulum", "spherical", "circling-pivot"}  # no coordinate-free block
+
+
+def test_schur_route_equals_the_full_solve_for_the_cartesian_double_pendulum() -> None:
+    """Point masses (diagonal M) with two rods: the Schur complement route gives the full solve's rational functions."""
+    derivation = derived(str(SYSTEMS_DIR / "double-pendulum.yaml"))
+    mass, jacobian = derivation.mass_matrix, derivation.constraint_jacobian
+    forcing, bias = sympy.Matrix(derivation.forcing), sympy.Matrix(derivation.constraint_bias)
+    assert mass.is_diagonal() and jacobian.rows == 2 and not derivation.dependent_velocities
+    full = solve_exactly(mass, forcing, jacobian, bias, None, route="full")
+    routed = solve_exactly(mass, forcing, jacobian, bias, None)
+    assert len(full) == len(routed) == 6
+    for k, (a, b) in enumerate(zip(full, routed)):
+        assert quick_cancel(sympy.together(a - b)) == 0, f"unknown {k}"

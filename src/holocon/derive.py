@@ -33,8 +33,9 @@ dependent coordinates: the disk, the Atwood machines; or a coordinate-free block
 reduced (null-space) route of the paper's equation (16): with qdd_d = A qdd_i + a0 from J qdd + c = 0
 (A = -J_d^-1 J_i, a0 = -J_d^-1 c) and S = [I; A], the (n - m) equations S^T M S qdd_i = S^T (b + Q - M s0)
 give the independent accelerations, A qdd_i + a0 the dependent ones, and the m rows of the dependent
-coordinates the multipliers, Lambda = J_d^-T (M qdd - b - Q)_d. Otherwise the whole system above is
-solved at once.
+coordinates the multipliers, Lambda = J_d^-T (M qdd - b - Q)_d. Otherwise, for a diagonal M and several
+constraints (Cartesian point masses), through the Schur complement J M^-1 J^T of the constraint block,
+else the whole system above at once.
 
 The cost of the exact solve is estimated first (explicit_estimate: the permanent of the term counts of
 the matrix to invert, times the largest right-hand side, an upper bound on the terms of the Cramer
@@ -663,6 +664,22 @@ def _solve_reduced(
     return list(accelerations) + list(multipliers)
 
 
+def _solve_schur(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
+    """Accelerations then Lambda_k through the Schur complement of a diagonal M (Cartesian point masses).
+
+    qdd = M^-1 (b + Q + J^T Lambda) in J qdd = -c gives (J M^-1 J^T) Lambda = -c - J M^-1 (b + Q): the m x m
+    matrix is cancelled before it is solved, instead of eliminating in the (n + m) x (n + m) system. For the
+    Cartesian double pendulum the second bob's accelerations come out in 243 operations instead of 323.
+    """
+    inverse = sympy.diag(*[1 / mass[i, i] for i in range(mass.rows)])
+    weighted = inverse * jacobian.T
+    schur = (jacobian * weighted).applyfunc(quick_cancel)
+    free = inverse * forcing
+    rhs = (-bias - jacobian * free).applyfunc(quick_cancel)
+    multipliers = sympy.Matrix(solve_linear(schur, rhs))
+    return list(free + weighted * multipliers) + list(multipliers)
+
+
 def _term_counts(matrix: sympy.Matrix) -> list[list[int]]:
     return [[0 if matrix[i, j] == 0 else expanded_size(matrix[i, j]) for j in range(matrix.cols)] for i in range(matrix.rows)]
 
@@ -716,13 +733,18 @@ def solve_exactly(
     mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix,
     dependent: Sequence[int] | None, route: str = "auto",
 ) -> list[sympy.Expr]:
-    """Accelerations then Lambda_k: by the reduced route where `dependent` is given, else the whole system.
+    """Accelerations then Lambda_k: by the reduced route where `dependent` is given, by the Schur complement of a
+    diagonal M with several constraints, else the whole system.
 
-    route="full" always solves the whole augmented system (the reference the reduced route is tested against).
+    route="full" always solves the whole augmented system (the reference the other routes are tested against).
     """
-    if route == "full" or not jacobian.rows or dependent is None:
+    if route == "full" or not jacobian.rows:
         return _solve_augmented(mass, forcing, jacobian, bias)
-    return _solve_reduced(mass, forcing, jacobian, bias, reduced_solve(mass, forcing, jacobian, bias, dependent))
+    if dependent is not None:
+        return _solve_reduced(mass, forcing, jacobian, bias, reduced_solve(mass, forcing, jacobian, bias, dependent))
+    if jacobian.rows >= 2 and mass.is_diagonal():
+        return _solve_schur(mass, forcing, jacobian, bias)
+    return _solve_augmented(mass, forcing, jacobian, bias)
 
 
 def _vanishes(matrix: sympy.Matrix) -> bool:
