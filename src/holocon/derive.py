@@ -204,7 +204,9 @@ def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] |
 
 def _reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
     """Rewrite numerator and denominator modulo polynomial constraints, keeping what is shorter."""
-    numerator, denominator = sympy.fraction(sympy.together(expr))
+    numerator, denominator = sympy.fraction(expr)
+    if _has_denominator(numerator) or _has_denominator(denominator):  # not yet one fraction (tidy's result usually is)
+        numerator, denominator = sympy.fraction(sympy.together(expr))
     try:
         parts = []
         for part in (numerator, denominator):
@@ -215,6 +217,10 @@ def _reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordina
     if parts[0] is numerator and parts[1] is denominator:
         return expr
     return shortest([expr, tidy(parts[0] / parts[1])])
+
+
+def _has_denominator(expr: sympy.Expr) -> bool:
+    return any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number)
 
 
 def _generic_point(symbols: set[sympy.Symbol], seed: int = RANK_SEED) -> dict[sympy.Symbol, sympy.Rational]:
