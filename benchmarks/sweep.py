@@ -27,7 +27,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 REPO = HERE.parent
 
-from chain import lagranges_method  # noqa: E402
+from chain import lagranges_method
 
 
 def pendulum_values(runs: int) -> tuple[list[float], list[float]]:
@@ -109,6 +109,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--runs", type=int, default=10_000)
     parser.add_argument("--loop-runs", type=int, default=200)
+    parser.add_argument("--only", choices=("pendulum", "cluster"), default=None, help="Run one of the two comparisons.")
     args = parser.parse_args()
 
     from threadpoolctl import threadpool_limits
@@ -132,6 +133,8 @@ def main() -> None:
 
     timings: dict[str, list[float]] = {"sweep": [], "solve": [], "scipy": [], "cluster1": [], "cluster2": []}
     for _ in range(args.repeats):
+        if args.only == "cluster":
+            break
         seconds, frame = time_sweep(pendulum, xs, mus)
         timings["sweep"].append(seconds / runs)
         note(f"sweep {seconds:.1f} s")
@@ -143,36 +146,42 @@ def main() -> None:
         seconds, scipy_finals = time_scipy_loop(function, loop_runs)
         timings["scipy"].append(seconds / len(loop_runs))
         note(f"scipy loop {seconds:.1f} s")
+    for _ in range(args.repeats if args.only != "pendulum" else 0):
         for workers in (1, 2):
             seconds, cluster_frame = time_cluster(double, workers, double_mus, angles)
             timings[f"cluster{workers}"].append(seconds / len(cluster_frame))
             note(f"LocalCluster {workers} worker(s) {seconds:.1f} s")
-    started = time.perf_counter()
-    in_process = __import__("holocon").sweep(double, mu=double_mus, initial={"x1": angles}, batch_size=97)
-    timings["double_in_process"] = [(time.perf_counter() - started) / len(in_process)]
-    identical = bool(in_process.equals(cluster_frame))
-    median = {key: statistics.median(values) for key, values in timings.items()}
-    result = {
-        "runs": runs,
-        "loop_runs": len(loop_runs),
-        "seconds_per_run": median,
-        "sweep_vs_solve_loop": median["solve"] / median["sweep"],
-        "sweep_vs_scipy_loop": median["scipy"] / median["sweep"],
-        "local_2_vs_1_worker": median["cluster1"] / median["cluster2"],
-        "max_abs_difference_sweep_vs_solve_x_end": agreement,
-        "max_abs_difference_sweep_vs_scipy_x_end": float(np.max(np.abs(frame["x"].to_numpy()[index] - np.array(scipy_finals)))),
-        "cluster_rows_identical_to_in_process": identical,
-        "all_repeats": timings,
-    }
+    result: dict[str, object] = {"runs": runs, "loop_runs": len(loop_runs), "all_repeats": timings}
+    if args.only != "pendulum":
+        started = time.perf_counter()
+        in_process = __import__("holocon").sweep(double, mu=double_mus, initial={"x1": angles}, batch_size=97)
+        timings["double_in_process"] = [(time.perf_counter() - started) / len(in_process)]
+        result["cluster_rows_identical_to_in_process"] = bool(in_process.equals(cluster_frame))
+        result["local_2_vs_1_worker"] = statistics.median(timings["cluster1"]) / statistics.median(timings["cluster2"])
+    median = {key: statistics.median(values) for key, values in timings.items() if values}
+    result["seconds_per_run"] = median
+    if args.only != "cluster":
+        result.update({
+            "sweep_vs_solve_loop": median["solve"] / median["sweep"],
+            "sweep_vs_scipy_loop": median["scipy"] / median["sweep"],
+            "max_abs_difference_sweep_vs_solve_x_end": agreement,
+            "max_abs_difference_sweep_vs_scipy_x_end": float(np.max(np.abs(frame["x"].to_numpy()[index] - np.array(scipy_finals)))),
+        })
     print(f"{'pipeline':52} {'ms per run':>11}")
-    print(f"{'holocon.sweep, in process (' + str(runs) + ' pendulum runs)':52} {1e3 * median['sweep']:11.3f}")
-    print(f"{'loop of holocon.solve.solve (' + str(len(loop_runs)) + ' runs)':52} {1e3 * median['solve']:11.3f}")
-    print(f"{'loop of solve_ivp on LagrangesMethod rhs (' + str(len(loop_runs)) + ')':52} {1e3 * median['scipy']:11.3f}")
-    print(f"{'double pendulum, in process (' + str(len(double_mus) * len(angles)) + ')':52} {1e3 * median['double_in_process']:11.3f}")
-    print(f"{'double pendulum, LocalCluster 1 worker':52} {1e3 * median['cluster1']:11.3f}")
-    print(f"{'double pendulum, LocalCluster 2 workers':52} {1e3 * median['cluster2']:11.3f}")
-    print(f"sweep vs solve loop {result['sweep_vs_solve_loop']:.1f}x, vs scipy loop {result['sweep_vs_scipy_loop']:.1f}x,"
-          f" 2 vs 1 worker {result['local_2_vs_1_worker']:.2f}x, cluster rows identical: {identical}")
+    rows = [
+        ("sweep", f"holocon.sweep, in process ({runs} pendulum runs)"),
+        ("solve", f"loop of holocon.solve.solve ({len(loop_runs)} runs)"),
+        ("scipy", f"loop of solve_ivp on LagrangesMethod rhs ({len(loop_runs)})"),
+        ("double_in_process", f"double pendulum, in process ({len(double_mus) * len(angles)})"),
+        ("cluster1", "double pendulum, LocalCluster 1 worker"),
+        ("cluster2", "double pendulum, LocalCluster 2 workers"),
+    ]
+    for key, label in rows:
+        if key in median:
+            print(f"{label:52} {1e3 * median[key]:11.3f}")
+    for key in ("sweep_vs_solve_loop", "sweep_vs_scipy_loop", "local_2_vs_1_worker", "cluster_rows_identical_to_in_process"):
+        if key in result:
+            print(f"{key}: {result[key]}")
     print(json.dumps(result))
 
 

@@ -7,11 +7,19 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import click
-
 from holocon.cli.app import (
-    EXIT_STATUS_HELP, cache_option, check_inputs, complete_systems, debug_option, main, output_option, quiet_option,
-    read_system, report, usage_exit,
+    cache_option,
+    check_inputs,
+    complete_systems,
+    debug_option,
+    main,
+    output_option,
+    quiet_option,
+    read_system,
+    report,
+    usage_exit,
 )
+
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, HoloconError, UsageError
 
@@ -60,8 +68,9 @@ def _named_specs(context: click.Context, parameter: click.Parameter, values: Seq
 @click.option("--metric", default=None, help="Column plotted by --plot [default: the first coordinate at the end time].")
 @click.option("--batch-size", type=click.IntRange(min=1), default=512, show_default=True,
               help="Runs integrated together (bounds the memory; the results do not depend on it).")
-@click.option("-j", "--jobs", type=click.IntRange(min=0), default=1, show_default=True, metavar="N",
-              help="Run the batches in N local worker processes (a Dask LocalCluster; 0: one per core).")
+@click.option("-j", "--jobs", type=click.IntRange(min=0), default=None, metavar="N",
+              help="Run the batches in N local worker processes (a Dask LocalCluster; 0: one per core) [default: in this"
+                   " process; with --scheduler local, one worker per core].")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="Send the batches to a running dask.distributed scheduler (tcp://HOST:8786), or 'local' for a LocalCluster.")
 @click.option("--resume", is_flag=True, help="With a Parquet --output: skip the batches an interrupted run of the same sweep wrote.")
@@ -71,7 +80,7 @@ def _named_specs(context: click.Context, parameter: click.Parameter, values: Seq
 def sweep_command(
     file: str, mu: str | None, sets: dict[str, str], initial: dict[str, str], zipped: bool, random: int | None, seed: int,
     t_end: float, samples: int, rtol: float, atol: float, output_format: str | None, output: Path | None,
-    trajectories: Path | None, plot: Path | None, metric: str | None, batch_size: int, jobs: int, scheduler: str | None,
+    trajectories: Path | None, plot: Path | None, metric: str | None, batch_size: int, jobs: int | None, scheduler: str | None,
     resume: bool, quiet: bool, use_cache: bool, debug: bool,
 ) -> None:
     """Solve FILE (a path or a built-in name) for every combination of the given values: one row per run.
@@ -145,7 +154,9 @@ def sweep_command(
         from holocon.render.sweep_plot import write_sweep_plot
 
         data = {column: [value for batch in result.rows for value in batch.columns[column]] for column in result.columns}
-        title = f"{system.title or system.name}: {metric} at t = {t_end:g}"
+        state = {*system.coordinate_names, *(f"dot({name})" for name in system.coordinate_names)}
+        when = f"at t = {t_end:g}" if metric in state else f"over t in [0, {t_end:g}]" if "(" in metric else ""
+        title = f"{system.title or system.name}\n{metric} {when}".rstrip()
         write_sweep_plot(data, plan.swept_columns, metric, plot, title=title, grid=plan.combine == "grid")
     total = plan.size()
     if not quiet:
@@ -172,7 +183,14 @@ class _Progress:
     def __enter__(self) -> _Progress:
         if self.enabled:
             from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                ProgressColumn,
+                TextColumn,
+                TimeRemainingColumn,
+            )
             from rich.text import Text
 
             class Rate(ProgressColumn):

@@ -11,10 +11,9 @@ from pathlib import Path
 
 import pandas
 import pytest
+from conftest import REPO
 
 import holocon
-
-from conftest import REPO
 
 SMALL = ["pendulum", "--mu", "0,0.2", "--initial", "x=0.2:0.6:3", "--t-end", "2", "--samples", "11"]
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import SYSTEMS_DIR
 from scipy.integrate import solve_ivp
 
 from holocon.cache import cached_derive
@@ -12,8 +13,6 @@ from holocon.initial import consistent_initial_state, initial_values, parameter_
 from holocon.load import load_system
 from holocon.numeric import build_numeric_model
 from holocon.solve import solve
-
-from conftest import SYSTEMS_DIR
 
 
 @pytest.fixture(scope="module")

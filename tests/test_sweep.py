@@ -6,21 +6,19 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
 import pandas
 import pyarrow.parquet as pq
 import pytest
+from conftest import REPO, SYSTEMS_DIR
 
 import holocon
 from holocon.errors import UsageError
 from holocon.load import load_system
 from holocon.solve import solve
 from holocon.sweep import Engine, Outputs, Settings, execute, make_plan, parse_values, parts_directory
-
-from conftest import REPO, SYSTEMS_DIR
 
 PENDULUM = SYSTEMS_DIR / "pendulum.yaml"
 DOUBLE = SYSTEMS_DIR / "double-pendulum.yaml"
@@ -165,7 +163,10 @@ def test_resume_skips_the_batches_already_written(pendulum, tmp_path: Path) -> N
 
 
 def test_a_killed_dask_worker_changes_nothing(tmp_path: Path) -> None:
-    """A worker process killed mid-sweep: Dask reruns its batches on the restarted worker, the output is the same."""
+    """A worker process killed mid-sweep: Dask reruns its batches on the restarted worker, the output is the same.
+
+    Then the same cluster by its address (--scheduler ADDRESS): the same output again.
+    """
     import logging
 
     from dask.distributed import Client, LocalCluster
@@ -187,6 +188,9 @@ def test_a_killed_dask_worker_changes_nothing(tmp_path: Path) -> None:
         client.wait_for_workers(2, timeout=60)
         after = client.run(os.getpid)
         reruns = client.run_on_scheduler(_processing_transitions)
+        # the same cluster reached by its address, as --scheduler ADDRESS does
+        by_address = _csv(system, plan, tmp_path, "address.csv", batch_size=4, engine=Engine(scheduler=cluster.scheduler_address))
+    assert by_address == reference
     assert killed and killed[0] not in after.values()  # the worker really died (its nanny started a new one)
     assert reruns > plan.size()  # and some batch was processed more than once
     assert output == reference

@@ -35,11 +35,10 @@ from holocon.files import replacing
 from holocon.model import System
 
 if TYPE_CHECKING:
-    import numpy as np
     import pandas
     import xarray
 
-    from holocon.ensemble import BatchResult, ConstraintFunctions
+    from holocon.ensemble import ConstraintFunctions
     from holocon.numeric import NumericModel
 
 DEFAULT_BATCH_SIZE = 512
@@ -457,16 +456,19 @@ def batches(runs: Sequence[Run], size: int) -> list[list[Run]]:
 
 @dataclass(frozen=True)
 class Engine:
-    """Where batches run: here (jobs 1, no scheduler), a LocalCluster of `jobs` processes, or a scheduler's address."""
+    """Where batches run: here (no jobs or 1, no scheduler), a LocalCluster of `jobs` processes, or a scheduler's address.
 
-    jobs: int = 1
+    jobs None: in this process, or one LocalCluster worker per core with scheduler "local"; 0: one per core.
+    """
+
+    jobs: int | None = None
     scheduler: str | None = None  # None, "local" or an address such as tcp://10.0.0.5:8786
     client: object | None = None  # a dask.distributed.Client to use as is (tests, notebooks)
 
     @property
     def distributed(self) -> bool:
         """Whether batches go to Dask."""
-        return self.client is not None or self.scheduler is not None or self.jobs != 1
+        return self.client is not None or self.scheduler is not None or self.jobs not in (None, 1)
 
 
 def _payload(system: System, use_cache: bool) -> SystemPayload:
@@ -492,8 +494,9 @@ def run_batches(
     yield from _dask_batches(system, plan, work, engine, with_trajectories, use_cache)
 
 
-def _worker_count(jobs: int) -> int:
-    if jobs <= 0:
+def _worker_count(jobs: int | None) -> int:
+    """LocalCluster workers: `jobs`, or one per usable core for None or 0."""
+    if not jobs:
         import os
 
         return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -514,7 +517,7 @@ def _dask_batches(
             from dask.distributed import Client, LocalCluster
 
             if engine.scheduler in (None, "local"):
-                workers = _worker_count(engine.jobs if engine.jobs != 1 or engine.scheduler is None else 0)
+                workers = _worker_count(engine.jobs)
                 cluster = stack.enter_context(LocalCluster(
                     n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                     dashboard_address=None, silence_logs=logging.ERROR,
@@ -584,7 +587,7 @@ def jsonl_text(columns: Sequence[str], rows: BatchRows) -> str:
     return "".join(lines)
 
 
-def _arrow_schema(columns: Sequence[str]):  # noqa: ANN202  (pyarrow is imported here only)
+def _arrow_schema(columns: Sequence[str]):
     """int64 for the run index, strings for status and message, float64 for the rest."""
     import pyarrow as pa
 
@@ -599,7 +602,7 @@ def _arrow_schema(columns: Sequence[str]):  # noqa: ANN202  (pyarrow is imported
     return pa.schema(fields)
 
 
-def arrow_table(columns: Sequence[str], rows: Sequence[BatchRows], fingerprint: str):  # noqa: ANN201
+def arrow_table(columns: Sequence[str], rows: Sequence[BatchRows], fingerprint: str):
     """The rows of several batches as one pyarrow Table (NaN stays NaN: a float column has no nulls)."""
     import pyarrow as pa
 
@@ -858,7 +861,7 @@ def sweep(
     atol: float = DEFAULT_ATOL,
     trajectories: bool = False,
     batch_size: int = DEFAULT_BATCH_SIZE,
-    jobs: int = 1,
+    jobs: int | None = None,
     scheduler: str | None = None,
     client: object | None = None,
     use_cache: bool = True,
