@@ -104,7 +104,7 @@ def bench_systems(runs: int, env: dict[str, str]) -> list[str]:
     commands.update({str(path.relative_to(REPO)): holocon("derive", str(path.relative_to(REPO)), "--format", "json") for path in files})
     results = compare(commands, runs, env)
     floor = median(results["import sympy"])
-    lines = [f"| file | median (s) | / import sympy | <= {SYSTEM_TARGET:g}? | unavailable parts |", "|---|---|---|---|---|"]
+    lines = [f"| file | median (s) | / import sympy | <= {SYSTEM_TARGET:g}? | parts past their effort bound |", "|---|---|---|---|---|"]
     for name, samples in results.items():
         ratio = median(samples) / floor
         missing = "" if name == "import sympy" else ", ".join(_unavailable(samples[-1][1])) or "none"
@@ -114,11 +114,13 @@ def bench_systems(runs: int, env: dict[str, str]) -> list[str]:
 
 
 def _unavailable(output: str) -> list[str]:
-    """The parts a derivation document marks unavailable (past their effort bound), and the mass-matrix form."""
+    """The parts a derivation document gave up at their effort bound, and the mass-matrix form if it fell back to it."""
     document = json.loads(output)
-    parts = [key for key in ("hamiltonian", "reduced", "energy") if not document[key].get("available", True)]
-    parts += ["reduced hamiltonian"] if document["reduced"].get("hamiltonian") and not document["reduced"]["hamiltonian"]["available"] else []
-    return parts + (["accelerations (mass-matrix form)"] if document["form"] == "mass_matrix" else [])
+    parts = {key: document[key] for key in ("hamiltonian", "reduced", "energy")}
+    if document["reduced"].get("hamiltonian"):
+        parts["reduced hamiltonian"] = document["reduced"]["hamiltonian"]
+    given_up = [name for name, part in parts.items() if not part.get("available", True) and "effort bound" in part.get("note", "")]
+    return given_up + (["accelerations (mass-matrix form)"] if document["form"] == "mass_matrix" else [])
 
 
 def bench_derive(sizes: Sequence[int], runs: int, env: dict[str, str], directory: Path) -> list[str]:

@@ -133,14 +133,16 @@ def expanded_size(expr: sympy.Expr, cap: int = 10**9) -> int:
     return min(cap, numerator + denominator_size(factors))
 
 
-def permanent_size(sizes: Sequence[Sequence[int]], cap: int = 10**12) -> int:
+def permanent_size(sizes: Sequence[Sequence[int]], cap: int = 10**12, max_states: int = 20_000) -> int:
     """The permanent of a matrix of term counts: an upper bound on the terms of its symbolic determinant.
 
-    By dynamic programming over the sets of columns used (sparse rows keep the sets few); `cap` once the
-    bound or the number of sets grows past it.
+    By dynamic programming over the sets of columns used, the sparsest rows first (sparse rows keep the
+    sets few); `cap` once the value, or the number of sets (a measure of the elimination's fill), passes its
+    bound: an 8-link chain's 24 x 24 system has millions of sets, and is far beyond any exact solve anyway.
     """
+    rows = sorted(sizes, key=lambda row: sum(1 for entry in row if entry))
     states: dict[int, int] = {0: 1}
-    for row in sizes:
+    for row in rows:
         following: dict[int, int] = {}
         for used, weight in states.items():
             for column, entry in enumerate(row):
@@ -148,8 +150,10 @@ def permanent_size(sizes: Sequence[Sequence[int]], cap: int = 10**12) -> int:
                     key = used | 1 << column
                     following[key] = min(cap, following.get(key, 0) + weight * entry)
         states = following
-        if not states or len(states) > 200_000:
-            return 0 if not states else cap
+        if not states:
+            return 0
+        if len(states) > max_states:
+            return cap
     return min(cap, sum(states.values()))
 
 

@@ -577,12 +577,31 @@ def velocity_hessian(first: Sequence[sympy.Expr], velocities: Sequence[sympy.Sym
 
 
 def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
-    """Exact solution of matrix * x = rhs over the rational functions of its symbols (cancelled)."""
-    augmented = DomainMatrix.from_Matrix(matrix.row_join(rhs)).to_field()
+    """Exact solution of matrix * x = rhs over the rational functions of its symbols (cancelled).
+
+    Functions of the state and time (cos(omega*t), sin(z/c), exp(mu*t)) become generators first: left in,
+    they put DomainMatrix in its expression domain, which cancels with sympy.cancel at every step (3 of the
+    circling pivot's 10 s under the profiler); as symbols the elimination runs in a field of rational functions.
+    """
+    joined = matrix.row_join(rhs)
+    functions = sorted(
+        {f for f in joined.atoms(sympy.Function) if not f.has(sympy.I)} | {
+            p for p in joined.atoms(sympy.Pow) if not p.exp.is_Integer
+        },
+        key=sympy.default_sort_key,
+    )
+    generators = {f: sympy.Dummy(f"g{k}") for k, f in enumerate(functions)}
+    if generators:
+        joined = joined.xreplace(generators)
+    augmented = DomainMatrix.from_Matrix(joined).to_field()
     reduced, pivots = augmented.rref()
     if len(pivots) < matrix.cols or (pivots and pivots[-1] >= matrix.cols):
         raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
-    return list(reduced.to_Matrix()[:, -1])
+    solution = list(reduced.to_Matrix()[:, -1])
+    if generators:
+        back = {g: f for f, g in generators.items()}
+        solution = [value.xreplace(back) for value in solution]
+    return solution
 
 
 def _forcing(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> sympy.Matrix:
