@@ -86,7 +86,7 @@ def _constant_expression(name: str, text: str, parameter: click.Parameter) -> fl
 @click.option("--method", type=click.Choice(METHODS), default="auto", show_default=True,
               help="auto: the closed form where one exists (checked numerically), else the numerical solution.")
 @click.option("--integrator", type=click.Choice(INTEGRATORS), default="auto", show_default=True,
-              help="auto: DOP853, switching to Radau where the system turns out stiff (noted in the diagnostics); or a scipy method.")
+              help="auto: DOP853, switching to LSODA (BDF) where the system turns out stiff (noted in the diagnostics); or a scipy method.")
 @click.option("--rtol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_RTOL, show_default=True, help="Relative tolerance of the integrator.")
 @click.option("--atol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_ATOL, show_default=True, help="Absolute tolerance of the integrator.")
 @click.option("-f", "--format", "output_format", type=click.Choice(FORMATS), default="table", show_default=True, help="Output format.")
@@ -117,7 +117,7 @@ def solve_command(
     Prints the closed form where the constraints can be eliminated and the reduced equations are linear
     with constant coefficients (the paper's disk: theta(t) = theta0 + c t/mu + (omega0 - c/mu)(1 - exp(-mu t))/mu),
     and a table of coordinates, velocities and multipliers lambda_k(t). Otherwise the constrained equations
-    are integrated with DOP853 (Radau where they are stiff), projected back onto the constraint manifold
+    are integrated with DOP853 (LSODA where they are stiff), projected back onto the constraint manifold
     where they drift and at every sample. Plots are drawn from the integrator's dense output.
 
     Example: holocon solve --mu 0.1 --mu 0.5 --plot disk.png

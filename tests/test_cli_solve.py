@@ -141,3 +141,75 @@ def test_real_subprocess_of_the_readme_command():
     assert "theta(t) = 65.4*t - 654 + 654*exp(-0.1*t)" in completed.stdout
     assert completed.stdout.count("\n") > 101
     assert completed.stderr == ""
+
+
+# --- smooth plots, labels, panels, forces; integrators ----------------------------------------------
+
+
+def test_plot_curves_are_drawn_from_the_dense_output_not_the_samples(tmp_path: Path):
+    """With --samples 5 the table has 5 rows, and every plotted curve has thousands of points (a smooth parabola bead)."""
+    from holocon.defaults import PLOT_POINTS
+    from holocon.render.plot import plot_figure
+    from holocon.solve import solve
+
+    target = tmp_path / "bead.png"
+    result = run("rotating-parabola", "--samples", "5", "--t-end", "20", "--plot", str(target), "--format", "csv")
+    assert result.exit_code == 0, result.output
+    assert len(result.stdout.strip().splitlines()) == 1 + 5  # --samples keeps meaning the rows
+    assert target.stat().st_size > 10_000
+    from holocon.load import load_system
+
+    solution = solve(load_system("rotating-parabola"), t_end=20, samples=5, plot_points=PLOT_POINTS)
+    figure = plot_figure([solution])
+    lines = [line for ax in figure.axes for line in ax.get_lines()]
+    assert lines and all(len(line.get_xdata()) == PLOT_POINTS > 5 for line in lines)
+    # consecutive plotted points are close: no straight chords between samples 5 s apart
+    t = lines[0].get_xdata()
+    assert float(max(b - a for a, b in zip(t, t[1:]))) <= 20 / (PLOT_POINTS - 1) + 1e-12
+
+
+def test_plot_labels_are_mathtext_and_scales_get_their_own_panels():
+    """The spinning hoop's phi grows far beyond theta: two coordinate panels, labelled in mathtext."""
+    from holocon.load import load_system
+    from holocon.render.plot import math_label, plot_figure
+    from holocon.solve import solve
+
+    assert math_label("theta") == "$\\theta$" and math_label("lambda_1") == "$\\lambda_{1}$"
+    assert math_label("dot(x2)") == "$\\dot{x_{2}}$" and math_label("phi") == "$\\phi$"
+    system = load_system("spinning-hoop")
+    solution = solve(system, t_end=10, samples=11, plot_points=501)
+    figure = plot_figure([solution])
+    labels = [[line.get_label() for line in ax.get_lines()] for ax in figure.axes]
+    coordinates = [set(group) for group in labels if not any("lambda" in label for label in group)]
+    # r (0.5) and theta (1.4) share a panel; phi (60 after 10 s) has its own
+    assert sorted(map(sorted, coordinates)) == [["$\\phi$"], ["$\\theta$", "$r$"]]
+
+
+def test_plot_force_adds_the_physical_constraint_forces(tmp_path: Path):
+    """--plot-force: a panel with exp(-mu t) lambda_k beside lambda_k; without --plot it is a usage error."""
+    from holocon.load import load_system
+    from holocon.render.plot import plot_figure
+    from holocon.solve import solve
+
+    solution = solve(load_system("disk"), mu=0.5, t_end=4, samples=5, plot_points=201)
+    plain, forces = plot_figure([solution]), plot_figure([solution], forces=True)
+    assert len(forces.axes) == len(plain.axes) + 1
+    scaled = forces.axes[-1].get_lines()[0]
+    t, lam = solution.dense["t"], solution.dense["lambda_1"]
+    assert all(abs(v - l * math.exp(-0.5 * ti)) <= 1e-12 * max(1.0, abs(l)) for ti, v, l in zip(t, scaled.get_ydata(), lam))
+    # for the disk the physical force is constant (the paper's -m g sin(alpha)/3)
+    assert max(scaled.get_ydata()) - min(scaled.get_ydata()) < 1e-9
+    assert run("--plot-force").exit_code == 2
+    target = tmp_path / "force.png"
+    assert run("--mu", "0.5", "--plot", str(target), "--plot-force", "--format", "csv").exit_code == 0 and target.exists()
+
+
+def test_integrator_option_and_plain_numbers_for_set():
+    result = run("pendulum", "--integrator", "Radau", "--t-end", "1", "--samples", "3", "--format", "json", "--rtol", "1e-8")
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["diagnostics"]["method"] == "Radau"
+    assert run("pendulum", "--integrator", "Euler").exit_code == 2
+    decimal = run("pendulum", "--set", "g=9.5", "--set", "l=2e0", "--t-end", "1", "--samples", "2", "--format", "json")
+    expression = run("pendulum", "--set", "g=19/2", "--set", "l=sqrt(4)", "--t-end", "1", "--samples", "2", "--format", "json")
+    assert decimal.exit_code == expression.exit_code == 0, decimal.output + expression.output
+    assert json.loads(decimal.stdout)["parameters"] == json.loads(expression.stdout)["parameters"] == {"m": 1.0, "l": 2.0, "g": 9.5}

@@ -67,3 +67,115 @@ def test_a_system_without_constraints_solves_with_the_mass_matrix_alone() -> Non
     assert scaled.shape == (0,)
     expected = -values["k"] / values["m"] * q[0] - mu * qd[0]
     assert qdd[0] == pytest.approx(expected, rel=1e-12)
+
+
+# --- the linear-algebra layouts -----------------------------------------------------------------------
+
+import ast  # noqa: E402
+import sys  # noqa: E402
+
+from holocon.load import load_system_text  # noqa: E402
+from holocon.numeric import (  # noqa: E402
+    NumericCode,
+    UnsafeSource,
+    choose_layout,
+    function_from_source,
+    model_from_code,
+    validate_source,
+)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+from chain import Chain, chain_yaml  # noqa: E402
+
+
+def _chain_model(links: int, layout: str = "auto"):
+    system = load_system_text(chain_yaml(links), f"chain-{links}")
+    model = build_numeric_model(system, layout=layout)
+    values = parameter_values(system, None)
+    p = np.array([values[parameter.name] for parameter in system.parameters], dtype=float)
+    return system, model, p
+
+
+@pytest.mark.parametrize("links", [3, 30])
+def test_schur_and_banded_layouts_solve_the_same_system_as_the_dense_one(links: int) -> None:
+    """Lambda from S = J M^-1 J^T (dense or LAPACK band) and qdd = M^-1 (b + J^T Lambda) equal the (n+m)^2 solve."""
+    system, dense, p = _chain_model(links, "dense")
+    q, qd = (np.array(v) for v in Chain(links).moving_state([0.3 * (-1) ** i for i in range(links)]))
+    expected_qdd, expected_lambda = dense.accelerations(0.4, q, qd, 0.1, p)
+    for layout in ("schur", "banded"):
+        model = model_from_code(dense.code, system, layout)
+        assert model.layout == layout
+        qdd, scaled = model.accelerations(0.4, q, qd, 0.1, p)
+        assert np.abs(qdd - expected_qdd).max() <= 1e-10 * max(1.0, float(np.abs(expected_qdd).max()))
+        assert np.abs(scaled - expected_lambda).max() <= 1e-10 * max(1.0, float(np.abs(expected_lambda).max()))
+        # and the velocity residual J qd from the same output matches the dense Jacobian
+        values = np.asarray(model.dynamics(0.4, q, qd, 0.1, p), dtype=float)
+        assert np.allclose(model._solver.jacobian_times(values, qd), model.jacobian_matrix(0.4, q, p) @ qd, atol=1e-13)
+
+
+def test_the_layout_follows_size_and_structure() -> None:
+    """Small systems solve densely; a long chain (diagonal M, tridiagonal S) uses the band solve; a non-diagonal M never the Schur one."""
+    assert _chain_model(2)[1].layout == "dense"
+    assert _chain_model(30)[1].layout == "banded"
+    coupled = load_system_text(
+        "name: coupled\ncoordinates: [x, y]\nparameters:\n  m: 1.0\nkinetic: m*(dot(x)**2 + dot(x)*dot(y) + dot(y)**2)/2\n"
+        "potential: 0\nconstraints:\n  - x + y = 0\n"
+    )
+    model = build_numeric_model(coupled)
+    assert model.layout == "dense"
+    with pytest.raises(ValueError, match="diagonal mass matrix"):
+        choose_layout(model.nonzero, model.n, model.m, "schur")
+
+
+# --- generated source: cached as text, validated before it runs ---------------------------------------
+
+
+def test_generated_code_round_trips_through_json_and_gives_the_same_numbers() -> None:
+    system, model, p = _chain_model(3)
+    text = model.code.to_json()
+    again = model_from_code(NumericCode.checked(text))
+    q, qd = (np.array(v) for v in Chain(3).moving_state([0.2, -0.1, 0.4]))
+    assert np.array_equal(again.accelerations(0.0, q, qd, 0.1, p)[0], model.accelerations(0.0, q, qd, 0.1, p)[0])
+    assert again.info.coordinate_names == system.coordinate_names
+    assert again.initial_values(p) == {key: pytest.approx(float(value)) for key, value in zip(system.initial, again.initial(p))}
+    assert "sympy" not in {type(value).__module__.split(".")[0] for value in vars(again).values()}
+
+
+HOSTILE_SOURCES = [
+    "import os\ndef f(x):\n    return x\n",
+    "def f(x):\n    return __import__('os').system('true')\n",
+    "def f(x):\n    return x.__class__\n",
+    "def f(x):\n    return open('/etc/passwd')\n",
+    "def f(x):\n    return getattr(x, 'y')\n",
+    "def f(x):\n    return [y for y in x]\n",
+    "def f(x):\n    return x[0]\n",
+    "def f(x):\n    return lambda: 1\n",
+    "def f(x):\n    return 'text'\n",
+    "@decorate\ndef f(x):\n    return x\n",
+    "def f(x=print):\n    return x\n",
+    "def f(x):\n    sin = print\n    return sin(x)\n",
+    "def f(x):\n    return y\n",
+    "def f(x):\n    global y\n    return x\n",
+    "def f(x):\n    while True:\n        pass\n    return x\n",
+    "def f(x):\n    return sin(x, out=x)\n",
+    "def f(x):\n    return x\ndef g(x):\n    return x\n",
+    "def f(x):\n    return x\nf(1)\n",
+    "def f(*x):\n    return x\n",
+    "def f(x):\n    return sin(x) if x else 0\n",
+]
+
+
+@pytest.mark.parametrize("source", HOSTILE_SOURCES, ids=range(len(HOSTILE_SOURCES)))
+def test_generated_source_that_is_not_plain_arithmetic_is_refused(source: str) -> None:
+    with pytest.raises(UnsafeSource):
+        validate_source(source)
+
+
+def test_what_lambdify_writes_is_accepted_and_runs_with_numpy_alone() -> None:
+    _, model, _ = _chain_model(2)
+    for name, source in model.code.sources.items():
+        assert validate_source(source)
+        function = function_from_source(source, name)
+        assert set(function.__globals__) <= {"__builtins__", "pi", "e", *__import__("holocon.numeric").numeric.FUNCTION_NAMES}
+        assert function.__globals__["__builtins__"] == {}
+    assert isinstance(ast.parse(model.code.sources["dynamics"]).body[0], ast.FunctionDef)

@@ -194,3 +194,75 @@ initial: {x: 1}
 def test_closed_form_method_refused_without_one():
     with pytest.raises(SolveError, match="no closed form"):
         solve(PENDULUM, method="closed-form")
+
+
+# --- stiffness, dense output ---------------------------------------------------------------------------
+
+STIFF = """
+name: stiff-spring-pendulum
+title: Pendulum bob carrying a second mass on a very stiff damped spring
+coordinates: [x1, y1, x2, y2]
+parameters: {m1: 1.0, m2: 1.0, l: 1.0, L: 0.5, k: {K}, c: {C}, g: 9.81}
+mu: 0
+kinetic: m1*(dot(x1)**2 + dot(y1)**2)/2 + m2*(dot(x2)**2 + dot(y2)**2)/2
+potential: m1*g*y1 + m2*g*y2 + k*((x2 - x1)**2 + (y2 - y1 + L)**2)/2
+constraints:
+  - x1**2 + y1**2 = l**2
+forces:
+  x1: c*(dot(x2) - dot(x1))
+  y1: c*(dot(y2) - dot(y1))
+  x2: -c*(dot(x2) - dot(x1))
+  y2: -c*(dot(y2) - dot(y1))
+initial: {x1: 0.6, y1: -0.8, x2: 0.6, y2: -1.3}
+"""
+
+
+def stiff_system(k: str, c: str):
+    return load_system_text(STIFF.replace("{K}", k).replace("{C}", c), "stiff.yaml")
+
+
+def test_a_stiff_spring_switches_to_lsoda_with_a_note_and_agrees_with_dop853():
+    """k = 1e8 with critical damping: DOP853's step is held at its stability limit (h rho ~ 5.5), so auto goes on with LSODA."""
+    system = stiff_system("100000000.0", "20000.0")
+    model = build_numeric_model(system)
+    auto = solve(system, t_end=0.5, samples=6, model=model)
+    note = auto.diagnostics["stiffness_note"]
+    assert auto.diagnostics["method"] == "DOP853+LSODA"
+    assert "h*rho" in note and "continued with LSODA" in note
+    explicit = solve(system, t_end=0.5, samples=6, model=model, integrator="DOP853")
+    assert "stiffness_note" not in explicit.diagnostics
+    assert explicit.diagnostics["rhs_evaluations"] > 4 * auto.diagnostics["rhs_evaluations"]
+    for name in ("x1", "y1", "x2", "y2"):
+        assert relative_error(auto.samples[name], explicit.samples[name]) < 1e-5
+    assert auto.diagnostics["max_constraint_residual"] < 2e-8
+
+
+def test_an_undamped_stiff_spring_is_resolved_not_switched():
+    """Without damping the fast mode is an oscillation that accuracy must follow: h rho ~ 1, so DOP853 stays."""
+    system = stiff_system("1000000.0", "0")
+    solution = solve(system, t_end=3.0, samples=4, rtol=1e-9, atol=1e-11)
+    assert solution.diagnostics["method"] == "DOP853"
+    assert "stiffness_note" not in solution.diagnostics
+
+
+@pytest.mark.parametrize("integrator", ["RK45", "Radau", "LSODA"])
+def test_explicitly_chosen_integrators_agree_on_the_pendulum(integrator):
+    reference = solve(PENDULUM, t_end=2.0, samples=5, method="numeric")
+    other = solve(PENDULUM, t_end=2.0, samples=5, method="numeric", integrator=integrator, rtol=1e-9, atol=1e-11)
+    assert other.diagnostics["method"] == integrator
+    assert relative_error(other.samples["x"], reference.samples["x"]) < 1e-6
+    with pytest.raises(UsageError, match="unknown integrator"):
+        solve(PENDULUM, integrator="Euler")
+
+
+def test_dense_points_lie_on_the_samples_curve():
+    """Solution.dense comes from the dense output: at the sample times it matches the samples, in between the angle solution."""
+    solution = solve(PENDULUM, t_end=2.0, samples=3, method="numeric", plot_points=401)
+    dense = solution.dense
+    assert len(dense["t"]) == 401 and set(solution.samples) <= set(dense)
+    for i, t in enumerate(solution.times):
+        j = int(np.argmin(np.abs(np.array(dense["t"]) - t)))
+        assert dense["x"][j] == pytest.approx(solution.samples["x"][i], abs=1e-8)
+    x, y = np.array(dense["x"]), np.array(dense["y"])
+    assert np.abs(x**2 + y**2 - 1.0).max() < 1e-8  # on the rod between the samples too (l = 1)
+    assert solve(PENDULUM, t_end=1.0, samples=3).dense == {}

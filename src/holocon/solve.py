@@ -12,8 +12,10 @@ linear systems are small and a multithreaded BLAS on a busy machine made them 10
 Integrator "auto" starts with DOP853 and watches for stiffness: when the evaluations would exceed
 STIFF_EVALUATIONS over the interval, or the step size collapses, it estimates the spectral radius rho of the
 right-hand side's Jacobian (power iteration on finite differences); if h rho is at DOP853's stability
-limit, the step size is bounded by stability, not accuracy, and the integration continues with Radau from
-that point, with a note in the diagnostics.
+limit, the step size is bounded by stability, not accuracy, and the integration continues with LSODA (ODEPACK:
+BDF while the problem is stiff) from that point, with a note in the diagnostics. LSODA, not scipy's Radau or BDF:
+on a pendulum carrying a mass on a spring of k = 1e8 at rtol 1e-10 it finished in 22,000 evaluations, where
+DOP853 took 1,040,000 and Radau and BDF had covered less than 5 % of the interval after 300,000.
 
 The initial state is holocon.initial's, the closed form holocon.closed_form's (cached as generated code, so
 that a cached solve evaluates it without sympy).
@@ -49,10 +51,14 @@ if TYPE_CHECKING:
     from holocon.model import System
 
 PROJECTION_THRESHOLD = 1e-10  # residual (relative to max(1, |q|), resp. |qd|) above which the state is projected
-STIFF_EVALUATIONS = 200_000  # evaluations over the interval, extrapolated, that call for a stiffness test
+# The other methods are of lower order (LSODA's BDF, Radau: at most 5) and drift past 1e-10 within a step or
+# two; a projection restarts them at order 1, so they are projected at 1e-8 (measured on the stiff spring:
+# 59,000 projections and 334,000 evaluations at 1e-10).
+PROJECTION_THRESHOLD_LOW_ORDER = 1e-8
+STIFF_EVALUATIONS = 50_000  # evaluations over the interval, extrapolated, that call for a stiffness test (24 evaluations)
 STIFF_STEP = 1e-7  # a step below this fraction of the interval calls for one too
 STIFF_RATIO = 2.5  # h rho at or above this: the step size is bounded by stability (DOP853's limit is ~3-6)
-STIFF_INTEGRATOR = "Radau"
+STIFF_INTEGRATOR = "LSODA"  # measured: 40x fewer evaluations than Radau or BDF on the stiff spring at rtol 1e-10
 
 # --------------------------------------------------------------------------------------------- numerics
 
@@ -194,7 +200,7 @@ def _integrate_steps(
             if solver.status == "failed":
                 raise SolveError(
                     f"the integration failed at t = {solver.t:.6g}: {message}",
-                    "loosen --rtol/--atol, shorten --t-end, try --integrator Radau, or check the system for a singularity",
+                    "loosen --rtol/--atol, shorten --t-end, try --integrator LSODA, or check the system for a singularity",
                 )
             steps += 1
             t_new, y_new = solver.t, solver.y
@@ -220,7 +226,7 @@ def _integrate_steps(
             f_res, g_res = residuals(t_new, y_new)
             position_residual, velocity_residual = max(position_residual, f_res), max(velocity_residual, g_res)
             restart_with: str | None = None
-            if max(f_res, g_res) > PROJECTION_THRESHOLD:
+            if max(f_res, g_res) > (PROJECTION_THRESHOLD if method == INTEGRATOR else PROJECTION_THRESHOLD_LOW_ORDER):
                 q, qd = project(model, t_new, y_new[:n], y_new[n:], p)
                 y_projected = np.concatenate([q, qd])
                 correction = max(correction, float(np.abs(y_projected - y_new).max()))
@@ -257,7 +263,8 @@ def _integrate_steps(
         "max_constraint_residual": position_residual,
         "max_velocity_constraint_residual": velocity_residual,
         "residuals_measured": "at every step and sample, before any projection (relative to max(1, |q|) and max(1, |qd|))",
-        "drift_control": f"projection onto the constraint manifold where a residual exceeds {PROJECTION_THRESHOLD:g}, and of every sample",
+        "drift_control": "projection onto the constraint manifold where a residual exceeds"
+                         f" {PROJECTION_THRESHOLD if method == INTEGRATOR else PROJECTION_THRESHOLD_LOW_ORDER:g}, and of every sample",
         "projections": projections,
         "max_projection_correction": correction,
         "linear_algebra": model.layout,
@@ -408,7 +415,7 @@ def solve(
 
     `parameters` and `initial` override the file's values; an override that violates the constraints is the
     caller's mistake (UsageError), a file value that does is the file's (SystemFileError). `integrator` is
-    "auto" (DOP853, Radau where stiffness shows) or a scipy method name; `plot_points` > 0 also fills
+    "auto" (DOP853, LSODA where stiffness shows) or a scipy method name; `plot_points` > 0 also fills
     Solution.dense with that many evenly spaced points from the dense output (for smooth plots).
     `system` may be a SystemInfo with a model from the code cache: then nothing imports sympy unless the
     closed form is not cached.

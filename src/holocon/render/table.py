@@ -114,6 +114,8 @@ def diagnostic_lines(solutions: Sequence[Solution]) -> list[str]:
         if "energy_relative_drift" in d:
             parts.append(f"energy drift {float(d['energy_relative_drift']):.1e}")
         lines.append(f"mu = {_short(solution.mu)}: " + "; ".join(parts))
+        if "stiffness_note" in d:
+            lines.append(f"mu = {_short(solution.mu)}: note: {d['stiffness_note']}")
     return lines
 
 

@@ -1,0 +1,289 @@
+"""The numerical engine at scale (issue 13): linear-algebra layouts, chain scaling, cached solves, shipped systems.
+
+    python benchmarks/numeric.py --part layouts                  # time per accelerations() call, n = 2..100
+    python benchmarks/numeric.py --part scaling --runs 5         # cached solve of chain-10/40/100, whole process
+    python benchmarks/numeric.py --part cached --runs 5          # cached 8-chain solve vs LagrangesMethod pipeline
+    python benchmarks/numeric.py --part shipped --runs 5 --baseline REV   # shipped systems: this tree vs REV
+    python benchmarks/numeric.py --part all --busy               # everything, with and without a busy core
+
+Whole-process numbers use benchmarks/run.py's harness: commands interleaved round by round, a warm-up
+round first (it also fills the scratch cache, so every counted holocon run is a cached solve), medians.
+`--busy` repeats each part while a second process keeps one core busy (`python -c "while True: pass"`,
+started and stopped by this script). Peak memory is the child's ru_maxrss (os.wait4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+from chain import Chain, chain_yaml  # noqa: E402
+from lagrange import chain_residual  # noqa: E402
+from run import PYTHON, machine  # noqa: E402
+
+WARMUP = 1
+
+
+def run_process(command: Sequence[str], env: dict[str, str]) -> tuple[float, str, float]:
+    """Wall time, stdout and peak resident memory (MiB) of one process."""
+    started = time.perf_counter()
+    process = subprocess.Popen(list(command), stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=REPO, text=True)
+    out, err = process.communicate()
+    elapsed = time.perf_counter() - started
+    if process.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed ({process.returncode}):\n{err.strip()[-2000:]}")
+    return elapsed, out, _peak_mib(command, env) if "--memory" in sys.argv else float("nan")
+
+
+def _peak_mib(command: Sequence[str], env: dict[str, str]) -> float:
+    """ru_maxrss of one more run of the command (os.wait4 gives it per child)."""
+    process = subprocess.Popen(list(command), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=REPO)
+    _, _, usage = os.wait4(process.pid, 0)
+    return usage.ru_maxrss / 1024
+
+
+def interleaved(commands: dict[str, Sequence[str]], runs: int, env: dict[str, str]) -> dict[str, list[tuple[float, str, float]]]:
+    results: dict[str, list[tuple[float, str, float]]] = {name: [] for name in commands}
+    for round_ in range(runs + WARMUP):
+        for name, command in commands.items():
+            outcome = run_process(command, env)
+            if round_ >= WARMUP:
+                results[name].append(outcome)
+    return results
+
+
+def median(samples: list[tuple[float, str, float]]) -> float:
+    return statistics.median(sample[0] for sample in samples)
+
+
+@contextmanager
+def busy_core(active: bool) -> Iterator[None]:
+    """A second process spinning on one core while the block runs (when active)."""
+    if not active:
+        yield
+        return
+    spinner = subprocess.Popen([PYTHON, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def chain_file(directory: Path, n: int) -> Path:
+    path = directory / f"chain-{n}.yaml"
+    if not path.exists():
+        path.write_text(chain_yaml(n), encoding="utf-8")
+    return path
+
+
+def solve_command(path: Path, *extra: str) -> list[str]:
+    return [PYTHON, "-m", "holocon", "solve", str(path), "--quiet", "--format", "json", *extra]
+
+
+def residual_of(output: str, n: int) -> float:
+    """The reported residual and the one recomputed from the samples: the larger."""
+    import numpy as np
+
+    document = json.loads(output)
+    samples = document["samples"]
+    positions = np.array([samples[f"{axis}{i}"] for i in range(1, n + 1) for axis in ("x", "y")])
+    return max(float(document["diagnostics"]["max_constraint_residual"]), chain_residual(n, positions))
+
+
+# ------------------------------------------------------------------------------------------------ parts
+
+
+def part_layouts(sizes: Sequence[int], directory: Path, env: dict[str, str]) -> list[str]:
+    """Time per accelerations() call of each layout (in-process, generated code from the cache), medians of
+    interleaved batches, with BLAS limited to one thread as in the integration; and dense with default threads."""
+    script = r'''
+import json, statistics, sys, time
+import numpy as np
+from holocon.cli.solve import numeric_model
+from holocon.load import load_system
+from holocon.numeric import model_from_code
+from holocon.solve import single_threaded_blas
+path, rounds = sys.argv[1], int(sys.argv[2])
+system = load_system(path)
+base = numeric_model(system, True)
+layouts = ["dense", "schur", "banded"]
+models = {}
+for layout in layouts:
+    try:
+        models[layout] = model_from_code(base.code, system, layout)
+    except ValueError:
+        pass
+rng = np.random.default_rng(1)
+q = rng.uniform(-1, 1, base.n); qd = rng.uniform(-1, 1, base.n)
+p = np.array([v for v in [p.value for p in system.parameters]], dtype=float)
+reference = models["dense"].accelerations(0.0, q, qd, 0.1, p)
+timings = {name: [] for name in [*models, "dense, BLAS threads"]}
+def batch(model, calls=200):
+    start = time.perf_counter()
+    for _ in range(calls):
+        model.accelerations(0.0, q, qd, 0.1, p)
+    return (time.perf_counter() - start) / calls
+for _ in range(rounds):
+    timings["dense, BLAS threads"].append(batch(models["dense"]))
+    with single_threaded_blas():
+        for name, model in models.items():
+            timings[name].append(batch(model))
+agree = max(float(np.abs(m.accelerations(0.0, q, qd, 0.1, p)[0] - reference[0]).max()) for m in models.values())
+auto = model_from_code(base.code, system).layout
+print(json.dumps({"n": base.n, "m": base.m, "auto": auto, "agree": agree,
+                  "us": {k: 1e6 * statistics.median(v) for k, v in timings.items()}}))
+'''
+    lines = [
+        "| links | n + m | dense (us) | dense, default BLAS threads (us) | schur (us) | banded (us) | auto picks | max difference |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for links in sizes:
+        path = chain_file(directory, links)
+        done = subprocess.run([PYTHON, "-c", script, str(path), "7"], capture_output=True, text=True, env=env, cwd=REPO)
+        if done.returncode != 0:
+            lines.append(f"| {links} | FAILED: {done.stderr.strip().splitlines()[-1][:100]} |")
+            continue
+        data = json.loads(done.stdout.strip().splitlines()[-1])
+        us = data["us"]
+        cell = lambda key: f"{us[key]:.0f}" if key in us else "-"  # noqa: E731
+        lines.append(
+            f"| {links} | {data['n'] + data['m']} | {cell('dense')} | {cell('dense, BLAS threads')} | {cell('schur')} | {cell('banded')}"
+            f" | {data['auto']} | {data['agree']:.1e} |"
+        )
+        print(lines[-1], file=sys.stderr, flush=True)
+    return lines
+
+
+def part_scaling(sizes: Sequence[int], runs: int, directory: Path, env: dict[str, str]) -> list[str]:
+    """Cached solves of the n-chain over [0, 10] with the defaults, whole process, interleaved."""
+    commands = {n: solve_command(chain_file(directory, n)) for n in sizes}
+    results = interleaved({str(n): command for n, command in commands.items()}, runs, env)
+    base = median(results[str(sizes[0])])
+    lines = [
+        f"| chain | coordinates + constraints | cached solve (s) | / chain-{sizes[0]} | rhs evaluations | steps | layout | max residual | peak memory (MiB) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n in sizes:
+        samples = results[str(n)]
+        output = samples[-1][1]
+        diagnostics = json.loads(output)["diagnostics"]
+        memory = statistics.median(s[2] for s in samples)
+        lines.append(
+            f"| {n} | {3 * n} | {median(samples):.2f} | {median(samples) / base:.2f} | {diagnostics['rhs_evaluations']} |"
+            f" {diagnostics['steps']} | {diagnostics['linear_algebra']} | {residual_of(output, n):.1e} | {memory:.0f} |"
+        )
+    return lines
+
+
+def part_cached(runs: int, directory: Path, env: dict[str, str]) -> list[str]:
+    """Cached 8-chain solve (numeric, the reference's tolerances) vs the LagrangesMethod + lambdify + solve_ivp script."""
+    path = chain_file(directory, 8)
+    tolerances = ["--rtol", "1e-09", "--atol", "1e-09", "--method", "numeric"]
+    commands = {"holocon": solve_command(path, *tolerances), "reference": [PYTHON, str(HERE / "lagrange.py"), "solve", "8"]}
+    results = interleaved(commands, runs, env)
+    mine, theirs = median(results["holocon"]), median(results["reference"])
+    reference = json.loads(results["reference"][-1][1])
+    importtime = subprocess.run([PYTHON, "-X", "importtime", *solve_command(path, *tolerances)[1:]], capture_output=True, text=True,
+                                env=env, cwd=REPO)
+    modules = [line.rsplit("|", 1)[-1].strip() for line in importtime.stderr.splitlines() if line.startswith("import time:")]
+    sympy_modules = [name for name in modules if name.split(".")[0] == "sympy"]
+    return [
+        "| command | median (s) | ratio | max residual |",
+        "|---|---|---|---|",
+        f"| holocon solve chain-8 (cached) | {mine:.2f} | {mine / theirs:.2f} | {residual_of(results['holocon'][-1][1], 8):.1e} |",
+        f"| LagrangesMethod + lambdify(cse) + solve_ivp | {theirs:.2f} | 1.00 | {reference['max_constraint_residual']:.1e} |",
+        "",
+        f"`python -X importtime -m holocon solve chain-8.yaml ...` (cached): {len(modules)} modules, sympy modules: {len(sympy_modules)}",
+    ]
+
+
+SHIPPED = ("disk", "pendulum", "double-pendulum", "spherical", "spinning-hoop", "cone", "drag-pendulum", "shaken-pendulum", "yoyo")
+
+
+def part_shipped(runs: int, baseline: str | None, directory: Path, env: dict[str, str]) -> list[str]:
+    """Cached solves of shipped systems with the defaults: this tree against a checkout of `baseline` (git rev)."""
+    lines = ["| system | this tree (s) | baseline (s) | ratio | method |", "|---|---|---|---|---|"]
+    old_env = None
+    if baseline:
+        old = directory / "baseline"
+        if not old.exists():
+            old.mkdir()
+            archive = subprocess.run(["git", "archive", baseline, "src", "cli", "systems"], capture_output=True, cwd=REPO, check=True)
+            subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True)
+            # the installed package maps holocon.cli onto cli/; give the old tree the same layout on its path
+            (old / "src" / "holocon" / "cli").symlink_to(old / "cli")
+            (old / "src" / "holocon" / "systems").exists() or (old / "src" / "holocon" / "systems").symlink_to(old / "systems")
+        old_env = {**env, "PYTHONPATH": str(old / "src"), "HOLOCON_CACHE_DIR": str(directory / "baseline-cache")}
+    for name in SHIPPED:
+        command = [PYTHON, "-m", "holocon", "solve", name, "--quiet", "--format", "json"]
+        if old_env is None:
+            results = interleaved({"new": command}, runs, env)
+            lines.append(f"| {name} | {median(results['new']):.2f} | | | |")
+            continue
+        results: dict[str, list] = {"new": [], "old": []}
+        for round_ in range(runs + WARMUP):
+            for key, environment in (("new", env), ("old", old_env)):
+                outcome = run_process(command, environment)
+                if round_ >= WARMUP:
+                    results[key].append(outcome)
+        new, old_time = median(results["new"]), median(results["old"])
+        method = json.loads(results["new"][-1][1])["diagnostics"]["method"]
+        lines.append(f"| {name} | {new:.2f} | {old_time:.2f} | {new / old_time:.2f} | {method} |")
+        print(lines[-1], file=sys.stderr, flush=True)
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--part", choices=("all", "layouts", "scaling", "cached", "shipped"), default="all")
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--sizes", default="10,40,100", help="chain sizes for --part scaling")
+    parser.add_argument("--layout-sizes", default="2,4,6,8,10,12,15,20,30,40,60,100")
+    parser.add_argument("--baseline", default=None, help="git revision to compare the shipped systems against")
+    parser.add_argument("--busy", action="store_true", help="also run each part with one core kept busy")
+    parser.add_argument("--memory", action="store_true", help="also measure peak memory (one more run per sample)")
+    parser.add_argument("--cache-dir", default=None, help="a scratch cache to reuse between invocations (default: a new one)")
+    arguments = parser.parse_args()
+    with tempfile.TemporaryDirectory() as scratch:
+        directory = Path(arguments.cache_dir or scratch)
+        directory.mkdir(parents=True, exist_ok=True)
+        env = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}, "HOLOCON_CACHE_DIR": str(directory / "cache")}
+        out: list[str] = []
+        for busy in (False, True) if arguments.busy else (False,):
+            condition = "one core kept busy by a second process" if busy else "no extra load from this benchmark"
+            with busy_core(busy):
+                if arguments.part in ("all", "layouts"):
+                    sizes = [int(s) for s in arguments.layout_sizes.split(",")]
+                    out += [f"### accelerations() per call, n-chain ({condition})", "", *part_layouts(sizes, directory, env), ""]
+                if arguments.part in ("all", "scaling"):
+                    sizes = [int(s) for s in arguments.sizes.split(",")]
+                    out += [f"### cached solve of the n-chain over [0, 10], defaults ({condition}; {arguments.runs} runs)", "",
+                            *part_scaling(sizes, arguments.runs, directory, env), ""]
+                if arguments.part in ("all", "cached"):
+                    out += [f"### cached 8-chain solve against the LagrangesMethod pipeline ({condition}; {arguments.runs} runs)", "",
+                            *part_cached(arguments.runs, directory, env), ""]
+                if arguments.part in ("all", "shipped"):
+                    out += [f"### shipped systems, cached solve with the defaults ({condition}; {arguments.runs} runs)", "",
+                            *part_shipped(arguments.runs, arguments.baseline, directory, env), ""]
+            print("\n".join(out[-40:]), file=sys.stderr, flush=True)
+        out.append(f"machine: {machine()}")
+    print("\n".join(out))
+
+
+if __name__ == "__main__":
+    main()
