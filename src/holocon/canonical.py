@@ -43,6 +43,7 @@ from holocon.derive import (
     reduce_to_independent,
     shortest,
     solve_linear,
+    term_counts,
     tidy,
     velocity_derivatives,
     velocity_hessian,
@@ -291,8 +292,7 @@ def _legendre(
 
 def solve_estimate(mass: sympy.Matrix) -> int:
     """Estimated terms of inverting a mass matrix exactly (derive.explicit_estimate's measure, for M qd = s - a)."""
-    sizes = [[0 if mass[i, j] == 0 else expanded_size(mass[i, j]) for j in range(mass.cols)] for i in range(mass.rows)]
-    return permanent_size(sizes)
+    return permanent_size(term_counts(mass))
 
 
 def _hamiltonian(derivation: Derivation, effort: Effort | None = None) -> Hamiltonian:

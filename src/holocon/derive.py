@@ -705,7 +705,8 @@ def _solve_schur(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matr
     return list(free + weighted * multipliers) + list(multipliers)
 
 
-def _term_counts(matrix: sympy.Matrix) -> list[list[int]]:
+def term_counts(matrix: sympy.Matrix) -> list[list[int]]:
+    """expanded_size of every entry (0 for a zero entry): the weights of explicit_estimate's permanent."""
     return [[0 if matrix[i, j] == 0 else expanded_size(matrix[i, j]) for j in range(matrix.cols)] for i in range(matrix.rows)]
 
 
@@ -729,7 +730,7 @@ def explicit_estimate(
     else:
         matrix, rhs = mass, forcing
     largest = max((expanded_size(entry) for entry in rhs if entry != 0), default=1)
-    return permanent_size(_term_counts(matrix)) * largest
+    return permanent_size(term_counts(matrix)) * largest
 
 
 def _dependent_columns(manifold: Manifold, kin: Kinematics) -> tuple[int, ...] | None:
