@@ -61,8 +61,8 @@ MAX_SOURCE_CHARS = 32 * 1024 * 1024
 LAYOUTS = ("auto", "dense", "schur", "banded")
 # Measured (benchmarks/numeric.py --part layouts): below this many unknowns the one dense LAPACK call beats
 # the Schur complement's handful of numpy calls; the band solve wins once S is large and narrow.
-SCHUR_MIN_UNKNOWNS = 36
-BANDED_MIN_CONSTRAINTS = 24
+SCHUR_MIN_UNKNOWNS = 24
+BANDED_MIN_CONSTRAINTS = 8
 
 
 class UnsafeSource(ValueError):
@@ -416,7 +416,7 @@ def choose_layout(nonzero: np.ndarray, n: int, m: int, layout: str = "auto") -> 
         return layout
     if structure is None or n + m < SCHUR_MIN_UNKNOWNS:
         return "dense"
-    if m >= BANDED_MIN_CONSTRAINTS and structure.bandwidth <= m // 8:
+    if m >= BANDED_MIN_CONSTRAINTS and structure.bandwidth <= m // 4:
         return "banded"
     return "schur"
 
