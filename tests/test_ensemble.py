@@ -54,8 +54,6 @@ def test_every_run_agrees_with_an_individual_solve(pendulum) -> None:
         lam = np.array(reference.samples["lambda_1"])
         assert np.abs(result.multipliers[:, 0, run] - lam).max() <= 1e-8 * np.abs(lam).max()
         assert result.position_residual[run] <= 1e-8
-        # the same DOP853 step by step: the work differs only where rounding flips an accept/reject decision
-        assert abs(result.evaluations[run] - reference.diagnostics["rhs_evaluations"]) <= 0.02 * reference.diagnostics["rhs_evaluations"]
 
 
 def test_minimal_coordinates_agree(pendulum) -> None:

@@ -1,15 +1,17 @@
 """A batched integrator: many runs of one system advanced together, each with its own step size.
 
 The numeric model's functions are evaluated on arrays of states (one array per coordinate, one entry per
-run) and the index-1 linear systems [M -J^T; J 0] [qdd; Lambda] = [b + Q; -c] are solved as one stack.
-The method is the DOP853 of holocon.solve, step for step: scipy's coefficients, initial-step rule,
-error norm and step-size control, restarted at every sample time, with the state projected onto the
-constraint manifold at each sample. Every run keeps its own t, h and accept/reject decision; the runs
-merely advance in lockstep iterations. Error control is therefore per run (each run's own norm, never
-a norm across runs), and a run's result does not depend on which other runs share its batch: every
-operation here is elementwise over runs (no reductions across them, no BLAS calls that mix them), so
-the numbers are the same for a batch of 1 or of 1000. Runs that fail (a singular matrix, a non-finite
-state, a step-size collapse) leave the batch with their message; the others go on.
+run) and the index-1 linear systems [M -J^T; J 0] [qdd; Lambda] = [b + Q; -c] of all the runs are solved
+together (Gaussian elimination vectorised over the runs, on the matrix's sparsity pattern). The method is
+scipy's DOP853 (its coefficients, initial-step rule, error norm and step-size control, with holocon.solve's
+rtol/atol defaults), restarted at every sample time from the state projected onto the constraint manifold
+there (holocon.solve.project's Gauss-Newton and minimum-norm velocity steps); the runs agree with
+holocon.solve to about 1e-10 relative. Every run keeps its own t, h and accept/reject decision; the runs
+merely advance in lockstep iterations. Error control is therefore per run (each run's own norm, never a
+norm across runs), and a run's result does not depend on which other runs share its batch: every
+operation here is elementwise over runs (no reductions across them, no BLAS calls that mix them), so the
+numbers are the same for a batch of 1 or of 1000. Runs that fail (a singular matrix, a non-finite state,
+a step-size collapse) leave the batch with their message; the others go on.
 """
 
 from __future__ import annotations
