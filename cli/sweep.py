@@ -90,7 +90,7 @@ def sweep_command(
     status and a message. Runs are integrated in batches (DOP853 with per-run error control, projected onto
     the constraints at every sample); a failed run is reported in its row and the others go on.
 
-    Example: holocon sweep spinning-hoop --set omega=2:10:41 --t-end 60 --plot hoop.png
+    Example: holocon sweep spinning-hoop --set omega=2:10:41 --t-end 100 --metric theta --plot hoop.png
     """
     from holocon import sweep as engine
 
