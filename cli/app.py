@@ -35,23 +35,66 @@ EXIT_STATUS_HELP = (
 )
 
 
+class _LazyCommands(dict):
+    """A group's commands, each module imported on the first look-up of its name; listing them imports all."""
+
+    def __init__(self, group: LazyGroup) -> None:
+        super().__init__()
+        self.group = group
+
+    def _load(self, name: object) -> None:
+        if not dict.__contains__(self, name) and name in self.group.lazy_commands:
+            import importlib
+
+            importlib.import_module(self.group.lazy_commands[name])  # its decorator registers the command here
+
+    def _load_all(self) -> None:
+        for name in list(self.group.lazy_commands):
+            self._load(name)
+
+    def __getitem__(self, name: str) -> click.Command:
+        self._load(name)
+        return dict.__getitem__(self, name)
+
+    def get(self, name: str, default: object = None) -> object:
+        self._load(name)
+        return dict.get(self, name, default)
+
+    def __contains__(self, name: object) -> bool:
+        return dict.__contains__(self, name) or name in self.group.lazy_commands
+
+    def __iter__(self):
+        self._load_all()
+        return dict.__iter__(self)
+
+    def __len__(self) -> int:
+        self._load_all()
+        return dict.__len__(self)
+
+    def keys(self):
+        self._load_all()
+        return dict.keys(self)
+
+    def values(self):
+        self._load_all()
+        return dict.values(self)
+
+    def items(self):
+        self._load_all()
+        return dict.items(self)
+
+
 class LazyGroup(click.Group):
-    """A group whose commands' modules are imported when a command runs (or for --help), not at start-up.
+    """A group whose commands' modules are imported when a command runs (or is listed), not at start-up.
 
     A cached `holocon solve` then imports numpy and scipy but never sympy, which `derive` and the others load.
     """
 
     lazy_commands: dict[str, str] = {}  # command name -> the module that registers it
 
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        return sorted({*self.commands, *self.lazy_commands})
-
-    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
-        if cmd_name not in self.commands and cmd_name in self.lazy_commands:
-            import importlib
-
-            importlib.import_module(self.lazy_commands[cmd_name])
-        return self.commands.get(cmd_name)
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        self.commands = _LazyCommands(self)
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP)
