@@ -144,13 +144,14 @@ def _integrate_steps(
     integrator: str, plot_times: np.ndarray | None,
 ) -> _Path:
     n, m = model.n, model.m
+    p_list = p.tolist()  # Python floats: the generated code runs twice as fast on them as on numpy scalars
     evaluations = 0
     last: list[Any] = [None, None, None]  # t, y and dynamics output of the latest evaluation (FSAL methods reuse it)
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
-        values = np.asarray(model.dynamics(t, y[:n], y[n:], mu, p), dtype=float)
+        values = np.asarray(model.dynamics(t, y[:n].tolist(), y[n:].tolist(), mu, p_list), dtype=float)
         try:
             qdd, _ = model._solver.solve(values)
         except np.linalg.LinAlgError:
