@@ -194,21 +194,24 @@ def part_cached(runs: int, directory: Path, env: dict[str, str]) -> list[str]:
     """Cached 8-chain solve (numeric, the reference's tolerances) vs the LagrangesMethod + lambdify + solve_ivp script."""
     path = chain_file(directory, 8)
     tolerances = ["--rtol", "1e-09", "--atol", "1e-09", "--method", "numeric"]
-    commands = {"holocon": solve_command(path, *tolerances), "reference": [PYTHON, str(HERE / "lagrange.py"), "solve", "8"]}
+    # CSV: the JSON renderer (holocon.render.json) imports sympy for derivations, the table and CSV do not
+    csv = [*solve_command(path, *tolerances)[:-2], "--format", "csv"]
+    commands = {"holocon": csv, "holocon-json": solve_command(path, *tolerances),
+                "reference": [PYTHON, str(HERE / "lagrange.py"), "solve", "8"]}
     results = interleaved(commands, runs, env)
-    mine, theirs = median(results["holocon"]), median(results["reference"])
+    mine, theirs, as_json = median(results["holocon"]), median(results["reference"]), median(results["holocon-json"])
     reference = json.loads(results["reference"][-1][1])
-    importtime = subprocess.run([PYTHON, "-X", "importtime", *solve_command(path, *tolerances)[1:]], capture_output=True, text=True,
-                                env=env, cwd=REPO)
+    importtime = subprocess.run([PYTHON, "-X", "importtime", *csv[1:]], capture_output=True, text=True, env=env, cwd=REPO)
     modules = [line.rsplit("|", 1)[-1].strip() for line in importtime.stderr.splitlines() if line.startswith("import time:")]
     sympy_modules = [name for name in modules if name.split(".")[0] == "sympy"]
     return [
         "| command | median (s) | ratio | max residual |",
         "|---|---|---|---|",
-        f"| holocon solve chain-8 (cached) | {mine:.2f} | {mine / theirs:.2f} | {residual_of(results['holocon'][-1][1], 8):.1e} |",
+        f"| holocon solve chain-8 (cached, --format csv) | {mine:.2f} | {mine / theirs:.2f} | {residual_of(results['holocon-json'][-1][1], 8):.1e} |",
+        f"| holocon solve chain-8 (cached, --format json) | {as_json:.2f} | {as_json / theirs:.2f} | |",
         f"| LagrangesMethod + lambdify(cse) + solve_ivp | {theirs:.2f} | 1.00 | {reference['max_constraint_residual']:.1e} |",
         "",
-        f"`python -X importtime -m holocon solve chain-8.yaml ...` (cached): {len(modules)} modules, sympy modules: {len(sympy_modules)}",
+        f"`python -X importtime -m holocon solve chain-8.yaml ... --format csv` (cached): {len(modules)} modules, sympy modules: {len(sympy_modules)}",
     ]
 
 
