@@ -115,3 +115,22 @@ def test_latex_standalone_compiles(tmp_path):
     done = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "hoop.tex"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stdout[-2000:]
+
+
+def test_every_linearize_json_key_is_in_the_reference():
+    import re
+
+    from holocon.load import load_system
+    from tests.test_docs import JSON_REFERENCE, _data_names, _document_keys
+
+    keys: set[str] = set()
+    for args in (["pendulum"], ["spinning-hoop"], ["shaken-pendulum", "--floquet", "--about", "x=0", "--about", "y=0.55"],
+                 ["shaken-pendulum", "--floquet", "--about", "x=0", "--about", "y=0.55", "--sweep-param", "nu=90:100:2",
+                  "--plot", "unused.png"]):
+        with CliRunner().isolated_filesystem():
+            result = invoke("linearize", *args, "--format", "json")
+            assert result.exit_code == 0, result.output
+        keys |= _document_keys(json.loads(result.stdout), _data_names(load_system(args[0])), set())
+    reference = JSON_REFERENCE.read_text(encoding="utf-8")
+    documented = set(re.findall(r'`"?([A-Za-z_][A-Za-z0-9_]*)"?`', reference)) | set(re.findall(r'"([A-Za-z_]\w*)":', reference))
+    assert sorted(keys - documented) == [], "document these keys in docs/json-output.md"
