@@ -203,7 +203,9 @@ def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] |
 
 
 def _reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
-    """Rewrite numerator and denominator modulo polynomial constraints, keeping what is shorter."""
+    """Rewrite numerator and denominator modulo polynomial constraints, keeping what is shorter (bounded like cancel)."""
+    if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
+        return expr
     numerator, denominator = sympy.fraction(expr)
     if _has_denominator(numerator) or _has_denominator(denominator):  # not yet one fraction (tidy's result usually is)
         numerator, denominator = sympy.fraction(sympy.together(expr))
@@ -576,6 +578,16 @@ def velocity_hessian(first: Sequence[sympy.Expr], velocities: Sequence[sympy.Sym
     return sympy.Matrix(n, n, lambda i, j: upper[min(i, j), max(i, j)])
 
 
+def _function_generators(matrix: sympy.Matrix) -> dict[sympy.Expr, sympy.Dummy]:
+    """Each function of state or time in the matrix (cos(omega*t), exp(mu*t), sqrt(...)) -> a Dummy generator."""
+    functions = sorted(
+        {f for f in matrix.atoms(sympy.Function) if not f.has(sympy.I)}
+        | {p for p in matrix.atoms(sympy.Pow) if not p.exp.is_Integer},
+        key=sympy.default_sort_key,
+    )
+    return {f: sympy.Dummy(f"g{k}") for k, f in enumerate(functions)}
+
+
 def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     """Exact solution of matrix * x = rhs over the rational functions of its symbols (cancelled).
 
@@ -584,13 +596,7 @@ def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     circling pivot's 10 s under the profiler); as symbols the elimination runs in a field of rational functions.
     """
     joined = matrix.row_join(rhs)
-    functions = sorted(
-        {f for f in joined.atoms(sympy.Function) if not f.has(sympy.I)} | {
-            p for p in joined.atoms(sympy.Pow) if not p.exp.is_Integer
-        },
-        key=sympy.default_sort_key,
-    )
-    generators = {f: sympy.Dummy(f"g{k}") for k, f in enumerate(functions)}
+    generators = _function_generators(joined)
     if generators:
         joined = joined.xreplace(generators)
     augmented = DomainMatrix.from_Matrix(joined).to_field()
@@ -689,6 +695,28 @@ def _solve_reduced(
     return list(accelerations) + list(multipliers)
 
 
+def solve_fraction_free(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
+    """matrix^-1 rhs as adj(matrix) rhs / det(matrix), by fraction-free elimination over the polynomials of its symbols.
+
+    For a small matrix of polynomials: no gcd is taken (the quotients are not in lowest terms); where an entry
+    is not a polynomial, the field elimination of solve_linear instead.
+    """
+    joined = matrix.row_join(rhs)
+    generators = _function_generators(joined)
+    joined = joined.xreplace(generators) if generators else joined
+    whole = DomainMatrix.from_Matrix(joined)
+    if whole.domain.is_Field or not whole.domain.is_PolynomialRing:
+        return solve_linear(matrix, rhs)
+    n = matrix.cols
+    adjugate, determinant = whole.extract(list(range(n)), list(range(n))).adj_det()
+    if determinant == whole.domain.zero:
+        raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
+    numerators = (adjugate * whole.extract(list(range(n)), [n])).to_Matrix()  # products in the ring, not expand
+    denominator = whole.domain.to_sympy(determinant)
+    back = {g: f for f, g in generators.items()}
+    return [(numerator / denominator).xreplace(back) for numerator in numerators]
+
+
 def _solve_schur(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
     """Accelerations then Lambda_k through the Schur complement of a diagonal M (Cartesian point masses).
 
@@ -698,10 +726,14 @@ def _solve_schur(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matr
     """
     inverse = sympy.diag(*[1 / mass[i, i] for i in range(mass.rows)])
     weighted = inverse * jacobian.T
-    schur = (jacobian * weighted).applyfunc(quick_cancel)
     free = inverse * forcing
-    rhs = (-bias - jacobian * free).applyfunc(quick_cancel)
-    multipliers = sympy.Matrix(solve_linear(schur, rhs))
+    # times the product of the distinct masses, J M^-1 J^T and its right side are polynomials: Cramer's rule by
+    # the fraction-free adjugate (no gcds; the rigid triangle's 3 x 3 system in the field of rational functions
+    # spent minutes in them), lowest terms left to tidy
+    scale = sympy.Mul(*dict.fromkeys(mass[i, i] for i in range(mass.rows)))
+    schur = (jacobian * weighted * scale).applyfunc(quick_cancel)
+    rhs = ((-bias - jacobian * free) * scale).applyfunc(quick_cancel)
+    multipliers = sympy.Matrix(solve_fraction_free(schur, rhs))
     return list(free + weighted * multipliers) + list(multipliers)
 
 
