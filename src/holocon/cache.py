@@ -320,7 +320,7 @@ class _Pickler(pickle.Pickler):
         return NotImplemented
 
 
-def _rebuild(cls: type, args: tuple) -> sympy.Basic:
+def _rebuild(cls: type, args: tuple) -> object:
     """An expression node from its class and arguments, without re-evaluating it."""
     import sympy
 

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from holocon.defaults import (
-    DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, INTEGRATORS, METHODS, PLOT_POINTS,
+    DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, INTEGRATORS, METHODS,
 )
 from holocon.errors import SolveError, UsageError
 from holocon.initial import (  # noqa: F401  (re-exported: callers import them from here)
@@ -449,7 +449,7 @@ def solve(
     path = _integrate(model, mu, p, state, times, rtol, atol, integrator, plot_times) if method != "closed-form" else None
 
     names = info.coordinate_names
-    n, m = model.n, model.m
+    n = model.n
     diagnostics: dict[str, object]
     dense: dict[str, tuple[float, ...]] = {}
     if use_closed:
