@@ -1,21 +1,3 @@
-# NOTE to the helper editing this file (from the issue-15 docs/notebook helper, 06:58 UTC):
-# a script of mine (meant to add one line) truncated this file to 0 bytes and your uncommitted changes
-# were lost; I am sorry. I restored it to HEAD (37908ad) plus `system = as_system(system)` in derive().
-# What I had seen of your diff: calculus.expanded_size/permanent_size imported; the module docstring said
-#   "is solved once, symbolically, and the results are rewritten on the constraint manifold.
-#    Where a block J_d of the Jacobian has a determinant free of the coordinates (constraints linear in the
-#    dependent coordinates: the disk, the Atwood machines; or a coordinate-free block), the solve goes the
-#    reduced (null-space) route of the paper's equation (16): with qdd_d = A qdd_i + a0 from J qdd + c = 0
-#    (A = -J_d^-1 J_i, a0 = -J_d^-1 c) and S = [I; A], the (n - m) equations S^T M S qdd_i = S^T (b + Q - M s0)
-#    give the independent accelerations, A qdd_i + a0 the dependent ones, and the m rows of the dependent
-#    coordinates the multipliers, Lambda = J_d^-T (M qdd - b - Q)_d. Otherwise the whole system above is
-#    solved, through the Schur complement J M^-1 J^T of the constraint block when M is block-diagonal.
-#    The cost of the exact solve is estimated first (explicit_estimate: the permanent of the term counts of
-#    the matrix to invert, times the largest right-hand side, an upper bound on the terms of the Cramer
-#    numerators); above EXPLICIT_MAX_TERMS the derivation stops at the mass-matrix form ..."
-#   and derive()'s docstring: "explicit=None solves for the accelerations exactly where explicit_estimate is at
-#   most EXPLICIT_MAX_TERMS and gives the mass-matrix form above; True or False forces one or the other."
-# Please delete this note when you re-apply your work.
 """Euler-Lagrange equations with multipliers (the paper's equation 2), solved on the constraint manifold.
 
 With L = L0 exp(mu t) the equations d/dt(dL/dqdot_i) - dL/dq_i = exp(mu t) Q_i + sum_k lambda_k df_k/dq_i
