@@ -21,3 +21,13 @@ constraints:
   - u**2 + w**2 = l**2
 initial:
   x: 0.6
+draw:
+  points:
+    centre: [0, 0]
+    pivot: [a*cos(omega*t), a*sin(omega*t)]
+    bob: [x, y]
+  shapes:
+    - {ring: centre, radius: a}  # the pivot's circle
+    - trace: bob
+    - rod: [pivot, bob]
+    - mass: bob

@@ -30,3 +30,23 @@ constraints:
 initial:
   y1: -1.0
   y2: -1.8
+draw:
+  # Pulley A's centre is at height 0; m1 hangs on its left, pulley B on its right, m2 and m3 from B.
+  points:
+    axle_a: [0, 0]
+    a_left: [-rA, 0]
+    a_right: [rA, 0]
+    mass1: [-rA, y1]
+    axle_b: [rA, yB]
+    b_left: [rA - rB, yB]
+    b_right: [rA + rB, yB]
+    mass2: [rA - rB, y2]
+    mass3: [rA + rB, y3]
+  shapes:
+    - string: [a_left, mass1]
+    - string: [a_right, axle_b]
+    - string: [b_left, mass2]
+    - string: [b_right, mass3]
+    - {circle: axle_a, radius: rA, angle: -y1/rA}
+    - {circle: axle_b, radius: rB, angle: -(y2 - yB)/rB}
+    - mass: [mass1, mass2, mass3]

@@ -18,3 +18,13 @@ constraints:
   - y = R*sin(z/c)
 initial:
   z: 1.0
+draw:
+  # From the side (x, z) on the left, from above (x, y) on the right.
+  points:
+    side: [x, z]
+    axis: [3*R, 0]
+    top: [3*R + x, y]
+  shapes:
+    - {ring: axis, radius: R}
+    - trace: side
+    - mass: [side, top]

@@ -29,3 +29,16 @@ initial:
   y2: 0
   x3: 0.385
   y3: 1.0304246697357358
+draw:
+  points:
+    anchor: [0, 0]
+    corner1: [x1, y1]
+    corner2: [x2, y2]
+    corner3: [x3, y3]
+  shapes:
+    - trace: corner1
+    - spring: [anchor, corner1]
+    - rod: [corner1, corner2]
+    - rod: [corner1, corner3]
+    - rod: [corner2, corner3]
+    - mass: [corner1, corner2, corner3]

@@ -24,8 +24,9 @@ from holocon.render.animate import FRAME_MS, MASS_COLOUR, MAX_FRAMES, frame_data
 from holocon.solve import solve
 
 DRAWN = (
-    "atwood", "caldirola-kanai", "cone", "cylinders", "disk", "double-pendulum", "drag-pendulum", "hoop", "pendulum",
-    "rotating-wire", "shaken-pendulum", "sphere", "spherical", "spinning-hoop", "spring-incline", "varying-length", "yoyo",
+    "atwood", "caldirola-kanai", "circling-pivot", "cone", "cylinders", "disk", "double-atwood", "double-pendulum", "drag-pendulum",
+    "helix", "hoop", "pendulum", "rotating-parabola", "rotating-wire", "shaken-pendulum", "sphere", "spherical", "spinning-hoop",
+    "spring-incline", "triangle", "varying-length", "yoyo",
 )  # fmt: skip
 DRAW = "draw:\n  points: {pivot: [0, 0], bob: [x, y]}\n  shapes:\n    - rod: [pivot, bob]\n    - mass: bob\n"
 
