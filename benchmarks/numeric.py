@@ -30,7 +30,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from chain import Chain, chain_yaml  # noqa: E402
+from chain import chain_yaml  # noqa: E402
 from lagrange import chain_residual  # noqa: E402
 from run import PYTHON, machine  # noqa: E402
 
