@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import sympy
 
+from holocon.expr import as_expr
+
 
 def total_derivative(
     expr: sympy.Expr,
@@ -129,7 +131,7 @@ def expanded_size(expr: sympy.Expr, cap: int = 10**9) -> int:
         memo[node] = value
         return value
 
-    numerator, factors = size(sympy.sympify(expr))
+    numerator, factors = size(as_expr(expr))
     return min(cap, numerator + denominator_size(factors))
 
 

@@ -27,6 +27,7 @@ import sympy
 
 from holocon.derive import augmented_matrix
 from holocon.errors import HoloconError
+from holocon.expr import as_expr
 from holocon.model import Derivation, System
 
 LANGUAGES = ("python", "c", "fortran", "julia", "octave")
@@ -160,7 +161,7 @@ def _temporaries(taken: set[str]) -> Iterator[sympy.Symbol]:
 
 def _prepare(expr: sympy.Expr) -> sympy.Expr:
     """sec, csc and cot as quotients (Julia and Octave print them as calls, C and Fortran lack them)."""
-    return sympy.sympify(expr).replace(sympy.sec, lambda a: 1 / sympy.cos(a)).replace(
+    return as_expr(expr).replace(sympy.sec, lambda a: 1 / sympy.cos(a)).replace(
         sympy.csc, lambda a: 1 / sympy.sin(a)).replace(sympy.cot, lambda a: 1 / sympy.tan(a))
 
 

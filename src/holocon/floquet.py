@@ -16,6 +16,8 @@ from fractions import Fraction
 import numpy as np
 import sympy
 
+from holocon.expr import as_expr
+
 TRIGONOMETRIC = (sympy.sin, sympy.cos, sympy.tan, sympy.sec, sympy.csc, sympy.cot)
 MAX_DENOMINATOR = 64  # frequency ratios p/q with q above this count as incommensurate
 RATIO_TOLERANCE = 1e-9
@@ -59,7 +61,7 @@ def time_dependence(exprs: Sequence[sympy.Expr], t: sympy.Symbol, numbers: Mappi
                 return
 
     for expr in exprs:
-        visit(sympy.sympify(expr))
+        visit(as_expr(expr))
         if problems:
             return TimeDependence("other", reason=problems[0])
     if not frequencies:
