@@ -225,6 +225,15 @@ def report(error: HoloconError, name: str) -> None:
     click.echo(describe(error, name), err=True)
 
 
+def split_assignment(item: str, parameter: click.Parameter, example: str) -> tuple[str, str]:
+    """NAME and VALUE of a NAME=VALUE option value (spaces in NAME dropped), or click's usage error naming `example`."""
+    name, equals, text = item.partition("=")
+    name = name.replace(" ", "")
+    if not equals or not name or not text.strip():
+        raise click.BadParameter(f"'{item}' is not {example}", param=parameter)
+    return name, text.strip()
+
+
 def usage_exit(error: UsageError, name: str = "") -> NoReturn:
     """Report a wrong command line (naming the file it concerns, if any) and exit with status 2."""
     report(error, name)

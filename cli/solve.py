@@ -15,7 +15,7 @@ import click
 from holocon.budget import stage
 from holocon.cli.app import (
     EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system,
-    run_batch, stdout_is_terminal, system_path, timeout_option, usage_exit,
+    run_batch, split_assignment, stdout_is_terminal, system_path, timeout_option, usage_exit,
 )
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATORS, METHODS, PLOT_POINTS
 from holocon.errors import HoloconError, UsageError
@@ -38,15 +38,12 @@ def _assignments(context: click.Context, parameter: click.Parameter, values: Seq
     """NAME=VALUE pairs; VALUE a number or a constant expression such as pi/6 (whitelist parser, no eval)."""
     result: dict[str, float] = {}
     for item in values:
-        name, equals, text = item.partition("=")
-        name = name.replace(" ", "")
-        if not equals or not name or not text.strip():
-            raise click.BadParameter(f"'{item}' is not NAME=VALUE (for example g=9.81 or 'dot(theta)=1')", param=parameter)
-        number = _plain_number(text.strip())
+        name, text = split_assignment(item, parameter, "NAME=VALUE (for example g=9.81 or 'dot(theta)=1')")
+        number = _plain_number(text)
         if number is None:
-            number = _constant_expression(name, text.strip(), parameter)
+            number = _constant_expression(name, text, parameter)
         if not math.isfinite(number):
-            raise click.BadParameter(f"{name}: '{text.strip()}' is not a finite number", param=parameter)
+            raise click.BadParameter(f"{name}: '{text}' is not a finite number", param=parameter)
         result[name] = number
     return result
 

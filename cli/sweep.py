@@ -17,6 +17,7 @@ from holocon.cli.app import (
     quiet_option,
     read_system,
     report,
+    split_assignment,
     usage_exit,
 )
 
@@ -36,11 +37,8 @@ def _named_specs(context: click.Context, parameter: click.Parameter, values: Seq
     """NAME=SPEC pairs (SPEC: START:STOP:COUNT, V1,V2,... or one value), checked later against the system."""
     result: dict[str, str] = {}
     for item in values:
-        name, equals, text = item.partition("=")
-        name = name.replace(" ", "")
-        if not equals or not name or not text.strip():
-            raise click.BadParameter(f"'{item}' is not NAME=VALUES (for example g=9.7,9.81 or theta=0:1.5:31)", param=parameter)
-        result[name] = text.strip()
+        name, text = split_assignment(item, parameter, "NAME=VALUES (for example g=9.7,9.81 or theta=0:1.5:31)")
+        result[name] = text
     return result
 
 

@@ -49,8 +49,28 @@ class Drawing:
     height: sympy.Expr | None = None
 
 
+class SystemLookups:
+    """Look-ups shared by System and its sympy-free summary numeric.SystemInfo (both have parameters and positions)."""
+
+    parameters: tuple
+    positions: Mapping[str, SourcePosition]
+
+    @property
+    def parameter_values(self) -> Mapping[str, float | None]:
+        """Parameter name -> default value."""
+        return {parameter.name: parameter.value for parameter in self.parameters}
+
+    def position(self, key: str) -> SourcePosition | None:
+        """Where `key` (a dotted path such as 'constraints.0') stands in the file."""
+        while key:
+            if key in self.positions:
+                return self.positions[key]
+            key = key.rpartition(".")[0]
+        return self.positions.get("", None)
+
+
 @dataclass(frozen=True)
-class System:
+class System(SystemLookups):
     """A validated system file: every expression already in coordinates, velocities and t."""
 
     name: str
@@ -86,18 +106,6 @@ class System:
         """lambda_1 ... lambda_m, in the order of the constraints."""
         return tuple(f"lambda_{index + 1}" for index in range(len(self.constraints)))
 
-    @property
-    def parameter_values(self) -> Mapping[str, float | None]:
-        """Parameter name -> default value."""
-        return {parameter.name: parameter.value for parameter in self.parameters}
-
-    def position(self, key: str) -> SourcePosition | None:
-        """Where `key` (a dotted path such as 'constraints.0') stands in the file."""
-        while key:
-            if key in self.positions:
-                return self.positions[key]
-            key = key.rpartition(".")[0]
-        return self.positions.get("", None)
 
 
 @dataclass(frozen=True)

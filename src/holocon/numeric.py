@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from holocon.errors import SourcePosition
+from holocon.model import SystemLookups
 
 if TYPE_CHECKING:
     from holocon.model import Derivation, System
@@ -82,7 +83,7 @@ class ParameterInfo:
 
 
 @dataclass(frozen=True)
-class SystemInfo:
+class SystemInfo(SystemLookups):
     """What solving and rendering need of a System, as plain data (names, numbers, texts and file positions).
 
     A cached solve works with this instead of a System, so it never imports sympy; `load()` gives the full
@@ -108,18 +109,6 @@ class SystemInfo:
         """lambda_1 ... lambda_m, in the order of the constraints."""
         return tuple(f"lambda_{index + 1}" for index in range(len(self.constraint_texts)))
 
-    @property
-    def parameter_values(self) -> Mapping[str, float | None]:
-        """Parameter name -> default value."""
-        return {parameter.name: parameter.value for parameter in self.parameters}
-
-    def position(self, key: str) -> SourcePosition | None:
-        """Where `key` (a dotted path such as 'initial.x') stands in the file (as System.position)."""
-        while key:
-            if key in self.positions:
-                return self.positions[key]
-            key = key.rpartition(".")[0]
-        return self.positions.get("", None)
 
     def load(self) -> System:
         """The full System of this text (imports sympy)."""
