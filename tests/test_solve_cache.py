@@ -75,11 +75,17 @@ def _no_sympy_solve(cache: Path, *args: str) -> subprocess.CompletedProcess:
 def test_a_cached_solve_imports_numpy_and_scipy_but_not_sympy(tmp_path: Path) -> None:
     """The second solve of a file runs from the cached source text: sympy never enters sys.modules."""
     cache = tmp_path / "cache"
+    seen: set[str] = set()
     for args in (["pendulum", "--t-end", "1", "--samples", "5"], ["--mu", "0.1", "--rows", "3"],
-                 ["pendulum", "--t-end", "1", "--samples", "5", "--format", "csv", "--set", "g=9.5"]):
+                 ["pendulum", "--t-end", "1", "--samples", "5", "--format", "csv", "--set", "g=9.5"],
+                 ["pendulum", "--t-end", "1", "--samples", "5", "--format", "json"],
+                 ["disk", "--mu", "0.1", "--samples", "5", "--format", "jsonl"]):
         first = _no_sympy_solve(cache, *args)
         assert first.returncode == 0, first.stderr.decode()
-        assert "SYMPY ['sympy'" in first.stderr.decode()  # the first run derives, with sympy
+        system = "disk" if args[0].startswith("-") else args[0]  # solve's default system is the disk
+        if system not in seen:  # the first run of a file derives, with sympy
+            assert "SYMPY ['sympy'" in first.stderr.decode()
+        seen.add(system)
         second = _no_sympy_solve(cache, *args)
         assert second.returncode == 0, second.stderr.decode()
         assert "SYMPY []" in second.stderr.decode(), second.stderr.decode()

@@ -5,14 +5,16 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from typing import Any
-
-import sympy
+from typing import TYPE_CHECKING, Any
 
 from holocon import __version__
-from holocon.expr import remembering, to_text
 from holocon.model import Derivation, System
-from holocon.render.sections import implicit_note
+
+if TYPE_CHECKING:
+    import sympy
+
+# holocon.expr and render.sections (sympy) are imported by the derivation documents only: a cached solve
+# writes its JSON without sympy.
 
 
 def _number(value: float | None) -> float | None:
@@ -37,6 +39,9 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
     names = system.coordinate_names
     # mass matrices, equations and the canonical part print the same expressions again (365 prints of 139
     # distinct ones for the 6-chain)
+    from holocon.expr import remembering, to_text
+    from holocon.render.sections import implicit_note
+
     text = remembering(to_text)
     document: dict[str, Any] = {
         **_header("holocon/derivation", system),
@@ -81,16 +86,18 @@ def _rows(matrix: sympy.Matrix, text: Callable[[sympy.Expr], str]) -> list[list[
     return [[text(entry) for entry in matrix.row(i)] for i in range(matrix.rows)]
 
 
-def _texts(pairs, text: Callable[[sympy.Expr], str] = to_text) -> dict[str, str]:
+def _texts(pairs, text: Callable[[sympy.Expr], str]) -> dict[str, str]:
     return {text(key): text(value) for key, value in pairs}
 
 
 def _legendre_document(
-    transform, note: str, text: Callable[[sympy.Expr], str] = to_text
+    transform, note: str, text: Callable[[sympy.Expr], str]
 ) -> tuple[dict[str, Any], list[dict[str, str]]]:
     """A Legendre transform as the `hamiltonian` mapping and the `hamilton_equations` list."""
     if transform is None:
         return {"available": False, "note": note, "momenta": {}, "velocities": {}, "hamiltonian": None}, []
+    import sympy
+
     velocities = [sympy.Symbol(f"dot({q.name})") for q in transform.coordinates]
     document = {
         "available": True,
@@ -111,8 +118,10 @@ def _legendre_document(
     return document, equations
 
 
-def canonical_document(canonical, text: Callable[[sympy.Expr], str] = to_text) -> dict[str, Any]:
+def canonical_document(canonical, text: Callable[[sympy.Expr], str] | None = None) -> dict[str, Any]:
     """The keys `hamiltonian`, `hamilton_equations`, `reduced`, `energy` of a holocon.canonical.Canonical."""
+    if text is None:
+        from holocon.expr import to_text as text
     hamiltonian, equations = _legendre_document(canonical.hamiltonian.transform, canonical.hamiltonian.note, text)
     hamiltonian["multipliers"] = {f"lambda_{k + 1}": text(value) for k, value in enumerate(canonical.hamiltonian.multipliers)}
     reduced = canonical.reduced
@@ -189,6 +198,15 @@ def _json_safe(value: Any) -> Any:
     return str(value)
 
 
+def _closed_text(expr: object) -> str:
+    """A closed-form expression in holocon's language: as printed when cached, else printed now (imports sympy)."""
+    if isinstance(getattr(expr, "text", None), str):
+        return expr.text
+    from holocon.expr import to_text
+
+    return to_text(expr)
+
+
 def solution_document(solution) -> dict[str, Any]:
     """A holocon.model.Solution as the JSON-ready mapping of json-output.md (`holocon solve`)."""
     system = solution.system
@@ -200,7 +218,7 @@ def solution_document(solution) -> dict[str, Any]:
         "mu": float(solution.mu),
         "parameters": {name: _number(value) for name, value in solution.parameters.items()},
         "initial": {name: _number(value) for name, value in solution.initial.items()},
-        "closed_form": None if closed is None else {name: to_text(expr) for name, expr in closed.items()},
+        "closed_form": None if closed is None else {name: _closed_text(expr) for name, expr in closed.items()},
         "samples": samples,
         "diagnostics": _json_safe(dict(solution.diagnostics)),
         "warnings": list(solution.warnings),
