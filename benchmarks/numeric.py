@@ -32,9 +32,8 @@ sys.path.insert(0, str(HERE))
 
 from chain import chain_yaml  # noqa: E402
 from lagrange import chain_residual  # noqa: E402
-from run import PYTHON, machine  # noqa: E402
+from run import PYTHON, WARMUP, compare, machine  # noqa: E402
 
-WARMUP = 1
 
 
 def run_process(command: Sequence[str], env: dict[str, str]) -> tuple[float, str, float]:
@@ -56,13 +55,8 @@ def _peak_mib(command: Sequence[str], env: dict[str, str]) -> float:
 
 
 def interleaved(commands: dict[str, Sequence[str]], runs: int, env: dict[str, str]) -> dict[str, list[tuple[float, str, float]]]:
-    results: dict[str, list[tuple[float, str, float]]] = {name: [] for name in commands}
-    for round_ in range(runs + WARMUP):
-        for name, command in commands.items():
-            outcome = run_process(command, env)
-            if round_ >= WARMUP:
-                results[name].append(outcome)
-    return results
+    """run.compare's round-robin, each process measured with its peak memory too."""
+    return compare(commands, runs, env, measure=run_process)
 
 
 def median(samples: list[tuple[float, str, float]]) -> float:

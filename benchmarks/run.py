@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -49,12 +49,14 @@ def timed(command: Sequence[str], env: dict[str, str]) -> tuple[float, str]:
 WARMUP = 1  # rounds run first and not counted (page cache, .pyc files, the scratch derivation cache)
 
 
-def compare(commands: dict[str, Sequence[str]], runs: int, env: dict[str, str]) -> dict[str, list[tuple[float, str]]]:
-    """Run the commands round-robin, WARMUP warm-up rounds + `runs` counted rounds."""
-    results: dict[str, list[tuple[float, str]]] = {name: [] for name in commands}
+def compare(
+    commands: dict[str, Sequence[str]], runs: int, env: dict[str, str], measure: Callable[[Sequence[str], dict[str, str]], tuple] = timed
+) -> dict[str, list[tuple]]:
+    """Run the commands round-robin, WARMUP warm-up rounds + `runs` counted rounds; `measure` times one process."""
+    results: dict[str, list[tuple]] = {name: [] for name in commands}
     for round_ in range(runs + WARMUP):
         for name, command in commands.items():
-            outcome = timed(command, env)
+            outcome = measure(command, env)
             if round_ >= WARMUP:
                 results[name].append(outcome)
     return results
