@@ -11,10 +11,11 @@ import sympy
 from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
 from holocon.calculus import derivative_matrix, total_derivative
 from holocon.derive import (
-    GenericValues, _generic_point, derive, generic_rank, quick_cancel, reduced_solve, shortest, solve_exactly, with_mu,
+    GenericValues, _generic_point, derive, generic_rank, reduced_solve, solve_exactly, with_mu,
 )
 from holocon.errors import DerivationError
 from holocon.load import load_system_text
+from holocon.simplify import quick_cancel
 
 DISK = str(SYSTEMS_DIR / "disk.yaml")
 
@@ -355,33 +356,6 @@ def test_generic_rank_moves_off_a_singular_point() -> None:
     values = GenericValues.of(matrix)
     assert values.rows is not None and values.point[X] != x0
     assert values.rank() == 2 == generic_rank(matrix)
-
-
-def test_quick_cancel_is_cancel_where_there_is_nothing_to_cancel() -> None:
-    """Without symbolic denominators it expands, as cancel does; with one it is cancel itself."""
-    polynomial = X * (Y + 1) ** 2 / 3 + sympy.sin(X * (Y + Z)) * (X - 1)
-    assert quick_cancel(polynomial) == sympy.cancel(polynomial)
-    fraction = (X**2 - Y**2) / (X - Y) + Z
-    assert quick_cancel(fraction) == sympy.cancel(fraction) == X + Y + Z
-    mu, t = sympy.symbols("mu t", real=True)
-    for expr in [  # reduced in sympy's field of rational functions: the same results as cancel
-        sympy.exp(-mu * t) / (sympy.exp(mu * t) + 1),
-        sympy.sin(X) * (X**2 - 1) / ((X - 1) * sympy.cos(Y)),
-        sympy.sqrt(2) * X / (X * Y + sympy.sqrt(2) * X),
-        sympy.Float(0.5) * X / (X + sympy.Float(1.5) * X * Y),
-        sympy.sqrt(-1) * X / (X + sympy.sqrt(-1) * X),  # complex: cancel itself
-    ]:
-        assert quick_cancel(expr) == sympy.cancel(expr), expr
-    # exp of a sum: cancel splits it, quick_cancel keeps it; both are the same function
-    growth = (X + 1) * sympy.exp(Y + Z)
-    assert sympy.expand(quick_cancel(growth) - sympy.cancel(growth)) == 0
-
-
-def test_shortest_prefers_fewer_operations_then_shorter_text_then_the_first() -> None:
-    assert shortest([X * (Y + Z), X * Y + X * Z]) == X * (Y + Z)
-    assert shortest([X + Y, Y + X]) == X + Y  # the same expression: the first
-    long_name, short_name = sympy.Symbol("a_long_name"), sympy.Symbol("b")
-    assert shortest([long_name + 1, short_name + 1]) == short_name + 1
 
 
 def test_derivative_matrix_is_the_jacobian() -> None:

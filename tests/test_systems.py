@@ -388,6 +388,12 @@ def test_numeric_mu_and_mu_zero_limit(system_path: Path) -> None:
 SYMBOLIC = sorted(stem for stem, chart in CHARTS.items() if chart.symbolic)
 
 
+def _simplified(expr: sympy.Expr) -> sympy.Expr:
+    """sympy.simplify, with multiple angles expanded first where it does not reach 0 (cos(2a) tan(a) + tan(a) - sin(2a))."""
+    simplified = sympy.simplify(expr)
+    return simplified if simplified == 0 else sympy.simplify(sympy.expand_trig(simplified))
+
+
 @pytest.mark.parametrize("stem", SYMBOLIC)
 def test_symbolic_agreement_where_small(stem: str) -> None:
     """For the small systems the accelerations and multipliers agree exactly, with mu symbolic.
@@ -399,7 +405,7 @@ def test_symbolic_agreement_where_small(stem: str) -> None:
     system, derivation, ref = loaded(str(system_path)), derived(str(system_path)), reference(system_path)
     on_manifold = dict(zip(system.coordinates, ref.coordinates)) | dict(zip(system.velocities, ref.coordinate_velocities))
     for name, want, got in zip(system.coordinate_names, ref.accelerations, derivation.accelerations):
-        difference = sympy.simplify(got.xreplace(on_manifold) - want)
+        difference = _simplified(got.xreplace(on_manifold) - want)
         assert difference == 0, f"ddot({name}) differs from the minimal route by {difference}"
     if not system.constraints:
         return
@@ -410,5 +416,5 @@ def test_symbolic_agreement_where_small(stem: str) -> None:
     scaled = (jacobian * jacobian.T).LUsolve(jacobian * residual).applyfunc(sympy.simplify)
     assert (jacobian.T * scaled - residual).applyfunc(sympy.simplify) == sympy.zeros(len(residual), 1)
     for k, (want, got) in enumerate(zip(scaled, derivation.multipliers)):
-        difference = sympy.simplify(got.xreplace(on_manifold) - grow * want)
+        difference = _simplified(got.xreplace(on_manifold) - grow * want)
         assert difference == 0, f"lambda_{k + 1} differs from the minimal route by {difference}"

@@ -32,25 +32,22 @@ import sympy
 
 from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative, within
 from holocon.derive import (
-    CANCEL_MAX_OPS,
     EXPLICIT_MAX_TERMS,
     Kinematics,
     choose_manifold,
     energy_function,
     generic_rank,
     lagrange_expressions,
-    quick_cancel,
     reduce_to_independent,
-    shortest,
     solve_linear,
     term_counts,
-    tidy,
     velocity_derivatives,
     velocity_hessian,
 )
 from holocon.errors import DerivationError
 from holocon.expr import as_expr, remembering, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
+from holocon.simplify import CANCEL_MAX_OPS, quick_cancel, shortest, tidy
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
 # _light skips cancel above this many operations x symbols: the double pendulum's multipliers in canonical

@@ -35,25 +35,19 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import sympy
-from sympy.polys.fields import sfield
 from sympy.polys.matrices import DomainMatrix
-from sympy.polys.polyerrors import BasePolynomialError
 
-from holocon.calculus import derivative_matrix, expanded_size, permanent_size, pythagorean, total_derivative
+from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
 from holocon.errors import DerivationError, SystemFileError
 from holocon.expr import as_expr, exact_number
 from holocon.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
+from holocon.simplify import quick_cancel, reduce_modulo, tidy
 
-CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
-SIMPLIFY_MAX_OPS = 80  # trigsimp only on small expressions (sympy.simplify itself is not used: ~0.4 s even on the disk)
-FACTOR_MAX_OPS = 200  # polynomial factoring only on small expressions
 # The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
 # form unless explicit=True: the shipped systems estimate at most ~10,000 (the Cartesian double pendulum
 # 8,064); the 3-link Cartesian chain, whose exact solve took minutes, 580,608; the rigid triangle 3,265,920.
 EXPLICIT_MAX_TERMS = 50_000
-CANCEL_MAX_TERMS = 3_000  # expanded_size above which quick_cancel keeps the expression as it is
-FACTOR_MAX_WORK = 2000  # operations x symbols above which tidy does not try sympy.factor (multivariate factoring)
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 RANK_SEED = 20261213  # of the pseudo-random points of the generic rank tests (deterministic results)
@@ -99,112 +93,8 @@ class Manifold:
             expr = expr.xreplace(self.dependent_coordinates)
         expr = tidy(expr)
         if self.polynomial_constraints:
-            expr = _reduce_modulo(expr, self.polynomial_constraints, self.state or tuple(coordinates))
+            expr = reduce_modulo(expr, self.polynomial_constraints, self.state or tuple(coordinates))
         return expr
-
-
-def tidy(expr: sympy.Expr) -> sympy.Expr:
-    """A bounded-effort simplification: the shortest of a few cheap rewritings (no sympy.simplify)."""
-    expr = as_expr(expr)
-    if expr.is_Atom:
-        return expr
-    ops = sympy.count_ops(expr)
-    if ops > CANCEL_MAX_OPS:
-        return expr
-    cancelled = quick_cancel(expr)
-    # expand splits (a + b)/c into a/c + b/c, which is how the paper writes the disk's accelerations
-    candidates = [expr, cancelled, sympy.factor_terms(cancelled)]
-    small = ops if cancelled is expr else sympy.count_ops(cancelled)
-    if small <= FACTOR_MAX_OPS:
-        candidates += [sympy.expand(cancelled), _over_primitive(cancelled)]
-        if small * len(cancelled.free_symbols) <= FACTOR_MAX_WORK:
-            candidates.append(sympy.factor(cancelled))
-    if small <= FACTOR_MAX_OPS and _has_trig_identities(cancelled):
-        # sin**2 + cos**2 = 1 at a fraction of trigsimp's cost (which was 70 % of the helix's derive); trigsimp
-        # itself only where that rewriting finds nothing
-        rewritten = pythagorean(cancelled)
-        if rewritten is not cancelled:
-            candidates.append(sympy.factor_terms(quick_cancel(rewritten)))
-        elif small <= SIMPLIFY_MAX_OPS:
-            candidates.append(sympy.factor_terms(sympy.trigsimp(cancelled)))
-    return shortest(candidates, {expr: ops, cancelled: small})
-
-
-def quick_cancel(expr: sympy.Expr) -> sympy.Expr:
-    """sympy.cancel, computed more cheaply: p/q in lowest terms, or the expanded polynomial.
-
-    Without a symbolic denominator cancel has nothing to cancel and returns the expanded polynomial;
-    expanding is ~6 times cheaper (909 of the 1,124 calls over the shipped systems, identical results,
-    0.62 s -> 0.10 s; exponentials of sums are the one difference: expand keeps exp(a + b), cancel
-    splits it). With one, the fraction is reduced in sympy's sparse field of rational functions, which
-    skips cancel's expression-level passes: 952 of 952 results identical over the shipped systems,
-    2.0 s -> 0.6 s. Complex numbers go to cancel itself (the field leaves I*(1 - I)/2 unexpanded).
-    """
-    if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
-        return expr  # expanding it would be the expensive part: the (correct) expression stays as it is
-    if not any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number):
-        return sympy.expand(expr, power_exp=False, power_base=False, log=False)
-    if not expr.has(sympy.I):
-        try:
-            return sfield(expr)[1].as_expr()
-        except (BasePolynomialError, ValueError, TypeError, NotImplementedError):
-            pass
-    return sympy.cancel(expr)
-
-
-def _over_primitive(expr: sympy.Expr) -> sympy.Expr:
-    """n/d with the numeric content and sign of d moved into n: (3a + 2b)/(-3c) -> (-a - 2b/3)/c."""
-    numerator, denominator = sympy.fraction(expr)
-    content, primitive = denominator.as_content_primitive()
-    if primitive.could_extract_minus_sign():
-        content, primitive = -content, -primitive
-    return sympy.expand(numerator / content) / primitive
-
-
-def _has_trig_identities(expr: sympy.Expr) -> bool:
-    """Whether trigsimp can pay: a trigonometric function squared, or two of them with one argument."""
-    trig = [f for f in expr.atoms(sympy.Function) if isinstance(f, sympy.functions.elementary.trigonometric.TrigonometricFunction)]
-    arguments = [f.args for f in trig]
-    if len(set(arguments)) < len(arguments):
-        return True
-    return any(power.base in trig and abs(power.exp) >= 2 for power in expr.atoms(sympy.Pow))
-
-
-def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] | None = None) -> sympy.Expr:
-    """The candidate with the fewest operations, ties going to the shortest text, then to the first.
-
-    `known` holds operation counts already computed. The text is printed only for ties between
-    different expressions: printing every candidate was a fifth of tidy's time on the disk.
-    """
-    known = known or {}
-    distinct = list(dict.fromkeys(candidates))
-    ops = [known[candidate] if candidate in known else sympy.count_ops(candidate) for candidate in distinct]
-    fewest = min(ops)
-    tied = [candidate for candidate, count in zip(distinct, ops) if count == fewest]
-    return tied[0] if len(tied) == 1 else min(tied, key=lambda candidate: len(str(candidate)))
-
-
-def _reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
-    """Rewrite numerator and denominator modulo polynomial constraints, keeping what is shorter (bounded like cancel)."""
-    if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
-        return expr
-    numerator, denominator = sympy.fraction(expr)
-    if _has_denominator(numerator) or _has_denominator(denominator):  # not yet one fraction (tidy's result usually is)
-        numerator, denominator = sympy.fraction(sympy.together(expr))
-    try:
-        parts = []
-        for part in (numerator, denominator):
-            reduced = sympy.reduced(sympy.expand(part), list(constraints), *coordinates)[1]
-            parts.append(shortest([part, reduced]) if reduced != part else part)
-    except (sympy.PolynomialError, sympy.polys.polyerrors.PolificationFailed, ValueError, TypeError):
-        return expr
-    if parts[0] is numerator and parts[1] is denominator:
-        return expr
-    return shortest([expr, tidy(parts[0] / parts[1])])
-
-
-def _has_denominator(expr: sympy.Expr) -> bool:
-    return any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number)
 
 
 def _generic_point(symbols: set[sympy.Symbol], seed: int = RANK_SEED) -> dict[sympy.Symbol, sympy.Rational]:

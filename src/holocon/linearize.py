@@ -27,13 +27,14 @@ import numpy as np
 import sympy
 
 from holocon.calculus import derivative_matrix
-from holocon.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent, tidy
+from holocon.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent
 from holocon.errors import SolveError, UsageError
 from holocon.expr import did_you_mean, to_text
 from holocon.floquet import TimeDependence, monodromy, time_dependence
 from holocon.initial import _newton as project_positions
 from holocon.initial import check_names, consistent_initial_state, initial_values, parameter_values
 from holocon.model import Derivation, System, frozen_mapping
+from holocon.simplify import tidy
 from holocon.numeric import NumericModel, build_numeric_model
 
 NEWTON_ITERATIONS = 60

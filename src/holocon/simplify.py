@@ -1,0 +1,274 @@
+"""Bounded-effort simplification of derived expressions: the shortest of a few cheap rewritings.
+
+No sympy.simplify, trigsimp or multivariate factoring: every step is priced before it starts (operation
+counts, the expanded size of a fraction) and skipped above its bound, where the correct unsimplified
+expression is kept. Fractions are reduced in sympy's sparse field of rational functions, and factors are
+found there as contents (the gcd of the coefficients with respect to one generator), which is what the
+factoring of the built-in systems' results finds at a fraction of its cost.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import sympy
+from sympy.polys.fields import FracElement, sfield
+from sympy.polys.polyerrors import BasePolynomialError
+from sympy.polys.rings import PolyElement
+
+from holocon.calculus import expanded_size
+from holocon.expr import as_expr
+
+CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
+FACTOR_MAX_OPS = 200  # splitting into factors only on small expressions
+CANCEL_MAX_TERMS = 3_000  # expanded_size above which quick_cancel keeps the expression as it is
+FACTOR_MAX_WORK = 2000  # operations x symbols above which tidy does not look for factors
+
+
+def tidy(expr: sympy.Expr) -> sympy.Expr:
+    """A bounded-effort simplification: the shortest of a few cheap rewritings (no sympy.simplify)."""
+    expr = as_expr(expr)
+    if expr.is_Atom:
+        return expr
+    ops = sympy.count_ops(expr)
+    if ops > CANCEL_MAX_OPS:
+        return expr
+    cancelled, fraction = _cancel(expr)
+    # expand splits (a + b)/c into a/c + b/c, which is how the paper writes the disk's accelerations
+    candidates = [expr, cancelled, sympy.factor_terms(cancelled)]
+    small = ops if cancelled is expr else sympy.count_ops(cancelled)
+    if small <= FACTOR_MAX_OPS:
+        candidates += [sympy.expand(cancelled), _over_primitive(cancelled)]
+        fraction = fraction or _as_fraction(cancelled)
+        if fraction is not None and small * len(cancelled.free_symbols) <= FACTOR_MAX_WORK:
+            candidates.append(split_factors(fraction))
+            moved = over_content(fraction)
+            if moved is not None:
+                candidates.append(sympy.factor_terms(moved))
+    if small <= FACTOR_MAX_OPS and cancelled.has(sympy.tan, sympy.cot):
+        # tan(u)**2 + 1 = 1/cos(u)**2 (a cone's half-angle): as a sum of its own, and in sines and cosines, where
+        # the identities below apply
+        candidates.append(sympy.factor_terms(cancelled.replace(_is_secant_square, _secant_square)))
+        in_sines = _as_fraction(cancelled.replace(sympy.tan, lambda u: sympy.sin(u) / sympy.cos(u)).replace(
+            sympy.cot, lambda u: sympy.cos(u) / sympy.sin(u)))
+        if in_sines is not None:
+            candidates.append(in_sines.as_expr())
+            fraction = in_sines
+    if small <= FACTOR_MAX_OPS and fraction is not None:
+        # sin**2 + cos**2 = 1 and cosh**2 - sinh**2 = 1, as a remainder in the ring (trigsimp was 70 % of the
+        # helix's derive and, over every built-in system, shortened results by 9 operations in all for 5 s)
+        for squares in PYTHAGOREAN_SQUARES:
+            rewritten = _pythagorean_fraction(fraction, squares)
+            if rewritten is not None:
+                candidates.append(sympy.factor_terms(rewritten.as_expr()))
+    return shortest(candidates, {expr: ops, cancelled: small})
+
+
+def quick_cancel(expr: sympy.Expr) -> sympy.Expr:
+    """sympy.cancel, computed more cheaply: p/q in lowest terms, or the expanded polynomial.
+
+    Without a symbolic denominator cancel has nothing to cancel and returns the expanded polynomial;
+    expanding is ~6 times cheaper (909 of the 1,124 calls over the shipped systems, identical results,
+    0.62 s -> 0.10 s; exponentials of sums are the one difference: expand keeps exp(a + b), cancel
+    splits it). With one, the fraction is reduced in sympy's sparse field of rational functions, which
+    skips cancel's expression-level passes: 952 of 952 results identical over the shipped systems,
+    2.0 s -> 0.6 s. Complex numbers go to cancel itself (the field leaves I*(1 - I)/2 unexpanded).
+    """
+    return _cancel(expr)[0]
+
+
+def _cancel(expr: sympy.Expr) -> tuple[sympy.Expr, FracElement | None]:
+    """quick_cancel's result and, where it was reduced in the field of rational functions, that fraction."""
+    if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
+        return expr, None  # expanding it would be the expensive part: the (correct) expression stays as it is
+    if not has_denominator(expr):
+        return sympy.expand(expr, power_exp=False, power_base=False, log=False), None
+    fraction = _as_fraction(expr)
+    return (fraction.as_expr(), fraction) if fraction is not None else (sympy.cancel(expr), None)
+
+
+def _as_fraction(expr: sympy.Expr) -> FracElement | None:
+    """expr in sympy's sparse field of rational functions (functions of the state are generators), or None."""
+    if expr.has(sympy.I):
+        return None
+    try:
+        return sfield(expr)[1]
+    except (BasePolynomialError, ValueError, TypeError, NotImplementedError):
+        return None
+
+
+def split_factors(fraction: FracElement) -> sympy.Expr:
+    """A fraction with numerator and denominator written as products of their contents.
+
+    The content of a polynomial with respect to one generator (the gcd of its coefficients in powers of
+    that generator) is a factor free of it; taken with respect to each generator in turn, and again in
+    what is left, it finds every factor that lacks at least one generator: a Jacobian entry such as
+    y - a*sin(omega*t), or a combination of parameters such as IA + 2*m1*rA**2. Over the built-in systems
+    it found every factor that shortened a result which sympy.factor found, in less than half its time;
+    a factor in every generator, such as (x + y)**2, stays expanded.
+    """
+    numerator, denominator = (_product(_contents(part)) for part in (fraction.numer, fraction.denom))
+    return numerator / denominator
+
+
+def over_content(fraction: FracElement) -> sympy.Expr | None:
+    """n/d with the monomial content of d moved into n, (a + b)/(l*(c + 1)) -> (a/l + b/l)/(c + 1), or None.
+
+    None where d has no such content or is a monomial itself (then it is expand's candidate).
+    """
+    factors = _contents(fraction.denom)
+    moved = [factor for factor in factors[1:] if len(factor.terms()) == 1]
+    kept = [factor for factor in factors[1:] if len(factor.terms()) > 1]
+    if not moved or not kept:
+        return None
+    return sympy.expand(fraction.numer.as_expr() / (factors[0].as_expr() * _product(moved))) / _product(kept)
+
+
+def _contents(poly: PolyElement) -> list[PolyElement]:
+    """poly as a list of factors: its numeric content, then each content, positive leading coefficients."""
+    coefficient, primitive = poly.primitive()
+    factors = [poly.ring.ground_new(coefficient)]
+    pending = [primitive]
+    while pending:
+        current = pending.pop()
+        for generator in range(poly.ring.ngens):
+            content = _content_in(current, generator)
+            if content is not None:
+                pending += [content, current.exquo(content)]
+                break
+        else:
+            if current.LC < 0:
+                factors[0], current = -factors[0], -current
+            factors.append(current)
+    return factors
+
+
+def _content_in(poly: PolyElement, generator: int) -> PolyElement | None:
+    """The gcd of poly's coefficients in the powers of one generator, where it is not a constant, else None."""
+    groups: dict[int, dict[tuple[int, ...], object]] = {}
+    for monomial, coefficient in poly.terms():
+        rest = monomial[:generator] + (0,) + monomial[generator + 1:]
+        groups.setdefault(monomial[generator], {})[rest] = coefficient
+    if len(groups) < 2:
+        return None
+    parts = iter(poly.ring.from_dict(group) for group in groups.values())
+    common = next(parts)
+    for part in parts:
+        common = common.gcd(part)
+        if common.is_ground:
+            return None
+    return common
+
+
+def _product(factors: Sequence[PolyElement]) -> sympy.Expr:
+    return sympy.Mul(*[factor.as_expr() for factor in factors])
+
+
+def _over_primitive(expr: sympy.Expr) -> sympy.Expr:
+    """n/d with the numeric content and sign of d moved into n: (3a + 2b)/(-3c) -> (-a - 2b/3)/c."""
+    numerator, denominator = sympy.fraction(expr)
+    content, primitive = denominator.as_content_primitive()
+    if primitive.could_extract_minus_sign():
+        content, primitive = -content, -primitive
+    return sympy.expand(numerator / content) / primitive
+
+
+# Which squares are rewritten: sin**2 -> 1 - cos**2 with cosh**2 -> 1 + sinh**2, or the other way round.
+PYTHAGOREAN_SQUARES = ((sympy.sin, sympy.cosh), (sympy.cos, sympy.sinh))
+_IDENTITIES = {  # f(u)**2 = constant + sign * partner(u)**2
+    sympy.sin: (sympy.cos, 1, -1), sympy.cos: (sympy.sin, 1, -1), sympy.cosh: (sympy.sinh, 1, 1), sympy.sinh: (sympy.cosh, -1, 1),
+}
+
+
+def _pythagorean_fraction(fraction: FracElement, squares: Sequence[type]) -> FracElement | None:
+    """The fraction with every f(u)**2 of the given functions rewritten through its partner (sin**2 = 1 - cos**2),
+    where both are generators, in lowest terms; None where nothing is rewritten."""
+    ring = fraction.numer.ring
+    rules = []
+    for index, generator in enumerate(ring.symbols):
+        if isinstance(generator, tuple(squares)):
+            partner, constant, sign = _IDENTITIES[type(generator)]
+            other = partner(*generator.args)
+            if other in ring.symbols:
+                rules.append((index, constant + sign * ring.gens[ring.symbols.index(other)] ** 2))
+    if not rules:
+        return None
+    parts = [fraction.numer, fraction.denom]
+    for index, identity in rules:
+        parts = [_rewrite_squares(part, index, identity) for part in parts]
+    if parts[0] == fraction.numer and parts[1] == fraction.denom:
+        return None
+    return fraction.field(parts[0]) / fraction.field(parts[1])
+
+
+def _rewrite_squares(poly: PolyElement, index: int, identity: PolyElement) -> PolyElement:
+    """poly with generator**(2j + r) -> identity**j * generator**r."""
+    groups: dict[int, dict[tuple[int, ...], object]] = {}
+    for monomial, coefficient in poly.terms():
+        power = monomial[index]
+        groups.setdefault(power // 2, {})[monomial[:index] + (power % 2,) + monomial[index + 1:]] = coefficient
+    if set(groups) == {0}:
+        return poly
+    return sum((poly.ring.from_dict(group) * identity**half for half, group in groups.items()), poly.ring.zero)
+
+
+def _is_secant_square(expr: sympy.Expr) -> bool:
+    """Whether expr is tan(u)**2 + 1 or cot(u)**2 + 1."""
+    if not (expr.is_Add and len(expr.args) == 2 and sympy.S.One in expr.args):
+        return False
+    square = expr.args[1] if expr.args[0] is sympy.S.One else expr.args[0]
+    return square.is_Pow and square.exp == 2 and isinstance(square.base, (sympy.tan, sympy.cot))
+
+
+def _secant_square(expr: sympy.Expr) -> sympy.Expr:
+    """tan(u)**2 + 1 -> cos(u)**-2, cot(u)**2 + 1 -> sin(u)**-2."""
+    square = expr.args[1] if expr.args[0] is sympy.S.One else expr.args[0]
+    u = square.base.args[0]
+    return (sympy.cos(u) if isinstance(square.base, sympy.tan) else sympy.sin(u)) ** -2
+
+
+def _has_trig_identities(expr: sympy.Expr) -> bool:
+    """Whether sin**2 + cos**2 can pay: a trigonometric function squared, or two of them with one argument."""
+    trig = [f for f in expr.atoms(sympy.Function) if isinstance(f, sympy.functions.elementary.trigonometric.TrigonometricFunction)]
+    arguments = [f.args for f in trig]
+    if len(set(arguments)) < len(arguments):
+        return True
+    return any(power.base in trig and abs(power.exp) >= 2 for power in expr.atoms(sympy.Pow))
+
+
+def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] | None = None) -> sympy.Expr:
+    """The candidate with the fewest operations, ties going to the shortest text, then to the first.
+
+    `known` holds operation counts already computed. The text is printed only for ties between
+    different expressions: printing every candidate was a fifth of tidy's time on the disk.
+    """
+    known = known or {}
+    distinct = list(dict.fromkeys(candidates))
+    ops = [known[candidate] if candidate in known else sympy.count_ops(candidate) for candidate in distinct]
+    fewest = min(ops)
+    tied = [candidate for candidate, count in zip(distinct, ops) if count == fewest]
+    return tied[0] if len(tied) == 1 else min(tied, key=lambda candidate: len(str(candidate)))
+
+
+def reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
+    """Rewrite numerator and denominator modulo polynomial constraints, keeping what is shorter (bounded like cancel)."""
+    if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
+        return expr
+    numerator, denominator = sympy.fraction(expr)
+    if has_denominator(numerator) or has_denominator(denominator):  # not yet one fraction (tidy's result usually is)
+        numerator, denominator = sympy.fraction(sympy.together(expr))
+    try:
+        parts = []
+        for part in (numerator, denominator):
+            reduced = sympy.reduced(sympy.expand(part), list(constraints), *coordinates)[1]
+            parts.append(shortest([part, reduced]) if reduced != part else part)
+    except (sympy.PolynomialError, sympy.polys.polyerrors.PolificationFailed, ValueError, TypeError):
+        return expr
+    if parts[0] is numerator and parts[1] is denominator:
+        return expr
+    return shortest([expr, tidy(parts[0] / parts[1])])
+
+
+def has_denominator(expr: sympy.Expr) -> bool:
+    """Whether a symbolic base occurs with a negative exponent."""
+    return any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number)
