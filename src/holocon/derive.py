@@ -36,10 +36,11 @@ from dataclasses import dataclass
 
 import sympy
 from sympy.polys.matrices import DomainMatrix
+from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 
 from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
 from holocon.errors import DerivationError, SystemFileError
-from holocon.expr import as_expr, exact_number
+from holocon.expr import exact_number
 from holocon.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 from holocon.simplify import quick_cancel, reduce_modulo, tidy
@@ -510,7 +511,12 @@ def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.
 
 @dataclass(frozen=True)
 class ReducedSolve:
-    """The null-space form of the linear system: qdd_d = A qdd_i + a0 and S^T M S qdd_i = S^T (b + Q - M s0)."""
+    """The null-space form of the linear system: qdd_d = A qdd_i + a0 and S^T M S qdd_i = S^T (b + Q - M s0).
+
+    The matrices are sympy matrices; `field` holds the same in one field of rational functions, where the
+    solve runs (DomainMatrix: mass, forcing, the transposed block J_d^T, A, a0, S^T M S, its right side) and
+    `to_matrix` turns a DomainMatrix of that field back into a sympy matrix.
+    """
 
     independent: tuple[int, ...]  # indices of the independent coordinates
     dependent: tuple[int, ...]  # indices of the dependent ones (the columns of J_d)
@@ -518,6 +524,35 @@ class ReducedSolve:
     dependent_offset: sympy.Matrix  # a0 = -J_d^-1 c
     matrix: sympy.Matrix  # S^T M S, (n - m) x (n - m)
     rhs: sympy.Matrix  # S^T (b + Q - M s0)
+    field: dict[str, DomainMatrix]
+    to_matrix: Callable[[DomainMatrix], sympy.Matrix]
+
+
+def in_one_field(*matrices: sympy.Matrix) -> tuple[list[DomainMatrix], Callable[[DomainMatrix], sympy.Matrix]]:
+    """The matrices as DomainMatrices over one field of rational functions, and the way back to sympy matrices.
+
+    Functions of the state and time are generators (as in solve_linear). Arithmetic there cancels as it goes, in
+    sparse polynomials: the reduced route's residual M qdd - b - Q built as sympy expressions and converted for
+    the multipliers' solve was 0.9 s of the double Atwood machine's derive.
+    """
+    column = sympy.Matrix([entry for matrix in matrices for entry in matrix])
+    generators = _function_generators(column)
+    if generators:
+        column = column.xreplace(generators)
+    flat = DomainMatrix.from_Matrix(column).to_field()
+    values, field = [row[0] for row in flat.to_list()], flat.domain
+    converted, start = [], 0
+    for matrix in matrices:
+        rows, cols = matrix.shape
+        converted.append(DomainMatrix([values[start + i * cols:start + (i + 1) * cols] for i in range(rows)], (rows, cols), field))
+        start += rows * cols
+    back = {g: f for f, g in generators.items()}
+
+    def to_matrix(matrix: DomainMatrix) -> sympy.Matrix:
+        result = matrix.to_Matrix()
+        return result.xreplace(back) if back else result
+
+    return converted, to_matrix
 
 
 def reduced_solve(
@@ -527,44 +562,60 @@ def reduced_solve(
     n, m = jacobian.cols, jacobian.rows
     dependent = tuple(dependent)
     independent = tuple(i for i in range(n) if i not in dependent)
-    block = jacobian.extract(list(range(m)), list(dependent))
+    (mass_f, forcing_f, jacobian_f, bias_f), to_matrix = in_one_field(mass, forcing, jacobian, bias)
+    field = mass_f.domain
+    constraint_rows = list(range(m))
     # J_d^-1 [J_i | c] in one elimination (its determinant is free of the coordinates: a small exact inverse)
-    right = jacobian.extract(list(range(m)), list(independent)).row_join(bias)
-    reduced_rows, pivots = DomainMatrix.from_Matrix(block.row_join(right)).to_field().rref()
+    block = jacobian_f.extract(constraint_rows, list(dependent))
+    right = jacobian_f.extract(constraint_rows, list(independent)).hstack(bias_f)
+    reduced_rows, pivots = block.hstack(right).rref()
     if len(pivots) < m or pivots[-1] >= m:
         raise DerivationError("the constraint block of the dependent coordinates is singular")
-    solved = reduced_rows.to_Matrix()[:, m:]
-    dependent_map, dependent_offset = -solved[:, : len(independent)], -solved[:, len(independent)]
-    basis = sympy.zeros(n, len(independent))
-    offset = sympy.zeros(n, 1)
+    k = len(independent)
+    dependent_map = -reduced_rows.extract(constraint_rows, list(range(m, m + k)))
+    dependent_offset = -reduced_rows.extract(constraint_rows, [m + k])
+    zero, one = field.zero, field.one
+    basis_rows = [[zero] * k for _ in range(n)]
+    offset_rows = [[zero] for _ in range(n)]
     for column, i in enumerate(independent):
-        basis[i, column] = 1
+        basis_rows[i][column] = one
+    map_rows, offset_values = dependent_map.to_list(), dependent_offset.to_list()
     for row, i in enumerate(dependent):
-        basis[i, :] = dependent_map[row, :]
-        offset[i] = dependent_offset[row]
-    matrix = (basis.T * mass * basis).applyfunc(quick_cancel)
-    rhs = (basis.T * (forcing - mass * offset)).applyfunc(sympy.expand)
-    return ReducedSolve(independent, dependent, dependent_map, dependent_offset, matrix, rhs)
+        basis_rows[i] = list(map_rows[row])
+        offset_rows[i] = list(offset_values[row])
+    basis = DomainMatrix(basis_rows, (n, k), field)
+    offset = DomainMatrix(offset_rows, (n, 1), field)
+    matrix = basis.transpose() * mass_f * basis
+    rhs = basis.transpose() * (forcing_f - mass_f * offset)
+    pieces = {
+        "mass": mass_f, "forcing": forcing_f, "block_t": block.transpose(), "dependent_map": dependent_map,
+        "dependent_offset": dependent_offset, "matrix": matrix, "rhs": rhs,
+    }
+    return ReducedSolve(
+        independent, dependent, to_matrix(dependent_map), to_matrix(dependent_offset), to_matrix(matrix), to_matrix(rhs),
+        pieces, to_matrix,
+    )
 
 
-def _solve_reduced(
-    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix, reduced: ReducedSolve,
-) -> list[sympy.Expr]:
-    """Accelerations then Lambda_k by the reduced route: only the (n - m) x (n - m) system is solved."""
-    n, m = jacobian.cols, jacobian.rows
-    independent_accelerations = sympy.Matrix(solve_linear(reduced.matrix, reduced.rhs))
-    dependent_accelerations = reduced.dependent_map * independent_accelerations + reduced.dependent_offset
-    accelerations = sympy.zeros(n, 1)
+def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
+    """Accelerations then Lambda_k by the reduced route: only the (n - m) x (n - m) system is solved, in the field."""
+    pieces = reduced.field
+    try:
+        independent_accelerations = pieces["matrix"].lu_solve(pieces["rhs"])
+    except (DMNonInvertibleMatrixError, ZeroDivisionError):
+        raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers") from None
+    dependent_accelerations = pieces["dependent_map"] * independent_accelerations + pieces["dependent_offset"]
+    n = len(reduced.independent) + len(reduced.dependent)
+    rows: list[list] = [[] for _ in range(n)]
     for row, i in enumerate(reduced.independent):
-        accelerations[i] = independent_accelerations[row]
+        rows[i] = list(independent_accelerations.to_list()[row])
     for row, i in enumerate(reduced.dependent):
-        accelerations[i] = dependent_accelerations[row]
+        rows[i] = list(dependent_accelerations.to_list()[row])
+    accelerations = DomainMatrix(rows, (n, 1), pieces["mass"].domain)
     # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
-    residual = mass * accelerations - forcing
-    rows = list(reduced.dependent)
-    block_t = jacobian.extract(list(range(m)), rows).T
-    multipliers = solve_linear(block_t, residual.extract(rows, [0]))
-    return list(accelerations) + list(multipliers)
+    residual = (pieces["mass"] * accelerations - pieces["forcing"]).extract(list(reduced.dependent), [0])
+    multipliers = pieces["block_t"].lu_solve(residual)
+    return list(reduced.to_matrix(accelerations)) + list(reduced.to_matrix(multipliers))
 
 
 def solve_fraction_free(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
@@ -671,7 +722,7 @@ def solve_exactly(
     if route == "full" or not jacobian.rows:
         return _solve_augmented(mass, forcing, jacobian, bias)
     if dependent is not None:
-        return _solve_reduced(mass, forcing, jacobian, bias, reduced_solve(mass, forcing, jacobian, bias, dependent))
+        return _solve_reduced(reduced_solve(mass, forcing, jacobian, bias, dependent))
     if jacobian.rows >= 2 and mass.is_diagonal():
         return _solve_schur(mass, forcing, jacobian, bias)
     return _solve_augmented(mass, forcing, jacobian, bias)
