@@ -54,6 +54,11 @@ SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression 
 # variables (582 ops x 14 symbols) took 0.25 s each to come back unchanged, while every expression of the
 # built-in systems that cancel does shorten stays below it (the largest, 540 x 10, in the shaken pendulum).
 LIGHT_MAX_WORK = 6000
+# ... and where the terms of its common fraction (calculus.expanded_size) times its symbols exceed this: over
+# every built-in system no _light result got shorter above 350 of that measure (539 -> 321 ops at 350; none of
+# the 8 calls between 390 and 7,112 shortened anything), while the flywheel pendulum's multiplier in canonical
+# variables (263 ops, 7,112) took 0.95 s to come back unchanged.
+LIGHT_MAX_EXPANDED_WORK = 1000
 SECTION_SECONDS = 5.0  # wall time of each canonical part before it is given up as unavailable
 IMPLICIT_MULTIPLIERS = (
     "the multipliers lambda_k are left implicit (mass-matrix form): Hamilton's equations hold with the symbols"
@@ -148,7 +153,10 @@ def _light(expr: sympy.Expr) -> sympy.Expr:
         return expr
     ops = sympy.count_ops(expr)
     # cancel's multivariate gcds grow with the size and with the number of symbols together
-    if ops > CANCEL_MAX_OPS or ops * len(expr.free_symbols) > LIGHT_MAX_WORK:
+    symbols = len(expr.free_symbols)
+    if ops > CANCEL_MAX_OPS or ops * symbols > LIGHT_MAX_WORK:
+        return expr
+    if expanded_size(expr, LIGHT_MAX_EXPANDED_WORK + 1) * symbols > LIGHT_MAX_EXPANDED_WORK:
         return expr
     cancelled = quick_cancel(expr)
     return shortest([expr, cancelled, sympy.factor_terms(cancelled)])
