@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sympy.polys.fields import sfield
 
-from holocon.simplify import quick_cancel, shortest, split_factors, tidy
+from holocon.simplify import factor_terms, quick_cancel, shortest, split_factors, tidy
 
 X, Y, Z = sympy.symbols("x y z", real=True)
 
@@ -76,3 +76,13 @@ def test_split_factors_and_tidy_are_the_same_function(p: sympy.Expr, q: sympy.Ex
     assert sympy.cancel(tidy(expr) - expr) == 0
     fraction = sfield(expr)[1]
     assert sympy.cancel(split_factors(fraction) - expr) == 0
+
+
+@settings(max_examples=80, deadline=None)
+@given(polynomials, polynomials)
+def test_factor_terms_in_the_ring_is_sympys(p: sympy.Expr, q: sympy.Expr) -> None:
+    """Read off the polynomials of a fraction over the integers, factor_terms is sympy.factor_terms of its expression."""
+    if sympy.expand(q) == 0:
+        return
+    fraction = sfield(sympy.expand(3 * X * p) / sympy.expand(-2 * Y * q))[1]
+    assert factor_terms(fraction.as_expr(), fraction) == sympy.factor_terms(fraction.as_expr())

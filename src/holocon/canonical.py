@@ -47,7 +47,7 @@ from holocon.derive import (
 from holocon.errors import DerivationError
 from holocon.expr import as_expr, remembering, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
-from holocon.simplify import CANCEL_MAX_OPS, quick_cancel, shortest, tidy
+from holocon.simplify import CANCEL_MAX_OPS, cancel_fraction, factor_terms, shortest, tidy
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
 # _light skips cancel above this many operations x symbols: the double pendulum's multipliers in canonical
@@ -158,8 +158,8 @@ def _light(expr: sympy.Expr) -> sympy.Expr:
         return expr
     if expanded_size(expr, LIGHT_MAX_EXPANDED_WORK + 1) * symbols > LIGHT_MAX_EXPANDED_WORK:
         return expr
-    cancelled = quick_cancel(expr)
-    return shortest([expr, cancelled, sympy.factor_terms(cancelled)])
+    cancelled, fraction = cancel_fraction(expr)
+    return shortest([expr, cancelled, factor_terms(cancelled, fraction)])
 
 
 def _cheap(expr: sympy.Expr) -> sympy.Expr:

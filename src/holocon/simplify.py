@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import sympy
+from sympy.core.mul import _keep_coeff
 from sympy.polys.fields import FracElement, sfield
 from sympy.polys.polyerrors import BasePolynomialError
 from sympy.polys.rings import PolyElement
@@ -33,9 +34,9 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     ops = sympy.count_ops(expr)
     if ops > CANCEL_MAX_OPS:
         return expr
-    cancelled, fraction = _cancel(expr)
+    cancelled, fraction = cancel_fraction(expr)
     # expand splits (a + b)/c into a/c + b/c, which is how the paper writes the disk's accelerations
-    candidates = [expr, cancelled, sympy.factor_terms(cancelled)]
+    candidates = [expr, cancelled, factor_terms(cancelled, fraction)]
     small = ops if cancelled is expr else sympy.count_ops(cancelled)
     if small <= FACTOR_MAX_OPS:
         candidates += [sympy.expand(cancelled), _over_primitive(cancelled)]
@@ -60,7 +61,7 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
         for squares in PYTHAGOREAN_SQUARES:
             rewritten = _pythagorean_fraction(fraction, squares)
             if rewritten is not None:
-                candidates.append(sympy.factor_terms(rewritten.as_expr()))
+                candidates.append(factor_terms(rewritten.as_expr(), rewritten))
     return shortest(candidates, {expr: ops, cancelled: small})
 
 
@@ -74,10 +75,10 @@ def quick_cancel(expr: sympy.Expr) -> sympy.Expr:
     skips cancel's expression-level passes: 952 of 952 results identical over the shipped systems,
     2.0 s -> 0.6 s. Complex numbers go to cancel itself (the field leaves I*(1 - I)/2 unexpanded).
     """
-    return _cancel(expr)[0]
+    return cancel_fraction(expr)[0]
 
 
-def _cancel(expr: sympy.Expr) -> tuple[sympy.Expr, FracElement | None]:
+def cancel_fraction(expr: sympy.Expr) -> tuple[sympy.Expr, FracElement | None]:
     """quick_cancel's result and, where it was reduced in the field of rational functions, that fraction."""
     if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
         return expr, None  # expanding it would be the expensive part: the (correct) expression stays as it is
@@ -95,6 +96,34 @@ def _as_fraction(expr: sympy.Expr) -> FracElement | None:
         return sfield(expr)[1]
     except (BasePolynomialError, ValueError, TypeError, NotImplementedError):
         return None
+
+
+def factor_terms(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy.Expr:
+    """sympy.factor_terms(expr); where expr is fraction.as_expr() over the integers, computed in the ring.
+
+    Numerator and denominator of such a fraction are expanded polynomials, whose factor_terms is their
+    integer content, the gcd of their monomials and a sign: read off the polynomials that is ~10 times
+    cheaper than sympy's walk over the expression (0.5 s against 4.9 s over every built-in system, with
+    identical results in all 393 calls; it was a third of the Cartesian double pendulum's derive).
+    """
+    if fraction is None or not fraction.field.domain.is_ZZ:
+        return sympy.factor_terms(expr)
+    if not fraction.numer:
+        return sympy.Integer(0)
+    return _content_form(fraction.numer) / _content_form(fraction.denom)
+
+
+def _content_form(poly: PolyElement) -> sympy.Expr:
+    """content * monomial gcd * rest, a common sign taken out, as factor_terms writes an expanded polynomial."""
+    ring = poly.ring
+    coefficient, primitive = poly.primitive()
+    monomials = primitive.monoms()
+    common = tuple(min(monomial[i] for monomial in monomials) for i in range(ring.ngens))
+    rest = primitive.exquo(ring.from_dict({common: ring.domain.one})) if any(common) else primitive
+    if all(c < 0 for c in rest.coeffs()):
+        coefficient, rest = -coefficient, -rest
+    monomial = sympy.Mul(*[generator**power for generator, power in zip(ring.symbols, common)])
+    return _keep_coeff(sympy.Integer(int(coefficient)), monomial * rest.as_expr(), sign=True)
 
 
 def split_factors(fraction: FracElement) -> sympy.Expr:
