@@ -39,10 +39,10 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
     names = system.coordinate_names
     # mass matrices, equations and the canonical part print the same expressions again (365 prints of 139
     # distinct ones for the 6-chain)
-    from holocon.expr import remembering, to_text
+    from holocon.expr import text_printer
     from holocon.render.sections import implicit_note
 
-    text = remembering(to_text)
+    text = text_printer()
     document: dict[str, Any] = {
         **_header("holocon/derivation", system),
         "time": system.time.name,
