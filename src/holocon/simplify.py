@@ -39,8 +39,12 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     candidates = [expr, cancelled, factor_terms(cancelled, fraction)]
     small = ops if cancelled is expr else sympy.count_ops(cancelled)
     if small <= FACTOR_MAX_OPS:
-        candidates += [sympy.expand(cancelled), _over_primitive(cancelled)]
         fraction = fraction or _as_fraction(cancelled)
+        if fraction is None or len(fraction.denom.terms()) == 1:
+            # a sum over a monomial, term by term; over a sum, every term would carry a copy of it (0.5 s of the
+            # circling pivot's tidy, for no shorter result over the built-in systems)
+            candidates.append(sympy.expand(cancelled))
+        candidates.append(_over_primitive(cancelled))
         if fraction is not None and small * len(cancelled.free_symbols) <= FACTOR_MAX_WORK:
             candidates.append(split_factors(fraction))
             moved = over_content(fraction)
