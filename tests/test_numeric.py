@@ -52,7 +52,11 @@ def test_only_nonzero_entries_are_generated() -> None:
     size = model.n + model.m
     assert size == 3
     # M = diag(m, m), J = [2x 2y]: entries (0,0), (1,1), (0,2), (1,2), (2,0), (2,1) are nonzero
-    assert sorted(int(k) for k in model.nonzero) == sorted(i * size + j for i, j in [(0, 0), (1, 1), (0, 2), (1, 2), (2, 0), (2, 1)])
+    assert sorted(int(k) for k in model.pattern) == sorted(i * size + j for i, j in [(0, 0), (1, 1), (0, 2), (1, 2), (2, 0), (2, 1)])
+    # and only M's and J's are generated: -J^T is J's mirror
+    assert [int(k) for k in model.nonzero] == [i * size + j for i, j in [(0, 0), (1, 1), (2, 0), (2, 1)]]
+    assert [int(k) for k in model.mirror] == [i * size + j for i, j in [(0, 2), (1, 2)]]
+    assert len(model.dynamics(0.0, [0.6, -0.8], [0.8, 0.6], 0.1, [1.0] * len(system.parameters))) == 4 + size
 
 
 def test_a_system_without_constraints_solves_with_the_mass_matrix_alone() -> None:
@@ -162,6 +166,18 @@ HOSTILE_SOURCES = [
     "def f(x):\n    return x\nf(1)\n",
     "def f(*x):\n    return x\n",
     "def f(x):\n    return sin(x) if x else 0\n",
+    "def f(x):\n    [*a] = x\n    return a\n",
+    "def f(x):\n    x[0] = 1\n    return x\n",
+    "def f(x):\n    x.y = 1\n    return x\n",
+    "def f(x):\n    return sin(*x)\n",
+    "def f(x):\n    return sin(x)(x)\n",
+    "def f(x):\n    return True\n",
+    "def f(x):\n    return (y := x)\n",
+    "def f(x):\n    return x // 2\n",
+    "def f(x):\n    return [x, {1: 2}]\n",
+    "def f(x: int):\n    return x\n",
+    "def f(x):\n    __y = x\n    return x\n",
+    "def f(x):\n    return x < 1\n",
 ]
 
 
@@ -169,6 +185,72 @@ HOSTILE_SOURCES = [
 def test_generated_source_that_is_not_plain_arithmetic_is_refused(source: str) -> None:
     with pytest.raises(UnsafeSource):
         validate_source(source)
+
+
+def test_a_refused_source_stays_refused_after_accepted_ones() -> None:
+    """The validation is memoized on the text: an accepted text does not vouch for another one."""
+    assert validate_source("def f(x):\n    return x\n") == "f"
+    for _ in range(2):
+        with pytest.raises(UnsafeSource):
+            function_from_source("def f(x):\n    return x.__class__\n")
+
+
+def test_tidied_source_computes_the_same_numbers() -> None:
+    """Float literals and (x*x) for x**2 (exponents and other bases untouched) give lambdify's numbers."""
+    from holocon.numeric import _tidy
+
+    source = "def f(x, y):\n    a = 2*x**2 - y/x**2 + (x - y)**2 + x**2**3 + 3**x\n    return [a, 0, -y**2, x**(-2)]\n"
+    tidied = _tidy(source)
+    assert tidied == (
+        "def f(x, y):\n    a = 2.0*(x*x) - y/(x*x) + (x - y)**2.0 + x**2.0**3.0 + 3.0**x\n    return [a, 0.0, -(y*y), x**(-2.0)]\n"
+    )
+    plain_f, tidy_f = function_from_source(source), function_from_source(tidied)
+    rng = np.random.default_rng(5)
+    for x, y in rng.uniform(-3, 3, (50, 2)):
+        assert np.allclose(tidy_f(float(x), float(y)), plain_f(float(x), float(y)), rtol=4e-16, atol=0)
+    x, y = rng.uniform(0.5, 2, (2, 7))  # arrays of states (holocon.ensemble) too
+    for tidy_value, plain_value in zip(tidy_f(x, y), plain_f(x, y)):
+        assert np.allclose(tidy_value, plain_value, rtol=4e-16, atol=0)
+
+
+def test_generated_outputs_are_read_into_new_float_arrays() -> None:
+    """struct reads a list of numbers; anything else (a complex, a wrong count) is numpy's conversion, as before."""
+    from holocon.numeric import _Floats
+
+    floats = _Floats(3)
+    values = floats([1.5, 2, np.float64(-0.25)])
+    assert values.dtype == float and values.flags.writeable and values.tolist() == [1.5, 2.0, -0.25]
+    assert floats([1.0, 2.0, 3.0]) is not floats([1.0, 2.0, 3.0])
+    assert floats([1.0, 2.0]).tolist() == [1.0, 2.0]
+    with pytest.raises(TypeError):
+        floats([1j, 2.0, 3.0])
+
+
+def test_the_band_solve_of_a_wider_band_agrees_with_the_dense_solve() -> None:
+    """S = J M^-1 J^T with bandwidth 2 (constraints k and k + 2 share a point) goes through LAPACK dpbsv."""
+    points = 6
+    coordinates = [f"{axis}{i}" for i in range(1, points + 1) for axis in "xy"]
+    kinetic = " + ".join(f"m{i}*(dot(x{i})**2 + dot(y{i})**2)/2" for i in range(1, points + 1))
+    rods = [f"x{i}**2 + y{i}**2 = 1" for i in (1, 2)]
+    rods += [f"(x{i + 2} - x{i})**2 + (y{i + 2} - y{i})**2 = 1" for i in range(1, points - 1)]
+    text = (
+        "name: braced\ncoordinates: [" + ", ".join(coordinates) + "]\nparameters:\n  g: 9.81\n"
+        + "".join(f"  m{i}: {1 + 0.25 * i}\n" for i in range(1, points + 1))
+        + f"kinetic: {kinetic}\npotential: " + " + ".join(f"m{i}*g*y{i}" for i in range(1, points + 1))
+        + "\nconstraints:\n" + "".join(f"  - {rod}\n" for rod in rods)
+    )
+    system = load_system_text(text, "braced")
+    dense = build_numeric_model(system, layout="dense")
+    banded = model_from_code(dense.code, system, "banded")
+    assert banded._solver.structure.bandwidth == 2
+    p = np.array([parameter.value for parameter in system.parameters], dtype=float)
+    rng = np.random.default_rng(3)
+    q, qd = rng.uniform(-1, 1, dense.n), rng.uniform(-1, 1, dense.n)
+    expected_qdd, expected_lambda = dense.accelerations(0.2, q, qd, 0.1, p)
+    qdd, scaled = banded.accelerations(0.2, q, qd, 0.1, p)
+    assert np.abs(qdd - expected_qdd).max() <= 1e-10 * max(1.0, float(np.abs(expected_qdd).max()))
+    assert np.abs(scaled - expected_lambda).max() <= 1e-10 * max(1.0, float(np.abs(expected_lambda).max()))
+    assert np.array_equal(banded.jacobian_matrix(0.2, q, p), dense.jacobian_matrix(0.2, q, p))
 
 
 def test_what_lambdify_writes_is_accepted_and_runs_with_numpy_alone() -> None:

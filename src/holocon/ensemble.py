@@ -121,10 +121,13 @@ def accelerations(
     matrices = np.zeros((size * size, count))
     for value, position in zip(values[:nonzero], model.nonzero):
         matrices[position] = value  # a constant entry comes back as a scalar: the assignment broadcasts it
+    # the -J^T block is not generated: it is the mirror of J's entries, the last ones of the matrix entries
+    for value, position in zip(values[nonzero - len(model.mirror) : nonzero], model.mirror):
+        matrices[position] = -np.asarray(value)
     right = np.empty((size, count))
     for row, value in enumerate(values[nonzero:]):
         right[row] = value
-    solution, ok = eliminate(matrices.reshape(size, size, count), right, model.nonzero)
+    solution, ok = eliminate(matrices.reshape(size, size, count), right, model.pattern)
     return solution[: model.n], solution[model.n :], ok
 
 

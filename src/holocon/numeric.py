@@ -17,20 +17,26 @@ after `validate_source` has parsed it and found nothing but one function of arit
 functions in FUNCTION_NAMES and list/tuple unpacking. This module imports neither sympy nor scipy at its top:
 a cached solve builds its model from text with numpy alone (`model_from_code`).
 
+The dynamics function returns the nonzero entries of M and of J (the -J^T block is J's mirror and is not
+generated), then b + Q and -c; the generated code is tidied (`_tidy`: float literals, x*x for x**2) and its
+list of numbers read into numpy by struct (`_Floats`), both measured on the 100-chain.
+
 The linear system of every step is solved by the cheapest of three layouts (`choose_layout`, measured in
 benchmarks/numeric.py):
-- "dense": the nonzero entries scattered into (n + m)^2 and numpy.linalg.solve (small systems);
+- "dense": the entries (and J's mirror) scattered into (n + m)^2 and numpy.linalg.solve (small systems);
 - "schur": where M is diagonal (Cartesian coordinates), Lambda from the m x m Schur complement
   S = J M^-1 J^T (assembled from J's nonzero entries only) and qdd = M^-1 (b + Q + J^T Lambda);
-- "banded": the same, with S solved as a symmetric positive definite band matrix (LAPACK dpbsv) when its
-  bandwidth is small (a chain's S is tridiagonal).
+- "banded": the same, with S solved as a symmetric positive definite band matrix when its bandwidth is
+  small: LAPACK dptsv where S is tridiagonal (a chain), dpbsv otherwise.
 The integration (holocon.solve) limits BLAS to one thread around these small solves.
 """
 
 from __future__ import annotations
 
 import ast
+import functools
 import json
+import struct
 import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -53,11 +59,6 @@ FUNCTION_NAMES = frozenset({
     "arctanh", "exp", "log", "sqrt", "abs", "sign", "power", "hypot", "exp2", "log2", "log10", "expm1", "log1p", "array",
 })
 CONSTANT_NAMES = frozenset({"pi", "e"})
-_ALLOWED_NODES = (
-    ast.Module, ast.FunctionDef, ast.arguments, ast.arg, ast.Assign, ast.Return, ast.Name, ast.Load, ast.Store,
-    ast.List, ast.Tuple, ast.BinOp, ast.UnaryOp, ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub, ast.UAdd,
-    ast.Call, ast.Constant, ast.Expr,
-)
 MAX_SOURCE_CHARS = 32 * 1024 * 1024
 LAYOUTS = ("auto", "dense", "schur", "banded")
 # Measured (benchmarks/numeric.py --part layouts): below this many unknowns the one dense LAPACK call beats
@@ -170,64 +171,100 @@ def validate_source(source: str) -> str:
     names) and returns; expressions of numbers, names, + - * / ** and calls of FUNCTION_NAMES. Every name
     read must be an argument, an earlier assignment, a FUNCTION_NAMES function or pi/e.
     """
+    return _compiled(source).co_name
+
+
+_BINARY_OPERATORS = frozenset({ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow})
+_UNARY_OPERATORS = frozenset({ast.USub, ast.UAdd})
+_NUMBER_TYPES = frozenset({int, float})  # exact types: bool (an int subclass), complex, str, bytes, None are refused
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled(source: str) -> types.CodeType:
+    """The code object of the one function of a validated source (UnsafeSource otherwise).
+
+    One pass over the syntax tree, which is then compiled as it is (not parsed again). Memoized on the text:
+    a cached solve validates its sources when it reads the entry and again when it builds the functions,
+    and the same text always gets the same verdict (a refusal raises, and is not memoized).
+    """
     if len(source) > MAX_SOURCE_CHARS:
         raise UnsafeSource("generated source too long")
     try:
         tree = ast.parse(source, mode="exec")
     except (SyntaxError, ValueError, MemoryError, RecursionError) as error:
         raise UnsafeSource(f"not Python: {error}") from None
-    if len(tree.body) != 1 or not isinstance(tree.body[0], ast.FunctionDef):
+    if len(tree.body) != 1 or type(tree.body[0]) is not ast.FunctionDef or tree.type_ignores:
         raise UnsafeSource("expected exactly one function definition")
     function = tree.body[0]
     arguments = function.args
     if function.decorator_list or function.returns or arguments.defaults or arguments.kw_defaults or arguments.vararg \
             or arguments.kwarg or arguments.kwonlyargs or arguments.posonlyargs or getattr(function, "type_params", None):
         raise UnsafeSource("unexpected function signature")
-    for node in ast.walk(tree):
-        if not isinstance(node, _ALLOWED_NODES):
-            raise UnsafeSource(f"{type(node).__name__} is not allowed")
-        if isinstance(node, ast.arg) and node.annotation is not None:
-            raise UnsafeSource("annotations are not allowed")
-        if isinstance(node, ast.Constant) and (isinstance(node.value, bool) or not isinstance(node.value, (int, float))):
-            raise UnsafeSource(f"constant {node.value!r} is not allowed")
-        if isinstance(node, ast.Call):
-            if node.keywords or not isinstance(node.func, ast.Name) or node.func.id not in FUNCTION_NAMES:
-                raise UnsafeSource("only calls of numpy's elementary functions are allowed")
-        if isinstance(node, ast.Name) and node.id.startswith("__"):
-            raise UnsafeSource(f"name {node.id} is not allowed")
-    known = {arg.arg for arg in arguments.args} | FUNCTION_NAMES | CONSTANT_NAMES
+    if any(argument.annotation is not None for argument in arguments.args):
+        raise UnsafeSource("annotations are not allowed")
+    known = {argument.arg for argument in arguments.args} | FUNCTION_NAMES | CONSTANT_NAMES
     body = function.body
-    if not body or not isinstance(body[-1], ast.Return) or body[-1].value is None:
+    if not body or type(body[-1]) is not ast.Return or body[-1].value is None:
         raise UnsafeSource("the function must end in a return")
     for statement in body:
-        if isinstance(statement, ast.Expr) and isinstance(statement.value, ast.Constant) and isinstance(statement.value.value, str):
-            continue  # pragma: no cover - a docstring (refused above: str constants are not allowed)
-        if isinstance(statement, ast.Assign):
-            _check_reads(statement.value, known)
+        kind = type(statement)
+        if kind is ast.Assign:
+            _check_expression(statement.value, known)
             for target in statement.targets:
                 for name in _targets(target):
                     if name in FUNCTION_NAMES or name in CONSTANT_NAMES:
                         raise UnsafeSource(f"'{name}' may not be assigned")
                     known.add(name)
-        elif isinstance(statement, ast.Return):
-            _check_reads(statement.value, known)
+        elif kind is ast.Return:
+            _check_expression(statement.value, known)
         else:
-            raise UnsafeSource(f"{type(statement).__name__} statements are not allowed")
-    return function.name
+            raise UnsafeSource(f"{kind.__name__} statements are not allowed")
+    module = compile(tree, "<holocon>", "exec")
+    return next(const for const in module.co_consts if isinstance(const, types.CodeType) and const.co_name == function.name)
+
+
+def _check_expression(expression: ast.expr, known: set[str]) -> None:
+    """UnsafeSource unless `expression` is numbers, known names, + - * / ** and calls of FUNCTION_NAMES."""
+    stack = [expression]
+    while stack:
+        node = stack.pop()
+        kind = type(node)
+        if kind is ast.Name:
+            if type(node.ctx) is not ast.Load or node.id not in known or node.id.startswith("__"):
+                raise UnsafeSource(f"unknown name '{node.id}'")
+        elif kind is ast.BinOp:
+            if type(node.op) not in _BINARY_OPERATORS:
+                raise UnsafeSource(f"{type(node.op).__name__} is not allowed")
+            stack.append(node.left)
+            stack.append(node.right)
+        elif kind is ast.Constant:
+            if type(node.value) not in _NUMBER_TYPES:
+                raise UnsafeSource(f"constant {node.value!r} is not allowed")
+        elif kind is ast.UnaryOp:
+            if type(node.op) not in _UNARY_OPERATORS:
+                raise UnsafeSource(f"{type(node.op).__name__} is not allowed")
+            stack.append(node.operand)
+        elif kind is ast.Call:
+            if node.keywords or type(node.func) is not ast.Name or node.func.id not in FUNCTION_NAMES:
+                raise UnsafeSource("only calls of numpy's elementary functions are allowed")
+            stack.extend(node.args)
+        elif kind is ast.List or kind is ast.Tuple:
+            if type(node.ctx) is not ast.Load:
+                raise UnsafeSource("only names can be assigned")
+            stack.extend(node.elts)
+        else:
+            raise UnsafeSource(f"{kind.__name__} is not allowed")
 
 
 def _targets(target: ast.expr) -> list[str]:
-    if isinstance(target, ast.Name):
+    kind = type(target)
+    if kind is ast.Name:
+        if target.id.startswith("__"):
+            raise UnsafeSource(f"name {target.id} is not allowed")
         return [target.id]
-    if isinstance(target, (ast.List, ast.Tuple)):
+    if kind is ast.List or kind is ast.Tuple:
         return [name for element in target.elts for name in _targets(element)]
     raise UnsafeSource("only names can be assigned")
-
-
-def _check_reads(expression: ast.expr, known: set[str]) -> None:
-    for node in ast.walk(expression):
-        if isinstance(node, ast.Name) and (not isinstance(node.ctx, ast.Load) or node.id not in known):
-            raise UnsafeSource(f"unknown name '{node.id}'")
 
 
 def _namespace() -> dict[str, object]:
@@ -239,22 +276,60 @@ def _namespace() -> dict[str, object]:
 
 def function_from_source(source: str, label: str = "generated") -> Callable:
     """The function a validated generated source defines, executed with numpy's functions and nothing else."""
-    name = validate_source(source)
-    module = compile(source, f"<holocon {label}>", "exec")
     # The function is made from its compiled body alone (no module is run): a validated, closure-free
     # function of arithmetic whose only globals are numpy's elementary functions.
-    body = next(const for const in module.co_consts if isinstance(const, types.CodeType) and const.co_name == name)
-    return types.FunctionType(body, _namespace(), name)
+    body = _compiled(source).replace(co_filename=f"<holocon {label}>")
+    return types.FunctionType(body, _namespace(), body.co_name)
+
+
+def _tidy(source: str) -> str:
+    """Generated source with integer literals written as floats and name**2 as (name*name).
+
+    On Python floats (a single state) a call of the 100-chain's dynamics took 95 instead of 133 us, with the
+    same numbers: int op float converts the int exactly below 2**53 (and numpy casts a Python int operand to
+    float64 anyway), and x*x is the correctly rounded square, which numpy's x**2 on arrays computes too. The
+    parentheses keep the order of evaluation. Token by token, not through ast.unparse, whose recursion a
+    200-term sum exceeds.
+    """
+    import io
+    import tokenize
+
+    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
+    line_starts = [0]
+    for line in source.splitlines(keepends=True):
+        line_starts.append(line_starts[-1] + len(line))
+
+    def offset(position: tuple[int, int]) -> int:
+        return line_starts[position[0] - 1] + position[1]
+
+    edits: list[tuple[int, int, str]] = []
+    index = 0
+    while index < len(tokens):
+        token = tokens[index]
+        following = [tokens[index + k].string if index + k < len(tokens) else "" for k in (1, 2, 3)]
+        if token.type == tokenize.NAME and following[:2] == ["**", "2"] and following[2] != "**" \
+                and (index == 0 or tokens[index - 1].string != "."):
+            edits.append((offset(token.start), offset(tokens[index + 2].end), f"({token.string}*{token.string})"))
+            index += 3
+            continue
+        if token.type == tokenize.NUMBER and token.string.isdigit() and int(token.string) < 2**53:
+            edits.append((offset(token.start), offset(token.end), f"{int(token.string)}.0"))
+        index += 1
+    pieces, last = [], 0
+    for begin, finish, text in edits:
+        pieces += [source[last:begin], text]
+        last = finish
+    return "".join(pieces) + source[last:]
 
 
 def generate_source(args: list, expr: object) -> str:
-    """The source text of lambdify(args, expr, modules="numpy", cse=True), checked by validate_source."""
+    """The source text of lambdify(args, expr, modules="numpy", cse=True), tidied (_tidy) and checked by validate_source."""
     import inspect
 
     import sympy
 
     function = sympy.lambdify(args, expr, modules="numpy", cse=True)
-    source = inspect.getsource(function)
+    source = _tidy(inspect.getsource(function))
     validate_source(source)
     return source
 
@@ -271,7 +346,7 @@ class NumericCode:
 
     info: SystemInfo
     sources: Mapping[str, str]  # CODE_FUNCTIONS (+ "initial" when the initial values are numbers of the parameters)
-    nonzero: tuple[int, ...]
+    nonzero: tuple[int, ...]  # flat (n + m)^2 positions of the generated entries of M, then of J (row by row)
     conservative: bool
 
     def read_as(self, source: str) -> NumericCode:
@@ -302,7 +377,11 @@ class NumericCode:
         if any(name not in sources for name in CODE_FUNCTIONS) or any(key not in (*CODE_FUNCTIONS, "initial") for key in sources):
             raise ValueError("unexpected set of functions")
         nonzero = tuple(int(index) for index in data["nonzero"])
-        return cls(SystemInfo.from_json(data["info"]), sources, nonzero, bool(data["conservative"]))
+        info = SystemInfo.from_json(data["info"])
+        n, size = len(info.coordinate_names), len(info.coordinate_names) + len(info.constraint_texts)
+        if any(not 0 <= index < size * size or index % size >= n for index in nonzero):
+            raise ValueError("matrix entries outside M and J")
+        return cls(info, sources, nonzero, bool(data["conservative"]))
 
 
 def generate_code(system: System, derivation: Derivation | None = None) -> NumericCode:
@@ -321,11 +400,15 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
     n, m = len(q), len(system.constraints)
 
     augmented = augmented_matrix(derivation.mass_matrix, derivation.constraint_jacobian)
-    nonzero = [(i, j) for i in range(n + m) for j in range(n + m) if augmented[i, j] != 0]
+    # M's and J's nonzero entries, row by row (M first): the -J^T block is J's mirror and is not generated,
+    # which made the 100-chain's output 1296 -> 898 numbers per call (each costs ~30 ns to read into numpy)
+    nonzero = [(i, j) for i in range(n + m) for j in range(n) if augmented[i, j] != 0]
     right_side = [*derivation.forcing, *(-entry for entry in derivation.constraint_bias)]
-    constraints = sympy.Matrix(list(system.constraints)) if m else sympy.Matrix([0])
-    jacobian = derivation.constraint_jacobian if m else sympy.zeros(1, n)
-    rate = constraints.diff(t) if m else sympy.Matrix([0])
+    # flat lists, not Matrix (which lambdify returns as numpy.array([[f1], [f2], ...]) built on every call)
+    constraints = list(system.constraints) if m else [sympy.Integer(0)]
+    # J's nonzero entries in the order of the dynamics output (a chain's dense J is 99 % zeros)
+    jacobian = [augmented[i, j] for i, j in nonzero if i >= n]
+    rate = [f.diff(t) for f in constraints]
 
     lagrangian0 = system.lagrangian0
     energy = energy_function(lagrangian0, qd)
@@ -357,31 +440,35 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
 
 @dataclass(frozen=True)
 class _Structure:
-    """Where M's diagonal and J's entries sit in the dynamics output, and the pattern of S = J M^-1 J^T."""
+    """Where M's and J's entries sit in the dynamics output, J's mirror -J^T, and the pattern of S = J M^-1 J^T."""
 
-    diagonal: np.ndarray  # output index of M_ii, i = 0..n-1
-    j_values: np.ndarray  # output index of each J entry
+    count: int  # generated matrix entries: M's, then J's
+    j_start: int  # J's entries are values[j_start:count]
     j_rows: np.ndarray
     j_cols: np.ndarray
+    mirror: np.ndarray  # flat (n + m)^2 position of -J_kj (row j, column n + k) for each J entry
+    diagonal: np.ndarray | None  # output index of M_ii, i = 0..n-1, when M is diagonal (None otherwise)
     pair_left: np.ndarray  # for each product J_ki J_li (k >= l): positions in the J entry list
     pair_right: np.ndarray
-    pair_slot: np.ndarray  # where the product lands (flat m x m, or flat band array)
-    pair_mirror: np.ndarray  # the transposed flat m x m slot (dense layout)
+    pair_slot: np.ndarray  # where the product lands in the flat m x m matrix
+    pair_mirror: np.ndarray  # the transposed flat m x m slot (dense Schur layout)
     bandwidth: int
 
 
-def _structure(nonzero: np.ndarray, n: int, m: int) -> _Structure | None:
-    """The Schur complement's index arrays, or None when M is not diagonal (or a zero sits on its diagonal)."""
+def _structure(nonzero: np.ndarray, n: int, m: int) -> _Structure:
+    """The index arrays of the generated entries; the Schur complement's too when M is diagonal with no zero on it."""
     size = n + m
     rows, cols = np.divmod(nonzero, size)
-    in_m = (rows < n) & (cols < n)
-    if np.any(rows[in_m] != cols[in_m]) or np.count_nonzero(in_m) != n:
-        return None
-    diagonal = np.empty(n, dtype=np.intp)
-    diagonal[rows[in_m]] = np.flatnonzero(in_m)
-    in_j = (rows >= n) & (cols < n)
-    j_values = np.flatnonzero(in_j)
-    j_rows, j_cols = rows[in_j] - n, cols[in_j]
+    in_m = rows < n
+    j_start = int(np.count_nonzero(in_m))
+    if np.any(in_m[j_start:]) or np.any(cols >= n):
+        raise ValueError("the generated entries must be M's, then J's")
+    j_rows, j_cols = rows[j_start:] - n, cols[j_start:]
+    mirror = j_cols * size + n + j_rows
+    diagonal = None
+    if not np.any(rows[:j_start] != cols[:j_start]) and j_start == n:
+        diagonal = np.empty(n, dtype=np.intp)
+        diagonal[rows[:j_start]] = np.arange(n)
     left, right = [], []
     for i in range(n):
         entries = np.flatnonzero(j_cols == i)
@@ -393,19 +480,19 @@ def _structure(nonzero: np.ndarray, n: int, m: int) -> _Structure | None:
     left_a, right_a = np.array(left, dtype=np.intp), np.array(right, dtype=np.intp)
     k, l = j_rows[left_a], j_rows[right_a]
     bandwidth = int((k - l).max(initial=0))
-    return _Structure(diagonal, j_values, j_rows, j_cols, left_a, right_a, k * m + l, l * m + k, bandwidth)
+    return _Structure(len(nonzero), j_start, j_rows, j_cols, mirror, diagonal, left_a, right_a, k * m + l, l * m + k, bandwidth)
 
 
 def choose_layout(nonzero: np.ndarray, n: int, m: int, layout: str = "auto") -> str:
     """The linear-algebra layout for these sizes and this sparsity (see the module docstring)."""
-    structure = _structure(nonzero, n, m) if m else None
+    diagonal = _structure(nonzero, n, m).diagonal is not None if m else False
     if layout != "auto":
-        if layout in ("schur", "banded") and structure is None:
+        if layout in ("schur", "banded") and not diagonal:
             raise ValueError(f"the {layout} layout needs a diagonal mass matrix")
         return layout
-    if structure is None or n + m < SCHUR_MIN_UNKNOWNS:
+    if not diagonal or n + m < SCHUR_MIN_UNKNOWNS:
         return "dense"
-    if m >= BANDED_MIN_CONSTRAINTS and structure.bandwidth <= m // 4:
+    if m >= BANDED_MIN_CONSTRAINTS and _structure(nonzero, n, m).bandwidth <= m // 4:
         return "banded"
     return "schur"
 
@@ -416,47 +503,55 @@ class _Solver:
     def __init__(self, nonzero: np.ndarray, n: int, m: int, layout: str) -> None:
         self.n, self.m, self.layout = n, m, layout
         self.nonzero = nonzero
-        self.count = len(nonzero)
-        self._j_positions: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.structure = _structure(nonzero, n, m) if layout in ("schur", "banded") else None
+        s = self.structure = _structure(nonzero, n, m)
+        self.count, self.j_start = s.count, s.j_start
+        # M's diagonal is the first n outputs when generated row by row: a slice (a view), not a gather
+        self.diagonal_slice = s.diagonal is not None and bool(np.array_equal(s.diagonal, np.arange(n)))
         if layout == "banded":
             from scipy.linalg import lapack
 
-            s = self.structure
-            # lower band storage of LAPACK: ab[k - l, l] = S[k, l] for k >= l
             s_rows, s_cols = np.divmod(s.pair_slot, m)
-            self.band_slot = (s_rows - s_cols) * m + s_cols
-            self.pbsv = lapack.dpbsv
+            if s.bandwidth <= 1:
+                # tridiagonal S: LAPACK dptsv on its diagonal (slots 0..m-1) and subdiagonal (m..2m-2), a
+                # third of dpbsv's time per call at m = 100 (3.7 against 11 us, measured)
+                self.band_slot = (s_rows - s_cols) * m + s_cols
+                self.band_size = 2 * m
+                self.ptsv = lapack.dptsv
+            else:
+                # lower band storage ab[k - l, l] = S[k, l], laid out column-major so that LAPACK gets it without a copy
+                self.band_slot = s_cols * (s.bandwidth + 1) + (s_rows - s_cols)
+                self.band_size = (s.bandwidth + 1) * m
+                self.pbsv = lapack.dpbsv
 
     def jacobian_times(self, values: np.ndarray, vector: np.ndarray) -> np.ndarray:
         """J @ vector, from J's entries in a dynamics output."""
-        if self._j_positions is None:
-            size = self.n + self.m
-            rows, cols = np.divmod(self.nonzero, size)
-            in_j = (rows >= self.n) & (cols < self.n)
-            self._j_positions = (np.flatnonzero(in_j), rows[in_j] - self.n, cols[in_j])
-        positions, rows, cols = self._j_positions
-        return np.bincount(rows, values[positions] * vector[cols], minlength=self.m)
+        s = self.structure
+        return np.bincount(s.j_rows, values[self.j_start : self.count] * vector[s.j_cols], minlength=self.m)
 
     def solve(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n, m = self.n, self.m
+        """qdd and Lambda from one dynamics output (a float array)."""
+        n, m, count = self.n, self.m, self.count
+        s = self.structure
         if self.layout == "dense":
             size = n + m
             matrix = np.zeros(size * size)
-            matrix[self.nonzero] = values[: self.count]
-            solution = np.linalg.solve(matrix.reshape(size, size), values[self.count :])
+            matrix[self.nonzero] = values[:count]
+            matrix[s.mirror] = -values[self.j_start : count]
+            solution = np.linalg.solve(matrix.reshape(size, size), values[count:])
             return solution[:n], solution[n:]
-        s = self.structure
-        inverse_mass = 1.0 / values[s.diagonal]
-        forcing = values[self.count : self.count + n]
-        bias = values[self.count + n :]
-        j = values[s.j_values]
-        free = inverse_mass * forcing  # M^-1 (b + Q)
-        products = j[s.pair_left] * j[s.pair_right] * inverse_mass[s.j_cols[s.pair_left]]
-        right = bias - np.bincount(s.j_rows, j * free[s.j_cols], minlength=m)
+        inverse_mass = 1.0 / (values[:n] if self.diagonal_slice else values[s.diagonal])
+        j = values[self.j_start : count]
+        forcing = values[count : count + n]
+        bias = values[count + n :]
+        scaled = j * inverse_mass[s.j_cols]  # the entries of J M^-1
+        products = scaled[s.pair_left] * j[s.pair_right]
+        right = bias - np.bincount(s.j_rows, scaled * forcing[s.j_cols], minlength=m)
         if self.layout == "banded":
-            band = np.bincount(self.band_slot, products, minlength=(s.bandwidth + 1) * m).reshape(s.bandwidth + 1, m)
-            _, multipliers, info = self.pbsv(band, right, lower=1, overwrite_ab=1, overwrite_b=0)
+            band = np.bincount(self.band_slot, products, minlength=self.band_size)
+            if s.bandwidth <= 1:
+                _, _, multipliers, info = self.ptsv(band[:m], band[m : 2 * m - 1], right, overwrite_d=1, overwrite_e=1, overwrite_b=1)
+            else:
+                _, multipliers, info = self.pbsv(band.reshape(m, s.bandwidth + 1).T, right, lower=1, overwrite_ab=1, overwrite_b=1)
             if info != 0:
                 raise np.linalg.LinAlgError("the Schur complement is not positive definite")
         else:
@@ -464,7 +559,7 @@ class _Solver:
             off = s.pair_slot != s.pair_mirror
             schur += np.bincount(s.pair_mirror[off], products[off], minlength=m * m)
             multipliers = np.linalg.solve(schur.reshape(m, m), right)
-        qdd = free + inverse_mass * np.bincount(s.j_cols, j * multipliers[s.j_rows], minlength=n)
+        qdd = inverse_mass * (forcing + np.bincount(s.j_cols, j * multipliers[s.j_rows], minlength=n))
         return qdd, multipliers
 
 
@@ -478,10 +573,10 @@ class NumericModel:
     system: System | SystemInfo
     n: int  # coordinates
     m: int  # constraints
-    dynamics: Callable[..., list]  # (t, q, qd, mu, p) -> the nonzero entries of [M -J^T; J 0], then b + Q and -c
-    nonzero: np.ndarray  # the flat positions of those entries in the (n + m) x (n + m) matrix
+    dynamics: Callable[..., list]  # (t, q, qd, mu, p) -> the nonzero entries of M, then of J, then b + Q and -c
+    nonzero: np.ndarray  # the flat positions of those M and J entries in [M -J^T; J 0], (n + m) x (n + m)
     constraints: Callable[..., Vector]  # (t, q, p) -> f
-    jacobian: Callable[..., Vector]  # (t, q, p) -> J = df/dq
+    jacobian: Callable[..., Vector]  # (t, q, p) -> J = df/dq: its nonzero entries, in the order of dynamics' J entries
     constraint_rate: Callable[..., Vector]  # (t, q, p) -> df/dt, so that the velocity constraint is J qd + df/dt
     energy: Callable[..., float]  # (t, q, qd, p) -> h = qd . dL0/dqd - L0
     potential: Callable[..., float]  # (t, q, p) -> -L0 at qd = 0 (V for natural Lagrangians)
@@ -490,6 +585,7 @@ class NumericModel:
     layout: str = "auto"  # how accelerations() solves the linear system: one of LAYOUTS
     initial: Callable[..., list] | None = None  # (p) -> the file's initial values, in info.initial_keys order
     _solver: Any = field(default=None, repr=False, compare=False)
+    _floats: Any = field(default=None, repr=False, compare=False)  # {"dynamics" | "constraints": _Floats}
 
     def __post_init__(self) -> None:
         nonzero = np.asarray(self.nonzero, dtype=np.intp)
@@ -497,18 +593,33 @@ class NumericModel:
         layout = choose_layout(nonzero, self.n, self.m, self.layout)
         object.__setattr__(self, "layout", layout)
         object.__setattr__(self, "_solver", _Solver(nonzero, self.n, self.m, layout))
+        sizes = {"dynamics": len(nonzero) + self.n + self.m, "constraints": max(self.m, 1)}
+        object.__setattr__(self, "_floats", {name: _Floats(size) for name, size in sizes.items()})
 
     @property
     def info(self) -> SystemInfo:
         """The plain-data summary of the system."""
         return self.code.info if self.code is not None else system_info(self.system)
 
+    @property
+    def mirror(self) -> np.ndarray:
+        """The flat positions of -J^T's entries in [M -J^T; J 0], one per J entry (dynamics' last len(mirror) matrix entries)."""
+        return self._solver.structure.mirror
+
+    @property
+    def pattern(self) -> np.ndarray:
+        """The flat positions of every nonzero entry of [M -J^T; J 0]: the generated ones and J's mirror."""
+        return np.concatenate([self.nonzero, self.mirror])
+
     def accelerations(self, t: float, q: Vector, qd: Vector, mu: float, p: Vector) -> tuple[Vector, Vector]:
         """qdd and the scaled multipliers Lambda_k = lambda_k exp(-mu t) at one state (numpy linear solve)."""
-        values = np.asarray(self.dynamics(t, plain(q), plain(qd), mu, plain(p)), dtype=float)
         # Only the nonzero entries are generated and scattered into place: building M, J (mostly zeros for
         # a chain) as nested lists and joining them was two thirds of the time per step of an 8-chain.
-        return self._solver.solve(values)
+        return self._solver.solve(self.dynamics_values(t, plain(q), plain(qd), mu, plain(p)))
+
+    def dynamics_values(self, t: float, q: list, qd: list, mu: float, p: list) -> np.ndarray:
+        """The dynamics output at one state (q, qd, p as lists of Python floats) as a float array."""
+        return self._floats["dynamics"](self.dynamics(t, q, qd, mu, p))
 
     def residuals(self, t: float, q: Vector, qd: Vector, p: Vector) -> tuple[Vector, Vector]:
         """Position and velocity constraint residuals f(q, t) and J qd + df/dt."""
@@ -518,15 +629,18 @@ class NumericModel:
 
     def jacobian_matrix(self, t: float, q: Vector, p: Vector) -> np.ndarray:
         """J as an m x n array."""
-        return np.asarray(self.jacobian(t, plain(q), plain(p)), dtype=float).reshape(self.m, self.n)
+        s = self._solver.structure
+        matrix = np.zeros((self.m, self.n))
+        matrix[s.j_rows, s.j_cols] = self.jacobian(t, plain(q), plain(p))
+        return matrix
 
     def constraint_values(self, t: float, q: Vector, p: Vector) -> Vector:
         """f as a vector."""
-        return np.asarray(self.constraints(t, plain(q), plain(p)), dtype=float).reshape(self.m)
+        return self._floats["constraints"](self.constraints(t, plain(q), plain(p))).reshape(self.m)
 
     def rate_values(self, t: float, q: Vector, p: Vector) -> Vector:
         """df/dt as a vector."""
-        return np.asarray(self.constraint_rate(t, plain(q), plain(p)), dtype=float).reshape(self.m)
+        return self._floats["constraints"](self.constraint_rate(t, plain(q), plain(p))).reshape(self.m)
 
     def initial_values(self, p: Vector) -> dict[str, float] | None:
         """The file's initial values at parameters p, or None when they are not plain numbers of the parameters."""
@@ -534,6 +648,23 @@ class NumericModel:
             return None
         values = self.initial(p)
         return {key: float(value) for key, value in zip(self.info.initial_keys, values)}
+
+
+class _Floats:
+    """A generated function's list of numbers as a new float array, filled by struct in one C loop: three times
+    as fast as numpy.asarray on the list (10 against 29 us for the 100-chain's 898 numbers), the same values."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.pack_into = struct.Struct(f"{size}d").pack_into
+
+    def __call__(self, values: Sequence[float]) -> np.ndarray:
+        array = np.empty(self.size)
+        try:
+            self.pack_into(array, 0, *values)
+        except (struct.error, TypeError):  # not numbers, or not as many (arrays of states): numpy's conversion
+            return np.asarray(values, dtype=float).reshape(-1)
+        return array
 
 
 def plain(vector: Vector) -> Vector | list:

@@ -79,10 +79,22 @@ def project(model: NumericModel, t: float, q: np.ndarray, qd: np.ndarray, p: np.
         f = model.constraint_values(t, q, p)
         if np.abs(f).max() <= 1e-15 * max(1.0, float(np.abs(q).max())):
             break
-        q -= np.linalg.lstsq(model.jacobian_matrix(t, q, p), f, rcond=None)[0]
+        q -= _minimum_norm(model.jacobian_matrix(t, q, p), f)
     jacobian = model.jacobian_matrix(t, q, p)
-    qd = qd - np.linalg.lstsq(jacobian, jacobian @ qd + model.rate_values(t, q, p), rcond=None)[0]
+    qd = qd - _minimum_norm(jacobian, jacobian @ qd + model.rate_values(t, q, p))
     return q, qd
+
+
+def _minimum_norm(jacobian: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """The least-norm x with J x = right, J^T (J J^T)^-1 right, for J of full row rank; lstsq (SVD) where J J^T is singular.
+
+    The normal equations took 0.3 ms for the 100-chain's 100 x 200 J where lstsq took 2.2 ms (same step to 5e-13);
+    the steps are corrections of ~1e-10, so squaring J's condition number costs nothing visible.
+    """
+    try:
+        return jacobian.T @ np.linalg.solve(jacobian @ jacobian.T, right)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(jacobian, right, rcond=None)[0]
 
 
 @dataclass(frozen=True)
@@ -148,18 +160,22 @@ def _integrate_steps(
     evaluations = 0
     last: list[Any] = [None, None, None]  # t, y and dynamics output of the latest evaluation (FSAL methods reuse it)
 
+    dynamics_values, solve_values = model.dynamics_values, model._solver.solve
+    zeros = np.zeros(n)
+
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
-        values = np.asarray(model.dynamics(t, y[:n].tolist(), y[n:].tolist(), mu, p_list), dtype=float)
+        values = dynamics_values(t, y[:n].tolist(), y[n:].tolist(), mu, p_list)
         try:
-            qdd, _ = model._solver.solve(values)
+            qdd, _ = solve_values(values)
         except np.linalg.LinAlgError:
             raise _IntegrationFailure(t, "the equations of motion are singular here (the augmented matrix [M -J^T; J 0] cannot be inverted)") from None
-        if not np.all(np.isfinite(qdd)):
+        # qdd . 0 is 0 exactly when every entry is finite and NaN otherwise: one call instead of isfinite and all
+        if not math.isfinite(qdd @ zeros):
             raise _IntegrationFailure(t, "the accelerations are not finite (a singular or overflowing expression)")
         last[0], last[1], last[2] = t, y, values
-        return np.concatenate([y[n:], qdd])
+        return np.concatenate((y[n:], qdd))
 
     def residuals(t: float, y: np.ndarray) -> tuple[float, float]:
         if not m:
