@@ -134,21 +134,29 @@ def _rank(block: np.ndarray) -> int:
     return int(np.linalg.matrix_rank(block, tol=1e-9 * max(1.0, np.abs(block).max())))
 
 
-def _numeric_rank(model: NumericModel, columns: Sequence[int], t: float, base: np.ndarray, free: Sequence[int], p: np.ndarray) -> int:
-    """Rank of J[:, columns] at a few pseudo-random values of the free coordinates (the best one seen)."""
+def _full_row_rank(block: np.ndarray) -> bool:
+    """Whether the block's rank (_rank) is its number of rows.
+
+    A row of zeros says no without the SVD: the 100-chain's first velocity subsets (the first links' columns)
+    leave the last rows empty, and 201 SVDs of 100 x 100 blocks were 0.2 s of its start-up.
+    """
+    return bool(block.any(axis=1).all()) and _rank(block) == block.shape[0]
+
+
+def _numeric_full_rank(model: NumericModel, columns: Sequence[int], t: float, base: np.ndarray, free: Sequence[int], p: np.ndarray) -> bool:
+    """Whether J[:, columns] has full row rank at one of a few pseudo-random values of the free coordinates."""
     rng = np.random.default_rng(20261213)
-    best = 0
     for _ in range(3):
         q = base.copy()
         q[list(free)] = rng.uniform(-1.3, 1.7, size=len(free))
         block = model.jacobian_matrix(t, q, p)[:, list(columns)]
-        if np.all(np.isfinite(block)):
-            best = max(best, _rank(block))
-    return best
+        if np.all(np.isfinite(block)) and _full_row_rank(block):
+            return True
+    return False
 
 
 def _first_full_rank(
-    unknown: Sequence[int], preferred: Sequence[int], m: int, rank_of: Callable[[list[int]], int]
+    unknown: Sequence[int], preferred: Sequence[int], m: int, full_rank: Callable[[list[int]], bool]
 ) -> list[int] | None:
     """The first m of the unknown indices (preferred ones first, at most 201 subsets tried) whose block has rank m."""
     if len(unknown) < m:
@@ -157,14 +165,14 @@ def _first_full_rank(
     for count, subset in enumerate(itertools.combinations(ordered, m)):
         if count > 200:
             break
-        if rank_of(list(subset)) == m:
+        if full_rank(list(subset)):
             return list(subset)
     return None
 
 
 def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Sequence[int], t: float, base: np.ndarray, p: np.ndarray) -> list[int] | None:
     """m of the unknown coordinates whose Jacobian block is generically invertible, preferring `preferred`."""
-    return _first_full_rank(unknown, preferred, model.m, lambda subset: _numeric_rank(model, subset, t, base, unknown, p))
+    return _first_full_rank(unknown, preferred, model.m, lambda subset: _numeric_full_rank(model, subset, t, base, unknown, p))
 
 
 def _newton(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray | None:
@@ -290,7 +298,7 @@ def consistent_initial_state(
     rate = model.rate_values(t, q, p)
     given_v = [i for i, name in enumerate(names) if f"dot({name})" in values]
     unknown_v = [i for i in range(n) if i not in given_v]
-    chosen_v = _first_full_rank(unknown_v, (subset or []) + preferred, m, lambda cols: _rank(jacobian[:, cols]))
+    chosen_v = _first_full_rank(unknown_v, (subset or []) + preferred, m, lambda cols: _full_row_rank(jacobian[:, cols]))
     if chosen_v is not None:
         others = [i for i in range(n) if i not in chosen_v]
         qd[chosen_v] = np.linalg.solve(jacobian[:, chosen_v], -(rate + jacobian[:, others] @ qd[others]))

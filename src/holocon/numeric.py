@@ -485,14 +485,15 @@ def _structure(nonzero: np.ndarray, n: int, m: int) -> _Structure:
 
 def choose_layout(nonzero: np.ndarray, n: int, m: int, layout: str = "auto") -> str:
     """The linear-algebra layout for these sizes and this sparsity (see the module docstring)."""
-    diagonal = _structure(nonzero, n, m).diagonal is not None if m else False
+    structure = _structure(nonzero, n, m) if m else None
+    diagonal = structure is not None and structure.diagonal is not None
     if layout != "auto":
         if layout in ("schur", "banded") and not diagonal:
             raise ValueError(f"the {layout} layout needs a diagonal mass matrix")
         return layout
     if not diagonal or n + m < SCHUR_MIN_UNKNOWNS:
         return "dense"
-    if m >= BANDED_MIN_CONSTRAINTS and _structure(nonzero, n, m).bandwidth <= m // 4:
+    if m >= BANDED_MIN_CONSTRAINTS and structure.bandwidth <= m // 4:
         return "banded"
     return "schur"
 
