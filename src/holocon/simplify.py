@@ -36,14 +36,13 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     if ops > CANCEL_MAX_OPS:
         return expr
     cancelled, fraction = cancel_fraction(expr)
-    # expand splits (a + b)/c into a/c + b/c, which is how the paper writes the disk's accelerations
     candidates = [expr, cancelled, factor_terms(cancelled, fraction)]
     small = ops if cancelled is expr else sympy.count_ops(cancelled)
     if small <= FACTOR_MAX_OPS:
         fraction = fraction or _as_fraction(cancelled)
         if fraction is None or len(fraction.denom.terms()) == 1:
-            # a sum over a monomial, term by term; over a sum, every term would carry a copy of it (0.5 s of the
-            # circling pivot's tidy, for no shorter result over the built-in systems)
+            # (a + b)/c as a/c + b/c, as the paper writes the disk's accelerations: over a monomial only; over a
+            # sum every term would carry a copy of it (0.5 s of the circling pivot's tidy, no shorter result)
             candidates.append(sympy.expand(cancelled))
         candidates.append(_over_primitive(cancelled))
         if fraction is not None and small * len(cancelled.free_symbols) <= FACTOR_MAX_WORK:
