@@ -52,24 +52,21 @@ def _is_even_power_of(function: type, expr: sympy.Expr) -> bool:
     return expr.is_Pow and isinstance(expr.base, function) and expr.exp.is_Integer and expr.exp >= 2
 
 
-def pythagorean(expr: sympy.Expr, square: type = sympy.sin) -> sympy.Expr:
+def pythagorean(expr: sympy.Expr) -> sympy.Expr:
     """expr with sin(u)**2 -> 1 - cos(u)**2 and cosh(u)**2 -> 1 + sinh(u)**2, expanded: sin**2 + cos**2 becomes 1.
 
-    square=sympy.cos rewrites cos(u)**2 -> 1 - sin(u)**2 instead. A helix's reduced Lagrangian carries
-    R**2 (sin(z/c)**2 + cos(z/c)**2) dot(z)**2 / c**2: without this the closed-form test saw a nonlinear
-    equation where the motion is uniformly accelerated.
+    A helix's reduced Lagrangian carries R**2 (sin(z/c)**2 + cos(z/c)**2) dot(z)**2 / c**2: without this the
+    test below saw a nonlinear equation where the motion is uniformly accelerated.
     """
-    other = sympy.cos if square is sympy.sin else sympy.sin
-
     def sine(power: sympy.Pow) -> sympy.Expr:
         u = power.base.args[0]
-        return (1 - other(u) ** 2) ** (power.exp // 2) * square(u) ** (power.exp % 2)
+        return (1 - sympy.cos(u) ** 2) ** (power.exp // 2) * sympy.sin(u) ** (power.exp % 2)
 
     def hyperbolic(power: sympy.Pow) -> sympy.Expr:
         u = power.base.args[0]
         return (1 + sympy.sinh(u) ** 2) ** (power.exp // 2) * sympy.cosh(u) ** (power.exp % 2)
 
-    rewritten = expr.replace(lambda e: _is_even_power_of(square, e), sine)
+    rewritten = expr.replace(lambda e: _is_even_power_of(sympy.sin, e), sine)
     rewritten = rewritten.replace(lambda e: _is_even_power_of(sympy.cosh, e), hyperbolic)
     return expr if rewritten == expr else sympy.expand(rewritten)
 

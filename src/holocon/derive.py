@@ -468,19 +468,12 @@ def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     they put DomainMatrix in its expression domain, which cancels with sympy.cancel at every step (3 of the
     circling pivot's 10 s under the profiler); as symbols the elimination runs in a field of rational functions.
     """
-    joined = matrix.row_join(rhs)
-    generators = _function_generators(joined)
-    if generators:
-        joined = joined.xreplace(generators)
-    augmented = DomainMatrix.from_Matrix(joined).to_field()
+    (augmented,), to_matrix = in_one_field(matrix.row_join(rhs))
     reduced, pivots = augmented.rref()
     if len(pivots) < matrix.cols or (pivots and pivots[-1] >= matrix.cols):
         raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
-    solution = list(reduced.to_Matrix()[:, -1])
-    if generators:
-        back = {g: f for f, g in generators.items()}
-        solution = [value.xreplace(back) for value in solution]
-    return solution
+    rows, cols = reduced.shape
+    return list(to_matrix(reduced.extract(list(range(rows)), [cols - 1])))
 
 
 def _forcing(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> sympy.Matrix:
@@ -511,21 +504,30 @@ def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.
 
 @dataclass(frozen=True)
 class ReducedSolve:
-    """The null-space form of the linear system: qdd_d = A qdd_i + a0 and S^T M S qdd_i = S^T (b + Q - M s0).
-
-    The matrices are sympy matrices; `field` holds the same in one field of rational functions, where the
-    solve runs (DomainMatrix: mass, forcing, the transposed block J_d^T, A, a0, S^T M S, its right side) and
-    `to_matrix` turns a DomainMatrix of that field back into a sympy matrix.
-    """
+    """The null-space form of the linear system: qdd_d = A qdd_i + a0 and S^T M S qdd_i = S^T (b + Q - M s0),
+    held in one field of rational functions (DomainMatrix), where the solve runs; `to_matrix` turns a
+    DomainMatrix of that field back into a sympy matrix."""
 
     independent: tuple[int, ...]  # indices of the independent coordinates
     dependent: tuple[int, ...]  # indices of the dependent ones (the columns of J_d)
-    dependent_map: sympy.Matrix  # A = -J_d^-1 J_i
-    dependent_offset: sympy.Matrix  # a0 = -J_d^-1 c
-    matrix: sympy.Matrix  # S^T M S, (n - m) x (n - m)
-    rhs: sympy.Matrix  # S^T (b + Q - M s0)
-    field: dict[str, DomainMatrix]
+    mass: DomainMatrix  # M
+    forcing: DomainMatrix  # b + Q
+    block_t: DomainMatrix  # J_d^T
+    dependent_map: DomainMatrix  # A = -J_d^-1 J_i
+    dependent_offset: DomainMatrix  # a0 = -J_d^-1 c
+    reduced_matrix: DomainMatrix  # S^T M S, (n - m) x (n - m)
+    reduced_rhs: DomainMatrix  # S^T (b + Q - M s0)
     to_matrix: Callable[[DomainMatrix], sympy.Matrix]
+
+    @property
+    def matrix(self) -> sympy.Matrix:
+        """S^T M S as a sympy matrix."""
+        return self.to_matrix(self.reduced_matrix)
+
+    @property
+    def rhs(self) -> sympy.Matrix:
+        """S^T (b + Q - M s0) as a sympy matrix."""
+        return self.to_matrix(self.reduced_rhs)
 
 
 def in_one_field(*matrices: sympy.Matrix) -> tuple[list[DomainMatrix], Callable[[DomainMatrix], sympy.Matrix]]:
@@ -585,36 +587,28 @@ def reduced_solve(
         offset_rows[i] = list(offset_values[row])
     basis = DomainMatrix(basis_rows, (n, k), field)
     offset = DomainMatrix(offset_rows, (n, 1), field)
-    matrix = basis.transpose() * mass_f * basis
-    rhs = basis.transpose() * (forcing_f - mass_f * offset)
-    pieces = {
-        "mass": mass_f, "forcing": forcing_f, "block_t": block.transpose(), "dependent_map": dependent_map,
-        "dependent_offset": dependent_offset, "matrix": matrix, "rhs": rhs,
-    }
     return ReducedSolve(
-        independent, dependent, to_matrix(dependent_map), to_matrix(dependent_offset), to_matrix(matrix), to_matrix(rhs),
-        pieces, to_matrix,
+        independent, dependent, mass_f, forcing_f, block.transpose(), dependent_map, dependent_offset,
+        basis.transpose() * mass_f * basis, basis.transpose() * (forcing_f - mass_f * offset), to_matrix,
     )
 
 
 def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
     """Accelerations then Lambda_k by the reduced route: only the (n - m) x (n - m) system is solved, in the field."""
-    pieces = reduced.field
     try:
-        independent_accelerations = pieces["matrix"].lu_solve(pieces["rhs"])
+        independent_accelerations = reduced.reduced_matrix.lu_solve(reduced.reduced_rhs)
     except (DMNonInvertibleMatrixError, ZeroDivisionError):
         raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers") from None
-    dependent_accelerations = pieces["dependent_map"] * independent_accelerations + pieces["dependent_offset"]
+    dependent_accelerations = reduced.dependent_map * independent_accelerations + reduced.dependent_offset
     n = len(reduced.independent) + len(reduced.dependent)
     rows: list[list] = [[] for _ in range(n)]
-    for row, i in enumerate(reduced.independent):
-        rows[i] = list(independent_accelerations.to_list()[row])
-    for row, i in enumerate(reduced.dependent):
-        rows[i] = list(dependent_accelerations.to_list()[row])
-    accelerations = DomainMatrix(rows, (n, 1), pieces["mass"].domain)
+    for indices, solved in ((reduced.independent, independent_accelerations), (reduced.dependent, dependent_accelerations)):
+        for i, row in zip(indices, solved.to_list()):
+            rows[i] = list(row)
+    accelerations = DomainMatrix(rows, (n, 1), reduced.mass.domain)
     # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
-    residual = (pieces["mass"] * accelerations - pieces["forcing"]).extract(list(reduced.dependent), [0])
-    multipliers = pieces["block_t"].lu_solve(residual)
+    residual = (reduced.mass * accelerations - reduced.forcing).extract(list(reduced.dependent), [0])
+    multipliers = reduced.block_t.lu_solve(residual)
     return list(reduced.to_matrix(accelerations)) + list(reduced.to_matrix(multipliers))
 
 

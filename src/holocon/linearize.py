@@ -34,8 +34,8 @@ from holocon.floquet import TimeDependence, monodromy, time_dependence
 from holocon.initial import _newton as project_positions
 from holocon.initial import check_names, consistent_initial_state, initial_values, parameter_values
 from holocon.model import Derivation, System, frozen_mapping
-from holocon.simplify import tidy
 from holocon.numeric import NumericModel, build_numeric_model
+from holocon.simplify import tidy
 
 NEWTON_ITERATIONS = 60
 FORCE_TOLERANCE = 1e-10  # relative to the forces at the start: an equilibrium's equations at rest vanish to this
