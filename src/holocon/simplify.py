@@ -46,8 +46,9 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
             candidates.append(sympy.expand(cancelled))
         candidates.append(_over_primitive(cancelled))
         if fraction is not None and small * len(cancelled.free_symbols) <= FACTOR_MAX_WORK:
-            candidates.append(split_factors(fraction))
-            moved = over_content(fraction)
+            numerator_factors, denominator_factors = _contents(fraction.numer), _contents(fraction.denom)
+            candidates.append(_product(numerator_factors) / _product(denominator_factors))
+            moved = _over_content(fraction.numer, denominator_factors)
             if moved is not None:
                 candidates.append(sympy.factor_terms(moved))
     if small <= FACTOR_MAX_OPS and cancelled.has(sympy.tan, sympy.cot):
@@ -144,17 +145,17 @@ def split_factors(fraction: FracElement) -> sympy.Expr:
     return numerator / denominator
 
 
-def over_content(fraction: FracElement) -> sympy.Expr | None:
+def _over_content(numerator: PolyElement, factors: Sequence[PolyElement]) -> sympy.Expr | None:
     """n/d with the monomial content of d moved into n, (a + b)/(l*(c + 1)) -> (a/l + b/l)/(c + 1), or None.
 
-    None where d has no such content or is a monomial itself (then it is expand's candidate).
+    `factors` are d's (_contents). None where d has no such content or is a monomial itself (then it is
+    expand's candidate).
     """
-    factors = _contents(fraction.denom)
     moved = [factor for factor in factors[1:] if len(factor.terms()) == 1]
     kept = [factor for factor in factors[1:] if len(factor.terms()) > 1]
     if not moved or not kept:
         return None
-    return sympy.expand(fraction.numer.as_expr() / (factors[0].as_expr() * _product(moved))) / _product(kept)
+    return sympy.expand(numerator.as_expr() / (factors[0].as_expr() * _product(moved))) / _product(kept)
 
 
 def _contents(poly: PolyElement) -> list[PolyElement]:
@@ -178,10 +179,7 @@ def _contents(poly: PolyElement) -> list[PolyElement]:
 
 def _content_in(poly: PolyElement, generator: int) -> PolyElement | None:
     """The gcd of poly's coefficients in the powers of one generator, where it is not a constant, else None."""
-    groups: dict[int, dict[tuple[int, ...], object]] = {}
-    for monomial, coefficient in poly.terms():
-        rest = monomial[:generator] + (0,) + monomial[generator + 1:]
-        groups.setdefault(monomial[generator], {})[rest] = coefficient
+    groups = _by_power(poly, generator, 1)
     if len(groups) < 2 or (poly.ring.domain.is_ZZ and _values_coprime(groups.values(), poly.ring.ngens)):
         return None
     parts = iter(poly.ring.from_dict(group) for group in groups.values())
@@ -191,6 +189,16 @@ def _content_in(poly: PolyElement, generator: int) -> PolyElement | None:
         if common.is_ground:
             return None
     return common
+
+
+def _by_power(poly: PolyElement, index: int, step: int) -> dict[int, dict[tuple[int, ...], object]]:
+    """poly's terms grouped by power // step of one generator, each keeping the power % step (step 1: the coefficients
+    of the powers; step 2: of the powers of its square)."""
+    groups: dict[int, dict[tuple[int, ...], object]] = {}
+    for monomial, coefficient in poly.terms():
+        power = monomial[index]
+        groups.setdefault(power // step, {})[monomial[:index] + (power % step,) + monomial[index + 1:]] = coefficient
+    return groups
 
 
 # A fixed point of large primes, one per generator: a common factor c of polynomials divides the gcd of their
@@ -261,10 +269,7 @@ def _pythagorean_fraction(fraction: FracElement, squares: Sequence[type]) -> Fra
 
 def _rewrite_squares(poly: PolyElement, index: int, identity: PolyElement) -> PolyElement:
     """poly with generator**(2j + r) -> identity**j * generator**r."""
-    groups: dict[int, dict[tuple[int, ...], object]] = {}
-    for monomial, coefficient in poly.terms():
-        power = monomial[index]
-        groups.setdefault(power // 2, {})[monomial[:index] + (power % 2,) + monomial[index + 1:]] = coefficient
+    groups = _by_power(poly, index, 2)
     if set(groups) == {0}:
         return poly
     return sum((poly.ring.from_dict(group) * identity**half for half, group in groups.items()), poly.ring.zero)
@@ -283,15 +288,6 @@ def _secant_square(expr: sympy.Expr) -> sympy.Expr:
     square = expr.args[1] if expr.args[0] is sympy.S.One else expr.args[0]
     u = square.base.args[0]
     return (sympy.cos(u) if isinstance(square.base, sympy.tan) else sympy.sin(u)) ** -2
-
-
-def _has_trig_identities(expr: sympy.Expr) -> bool:
-    """Whether sin**2 + cos**2 can pay: a trigonometric function squared, or two of them with one argument."""
-    trig = [f for f in expr.atoms(sympy.Function) if isinstance(f, sympy.functions.elementary.trigonometric.TrigonometricFunction)]
-    arguments = [f.args for f in trig]
-    if len(set(arguments)) < len(arguments):
-        return True
-    return any(power.base in trig and abs(power.exp) >= 2 for power in expr.atoms(sympy.Pow))
 
 
 def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] | None = None) -> sympy.Expr:
