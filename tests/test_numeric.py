@@ -213,6 +213,99 @@ def test_tidied_source_computes_the_same_numbers() -> None:
         assert np.allclose(tidy_value, plain_value, rtol=4e-16, atol=0)
 
 
+def test_a_difference_is_one_subtraction_and_a_squared_sum_one_multiplication() -> None:
+    """-a + b at the start of an expression is written b - a; the base of a non-symbol square becomes a temporary."""
+    import sympy
+
+    from holocon.numeric import _tidy, generate_source
+
+    source = "def f(a, b, c):\n    d = -a + b\n    return [(-a + b, -a + b*c, c*(-a + b) - c), -a + b + c]\n"
+    assert _tidy(source) == "def f(a, b, c):\n    d = b - a\n    return [(b - a, -a + b*c, c*(b - a) - c), b - a + c]\n"
+    a, b, c = sympy.symbols("a b c")
+    generated = generate_source([a, b, c], [2 * (b - a) ** 2 + (a + c) ** 2, (b - a) ** 2 * c])
+    assert "**" not in generated
+    function = function_from_source(generated)
+    rng = np.random.default_rng(3)
+    for x, y, z in rng.uniform(-2, 2, (20, 3)):
+        expected = [2 * (y - x) ** 2 + (x + z) ** 2, (y - x) ** 2 * z]
+        assert np.allclose(function(float(x), float(y), float(z)), expected, rtol=1e-15, atol=0)
+
+
+def test_the_bias_keeps_the_grouping_of_its_constraint_when_that_is_shorter() -> None:
+    """c_k = d^2 f_k/dt^2 at ddot(q) = 0: a rod's 2*(dot(x2) - dot(x1))**2 + ... equals the derivation's expanded bias."""
+    import sympy
+
+    from holocon.derive import derive
+    from holocon.numeric import compact_bias
+
+    system = load_system_text(chain_yaml(3), "chain-3")
+    derivation = derive(system, explicit=False)
+    for constraint, bias in zip(system.constraints, derivation.constraint_bias):
+        compact = compact_bias(constraint, bias, system)
+        assert sympy.expand(compact - bias) == 0
+        assert sympy.count_ops(compact) <= sympy.count_ops(bias)
+    assert sympy.count_ops(compact) < sympy.count_ops(bias)  # the second rod's grouped form is shorter
+    moving = load_system_text(
+        "name: moving\ncoordinates: [x, y]\nparameters:\n  a: 0.5\n  w: 2.0\nkinetic: (dot(x)**2 + dot(y)**2)/2\n"
+        "potential: 0\nconstraints:\n  - (x - a*cos(w*t))**2 + y**2 = 1\n"
+    )
+    moving_bias = derive(moving, explicit=False).constraint_bias[0]
+    assert sympy.simplify(compact_bias(moving.constraints[0], moving_bias, moving) - moving_bias) == 0
+
+
+def test_affine_entries_are_read_off_their_terms() -> None:
+    """Entries affine in the state with coefficients of parameters and mu only; products, functions and t are not."""
+    import sympy
+
+    from holocon.numeric import affine_part
+
+    t, x, y, v, m, g, mu = sympy.symbols("t x y v m g mu")
+    outputs = [2 * x - 3 * m * y + m, x * y, sympy.sin(x), -m * mu * v - g * m, t * x, sympy.Integer(5), x**2 + y]
+    part, coefficients = affine_part(outputs, t, [x, y, v])
+    assert part.positions == (0, 3, 5)
+    assert part.rows == (0, 0, 1) and part.columns == (0, 1, 2)
+    assert coefficients == [2, -3 * m, -m * mu, m, -g * m, 5]
+
+
+def test_a_long_chain_computes_its_affine_entries_as_one_sparse_product() -> None:
+    """The 30-chain's M, J and b + Q come from the linear part; the evaluator gives dynamics_values' numbers."""
+    from holocon.numeric import LINEAR_SPLIT_MIN_ENTRIES
+
+    system, model, p = _chain_model(30)
+    assert model.code.linear is not None and len(model.code.linear.positions) >= LINEAR_SPLIT_MIN_ENTRIES
+    # M's diagonal, J's 4 entries per rod (2 for the first, fixed at the origin), b + Q; the bias c stays generated
+    assert len(model.code.linear.positions) == model.n + (4 * 30 - 2) + model.n
+    again = model_from_code(NumericCode.checked(model.code.to_json()), system)
+    rng = np.random.default_rng(11)
+    parameters = (p * rng.uniform(0.5, 1.5, p.shape)).tolist()
+    for mu in (0.0, 0.3):
+        for candidate in (model, again):
+            evaluate = candidate.evaluator(mu, parameters)
+            for t, y in zip(rng.uniform(0, 5, 4), rng.standard_normal((4, 2 * model.n))):
+                expected = model.dynamics_values(float(t), y[: model.n].tolist(), y[model.n :].tolist(), mu, parameters)
+                assert np.allclose(evaluate(float(t), y), expected, rtol=1e-14, atol=1e-14)
+    assert _chain_model(3)[1].code.linear is None  # small: generated arithmetic alone is faster
+
+
+def test_a_stored_linear_part_is_checked_before_it_is_used() -> None:
+    """Indices out of range, or a linear part without its functions (or the reverse), are refused on reading."""
+    import json
+
+    _, model, _ = _chain_model(30)
+    data = json.loads(model.code.to_json())
+    for change in (
+        lambda d: d["linear"]["rows"].__setitem__(0, 10**6),
+        lambda d: d["linear"]["columns"].__setitem__(0, -1),
+        lambda d: d["linear"]["positions"].reverse(),
+        lambda d: d["sources"].pop("nonlinear"),
+        lambda d: d.__setitem__("linear", None),
+    ):
+        broken = json.loads(json.dumps(data))
+        change(broken)
+        with pytest.raises(ValueError):
+            NumericCode.from_json(json.dumps(broken))
+
+
 def test_generated_outputs_are_read_into_new_float_arrays() -> None:
     """struct reads a list of numbers; anything else (a complex, a wrong count) is numpy's conversion, as before."""
     from holocon.numeric import _Floats

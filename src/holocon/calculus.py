@@ -35,6 +35,52 @@ def total_derivative(
     return result
 
 
+def second_derivative_at_rest(
+    expr: sympy.Expr, time: sympy.Symbol, coordinates: Sequence[sympy.Symbol], velocities: Sequence[sympy.Symbol],
+) -> sympy.Expr | None:
+    """d^2/dt^2 of an expression in q and t along the motion at ddot(q) = 0, with the grouping of its own tree.
+
+    The same value as total_derivative applied twice, but the chain's rod constraint (x2 - x1)**2 + ... gives
+    2*(dot(x2) - dot(x1))**2 + ..., where the sum over coordinates gives the expanded polynomial. Computed by
+    carrying (value, first, second derivative) up the tree (sympy.diff of the whole expression asks the
+    assumptions system about every power's base: 0.1-0.2 s per rod). None for a node it has no rule for.
+    """
+    velocity = dict(zip(coordinates, velocities))
+    moving = set(coordinates) | {time}
+    zero = sympy.Integer(0)
+
+    def jet(node: sympy.Expr) -> tuple[sympy.Expr, sympy.Expr, sympy.Expr] | None:
+        if node in velocity:
+            return node, velocity[node], zero
+        if node == time:
+            return node, sympy.Integer(1), zero
+        if not (node.free_symbols & moving):
+            return node, zero, zero
+        parts = [jet(arg) for arg in node.args]
+        if any(part is None for part in parts):
+            return None
+        if node.is_Add:
+            return node, sympy.Add(*(p[1] for p in parts)), sympy.Add(*(p[2] for p in parts))
+        if node.is_Mul:
+            value, first, second = parts[0]
+            for b0, b1, b2 in parts[1:]:
+                value, first, second = value * b0, first * b0 + value * b1, second * b0 + 2 * first * b1 + value * b2
+            return node, first, second
+        if node.is_Pow and not (node.exp.free_symbols & moving):
+            (u, u1, u2), n = parts[0], node.exp
+            return node, n * u ** (n - 1) * u1, n * u ** (n - 1) * u2 + n * (n - 1) * u ** (n - 2) * u1**2
+        if isinstance(node, sympy.Function) and len(node.args) == 1:
+            (u, u1, u2), x = parts[0], sympy.Dummy("x")
+            outer = node.func(x)
+            slope = sympy.diff(outer, x)
+            curvature = sympy.diff(slope, x)
+            return node, slope.xreplace({x: u}) * u1, curvature.xreplace({x: u}) * u1**2 + slope.xreplace({x: u}) * u2
+        return None
+
+    result = jet(expr)
+    return None if result is None else result[2]
+
+
 def derivative_matrix(exprs: Sequence[sympy.Expr], symbols: Sequence[sympy.Symbol]) -> sympy.Matrix:
     """d exprs_i / d symbols_j; an entry whose symbol the expression lacks is 0 without differentiating.
 

@@ -18,8 +18,12 @@ functions in FUNCTION_NAMES and list/tuple unpacking. This module imports neithe
 a cached solve builds its model from text with numpy alone (`model_from_code`).
 
 The dynamics function returns the nonzero entries of M and of J (the -J^T block is J's mirror and is not
-generated), then b + Q and -c; the generated code is tidied (`_tidy`: float literals, x*x for x**2) and its
-list of numbers read into numpy by struct (`_Floats`), both measured on the 100-chain.
+generated), then b + Q and -c; the generated code is tidied (`_tidy`: float literals, x*x for x**2, b - a for
+-a + b, squared sums' bases as temporaries) and its list of numbers read into numpy by struct (`_Floats`), all
+measured on the 100-chain. Each bias c_k keeps its constraint's grouping where that is shorter (`compact_bias`).
+Where many entries are affine in the state with coefficients of mu and p alone (Cartesian systems: M, J of
+distance constraints, b + Q), a single state's dynamics computes those as one sparse product per call and
+generates only the others (`LinearPart`, `NumericModel.evaluator`); the full function stays for arrays of states.
 
 The linear system of every step is solved by the cheapest of three layouts (`choose_layout`, measured in
 benchmarks/numeric.py):
@@ -282,8 +286,12 @@ def function_from_source(source: str, label: str = "generated") -> Callable:
     return types.FunctionType(body, _namespace(), body.co_name)
 
 
+_OPENERS = frozenset({"=", "(", "[", ","})
+_CLOSERS = frozenset({",", ")", "]", "\n", "+", "-"})
+
+
 def _tidy(source: str) -> str:
-    """Generated source with integer literals written as floats and name**2 as (name*name).
+    """Generated source with integer literals written as floats, name**2 as (name*name) and -a + b as b - a.
 
     On Python floats (a single state) a call of the 100-chain's dynamics took 95 instead of 133 us, with the
     same numbers: int op float converts the int exactly below 2**53 (and numpy casts a Python int operand to
@@ -312,6 +320,13 @@ def _tidy(source: str) -> str:
             edits.append((offset(token.start), offset(tokens[index + 2].end), f"({token.string}*{token.string})"))
             index += 3
             continue
+        # -a + b (a unary minus and an add) as b - a: one subtraction, the same correctly rounded value
+        if token.string == "-" and index > 0 and tokens[index - 1].string in _OPENERS and following[1] == "+" \
+                and index + 4 < len(tokens) and tokens[index + 1].type == tokenize.NAME \
+                and tokens[index + 3].type == tokenize.NAME and tokens[index + 4].string in _CLOSERS:
+            edits.append((offset(token.start), offset(tokens[index + 3].end), f"{following[2]} - {following[0]}"))
+            index += 4
+            continue
         if token.type == tokenize.NUMBER and token.string.isdigit() and int(token.string) < 2**53:
             edits.append((offset(token.start), offset(token.end), f"{int(token.string)}.0"))
         index += 1
@@ -322,13 +337,61 @@ def _tidy(source: str) -> str:
     return "".join(pieces) + source[last:]
 
 
-def generate_source(args: list, expr: object) -> str:
-    """The source text of lambdify(args, expr, modules="numpy", cse=True), tidied (_tidy) and checked by validate_source."""
+def _common_subexpressions(expr: object) -> tuple[list, object]:
+    """sympy.cse, and every non-symbol base b of b**2 made a subexpression of its own, so that _tidy writes it b*b.
+
+    A float's ** 2.0 is a call of C pow (the grouped bias of a chain's rod has two per constraint); b*b is one
+    multiplication with the same correctly rounded result.
+    """
+    import sympy
+
+    replacements, reduced = sympy.cse(expr, list=False)
+    taken = set().union(*(getattr(e, "free_symbols", set()) for e in (*(e for _, e in replacements), *_leaves(reduced))))
+    names = sympy.numbered_symbols("sq", exclude=taken | {symbol for symbol, _ in replacements})
+    bases: dict[sympy.Expr, sympy.Symbol] = {}
+    hoisted: list[tuple[sympy.Symbol, sympy.Expr]] = []
+
+    def named(power: sympy.Pow) -> sympy.Expr:
+        if power.base not in bases:
+            bases[power.base] = next(names)
+            hoisted.append((bases[power.base], power.base))
+        return bases[power.base] ** 2
+
+    def name_bases(e: sympy.Expr) -> sympy.Expr:
+        if not isinstance(e, sympy.Basic):
+            return e
+        return e.replace(lambda x: x.is_Pow and x.exp == 2 and not x.base.is_Symbol, named)
+
+    result: list[tuple[sympy.Symbol, sympy.Expr]] = []
+    for symbol, value in replacements:
+        value = name_bases(value)
+        result += hoisted
+        hoisted.clear()
+        result.append((symbol, value))
+    reduced = _map_leaves(reduced, name_bases)
+    return result + hoisted, reduced
+
+
+def _leaves(expr: object) -> list:
+    return [leaf for item in expr for leaf in _leaves(item)] if isinstance(expr, (list, tuple)) else [expr]
+
+
+def _map_leaves(expr: object, function: Callable) -> object:
+    if isinstance(expr, (list, tuple)):
+        return type(expr)(_map_leaves(item, function) for item in expr)
+    return function(expr)
+
+
+def generate_source(args: list, expr: object, shared: bool = True) -> str:
+    """The source text of lambdify(args, expr, modules="numpy"), tidied (_tidy) and checked by validate_source.
+
+    shared: common subexpressions computed once (_common_subexpressions); without, each entry is printed as it is.
+    """
     import inspect
 
     import sympy
 
-    function = sympy.lambdify(args, expr, modules="numpy", cse=True)
+    function = sympy.lambdify(args, expr, modules="numpy", cse=_common_subexpressions if shared else False)
     source = _tidy(inspect.getsource(function))
     validate_source(source)
     return source
@@ -338,6 +401,43 @@ def generate_source(args: list, expr: object) -> str:
 
 
 CODE_FUNCTIONS = ("dynamics", "constraints", "jacobian", "constraint_rate", "energy", "potential")
+SPLIT_FUNCTIONS = ("linear", "nonlinear")  # present together, with NumericCode.linear (see LinearPart)
+# Measured on the n-chain (one dynamics output per call, in process): with 78 affine entries (10-chain) the split
+# took 13.0 against 11.9 us, with 158 (20-chain) 18.5 against 22.2, with 318 (40-chain) 27 against 40 and with
+# 798 (100-chain) 58 against 107 us: the break-even is near 100 entries.
+LINEAR_SPLIT_MIN_ENTRIES = 120
+
+
+@dataclass(frozen=True)
+class LinearPart:
+    """The entries of the dynamics output that are affine in the state y = (q, qd) with coefficients of mu and p.
+
+    They are computed per step as one sparse product, sum_k coefficient_k * y[columns[k]] into entry rows[k],
+    plus a constant, instead of by generated Python arithmetic: for Cartesian systems that is M (constant), J
+    (linear in q for distance constraints) and b + Q (gravity, mu and drag terms), all but the bias c.
+    Generated: "linear" (mu, p) -> the coefficients, then one constant per entry; "nonlinear" (t, z, mu, p)
+    -> the other entries of the output, in order, where z = y[state] is the part of the state they read.
+    """
+
+    positions: tuple[int, ...]  # indices into the dynamics output, increasing
+    rows: tuple[int, ...]  # for each coefficient: its entry, an index into positions
+    columns: tuple[int, ...]  # for each coefficient: its index in y = (q, qd)
+    state: tuple[int, ...] = ()  # the indices in y of the state the other entries read (the chain's bias: dot(q) only)
+
+    def to_json(self) -> dict[str, list[int]]:
+        """Plain JSON data."""
+        return {"positions": list(self.positions), "rows": list(self.rows), "columns": list(self.columns), "state": list(self.state)}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], outputs: int, states: int) -> LinearPart:
+        """The inverse of to_json; ValueError on an index out of range (a stored entry is never trusted)."""
+        positions = tuple(int(i) for i in data["positions"])
+        rows, columns = tuple(int(i) for i in data["rows"]), tuple(int(i) for i in data["columns"])
+        state = tuple(int(i) for i in data["state"])
+        if len(rows) != len(columns) or any(not 0 <= i < outputs for i in positions) or list(positions) != sorted(set(positions)) \
+                or any(not 0 <= r < len(positions) for r in rows) or any(not 0 <= c < states for c in (*columns, *state)):
+            raise ValueError("linear part out of range")
+        return cls(positions, rows, columns, state)
 
 
 @dataclass(frozen=True)
@@ -348,6 +448,7 @@ class NumericCode:
     sources: Mapping[str, str]  # CODE_FUNCTIONS (+ "initial" when the initial values are numbers of the parameters)
     nonzero: tuple[int, ...]  # flat (n + m)^2 positions of the generated entries of M, then of J (row by row)
     conservative: bool
+    linear: LinearPart | None = None  # with sources "linear" and "nonlinear": the faster form of one state's dynamics
 
     def read_as(self, source: str) -> NumericCode:
         """The same code for the same text read under another name (messages and positions name `source`)."""
@@ -359,7 +460,8 @@ class NumericCode:
     def to_json(self) -> str:
         """The JSON text the cache stores."""
         return json.dumps({"info": self.info.to_json(), "sources": dict(self.sources), "nonzero": list(self.nonzero),
-                           "conservative": self.conservative}, sort_keys=True)
+                           "conservative": self.conservative, "linear": None if self.linear is None else self.linear.to_json()},
+                          sort_keys=True)
 
     @classmethod
     def checked(cls, text: str) -> NumericCode:
@@ -374,14 +476,18 @@ class NumericCode:
         """Parse (not execute) a stored NumericCode; ValueError/KeyError/TypeError on anything malformed."""
         data = json.loads(text)
         sources = {str(key): str(value) for key, value in data["sources"].items()}
-        if any(name not in sources for name in CODE_FUNCTIONS) or any(key not in (*CODE_FUNCTIONS, "initial") for key in sources):
+        if any(name not in sources for name in CODE_FUNCTIONS) or any(key not in (*CODE_FUNCTIONS, *SPLIT_FUNCTIONS, "initial") for key in sources):
             raise ValueError("unexpected set of functions")
         nonzero = tuple(int(index) for index in data["nonzero"])
         info = SystemInfo.from_json(data["info"])
         n, size = len(info.coordinate_names), len(info.coordinate_names) + len(info.constraint_texts)
         if any(not 0 <= index < size * size or index % size >= n for index in nonzero):
             raise ValueError("matrix entries outside M and J")
-        return cls(info, sources, nonzero, bool(data["conservative"]))
+        split = data["linear"]
+        if (split is None) != all(name not in sources for name in SPLIT_FUNCTIONS) or (split is not None and not all(name in sources for name in SPLIT_FUNCTIONS)):
+            raise ValueError("the linear part and its functions go together")
+        linear = None if split is None else LinearPart.from_json(split, len(nonzero) + size, 2 * n)
+        return cls(info, sources, nonzero, bool(data["conservative"]), linear)
 
 
 def generate_code(system: System, derivation: Derivation | None = None) -> NumericCode:
@@ -403,7 +509,7 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
     # M's and J's nonzero entries, row by row (M first): the -J^T block is J's mirror and is not generated,
     # which made the 100-chain's output 1296 -> 898 numbers per call (each costs ~30 ns to read into numpy)
     nonzero = [(i, j) for i in range(n + m) for j in range(n) if augmented[i, j] != 0]
-    right_side = [*derivation.forcing, *(-entry for entry in derivation.constraint_bias)]
+    right_side = [*derivation.forcing, *(-compact_bias(f, c, system) for f, c in zip(system.constraints, derivation.constraint_bias))]
     # flat lists, not Matrix (which lambdify returns as numpy.array([[f1], [f2], ...]) built on every call)
     constraints = list(system.constraints) if m else [sympy.Integer(0)]
     # J's nonzero entries in the order of the dynamics output (a chain's dense J is 99 % zeros)
@@ -418,8 +524,9 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
         and not any(f.has(t) for f in system.constraints)
         and all(force == 0 for force in system.forces)
     )
+    outputs = [*(augmented[i, j] for i, j in nonzero), *right_side]
     sources = {
-        "dynamics": generate_source([t, q, qd, mu, p], [*(augmented[i, j] for i, j in nonzero), *right_side]),
+        "dynamics": generate_source([t, q, qd, mu, p], outputs),
         "constraints": generate_source([t, q, p], constraints),
         "jacobian": generate_source([t, q, p], jacobian),
         "constraint_rate": generate_source([t, q, p], rate),
@@ -432,7 +539,74 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
     if all(value.free_symbols <= set(p) for value in initial):
         # the file's initial values as numbers of the parameters, so that a cached solve with --set needs no sympy
         sources["initial"] = generate_source([p], [*initial, 0])
-    return NumericCode(system_info(system), sources, tuple(i * (n + m) + j for i, j in nonzero), conservative)
+    linear, coefficients = affine_part(outputs, t, [*q, *qd])
+    if len(linear.positions) >= LINEAR_SPLIT_MIN_ENTRIES:
+        import dataclasses
+
+        rest = [outputs[i] for i in sorted(set(range(len(outputs))) - set(linear.positions))]
+        read = set().union(*(expr.free_symbols for expr in rest))
+        state = tuple(k for k, symbol in enumerate([*q, *qd]) if symbol in read)
+        linear = dataclasses.replace(linear, state=state)
+        # the trailing 0 keeps lambdify's list a list when it has one entry or none
+        sources["linear"] = generate_source([mu, p], [*coefficients, 0], shared=False)
+        sources["nonlinear"] = generate_source([t, [[*q, *qd][k] for k in state], mu, p], [*rest, 0])
+    else:
+        linear = None
+    return NumericCode(system_info(system), sources, tuple(i * (n + m) + j for i, j in nonzero), conservative, linear)
+
+
+def affine_part(outputs: Sequence[Any], time: Any, state: Sequence[Any]) -> tuple[LinearPart, list]:
+    """The outputs affine in `state` with coefficients free of the state and of time, and those coefficients
+    (then each entry's constant), read off each sum's terms; an entry whose terms are not of that shape is left out."""
+    import sympy
+
+    from holocon.expr import as_expr
+
+    index = {symbol: k for k, symbol in enumerate(state)}
+    positions: list[int] = []
+    rows: list[int] = []
+    columns: list[int] = []
+    coefficients: list[sympy.Expr] = []
+    constants: list[sympy.Expr] = []
+    for position, expr in enumerate(outputs):
+        expr = as_expr(expr)
+        free = expr.free_symbols
+        if time in free:
+            continue
+        present = [symbol for symbol in free if symbol in index]
+        terms: dict[int, sympy.Expr] = {}
+        constant = sympy.Integer(0)
+        for term in sympy.Add.make_args(expr):
+            coefficient, variable = term.as_independent(*present, as_Add=False) if present else (term, sympy.Integer(1))
+            if variable == 1:
+                constant += coefficient
+            elif variable in index:
+                terms[index[variable]] = terms.get(index[variable], sympy.Integer(0)) + coefficient
+            else:
+                break
+        else:
+            entry = len(positions)
+            positions.append(position)
+            for column in sorted(terms):
+                rows.append(entry)
+                columns.append(column)
+                coefficients.append(terms[column])
+            constants.append(constant)
+    return LinearPart(tuple(positions), tuple(rows), tuple(columns)), [*coefficients, *constants]
+
+
+def compact_bias(constraint: object, bias: object, system: System) -> object:
+    """The bias c_k of J qdd + c = d^2 f_k/dt^2 in its shorter form: the derivation's expanded one or f_k's own grouping.
+
+    For the chain's rods the grouped 2*(dot(x2) - dot(x1))**2 + ... has half the float operations of the
+    expanded polynomial (a sixth of the 100-chain's dynamics code).
+    """
+    import sympy
+
+    from holocon.calculus import second_derivative_at_rest
+
+    grouped = second_derivative_at_rest(constraint, system.time, system.coordinates, system.velocities)
+    return grouped if grouped is not None and sympy.count_ops(grouped) < sympy.count_ops(bias) else bias
 
 
 # -------------------------------------------------------------------------------------- linear algebra
@@ -506,8 +680,15 @@ class _Solver:
         self.nonzero = nonzero
         s = self.structure = _structure(nonzero, n, m)
         self.count, self.j_start = s.count, s.j_start
-        # M's diagonal is the first n outputs when generated row by row: a slice (a view), not a gather
-        self.diagonal_slice = s.diagonal is not None and bool(np.array_equal(s.diagonal, np.arange(n)))
+        if s.diagonal is not None:
+            # one gather per step for everything taken from the output by index: M_ii at J's columns, b + Q at
+            # J's columns, and the right factor of each product in S (measured: each numpy call costs
+            # ~2 us here whatever its size, which dominates the 10-chain's solve)
+            j_count = len(s.j_rows)
+            self.gather = np.concatenate([s.diagonal[s.j_cols], s.count + s.j_cols, s.j_start + s.pair_right])
+            self.gather_split = (j_count, 2 * j_count)
+            # M's diagonal is the first n outputs when generated row by row: a slice (a view), not a gather
+            self.diagonal_slice = bool(np.array_equal(s.diagonal, np.arange(n)))
         if layout == "banded":
             from scipy.linalg import lapack
 
@@ -540,17 +721,19 @@ class _Solver:
             matrix[s.mirror] = -values[self.j_start : count]
             solution = np.linalg.solve(matrix.reshape(size, size), values[count:])
             return solution[:n], solution[n:]
-        inverse_mass = 1.0 / (values[:n] if self.diagonal_slice else values[s.diagonal])
         j = values[self.j_start : count]
         forcing = values[count : count + n]
         bias = values[count + n :]
-        scaled = j * inverse_mass[s.j_cols]  # the entries of J M^-1
-        products = scaled[s.pair_left] * j[s.pair_right]
-        right = bias - np.bincount(s.j_rows, scaled * forcing[s.j_cols], minlength=m)
+        gathered = values[self.gather]
+        first, second = self.gather_split
+        scaled = j / gathered[:first]  # the entries of J M^-1
+        products = scaled[s.pair_left] * gathered[second:]
+        right = bias - np.bincount(s.j_rows, scaled * gathered[first:second], minlength=m)
         if self.layout == "banded":
             band = np.bincount(self.band_slot, products, minlength=self.band_size)
             if s.bandwidth <= 1:
-                _, _, multipliers, info = self.ptsv(band[:m], band[m : 2 * m - 1], right, overwrite_d=1, overwrite_e=1, overwrite_b=1)
+                # positional overwrite flags (d, e, b): 2.2 against 3.2 us with keywords at m = 40, measured
+                _, _, multipliers, info = self.ptsv(band[:m], band[m : 2 * m - 1], right, 1, 1, 1)
             else:
                 _, multipliers, info = self.pbsv(band.reshape(m, s.bandwidth + 1).T, right, lower=1, overwrite_ab=1, overwrite_b=1)
             if info != 0:
@@ -560,7 +743,8 @@ class _Solver:
             off = s.pair_slot != s.pair_mirror
             schur += np.bincount(s.pair_mirror[off], products[off], minlength=m * m)
             multipliers = np.linalg.solve(schur.reshape(m, m), right)
-        qdd = inverse_mass * (forcing + np.bincount(s.j_cols, j * multipliers[s.j_rows], minlength=n))
+        mass = values[:n] if self.diagonal_slice else values[s.diagonal]
+        qdd = (forcing + np.bincount(s.j_cols, j * multipliers[s.j_rows], minlength=n)) / mass
         return qdd, multipliers
 
 
@@ -585,6 +769,8 @@ class NumericModel:
     code: NumericCode | None = None  # the source of the functions above (what the cache stores)
     layout: str = "auto"  # how accelerations() solves the linear system: one of LAYOUTS
     initial: Callable[..., list] | None = None  # (p) -> the file's initial values, in info.initial_keys order
+    linear: Callable[..., list] | None = None  # (mu, p) -> code.linear's coefficients, then its constants
+    nonlinear: Callable[..., list] | None = None  # (t, q, qd, mu, p) -> the other entries of the dynamics output
     _solver: Any = field(default=None, repr=False, compare=False)
     _floats: Any = field(default=None, repr=False, compare=False)  # {"dynamics" | "constraints": _Floats}
 
@@ -621,6 +807,29 @@ class NumericModel:
     def dynamics_values(self, t: float, q: list, qd: list, mu: float, p: list) -> np.ndarray:
         """The dynamics output at one state (q, qd, p as lists of Python floats) as a float array."""
         return self._floats["dynamics"](self.dynamics(t, q, qd, mu, p))
+
+    def evaluator(self, mu: float, p: list) -> Callable[[float, np.ndarray], np.ndarray]:
+        """values(t, y): the dynamics output at one state y = (q, qd) for this mu and p, the same numbers as
+        dynamics_values; with code.linear, its affine entries come from one sparse product per call."""
+        n, dynamics, floats = self.n, self.dynamics, self._floats["dynamics"]
+        split = self.code.linear if self.code is not None and self.nonlinear is not None else None
+        if split is None:
+            return lambda t, y: floats(dynamics(t, y[:n].tolist(), y[n:].tolist(), mu, p))
+        values = np.asarray(self.linear(mu, p)[:-1], dtype=float)
+        coefficients, constants = values[: len(split.rows)], values[len(split.rows) :]
+        rows, columns = np.array(split.rows, dtype=np.intp), np.array(split.columns, dtype=np.intp)
+        linear_positions = np.array(split.positions, dtype=np.intp)
+        other_positions = np.array(sorted(set(range(floats.size)) - set(split.positions)), dtype=np.intp)
+        nonlinear, other = self.nonlinear, _Floats(len(other_positions) + 1)
+        count, size, read = len(linear_positions), floats.size, np.array(split.state, dtype=np.intp)
+
+        def evaluate(t: float, y: np.ndarray) -> np.ndarray:
+            output = np.empty(size)
+            output[other_positions] = other(nonlinear(t, y[read].tolist(), mu, p))[:-1]
+            output[linear_positions] = np.bincount(rows, coefficients * y[columns], minlength=count) + constants
+            return output
+
+        return evaluate
 
     def residuals(self, t: float, q: Vector, qd: Vector, p: Vector) -> tuple[Vector, Vector]:
         """Position and velocity constraint residuals f(q, t) and J qd + df/dt."""
@@ -678,6 +887,7 @@ def model_from_code(code: NumericCode, system: System | SystemInfo | None = None
     """Execute validated generated source into a NumericModel (numpy only; UnsafeSource if the text is not ours)."""
     functions = {name: function_from_source(code.sources[name], name) for name in CODE_FUNCTIONS}
     initial = function_from_source(code.sources["initial"], "initial") if "initial" in code.sources else None
+    split = {name: function_from_source(code.sources[name], name) for name in SPLIT_FUNCTIONS if name in code.sources}
     info = code.info
     return NumericModel(
         system=info if system is None else system,
@@ -688,6 +898,7 @@ def model_from_code(code: NumericCode, system: System | SystemInfo | None = None
         code=code,
         layout=layout,
         initial=initial,
+        **split,
         **functions,
     )
 
