@@ -191,6 +191,21 @@ initial: {x: 1}
         solve(load_system_text(text, "vanishing.yaml"), t_end=2.0, method="numeric", rtol=1e-6, atol=1e-8)
 
 
+def test_a_parameter_that_divides_by_zero_is_a_solve_error_not_an_internal_one():
+    """Generated code on Python floats raises ZeroDivisionError where numpy would give inf: reported with the time."""
+    text = """
+name: zero-stiffness
+coordinates: [x]
+parameters:
+  k: 0.0
+kinetic: dot(x)**2/2
+potential: x**2/(2*k)
+initial: {x: 0.1, dot(x): 0}
+"""
+    with pytest.raises(SolveError, match=r"integration failed at t = 0: the equations of motion cannot be evaluated here \(float division by zero"):
+        solve(load_system_text(text, "zero-stiffness.yaml"), method="numeric")
+
+
 def test_closed_form_method_refused_without_one():
     with pytest.raises(SolveError, match="no closed form"):
         solve(PENDULUM, method="closed-form")

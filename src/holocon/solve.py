@@ -166,7 +166,12 @@ def _integrate_steps(
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         nonlocal evaluations
         evaluations += 1
-        values = dynamics_values(t, y)
+        try:
+            values = dynamics_values(t, y)
+        except (ZeroDivisionError, OverflowError) as error:
+            # the generated code runs on Python floats, which raise where numpy would give inf or nan
+            raise _IntegrationFailure(t, f"the equations of motion cannot be evaluated here ({error}: a parameter value or the state "
+                                         "makes a denominator 0 or a power overflow)") from None
         try:
             qdd, _ = solve_values(values)
         except np.linalg.LinAlgError:
