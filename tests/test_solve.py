@@ -206,6 +206,23 @@ initial: {x: 0.1, dot(x): 0}
         solve(load_system_text(text, "zero-stiffness.yaml"), method="numeric")
 
 
+def test_a_zero_divisor_in_the_affine_part_is_the_same_solve_error():
+    """A long chain computes gravity's terms as coefficients once per solve: a zero divisor there is reported alike."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    from chain import chain_yaml
+
+    text = chain_yaml(30).replace("parameters:\n", "parameters:\n  k: 0.0\n", 1).replace("potential: ", "potential: (1/k)*(", 1)
+    text = text.replace("\nconstraints:", ")\nconstraints:", 1)
+    system = load_system_text(text, "zero-chain.yaml")
+    model = build_numeric_model(system)
+    assert model.code.linear is not None
+    with pytest.raises(SolveError, match=r"integration failed at t = 0: the equations of motion cannot be evaluated here \(float division by zero"):
+        solve(system, model=model, method="numeric", t_end=0.1)
+
+
 def test_closed_form_method_refused_without_one():
     with pytest.raises(SolveError, match="no closed form"):
         solve(PENDULUM, method="closed-form")

@@ -424,6 +424,10 @@ class LinearPart:
     columns: tuple[int, ...]  # for each coefficient: its index in y = (q, qd)
     state: tuple[int, ...] = ()  # the indices in y of the state the other entries read (the chain's bias: dot(q) only)
 
+    def others(self, outputs: int) -> list[int]:
+        """The indices of the dynamics output's other entries (the generated ones), increasing."""
+        return sorted(set(range(outputs)) - set(self.positions))
+
     def to_json(self) -> dict[str, list[int]]:
         """Plain JSON data."""
         return {"positions": list(self.positions), "rows": list(self.rows), "columns": list(self.columns), "state": list(self.state)}
@@ -539,17 +543,18 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
     if all(value.free_symbols <= set(p) for value in initial):
         # the file's initial values as numbers of the parameters, so that a cached solve with --set needs no sympy
         sources["initial"] = generate_source([p], [*initial, 0])
-    linear, coefficients = affine_part(outputs, t, [*q, *qd])
+    state_symbols = [*q, *qd]
+    linear, coefficients = affine_part(outputs, t, state_symbols)
     if len(linear.positions) >= LINEAR_SPLIT_MIN_ENTRIES:
         import dataclasses
 
-        rest = [outputs[i] for i in sorted(set(range(len(outputs))) - set(linear.positions))]
+        rest = [outputs[i] for i in linear.others(len(outputs))]
         read = set().union(*(expr.free_symbols for expr in rest))
-        state = tuple(k for k, symbol in enumerate([*q, *qd]) if symbol in read)
+        state = tuple(k for k, symbol in enumerate(state_symbols) if symbol in read)
         linear = dataclasses.replace(linear, state=state)
         # the trailing 0 keeps lambdify's list a list when it has one entry or none
         sources["linear"] = generate_source([mu, p], [*coefficients, 0], shared=False)
-        sources["nonlinear"] = generate_source([t, [[*q, *qd][k] for k in state], mu, p], [*rest, 0])
+        sources["nonlinear"] = generate_source([t, [state_symbols[k] for k in state], mu, p], [*rest, 0])
     else:
         linear = None
     return NumericCode(system_info(system), sources, tuple(i * (n + m) + j for i, j in nonzero), conservative, linear)
@@ -819,7 +824,7 @@ class NumericModel:
         coefficients, constants = values[: len(split.rows)], values[len(split.rows) :]
         rows, columns = np.array(split.rows, dtype=np.intp), np.array(split.columns, dtype=np.intp)
         linear_positions = np.array(split.positions, dtype=np.intp)
-        other_positions = np.array(sorted(set(range(floats.size)) - set(split.positions)), dtype=np.intp)
+        other_positions = np.array(split.others(floats.size), dtype=np.intp)
         nonlinear, other = self.nonlinear, _Floats(len(other_positions) + 1)
         count, size, read = len(linear_positions), floats.size, np.array(split.state, dtype=np.intp)
 

@@ -70,6 +70,12 @@ class _IntegrationFailure(Exception):
         self.reason = reason
 
 
+def _not_evaluable(t: float, error: ArithmeticError) -> _IntegrationFailure:
+    # the generated code runs on Python floats, which raise where numpy would give inf or nan
+    return _IntegrationFailure(t, f"the equations of motion cannot be evaluated here ({error}: a parameter value or the state "
+                                  "makes a denominator 0 or a power overflow)")
+
+
 def project(model: NumericModel, t: float, q: np.ndarray, qd: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The nearest state on the manifold: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm)."""
     if not model.m:
@@ -160,7 +166,7 @@ def _integrate_steps(
     evaluations = 0
     last: list[Any] = [None, None, None]  # t, y and dynamics output of the latest evaluation (FSAL methods reuse it)
 
-    dynamics_values, solve_values = model.evaluator(mu, p_list), model._solver.solve
+    solve_values = model._solver.solve
     zeros = np.zeros(n)
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
@@ -169,9 +175,7 @@ def _integrate_steps(
         try:
             values = dynamics_values(t, y)
         except (ZeroDivisionError, OverflowError) as error:
-            # the generated code runs on Python floats, which raise where numpy would give inf or nan
-            raise _IntegrationFailure(t, f"the equations of motion cannot be evaluated here ({error}: a parameter value or the state "
-                                         "makes a denominator 0 or a power overflow)") from None
+            raise _not_evaluable(t, error) from None
         try:
             qdd, _ = solve_values(values)
         except np.linalg.LinAlgError:
@@ -216,6 +220,11 @@ def _integrate_steps(
         return _solver_class(method)(rhs, t, y, t_end, **options)
 
     try:
+        try:
+            # inside the try: with an affine part, its coefficients are evaluated here, once per solve
+            dynamics_values = model.evaluator(mu, p_list)
+        except (ZeroDivisionError, OverflowError) as error:
+            raise _not_evaluable(t0, error) from None
         solver = start(t0, np.concatenate([state.q, state.qd]), None)
         stiff_check_at = 200
         while solver.status == "running":
