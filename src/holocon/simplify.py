@@ -111,7 +111,9 @@ def factor_terms(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy
     cheaper than sympy's walk over the expression (0.5 s against 4.9 s over every built-in system, with
     identical results in all 393 calls; it was a third of the Cartesian double pendulum's derive).
     """
-    if fraction is None or not fraction.field.domain.is_ZZ:
+    # over a constant denominator other than 1 the expression is a sum with rational coefficients
+    # (-3*x*z/2 - 3*x), which sympy writes -3*x*(z/2 + 1), not as the fraction -3*x*(z + 2)/2: sympy's own
+    if fraction is None or not fraction.field.domain.is_ZZ or (fraction.denom.is_ground and fraction.denom not in (1, -1)):
         return sympy.factor_terms(expr)
     if not fraction.numer:
         return sympy.Integer(0)
