@@ -11,7 +11,8 @@ import sympy
 from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
 from holocon.calculus import derivative_matrix, total_derivative
 from holocon.derive import (
-    GenericValues, _generic_point, derive, generic_rank, reduced_solve, solve_exactly, with_mu,
+    GenericValues, Kinematics, _generic_point, choose_manifold, derive, generic_rank, reduced_solve, solve_exactly,
+    solve_schur_on_manifold, with_mu,
 )
 from holocon.errors import DerivationError
 from holocon.load import load_system_text
@@ -427,6 +428,75 @@ def test_every_shipped_system_with_a_coordinate_free_block_takes_the_reduced_rou
     # linear in the dependent coordinates (rolling, pulleys, rotating wires), or the helix's y and x
     assert {"disk", "atwood", "double-atwood", "helix", "rotating-parabola", "yoyo", "cylinders"} <= names
     assert not names & {"pendulum", "double-pendulum", "spherical", "circling-pivot"}  # no coordinate-free block
+
+
+def _double_pendulum_state(angles: tuple[float, float], rates: tuple[float, float], lengths: tuple[float, float]) -> dict:
+    """Cartesian positions and velocities of the double pendulum's bobs from its angles (a point on the manifold)."""
+    (a1, a2), (w1, w2), (l1, l2) = [tuple(sympy.Float(v, 30) for v in pair) for pair in (angles, rates, lengths)]
+    x1, y1 = l1 * sympy.sin(a1), -l1 * sympy.cos(a1)
+    vx1, vy1 = l1 * w1 * sympy.cos(a1), l1 * w1 * sympy.sin(a1)
+    return {
+        "x1": x1, "y1": y1, "x2": x1 + l2 * sympy.sin(a2), "y2": y1 - l2 * sympy.cos(a2),
+        "dot(x1)": vx1, "dot(y1)": vy1, "dot(x2)": vx1 + l2 * w2 * sympy.cos(a2), "dot(y2)": vy1 + l2 * w2 * sympy.sin(a2),
+    }
+
+
+def test_schur_route_on_the_manifold_equals_the_full_solve_there() -> None:
+    """J M^-1 J^T and its right side reduced modulo the constraints before the solve: the same accelerations and
+    Lambda_k as the full solve of the (n + m) system at points of the manifold (not off it: that is the point)."""
+    derivation = derived(str(SYSTEMS_DIR / "double-pendulum.yaml"))
+    system = derivation.system
+    mass, jacobian = derivation.mass_matrix, derivation.constraint_jacobian
+    forcing, bias = sympy.Matrix(derivation.forcing), sympy.Matrix(derivation.constraint_bias)
+    manifold = choose_manifold(system, Kinematics.of(system), jacobian)
+    schur = solve_schur_on_manifold(mass, forcing, jacobian, bias, manifold.polynomial_constraints, manifold.state)
+    assert schur is not None
+    routed = [value.as_expr() for value in schur.accelerations + schur.multipliers]
+    full = solve_exactly(mass, forcing, jacobian, bias, None, route="full")
+    names = {symbol.name: symbol for symbol in (*system.coordinates, *system.velocities)}
+    parameters = {parameter.name: parameter.symbol for parameter in system.parameters}
+    rng = random.Random(12)
+    off_manifold = False
+    for _ in range(4):
+        lengths = (rng.uniform(0.5, 2.0), rng.uniform(0.5, 2.0))
+        state = _double_pendulum_state((rng.uniform(-3, 3), rng.uniform(-3, 3)), (rng.uniform(-2, 2), rng.uniform(-2, 2)), lengths)
+        point = {names[name]: value for name, value in state.items()}
+        point |= {parameters["l1"]: lengths[0], parameters["l2"]: lengths[1], parameters["g"]: 9.81}
+        point |= {parameters["m1"]: rng.uniform(0.5, 3), parameters["m2"]: rng.uniform(0.5, 3), system.mu: rng.uniform(0, 1)}
+        for k, (a, b) in enumerate(zip(full, routed)):
+            expected, value = complex(a.xreplace(point).evalf(30)), complex(b.xreplace(point).evalf(30))
+            assert abs(value - expected) <= 1e-12 * (1 + abs(expected)), f"unknown {k}: {value} != {expected}"
+        shifted = {symbol: value * 1.1 if symbol in (names["x2"], names["y2"]) else value for symbol, value in point.items()}
+        off_manifold |= any(abs(complex((a - b).xreplace(shifted).evalf(30))) > 1e-6 for a, b in zip(full, routed))
+    assert off_manifold  # the reduction used the constraints: the two differ where they do not hold
+
+
+def test_the_schur_route_on_the_manifold_reduces_its_matrix_first() -> None:
+    """4 (x1**2 + y1**2) m2 is 4 l1**2 m2 on the manifold, and the second rod's own square is l2**2: only the
+    entry that couples the rods keeps coordinates, and the results lose the off-manifold terms (fewer operations)."""
+    derivation = derived(str(SYSTEMS_DIR / "double-pendulum.yaml"))
+    system = derivation.system
+    symbols = {symbol.name: symbol for symbol in system.coordinates}
+    parameters = {parameter.name: parameter.symbol for parameter in system.parameters}
+    mass, jacobian = derivation.mass_matrix, derivation.constraint_jacobian
+    forcing, bias = sympy.Matrix(derivation.forcing), sympy.Matrix(derivation.constraint_bias)
+    manifold = choose_manifold(system, Kinematics.of(system), jacobian)
+    schur = solve_schur_on_manifold(mass, forcing, jacobian, bias, manifold.polynomial_constraints, manifold.state)
+    full = solve_exactly(mass, forcing, jacobian, bias, None, route="full")
+    lam2 = schur.multipliers[1].as_expr()
+    assert not lam2.has(system.mu)  # equal drag on both bobs does no work along the rod: mu drops out on the manifold
+    assert sympy.count_ops(lam2) < sympy.count_ops(quick_cancel(full[5]))
+    for k in range(2):  # the multipliers' denominator: l1, l2 and the coupling x1*x2 + y1*y2 only
+        denominator = schur.multipliers[k].denom.as_expr()
+        assert denominator.free_symbols <= {symbols["x1"], symbols["y1"], symbols["x2"], symbols["y2"], *parameters.values()}
+        assert not sympy.Poly(denominator, symbols["x1"]).degree() > 2
+
+
+def test_the_schur_route_on_the_manifold_leaves_functions_to_the_expression_route() -> None:
+    x, y, t, m, w = sympy.symbols("x y t m omega")
+    mass = sympy.diag(m, m)
+    jacobian = sympy.Matrix([[2 * x, 2 * y], [1, -sympy.sin(w * t)]])
+    assert solve_schur_on_manifold(mass, sympy.Matrix([0, -m]), jacobian, sympy.Matrix([0, 0]), (), (x, y)) is None
 
 
 def test_schur_route_equals_the_full_solve_for_the_cartesian_double_pendulum() -> None:

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sympy.polys.fields import sfield
 
-from holocon.simplify import factor_terms, quick_cancel, shortest, split_factors, tidy
+from holocon.simplify import factor_terms, quick_cancel, reduce_fraction, reduce_polynomial, shortest, split_factors, tidy
 
 X, Y, Z = sympy.symbols("x y z", real=True)
 
@@ -86,3 +86,27 @@ def test_factor_terms_in_the_ring_is_sympys(p: sympy.Expr, q: sympy.Expr) -> Non
         return
     fraction = sfield(sympy.expand(3 * X * p) / sympy.expand(-2 * Y * q))[1]
     assert factor_terms(fraction.as_expr(), fraction) == sympy.factor_terms(fraction.as_expr())
+
+
+def test_reduce_polynomial_divides_by_each_constraint_alone_and_by_all() -> None:
+    """(x2 - x1)**2 + (y2 - y1)**2 is l2**2 modulo its own rod; divided by both rods at once (lex order) the first
+    takes x1**2 + y1**2 and leaves a longer remainder. The shortest is kept; with nothing shorter, the polynomial."""
+    _, (first, second, square, other, plain) = sfield([
+        sympy.sympify("x1**2 + y1**2 - l1**2"), sympy.sympify("(x2 - x1)**2 + (y2 - y1)**2 - l2**2"),
+        sympy.sympify("3*((x2 - x1)**2 + (y2 - y1)**2)"), sympy.sympify("x1**2 + y1**2 + x1*x2"), sympy.sympify("x1*x2 + l1"),
+    ], *sympy.symbols("x1 y1 x2 y2 l1 l2"))
+    divisors = [first.numer, second.numer]
+    assert reduce_polynomial(square.numer, divisors).as_expr() == 3 * sympy.Symbol("l2") ** 2
+    assert reduce_polynomial(other.numer, divisors).as_expr() == sympy.sympify("l1**2 + x1*x2")
+    assert reduce_polynomial(plain.numer, divisors) == plain.numer
+    assert reduce_polynomial(plain.numer, []) == plain.numer
+
+
+def test_reduce_fraction_cancels_again_and_keeps_a_fraction_whose_denominator_vanishes_there() -> None:
+    x, y, l = sympy.symbols("x y l")
+    _, (constraint, fraction, singular) = sfield(
+        [x**2 + y**2 - l**2, (x**2 + y**2 - l**2 + l * x) / (x**2 + y**2), x / (x**2 + y**2 - l**2)], x, y, l,
+    )
+    reduced = reduce_fraction(fraction, [constraint.numer])
+    assert sympy.cancel(reduced.as_expr() - x / l) == 0  # (l*x)/(l**2), in lowest terms
+    assert reduce_fraction(singular, [constraint.numer]) == singular

@@ -35,15 +35,17 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import sympy
+from sympy.polys.fields import FracElement, sfield
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
+from sympy.polys.polyerrors import BasePolynomialError
 
 from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
 from holocon.errors import DerivationError, SystemFileError
 from holocon.expr import exact_number
 from holocon.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
-from holocon.simplify import quick_cancel, reduce_modulo, tidy
+from holocon.simplify import quick_cancel, reduce_fraction, reduce_modulo, shortest, tidy, tidy_fraction
 
 # The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
 # form unless explicit=True: the shipped systems estimate at most ~10,000 (the Cartesian double pendulum
@@ -654,6 +656,109 @@ def _solve_schur(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matr
     return list(free + weighted * multipliers) + list(multipliers)
 
 
+@dataclass(frozen=True)
+class SchurSolution:
+    """The Schur route's results on the manifold, as fractions of one field of rational functions (lowest terms)."""
+
+    accelerations: tuple[FracElement, ...]  # qdd_i, as one fraction each
+    multipliers: tuple[FracElement, ...]  # Lambda_k
+    free: tuple[FracElement, ...]  # (b + Q)_i / M_ii: qdd_i = free_i + sum_k weights[i][k] Lambda_k
+    weights: tuple[tuple[FracElement, ...], ...]  # J_ki / M_ii
+    constraint_forces: tuple[FracElement, ...]  # sum_k Lambda_k J_ki
+
+    def sums(self, multipliers: Sequence[sympy.Expr], mu: sympy.Symbol | None = None) -> list[sympy.Expr]:
+        """free_i + sum_k J_ki Lambda_k / M_ii with the given Lambda_k expressions (mu = 0 first where mu is given)."""
+        def text(fraction: FracElement) -> sympy.Expr:
+            value = fraction.as_expr()
+            return value.subs(mu, 0) if mu is not None else value
+
+        return [
+            text(free) + sum((text(weight) * multiplier for weight, multiplier in zip(weights, multipliers) if weight), sympy.Integer(0))
+            for free, weights in zip(self.free, self.weights)
+        ]
+
+
+def solve_schur_on_manifold(
+    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix,
+    constraints: Sequence[sympy.Expr], state: Sequence[sympy.Symbol],
+) -> SchurSolution | None:
+    """Accelerations and Lambda_k through the Schur complement of a diagonal M, on the manifold, in one field.
+
+    As _solve_schur, but J M^-1 J^T and its right side are reduced modulo the polynomial constraints before
+    the m x m solve (4 (x1**2 + y1**2)/m1 is 4 l1**2/m1 on the manifold), and the results after it, in one
+    field of rational functions whose generators are the state first (so the constraints' leading terms are
+    state monomials). For the Cartesian double pendulum that takes a fifth of the terms out of its results and
+    three quarters of the derive's time. None where an entry is not a rational function of its symbols over the
+    rationals (functions of the state or time, floats): then _solve_schur.
+    """
+    n, m = jacobian.cols, jacobian.rows
+    entries = [mass[i, i] for i in range(n)] + list(forcing) + list(jacobian) + list(bias) + list(constraints)
+    symbols = set().union(*(entry.free_symbols for entry in entries))
+    generators = [q for q in state if q in symbols] + sorted(symbols - set(state), key=lambda symbol: symbol.name)
+    try:
+        field, values = sfield(entries, *generators)
+    except (BasePolynomialError, ValueError, TypeError, NotImplementedError):
+        return None
+    if not (field.domain.is_ZZ or field.domain.is_QQ):
+        return None
+    masses, values = values[:n], values[n:]
+    forces, values = values[:n], values[n:]
+    rows, values = [values[k * n:(k + 1) * n] for k in range(m)], values[m * n:]
+    biases, values = values[:m], values[m:]
+    divisors = [value.numer for value in values if value.numer]
+    inverse = [1 / mass_i for mass_i in masses]
+    free = tuple(inverse[i] * forces[i] for i in range(n))
+    weights = tuple(tuple(inverse[i] * rows[k][i] for k in range(m)) for i in range(n))
+    zero = field.zero
+    schur = [[reduce_fraction(sum((rows[k][i] * weights[i][l] for i in range(n)), zero), divisors) for l in range(m)] for k in range(m)]
+    rhs = [[reduce_fraction(-biases[k] - sum((rows[k][i] * free[i] for i in range(n)), zero), divisors)] for k in range(m)]
+    domain = field.to_domain()
+    try:
+        solved = DomainMatrix(schur, (m, m), domain).lu_solve(DomainMatrix(rhs, (m, 1), domain))
+    except (DMNonInvertibleMatrixError, ZeroDivisionError):
+        raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers") from None
+    multipliers = tuple(reduce_fraction(row[0], divisors) for row in solved.to_list())
+    accelerations = tuple(
+        reduce_fraction(free[i] + sum((weights[i][k] * multipliers[k] for k in range(m)), zero), divisors) for i in range(n)
+    )
+    forces = tuple(sum((multipliers[k] * rows[k][i] for k in range(m)), zero) for i in range(n))
+    return SchurSolution(accelerations, multipliers, free, weights, forces)
+
+
+def _limit_mu(fraction: FracElement, mu: sympy.Symbol) -> FracElement | None:
+    """fraction at mu = 0 in its own field, or None where mu is not one of its generators or the limit is singular."""
+    field = fraction.field
+    if mu not in field.symbols:
+        return fraction
+    try:
+        return fraction.subs(field.gens[field.symbols.index(mu)], 0)
+    except ZeroDivisionError:
+        return None
+
+
+def _schur_results(schur: SchurSolution, mu: sympy.Symbol) -> tuple[list[sympy.Expr], list[sympy.Expr]]:
+    """Accelerations then Lambda_k, and the same at mu = 0: tidied without converting them into a field again.
+
+    Each acceleration is the shorter of its one fraction and free_i + sum_k J_ki Lambda_k / M_ii (for the
+    Cartesian double pendulum the second bob's accelerations are 150 operations that way, 230 as one fraction).
+    """
+    multipliers = [tidy_fraction(value) for value in schur.multipliers]
+    at_zero = [_limit_mu(value, mu) for value in schur.multipliers]
+    limit_multipliers = [
+        tidy_fraction(limit) if limit is not None else tidy(value.subs(mu, 0)) for limit, value in zip(at_zero, multipliers)
+    ]
+    accelerations, limit_accelerations = [], []
+    for value, total, limit_total in zip(schur.accelerations, schur.sums(multipliers), schur.sums(limit_multipliers, mu)):
+        acceleration = shortest([tidy_fraction(value), total])
+        accelerations.append(acceleration)
+        # the limit takes the same form, so that it is the acceleration at mu = 0 off the manifold too
+        limit = _limit_mu(value, mu) if acceleration is not total else None
+        limit_accelerations.append(
+            limit_total if acceleration is total else tidy_fraction(limit) if limit is not None else tidy(acceleration.subs(mu, 0))
+        )
+    return accelerations + multipliers, limit_accelerations + limit_multipliers
+
+
 def term_counts(matrix: sympy.Matrix) -> list[list[int]]:
     """expanded_size of every entry (0 for a zero entry): the weights of explicit_estimate's permanent."""
     return [[0 if matrix[i, j] == 0 else expanded_size(matrix[i, j]) for j in range(matrix.cols)] for i in range(matrix.rows)]
@@ -777,16 +882,25 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
     if explicit is None:  # estimated on the stored (expanded) bias, as implicit_reason estimates it again
         explicit = explicit_estimate(mass0, forcing, jacobian, constraint_bias, dependent) <= EXPLICIT_MAX_TERMS
     if explicit:
-        raw = solve_exactly(mass0, forcing, jacobian, bias, dependent)
-        solved = [manifold.apply(value, kin.q) for value in raw]
-        accelerations, scaled_multipliers = tuple(solved[:n]), tuple(solved[n:])
-        multipliers = tuple(grow * value for value in scaled_multipliers)
-        constraint_forces = tuple(
-            grow * tidy(sum((scaled_multipliers[k] * jacobian[k, i] for k in range(m)), sympy.Integer(0)))
-            for i in range(n)
+        schur = (
+            solve_schur_on_manifold(mass0, forcing, jacobian, bias, manifold.polynomial_constraints, manifold.state)
+            if dependent is None and m >= 2 and mass0.is_diagonal() else None
         )
-        limit_accelerations = tuple(tidy(a.subs(mu_symbol, 0)) for a in accelerations)
-        limit_multipliers = tuple(tidy(lam.subs(mu_symbol, 0)) for lam in multipliers)
+        if schur is None:
+            solved = [manifold.apply(value, kin.q) for value in solve_exactly(mass0, forcing, jacobian, bias, dependent)]
+            limits = [tidy(value.subs(mu_symbol, 0)) for value in solved]
+            scaled_forces = [
+                tidy(sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0))) for i in range(n)
+            ]
+        else:
+            solved, limits = _schur_results(schur, mu_symbol)
+            scaled_forces = [  # as with the accelerations: the one fraction, or the sum that holds the Lambda_k whole
+                shortest([tidy_fraction(force), sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0))])
+                for i, force in enumerate(schur.constraint_forces)
+            ]
+        accelerations, multipliers = tuple(solved[:n]), tuple(grow * value for value in solved[n:])
+        constraint_forces = tuple(grow * force for force in scaled_forces)
+        limit_accelerations, limit_multipliers = tuple(limits[:n]), tuple(limits[n:])
     else:
         accelerations = multipliers = constraint_forces = limit_accelerations = limit_multipliers = ()
 

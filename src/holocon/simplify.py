@@ -27,15 +27,19 @@ CANCEL_MAX_TERMS = 3_000  # expanded_size above which quick_cancel keeps the exp
 FACTOR_MAX_WORK = 2000  # operations x symbols above which tidy does not look for factors
 
 
-def tidy(expr: sympy.Expr) -> sympy.Expr:
-    """A bounded-effort simplification: the shortest of a few cheap rewritings (no sympy.simplify)."""
+def tidy(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy.Expr:
+    """A bounded-effort simplification: the shortest of a few cheap rewritings (no sympy.simplify).
+
+    `fraction`: expr in lowest terms in a field of rational functions, where the caller already has it (expr is
+    then fraction.as_expr()): converting expr into a field again was two fifths of tidy's time.
+    """
     expr = as_expr(expr)
     if expr.is_Atom:
         return expr
     ops = sympy.count_ops(expr)
     if ops > CANCEL_MAX_OPS:
         return expr
-    cancelled, fraction = cancel_fraction(expr)
+    cancelled, fraction = (expr, fraction) if fraction is not None else cancel_fraction(expr)
     candidates = [expr, cancelled, factor_terms(cancelled, fraction)]
     small = ops if cancelled is expr else sympy.count_ops(cancelled)
     if small <= FACTOR_MAX_OPS:
@@ -323,6 +327,38 @@ def reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordinat
     if parts[0] is numerator and parts[1] is denominator:
         return expr
     return shortest([expr, tidy(parts[0] / parts[1])])
+
+
+def tidy_fraction(fraction: FracElement) -> sympy.Expr:
+    """tidy of a fraction of a field of rational functions (already in lowest terms: no conversion, no cancel)."""
+    return tidy(fraction.as_expr(), fraction)
+
+
+def reduce_polynomial(poly: PolyElement, divisors: Sequence[PolyElement]) -> PolyElement:
+    """The remainder of poly modulo the divisors, each alone and all together, with the fewest terms (poly on a tie).
+
+    The divisors are the constraints, which vanish on the manifold: every remainder equals poly there. Divided by
+    all of them at once, (x2 - x1)**2 + (y2 - y1)**2 would lose x1**2 + y1**2 to the first rod and keep the rest;
+    by its own rod alone it is l2**2. Bounded like cancel: above CANCEL_MAX_TERMS terms poly is kept.
+    """
+    if len(poly) > CANCEL_MAX_TERMS or not divisors:
+        return poly
+    best = poly
+    for group in [[divisor] for divisor in divisors] + ([list(divisors)] if len(divisors) > 1 else []):
+        remainder = poly.rem(group)
+        if len(remainder) < len(best):
+            best = remainder
+    return best
+
+
+def reduce_fraction(fraction: FracElement, divisors: Sequence[PolyElement]) -> FracElement:
+    """Numerator and denominator reduced modulo the divisors (reduce_polynomial), in lowest terms again."""
+    numerator, denominator = (reduce_polynomial(part, divisors) for part in (fraction.numer, fraction.denom))
+    if not denominator:  # not on a manifold where the fraction is defined: nothing to rewrite
+        return fraction
+    if numerator == fraction.numer and denominator == fraction.denom:
+        return fraction
+    return fraction.field.new(numerator, denominator)
 
 
 def has_denominator(expr: sympy.Expr) -> bool:
