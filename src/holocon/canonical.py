@@ -208,18 +208,38 @@ def by_growth(
     # exp(k mu t) becomes G**k first: expand would otherwise push exp(-mu t) into denominators.
     growth = sympy.Dummy("G", positive=True)
 
-    rates = {e: sympy.cancel(e.args[0] / (mu * time)) for e in expr.atoms(sympy.exp)}  # exp(k mu t) -> k
+    rates = {e: _rate(e.args[0], mu * time) for e in expr.atoms(sympy.exp)}  # exp(k mu t) -> k
     marked = expr.xreplace({e: growth**rate for e, rate in rates.items() if not rate.has(time)})
     if sympy.count_ops(marked) > SPLIT_MAX_OPS:
         return simplifier(expr)
     groups: dict[sympy.Expr, sympy.Expr] = {}
     for term in sympy.Add.make_args(sympy.expand(marked)):
-        coefficient, power = term.as_coeff_exponent(growth)
+        coefficient, power = _coefficient_and_power(term, growth)
         if coefficient.has(growth):
             return simplifier(expr)
         groups[power] = groups.get(power, sympy.Integer(0)) + coefficient
     ordered = sorted(groups.items(), key=lambda item: str(item[0]))
     return sympy.Add(*[sympy.exp(power * mu * time) * simplifier(c) for power, c in ordered])
+
+
+def _rate(exponent: sympy.Expr, unit: sympy.Expr) -> sympy.Expr:
+    """cancel(exponent / unit), without calling cancel where the quotient is already a number (k*mu*t / (mu*t))."""
+    rate = exponent / unit
+    return rate if rate.is_Number else sympy.cancel(rate)
+
+
+def _coefficient_and_power(term: sympy.Expr, base: sympy.Symbol) -> tuple[sympy.Expr, sympy.Expr]:
+    """term = coefficient * base**power: term.as_coeff_exponent(base) for a product, without the collect it starts
+    with (a quarter of by_growth's time on the flywheel pendulum). A coefficient that still holds base (base
+    inside a sum or a function) is the caller's sign that the term does not split."""
+    power, rest = sympy.Integer(0), []
+    for factor in sympy.Mul.make_args(term):
+        factor_base, exponent = factor.as_base_exp()
+        if factor_base == base:
+            power += exponent
+        else:
+            rest.append(factor)
+    return sympy.Mul(*rest), power
 
 
 def _name_clash(system: System, symbols: Sequence[sympy.Symbol]) -> str:

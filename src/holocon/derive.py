@@ -879,12 +879,16 @@ def derive(system: System, mu: float | None = None, explicit: bool | None = None
 
     multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
     constraint_bias = tuple(sympy.expand(entry) for entry in bias)  # a polynomial in the velocities
-    if explicit is None:  # estimated on the stored (expanded) bias, as implicit_reason estimates it again
-        explicit = explicit_estimate(mass0, forcing, jacobian, constraint_bias, dependent) <= EXPLICIT_MAX_TERMS
+    # estimated on the stored (expanded) bias, as implicit_reason estimates it again
+    within_bound = explicit is not False and explicit_estimate(mass0, forcing, jacobian, constraint_bias, dependent) <= EXPLICIT_MAX_TERMS
+    if explicit is None:
+        explicit = within_bound
     if explicit:
+        # the manifold route cancels in the field as it goes: only within the bound (forced above it, the gcds of
+        # the rigid triangle's 3 x 3 solve ran for minutes; the fraction-free _solve_schur keeps them out)
         schur = (
             solve_schur_on_manifold(mass0, forcing, jacobian, bias, manifold.polynomial_constraints, manifold.state)
-            if dependent is None and m >= 2 and mass0.is_diagonal() else None
+            if within_bound and dependent is None and m >= 2 and mass0.is_diagonal() else None
         )
         if schur is None:
             solved = [manifold.apply(value, kin.q) for value in solve_exactly(mass0, forcing, jacobian, bias, dependent)]
