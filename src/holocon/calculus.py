@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import sympy
+from sympy.core.operations import LatticeOp
 
 from holocon.expr import as_expr
 
@@ -247,3 +248,141 @@ def within(seconds: float | None) -> Iterator[Effort]:
         signal.signal(signal.SIGALRM, previous)
         if outer_left:
             signal.setitimer(signal.ITIMER_REAL, max(1e-3, outer_left - (time.monotonic() - started)))
+
+
+def operation_count(expr: sympy.Basic) -> int:
+    """sympy.count_ops(expr), the same number, computed without building expressions on the way.
+
+    count_ops negates every negative term of a sum and splits every product into numerator and denominator
+    as new sympy objects (Mul and Pow construction, assumption queries): a fifth of the double Atwood
+    machine's derive and canonical part went into it. Here the negated and split products stay lists of
+    their factors; each distinct subtree is counted once.
+    """
+    return _OperationCounter().count(as_expr(expr))
+
+
+class _OperationCounter:
+    """count_ops's walk (sympy.core.function.count_ops, visual=False), node by node, memoised per subtree."""
+
+    def __init__(self) -> None:
+        self.memo: dict[sympy.Basic, int] = {}
+
+    def count(self, node: sympy.Basic) -> int:
+        known = self.memo.get(node)
+        if known is None:
+            known = self.memo[node] = self._node(node)
+        return known
+
+    def _node(self, a: sympy.Basic) -> int:
+        if a.is_Rational:
+            return 0 if a is sympy.S.One else int(a.p < 0) + int(a.q != 1)
+        if a.is_Mul:
+            factors = list(a.args)
+            if factors[0].is_Number and factors[0].is_extended_negative:  # NEG, and count -a
+                return 1 + self._product(_negated(factors))
+            return self._product(factors)
+        if a.is_Add:
+            total, negatives = 0, 0
+            for i, term in enumerate(a.args):
+                if _is_negative_term(term):
+                    negatives += 1
+                    # count_ops counts -term: a single factor by itself, a product from its split
+                    negated = _negated(list(sympy.Mul.make_args(term)))
+                    total += self.count(negated[0]) if len(negated) == 1 else self._product(negated)
+                else:
+                    total += self.count(term)
+                total += i > 0  # ADD or SUB (SUB - ADD for a negative first term is no change)
+            return total + (negatives == len(a.args))
+        return self._other(a)
+
+    def _other(self, a: sympy.Basic) -> int:
+        """The rules after count_ops's product and sum branches (a power of -1, E, functions, the rest)."""
+        if a.is_Pow and a.exp is sympy.S.NegativeOne:
+            return 1 + self.count(a.base)
+        if a is sympy.S.Exp1:
+            return 1
+        if a.is_Pow and a.base is sympy.S.Exp1:
+            return 1 + self.count(a.exp)
+        if a.is_Mul or isinstance(a, LatticeOp):
+            own = len(a.args) - 1
+        elif a.args and (a.is_Pow or a.is_Function or isinstance(a, (sympy.Derivative, sympy.Integral, sympy.Sum))):
+            own = 1
+        else:
+            own = 0
+        if a.is_Symbol:
+            return own
+        return own + sum(self.count(arg) for arg in a.args)
+
+    def _product(self, factors: list[sympy.Basic]) -> int:
+        """count_ops of Mul(*factors) from its numerator/denominator split on (radsimp.fraction), factors canonical."""
+        numerator, denominator = [], []
+        for term in factors:
+            if term.is_commutative and (term.is_Pow or isinstance(term, sympy.exp)):
+                base, exponent = term.as_base_exp()
+                negative = exponent.is_negative
+                if negative:
+                    denominator.append(base if exponent is sympy.S.NegativeOne else sympy.Pow(base, -exponent))
+                elif exponent.is_positive:
+                    numerator.append(term)
+                elif exponent.is_Mul:
+                    top, bottom = term.as_numer_denom()
+                    if top != 1:
+                        numerator.append(top)
+                    denominator.append(bottom)
+                else:
+                    numerator.append(term)
+            elif term.is_Rational and not term.is_integer:
+                if term.p != 1:
+                    numerator.append(sympy.Integer(term.p))
+                denominator.append(sympy.Integer(term.q))
+            else:
+                numerator.append(term)
+        top = _as_product(numerator)
+        bottom = _as_product(denominator)
+        if isinstance(top, sympy.Integer):  # DIV (and NEG), then the denominator
+            return 1 + int(top.p < 0) + self._virtual(bottom)
+        if isinstance(bottom, list) or bottom is not sympy.S.One:
+            return (0 if isinstance(bottom, sympy.Integer) else self._virtual(bottom)) + 1 + self._virtual(top)
+        # no denominator: count_ops goes on with the product itself
+        if len(factors) == 1:
+            return self._other(factors[0]) if not factors[0].is_Rational else self.count(factors[0])
+        return len(factors) - 1 + sum(self.count(factor) for factor in factors)
+
+    def _virtual(self, value: sympy.Basic | list[sympy.Basic]) -> int:
+        """count of a single expression or of the product of a list of canonical factors (not built)."""
+        if not isinstance(value, list):
+            return self.count(value)
+        if value[0].is_Number and value[0].is_extended_negative:
+            return 1 + self._product(_negated(value))
+        return self._product(value)
+
+
+def _as_product(factors: list[sympy.Basic]) -> sympy.Basic | list[sympy.Basic]:
+    """Mul(*factors) where it is a number or a single factor; else the factors themselves, the number first."""
+    numbers = [factor for factor in factors if factor.is_Number]
+    if len(numbers) > 1 or (numbers and not numbers[0].is_Rational):
+        return sympy.Mul(*factors)  # numbers that multiply: let sympy do it
+    rest = [factor for factor in factors if not factor.is_Number]
+    if not rest:
+        return numbers[0] if numbers else sympy.S.One
+    if not numbers and len(rest) == 1:
+        return rest[0]
+    if numbers and numbers[0] is sympy.S.One:
+        numbers = []
+    if numbers and len(rest) == 1 and rest[0].is_Add:
+        return sympy.Mul(numbers[0], rest[0])  # 2*(a + b) is the sum 2*a + 2*b
+    return numbers + rest if len(numbers) + len(rest) > 1 else (numbers + rest)[0]
+
+
+def _is_negative_term(term: sympy.Basic) -> bool:
+    """sympy's _coeff_isneg: a negative number, or a product whose number coefficient is negative."""
+    first = term.args[0] if term.is_Mul else term
+    return bool(first.is_Number and first.is_extended_negative)
+
+
+def _negated(factors: list[sympy.Basic]) -> list[sympy.Basic]:
+    """The factors of -Mul(*factors) for a negative coefficient first (-1 dropped), as count_ops forms it."""
+    coefficient, rest = factors[0], factors[1:]
+    if coefficient is sympy.S.NegativeOne:
+        return rest if rest else [sympy.S.One]
+    return [-coefficient, *rest]

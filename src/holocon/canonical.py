@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative, within
+from holocon.calculus import derivative_matrix, expanded_size, operation_count, permanent_size, total_derivative, within
 from holocon.derive import (
     EXPLICIT_MAX_TERMS,
     Kinematics,
@@ -47,7 +47,7 @@ from holocon.derive import (
 from holocon.errors import DerivationError
 from holocon.expr import as_expr, remembering, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
-from holocon.simplify import CANCEL_MAX_OPS, cancel_fraction, factor_terms, shortest, tidy
+from holocon.simplify import CANCEL_MAX_OPS, cancel_fraction, factor_terms, has_denominator, shortest, tidy
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
 # _light skips cancel above this many operations x symbols: the double pendulum's multipliers in canonical
@@ -151,7 +151,7 @@ def _light(expr: sympy.Expr) -> sympy.Expr:
     expr = as_expr(expr)
     if expr.is_Atom:
         return expr
-    ops = sympy.count_ops(expr)
+    ops = operation_count(expr)
     # cancel's multivariate gcds grow with the size and with the number of symbols together
     symbols = len(expr.free_symbols)
     if ops > CANCEL_MAX_OPS or ops * symbols > LIGHT_MAX_WORK:
@@ -210,16 +210,36 @@ def by_growth(
 
     rates = {e: _rate(e.args[0], mu * time) for e in expr.atoms(sympy.exp)}  # exp(k mu t) -> k
     marked = expr.xreplace({e: growth**rate for e, rate in rates.items() if not rate.has(time)})
-    if sympy.count_ops(marked) > SPLIT_MAX_OPS:
-        return simplifier(expr)
-    groups: dict[sympy.Expr, sympy.Expr] = {}
-    for term in sympy.Add.make_args(sympy.expand(marked)):
-        coefficient, power = _coefficient_and_power(term, growth)
-        if coefficient.has(growth):
+    # G**k times one fraction (the velocities in canonical variables) needs no expand, which would split the fraction
+    # into a sum of fractions over its denominator for the simplifier to join again
+    groups = _growth_groups([marked], growth) if _is_one_fraction(marked) else None
+    if groups is None:
+        if operation_count(marked) > SPLIT_MAX_OPS:
             return simplifier(expr)
-        groups[power] = groups.get(power, sympy.Integer(0)) + coefficient
+        groups = _growth_groups(sympy.Add.make_args(sympy.expand(marked)), growth)
+        if groups is None:
+            return simplifier(expr)
     ordered = sorted(groups.items(), key=lambda item: str(item[0]))
     return sympy.Add(*[sympy.exp(power * mu * time) * simplifier(c) for power, c in ordered])
+
+
+def _is_one_fraction(expr: sympy.Expr) -> bool:
+    """Whether expr is a product p/q with a symbolic denominator and no fractions inside p or q."""
+    if not expr.is_Mul:
+        return False
+    numerator, denominator = sympy.fraction(expr)
+    return denominator != 1 and not has_denominator(numerator) and not has_denominator(denominator)
+
+
+def _growth_groups(terms: Sequence[sympy.Expr], growth: sympy.Symbol) -> dict[sympy.Expr, sympy.Expr] | None:
+    """The terms' coefficients summed by their power of growth, or None where growth is inside a coefficient."""
+    groups: dict[sympy.Expr, sympy.Expr] = {}
+    for term in terms:
+        coefficient, power = _coefficient_and_power(term, growth)
+        if coefficient.has(growth):
+            return None
+        groups[power] = groups.get(power, sympy.Integer(0)) + coefficient
+    return groups
 
 
 def _rate(exponent: sympy.Expr, unit: sympy.Expr) -> sympy.Expr:
@@ -379,16 +399,23 @@ def _reduced(derivation: Derivation, effort: Effort | None = None, seconds: floa
         e = [effort.light(ei) for ei in lagrange_expressions(lagrangian0, reduction.kinematics, mu)]
         equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
         n = len(q_ind)
-        at_rest = {qdd: 0 for qdd in qdd_ind}
-        mass = derivative_matrix(e, qdd_ind)
-        # The same size limit as derive's: a large coupled reduced system is left for the numeric solve.
-        estimate = solve_estimate(mass) * max((expanded_size(ei) for ei in e), default=1)
-        implicit = derivation.form != "explicit" and estimate > EXPLICIT_MAX_TERMS
-        try:
-            bias = sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])
-            accelerations = () if implicit else tuple(tidy(a) for a in solve_linear(mass, bias))
-        except DerivationError:
-            accelerations = ()
+        implicit, estimate = False, 0
+        if derivation.form == "explicit" and derivation.accelerations:
+            # derive's accelerations of the independent coordinates, already on this manifold and tidied: the same
+            # functions of (q, dot(q), t) as the reduced equations' (identical text over every built-in system)
+            position = {q: i for i, q in enumerate(system.coordinates)}
+            accelerations = tuple(derivation.accelerations[position[q]] for q in q_ind)
+        else:
+            at_rest = {qdd: 0 for qdd in qdd_ind}
+            mass = derivative_matrix(e, qdd_ind)
+            # The same size limit as derive's: a large coupled reduced system is left for the numeric solve.
+            estimate = solve_estimate(mass) * max((expanded_size(ei) for ei in e), default=1)
+            implicit = derivation.form != "explicit" and estimate > EXPLICIT_MAX_TERMS
+            try:
+                bias = sympy.Matrix([f - ei.xreplace(at_rest) for ei, f in zip(e, forces)])
+                accelerations = () if implicit else tuple(tidy(a) for a in solve_linear(mass, bias))
+            except DerivationError:
+                accelerations = ()
     if not bound.finished:
         return Reduced(False, unfinished("the reduced system", seconds), derivation.independent, frozen_mapping(dependent))
     with within(seconds) as bound:

@@ -40,6 +40,7 @@ from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 from sympy.polys.polyerrors import BasePolynomialError
 
+from holocon import rational
 from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
 from holocon.errors import DerivationError, SystemFileError
 from holocon.expr import exact_number
@@ -539,12 +540,18 @@ def in_one_field(*matrices: sympy.Matrix) -> tuple[list[DomainMatrix], Callable[
     sparse polynomials: the reduced route's residual M qdd - b - Q built as sympy expressions and converted for
     the multipliers' solve was 0.9 s of the double Atwood machine's derive.
     """
-    column = sympy.Matrix([entry for matrix in matrices for entry in matrix])
-    generators = _function_generators(column)
-    if generators:
-        column = column.xreplace(generators)
-    flat = DomainMatrix.from_Matrix(column).to_field()
-    values, field = [row[0] for row in flat.to_list()], flat.domain
+    entries = [entry for matrix in matrices for entry in matrix]
+    generators: dict[sympy.Expr, sympy.Dummy] = {}
+    in_field = rational.in_one_field(entries)
+    if in_field is not None and in_field[0].ngens:  # the field of sfield's generators, functions of the state among them
+        field, values = in_field[0].to_domain(), in_field[1]
+    else:  # floats or I: functions as Dummy generators, the domain as DomainMatrix finds it
+        column = sympy.Matrix(entries)
+        generators = _function_generators(column)
+        if generators:
+            column = column.xreplace(generators)
+        flat = DomainMatrix.from_Matrix(column).to_field()
+        values, field = [row[0] for row in flat.to_list()], flat.domain
     converted, start = [], 0
     for matrix in matrices:
         rows, cols = matrix.shape

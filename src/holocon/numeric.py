@@ -606,12 +606,10 @@ def compact_bias(constraint: object, bias: object, system: System) -> object:
     For the chain's rods the grouped 2*(dot(x2) - dot(x1))**2 + ... has half the float operations of the
     expanded polynomial (a sixth of the 100-chain's dynamics code).
     """
-    import sympy
-
-    from holocon.calculus import second_derivative_at_rest
+    from holocon.calculus import operation_count, second_derivative_at_rest
 
     grouped = second_derivative_at_rest(constraint, system.time, system.coordinates, system.velocities)
-    return grouped if grouped is not None and sympy.count_ops(grouped) < sympy.count_ops(bias) else bias
+    return grouped if grouped is not None and operation_count(grouped) < operation_count(bias) else bias
 
 
 # -------------------------------------------------------------------------------------- linear algebra

@@ -14,12 +14,13 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import sympy
 from sympy.core.mul import _keep_coeff
-from sympy.polys.fields import FracElement, sfield
+from sympy.polys.fields import FracElement
 from sympy.polys.polyerrors import BasePolynomialError
 from sympy.polys.rings import PolyElement
 
-from holocon.calculus import expanded_size
+from holocon.calculus import expanded_size, operation_count
 from holocon.expr import as_expr
+from holocon.rational import as_fraction
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
 FACTOR_MAX_OPS = 200  # splitting into factors only on small expressions
@@ -36,12 +37,12 @@ def tidy(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy.Expr:
     expr = as_expr(expr)
     if expr.is_Atom:
         return expr
-    ops = sympy.count_ops(expr)
+    ops = operation_count(expr)
     if ops > CANCEL_MAX_OPS:
         return expr
     cancelled, fraction = (expr, fraction) if fraction is not None else cancel_fraction(expr)
     candidates = [expr, cancelled, factor_terms(cancelled, fraction)]
-    small = ops if cancelled is expr else sympy.count_ops(cancelled)
+    small = ops if cancelled is expr else operation_count(cancelled)
     if small <= FACTOR_MAX_OPS:
         fraction = fraction or _as_fraction(cancelled)
         if fraction is None or len(fraction.denom.terms()) == 1:
@@ -102,7 +103,7 @@ def _as_fraction(expr: sympy.Expr) -> FracElement | None:
     if expr.has(sympy.I):
         return None
     try:
-        return sfield(expr)[1]
+        return as_fraction(expr)[1]
     except (BasePolynomialError, ValueError, TypeError, NotImplementedError):
         return None
 
@@ -304,7 +305,7 @@ def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] |
     """
     known = known or {}
     distinct = list(dict.fromkeys(candidates))
-    ops = [known[candidate] if candidate in known else sympy.count_ops(candidate) for candidate in distinct]
+    ops = [known[candidate] if candidate in known else operation_count(candidate) for candidate in distinct]
     fewest = min(ops)
     tied = [candidate for candidate, count in zip(distinct, ops) if count == fewest]
     return tied[0] if len(tied) == 1 else min(tied, key=lambda candidate: len(str(candidate)))

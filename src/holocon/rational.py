@@ -1,0 +1,247 @@
+"""Expressions as elements of sympy's sparse field of rational functions, converted by one walk of the tree.
+
+`sympy.sfield(expr)` brings the expression over one denominator with `as_numer_denom` and expands numerator
+and denominator as expressions before it reads off their polynomials: for the rational functions of the
+derivations that was two fifths of every simplification (0.86 s of the double Atwood machine's 2.4 s
+canonical part under the profiler). Here each node of the tree becomes a numerator and a denominator in the
+polynomial ring directly (sums over a common denominator, products and integer powers by ring arithmetic),
+and the quotient is cancelled once at the end. The generators are what sfield would take (the same
+decomposition of powers, the same expansion of functions, the same order), so the field and the fraction
+are sfield's; where an expression holds anything else (floats, I, non-commutative parts) sfield itself runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import sympy
+from sympy.core.exprtools import decompose_power
+from sympy.polys.fields import FracElement, FracField, sfield
+from sympy.polys.orderings import lex
+from sympy.polys.polyoptions import build_options
+from sympy.polys.polyutils import _sort_gens
+from sympy.polys.rings import PolyElement, PolyRing
+
+# An atom's expansion is converted in its place (exp(a + b) -> exp(a)*exp(b), as sfield's expand writes it);
+# a chain of such rewritings longer than this is not expected and goes to sfield.
+MAX_EXPANSION_DEPTH = 8
+
+
+class _Unsupported(Exception):
+    """The expression holds something the walk does not convert: sfield decides."""
+
+
+def as_fraction(expr: sympy.Expr) -> tuple[FracField, FracElement]:
+    """expr in lowest terms in sympy's field of rational functions of its generators: sfield(expr), faster."""
+    converted = _polynomials([expr])
+    if converted is None:
+        return sfield(expr)
+    field, ((numerator, denominator),) = converted
+    # sfield's generators are those of its numerator and denominator before they are cancelled
+    used = [i for i in range(field.ngens) if numerator.degree(i) > 0 or denominator.degree(i) > 0]
+    if not used:
+        return sfield(expr)  # a number: sfield's field of no generators
+    if len(used) < field.ngens:
+        field, (numerator, denominator) = _restricted(field, used, (numerator, denominator))
+    return field, field.new(numerator, denominator)
+
+
+def in_one_field(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[FracElement]] | None:
+    """The expressions as fractions in lowest terms of one field over ZZ (sfield's generators of them all), or None
+    where one holds what this conversion does not take (floats, I, non-commutative parts)."""
+    converted = _polynomials(exprs)
+    if converted is None:
+        return None
+    field, pairs = converted
+    return field, [field.new(numerator, denominator) for numerator, denominator in pairs]
+
+
+def _polynomials(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[tuple[PolyElement, PolyElement]]] | None:
+    """The field of the expressions' generators and each one's numerator and denominator there (not cancelled)."""
+    generators: dict[sympy.Expr, None] = {}
+    forms: dict[tuple[sympy.Expr, bool], object] = {}  # (node, inside an atom's expansion) -> its form
+    try:
+        for expr in exprs:
+            _collect(expr, False, generators, forms, 0)
+        ordered = _sort_gens(list(generators), opt=build_options((), {}))
+        field = FracField(ordered, sympy.ZZ, lex)
+        index = {generator: i for i, generator in enumerate(ordered)}
+        memo: dict = {}
+        pairs = [_value(expr, False, field.ring, index, memo, forms) for expr in exprs]
+    except (_Unsupported, RecursionError):
+        return None
+    if any(not denominator for _, denominator in pairs):
+        return None
+    return field, pairs
+
+
+def _restricted(field: FracField, used: Sequence[int], parts: Sequence[PolyElement]) -> tuple[FracField, list[PolyElement]]:
+    """The field of the generators `used` (in their order) and the polynomials, free of the others, in its ring."""
+    smaller = FracField([field.symbols[i] for i in used], field.domain, field.order)
+    return smaller, [
+        smaller.ring.from_dict({tuple(monomial[i] for i in used): c for monomial, c in part.terms()}) for part in parts
+    ]
+
+
+def in_own_field(fraction: FracElement) -> FracElement:
+    """The fraction in the field of only the generators it holds (sfield's field of its expression)."""
+    field = fraction.field
+    used = [i for i in range(field.ngens) if fraction.numer.degree(i) > 0 or fraction.denom.degree(i) > 0]
+    if len(used) == field.ngens:
+        return fraction
+    smaller, (numerator, denominator) = _restricted(field, used, (fraction.numer, fraction.denom))
+    return smaller.raw_new(numerator, denominator)  # lowest terms and sign as they were: the order of the rest is kept
+
+
+def _collect(expr: sympy.Expr, inside: bool, generators: dict, forms: dict, depth: int) -> None:
+    """First pass: the generators, as sfield finds them, and each node's form.
+
+    sfield takes numerator and denominator apart first (exp(-a - b) is 1/exp(a + b)), then expands them
+    (exp(a)*exp(b)), then decomposes each factor into a generator and an exponent: a negative exponent left
+    after the expansion makes a generator of its own (exp(-x)). `inside`: within an atom's expansion.
+    """
+    key = (expr, inside)
+    if key in forms:
+        return
+    if expr.is_Rational:
+        forms[key] = "number"
+    elif expr.is_Number or expr is sympy.I or expr.is_commutative is False:
+        raise _Unsupported  # floats, I, nan, oo: sfield's domains, not ZZ
+    elif expr.is_Add or expr.is_Mul:
+        forms[key] = "node"
+        for arg in expr.args:
+            _collect(arg, inside, generators, forms, depth)
+    elif expr.is_Pow and expr.exp.is_Integer:
+        forms[key] = "node"
+        _collect(expr.base, inside, generators, forms, depth)
+    elif expr.is_Symbol:
+        forms[key] = (expr, 1)
+        generators[expr] = None
+    else:
+        if depth >= MAX_EXPANSION_DEPTH or not expr.free_symbols:
+            raise _Unsupported  # number symbols (pi, E, exp(1/2)): sympy's own arithmetic of numbers decides
+        numerator, denominator = (expr, sympy.Integer(1)) if inside else expr.as_numer_denom()
+        if denominator != 1:  # exp(-x), x**(-1/2): a denominator, expanded as sfield expands it
+            parts = (numerator.expand(), denominator.expand())
+            for part in parts:
+                _collect(part, True, generators, forms, depth + 1)
+            forms[key] = ("quotient", *parts)
+            return
+        expanded = expr.expand()  # a function, a symbolic or fractional power, a number symbol
+        if expanded != expr:
+            _collect(expanded, True, generators, forms, depth + 1)
+            forms[key] = ("quotient", expanded, sympy.Integer(1))
+            return
+        base, exponent = decompose_power(expr)
+        if exponent < 0 and inside:
+            base, exponent = sympy.Pow(base, -1), -exponent
+        if base.is_Rational or (base.is_Pow and base.exp.is_Rational):
+            # a radical: sfield's as_numer_denom multiplies x**(1/2) and x**(3/2) into x**2 as expressions, where the
+            # walk would keep the power of one generator x**(1/2); its field is sfield's only by sfield itself
+            raise _Unsupported
+        forms[key] = (base, exponent)
+        generators[base] = None
+
+
+def _value(
+    expr: sympy.Expr, inside: bool, ring: PolyRing, index: dict, memo: dict, forms: dict,
+) -> tuple[PolyElement, PolyElement]:
+    """Second pass: numerator and denominator of expr in the ring (not in lowest terms)."""
+    key = (expr, inside)
+    known = memo.get(key)
+    if known is not None:
+        return known
+    form = forms[key]
+    one = ring.one
+    if form == "number":
+        value = (ring(expr.p), ring(expr.q))
+    elif form == "node" and expr.is_Mul:
+        numerator, denominator = one, one
+        for arg in expr.args:
+            n, d = _value(arg, inside, ring, index, memo, forms)
+            numerator, denominator = numerator * n, denominator * d
+        value = (numerator, denominator)
+    elif form == "node" and expr.is_Add:
+        value = _sum([_value(arg, inside, ring, index, memo, forms) for arg in expr.args], ring)
+    elif form == "node":  # an integer power
+        n, d = _value(expr.base, inside, ring, index, memo, forms)
+        power = int(expr.exp)
+        if power < 0:
+            if not n:
+                raise _Unsupported  # 1/0: sfield's error, not ours
+            n, d, power = d, n, -power
+        value = (n**power, d**power)
+    elif form[0] == "quotient":
+        n1, d1 = _value(form[1], True, ring, index, memo, forms)
+        n2, d2 = (one, one) if form[2] is sympy.S.One else _value(form[2], True, ring, index, memo, forms)
+        if not n2:
+            raise _Unsupported
+        value = (n1 * d2, d1 * n2)
+    else:
+        base, exponent = form
+        generator = ring.gens[index[base]]
+        value = (generator**exponent, one) if exponent >= 0 else (one, generator**-exponent)
+    memo[key] = value
+    return value
+
+
+def _sum(parts: Sequence[tuple[PolyElement, PolyElement]], ring: PolyRing) -> tuple[PolyElement, PolyElement]:
+    """n_1/d_1 + n_2/d_2 + ... over one denominator: equal denominators added first, monomial parts by their lcm.
+
+    Without gcds, as as_numer_denom does it; the one cancellation at the end takes out common factors.
+    """
+    grouped: dict[PolyElement, PolyElement] = {}
+    for numerator, denominator in parts:
+        if denominator in grouped:
+            grouped[denominator] = grouped[denominator] + numerator
+        else:
+            grouped[denominator] = numerator
+    if len(grouped) == 1:
+        (denominator, numerator), = grouped.items()
+        return numerator, denominator
+    # d = (integer content x monomial) x primitive rest: the lcm of the first parts, the product of the distinct rests
+    split = {denominator: _term_content(denominator) for denominator in grouped}
+    common_monomial = ring.one
+    rests: dict[PolyElement, None] = {}
+    for content, rest in split.values():
+        common_monomial = _lcm_term(common_monomial, content)
+        if rest != ring.one:
+            rests[rest] = None
+    total_rest = ring.one
+    for rest in rests:
+        total_rest = total_rest * rest
+    numerator = ring.zero
+    for denominator, part in grouped.items():
+        content, rest = split[denominator]
+        scale = common_monomial.exquo(content)
+        for other in rests:
+            if other != rest:
+                scale = scale * other
+        numerator = numerator + part * scale
+    return numerator, common_monomial * total_rest
+
+
+def _term_content(poly: PolyElement) -> tuple[PolyElement, PolyElement]:
+    """poly = (integer content x monomial gcd) x rest, with a positive content when the rest's sign is fixed."""
+    ring = poly.ring
+    if len(poly) == 1:
+        return poly, ring.one
+    content, primitive = poly.primitive()
+    monomials = primitive.monoms()
+    common = tuple(min(monomial[i] for monomial in monomials) for i in range(ring.ngens))
+    if any(common):
+        monomial = ring.from_dict({common: ring.domain.one})
+        primitive = primitive.exquo(monomial)
+    else:
+        monomial = ring.one
+    return monomial * content, primitive
+
+
+def _lcm_term(a: PolyElement, b: PolyElement) -> PolyElement:
+    """The lcm of two terms (integer coefficient times monomial)."""
+    ring = a.ring
+    (ma, ca), = a.terms()
+    (mb, cb), = b.terms()
+    monomial = tuple(max(x, y) for x, y in zip(ma, mb))
+    coefficient = abs(ca * cb) // sympy.igcd(int(ca), int(cb))
+    return ring.from_dict({monomial: ring.domain(coefficient)})
