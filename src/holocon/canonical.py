@@ -40,6 +40,7 @@ from holocon.derive import (
     lagrange_expressions,
     reduce_to_independent,
     solve_linear,
+    solve_linear_columns,
     term_counts,
     velocity_derivatives,
     velocity_hessian,
@@ -309,17 +310,34 @@ def _legendre(
     linear = sympy.Matrix([derivative.xreplace(at_rest) for derivative in first])
     # Solve for the scaled momenta s = p exp(-mu t) first: the matrix is then free of exp(mu t).
     scaled = [sympy.Dummy(f"s_{q.name}") for q in coordinates]
-    solved = solve_linear(mass, sympy.Matrix(scaled) - linear)
+    # qd = M^-1 s + M^-1 (-a): the part linear in s and the free part, from one elimination with two right sides
+    homogeneous, free = solve_linear_columns(mass, sympy.Matrix.hstack(sympy.Matrix(scaled), -linear))
+    solved = [v + v0 for v, v0 in zip(homogeneous, free)]
     to_canonical = {s: p * sympy.exp(-mu * t) for s, p in zip(scaled, momentum_symbols)}
     velocity_of = dict(zip(velocities, solved))
     # L0 = qd.M.qd/2 + a.qd + L0(q, 0, t) (M is free of the velocities), so h0 = (s - a).qd/2 - L0(q, 0, t) at
     # qd = M^-1 (s - a): one fraction over det M. Substituting qd into L0 instead squared those fractions, whose
     # cancellation took minutes for the double Atwood machine's reduced Hamiltonian.
     rest = lagrangian0.xreplace(at_rest)
-    hamiltonian0 = sum(((s - a) * v for s, a, v in zip(scaled, linear, solved)), sympy.Integer(0)) / 2 - rest
-    hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu, effort.full)
     in_momenta = {qd: v.xreplace(to_canonical) for qd, v in velocity_of.items()}
-    canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, effort.light) for qd in velocities)
+    if mu != 0 and not lagrangian0.has(mu):
+        # With s = p exp(-mu t) and M symmetric, H = exp(mu t) h0 splits by its powers of exp(mu t) as it is formed:
+        # exp(-mu t) p.M^-1 p/2 + p.M^-1(-a) + exp(mu t) (a.M^-1 a/2 - L0(q, 0, t)), and qd likewise; by_growth's
+        # expansion of the whole found the same groups (a third of the double Atwood machine's canonical part).
+        to_momenta = dict(zip(scaled, momentum_symbols))
+        groups = {
+            -1: sum((p * v for p, v in zip(momentum_symbols, homogeneous)), sympy.Integer(0)).xreplace(to_momenta) / 2,
+            0: sum((p * v0 for p, v0 in zip(momentum_symbols, free)), sympy.Integer(0)),
+            1: -sum((a * v0 for a, v0 in zip(linear, free)), sympy.Integer(0)) / 2 - rest,
+        }
+        hamiltonian = sympy.Add(*[sympy.exp(k * mu * t) * effort.full(c) for k, c in groups.items()])
+        canonical_velocities = tuple(
+            sympy.exp(-mu * t) * effort.light(v.xreplace(to_momenta)) + effort.light(v0) for v, v0 in zip(homogeneous, free)
+        )
+    else:
+        hamiltonian0 = sum(((s - a) * v for s, a, v in zip(scaled, linear, solved)), sympy.Integer(0)) / 2 - rest
+        hamiltonian = by_growth(grow * hamiltonian0.xreplace(to_canonical), t, mu, effort.full)
+        canonical_velocities = tuple(by_growth(in_momenta[qd], t, mu, effort.light) for qd in velocities)
     # dH/dp = dot(q)(q, p) and dH/dq = -dL/dq at dot(q)(q, p), the Legendre duality: differentiating the
     # H above instead was a third of the 6-chain's canonical part.
     equations = tuple(

@@ -471,12 +471,17 @@ def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
     they put DomainMatrix in its expression domain, which cancels with sympy.cancel at every step (3 of the
     circling pivot's 10 s under the profiler); as symbols the elimination runs in a field of rational functions.
     """
+    return solve_linear_columns(matrix, rhs)[0]
+
+
+def solve_linear_columns(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[list[sympy.Expr]]:
+    """solve_linear for each column of rhs, from one elimination: the solutions, column by column."""
     (augmented,), to_matrix = in_one_field(matrix.row_join(rhs))
     reduced, pivots = augmented.rref()
     if len(pivots) < matrix.cols or (pivots and pivots[-1] >= matrix.cols):
         raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
-    rows, cols = reduced.shape
-    return list(to_matrix(reduced.extract(list(range(rows)), [cols - 1])))
+    solution = to_matrix(reduced.extract(list(range(matrix.cols)), list(range(matrix.cols, matrix.cols + rhs.cols))))
+    return [list(solution[:, j]) for j in range(rhs.cols)]
 
 
 def _forcing(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> sympy.Matrix:
