@@ -53,6 +53,7 @@ from holocon.simplify import quick_cancel, reduce_fraction, reduce_modulo, short
 # 8,064); the 3-link Cartesian chain, whose exact solve took minutes, 580,608; the rigid triangle 3,265,920.
 EXPLICIT_MAX_TERMS = 50_000
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
+ADJUGATE_MAX_SIZE = 4  # the reduced system is solved by its adjugate up to this size (over it, elimination)
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 RANK_SEED = 20261213  # of the pseudo-random points of the generic rank tests (deterministic results)
 POINT_ATTEMPTS = 3  # points tried before the rank test falls back to sympy's arithmetic
@@ -609,6 +610,16 @@ def reduced_solve(
 
 def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
     """Accelerations then Lambda_k by the reduced route: only the (n - m) x (n - m) system is solved, in the field."""
+    field = reduced.mass.domain
+    if getattr(field, "is_FractionField", False) and field.domain.is_ZZ and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE:
+        accelerations, multipliers = _solve_reduced_over_one_denominator(reduced)
+    else:
+        accelerations, multipliers = _solve_reduced_in_field(reduced)
+    return [field.to_sympy(value) for value in accelerations] + [field.to_sympy(value) for value in multipliers]
+
+
+def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:
+    """The reduced route by the field's own elimination, which cancels after every operation."""
     try:
         independent_accelerations = reduced.reduced_matrix.lu_solve(reduced.reduced_rhs)
     except (DMNonInvertibleMatrixError, ZeroDivisionError):
@@ -621,9 +632,57 @@ def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
             rows[i] = list(row)
     accelerations = DomainMatrix(rows, (n, 1), reduced.mass.domain)
     # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
-    residual = (reduced.mass * accelerations - reduced.forcing).extract(list(reduced.dependent), [0])
+    dependent = list(reduced.dependent)
+    residual = reduced.mass.extract(dependent, list(range(n))) * accelerations - reduced.forcing.extract(dependent, [0])
     multipliers = reduced.block_t.lu_solve(residual)
-    return list(reduced.to_matrix(accelerations)) + list(reduced.to_matrix(multipliers))
+    return [row[0] for row in accelerations.to_list()], [row[0] for row in multipliers.to_list()]
+
+
+def _solve_reduced_over_one_denominator(reduced: ReducedSolve) -> tuple[list[FracElement], list[FracElement]]:
+    """The reduced route with one cancellation per result: the field's elimination cancels after every operation
+    (a gcd each: half of the double Atwood machine's derive). The small reduced system is solved by its adjugate
+    over the polynomials (rows cleared of their denominators), the dependent accelerations and the residual of the
+    dependent rows are sums over one denominator, each result is cancelled once."""
+    field = reduced.mass.domain.field
+    ring = field.ring
+    matrix, rhs = reduced.reduced_matrix.to_list(), reduced.reduced_rhs.to_list()
+    k = len(matrix)
+    cleared = []
+    for row, (right,) in zip(matrix, rhs):
+        scale = rational.lcm_of_denominators([*row, right], ring)
+        cleared.append([value.numer * scale.exquo(value.denom) for value in (*row, right)])
+    square = DomainMatrix([row[:k] for row in cleared], (k, k), ring.to_domain())
+    adjugate, determinant = square.adj_det()
+    if not determinant:
+        raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
+    adjugate_rows = adjugate.to_list()
+    independent = [
+        (sum((adjugate_rows[i][j] * cleared[j][k] for j in range(k)), ring.zero), determinant) for i in range(k)
+    ]
+    n = len(reduced.independent) + len(reduced.dependent)
+    pairs: list = [None] * n
+    for i, value in zip(reduced.independent, independent):
+        pairs[i] = value
+    map_rows, offsets = reduced.dependent_map.to_list(), reduced.dependent_offset.to_list()
+    for i, row, (offset,) in zip(reduced.dependent, map_rows, offsets):
+        terms = [rational.quotient_product((a.numer, a.denom), value) for a, value in zip(row, independent) if a]
+        pairs[i] = rational.sum_quotients([*terms, (offset.numer, offset.denom)], ring)
+    accelerations = [field.new(*pair) for pair in pairs]
+    # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
+    mass, forcing = reduced.mass.to_list(), reduced.forcing.to_list()
+    residual = []
+    for r in reduced.dependent:
+        terms = [rational.quotient_product((entry.numer, entry.denom), (a.numer, a.denom)) for entry, a in zip(mass[r], accelerations) if entry and a]
+        residual.append(rational.sum_quotients([*terms, (-forcing[r][0].numer, forcing[r][0].denom)], ring))
+    try:
+        inverse = reduced.block_t.inv().to_list()  # J_d^T, free of the coordinates' determinant: a small inverse
+    except (DMNonInvertibleMatrixError, ZeroDivisionError):
+        raise DerivationError("the constraint block of the dependent coordinates is singular") from None
+    multipliers = []
+    for row in inverse:
+        terms = [rational.quotient_product((c.numer, c.denom), value) for c, value in zip(row, residual) if c]
+        multipliers.append(field.new(*rational.sum_quotients(terms, ring)) if terms else field.zero)
+    return accelerations, multipliers
 
 
 def solve_fraction_free(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:

@@ -162,7 +162,7 @@ def _value(
             numerator, denominator = numerator * n, denominator * d
         value = (numerator, denominator)
     elif form == "node" and expr.is_Add:
-        value = _sum([_value(arg, inside, ring, index, memo, forms) for arg in expr.args], ring)
+        value = sum_quotients([_value(arg, inside, ring, index, memo, forms) for arg in expr.args], ring)
     elif form == "node":  # an integer power
         n, d = _value(expr.base, inside, ring, index, memo, forms)
         power = int(expr.exp)
@@ -185,8 +185,9 @@ def _value(
     return value
 
 
-def _sum(parts: Sequence[tuple[PolyElement, PolyElement]], ring: PolyRing) -> tuple[PolyElement, PolyElement]:
-    """n_1/d_1 + n_2/d_2 + ... over one denominator: equal denominators added first, monomial parts by their lcm.
+def sum_quotients(parts: Sequence[tuple[PolyElement, PolyElement]], ring: PolyRing) -> tuple[PolyElement, PolyElement]:
+    """n_1/d_1 + n_2/d_2 + ... over one denominator (not in lowest terms): equal denominators added first, their
+    integer and monomial parts by their lcm, the rest multiplied.
 
     Without gcds, as as_numer_denom does it; the one cancellation at the end takes out common factors.
     """
@@ -245,3 +246,22 @@ def _lcm_term(a: PolyElement, b: PolyElement) -> PolyElement:
     monomial = tuple(max(x, y) for x, y in zip(ma, mb))
     coefficient = abs(ca * cb) // sympy.igcd(int(ca), int(cb))
     return ring.from_dict({monomial: ring.domain(coefficient)})
+
+
+def quotient_product(*parts: tuple[PolyElement, PolyElement]) -> tuple[PolyElement, PolyElement]:
+    """The product of numerator/denominator pairs, not cancelled."""
+    numerator, denominator = parts[0]
+    for n, d in parts[1:]:
+        numerator, denominator = numerator * n, denominator * d
+    return numerator, denominator
+
+
+def lcm_of_denominators(fractions: Sequence[FracElement], ring: PolyRing) -> PolyElement:
+    """The lcm of the fractions' denominators: of their integer and monomial parts by exponents, of the rest by gcds."""
+    common, rest = ring.one, ring.one
+    for fraction in fractions:
+        content, primitive = _term_content(fraction.denom)
+        common = _lcm_term(common, content)
+        if primitive != ring.one:
+            rest = rest.lcm(primitive)
+    return common * rest
