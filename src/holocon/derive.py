@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import sympy
 from sympy.polys.fields import FracElement, sfield
+from sympy.polys.rings import PolyElement, PolyRing
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 from sympy.polys.polyerrors import BasePolynomialError
@@ -478,6 +479,13 @@ def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
 def solve_linear_columns(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[list[sympy.Expr]]:
     """solve_linear for each column of rhs, from one elimination: the solutions, column by column."""
     (augmented,), to_matrix = in_one_field(matrix.row_join(rhs))
+    domain = augmented.domain
+    if getattr(domain, "is_FractionField", False) and domain.domain.is_ZZ and matrix.cols <= ADJUGATE_MAX_SIZE:
+        # one cancellation per unknown instead of a gcd after every operation of the elimination (within derive's
+        # bound on Cramer's numerators, which are what this builds)
+        n, rows = matrix.cols, augmented.to_list()
+        pairs = _adjugate_solve([row[:n] for row in rows], [[row[n + c] for row in rows] for c in range(rhs.cols)], domain.field.ring)
+        return [[domain.to_sympy(domain.field.new(*pair)) for pair in column] for column in pairs]
     reduced, pivots = augmented.rref()
     if len(pivots) < matrix.cols or (pivots and pivots[-1] >= matrix.cols):
         raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
@@ -638,6 +646,57 @@ def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:
     return [row[0] for row in accelerations.to_list()], [row[0] for row in multipliers.to_list()]
 
 
+def _adjugate_solve(
+    matrix: Sequence[Sequence[FracElement]], columns: Sequence[Sequence[FracElement]], ring: PolyRing,
+) -> list[list[tuple[PolyElement, PolyElement]]]:
+    """matrix^-1 times each column as adj(A') c' / det(A') over the polynomials, each row of [matrix | columns] cleared
+    of its denominators first: numerator/denominator pairs, not cancelled (no gcd is taken)."""
+    k = len(matrix)
+    cleared = []
+    for i, row in enumerate(matrix):
+        entries = [*row, *(column[i] for column in columns)]
+        scale = rational.lcm_of_denominators(entries, ring)
+        cleared.append([value.numer * scale.exquo(value.denom) for value in entries])
+    rows, determinant = _adjugate([row[:k] for row in cleared], ring)
+    if not determinant:
+        raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
+    return [
+        [(sum((rows[i][j] * cleared[j][k + c] for j in range(k) if rows[i][j]), ring.zero), determinant) for i in range(k)]
+        for c in range(len(columns))
+    ]
+
+
+def _adjugate(matrix: Sequence[Sequence[PolyElement]], ring: PolyRing) -> tuple[list[list[PolyElement]], PolyElement]:
+    """adj(A) and det(A) of a small square matrix of polynomials by cofactors (each minor once, no division)."""
+    k = len(matrix)
+    minors: dict[tuple[tuple[int, ...], tuple[int, ...]], PolyElement] = {}
+
+    def minor(rows: tuple[int, ...], cols: tuple[int, ...]) -> PolyElement:
+        if not rows:
+            return ring.one
+        key = (rows, cols)
+        if key not in minors:
+            first, rest = rows[0], rows[1:]
+            total = ring.zero
+            for position, col in enumerate(cols):
+                if matrix[first][col]:
+                    term = matrix[first][col] * minor(rest, cols[:position] + cols[position + 1:])
+                    total = total - term if position % 2 else total + term
+            minors[key] = total
+        return minors[key]
+
+    everything = tuple(range(k))
+    determinant = minor(everything, everything)
+    adjugate = [
+        [
+            (-1 if (i + j) % 2 else 1) * minor(everything[:j] + everything[j + 1:], everything[:i] + everything[i + 1:])
+            for j in range(k)
+        ]
+        for i in range(k)
+    ]
+    return adjugate, determinant
+
+
 def _solve_reduced_over_one_denominator(reduced: ReducedSolve) -> tuple[list[FracElement], list[FracElement]]:
     """The reduced route with one cancellation per result: the field's elimination cancels after every operation
     (a gcd each: half of the double Atwood machine's derive). The small reduced system is solved by its adjugate
@@ -645,20 +704,7 @@ def _solve_reduced_over_one_denominator(reduced: ReducedSolve) -> tuple[list[Fra
     dependent rows are sums over one denominator, each result is cancelled once."""
     field = reduced.mass.domain.field
     ring = field.ring
-    matrix, rhs = reduced.reduced_matrix.to_list(), reduced.reduced_rhs.to_list()
-    k = len(matrix)
-    cleared = []
-    for row, (right,) in zip(matrix, rhs):
-        scale = rational.lcm_of_denominators([*row, right], ring)
-        cleared.append([value.numer * scale.exquo(value.denom) for value in (*row, right)])
-    square = DomainMatrix([row[:k] for row in cleared], (k, k), ring.to_domain())
-    adjugate, determinant = square.adj_det()
-    if not determinant:
-        raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
-    adjugate_rows = adjugate.to_list()
-    independent = [
-        (sum((adjugate_rows[i][j] * cleared[j][k] for j in range(k)), ring.zero), determinant) for i in range(k)
-    ]
+    (independent,) = _adjugate_solve(reduced.reduced_matrix.to_list(), [[row[0] for row in reduced.reduced_rhs.to_list()]], ring)
     n = len(reduced.independent) + len(reduced.dependent)
     pairs: list = [None] * n
     for i, value in zip(reduced.independent, independent):
