@@ -437,7 +437,9 @@ class _Builder:
                 node,
                 "large powers such as 2**2**2**2**2 or 9**9**9 are refused before they are computed",
             )
-        if base.is_zero and exponent.is_negative:
+        # a literal zero only: base.is_zero asks the assumptions of a whole sum (80 ms for the double Atwood
+        # machine's kinetic energy), and a symbolic zero such as x - x is already the number 0 here
+        if base.is_Number and base.is_zero and exponent.is_negative:
             raise self.fail("division by zero (0 to a negative power)", node)
         # (c * x**a)**n computes c**n and x**(a*n): bound both before sympy does either.
         coefficients, exponents = _powered_parts(base)

@@ -10,7 +10,8 @@ factoring of the built-in systems' results finds at a fraction of its cost.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+import random
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import sympy
 from sympy.core.mul import _keep_coeff
@@ -212,12 +213,31 @@ def _by_power(poly: PolyElement, index: int, step: int) -> dict[int, dict[tuple[
 # values there, so where those values are coprime there is none (unless c happens to be +-1 at that point, when
 # a factor goes unwritten, never a wrong one). It spared 1,876 of 1,924 multivariate gcds (1.0 s of 1.1 s) over
 # four of the built-in systems.
+# A fixed point of large primes, one per generator: a common factor c of polynomials divides the gcd of their
+# values there, so where those values are coprime there is none (unless c happens to be +-1 at that point, when
+# a factor goes unwritten, never a wrong one). It spared 1,876 of 1,924 multivariate gcds (1.0 s of 1.1 s) over
+# four of the built-in systems.
 _PROBE = (1000003, 1000033, 1000037, 1000039, 1000081, 1000099, 1000117, 1000121, 1000133, 1000151, 1000159, 1000171)
+# At that point every monomial is odd, so polynomials whose coefficient sums are even share the factor 2 there
+# whatever they are (and two random integers share a factor 39 % of the time): of the flywheel pendulum's 94 gcds
+# that got past it, 86 found no factor. The second point takes pseudo-random values of both parities, and only a
+# common part with a prime factor above 3 counts there (a factor of the polynomials is a large number at it).
+_SECOND_PROBE = tuple(random.Random(20261219).sample(range(10**6, 10**7), 64))
 
 
 def _values_coprime(groups: Iterable[Mapping[tuple[int, ...], object]], generators: int) -> bool:
-    """Whether the polynomials (monomial -> integer coefficient) have coprime values at the probe point."""
-    point = [_PROBE[i % len(_PROBE)] + 2 * (i // len(_PROBE)) for i in range(generators)]
+    """Whether the polynomials (monomial -> integer coefficient) have values at the first probe point that are
+    coprime, or at the second one values whose gcd has no prime factor above 3."""
+    groups = list(groups)
+    first = [_PROBE[i % len(_PROBE)] + 2 * (i // len(_PROBE)) for i in range(generators)]
+    if _values_gcd(groups, first, stop=lambda common: common == 1) == 1:
+        return True
+    second = [_SECOND_PROBE[i % len(_SECOND_PROBE)] + i // len(_SECOND_PROBE) for i in range(generators)]
+    return _without_small_primes(_values_gcd(groups, second, stop=lambda common: _without_small_primes(common) == 1)) == 1
+
+
+def _values_gcd(groups: Sequence[Mapping[tuple[int, ...], object]], point: Sequence[int], stop: Callable[[int], bool]) -> int:
+    """The gcd of the polynomials' values at a point (early, as soon as `stop` holds for the gcd so far)."""
     common = 0
     for group in groups:
         value = 0
@@ -228,9 +248,17 @@ def _values_coprime(groups: Iterable[Mapping[tuple[int, ...], object]], generato
                     term *= base**power
             value += term
         common = math.gcd(common, value)
-        if common == 1:
-            return True
-    return False
+        if stop(common):
+            break
+    return common
+
+
+def _without_small_primes(value: int) -> int:
+    """value without its factors 2 and 3."""
+    for prime in (2, 3):
+        while value and value % prime == 0:
+            value //= prime
+    return value
 
 
 def _product(factors: Sequence[PolyElement]) -> sympy.Expr:
