@@ -7,7 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sympy.polys.fields import sfield
 
-from holocon.simplify import factor_terms, quick_cancel, reduce_fraction, reduce_polynomial, shortest, split_factors, tidy
+from holocon.simplify import (
+    factor_terms, quick_cancel, reduce_fraction, reduce_polynomial, remainder_modulo, shortest, split_factors, tidy,
+)
 
 X, Y, Z = sympy.symbols("x y z", real=True)
 
@@ -110,3 +112,26 @@ def test_reduce_fraction_cancels_again_and_keeps_a_fraction_whose_denominator_va
     reduced = reduce_fraction(fraction, [constraint.numer])
     assert sympy.cancel(reduced.as_expr() - x / l) == 0  # (l*x)/(l**2), in lowest terms
     assert reduce_fraction(singular, [constraint.numer]) == singular
+
+
+_L, _M = sympy.symbols("l m", positive=True)
+_XD, _YD = sympy.symbols("xd yd", real=True)
+_STATE = (X, Y, _XD, _YD)
+_CONSTRAINTS = [
+    [X**2 + Y**2 - _L**2, 2 * X * _XD + 2 * Y * _YD],  # a rod and its velocity form (leading coefficient 2)
+    [X**2 + Y**2 - _L**2],
+    [_M * X**2 + Y**2 - 1],  # a leading coefficient in a parameter: sympy.reduced itself
+]
+state_polynomials = st.lists(
+    st.tuples(st.integers(-3, 3), st.integers(0, 3), st.integers(0, 2), st.integers(0, 2), st.integers(0, 1), st.integers(0, 2)),
+    min_size=1, max_size=6,
+).map(lambda terms: sympy.Add(*[c * X**i * Y**j * _XD**k * _L**a * _M**b for c, i, j, k, a, b in terms]))
+
+
+@settings(max_examples=120, deadline=None)
+@given(state_polynomials, st.sampled_from(range(len(_CONSTRAINTS))), st.integers(1, 3))
+def test_remainder_modulo_is_sympy_reduced(part: sympy.Expr, which: int, scale: int) -> None:
+    """The same remainder expression as sympy.reduced, whichever way it is computed (in the ring, or by sympy)."""
+    constraints = _CONSTRAINTS[which]
+    part = sympy.expand(part * scale) / (2 if scale == 3 else 1)  # halves: a remainder with fractions
+    assert remainder_modulo(part, constraints, _STATE) == sympy.reduced(sympy.expand(part), constraints, *_STATE)[1]

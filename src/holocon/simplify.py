@@ -15,12 +15,14 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import sympy
 from sympy.core.mul import _keep_coeff
-from sympy.polys.fields import FracElement
+from sympy.polys.fields import FracElement, FracField
+from sympy.polys.orderings import lex
 from sympy.polys.polyerrors import BasePolynomialError
-from sympy.polys.rings import PolyElement
+from sympy.polys.rings import PolyElement, PolyRing
 
 from holocon.calculus import expanded_size, operation_count
 from holocon.expr import as_expr
+from holocon import rational
 from holocon.rational import as_fraction
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
@@ -349,13 +351,68 @@ def reduce_modulo(expr: sympy.Expr, constraints: Sequence[sympy.Expr], coordinat
     try:
         parts = []
         for part in (numerator, denominator):
-            reduced = sympy.reduced(sympy.expand(part), list(constraints), *coordinates)[1]
+            reduced = remainder_modulo(part, constraints, coordinates)
             parts.append(shortest([part, reduced]) if reduced != part else part)
     except (sympy.PolynomialError, sympy.polys.polyerrors.PolificationFailed, ValueError, TypeError):
         return expr
     if parts[0] is numerator and parts[1] is denominator:
         return expr
     return shortest([expr, tidy(parts[0] / parts[1])])
+
+
+def remainder_modulo(part: sympy.Expr, constraints: Sequence[sympy.Expr], state: Sequence[sympy.Symbol]) -> sympy.Expr:
+    """sympy.reduced(expand(part), constraints, *state)[1], the same expression, computed in one polynomial ring.
+
+    sympy.reduced divides over the field of the other symbols' rational functions; where every constraint's
+    leading coefficient in the state is 1 or -1 (x**2 + y**2 - l**2, a rod, their velocity forms) division in
+    the ring of all symbols, the state first in lex order, takes the same steps without a field of fractions
+    (a third of the Cartesian pendulums' reduction). Elsewhere sympy.reduced itself (and its errors: a function of
+    the state is no polynomial in it).
+    """
+    converted = rational.in_one_field([part, *constraints])
+    if converted is not None:
+        field, fractions = converted
+        remainder = _remainder_in_ring(field, fractions, tuple(state))
+        if remainder is not None:
+            return remainder
+    return sympy.reduced(sympy.expand(part), list(constraints), *state)[1]
+
+
+def _remainder_in_ring(field: FracField, fractions: Sequence[FracElement], state: tuple[sympy.Symbol, ...]) -> sympy.Expr | None:
+    """The remainder of fractions[0] modulo the rest as sympy.reduced writes it, or None where its steps would differ."""
+    if any(fraction.denom != 1 for fraction in fractions):
+        return None
+    symbols = field.symbols
+    present = [q for q in state if q in symbols]
+    others = [i for i, symbol in enumerate(symbols) if symbol not in set(state)]
+    if any(symbols[i].free_symbols & set(state) for i in others):
+        return None  # a function of the state: sympy.reduced's PolynomialError decides
+    order = [symbols.index(q) for q in present] + others
+    ring = PolyRing([symbols[i] for i in order], sympy.QQ, lex)
+    k = len(present)
+    polys = [
+        ring.from_dict({tuple(monomial[i] for i in order): sympy.QQ(int(c)) for monomial, c in fraction.numer.terms()})
+        for fraction in fractions
+    ]
+    for divisor in polys[1:]:
+        if not divisor:
+            return None
+        top = max(monomial[:k] for monomial in divisor.monoms())
+        leading = [monomial for monomial in divisor.monoms() if monomial[:k] == top]
+        if len(leading) != 1 or any(leading[0][k:]):
+            return None  # a leading coefficient in the other symbols, which sympy.reduced divides by
+    remainder = polys[0].rem(polys[1:])
+    if any(c.denominator != 1 for c in remainder.coeffs()):
+        return None  # sympy.reduced then keeps its coefficients as fractions
+    coefficients: dict[tuple[int, ...], dict[tuple[int, ...], int]] = {}
+    for monomial, c in remainder.terms():
+        coefficients.setdefault(monomial[:k], {})[monomial[k:]] = int(c.numerator)
+    rest = PolyRing([symbols[i] for i in others], sympy.ZZ, lex) if others else None
+    terms = []
+    for monomial, group in coefficients.items():
+        coefficient = rest.from_dict(group).as_expr() if rest is not None else sympy.Integer(group[()])
+        terms.append(sympy.Mul(coefficient, *[q**e for q, e in zip(present, monomial) if e]))
+    return sympy.Add(*terms)
 
 
 def tidy_fraction(fraction: FracElement) -> sympy.Expr:
