@@ -826,19 +826,32 @@ def solve_schur_on_manifold(
     inverse = [1 / mass_i for mass_i in masses]
     free = tuple(inverse[i] * forces[i] for i in range(n))
     weights = tuple(tuple(inverse[i] * rows[k][i] for k in range(m)) for i in range(n))
-    zero = field.zero
-    schur = [[reduce_fraction(sum((rows[k][i] * weights[i][l] for i in range(n)), zero), divisors) for l in range(m)] for k in range(m)]
-    rhs = [[reduce_fraction(-biases[k] - sum((rows[k][i] * free[i] for i in range(n)), zero), divisors)] for k in range(m)]
-    domain = field.to_domain()
-    try:
-        solved = DomainMatrix(schur, (m, m), domain).lu_solve(DomainMatrix(rhs, (m, 1), domain))
-    except (DMNonInvertibleMatrixError, ZeroDivisionError):
-        raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers") from None
-    multipliers = tuple(reduce_fraction(row[0], divisors) for row in solved.to_list())
+    one, minus = field.one, -field.one
+
+    def combination(terms: Sequence[Sequence[FracElement]]) -> FracElement:
+        return rational.linear_combination(terms, field)  # one cancellation per entry, not one per operation
+
+    schur = [[reduce_fraction(combination([(rows[k][i], weights[i][l]) for i in range(n)]), divisors) for l in range(m)] for k in range(m)]
+    rhs = [
+        reduce_fraction(combination([(minus, biases[k]), *((minus, rows[k][i], free[i]) for i in range(n))]), divisors)
+        for k in range(m)
+    ]
+    if field.domain.is_ZZ and m <= ADJUGATE_MAX_SIZE:
+        (pairs,) = _adjugate_solve(schur, [rhs], field.ring)
+        solved = [field.new(*pair) for pair in pairs]
+    else:
+        domain = field.to_domain()
+        try:
+            matrix = DomainMatrix(schur, (m, m), domain).lu_solve(DomainMatrix([[value] for value in rhs], (m, 1), domain))
+        except (DMNonInvertibleMatrixError, ZeroDivisionError):
+            raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers") from None
+        solved = [row[0] for row in matrix.to_list()]
+    multipliers = tuple(reduce_fraction(value, divisors) for value in solved)
     accelerations = tuple(
-        reduce_fraction(free[i] + sum((weights[i][k] * multipliers[k] for k in range(m)), zero), divisors) for i in range(n)
+        reduce_fraction(combination([(one, free[i]), *((weights[i][k], multipliers[k]) for k in range(m))]), divisors)
+        for i in range(n)
     )
-    forces = tuple(sum((multipliers[k] * rows[k][i] for k in range(m)), zero) for i in range(n))
+    forces = tuple(combination([(multipliers[k], rows[k][i]) for k in range(m)]) for i in range(n))
     return SchurSolution(accelerations, multipliers, free, weights, forces)
 
 

@@ -265,3 +265,9 @@ def lcm_of_denominators(fractions: Sequence[FracElement], ring: PolyRing) -> Pol
         if primitive != ring.one:
             rest = rest.lcm(primitive)
     return common * rest
+
+
+def linear_combination(terms: Sequence[Sequence[FracElement]], field: FracField) -> FracElement:
+    """The sum over terms of the product of each one's fractions, cancelled once (not after every operation)."""
+    pairs = [quotient_product(*((f.numer, f.denom) for f in factors)) for factors in terms if all(factors)]
+    return field.new(*sum_quotients(pairs, field.ring)) if pairs else field.zero
