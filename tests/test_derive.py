@@ -510,3 +510,55 @@ def test_schur_route_equals_the_full_solve_for_the_cartesian_double_pendulum() -
     assert len(full) == len(routed) == 6
     for k, (a, b) in enumerate(zip(full, routed)):
         assert quick_cancel(sympy.together(a - b)) == 0, f"unknown {k}"
+
+
+RADICAL_SYSTEM = """
+name: radicals
+coordinates: [x, y]
+parameters: {m: {value: 1.0}, g: {value: 9.8}, l: {value: 1.0}}
+kinetic: m*(dot(x)**2 + dot(y)**2)/2 + sqrt(2)*m*dot(x)*dot(y)/pi
+potential: g*m*y*sqrt(l)
+constraints: ["y = x*sqrt(3)"]
+"""
+ROOT_OF_STATE_SYSTEM = """
+name: bead-on-parabola-in-a-root-potential
+coordinates: [x, y]
+parameters: {m: {value: 1.0}, g: {value: 9.8}}
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: g*m*sqrt(x**2 + 1)
+constraints: ["y = x**2"]
+"""
+
+
+def test_radicals_and_number_symbols_give_the_textbook_accelerations_and_multipliers() -> None:
+    """sqrt(2)/pi, sqrt(3), sqrt(l) and sqrt(x**2 + 1) are left to sympy's own field conversion (their generators
+    are Dummies there): the adjugate solve and the reduced route's sums over one denominator must put them back and
+    keep every factor. Checked against the bead's minimal-coordinate equation and a numeric solve of the full system."""
+    x0, xd0, value = sympy.Rational(3, 7), sympy.Rational(5, 11), sympy.Rational(7, 5)
+
+    def at_point(derivation, y_of_x, yd_of) -> list[float]:
+        x, y = derivation.system.coordinates
+        xd, yd = derivation.system.velocities
+        point = {x: x0, y: y_of_x(x0), xd: xd0, yd: yd_of(x0, xd0)}
+        results = []
+        for expr in (*derivation.accelerations, *derivation.multipliers):
+            expr = expr.subs(point)
+            expr = expr.subs({s: value for s in expr.free_symbols if s.name != "t"}).subs(derivation.system.time, 0)
+            results.append(float(expr))
+        return results
+
+    # y = x**2: (1 + 4x^2) xdd = -4 x xd^2 - g x / sqrt(x^2 + 1) - mu (1 + 4x^2) xd
+    bead = derive(load_system_text(ROOT_OF_STATE_SYSTEM))
+    xdd = at_point(bead, lambda x: x**2, lambda x, xd: 2 * x * xd)[0]
+    x, xd, g, mu = 3 / 7, 5 / 11, 1.4, 1.4
+    assert xdd == pytest.approx((-4 * x * xd**2 - g * x / (x * x + 1) ** 0.5) / (1 + 4 * x * x) - mu * xd, rel=1e-12)
+
+    # M qdd - J^T Lambda = forcing, J qdd = -c, solved numerically with the same numbers
+    radicals = derive(load_system_text(RADICAL_SYSTEM))
+    got = at_point(radicals, lambda x: x * sympy.sqrt(3), lambda x, xd: xd * sympy.sqrt(3))
+    c, m, s3 = 2**0.5 / 3.141592653589793, 1.4, 3**0.5
+    yd = xd * s3
+    matrix = [[m, m * c, s3], [m * c, m, -1.0], [-s3, 1.0, 0.0]]
+    rhs = [-mu * m * (xd + c * yd), -mu * m * (c * xd + yd) - g * m * 1.4**0.5, 0.0]
+    expected = [float(v) for v in sympy.Matrix(matrix).solve(sympy.Matrix(rhs))]
+    assert got == pytest.approx(expected, rel=1e-10)

@@ -485,7 +485,8 @@ def solve_linear_columns(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[list[s
         # bound on Cramer's numerators, which are what this builds)
         n, rows = matrix.cols, augmented.to_list()
         pairs = _adjugate_solve([row[:n] for row in rows], [[row[n + c] for row in rows] for c in range(rhs.cols)], domain.field.ring)
-        return [[domain.to_sympy(domain.field.new(*pair)) for pair in column] for column in pairs]
+        solution = DomainMatrix([[domain.field.new(*pair) for pair in column] for column in pairs], (rhs.cols, n), domain)
+        return [list(column) for column in to_matrix(solution).tolist()]  # to_matrix puts functions back for Dummies
     reduced, pivots = augmented.rref()
     if len(pivots) < matrix.cols or (pivots and pivots[-1] >= matrix.cols):
         raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
@@ -623,7 +624,8 @@ def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
         accelerations, multipliers = _solve_reduced_over_one_denominator(reduced)
     else:
         accelerations, multipliers = _solve_reduced_in_field(reduced)
-    return [field.to_sympy(value) for value in accelerations] + [field.to_sympy(value) for value in multipliers]
+    values = [*accelerations, *multipliers]
+    return list(reduced.to_matrix(DomainMatrix([[value] for value in values], (len(values), 1), field)))  # Dummies back
 
 
 def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:

@@ -191,32 +191,36 @@ def sum_quotients(parts: Sequence[tuple[PolyElement, PolyElement]], ring: PolyRi
 
     Without gcds, as as_numer_denom does it; the one cancellation at the end takes out common factors.
     """
-    grouped: dict[PolyElement, PolyElement] = {}
+    # keyed by their terms, not by the polynomials: a PolyElement keeps the hash it first computed, and sympy's
+    # arithmetic builds some of them in place, so equal denominators could hash apart (and be multiplied twice)
+    grouped: dict[frozenset, list[PolyElement]] = {}
     for numerator, denominator in parts:
-        if denominator in grouped:
-            grouped[denominator] = grouped[denominator] + numerator
+        key = frozenset(denominator.items())
+        if key in grouped:
+            grouped[key][1] = grouped[key][1] + numerator
         else:
-            grouped[denominator] = numerator
+            grouped[key] = [denominator, numerator]
     if len(grouped) == 1:
-        (denominator, numerator), = grouped.items()
+        ((denominator, numerator),) = grouped.values()
         return numerator, denominator
     # d = (integer content x monomial) x primitive rest: the lcm of the first parts, the product of the distinct rests
-    split = {denominator: _term_content(denominator) for denominator in grouped}
+    split = {key: _term_content(denominator) for key, (denominator, _) in grouped.items()}
     common_monomial = ring.one
-    rests: dict[PolyElement, None] = {}
+    rests: dict[frozenset, PolyElement] = {}
     for content, rest in split.values():
         common_monomial = _lcm_term(common_monomial, content)
         if rest != ring.one:
-            rests[rest] = None
+            rests[frozenset(rest.items())] = rest
     total_rest = ring.one
-    for rest in rests:
+    for rest in rests.values():
         total_rest = total_rest * rest
     numerator = ring.zero
-    for denominator, part in grouped.items():
-        content, rest = split[denominator]
+    for key, (_, part) in grouped.items():
+        content, rest = split[key]
         scale = common_monomial.exquo(content)
-        for other in rests:
-            if other != rest:
+        own = frozenset(rest.items())
+        for other_key, other in rests.items():
+            if other_key != own:
                 scale = scale * other
         numerator = numerator + part * scale
     return numerator, common_monomial * total_rest
