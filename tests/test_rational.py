@@ -87,3 +87,17 @@ def test_in_one_field_holds_every_expression_and_in_own_field_keeps_its_generato
         assert sympy.cancel(fraction.as_expr() - expr) == 0
         own = in_own_field(fraction)
         assert (own.field, own.numer, own.denom) == (sfield(expr)[0], sfield(expr)[1].numer, sfield(expr)[1].denom)
+
+
+def test_sums_over_one_denominator_equal_the_fields_arithmetic() -> None:
+    """sum_quotients and linear_combination against the field's own sums: denominators that share integer,
+    monomial and polynomial parts (x + 1 and 2 y (x + 1)**2), repeated ones, and fractions over QQ."""
+    from holocon.rational import linear_combination
+
+    field, (a, b, c, d) = in_one_field([X / (X + 1), Y / (2 * Y * (X + 1) ** 2), 3 / (A * T), (X + T) / (X + 1)])
+    terms = [(a, b), (c,), (d, a), (b, b, c), (a,), (d,)]
+    expected = sum((sympy.Mul(*[f.as_expr() for f in factors]) for factors in terms), sympy.Integer(0))
+    assert sympy.cancel(linear_combination(terms, field).as_expr() - expected) == 0
+    rational_field, values = sfield([X / 2 + Y, 1 / (X + sympy.Rational(1, 3))], domain=sympy.QQ)
+    total = linear_combination([(values[0], values[1]), (values[1],)], rational_field)
+    assert total == values[0] * values[1] + values[1]

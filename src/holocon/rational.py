@@ -272,6 +272,17 @@ def lcm_of_denominators(fractions: Sequence[FracElement], ring: PolyRing) -> Pol
 
 
 def linear_combination(terms: Sequence[Sequence[FracElement]], field: FracField) -> FracElement:
-    """The sum over terms of the product of each one's fractions, cancelled once (not after every operation)."""
+    """The sum over terms of the product of each one's fractions, cancelled once (not after every operation).
+
+    Over ZZ only (sum_quotients takes integer contents apart); in a field over another domain, its own arithmetic.
+    """
+    if not field.domain.is_ZZ:
+        total = field.zero
+        for factors in terms:
+            product = field.one
+            for factor in factors:
+                product = product * factor
+            total = total + product
+        return total
     pairs = [quotient_product(*((f.numer, f.denom) for f in factors)) for factors in terms if all(factors)]
     return field.new(*sum_quotients(pairs, field.ring)) if pairs else field.zero
