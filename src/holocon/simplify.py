@@ -364,10 +364,11 @@ def remainder_modulo(part: sympy.Expr, constraints: Sequence[sympy.Expr], state:
     """sympy.reduced(expand(part), constraints, *state)[1], the same expression, computed in one polynomial ring.
 
     sympy.reduced divides over the field of the other symbols' rational functions; where every constraint's
-    leading coefficient in the state is 1 or -1 (x**2 + y**2 - l**2, a rod, their velocity forms) division in
-    the ring of all symbols, the state first in lex order, takes the same steps without a field of fractions
-    (a third of the Cartesian pendulums' reduction). Elsewhere sympy.reduced itself (and its errors: a function of
-    the state is no polynomial in it).
+    leading coefficient in the state is a number (x**2 + y**2 - l**2, a rod, their velocity forms 2 x dot(x) + ...),
+    division in the ring of all symbols over QQ, the state first in lex order, takes the same steps without a field
+    of fractions (a third of the Cartesian pendulums' reduction), and where its remainder has integer coefficients
+    it is written as sympy.reduced writes it. Elsewhere sympy.reduced itself (and its errors: a function of the
+    state is no polynomial in it).
     """
     converted = rational.in_one_field([part, *constraints])
     if converted is not None:
