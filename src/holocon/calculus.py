@@ -277,10 +277,7 @@ class _OperationCounter:
         if a.is_Rational:
             return 0 if a is sympy.S.One else int(a.p < 0) + int(a.q != 1)
         if a.is_Mul:
-            factors = list(a.args)
-            if factors[0].is_Number and factors[0].is_extended_negative:  # NEG, and count -a
-                return 1 + self._product(_negated(factors))
-            return self._product(factors)
+            return self._virtual(list(a.args))
         if a.is_Add:
             total, negatives = 0, 0
             for i, term in enumerate(a.args):
@@ -352,7 +349,7 @@ class _OperationCounter:
         """count of a single expression or of the product of a list of canonical factors (not built)."""
         if not isinstance(value, list):
             return self.count(value)
-        if value[0].is_Number and value[0].is_extended_negative:
+        if _negative_coefficient(value):  # NEG, and count the negated product
             return 1 + self._product(_negated(value))
         return self._product(value)
 
@@ -376,8 +373,12 @@ def _as_product(factors: list[sympy.Basic]) -> sympy.Basic | list[sympy.Basic]:
 
 def _is_negative_term(term: sympy.Basic) -> bool:
     """sympy's _coeff_isneg: a negative number, or a product whose number coefficient is negative."""
-    first = term.args[0] if term.is_Mul else term
-    return bool(first.is_Number and first.is_extended_negative)
+    return _negative_coefficient(sympy.Mul.make_args(term))
+
+
+def _negative_coefficient(factors: Sequence[sympy.Basic]) -> bool:
+    """Whether the first of a product's factors is a negative number."""
+    return bool(factors[0].is_Number and factors[0].is_extended_negative)
 
 
 def _negated(factors: list[sympy.Basic]) -> list[sympy.Basic]:

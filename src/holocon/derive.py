@@ -54,7 +54,7 @@ from holocon.simplify import quick_cancel, reduce_fraction, reduce_modulo, short
 # 8,064); the 3-link Cartesian chain, whose exact solve took minutes, 580,608; the rigid triangle 3,265,920.
 EXPLICIT_MAX_TERMS = 50_000
 RANK_TOLERANCE = 1e-9  # relative pivot size below which a generic rank test counts a pivot as zero
-ADJUGATE_MAX_SIZE = 4  # the reduced system is solved by its adjugate up to this size (over it, elimination)
+ADJUGATE_MAX_SIZE = 4  # linear systems up to this many unknowns are solved by their adjugate (above, by elimination)
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 RANK_SEED = 20261213  # of the pseudo-random points of the generic rank tests (deterministic results)
 POINT_ATTEMPTS = 3  # points tried before the rank test falls back to sympy's arithmetic
@@ -480,7 +480,7 @@ def solve_linear_columns(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[list[s
     """solve_linear for each column of rhs, from one elimination: the solutions, column by column."""
     (augmented,), to_matrix = in_one_field(matrix.row_join(rhs))
     domain = augmented.domain
-    if getattr(domain, "is_FractionField", False) and domain.domain.is_ZZ and matrix.cols <= ADJUGATE_MAX_SIZE:
+    if _over_integers(domain) and matrix.cols <= ADJUGATE_MAX_SIZE:
         # one cancellation per unknown instead of a gcd after every operation of the elimination (within derive's
         # bound on Cramer's numerators, which are what this builds)
         n, rows = matrix.cols, augmented.to_list()
@@ -560,7 +560,7 @@ def in_one_field(*matrices: sympy.Matrix) -> tuple[list[DomainMatrix], Callable[
     in_field = rational.in_one_field(entries)
     if in_field is not None and in_field[0].ngens:  # the field of sfield's generators, functions of the state among them
         field, values = in_field[0].to_domain(), in_field[1]
-    else:  # floats or I: functions as Dummy generators, the domain as DomainMatrix finds it
+    else:  # floats, I, radicals, number symbols: functions as Dummy generators, the domain as DomainMatrix finds it
         column = sympy.Matrix(entries)
         generators = _function_generators(column)
         if generators:
@@ -620,12 +620,18 @@ def reduced_solve(
 def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
     """Accelerations then Lambda_k by the reduced route: only the (n - m) x (n - m) system is solved, in the field."""
     field = reduced.mass.domain
-    if getattr(field, "is_FractionField", False) and field.domain.is_ZZ and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE:
+    if _over_integers(field) and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE:
         accelerations, multipliers = _solve_reduced_over_one_denominator(reduced)
     else:
         accelerations, multipliers = _solve_reduced_in_field(reduced)
     values = [*accelerations, *multipliers]
     return list(reduced.to_matrix(DomainMatrix([[value] for value in values], (len(values), 1), field)))  # Dummies back
+
+
+def _over_integers(domain: object) -> bool:
+    """Whether a DomainMatrix domain is a field of rational functions over ZZ (where the adjugate solve and the
+    sums over one denominator apply)."""
+    return bool(getattr(domain, "is_FractionField", False) and domain.domain.is_ZZ)
 
 
 def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:
@@ -711,25 +717,24 @@ def _solve_reduced_over_one_denominator(reduced: ReducedSolve) -> tuple[list[Fra
     pairs: list = [None] * n
     for i, value in zip(reduced.independent, independent):
         pairs[i] = value
+    def pair(fraction: FracElement) -> tuple[PolyElement, PolyElement]:
+        return fraction.numer, fraction.denom
+
     map_rows, offsets = reduced.dependent_map.to_list(), reduced.dependent_offset.to_list()
     for i, row, (offset,) in zip(reduced.dependent, map_rows, offsets):
-        terms = [rational.quotient_product((a.numer, a.denom), value) for a, value in zip(row, independent) if a]
-        pairs[i] = rational.sum_quotients([*terms, (offset.numer, offset.denom)], ring)
-    accelerations = [field.new(*pair) for pair in pairs]
+        pairs[i] = rational.sum_of_products([*((pair(a), value) for a, value in zip(row, independent)), (pair(offset),)], ring)
+    accelerations = [field.new(*value) for value in pairs]
     # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
     mass, forcing = reduced.mass.to_list(), reduced.forcing.to_list()
-    residual = []
-    for r in reduced.dependent:
-        terms = [rational.quotient_product((entry.numer, entry.denom), (a.numer, a.denom)) for entry, a in zip(mass[r], accelerations) if entry and a]
-        residual.append(rational.sum_quotients([*terms, (-forcing[r][0].numer, forcing[r][0].denom)], ring))
+    residual = [
+        rational.sum_of_products([*((pair(entry), pair(a)) for entry, a in zip(mass[r], accelerations)), (pair(-forcing[r][0]),)], ring)
+        for r in reduced.dependent
+    ]
     try:
         inverse = reduced.block_t.inv().to_list()  # J_d^T, free of the coordinates' determinant: a small inverse
     except (DMNonInvertibleMatrixError, ZeroDivisionError):
         raise DerivationError("the constraint block of the dependent coordinates is singular") from None
-    multipliers = []
-    for row in inverse:
-        terms = [rational.quotient_product((c.numer, c.denom), value) for c, value in zip(row, residual) if c]
-        multipliers.append(field.new(*rational.sum_quotients(terms, ring)) if terms else field.zero)
+    multipliers = [field.new(*rational.sum_of_products([(pair(c), value) for c, value in zip(row, residual)], ring)) for row in inverse]
     return accelerations, multipliers
 
 

@@ -7,7 +7,8 @@ canonical part under the profiler). Here each node of the tree becomes a numerat
 polynomial ring directly (sums over a common denominator, products and integer powers by ring arithmetic),
 and the quotient is cancelled once at the end. The generators are what sfield would take (the same
 decomposition of powers, the same expansion of functions, the same order), so the field and the fraction
-are sfield's; where an expression holds anything else (floats, I, non-commutative parts) sfield itself runs.
+are sfield's; where an expression holds anything else (floats, I, radicals, number symbols such as pi,
+non-commutative parts) sfield itself runs.
 """
 
 from __future__ import annotations
@@ -37,8 +38,7 @@ def as_fraction(expr: sympy.Expr) -> tuple[FracField, FracElement]:
     if converted is None:
         return sfield(expr)
     field, ((numerator, denominator),) = converted
-    # sfield's generators are those of its numerator and denominator before they are cancelled
-    used = [i for i in range(field.ngens) if numerator.degree(i) > 0 or denominator.degree(i) > 0]
+    used = _used_generators((numerator, denominator))  # sfield's: those of numerator and denominator before cancelling
     if not used:
         return sfield(expr)  # a number: sfield's field of no generators
     if len(used) < field.ngens:
@@ -48,7 +48,7 @@ def as_fraction(expr: sympy.Expr) -> tuple[FracField, FracElement]:
 
 def in_one_field(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[FracElement]] | None:
     """The expressions as fractions in lowest terms of one field over ZZ (sfield's generators of them all), or None
-    where one holds what this conversion does not take (floats, I, non-commutative parts)."""
+    where one holds what this conversion does not take (floats, I, radicals, number symbols, non-commutative parts)."""
     converted = _polynomials(exprs)
     if converted is None:
         return None
@@ -75,6 +75,11 @@ def _polynomials(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[tuple[Pol
     return field, pairs
 
 
+def _used_generators(parts: Sequence[PolyElement]) -> list[int]:
+    """The indices of the generators that occur in any of the polynomials."""
+    return [i for i in range(parts[0].ring.ngens) if any(part.degree(i) > 0 for part in parts)]
+
+
 def _restricted(field: FracField, used: Sequence[int], parts: Sequence[PolyElement]) -> tuple[FracField, list[PolyElement]]:
     """The field of the generators `used` (in their order) and the polynomials, free of the others, in its ring."""
     smaller = FracField([field.symbols[i] for i in used], field.domain, field.order)
@@ -86,7 +91,7 @@ def _restricted(field: FracField, used: Sequence[int], parts: Sequence[PolyEleme
 def in_own_field(fraction: FracElement) -> FracElement:
     """The fraction in the field of only the generators it holds (sfield's field of its expression)."""
     field = fraction.field
-    used = [i for i in range(field.ngens) if fraction.numer.degree(i) > 0 or fraction.denom.degree(i) > 0]
+    used = _used_generators((fraction.numer, fraction.denom))
     if len(used) == field.ngens:
         return fraction
     smaller, (numerator, denominator) = _restricted(field, used, (fraction.numer, fraction.denom))
@@ -156,11 +161,7 @@ def _value(
     if form == "number":
         value = (ring(expr.p), ring(expr.q))
     elif form == "node" and expr.is_Mul:
-        numerator, denominator = one, one
-        for arg in expr.args:
-            n, d = _value(arg, inside, ring, index, memo, forms)
-            numerator, denominator = numerator * n, denominator * d
-        value = (numerator, denominator)
+        value = quotient_product(*(_value(arg, inside, ring, index, memo, forms) for arg in expr.args))
     elif form == "node" and expr.is_Add:
         value = sum_quotients([_value(arg, inside, ring, index, memo, forms) for arg in expr.args], ring)
     elif form == "node":  # an integer power
@@ -204,7 +205,7 @@ def sum_quotients(parts: Sequence[tuple[PolyElement, PolyElement]], ring: PolyRi
         ((denominator, numerator),) = grouped.values()
         return numerator, denominator
     # d = (integer content x monomial) x primitive rest: the lcm of the first parts, the product of the distinct rests
-    split = {key: _term_content(denominator) for key, (denominator, _) in grouped.items()}
+    split = {key: term_content(denominator) for key, (denominator, _) in grouped.items()}
     common_monomial = ring.one
     rests: dict[frozenset, PolyElement] = {}
     for content, rest in split.values():
@@ -226,8 +227,9 @@ def sum_quotients(parts: Sequence[tuple[PolyElement, PolyElement]], ring: PolyRi
     return numerator, common_monomial * total_rest
 
 
-def _term_content(poly: PolyElement) -> tuple[PolyElement, PolyElement]:
-    """poly = (integer content x monomial gcd) x rest, with a positive content when the rest's sign is fixed."""
+def term_content(poly: PolyElement) -> tuple[PolyElement, PolyElement]:
+    """poly = (integer content x monomial gcd) x rest, over ZZ: the term (the whole poly where it is one term) and the
+    rest, which keeps poly's signs (the content is positive)."""
     ring = poly.ring
     if len(poly) == 1:
         return poly, ring.one
@@ -264,11 +266,20 @@ def lcm_of_denominators(fractions: Sequence[FracElement], ring: PolyRing) -> Pol
     """The lcm of the fractions' denominators: of their integer and monomial parts by exponents, of the rest by gcds."""
     common, rest = ring.one, ring.one
     for fraction in fractions:
-        content, primitive = _term_content(fraction.denom)
+        content, primitive = term_content(fraction.denom)
         common = _lcm_term(common, content)
         if primitive != ring.one:
             rest = rest.lcm(primitive)
     return common * rest
+
+
+def sum_of_products(
+    terms: Sequence[Sequence[tuple[PolyElement, PolyElement]]], ring: PolyRing,
+) -> tuple[PolyElement, PolyElement]:
+    """The sum over terms of the product of each one's numerator/denominator pairs, over one denominator, not
+    cancelled; terms with a zero factor are left out."""
+    products = [quotient_product(*factors) for factors in terms if all(numerator for numerator, _ in factors)]
+    return sum_quotients(products, ring) if products else (ring.zero, ring.one)
 
 
 def linear_combination(terms: Sequence[Sequence[FracElement]], field: FracField) -> FracElement:
@@ -284,5 +295,4 @@ def linear_combination(terms: Sequence[Sequence[FracElement]], field: FracField)
                 product = product * factor
             total = total + product
         return total
-    pairs = [quotient_product(*((f.numer, f.denom) for f in factors)) for factors in terms if all(factors)]
-    return field.new(*sum_quotients(pairs, field.ring)) if pairs else field.zero
+    return field.new(*sum_of_products([[(f.numer, f.denom) for f in factors] for factors in terms], field.ring))

@@ -130,14 +130,11 @@ def factor_terms(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy
 
 def _content_form(poly: PolyElement) -> sympy.Expr:
     """content * monomial gcd * rest, a common sign taken out, as factor_terms writes an expanded polynomial."""
-    ring = poly.ring
-    coefficient, primitive = poly.primitive()
-    monomials = primitive.monoms()
-    common = tuple(min(monomial[i] for monomial in monomials) for i in range(ring.ngens))
-    rest = primitive.exquo(ring.from_dict({common: ring.domain.one})) if any(common) else primitive
+    term, rest = rational.term_content(poly)
+    (common, coefficient), = term.terms()
     if all(c < 0 for c in rest.coeffs()):
         coefficient, rest = -coefficient, -rest
-    monomial = sympy.Mul(*[generator**power for generator, power in zip(ring.symbols, common)])
+    monomial = sympy.Mul(*[generator**power for generator, power in zip(poly.ring.symbols, common)])
     return _keep_coeff(sympy.Integer(int(coefficient)), monomial * rest.as_expr(), sign=True)
 
 
