@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import atexit
+import contextlib
 import gc
 import os
 import pickle
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import click
 from click.shell_completion import CompletionItem
@@ -19,7 +22,9 @@ from click.shell_completion import CompletionItem
 from holocon import __version__
 from holocon.budget import stage, time_limit
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, EXIT_USAGE, HoloconError, SystemFileError, UsageError
-from holocon.files import replacing
+from holocon.escape import one_line, terminal
+from holocon.limits import LimitError
+from holocon.files import output_problem, replacing
 from holocon.model import System
 
 # The modules imported above (sympy's hundreds of thousands of objects) live until exit. Freezing them spares
@@ -96,6 +101,113 @@ class LazyGroup(click.Group):
         super().__init__(*args, **kwargs)
         self.commands = _LazyCommands(self)
 
+    def invoke(self, context: click.Context) -> object:
+        """Run the command with SIGTERM raised like SIGINT, so that every `finally` (and temporary file) is cleaned up."""
+        with interrupts_raise():
+            try:
+                return super().invoke(context)
+            except KeyboardInterrupt:
+                click.echo(f"holocon: interrupted by {signal.Signals(interrupt_signal()).name}", err=True)
+                sys.exit(interrupted_status())
+
+
+# ------------------------------------------------------------------------------------------- signals
+
+_received: list[int] = []  # the interrupting signals, latest last
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    _received.append(signum)
+    raise KeyboardInterrupt
+
+
+def interrupt_signal() -> int:
+    """The signal that interrupted the command: SIGTERM when one arrived, else SIGINT (Ctrl-C)."""
+    return _received[-1] if _received else signal.SIGINT
+
+
+def interrupted_status() -> int:
+    """The exit status of an interrupted command: 128 + the signal (130 for SIGINT, 143 for SIGTERM)."""
+    return 128 + interrupt_signal()
+
+
+@contextlib.contextmanager
+def interrupts_raise() -> Iterator[None]:
+    """SIGINT and SIGTERM raise KeyboardInterrupt in the main thread while the block runs (handlers restored after).
+
+    SIGTERM's default would end the process at once, leaving temporary files (holocon.files.replacing) behind;
+    a handler someone else installed (an embedding program) is left alone.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {}
+    for number, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL)):
+        if signal.getsignal(number) is default:
+            previous[number] = signal.signal(number, _raise_interrupt)
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+def _worker_start() -> None:
+    """In a batch's worker process: Ctrl-C is the parent's to handle; SIGTERM (the parent stopping it) exits cleanly.
+
+    SystemExit unwinds the worker's work (removing its temporary files) and ends an idle worker without a traceback.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_term)
+
+
+def _exit_on_term(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+# ------------------------------------------------------------------------------------------- output paths
+
+
+class OutputPathError(click.ClickException):
+    """An output option whose path cannot be written, refused while the command line is read (exit status 2)."""
+
+    exit_code = 2
+
+    def __init__(self, error: UsageError) -> None:
+        super().__init__(error.message)
+        self.error = error
+
+    def show(self, file: object = None) -> None:
+        report(self.error, "")
+
+
+def output_path_error(option: str, path: Path) -> UsageError | None:
+    """The UsageError of output option `option` given `path` ('--output missing/out.txt: the folder ...'), or None."""
+    problem = output_problem(path)
+    if problem is None:
+        return None
+    return UsageError(f"{option} {one_line(str(path))}: {problem[0]}", problem[1])
+
+
+def check_output_option(option: str, path: Path) -> None:
+    """Raise UsageError when `path`, given to (or derived from) output option `option`, cannot be written."""
+    if (error := output_path_error(option, path)) is not None:
+        raise error
+
+
+class OutputFile(click.ParamType):
+    """A click type for every output option: the path, refused before any work when it cannot be written."""
+
+    name = "file"
+
+    def convert(self, value: object, parameter: click.Parameter | None, context: click.Context | None) -> Path:
+        """The path as a Path; its folder and writability checked (holocon.files.output_problem)."""
+        path = value if isinstance(value, Path) else Path(os.fsdecode(value))  # type: ignore[arg-type]
+        option = max(parameter.opts, key=len) if parameter is not None and parameter.opts else "output"
+        if (error := output_path_error(option, path)) is not None:
+            raise OutputPathError(error)
+        return path
+
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP)
 @click.version_option(__version__, prog_name="holocon")
@@ -123,7 +235,7 @@ def debug_option(function: Callable) -> Callable:
 def output_option(function: Callable) -> Callable:
     """--output FILE, written atomically."""
     return click.option(
-        "-o", "--output", type=click.Path(dir_okay=False, writable=True, path_type=Path),
+        "-o", "--output", type=OutputFile(),
         help="Write to FILE instead of stdout (atomically: a failure leaves no half-written file).",
     )(function)
 
@@ -217,7 +329,8 @@ def describe(error: HoloconError, name: str) -> str:
     message = error.format()
     if not isinstance(error, SystemFileError) or error.position is None:
         message = f"{name}: {message}" if name else message
-    return message
+    # file names and the names and texts quoted in messages are user text: escape codes are shown, not run
+    return terminal(message)
 
 
 def report(error: HoloconError, name: str) -> None:
@@ -240,10 +353,21 @@ def usage_exit(error: UsageError, name: str = "") -> NoReturn:
     sys.exit(EXIT_USAGE)
 
 
+def limited(parameter: click.Parameter, value: object, check: Callable[[Any], Any]) -> Any:
+    """An option's value through a holocon.limits check; a refusal names the option and exits with status 2."""
+    if value is None:
+        return None
+    try:
+        return check(value)
+    except LimitError as error:
+        usage_exit(error.for_option(f"{parameter.opts[-1]} {value}"))
+
+
 def worker_count(jobs: int, files: int) -> int:
-    """Worker processes for a batch: N, or one per usable core for 0, never more than the files."""
-    if jobs == 0:
-        jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    """Worker processes for a batch: N, or one per usable core for 0, never more than the cores or the files."""
+    from holocon.limits import usable_cores, worker_limit
+
+    jobs = usable_cores() if jobs == 0 else worker_limit(jobs)[0] or 1
     return max(1, min(jobs, files))
 
 
@@ -275,8 +399,10 @@ def run_batch(
             raise TypeError(f"run_batch with jobs={jobs} needs a picklable process, got {process!r}") from error
     texts: list[str] = []
     status = EXIT_OK
-    with _Display(len(files), enabled=show_progress(len(files), output, quiet)) as display:
-        for outcome in _outcomes(files, process, timeout, debug, workers):
+    # closing(): an interrupt while a result is displayed still stops the workers now, not when the generator is collected
+    with _Display(len(files), enabled=show_progress(len(files), output, quiet)) as display, \
+            contextlib.closing(_outcomes(files, process, timeout, debug, workers)) as outcomes:
+        for outcome in outcomes:
             if outcome.trace:
                 display.error(outcome.trace.rstrip("\n"))
             if outcome.error is not None:
@@ -306,7 +432,7 @@ def _outcomes(files: Sequence[str], process: Callable[[str], str], timeout: floa
     # fork keeps the already imported sympy (spawn would re-import it in every worker); the pool starts
     # all its workers before any thread of its own, so fork is safe here.
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method), initializer=_worker_start)
     try:
         futures = {index: pool.submit(run_one, name, process, timeout, debug) for index, name in enumerate(files) if name != "-"}
         for index, name in enumerate(files):
@@ -321,6 +447,12 @@ def _outcomes(files: Sequence[str], process: Callable[[str], str], timeout: floa
                     error=f"{name}: error: internal error: a worker process died\n  hint: run with --jobs 1 and report it",
                     status=EXIT_SYSTEM,
                 )
+    except BaseException:
+        # Interrupted (or closed early): SIGTERM makes each worker unwind its work, removing its temporary files,
+        # instead of finishing files nobody waits for.
+        for child in multiprocessing.active_children():
+            child.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -363,7 +495,7 @@ class _Display:
 
             console = Console(stderr=True)
             self.progress = Progress(
-                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                 console=console, transient=True, redirect_stdout=False, redirect_stderr=False,
             )
             self.progress.start()
@@ -387,7 +519,7 @@ class _Display:
 
     def advance(self, name: str) -> None:
         if self.progress is not None:
-            self.progress.update(self.task, advance=1, description=name)
+            self.progress.update(self.task, advance=1, description=one_line(name))
 
 
 def write_atomically(path: Path, text: str) -> None:

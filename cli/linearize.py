@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 from holocon.cli.app import (
     EXIT_STATUS_HELP,
+    OutputFile,
     cache_option,
     complete_systems,
     debug_option,
@@ -26,6 +27,7 @@ from holocon.cli.solve import _assignments
 from holocon.budget import stage
 from holocon.cache import cached_derive
 from holocon.errors import UsageError
+from holocon.escape import terminal
 
 FORMATS = ("text", "latex", "json", "jsonl")
 
@@ -57,7 +59,7 @@ def _sweep(context: click.Context, parameter: click.Parameter, value: str | None
 @click.option("--floquet", is_flag=True, help="Periodic driving: the periodic orbit near the start and its Floquet multipliers.")
 @click.option("--sweep-param", "sweep", callback=_sweep, default=None, metavar="NAME=LO:HI:N",
               help="With --floquet and --plot: the largest |multiplier| for N values of parameter NAME from LO to HI.")
-@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--plot", type=OutputFile(), default=None,
               help="With --sweep-param: write max |Floquet multiplier| against the parameter as a PNG.")
 @click.option("-f", "--format", "output_format", type=click.Choice(FORMATS), default="text", show_default=True, help="Output format.")
 @click.option("--standalone", is_flag=True, help="LaTeX: a complete document (compiles with pdflatex).")
@@ -86,8 +88,6 @@ def linearize_command(
         usage_exit(UsageError("--sweep-param needs --floquet", "the sweep plots the largest |Floquet multiplier|"))
     if (sweep is None) != (plot is None):
         usage_exit(UsageError("--plot and --sweep-param go together", "for example --sweep-param nu=20:150:60 --plot kapitza.png"))
-    if plot is not None and not plot.resolve().parent.is_dir():
-        usage_exit(UsageError(f"--plot {plot}: the folder {plot.resolve().parent} does not exist"))
     if standalone and output_format != "latex":
         usage_exit(UsageError("--standalone applies to --format latex only"))
     if sweep is not None and len(files) > 1:
@@ -139,7 +139,7 @@ def linearize_file(
     if not quiet:
         for warning in result.notes:
             if "periodic orbit starts" not in warning:
-                click.echo(f"{name}: warning: {warning.replace('in the initial values', 'with --about')}", err=True)
+                click.echo(terminal(f"{name}: warning: {warning.replace('in the initial values', 'with --about')}"), err=True)
     if output_format in ("json", "jsonl"):
         return render.render_json(result, lines=output_format == "jsonl")
     if output_format == "latex":

@@ -3,13 +3,27 @@
 from __future__ import annotations
 
 import functools
+import sys
 
 import click
+from holocon.cli.app import (
+    EXIT_STATUS_HELP,
+    debug_option,
+    files_argument,
+    jobs_option,
+    main,
+    quiet_option,
+    read_system,
+    report,
+    run_batch,
+    timeout_option,
+    usage_exit,
+)
 
 from holocon.cache import cache_info, clear_cache
-from holocon.cli.app import EXIT_STATUS_HELP, debug_option, files_argument, jobs_option, main, quiet_option, read_system, run_batch, timeout_option, usage_exit
 from holocon.derive import check_system
-from holocon.errors import UsageError
+from holocon.errors import HoloconError, UsageError
+from holocon.escape import terminal
 from holocon.load import builtin_systems, load_system
 
 
@@ -73,7 +87,11 @@ def cache() -> None:
 @cache.command()
 def info() -> None:
     """Show the cache directory, its entries and their size."""
-    found = cache_info()
+    try:
+        found = cache_info()
+    except HoloconError as error:
+        report(error, "")
+        sys.exit(error.exit_code)
     click.echo(f"directory: {found.directory}")
     click.echo(f"entries:   {found.entries}")
     click.echo(f"size:      {found.size} bytes ({found.size / 1024:.1f} KiB)")
@@ -81,7 +99,16 @@ def info() -> None:
 
 @cache.command()
 def clear() -> None:
-    """Delete every cache entry (only holocon's own files are removed)."""
-    removed = clear_cache()
+    """Delete every cache entry (only holocon's own files are removed; anything else there is listed and left)."""
+    try:
+        removed = clear_cache()
+    except HoloconError as error:
+        report(error, "")
+        sys.exit(error.exit_code)
     click.echo(f"removed {removed.entries} entr{'y' if removed.entries == 1 else 'ies'} ({removed.size} bytes) from {removed.directory}")
+    if removed.skipped:
+        # names in the directory are anyone's text: shown escaped, on stderr, and the command still succeeds
+        click.echo(f"left {len(removed.skipped)} file{'s' * (len(removed.skipped) != 1)} that holocon does not own:", err=True)
+        for line in removed.skipped:
+            click.echo(terminal(f"  {line}"), err=True)
 

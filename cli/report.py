@@ -10,27 +10,41 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import click
+from holocon.cli.app import (
+    limited,
+    EXIT_STATUS_HELP,
+    OutputFile,
+    cache_option,
+    check_output_option,
+    complete_systems,
+    debug_option,
+    main,
+    read_system,
+    run_batch,
+    timeout_option,
+    usage_exit,
+)
+from holocon.cli.export import FORMS  # the same --form choices (importing it registers `export` too, which is harmless)
 
 from holocon.budget import stage
 from holocon.cache import cached_derive
-from holocon.cli.app import (
-    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, read_system, run_batch, timeout_option, usage_exit,
-)
-from holocon.cli.export import FORMS  # the same --form choices (importing it registers `export` too, which is harmless)
 from holocon.defaults import DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import UsageError
+from holocon.limits import check_samples
+from holocon.escape import terminal
 
 
 @main.command(epilog=EXIT_STATUS_HELP)
 @click.argument("file", shell_complete=complete_systems)
 @click.option(
-    "-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    "-o", "--output", type=OutputFile(), default=None,
     help="report.pdf (compiled with pdflatex) or report.tex (with its plot, report-solve.png, beside it);"
     " default: SYSTEM-NAME.pdf in the current folder. Written atomically.",
 )
 @click.option("--mu", "mus", type=float, multiple=True, help="mu of the motion (repeat to overlay several); default: the file's mu.")
 @click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_T_END, show_default=True, help="End time of the motion.")
-@click.option("--samples", type=click.IntRange(min=2), default=DEFAULT_SAMPLES, show_default=True, help="Samples of the motion.")
+@click.option("--samples", type=int, default=DEFAULT_SAMPLES, show_default=True, help="Samples of the motion.",
+              callback=lambda c, p, v: limited(p, v, check_samples))
 @click.option(
     "--form", type=click.Choice(list(FORMS)), default="auto", show_default=True,
     help="auto: derive's choice; explicit or mass-matrix force the solved accelerations or the mass-matrix form.",
@@ -57,8 +71,10 @@ def report_command(
     if output is not None:
         if output.suffix.lower() not in (".pdf", ".tex"):
             usage_exit(UsageError(f"-o {output}: the report is a .pdf or a .tex file"))
-        if not output.resolve().parent.is_dir():
-            usage_exit(UsageError(f"-o {output}: the folder {output.resolve().parent} does not exist"))
+        try:
+            check_extra_outputs(output)
+        except UsageError as error:
+            usage_exit(error)
     process = functools.partial(
         report_file, output=output, mus=mus, t_end=t_end, samples=samples, explicit=FORMS[form], quiet=quiet, use_cache=use_cache,
     )
@@ -66,6 +82,14 @@ def report_command(
 
 
 report_command.name = "report"
+
+
+def check_extra_outputs(output: Path) -> None:
+    """The plot a .tex report writes beside it (a .pdf's fallback .tex and plot are not required: their failure is reported)."""
+    from holocon.report import plot_name
+
+    if output.suffix.lower() == ".tex":
+        check_output_option("--output", output.with_name(plot_name(output)))
 
 
 @contextlib.contextmanager
@@ -89,6 +113,9 @@ def report_file(
 
     system = read_system(name)
     target = output if output is not None else Path(f"{system.name}.pdf")
+    if output is None:  # the default name is known once the file is read: checked before the work all the same
+        check_output_option("report", target)
+        check_extra_outputs(target)
     with _status(not quiet and sys.stderr.isatty()) as show:
         show("deriving")
         with stage("deriving"):
@@ -101,5 +128,5 @@ def report_file(
     if not quiet:
         pages = f" ({written.pages} page{'s' * (written.pages != 1)})" if written.pages else ""
         extra = "".join(f" and {path}" for path in written.extra)
-        click.echo(f"{name}: wrote {written.path}{pages}{extra}", err=True)
+        click.echo(terminal(f"{name}: wrote {written.path}{pages}{extra}"), err=True)
     return ""

@@ -14,11 +14,14 @@ import click
 
 from holocon.budget import stage
 from holocon.cli.app import (
-    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system,
+    limited,
+    EXIT_STATUS_HELP, OutputFile, cache_option, check_output_option, complete_systems, debug_option, jobs_option, main, output_option, quiet_option, read_system,
     run_batch, split_assignment, stdout_is_terminal, system_path, timeout_option, usage_exit,
 )
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATORS, METHODS, PLOT_POINTS
 from holocon.errors import HoloconError, UsageError
+from holocon.escape import terminal
+from holocon.limits import MAX_SAMPLES, LimitError, check_count, check_samples, check_solution_size, worker_limit
 from holocon.model import System
 
 if TYPE_CHECKING:
@@ -78,8 +81,8 @@ def _constant_expression(name: str, text: str, parameter: click.Parameter) -> fl
 @click.option("--initial", "initial", multiple=True, callback=_assignments, metavar="NAME=VALUE",
               help="Initial value of a coordinate or velocity, e.g. theta=0.2 or 'dot(theta)=1' (repeatable).")
 @click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_T_END, show_default=True, help="End time.")
-@click.option("--samples", type=click.IntRange(min=2), default=DEFAULT_SAMPLES, show_default=True,
-              help="Evenly spaced samples, both ends included.")
+@click.option("--samples", type=int, default=DEFAULT_SAMPLES, show_default=True, callback=lambda c, p, v: limited(p, v, check_samples),
+              help=f"Evenly spaced samples, both ends included (2 to {MAX_SAMPLES:,}).")
 @click.option("--method", type=click.Choice(METHODS), default="auto", show_default=True,
               help="auto: the closed form where one exists (checked numerically), else the numerical solution.")
 @click.option("--integrator", type=click.Choice(INTEGRATORS), default="auto", show_default=True,
@@ -87,13 +90,14 @@ def _constant_expression(name: str, text: str, parameter: click.Parameter) -> fl
 @click.option("--rtol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_RTOL, show_default=True, help="Relative tolerance of the integrator.")
 @click.option("--atol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_ATOL, show_default=True, help="Absolute tolerance of the integrator.")
 @click.option("-f", "--format", "output_format", type=click.Choice(FORMATS), default="table", show_default=True, help="Output format.")
-@click.option("--rows", type=click.IntRange(min=2), default=None,
+@click.option("--rows", type=int, default=None,
+              callback=lambda c, p, v: limited(p, v, lambda rows: check_count("rows", rows, MAX_SAMPLES, "rows", "no solution has more samples", 2)),
               help="Rows of the table/latex format (default: 11 in a terminal, every sample when piped).")
-@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--plot", type=OutputFile(), default=None,
               help="Also write a PNG of coordinates and multipliers against time (one per file: FILE-<system>.png for several).")
 @click.option("--plot-force", is_flag=True,
               help="In the plot, also draw exp(-mu t) lambda_k, the multipliers of the physical constraint forces, next to lambda_k.")
-@click.option("--animate", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--animate", type=OutputFile(), default=None,
               help="Also write a GIF of the motion, drawn as the file's 'draw:' key says (one per file: FILE-<system>.gif for several).")
 @click.option("--speed", type=click.FloatRange(min=0, min_open=True), default=None,
               help="With --animate: seconds of motion per second of animation (default 1, real time).")
@@ -122,8 +126,6 @@ def solve_command(
     files = files or (DEFAULT_SYSTEM,)
     if any(not math.isfinite(mu) for mu in mus):
         usage_exit(UsageError("--mu must be a finite number"))
-    if plot is not None and not plot.resolve().parent.is_dir():
-        usage_exit(UsageError(f"--plot {plot}: the folder {plot.resolve().parent} does not exist"))
     if plot_force and plot is None:
         usage_exit(UsageError("--plot-force draws into the plot: give --plot FILE.png too"))
     if animate is not None or speed is not None:  # holocon.render.animate loads the files (sympy): only when asked
@@ -132,6 +134,9 @@ def solve_command(
         if (problem := command_line_problem(files, animate, speed, mus)) is not None:
             usage_exit(*problem)
     _check_command_line(files, sets, initial, use_cache)
+    jobs, clamped = worker_limit(jobs)
+    if clamped and not quiet:
+        click.echo(f"note: --jobs: {clamped}", err=True)
     styled = stdout_is_terminal() and output is None
     process = functools.partial(
         solve_file, mus=mus, sets=sets, initial=initial, t_end=t_end, samples=samples, method=method, rtol=rtol, atol=atol,
@@ -192,18 +197,28 @@ def solve_file(
         system = model.info
     else:
         system = read_system(name)
+    if several:  # each file's own plot and animation (OUT-<system>.png), checked before it is solved
+        for option, path in (("--plot", plot), ("--animate", animate)):
+            if path is not None:
+                check_output_option(option, path.with_name(f"{path.stem}-{system.name}{path.suffix}"))
+    if model is None:
         model = numeric_model(system, use_cache)
     solutions = []
-    for mu in mus or (None,):
-        with stage("solving" if mu is None else f"solving for mu = {mu:g}"):
-            solutions.append(solve(
-                system, mu=mu, parameters=sets, initial=initial, t_end=t_end, samples=samples,
-                method=method, rtol=rtol, atol=atol, model=model, use_cache=use_cache, integrator=integrator,
-                plot_points=max(PLOT_POINTS, 2 * samples - 1) if plot is not None else 0,
-            ))
+    try:
+        # every solution of the file is kept until it is rendered: their samples together are bounded
+        check_solution_size(samples, 1 + 2 * len(system.coordinate_names) + len(system.multiplier_names), len(mus or (None,)))
+        for mu in mus or (None,):
+            with stage("solving" if mu is None else f"solving for mu = {mu:g}"):
+                solutions.append(solve(
+                    system, mu=mu, parameters=sets, initial=initial, t_end=t_end, samples=samples,
+                    method=method, rtol=rtol, atol=atol, model=model, use_cache=use_cache, integrator=integrator,
+                    plot_points=max(PLOT_POINTS, 2 * samples - 1) if plot is not None else 0,
+                ))
+    except LimitError as error:  # the plot's points follow --samples too
+        raise error.for_option(f"--samples {samples}") from None
     if not quiet:
         for warning in dict.fromkeys(w for solution in solutions for w in solution.warnings):
-            click.echo(f"{name}: warning: {warning}", err=True)
+            click.echo(terminal(f"{name}: warning: {warning}"), err=True)
     if plot is not None:
         with stage("plotting"):
             from holocon.render.plot import write_plot
@@ -221,7 +236,7 @@ def solve_file(
             report = write_gif(system, lambda count: solve_at(samples=count), target, t_end=t_end, speed=speed,
                                solution=solutions[0], progress=not quiet and not several)
             if report.note and not quiet:
-                click.echo(f"{name}: note: {report.note}", err=True)
+                click.echo(terminal(f"{name}: note: {report.note}"), err=True)
     with stage("rendering"):
         return render(solutions, output_format, rows, styled)
 

@@ -8,10 +8,13 @@ from pathlib import Path
 
 import click
 from holocon.cli.app import (
+    limited,
+    OutputFile,
     cache_option,
     check_inputs,
     complete_systems,
     debug_option,
+    interrupted_status,
     main,
     output_option,
     quiet_option,
@@ -23,6 +26,18 @@ from holocon.cli.app import (
 
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, HoloconError, UsageError
+from holocon.escape import one_line, terminal
+from holocon.limits import (
+    MAX_BATCH_CELLS,
+    MAX_BATCH_SIZE,
+    MAX_RUNS,
+    MAX_SAMPLES,
+    LimitError,
+    check_count,
+    check_samples,
+    check_seed,
+    worker_limit,
+)
 
 # holocon.sweep's engine (numpy, pyarrow, dask) is imported inside the command, so that the other commands,
 # which register this module too, do not pay for it at start-up.
@@ -49,23 +64,27 @@ def _named_specs(context: click.Context, parameter: click.Parameter, values: Seq
 @click.option("--initial", "initial", multiple=True, callback=_named_specs, metavar="NAME=VALUES",
               help="Initial values of a coordinate or velocity, e.g. theta=0:1.5:31 or 'dot(theta)=0,1' (repeatable).")
 @click.option("--zip", "zipped", is_flag=True, help="Pair the values (run i takes the i-th of each) instead of the full grid.")
-@click.option("--random", "random", type=click.IntRange(min=1), default=None, metavar="N",
+@click.option("--random", "random", type=int, default=None, metavar="N",
+              callback=lambda c, p, v: limited(p, v, lambda n: check_count("random", n, MAX_RUNS, "runs", "rows and batches grow with the runs")),
               help="N runs drawn uniformly: in START:STOP of a range, among the values of a list.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --random.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --random (0 or more).",
+              callback=lambda c, p, v: limited(p, v, check_seed))
 @click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_T_END, show_default=True, help="End time.")
-@click.option("--samples", type=click.IntRange(min=2), default=DEFAULT_SAMPLES, show_default=True, help="Evenly spaced samples per run, both ends included.")
+@click.option("--samples", type=int, default=DEFAULT_SAMPLES, show_default=True, callback=lambda c, p, v: limited(p, v, check_samples),
+              help=f"Evenly spaced samples per run, both ends included (2 to {MAX_SAMPLES:,}).")
 @click.option("--rtol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_RTOL, show_default=True, help="Relative tolerance of DOP853 (per run).")
 @click.option("--atol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_ATOL, show_default=True, help="Absolute tolerance of DOP853 (per run).")
 @click.option("-f", "--format", "output_format", type=click.Choice(["csv", "jsonl", "parquet"]), default=None,
               help="Format of the rows [default: parquet for an --output ending in .parquet, else csv].")
 @output_option
-@click.option("--trajectories", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--trajectories", type=OutputFile(), default=None,
               help="Also write every sample of every run to FILE (Parquet, long format: run, t, coordinates, velocities, multipliers).")
-@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--plot", type=OutputFile(), default=None,
               help="Also write a PNG of --metric against the swept value (a heat map for two).")
 @click.option("--metric", default=None, help="Column plotted by --plot [default: the first coordinate at the end time].")
-@click.option("--batch-size", type=click.IntRange(min=1), default=512, show_default=True,
-              help="Runs integrated together (bounds the memory; the results do not depend on it).")
+@click.option("--batch-size", type=int, default=512, show_default=True,
+              callback=lambda c, p, v: limited(p, v, lambda size: check_count("batch_size", size, MAX_BATCH_SIZE, "runs per batch", "a batch larger than the sweep is the sweep")),
+              help=f"Runs integrated together (bounds the memory, and is cut to keep a batch within {MAX_BATCH_CELLS:,} values; the results do not depend on it).")
 @click.option("-j", "--jobs", type=click.IntRange(min=0), default=None, metavar="N",
               help="Run the batches in N local worker processes (a Dask LocalCluster; 0: one per core) [default: in this"
                    " process; with --scheduler local, one worker per core].")
@@ -97,9 +116,6 @@ def sweep_command(
         check_inputs([file])
         if output_format == "parquet" and output is None:
             raise UsageError("--format parquet needs --output FILE", "Parquet is binary: it is not written to a terminal")
-        for path, option in ((output, "--output"), (trajectories, "--trajectories"), (plot, "--plot")):
-            if path is not None and not path.resolve().parent.is_dir():
-                raise UsageError(f"{option} {path}: the folder {path.resolve().parent} does not exist")
         if file == "-":
             raise UsageError("sweep reads its system from a file or a built-in name, not standard input")
     except UsageError as error:
@@ -109,6 +125,10 @@ def sweep_command(
     except HoloconError as error:
         report(error, file)
         sys.exit(error.exit_code)
+    if scheduler in (None, "local"):  # a scheduler's address brings its own workers
+        jobs, clamped = worker_limit(jobs)
+        if clamped and not quiet:
+            click.echo(f"{file}: note: --jobs: {clamped}", err=True)
     try:
         plan = engine.make_plan(
             system, mu=mu, parameters=sets, initial=initial, zipped=zipped, random=random, seed=seed,
@@ -118,13 +138,19 @@ def sweep_command(
         if plot is not None:
             if len(plan.axes) not in (1, 2):
                 raise UsageError(f"--plot draws one or two swept values, this sweep has {len(plan.axes)}")
-            metric = metric or system.coordinate_names[0]
+            metric = metric or engine.coordinate_column(system.coordinate_names[0])
             if metric not in columns or metric in ("status", "message"):
                 raise UsageError(f"--metric {metric}: no such numeric column", f"use one of: {', '.join(c for c in columns if c not in ('status', 'message'))}")
         elif metric is not None:
             raise UsageError("--metric only chooses what --plot draws", "add --plot FILE.png")
+        engine.check_stored(system, plan, len(columns), output_format == "parquet" or plot is not None, False)
+    except LimitError as error:
+        usage_exit(error.for_option(_limit_option(error, mu, sets, initial, random, samples, seed)), file)
     except UsageError as error:
         usage_exit(error, file)
+    if not quiet:
+        for note in engine.column_notes(engine.renamed_columns(system, plan)):
+            click.echo(terminal(f"{file}: note: {note}"), err=True)
 
     outputs = engine.Outputs(output, output_format, trajectories, resume, None if output is not None else sys.stdout)
     show = not quiet and sys.stderr.isatty()
@@ -141,8 +167,8 @@ def sweep_command(
         sys.exit(error.exit_code)
     except KeyboardInterrupt:
         hint = " (run again with --resume to continue)" if output_format == "parquet" and output is not None else ""
-        click.echo(f"{file}: interrupted{hint}", err=True)
-        sys.exit(130)
+        click.echo(terminal(f"{file}: interrupted{hint}"), err=True)
+        sys.exit(interrupted_status())  # 130 for SIGINT, 143 for SIGTERM
     except Exception as error:
         if debug:
             raise
@@ -152,7 +178,7 @@ def sweep_command(
         from holocon.render.sweep_plot import write_sweep_plot
 
         data = {column: [value for batch in result.rows for value in batch.columns[column]] for column in result.columns}
-        state = {*system.coordinate_names, *(f"dot({name})" for name in system.coordinate_names)}
+        state = {*map(engine.coordinate_column, system.coordinate_names), *(f"dot({name})" for name in system.coordinate_names)}
         when = f"at t = {t_end:g}" if metric in state else f"over t in [0, {t_end:g}]" if "(" in metric else ""
         title = f"{system.title or system.name}\n{metric} {when}".rstrip()
         write_sweep_plot(data, plan.swept_columns, metric, plot, title=title, grid=plan.combine == "grid")
@@ -167,6 +193,26 @@ def sweep_command(
 
 
 sweep_command.name = "sweep"
+
+
+def _limit_option(
+    error: LimitError, mu: str | None, sets: dict[str, str], initial: dict[str, str], random: int | None, samples: int, seed: int,
+) -> str:
+    """The command-line option (with its value) behind a library limit: its setting is an axis's column or a setting's name."""
+    values = [*([f"--mu {mu}"] if mu is not None else []), *(f"--set {k}={v}" for k, v in sets.items()),
+              *(f"--initial {k}={v}" for k, v in initial.items())]
+    if error.setting == "runs":
+        return " ".join(values + ([f"--random {random}"] if random is not None else [])) or "the swept values"
+    settings = {"samples": f"--samples {samples}", "seed": f"--seed {seed}", "random": f"--random {random}", "mu": f"--mu {mu}"}
+    if error.setting in settings:
+        return settings[error.setting]
+    from holocon.sweep import Axis
+
+    for kind, specs, option in (("parameter", sets, "--set"), ("initial", initial, "--initial")):
+        for name, spec in specs.items():
+            if Axis(kind, name, ()).column == error.setting:
+                return f"{option} {name}={spec}"
+    return error.setting
 
 
 class _Progress:
@@ -197,11 +243,11 @@ class _Progress:
                     return Text(f"{speed:,.0f} runs/s" if speed else "")
 
             self.progress = Progress(
-                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), Rate(), TimeRemainingColumn(),
+                TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), Rate(), TimeRemainingColumn(),
                 console=Console(stderr=True), transient=True,
             )
             self.progress.start()
-            self.task = self.progress.add_task(self.name, total=None)
+            self.task = self.progress.add_task(one_line(self.name), total=None)
         return self
 
     def __exit__(self, *exc_info: object) -> None:

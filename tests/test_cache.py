@@ -14,6 +14,7 @@ import pytest
 
 from holocon import __version__
 from holocon.cache import (
+    CACHE_FORMAT,
     ENV_LOG,
     cache_dir,
     cache_info,
@@ -121,7 +122,7 @@ def test_an_entry_with_a_valid_digest_but_foreign_code_is_refused(tmp_path: Path
     key = entry.name.removesuffix(".entry")
     marker = tmp_path / "executed"
     payload = pickle.dumps(_Planted(marker))
-    header = f"holocon-cache 1 {__version__} {key} {len(payload)} {hashlib.sha256(payload).hexdigest()}\n".encode()
+    header = f"holocon-cache {CACHE_FORMAT} {__version__} {key} {len(payload)} {hashlib.sha256(payload).hexdigest()}\n".encode()
     entry.write_bytes(header + payload)
     assert read_entry(entry, key) is None
     assert not marker.exists()

@@ -153,7 +153,8 @@ def test_progress_bar_only_on_a_terminal_stderr(tmp_path: Path) -> None:
 def test_worker_count() -> None:
     cores = len(os.sched_getaffinity(0))
     assert worker_count(0, 100) == min(cores, 100)
-    assert worker_count(8, 3) == 3
+    assert worker_count(8, 3) == min(cores, 3)
+    assert worker_count(10_000, 10_000) == cores  # never more processes than cores
     assert worker_count(2, 0) == 1
 
 

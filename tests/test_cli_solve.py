@@ -16,6 +16,7 @@ import sympy
 from click.testing import CliRunner
 
 from holocon.cli import main
+from holocon.files import temporaries
 from tests.conftest import SYSTEMS_DIR
 
 
@@ -87,7 +88,7 @@ def test_plot_is_a_real_png(tmp_path: Path):
     data = target.read_bytes()
     width, height = png_size(data)
     assert len(data) > 10_000 and 600 <= width <= 3000 and 400 <= height <= 3000
-    assert not list(tmp_path.glob(".*.tmp"))
+    assert temporaries(tmp_path) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["disk.png"]
 
 
 def test_latex_format_has_the_closed_form():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import importlib.util
+import itertools
 import math
 import shutil
 import subprocess
@@ -22,7 +23,7 @@ import pytest
 
 from holocon.cache import cached_derive
 from holocon.errors import EXIT_USAGE
-from holocon.export import SUFFIXES, export_code, plan
+from holocon.export import COMMENTS, SUFFIXES, export_code, plan
 from holocon.load import load_system, load_system_text
 from holocon.numeric import build_numeric_model
 from holocon.solve import consistent_initial_state, initial_values, parameter_values, project
@@ -298,11 +299,13 @@ def test_julia_and_octave_exports_run_where_installed(language: str, tmp_path: P
 
 
 def test_header_names_the_system_state_order_and_parameter_order() -> None:
-    """Every language's header comment gives the system name, the state ordering and the parameter order."""
+    """Every language's header comment gives the system name, the state ordering, the parameter order and descriptions."""
     derivation = _derivation("disk", None)
     for language in SUFFIXES:
         code = export_code(derivation, language)
-        head = "\n".join(code.splitlines()[:20])
+        marker = COMMENTS[language]
+        head = "\n".join(itertools.takewhile(lambda line, marker=marker: line.startswith(marker), code.splitlines()))
+        assert "m: mass of the disk (kg)" in head
         assert "disk-on-incline" in head
         assert "state (length 4): y, theta, dot(y), dot(theta)" in head
         assert "parameters p (length 4): m = 1.0, R = 0.5, g = 9.81, alpha = 0.5235987755982988" in head

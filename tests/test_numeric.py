@@ -199,12 +199,16 @@ def test_tidied_source_computes_the_same_numbers() -> None:
     """Float literals and (x*x) for x**2 (exponents and other bases untouched) give lambdify's numbers."""
     from holocon.numeric import _tidy
 
-    source = "def f(x, y):\n    a = 2*x**2 - y/x**2 + (x - y)**2 + x**2**3 + 3**x\n    return [a, 0, -y**2, x**(-2)]\n"
+    source = "def f(x, y):\n    a = 2*x**2 - y/x**2 + (x - y)**2 + 3**x + 12345678901234567890*x\n    return [a, 0, -y**2, x**(-2), 9007199254740993/3]\n"
     tidied = _tidy(source)
     assert tidied == (
-        "def f(x, y):\n    a = 2.0*(x*x) - y/(x*x) + (x - y)**2.0 + x**2.0**3.0 + 3.0**x\n    return [a, 0.0, -(y*y), x**(-2.0)]\n"
+        "def f(x, y):\n    a = 2.0*(x*x) - y/(x*x) + (x - y)**2.0 + 3.0**x + 1.2345678901234567e+19*x\n"
+        "    return [a, 0.0, -(y*y), x**(-2.0), 9007199254740993/3.0]\n"
     )
-    plain_f, tidy_f = function_from_source(source), function_from_source(tidied)
+    # the untidied text has integers outside a division, which validate_source refuses: run it as Python here
+    namespace: dict = {"__builtins__": {}}
+    exec(compile(source, "<plain>", "exec"), namespace)  # noqa: S102 (a literal of this test)
+    plain_f, tidy_f = namespace["f"], function_from_source(tidied)
     rng = np.random.default_rng(5)
     for x, y in rng.uniform(-3, 3, (50, 2)):
         assert np.allclose(tidy_f(float(x), float(y)), plain_f(float(x), float(y)), rtol=4e-16, atol=0)

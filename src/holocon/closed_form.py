@@ -140,5 +140,6 @@ def _numeric(expr: sympy.Expr) -> sympy.Expr:
 
 def evaluate_on(expr: sympy.Expr, t: sympy.Symbol, times: np.ndarray) -> np.ndarray:
     """A closed-form expression of t evaluated at the given times, as a float array."""
-    function = sympy.lambdify(t, expr, modules="numpy")
+    # dummify: the time variable's name (any name a file may choose, say `power`) never meets numpy's in the namespace
+    function = sympy.lambdify(t, expr, modules="numpy", dummify=True)
     return np.broadcast_to(np.asarray(function(times), dtype=float), times.shape).copy()

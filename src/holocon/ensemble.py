@@ -52,7 +52,7 @@ def constraint_functions(system: System) -> ConstraintFunctions:
     jacobian = f.jacobian(q) if system.constraints else sympy.zeros(0, len(q))
 
     def generate(entries: Sequence[sympy.Expr]) -> Callable[..., list]:
-        return sympy.lambdify([t, q, p], list(entries), modules="numpy", cse=True)
+        return sympy.lambdify([t, q, p], list(entries), modules="numpy", cse=True, dummify=True)
 
     return ConstraintFunctions(generate(list(f)), generate(list(jacobian)), generate(list(f.diff(t))))
 

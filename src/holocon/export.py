@@ -25,6 +25,7 @@ from pathlib import Path
 
 import sympy
 
+from holocon import escape
 from holocon.derive import augmented_matrix
 from holocon.errors import HoloconError
 from holocon.expr import as_expr
@@ -32,13 +33,14 @@ from holocon.model import Derivation, System
 
 LANGUAGES = ("python", "c", "fortran", "julia", "octave")
 SUFFIXES: Mapping[str, str] = {"python": ".py", "c": ".c", "fortran": ".f90", "julia": ".jl", "octave": ".m"}
-COMMENTS: Mapping[str, str] = {"python": "#", "c": "//", "fortran": "!", "julia": "#", "octave": "%"}
+COMMENTS: Mapping[str, str] = escape.COMMENT_MARKERS
 
 # Names the generated code itself uses in the scope of the file's names, and keywords or library names of
 # any target: one table for all languages, so that every export names a quantity alike.
 _INTERNAL = {
     "t", "mu", "state", "p", "dstate", "lam", "pos_residual", "vel_residual", "aug_matrix", "aug_rhs", "solution",
     "info", "dp", "pi", "euler_e", "rhs", "multipliers", "residuals", "linear_system", "solve_linear", "i", "j", "k",
+    "n_coordinates", "n_constraints", "n_parameters", "vcat",
 }
 _C_WORDS = {
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern", "float",
@@ -63,7 +65,15 @@ _OCTAVE_WORDS = {
     "unwind_protect_cleanup", "inf", "eps", "ans", "exp",
 }
 _PYTHON_WORDS = {word.lower() for word in keyword.kwlist} | {"math", "np", "numpy", "float", "abs", "len"}
-RESERVED = frozenset(_INTERNAL | _C_WORDS | _FORTRAN_WORDS | _JULIA_WORDS | _OCTAVE_WORDS | _PYTHON_WORDS)
+# The C printer's constants (M_PI, M_SQRT2, ...) are macros, which no local name may equal; C99 also reserves
+# every identifier with two leading underscores or _ and a capital, which holocon's names cannot start with.
+_C_MACROS = {
+    "m_e", "m_log2e", "m_log10e", "m_ln2", "m_ln10", "m_pi", "m_pi_2", "m_pi_4", "m_1_pi", "m_2_pi", "m_2_sqrtpi",
+    "m_sqrt2", "m_sqrt1_2",
+}
+RESERVED = frozenset(_INTERNAL | _C_WORDS | _C_MACROS | _FORTRAN_WORDS | _JULIA_WORDS | _OCTAVE_WORDS | _PYTHON_WORDS)
+# The names an export gives itself after the system's prefix: C's functions and constants, Fortran's module.
+_PREFIXED = ("rhs", "multipliers", "residuals", "linear_system", "solve_linear", "coordinates", "constraints", "parameters")
 
 
 class ExportError(HoloconError):
@@ -131,19 +141,24 @@ class Plan:
 MAX_IDENTIFIER = 63  # characters of a Fortran 2003 name (holocon allows 64, and velocities add "_dot")
 
 
-def _identifiers(names: Sequence[str]) -> list[str]:
+def _identifiers(names: Sequence[str], reserved: frozenset[str] = RESERVED) -> list[str]:
     """Each name, with '_' appended until it is no reserved word and differs (ignoring case) from the others.
 
-    A name too long for Fortran is cut and numbered by its position instead.
+    A name too long for Fortran, or one that '_' would make so, is cut and numbered instead (the smallest
+    number that is free), so every result is an ASCII identifier of at most MAX_IDENTIFIER characters.
     """
-    taken = set(RESERVED)
+    taken = set(reserved)
     result = []
     for index, name in enumerate(names):
-        candidate = re.sub(r"\W", "_", name)
-        if len(candidate) > MAX_IDENTIFIER:
-            candidate = f"{candidate[: MAX_IDENTIFIER - 8]}_{index}"
-        while candidate.lower() in taken:
-            candidate = candidate + "_" if len(candidate) < MAX_IDENTIFIER else f"{candidate[:-2]}_{len(result)}"
+        candidate = re.sub(r"[^A-Za-z0-9_]", "_", name)
+        if not candidate[:1].isalpha():
+            candidate = f"v{candidate}"
+        while candidate.lower() in taken and len(candidate) < MAX_IDENTIFIER:
+            candidate += "_"
+        number = index  # the position first: names cut alike stay apart, and stay put when others change
+        stem = candidate[: MAX_IDENTIFIER - 8]
+        while len(candidate) > MAX_IDENTIFIER or candidate.lower() in taken:
+            candidate, number = f"{stem}_{number}", number + 1
         taken.add(candidate.lower())
         result.append(candidate)
     return result
@@ -171,9 +186,15 @@ def _computation(outputs: Sequence[tuple[str, tuple[int, ...], sympy.Expr]], ren
     return Computation(tuple(temporaries), tuple((name, index, expr) for (name, index, _), expr in zip(outputs, reduced)))
 
 
+MAX_PREFIX = 40  # characters: the Fortran module name, and C's {prefix}_linear_system well inside 63
+
+
 def _prefix(name: str) -> str:
-    prefix = re.sub(r"\W+", "_", name).strip("_").lower() or "system"
-    return prefix if prefix[0].isalpha() else f"system_{prefix}"
+    """An ASCII identifier from the system name for C's function names and the Fortran module: no reserved word."""
+    prefix = re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")[:MAX_PREFIX].rstrip("_") or "system"
+    prefix = prefix if prefix[0].isalpha() else f"system_{prefix}"[:MAX_PREFIX]
+    # Fortran: a module named like one of its procedures (rhs) does not compile
+    return prefix if prefix not in RESERVED else f"{prefix}_system"
 
 
 def plan(derivation: Derivation) -> Plan:
@@ -183,8 +204,11 @@ def plan(derivation: Derivation) -> Plan:
     system = derivation.system
     q, qd = list(system.coordinates), list(system.velocities)
     n, m = len(q), len(system.constraints)
+    prefix = _prefix(system.name)
+    # no local name may hide (C) or equal (Fortran) a name the export gives itself from the prefix
+    reserved = RESERVED | {prefix} | {f"{prefix}_{suffix}" for suffix in _PREFIXED}
     state_names = tuple(_identifiers([*(s.name for s in q), *(f"{s.name}_dot" for s in q),
-                                      *(parameter.name for parameter in system.parameters)]))
+                                      *(parameter.name for parameter in system.parameters)], reserved))
     parameter_names, state_names = state_names[2 * n:], state_names[: 2 * n]
     rename: dict[sympy.Basic, sympy.Basic] = {
         symbol: sympy.Symbol(name, real=True) for symbol, name in zip([*q, *qd], state_names)
@@ -192,7 +216,7 @@ def plan(derivation: Derivation) -> Plan:
     rename.update({par.symbol: sympy.Symbol(name, real=True) for par, name in zip(system.parameters, parameter_names)})
     rename[system.time] = sympy.Symbol("t", real=True)
     rename[system.mu] = sympy.Symbol("mu", real=True)
-    taken = set(RESERVED) | {name.lower() for name in (*state_names, *parameter_names)}
+    taken = set(reserved) | {name.lower() for name in (*state_names, *parameter_names)}
 
     if derivation.form == "explicit":
         dynamics = _computation([("dstate", (n + i,), a) for i, a in enumerate(derivation.accelerations)], rename, taken)
@@ -210,14 +234,17 @@ def plan(derivation: Derivation) -> Plan:
         for k, f in enumerate(system.constraints)
     ]
     residuals = _computation(residual_outputs, rename, taken)
-    return Plan(system, derivation.form, _prefix(system.name), state_names, parameter_names, dynamics, multipliers, residuals)
+    return Plan(system, derivation.form, prefix, state_names, parameter_names, dynamics, multipliers, residuals)
 
 
 # ------------------------------------------------------------------------------------------------ header
 
 
 def header_lines(plan: Plan, language: str) -> list[str]:
-    """The header comment's lines (without comment markers): system, form, state ordering, parameter order."""
+    """The header comment's lines as plain text (the file's text unescaped; header_comment makes them comments).
+
+    System, title and description, source file, form, state ordering, parameter order and descriptions.
+    """
     from holocon import __version__
 
     system = plan.system
@@ -227,6 +254,7 @@ def header_lines(plan: Plan, language: str) -> list[str]:
         f"{system.name}: {system.title}" if system.title else system.name,
         f"Exported by holocon {__version__} from {source} (holocon export --lang {language}).",
         "",
+        *([system.description.strip(), ""] if system.description.strip() else []),
         "Lagrangian L = (T - V) exp(mu t); equations of motion",
         "  d/dt dL/d(dot q) - dL/dq = exp(mu t) Q + sum_k lambda_k df_k/dq,",
         "constraints f_k(q, t) = 0 (index-1 form: J ddot(q) + c = 0).",
@@ -234,6 +262,7 @@ def header_lines(plan: Plan, language: str) -> list[str]:
         f"state (length {2 * n}): " + ", ".join(system.coordinate_names + tuple(f"dot({name})" for name in system.coordinate_names)),
         f"parameters p (length {len(system.parameters)}): "
         + (", ".join(f"{par.name} = {'not set' if par.value is None else repr(float(par.value))}" for par in system.parameters) or "none"),
+        *(f"  {par.name}: {par.description.strip()}" for par in system.parameters if par.description.strip()),
         f"mu: an argument (the file's value: {float(system.mu_value)!r})",
         f"multipliers (length {m}): " + (", ".join(system.multiplier_names) or "none (no constraints)"),
     ]
@@ -261,11 +290,17 @@ def header_lines(plan: Plan, language: str) -> list[str]:
     return lines
 
 
-def _comment(lines: Sequence[str], marker: str, indent: str = "") -> list[str]:
-    return [f"{indent}{marker} {line}".rstrip() for line in lines]
+def header_comment(plan: Plan, language: str) -> list[str]:
+    """header_lines as whole comment lines of `language` that nothing in them can end early (escape.comment_lines)."""
+    return [line for text in header_lines(plan, language) for line in escape.comment_lines(text, language)]
 
 
 # ------------------------------------------------------------------------------------------------ python
+
+
+def _python_tuple(texts: Sequence[str]) -> str:
+    """A tuple literal of escape.python_string literals."""
+    return "(" + "".join(f"{escape.python_string(text)}, " for text in texts).rstrip(" ") + ")"
 
 
 def _python(plan: Plan) -> str:
@@ -274,20 +309,24 @@ def _python(plan: Plan) -> str:
     printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
     n, m, size = plan.n, plan.m, plan.size
     system = plan.system
-    out = ['"""' + header_lines(plan, "python")[0], *header_lines(plan, "python")[1:]]
+    # The file's text only in # comments (from line 3: lines 1 and 2 may declare the encoding) and in
+    # escape.python_string literals; the docstring is holocon's own text.
+    out = ["# Generated by holocon (holocon export --lang python).", "#", *header_comment(plan, "python")]
     out += [
-        "",
-        "rhs(t, state, mu, p) -> d(state)/dt; multipliers(t, state, mu, p) -> lambda;",
-        "residuals(t, state, p) -> (f, J dot(q) + df/dt). Needs numpy only.",
+        '"""rhs(t, state, mu, p) -> d(state)/dt; multipliers(t, state, mu, p) -> lambda;',
+        "residuals(t, state, p) -> (f, J dot(q) + df/dt). Needs numpy only (the comments above name the system).",
         '"""',
         "",
         "import math",
         "",
         "import numpy as np",
         "",
-        f"STATE = {tuple(system.coordinate_names) + tuple(f'dot({c})' for c in system.coordinate_names)!r}",
-        f"PARAMETERS = {tuple(par.name for par in system.parameters)!r}",
-        f"MULTIPLIERS = {tuple(system.multiplier_names)!r}",
+        f"NAME = {escape.python_string(system.name)}",
+        f"TITLE = {escape.python_string(system.title)}",
+        f"SOURCE = {escape.python_string(Path(system.source).name if system.source else '')}",
+        f"STATE = {_python_tuple([*system.coordinate_names, *(f'dot({c})' for c in system.coordinate_names)])}",
+        f"PARAMETERS = {_python_tuple([par.name for par in system.parameters])}",
+        f"MULTIPLIERS = {_python_tuple(system.multiplier_names)}",
         f"PARAMETER_VALUES = {tuple(None if par.value is None else float(par.value) for par in system.parameters)!r}",
         f"MU = {float(system.mu_value)!r}",
         "",
@@ -361,14 +400,13 @@ def _c(plan: Plan) -> str:
     printer = C99CodePrinter()
     n, m, size = plan.n, plan.m, plan.size
     prefix = plan.prefix
-    out = ["/*", *(f" * {line}".rstrip() for line in header_lines(plan, "c")), " *"]
+    out = [*header_comment(plan, "c"), "//"]
     out += [
-        f" * int  {prefix}_rhs(t, state, mu, p, dstate)         d(state)/dt; returns 0, or 1 if the linear system is singular",
-        f" * int  {prefix}_multipliers(t, state, mu, p, lam)    lambda_k; returns 0 or 1 likewise",
-        f" * void {prefix}_residuals(t, state, p, pos, vel)     f_k and J dot(q) + df_k/dt",
-        f" * Arrays: state[{2 * n}], dstate[{2 * n}], p[{len(plan.parameter_names)}], lam[{m}], pos[{m}], vel[{m}].",
-        " * C99, needs only <math.h>; compile e.g. cc -O2 -c FILE.c (link with -lm).",
-        " */",
+        f"// int  {prefix}_rhs(t, state, mu, p, dstate)         d(state)/dt; returns 0, or 1 if the linear system is singular",
+        f"// int  {prefix}_multipliers(t, state, mu, p, lam)    lambda_k; returns 0 or 1 likewise",
+        f"// void {prefix}_residuals(t, state, p, pos, vel)     f_k and J dot(q) + df_k/dt",
+        f"// Arrays: state[{2 * n}], dstate[{2 * n}], p[{len(plan.parameter_names)}], lam[{m}], pos[{m}], vel[{m}].",
+        "// C99, needs only <math.h>; compile e.g. cc -O2 -c FILE.c (link with -lm).",
         "",
         "#include <math.h>",
         "",
@@ -515,7 +553,7 @@ def _fortran(plan: Plan) -> str:
     n, m, size = plan.n, plan.m, plan.size
     prefix = plan.prefix
     count = len(plan.parameter_names)
-    out = _comment(header_lines(plan, "fortran"), "!")
+    out = header_comment(plan, "fortran")
     out += [
         "!",
         f"! use {prefix}; then call rhs(t, state, mu, p, dstate, info), multipliers(t, state, mu, p, lam, info)",
@@ -684,8 +722,7 @@ def _script(plan: Plan, language: str) -> str:
         printer = OctaveCodePrinter({"inline": True})
     n, m, size = plan.n, plan.m, plan.size
     end = ";" if not julia else ""
-    marker = COMMENTS[language]
-    out = _comment(header_lines(plan, language), marker)
+    out = header_comment(plan, language)
     if julia:
         out += [
             "#",

@@ -99,7 +99,7 @@ def _plain(expr: object) -> object:
 
 
 def _lambdify(args: list, expr: object) -> Callable:
-    return sympy.lambdify(args, _plain(expr), modules="numpy", cse=True)
+    return sympy.lambdify(args, _plain(expr), modules="numpy", cse=True, dummify=True)  # user names never meet numpy's
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,13 @@ errors instead of YAML 1.1's False, 90 and 10.
 
 from __future__ import annotations
 
+import bisect
 import keyword
 import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -20,12 +22,13 @@ import yaml
 
 from holocon.calculus import total_derivative
 from holocon.errors import ExpressionError, SourcePosition, SystemFileError
+from holocon.escape import one_line
 from holocon.expr import (
     CONSTANTS,
     DERIVATIVE_FUNCTIONS,
     FUNCTIONS,
-    Namespace,
     MAX_NAME_LENGTH,
+    Namespace,
     did_you_mean,
     is_valid_name,
     parse_expression,
@@ -33,6 +36,34 @@ from holocon.expr import (
 from holocon.model import Drawing, Parameter, Shape, System, frozen_mapping
 
 MAX_FILE_BYTES = 256 * 1024
+# Sizes a system file can ask for (docs/system-format.md, "Limits"); each is checked as its part of the
+# file is read, before anything is built from it. The shipped systems use a small part of each.
+MAX_YAML_DEPTH = 20  # nested lists and mappings (the top-level mapping is level 1; a system needs 5)
+MAX_SYSTEM_NAME_LENGTH = 64  # characters of 'name' (it names output files)
+MAX_TITLE_LENGTH = 200  # characters of 'title'
+MAX_DESCRIPTION_LENGTH = 5000  # characters of the file's 'description'
+MAX_PARAMETER_DESCRIPTION_LENGTH = 500  # characters of a parameter's 'description'
+MAX_COORDINATES = 500  # also bounds constraints, forces, 'independent' and 'initial'
+MAX_PARAMETERS = 1000
+MAX_DEFINITIONS = 500
+# A definition is written out wherever it is used and differentiated twice as it is read, at a cost that
+# grows with the cube of its depth (sin(sin(...))) and the square of its size: 2000 nodes or 60 levels
+# (one expression's limits) would take minutes, these take seconds.
+MAX_DEFINITION_NODES = 500  # nodes of a definition, with the definitions it uses written out
+MAX_DEFINITION_DEPTH = 30  # levels of a definition, written out the same way
+MAX_DRAW_POINTS = 200  # points of 'draw'
+MAX_DRAW_SHAPES = 200  # shapes of 'draw'
+MAX_SHAPE_POINTS = 200  # points named by one shape (a path, string, mass or trace)
+MAX_DRAWN_POINTS = 1000  # points named by all the shapes together (each is drawn on every frame)
+MAX_ENTRIES = 1000  # entries of any other list or mapping ('initial' has at most 2 per coordinate)
+# Counted while the YAML is composed, so that a list of 100,000 entries costs its first few hundred.
+ENTRY_LIMITS: dict[tuple[str, ...], tuple[int, str]] = {
+    ("coordinates",): (MAX_COORDINATES, "coordinates"),
+    ("parameters",): (MAX_PARAMETERS, "parameters"),
+    ("definitions",): (MAX_DEFINITIONS, "definitions"),
+    ("draw", "points"): (MAX_DRAW_POINTS, "points in 'draw'"),
+    ("draw", "shapes"): (MAX_DRAW_SHAPES, "shapes in 'draw'"),
+}
 SUPPORTED_FORMAT = 1
 KEYS = (
     "format", "name", "title", "description", "time", "coordinates", "independent", "parameters",
@@ -44,9 +75,9 @@ STANDARD_TAGS = {
     "tag:yaml.org,2002:seq", "tag:yaml.org,2002:timestamp",
 }  # fmt: skip
 YAML_BOOLEANS = {"yes", "no", "on", "off", "true", "false", "y", "n"}
-SEXAGESIMAL = re.compile(r"^[-+]?[0-9][0-9_]*(:[0-5]?[0-9])+(\.[0-9_]*)?$")
-SYSTEM_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
-MULTIPLIER_NAME = re.compile(r"^lambda_[0-9]+$")
+SEXAGESIMAL = re.compile(r"[-+]?[0-9][0-9_]*(:[0-5]?[0-9])+(\.[0-9_]*)?")
+SYSTEM_NAME = re.compile(r"[A-Za-z0-9_-]+")
+MULTIPLIER_NAME = re.compile(r"lambda_[0-9]+")
 BUILTIN_PACKAGE = "holocon.systems"
 
 
@@ -57,11 +88,17 @@ class _Context:
     source: str
     text: str = ""
 
+    @cached_property
+    def _line_starts(self) -> list[int]:
+        # Positions are asked for every key, shape and entry: a search, not a count from the start of
+        # the text each time (quadratic in a file of many shapes).
+        return [0, *(match.end() for match in re.finditer("\n", self.text))]
+
     def place(self, index: int) -> SourcePosition:
         """The 1-based line and column of a character index into the text."""
         index = max(0, min(index, len(self.text)))
-        line = self.text.count("\n", 0, index) + 1
-        column = index - (self.text.rfind("\n", 0, index) + 1) + 1
+        line = bisect.bisect_right(self._line_starts, index)
+        column = index - self._line_starts[line - 1] + 1
         return SourcePosition(self.source, line, column)
 
     def at(self, node: yaml.Node, offset: int = 0) -> SourcePosition:
@@ -134,17 +171,79 @@ def _decode(data: bytes, source: str) -> str:
     return text.removeprefix("\ufeff")
 
 
-def _compose(text: str, context: _Context) -> yaml.Node:
-    try:
-        # Events first: an alias is refused before the composer could expand it ("billion laughs").
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
-            if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
+class _GuardedLoader(yaml.SafeLoader):
+    """PyYAML's safe composer, refusing anchors, aliases and deep nesting as each node begins.
+
+    The composer is recursive and PyYAML's scanner spends time in proportion to the open flow
+    collections on every token, so the depth is checked before a node is composed: 100,000 '['
+    stop at the first one past the limit, in milliseconds, instead of a minute or a RecursionError.
+    """
+
+    def __init__(self, text: str, context: _Context) -> None:
+        super().__init__(text)
+        self.context = context
+        self.depth = 0
+        self.paths: list[tuple[str, ...]] = [()]  # the key path of each open collection, the innermost last
+
+    def fetch_flow_collection_start(self, TokenClass: type) -> None:
+        # The scanner looks ahead up to 1024 characters for each open '[' or '{' before the composer
+        # sees it: a flow nest past the limit is refused here, where the scanner's work is still small.
+        if self.flow_level >= MAX_YAML_DEPTH:
+            self._too_deep(self.index)
+        super().fetch_flow_collection_start(TokenClass)
+
+    def _too_deep(self, index: int) -> None:
+        raise SystemFileError(
+            f"the YAML is nested more than {MAX_YAML_DEPTH} levels deep (limit {MAX_YAML_DEPTH})",
+            self.context.place(index),
+            "lists and mappings in a system file are at most 5 levels deep",
+        )
+
+    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node | None:
+        event = self.peek_event()
+        # An alias is refused before the composer could expand it ("billion laughs").
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
+            raise SystemFileError(
+                "YAML anchors and aliases (&name, *name) are not allowed",
+                self.context.place(event.start_mark.index),
+                "write the value out in full",
+            )
+        if parent is not None and not isinstance(index, yaml.Node):  # an item or a key: one entry more
+            entries = index if isinstance(index, int) else len(parent.value)
+            limit, what = _entry_limit(self.paths[-1])
+            if entries >= limit:
                 raise SystemFileError(
-                    "YAML anchors and aliases (&name, *name) are not allowed",
-                    context.place(event.start_mark.index),
-                    "write the value out in full",
+                    f"more than {limit} {what} (limit {limit})", self.context.place(event.start_mark.index),
+                    "a system file is meant for a human to read: split the model, or simplify it",
                 )
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        if not isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+            return super().compose_node(parent, index)
+        if self.depth >= MAX_YAML_DEPTH:
+            self._too_deep(event.start_mark.index)
+        key = index.value if isinstance(index, yaml.ScalarNode) else "[]" if isinstance(index, int) else "?"
+        self.depth += 1
+        self.paths.append((*self.paths[-1], key) if parent is not None else ())
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+            self.paths.pop()
+
+
+def _entry_limit(path: tuple[str, ...]) -> tuple[int, str]:
+    """The most entries the list or mapping at `path` (its keys from the top) may have, and what they are."""
+    if path in ENTRY_LIMITS:
+        return ENTRY_LIMITS[path]
+    if len(path) == 4 and path[:3] == ("draw", "shapes", "[]") and path[3] in DRAW_SHAPES:
+        return MAX_SHAPE_POINTS, f"points in a {path[3]} of 'draw'"
+    return MAX_ENTRIES, "entries in a list or mapping"
+
+
+def _compose(text: str, context: _Context) -> yaml.Node:
+    loader: _GuardedLoader | None = None
+    try:
+        loader = _GuardedLoader(text, context)  # the reader refuses control characters here
+        node = loader.get_single_node()
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         position = context.place(mark.index) if mark else SourcePosition(context.source, 1, 1)
@@ -157,6 +256,9 @@ def _compose(text: str, context: _Context) -> yaml.Node:
         ) from None
     except yaml.YAMLError as error:
         raise SystemFileError(f"invalid YAML: {error}", SourcePosition(context.source, 1, 1)) from None
+    finally:
+        if loader is not None:
+            loader.dispose()
     if node is None:
         raise SystemFileError("the file is empty", SourcePosition(context.source, 1, 1), "a system file is a YAML mapping; see the example in the README")
     _check_tree(node, context)
@@ -234,7 +336,35 @@ def _sequence(node: yaml.Node, context: _Context, what: str) -> list[yaml.Node]:
     return list(node.value)
 
 
+def _refuse_length(text: str, limit: int, node: yaml.Node, context: _Context, what: str) -> None:
+    """Refuse a text value longer than `limit` characters, at its first character past the limit."""
+    if len(text) > limit:
+        raise context.error(node, f"{what} is longer than {limit} characters (limit {limit})", "shorten it", offset=limit)
+
+
 # --- expressions -----------------------------------------------------------------------------------
+
+def _written_out(expr: sympy.Expr) -> tuple[int, int]:
+    """Nodes and depth of an expression as written out (a shared subexpression counts each time it occurs).
+
+    Iterative and memoised over the shared subexpressions: a definition used twice in each of 40
+    definitions is 2**40 nodes written out, measured in 40 steps, never by walking them.
+    """
+    sizes: dict[sympy.Basic, tuple[int, int]] = {}
+    stack: list[tuple[sympy.Basic, bool]] = [(expr, False)]
+    while stack:
+        node, ready = stack.pop()
+        if node in sizes:
+            continue
+        if ready or not node.args:
+            parts = [sizes[arg] for arg in node.args]
+            sizes[node] = (1 + sum(n for n, _ in parts), 1 + max((d for _, d in parts), default=0))
+        else:
+            stack.append((node, True))
+            stack.extend((arg, False) for arg in node.args if arg not in sizes)
+    return sizes[expr]
+
+
 
 
 def _expression(node: yaml.Node, namespace: Namespace, context: _Context, what: str) -> sympy.Expr:
@@ -265,7 +395,7 @@ def _refuse_yaml_accidents(text: str, node: yaml.Node, namespace: Namespace, con
             node, f"in {what}: '{word}' is not a number or an expression",
             "YAML 1.1 reads it as a boolean; holocon does not: write 0 or 1, or quote the name", column,
         )
-    if SEXAGESIMAL.match(word):
+    if SEXAGESIMAL.fullmatch(word):
         raise context.error(
             node, f"in {what}: '{word}' is not a number",
             "YAML 1.1 reads it as a base-60 number; holocon does not: write the value as a decimal number", column,
@@ -376,7 +506,7 @@ def _reserved_role(name: str, reserved: set[str]) -> str | None:
         return "a constant of the expression language"
     if name == "mu":
         return "the time parameter mu"
-    if MULTIPLIER_NAME.match(name):
+    if MULTIPLIER_NAME.fullmatch(name):
         return "the name of a Lagrange multiplier"
     if name in reserved:
         return "the time variable"
@@ -436,9 +566,13 @@ def _build_system(reader: _Reader, text: str) -> System:
         raise context.error(format_node, f"unsupported format '{format_node.value}'", f"this holocon reads format {SUPPORTED_FORMAT}")
     name_node = reader.require("name", "add a line such as 'name: my-system'")
     name = _scalar(name_node, context, "'name'")
-    if not SYSTEM_NAME.match(name):
-        raise context.error(name_node, f"'{name}' is not a valid system name", "use letters, digits, - and _")
+    _refuse_length(name, MAX_SYSTEM_NAME_LENGTH, name_node, context, "'name'")
+    if not SYSTEM_NAME.fullmatch(name):
+        raise context.error(name_node, f"{one_line(repr(name))} is not a valid system name", "use letters, digits, - and _")
 
+    for key, limit in (("title", MAX_TITLE_LENGTH), ("description", MAX_DESCRIPTION_LENGTH)):
+        # Checked before anything else is read: these texts go to every report, plot and export.
+        _refuse_length(reader.text(key), limit, reader.values.get(key, name_node), context, f"'{key}'")
     time_name = reader.text("time", "t").strip()
     time_node = reader.node("time")
     reserved = {"mu", *DERIVATIVE_FUNCTIONS, *FUNCTIONS, *CONSTANTS}
@@ -459,7 +593,7 @@ def _build_system(reader: _Reader, text: str) -> System:
         reader.accelerations[q.name] = qdd
 
     parameters = _read_parameters(reader, reserved)
-    derivative = lambda expr: total_derivative(expr, time, coordinates, velocities, accelerations)  # noqa: E731
+    derivative = lambda expr: total_derivative(expr, time, coordinates, velocities, accelerations)
     definitions = _read_definitions(reader, reserved, derivative)
 
     mu_node = reader.node("mu")
@@ -533,6 +667,7 @@ def _read_parameters(reader: _Reader, reserved: set[str]) -> tuple[Parameter, ..
                     value_expr = None if _is_null(field_value) else field_value
                 elif field_name == "description":
                     description = _scalar(field_value, context, "a description")
+                    _refuse_length(description, MAX_PARAMETER_DESCRIPTION_LENGTH, field_value, context, f"the description of parameter '{name}'")
                 else:
                     raise context.error(
                         field_key, f"unknown key '{field_name}' in parameter '{name}'",
@@ -574,6 +709,18 @@ def _read_definitions(
                     "definitions are read in order: each may use only the ones above it (no cycles)",
                 ) from None
             raise
+        # Measured before it is differentiated below. With these limits, every expression that uses
+        # definitions stays within MAX_DEPTH + MAX_DEFINITION_DEPTH levels, far from Python's recursion limit.
+        nodes, depth = _written_out(value)
+        if nodes > MAX_DEFINITION_NODES or depth > MAX_DEFINITION_DEPTH:
+            size = (
+                f"more than {MAX_DEFINITION_NODES} nodes (limit {MAX_DEFINITION_NODES})" if nodes > MAX_DEFINITION_NODES
+                else f"nested more than {MAX_DEFINITION_DEPTH} levels deep (limit {MAX_DEFINITION_DEPTH})"
+            )
+            raise context.error(
+                value_node, f"definition '{name}', with the definitions it uses written out, is {size}",
+                "definitions are substituted where they are used: build it from fewer or smaller ones",
+            )
         reader.names[name] = value
         reader.velocities[name] = derivative(value)
         reader.accelerations[name] = derivative(reader.velocities[name])
@@ -632,6 +779,14 @@ def _read_constraints(
     namespace = reader.namespace()
     constraints = []
     entries = _sequence(node, context, "'constraints'")
+    n, m = len(coordinates), len(entries)
+    if m > n:
+        # At most n constraints can be independent. n independent ones (m == n) are refused by the
+        # derivation, which first names any redundant or contradictory one. Counted before any is read.
+        raise context.error(
+            entries[n], f"{m} constraints for {n} coordinates: more constraints than coordinates",
+            f"at most {n - 1} independent constraints leave some motion; remove the redundant or contradictory ones",
+        )
     for index, entry in enumerate(entries):
         what = f"constraint {index + 1}"
         reader.positions[f"constraints.{index}"] = context.at(entry)
@@ -652,14 +807,6 @@ def _read_constraints(
         if not constraint.has(*coordinates):
             raise context.error(entry, f"{what} involves no coordinate", "a constraint must relate coordinates (and maybe time)")
         constraints.append(constraint)
-    n, m = len(coordinates), len(constraints)
-    if m > n:
-        # At most n constraints can be independent. n independent ones (m == n) are refused by the
-        # derivation, which first names any redundant or contradictory one.
-        raise context.error(
-            entries[n], f"{m} constraints for {n} coordinates: more constraints than coordinates",
-            f"at most {n - 1} independent constraints leave some motion; remove the redundant or contradictory ones",
-        )
     return tuple(constraints)
 
 
@@ -792,6 +939,7 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
     shapes = []
     shapes_node = parts.get("shapes", (None, None))[1]
     entries = [] if shapes_node is None or _is_null(shapes_node) else _sequence(shapes_node, context, "'shapes' of 'draw'")
+    drawn = 0  # points named by the shapes so far
     for index, entry in enumerate(entries):
         if not isinstance(entry, yaml.MappingNode):
             raise context.error(entry, f"shape {index + 1} of 'draw' must be a mapping such as '{{rod: [pivot, bob]}}'", "kinds: " + ", ".join(DRAW_SHAPES))
@@ -812,6 +960,12 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
                 hint = did_you_mean(key, list(allowed)) or (f"a {kind} has 'radius' and 'angle'" if allowed else f"a {kind} takes no other keys")
                 raise context.error(key_node, f"unknown key '{key}' in a {kind} of 'draw'", hint)
         members = [value_node] if isinstance(value_node, yaml.ScalarNode) and not _is_null(value_node) else _sequence(value_node, context, f"the points of a {kind}")
+        if drawn + len(members) > MAX_DRAWN_POINTS:
+            raise context.error(
+                members[MAX_DRAWN_POINTS - drawn], f"the shapes of 'draw' name more than {MAX_DRAWN_POINTS} points together (limit {MAX_DRAWN_POINTS})",
+                "each named point is drawn on every frame: draw fewer shapes, or shapes through fewer points",
+            )
+        drawn += len(members)
         if len(members) < fewest or (most is not None and len(members) > most):
             raise context.error(value_node, f"a {kind} of 'draw' names {len(members)} point{'s' if len(members) != 1 else ''}: {meaning}", f"for example {_shape_example(kind)}")
         members_names = tuple(point(member, f"a {kind} of 'draw'") for member in members)

@@ -40,6 +40,7 @@ from __future__ import annotations
 import ast
 import functools
 import json
+import math
 import struct
 import types
 from collections.abc import Callable, Mapping, Sequence
@@ -63,7 +64,13 @@ FUNCTION_NAMES = frozenset({
     "arctanh", "exp", "log", "sqrt", "abs", "sign", "power", "hypot", "exp2", "log2", "log10", "expm1", "log1p", "array",
 })
 CONSTANT_NAMES = frozenset({"pi", "e"})
-MAX_SOURCE_CHARS = 32 * 1024 * 1024
+ARGUMENT_PREFIX = "_a"  # generated argument names: _a0, _a1, ... (system files cannot name anything starting with _)
+# Bounds on generated source, each far above what the generator emits for the shipped systems and the
+# 100-chain, so that a cached text cannot make validation or a solve take unbounded time or memory:
+MAX_SOURCE_CHARS = 8 * 1024 * 1024
+MAX_EXPRESSION_DEPTH = 900  # syntax-tree levels (a 500-term sum is 500 levels; Python's compiler stops near 1000)
+MAX_POWER_EXPONENT = 1024  # |n| of a constant exponent (expressions bound theirs to 100)
+MAX_INTEGER_DIGITS = 320  # digits of an integer literal (only p/q of big rationals, which the language bounds to 100)
 LAYOUTS = ("auto", "dense", "schur", "banded")
 # Measured (benchmarks/numeric.py --part layouts): below this many unknowns the one dense LAPACK call beats
 # the Schur complement's handful of numpy calls; the band solve wins once S is large and narrow.
@@ -206,6 +213,10 @@ def _compiled(source: str) -> types.CodeType:
         raise UnsafeSource("unexpected function signature")
     if any(argument.annotation is not None for argument in arguments.args):
         raise UnsafeSource("annotations are not allowed")
+    for argument in arguments.args:
+        # an argument may not shadow numpy's functions or constants (generate_source names them _a0, _a1, ...)
+        if argument.arg in FUNCTION_NAMES or argument.arg in CONSTANT_NAMES or argument.arg.startswith("__"):
+            raise UnsafeSource(f"argument '{argument.arg}' is not allowed")
     known = {argument.arg for argument in arguments.args} | FUNCTION_NAMES | CONSTANT_NAMES
     body = function.body
     if not body or type(body[-1]) is not ast.Return or body[-1].value is None:
@@ -223,41 +234,89 @@ def _compiled(source: str) -> types.CodeType:
             _check_expression(statement.value, known)
         else:
             raise UnsafeSource(f"{kind.__name__} statements are not allowed")
-    module = compile(tree, "<holocon>", "exec")
+    try:
+        module = compile(tree, "<holocon>", "exec")
+    except (RecursionError, MemoryError, ValueError, SyntaxError) as error:
+        raise UnsafeSource(f"not compilable: {error}") from None
     return next(const for const in module.co_consts if isinstance(const, types.CodeType) and const.co_name == function.name)
 
 
 def _check_expression(expression: ast.expr, known: set[str]) -> None:
-    """UnsafeSource unless `expression` is numbers, known names, + - * / ** and calls of FUNCTION_NAMES."""
-    stack = [expression]
+    """UnsafeSource unless `expression` is numbers, known names, + - * / ** and calls of FUNCTION_NAMES, within bounds.
+
+    Integers appear only as an operand of a true division (the generator writes every other number as a float,
+    _tidy), so every value is a float and every operation costs the same whatever the numbers: 9**9**9 or a
+    chain of squarings of a big integer cannot be expressed. A constant exponent is at most MAX_POWER_EXPONENT.
+    """
+    stack: list[tuple[ast.expr, int, bool]] = [(expression, 1, False)]  # node, depth, under a division
     while stack:
-        node = stack.pop()
+        node, depth, divided = stack.pop()
+        if depth > MAX_EXPRESSION_DEPTH:
+            raise UnsafeSource(f"expression nested deeper than {MAX_EXPRESSION_DEPTH} levels")
         kind = type(node)
         if kind is ast.Name:
             if type(node.ctx) is not ast.Load or node.id not in known or node.id.startswith("__"):
                 raise UnsafeSource(f"unknown name '{node.id}'")
         elif kind is ast.BinOp:
-            if type(node.op) not in _BINARY_OPERATORS:
-                raise UnsafeSource(f"{type(node.op).__name__} is not allowed")
-            stack.append(node.left)
-            stack.append(node.right)
+            operator = type(node.op)
+            if operator not in _BINARY_OPERATORS:
+                raise UnsafeSource(f"{operator.__name__} is not allowed")
+            if operator is ast.Pow:
+                _check_exponent(node.right)
+            stack.append((node.left, depth + 1, operator is ast.Div))
+            stack.append((node.right, depth + 1, operator is ast.Div))
         elif kind is ast.Constant:
-            if type(node.value) not in _NUMBER_TYPES:
-                raise UnsafeSource(f"constant {node.value!r} is not allowed")
+            _check_number(node.value, divided)
         elif kind is ast.UnaryOp:
             if type(node.op) not in _UNARY_OPERATORS:
                 raise UnsafeSource(f"{type(node.op).__name__} is not allowed")
-            stack.append(node.operand)
+            stack.append((node.operand, depth + 1, divided))  # -p/q is (-p)/q
         elif kind is ast.Call:
             if node.keywords or type(node.func) is not ast.Name or node.func.id not in FUNCTION_NAMES:
                 raise UnsafeSource("only calls of numpy's elementary functions are allowed")
-            stack.extend(node.args)
+            stack.extend((argument, depth + 1, False) for argument in node.args)
         elif kind is ast.List or kind is ast.Tuple:
             if type(node.ctx) is not ast.Load:
                 raise UnsafeSource("only names can be assigned")
-            stack.extend(node.elts)
+            stack.extend((element, depth + 1, False) for element in node.elts)
         else:
             raise UnsafeSource(f"{kind.__name__} is not allowed")
+
+
+def _check_number(value: object, divided: bool) -> None:
+    """UnsafeSource unless value is a finite float, or an integer of bounded size that is an operand of a division."""
+    kind = type(value)
+    if kind is float:
+        if not math.isfinite(value):
+            raise UnsafeSource(f"constant {value!r} is not allowed")
+    elif kind is int:
+        if not divided:
+            raise UnsafeSource("integer constants are allowed only in a division")
+        if value.bit_length() > MAX_INTEGER_DIGITS * 10 // 3:
+            raise UnsafeSource(f"integer constant of more than {MAX_INTEGER_DIGITS} digits")
+    else:  # bool (an int subclass), complex, str, bytes, None, Ellipsis
+        raise UnsafeSource(f"constant {value!r} is not allowed")
+
+
+def _check_exponent(exponent: ast.expr) -> None:
+    """A constant exponent (a number, its negation, or n/d as the printer writes 3/2) must be at most MAX_POWER_EXPONENT."""
+    if not any(type(node) is ast.Name for node in ast.walk(exponent)):
+        value = _constant_value(exponent)
+        if abs(value) > MAX_POWER_EXPONENT:
+            raise UnsafeSource(f"constant exponent above {MAX_POWER_EXPONENT}")
+
+
+def _constant_value(node: ast.expr) -> float:
+    """The value of a constant exponent: a number, +/- of one, or a quotient of two (nothing else is folded)."""
+    kind = type(node)
+    if kind is ast.Constant and type(node.value) in _NUMBER_TYPES:
+        return float(node.value) if type(node.value) is float or node.value.bit_length() < 64 else float("inf")
+    if kind is ast.UnaryOp and type(node.op) in _UNARY_OPERATORS:
+        return _constant_value(node.operand)
+    if kind is ast.BinOp and type(node.op) is ast.Div:
+        numerator, denominator = _constant_value(node.left), _constant_value(node.right)
+        return float("inf") if denominator == 0 or abs(denominator) < 1 else numerator / denominator
+    raise UnsafeSource("a constant exponent must be a number or a quotient of two")
 
 
 def _targets(target: ast.expr) -> list[str]:
@@ -327,8 +386,13 @@ def _tidy(source: str) -> str:
             edits.append((offset(token.start), offset(tokens[index + 3].end), f"{following[2]} - {following[0]}"))
             index += 4
             continue
-        if token.type == tokenize.NUMBER and token.string.isdigit() and int(token.string) < 2**53:
-            edits.append((offset(token.start), offset(token.end), f"{int(token.string)}.0"))
+        if token.type == tokenize.NUMBER and token.string.isdigit():
+            if int(token.string) < 2**53:
+                edits.append((offset(token.start), offset(token.end), f"{int(token.string)}.0"))
+            elif following[0] != "/" and (index == 0 or tokens[index - 1].string != "/"):
+                # an integer beside a float converts to its nearest float anyway; only p/q keeps exact integers
+                # (validate_source admits integers nowhere else, so no value of generated code is an integer)
+                edits.append((offset(token.start), offset(token.end), repr(float(int(token.string)))))
         index += 1
     pieces, last = [], 0
     for begin, finish, text in edits:
@@ -386,15 +450,36 @@ def generate_source(args: list, expr: object, shared: bool = True) -> str:
     """The source text of lambdify(args, expr, modules="numpy"), tidied (_tidy) and checked by validate_source.
 
     shared: common subexpressions computed once (_common_subexpressions); without, each entry is printed as it is.
+    Every symbol of `args` is printed by its position (ARGUMENT_PREFIX + index), never by its name: a user's
+    parameter called `e`, `power` or `array` cannot meet numpy's names in the generated namespace, and the
+    same system under other names generates the same code.
     """
     import inspect
 
     import sympy
 
-    function = sympy.lambdify(args, expr, modules="numpy", cse=_common_subexpressions if shared else False)
+    symbols = [symbol for symbol in _leaves(args) if isinstance(symbol, sympy.Symbol)]
+    names = {symbol: f"{ARGUMENT_PREFIX}{index}" for index, symbol in enumerate(dict.fromkeys(symbols))}
+    # lambdify prints the signature with its own printer: it gets symbols of the positional names, and the
+    # expressions (left as built: xreplace would re-evaluate them) print theirs through the printer
+    positional = _map_leaves(args, lambda symbol: sympy.Symbol(names[symbol]) if symbol in names else symbol)
+    function = sympy.lambdify(positional, expr, modules="numpy", printer=_positional_printer(names),
+                              cse=_common_subexpressions if shared else False)
     source = _tidy(inspect.getsource(function))
     validate_source(source)
     return source
+
+
+def _positional_printer(names: Mapping[object, str]) -> object:
+    """lambdify's numpy printer (its settings as lambdify makes them), printing the given symbols by position."""
+    from sympy.printing.numpy import NumPyPrinter
+
+    class PositionalPrinter(NumPyPrinter):
+        def _print_Symbol(self, expr: object) -> str:
+            return names.get(expr) or super()._print_Symbol(expr)
+
+    return PositionalPrinter({"fully_qualified_modules": False, "inline": True, "allow_unknown_functions": True,
+                              "user_functions": {}})
 
 
 # --------------------------------------------------------------------------------------------- the code
@@ -914,3 +999,99 @@ def build_numeric_model(system: System, derivation: Derivation | None = None, la
 def solver_layout_names() -> Sequence[str]:
     """The layouts accelerations() can use (for benchmarks and tests)."""
     return LAYOUTS
+
+
+# ------------------------------------------------------------------------------- printed closed forms
+#
+# A cached closed form carries its expressions printed three ways (holocon's language, short numbers and
+# LaTeX); the LaTeX goes into `holocon report`'s document. Text read back from the cache is checked like a
+# user's input: LaTeX may hold only the characters and the commands sympy's latex printer writes for the
+# expressions of a closed form (nothing that reads a file, defines a macro or changes catcodes: no \input,
+# no \def, no ^^ notation, no # or %), with balanced braces; the other two only the characters of expressions.
+
+LATEX_COMMANDS = frozenset({
+    # structure, operators and constants
+    "left", "right", "frac", "sqrt", "cdot", "times", "operatorname", "mathrm", "text", "infty", "pi", "Re", "Im",
+    "tilde", "delta", "theta", "log", "ln", "exp",
+    # functions sympy names by command
+    "sin", "cos", "tan", "cot", "sec", "csc", "sinh", "cosh", "tanh", "coth", "arcsin", "arccos", "arctan", "arg",
+    # Greek letters (either case) and sympy's other named symbols
+    "alpha", "beta", "gamma", "epsilon", "varepsilon", "zeta", "eta", "vartheta", "iota", "kappa", "lambda",
+    "mu", "nu", "xi", "omicron", "varpi", "rho", "varrho", "sigma", "varsigma", "tau", "upsilon", "phi", "varphi", "chi",
+    "psi", "omega", "Alpha", "Beta", "Gamma", "Delta", "Epsilon", "Zeta", "Eta", "Theta", "Iota", "Kappa", "Lambda", "Mu",
+    "Nu", "Xi", "Omicron", "Pi", "Rho", "Sigma", "Tau", "Upsilon", "Phi", "Chi", "Psi", "Omega",
+    "aleph", "beth", "daleth", "ell", "eth", "gimel", "hbar", "hslash", "mho", "wp",
+    # sympy's name modifiers (xdot, xbar, ...)
+    "acute", "bar", "breve", "check", "ddddot", "dddot", "ddot", "dot", "grave", "hat", "mathring", "vec",
+    "overline", "boldsymbol", "mathbf", "mathcal", "mathscr", "mathfrak", "langle", "rangle", "prime",
+})
+MAX_PRINTED_CHARS = 1024 * 1024
+_LATEX_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 +-*/=().,;:!'|<>[]{}_^\\")
+_TEXT_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 +-*/().,_^")
+_LATEX_SPACING = frozenset(",;:! {}|")  # \, \; \: \! \  \{ \} \|
+
+
+def check_printed_latex(latex: str) -> str:
+    """`latex` if it is LaTeX of the kind sympy prints for an expression (see LATEX_COMMANDS); else UnsafeSource."""
+    if type(latex) is not str or len(latex) > MAX_PRINTED_CHARS:
+        raise UnsafeSource("printed LaTeX too long or not text")
+    if not set(latex) <= _LATEX_CHARACTERS or "^^" in latex:
+        raise UnsafeSource("unexpected characters in printed LaTeX")
+    depth, index = 0, 0
+    while index < len(latex):
+        char = latex[index]
+        if char == "\\":
+            end = index + 1
+            while end < len(latex) and latex[end].isalpha():
+                end += 1
+            command = latex[index + 1 : end]
+            if command:
+                if command not in LATEX_COMMANDS:
+                    raise UnsafeSource(f"LaTeX command \\{command} is not one sympy prints")
+                index = end
+                continue
+            if end >= len(latex) or latex[end] not in _LATEX_SPACING:
+                raise UnsafeSource("unexpected LaTeX control symbol")
+            index = end + 1
+            continue
+        if char == "{":
+            depth += 1
+        elif char == "}":
+            depth -= 1
+            if depth < 0:
+                raise UnsafeSource("unbalanced braces in printed LaTeX")
+        index += 1
+    if depth:
+        raise UnsafeSource("unbalanced braces in printed LaTeX")
+    return latex
+
+
+def check_printed_text(text: str) -> str:
+    """`text` if it holds only the characters of a printed expression (names, numbers, operators); else UnsafeSource."""
+    if type(text) is not str or len(text) > MAX_PRINTED_CHARS or not set(text) <= _TEXT_CHARACTERS:
+        raise UnsafeSource("unexpected characters in a printed expression")
+    return text
+
+
+def check_closed_code(text: str) -> dict[str, Any]:
+    """A cached closed form's JSON (holocon.solve writes it), every field checked before any reaches an output.
+
+    The evaluation source is validated as generated code, each expression's names and printed forms as above,
+    the reason (shown when there is no closed form) as one line of plain text. UnsafeSource/ValueError otherwise.
+    """
+    data = json.loads(text)
+    if type(data) is not dict:
+        raise ValueError("not a closed form")
+    reason = data.get("reason", "")
+    if type(reason) is not str or len(reason) > MAX_PRINTED_CHARS or not reason.isprintable():
+        raise UnsafeSource("unexpected characters in the reason")
+    if data.get("expressions") is None:
+        return data
+    validate_source(data["source"])
+    for name, entry in data["expressions"]:
+        if type(name) is not str or not name.isidentifier() or not name.isascii():
+            raise UnsafeSource("a closed form names something that is not a coordinate or multiplier")
+        check_printed_text(entry["text"])
+        check_printed_text(entry["short"])
+        check_printed_latex(entry["latex"])
+    return data

@@ -27,6 +27,12 @@ _BEGIN, _END = "\\begin{document}\n", "\\end{document}\n"
 _RERUN = re.compile(r"Rerun to get|Label\(s\) may have changed|There were undefined references")
 
 
+COMPILE_HINT = (
+    "pdflatex stopped at the error quoted (the .tex written beside the output has the source); a very long or"
+    " unusual title or description is the usual cause: shorten it in the system file, or typeset the .tex yourself"
+)
+
+
 class ReportError(HoloconError):
     """The report could not be typeset: pdflatex missing or failing."""
 
@@ -41,19 +47,26 @@ class Written:
 
 
 def plot_name(output: Path) -> str:
-    """The file name of the solve plot that the .tex report includes (beside it)."""
-    return f"{output.stem}-solve.png"
+    """The file name of the solve plot that the .tex report includes (beside it): one LaTeX reads literally.
+
+    An output name with characters LaTeX would read as commands ('run#1', '50%', spaces, 'é') gives the
+    plot a name of letters, digits, - and _ (holocon.escape.latex_file_name).
+    """
+    from holocon.escape import latex_file_name
+
+    return latex_file_name(f"{output.stem}-solve.png")
 
 
 def _motion_section(solutions: Sequence[Solution], figure: str) -> str:
     """The solve results: parameters and initial state, the plot, the closed forms and a table, the diagnostics."""
+    from holocon.escape import latex_file_name
     from holocon.render import latex, table
 
     header = table.header_lines(solutions)
     mus = ", ".join(f"{solution.mu:g}" for solution in solutions)
     lines = [rf"\section*{{Motion at $\mu = {mus}$}}", latex.escape(header[1]) + r"\\", latex.escape(header[2]), ""]
     lines += [r"\begin{itemize}", *(rf"\item {latex.escape(line)}" for line in table.diagnostic_lines(solutions)), r"\end{itemize}"]
-    lines += [r"\begin{center}", rf"\includegraphics[width=0.92\linewidth]{{{figure}}}", r"\end{center}", ""]
+    lines += [r"\begin{center}", rf"\includegraphics[width=0.92\linewidth]{{{latex_file_name(figure)}}}", r"\end{center}", ""]
     # render_latex gives the closed forms and a tabular of samples; a wide one (many coordinates) is shrunk to fit
     samples = table.render_latex(solutions, TABLE_ROWS)
     samples = samples.replace(r"\begin{tabular}", r"\begin{center}\resizebox{\ifdim\width>\linewidth\linewidth\else\width\fi}{!}{\begin{tabular}")
@@ -86,13 +99,25 @@ def report_tex(derivation: Derivation, solutions: Sequence[Solution], figure: st
     return preamble + _BEGIN + "\n".join(title) + middle + _motion_section(solutions, figure) + _END
 
 
+ERROR_CHARACTERS = 300  # of the log's error line quoted in a message
+
+
 def first_error(log: str) -> str:
-    """The first error of a pdflatex log: its '!' line and the 'l.N' line that locates it."""
+    """The first error of a pdflatex log, one line safe for a terminal: its '!' line and the 'l.N' line that locates it."""
+    from holocon.escape import one_line
+
+    def shown(text: str) -> str:
+        # the log quotes the document, so user text: no escape sequences, and not a whole 240 KB title
+        text = one_line(text.strip())
+        return text if len(text) <= ERROR_CHARACTERS else text[:ERROR_CHARACTERS] + " ..."
+
     lines = log.splitlines()
     for index, line in enumerate(lines):
-        if line.startswith("!"):
-            where = next((text.strip() for text in lines[index + 1: index + 12] if re.match(r"l\.\d+", text)), "")
-            return line[1:].strip() + (f" (at {where})" if where else "")
+        # '!' starts the line in the log; on the terminal output it may follow the files read, '...cfg))! Unable'
+        error = re.match(r"(?:!|.*?\)!(?= ))(.*)", line)
+        if error:
+            where = next((text for text in lines[index + 1: index + 12] if re.match(r"l\.\d+", text)), "")
+            return shown(error.group(1)) + (f" (at {shown(where)})" if where else "")
     return "no error message in the log"
 
 
@@ -123,7 +148,9 @@ def compile_pdf(tex: str, figures: dict[str, Path], program: str = PDFLATEX) -> 
             log_file = folder / "report.log"
             log = log_file.read_text(encoding="latin-1") if log_file.exists() else result.stdout.decode("latin-1")
             if result.returncode != 0 or not (folder / "report.pdf").exists():
-                raise ReportError(f"{program} failed: {first_error(log)}")
+                # some errors (a line past TeX's buffer) reach stderr only, not the log
+                output = b"\n".join((result.stdout, result.stderr)).decode("latin-1")
+                raise ReportError(f"{program} failed: {first_error(log + chr(10) + output)}", COMPILE_HINT)
             if not _RERUN.search(log):
                 break
         return (folder / "report.pdf").read_bytes(), _page_count(log)

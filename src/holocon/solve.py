@@ -44,8 +44,16 @@ from holocon.initial import (  # noqa: F401  (re-exported: callers import them f
     initial_values,
     parameter_values,
 )
+from holocon.limits import MAX_SAMPLES, check_count, check_samples, check_solution_size
 from holocon.model import Solution, frozen_mapping
-from holocon.numeric import NumericModel, SystemInfo, build_numeric_model, function_from_source, system_info
+from holocon.numeric import (
+    NumericModel,
+    SystemInfo,
+    build_numeric_model,
+    check_closed_code,
+    function_from_source,
+    system_info,
+)
 
 if TYPE_CHECKING:
     from holocon.model import System
@@ -356,7 +364,7 @@ def _closed_code_options(mu: float, values: Mapping[str, float], state: InitialS
 
 
 def _parse_closed_code(text: str) -> dict[str, Any]:
-    data = json.loads(text)
+    data = check_closed_code(text)  # every field checked like user input before any reaches an output
     if data.get("expressions") is not None:
         function_from_source(data["source"], "closed form")  # validated and executable, or the entry is damage
         for name, entry in data["expressions"]:
@@ -458,9 +466,11 @@ def solve(
         raise UsageError(f"unknown integrator '{integrator}'", f"use one of: {', '.join(INTEGRATORS)}")
     if not t_end > 0 or not math.isfinite(t_end):
         raise UsageError(f"the end time must be a positive number, got {t_end!r}")
-    if samples < 2:
-        raise UsageError(f"at least 2 samples are needed, got {samples}")
+    samples = check_samples(samples)
+    plot_points = check_count("plot_points", plot_points, 2 * MAX_SAMPLES, "plot points", "they are kept in memory", minimum=0)
     info = system_info(system) if model is None else model.info
+    # before any array: every sample of t, q, dot(q) and lambda is kept as a Python float
+    check_solution_size(samples, 1 + 2 * len(info.coordinate_names) + len(info.multiplier_names))
     mu = info.mu_value if mu is None else float(mu)
     if not math.isfinite(mu):
         raise UsageError(f"mu must be a finite number, got {mu!r}")

@@ -24,14 +24,29 @@ import shutil
 import sys
 import types
 import uuid
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from holocon.columns import SWEEP_RESERVED, renamed
+from holocon.columns import column as user_column
+from holocon.columns import notes as column_notes  # noqa: F401  (re-exported for the command line)
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import ExpressionError, HoloconError, UsageError
 from holocon.files import replacing
+from holocon.limits import (
+    MAX_BATCH_CELLS,
+    MAX_BATCH_SIZE,
+    MAX_RUNS,
+    MAX_STORED_CELLS,
+    LimitError,
+    check_count,
+    check_samples,
+    check_seed,
+    usable_cores,
+    worker_limit,
+)
 from holocon.model import System
 
 if TYPE_CHECKING:
@@ -62,8 +77,10 @@ class Axis:
 
     @property
     def column(self) -> str:
-        """The column of the swept value in the rows."""
-        return f"initial.{self.name}" if self.kind == "initial" else self.name
+        """The column of the swept value in the rows (a parameter named like a reserved column: `parameter.NAME`)."""
+        if self.kind == "initial":
+            return f"initial.{self.name}"
+        return self.name if self.kind == "mu" else user_column(self.name, "parameter", SWEEP_RESERVED)
 
 
 @dataclass(frozen=True)
@@ -116,10 +133,16 @@ class SweepPlan:
 
     def values(self) -> list[tuple[float, ...]]:
         """The swept values of every run, in run order (a grid's last axis varies fastest)."""
+        return list(self.iter_values())
+
+    def iter_values(self) -> Iterator[tuple[float, ...]]:
+        """The swept values of every run, one at a time (a large grid is never held whole)."""
         if not self.axes:
-            return [()]
+            yield ()
+            return
         if self.combine == "zip":
-            return list(zip(*(axis.values for axis in self.axes)))
+            yield from zip(*(axis.values for axis in self.axes))
+            return
         if self.combine == "random":
             import numpy as np
 
@@ -130,13 +153,18 @@ class SweepPlan:
                     columns.append(rng.uniform(axis.bounds[0], axis.bounds[1], int(self.count or 0)))
                 else:
                     columns.append(rng.choice(np.array(axis.values, dtype=float), int(self.count or 0)))
-            return [tuple(float(column[i]) for column in columns) for i in range(int(self.count or 0))]
-        return list(itertools.product(*(axis.values for axis in self.axes)))
+            for i in range(int(self.count or 0)):
+                yield tuple(float(column[i]) for column in columns)
+            return
+        yield from itertools.product(*(axis.values for axis in self.axes))
 
     def runs(self) -> list[Run]:
         """Every run of the sweep."""
-        result = []
-        for index, values in enumerate(self.values()):
+        return list(self.iter_runs())
+
+    def iter_runs(self) -> Iterator[Run]:
+        """Every run of the sweep, one at a time."""
+        for index, values in enumerate(self.iter_values()):
             mu = None
             parameters, initial = [], []
             for axis, value in zip(self.axes, values):
@@ -146,8 +174,7 @@ class SweepPlan:
                     parameters.append((axis.name, value))
                 else:
                     initial.append((axis.name, value))
-            result.append(Run(index, mu, tuple(parameters), tuple(initial)))
-        return result
+            yield Run(index, mu, tuple(parameters), tuple(initial))
 
 
 def parse_number(text: str, what: str) -> float:
@@ -178,7 +205,7 @@ def parse_values(text: str, what: str) -> tuple[tuple[float, ...], tuple[float, 
             raise UsageError(f"{what}: '{text}' is not START:STOP:COUNT", "for example 0:1:21 (21 values from 0 to 1)")
         start, stop = parse_number(pieces[0], what), parse_number(pieces[1], what)
         count_text = pieces[2].strip()
-        if not count_text.isdigit() or int(count_text) < 1:
+        if not (count_text.isascii() and count_text.isdigit()) or len(count_text) > 100 or int(count_text) < 1:
             raise UsageError(f"{what}: the count in '{text}' must be a positive whole number")
         count = int(count_text)
         if count == 1:
@@ -190,6 +217,52 @@ def parse_values(text: str, what: str) -> tuple[tuple[float, ...], tuple[float, 
     if any(not piece.strip() for piece in pieces):
         raise UsageError(f"{what}: '{text}' has an empty value", "use V1,V2,... or START:STOP:COUNT")
     return tuple(parse_number(piece, what) for piece in pieces), None
+
+
+def value_count(values: object) -> int | None:
+    """How many values a spec gives, read from its text alone (no value is parsed or made); None if it is malformed."""
+    if isinstance(values, str):
+        text = values.strip()
+        if ":" in text:
+            pieces = text.split(":")
+            count_text = pieces[-1].strip()
+            if len(pieces) != 3 or not (count_text.isascii() and count_text.isdigit()):
+                return None  # parse_values says what is wrong with it
+            return int(count_text) if len(count_text) <= 100 else 10**100  # (int() refuses thousands of digits)
+        return text.count(",") + 1
+    if isinstance(values, (int, float)):
+        return 1
+    try:
+        return len(values)  # type: ignore[arg-type]
+    except TypeError:
+        return None
+
+
+def check_sizes(axes: Sequence[tuple[str, str, object]], combine: str, count: int | None) -> int:
+    """The number of runs, computed from the value counts (never by making the grid), within MAX_RUNS; LimitError otherwise.
+
+    Each entry of `axes` is (kind, name, spec). The setting of a refusal is the column of the axis at fault,
+    or "runs" for the combination.
+    """
+    counts = []
+    for kind, name, spec in axes:
+        setting = Axis(kind, name, ()).column
+        values = value_count(spec)
+        if values is not None:
+            check_count(setting, values, MAX_RUNS, "values", "a sweep has at most that many runs")
+        counts.append((setting, values or 1))
+    if combine == "random":
+        return check_count("random", int(count or 0), MAX_RUNS, "runs", "rows and batches grow with the runs")
+    if combine == "zip":
+        return counts[0][1] if counts else 1
+    total = math.prod(values for _, values in counts)
+    if total > MAX_RUNS:
+        product = " x ".join(f"{values:,} ({setting})" for setting, values in counts)
+        raise LimitError(
+            "runs", f"{total:,}", f"the grid has {product} = {total:,} runs, more than the limit of {MAX_RUNS:,} runs",
+            f"sweep fewer values (at most {MAX_RUNS:,} runs, a 1000 x 1000 grid), or draw a random sample of the grid",
+        )
+    return total
 
 
 def axis_from(kind: str, name: str, values: object) -> Axis:
@@ -225,21 +298,33 @@ def make_plan(
 
     parameters, initial = dict(parameters or {}), dict(initial or {})
     check_names(system, parameters, initial)
+    if zipped and random is not None:
+        raise UsageError("--zip and --random exclude each other", "a random sweep draws every value independently")
+    if random is not None and random < 1:
+        raise UsageError(f"--random needs a positive number of runs, got {random}")
+    specs = ([("mu", "mu", mu)] if mu is not None else [])
+    specs += [("parameter", name, value) for name, value in parameters.items()]
+    specs += [("initial", name, value) for name, value in initial.items()]
+    # sizes first, from the counts alone: a range of 10**9 values is refused before any value is made
+    check_sizes(specs, "random" if random is not None else "zip" if zipped else "grid", random)
+    settings = settings or Settings()
+    check_samples(settings.samples)
+    width = 2 * len(system.coordinate_names) + len(system.multiplier_names)
+    if settings.samples * width > MAX_BATCH_CELLS:
+        raise LimitError(
+            "samples", f"{settings.samples:,}",
+            f"one run of {settings.samples:,} samples x {width} state columns is more than the limit of {MAX_BATCH_CELLS:,} values per batch",
+            f"ask for at most {MAX_BATCH_CELLS // width:,} samples for this system",
+        )
+    seed = check_seed(seed)
     axes = ([axis_from("mu", "mu", mu)] if mu is not None else [])
     axes += [axis_from("parameter", name, value) for name, value in parameters.items()]
     axes += [axis_from("initial", name, value) for name, value in initial.items()]
-    settings = settings or Settings()
     if not settings.t_end > 0 or not math.isfinite(settings.t_end):
         raise UsageError(f"the end time must be a positive number, got {settings.t_end!r}")
-    if settings.samples < 2:
-        raise UsageError(f"at least 2 samples are needed, got {settings.samples}")
-    if zipped and random is not None:
-        raise UsageError("--zip and --random exclude each other", "a random sweep draws every value independently")
     if zipped and len({len(axis.values) for axis in axes}) > 1:
         lengths = ", ".join(f"{axis.column}: {len(axis.values)}" for axis in axes)
         raise UsageError(f"--zip pairs the values, so every swept quantity needs as many values ({lengths})")
-    if random is not None and random < 1:
-        raise UsageError(f"--random needs a positive number of runs, got {random}")
     combine = "random" if random is not None else "zip" if zipped else "grid"
     return SweepPlan(tuple(axes), combine, random, int(seed), settings)
 
@@ -247,10 +332,21 @@ def make_plan(
 # ------------------------------------------------------------------------------------------- the rows
 
 
+def coordinate_column(name: str) -> str:
+    """The column of a coordinate's value (end state in the rows, samples in the trajectories)."""
+    return user_column(name, "coordinate", SWEEP_RESERVED)
+
+
+def renamed_columns(system: System, plan: SweepPlan) -> dict[str, str]:
+    """User names written under another column because the sweep's outputs have a column of that name."""
+    swept = [("parameter", axis.name) for axis in plan.axes if axis.kind == "parameter"]
+    return renamed([*(("coordinate", name) for name in system.coordinate_names), *swept], SWEEP_RESERVED)
+
+
 def row_columns(system: System, plan: SweepPlan) -> list[str]:
     """The columns of a row, in order."""
     names = system.coordinate_names
-    columns = ["run", *plan.swept_columns, *names, *(f"dot({name})" for name in names)]
+    columns = ["run", *plan.swept_columns, *map(coordinate_column, names), *(f"dot({name})" for name in names)]
     for name in names:
         columns += [f"min({name})", f"max({name})"]
     columns += [f"max_abs({name})" for name in system.multiplier_names]
@@ -403,15 +499,15 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
     velocity = np.where(ok, velocity, np.nan)
 
     columns: dict[str, list] = {"run": [run.index for run in runs]}
-    plan_values = {axis.column: [] for axis in plan.axes}
+    plan_values: dict[str, list] = {axis.column: [] for axis in plan.axes}
     for run in runs:
-        lookup = {"mu": run.mu, **dict(run.parameters), **{f"initial.{k}": v for k, v in run.initial}}
-        for column in plan_values:
-            plan_values[column].append(float(lookup[column]))
+        lookup = {("mu", "mu"): run.mu, **{("parameter", k): v for k, v in run.parameters}, **{("initial", k): v for k, v in run.initial}}
+        for axis in plan.axes:
+            plan_values[axis.column].append(float(lookup[axis.kind, axis.name]))
     columns.update(plan_values)
     names = system.coordinate_names
     for i, name in enumerate(names):
-        columns[name] = final_q[i].tolist()
+        columns[coordinate_column(name)] = final_q[i].tolist()
     for i, name in enumerate(names):
         columns[f"dot({name})"] = final_qd[i].tolist()
     for i, name in enumerate(names):
@@ -433,7 +529,7 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
         steps = np.array([s for _, s in picks], dtype=np.intp)
         trajectories = {"run": run_ids, "t": times[steps] if len(steps) else np.zeros(0)}
         for i, name in enumerate(names):
-            trajectories[name] = q[steps, i, slots]
+            trajectories[coordinate_column(name)] = q[steps, i, slots]
         for i, name in enumerate(names):
             trajectories[f"dot({name})"] = qd[steps, i, slots]
         for k, name in enumerate(system.multiplier_names):
@@ -446,9 +542,38 @@ def _worker_batch(payload: SystemPayload, plan: SweepPlan, runs: Sequence[Run], 
     return compute_batch(prepared_from_payload(payload), plan, runs, with_trajectories)
 
 
-def batches(runs: Sequence[Run], size: int) -> list[list[Run]]:
-    """Consecutive runs in batches of at most `size`."""
-    return [list(runs[i : i + size]) for i in range(0, len(runs), size)]
+def batches(runs: Iterable[Run], size: int) -> Iterator[list[Run]]:
+    """Consecutive runs in batches of at most `size`, made as they are taken."""
+    iterator = iter(runs)
+    while batch := list(itertools.islice(iterator, size)):
+        yield batch
+
+
+def batch_runs(system: System, plan: SweepPlan, batch_size: int) -> int:
+    """`batch_size`, cut so that a batch's arrays (runs x samples x state width) stay within MAX_BATCH_CELLS.
+
+    The rows do not depend on the batch size, so cutting it changes nothing but the memory.
+    """
+    width = max(1, 2 * len(system.coordinate_names) + len(system.multiplier_names))
+    return max(1, min(batch_size, MAX_BATCH_CELLS // (plan.settings.samples * width)))
+
+
+def check_stored(system: System, plan: SweepPlan, columns: int, rows: bool, trajectories: bool) -> None:
+    """Refuse a sweep whose kept rows (runs x columns) or kept trajectories (runs x samples x columns) exceed MAX_STORED_CELLS."""
+    runs = plan.size()
+    if rows and runs * columns > MAX_STORED_CELLS:
+        raise LimitError(
+            "runs", f"{runs:,}", f"{runs:,} runs x {columns} columns = {runs * columns:,} values kept in memory, more than the limit of {MAX_STORED_CELLS:,}",
+            f"sweep at most {MAX_STORED_CELLS // columns:,} runs, or write CSV or JSON Lines, whose rows are streamed and not kept",
+        )
+    width = 2 + 2 * len(system.coordinate_names) + len(system.multiplier_names)
+    cells = runs * plan.settings.samples * width
+    if trajectories and cells > MAX_STORED_CELLS:
+        raise LimitError(
+            "runs", f"{runs:,}", f"{runs:,} runs x {plan.settings.samples:,} samples x {width} columns = {cells:,} trajectory values"
+            f" kept in memory, more than the limit of {MAX_STORED_CELLS:,}",
+            "sweep fewer runs or samples, or write the trajectories to a Parquet file (streamed in row groups, not kept)",
+        )
 
 
 # ------------------------------------------------------------------------------------------- engines
@@ -481,11 +606,14 @@ def _payload(system: System, use_cache: bool) -> SystemPayload:
 
 
 def run_batches(
-    system: System, plan: SweepPlan, work: Sequence[list[Run]], engine: Engine, with_trajectories: bool, use_cache: bool,
+    system: System, plan: SweepPlan, work: Iterable[list[Run]], engine: Engine, with_trajectories: bool, use_cache: bool,
 ) -> Iterator[BatchRows]:
     """The rows of every batch of `work`, in order."""
-    if not work:
+    work = iter(work)
+    first = next(work, None)
+    if first is None:
         return
+    work = itertools.chain([first], work)
     if not engine.distributed:
         prepared = prepared_from_payload(_payload(system, use_cache)) if system.text else prepare(system, use_cache)
         for runs in work:
@@ -495,16 +623,14 @@ def run_batches(
 
 
 def _worker_count(jobs: int | None) -> int:
-    """LocalCluster workers: `jobs`, or one per usable core for None or 0."""
+    """LocalCluster workers: `jobs`, or one per usable core for None or 0; never more than the usable cores."""
     if not jobs:
-        import os
-
-        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return jobs
+        return usable_cores()
+    return worker_limit(jobs)[0] or 1
 
 
 def _dask_batches(
-    system: System, plan: SweepPlan, work: Sequence[list[Run]], engine: Engine, with_trajectories: bool, use_cache: bool,
+    system: System, plan: SweepPlan, work: Iterable[list[Run]], engine: Engine, with_trajectories: bool, use_cache: bool,
 ) -> Iterator[BatchRows]:
     """Batches on a Dask cluster, a bounded number in flight, yielded in order (Dask reruns those of a dead worker)."""
     import contextlib
@@ -681,7 +807,7 @@ class TrajectoryWriter:
         import pyarrow.parquet as pq
 
         names = system.coordinate_names
-        self.columns = ["run", "t", *names, *(f"dot({name})" for name in names), *system.multiplier_names]
+        self.columns = ["run", "t", *map(coordinate_column, names), *(f"dot({name})" for name in names), *system.multiplier_names]
         self.schema = pa.schema([pa.field("run", pa.int64())] + [pa.field(column, pa.float64()) for column in self.columns[1:]])
         self.temporary = stack.enter_context(replacing(path))
         self.writer = stack.enter_context(pq.ParquetWriter(self.temporary, self.schema))
@@ -753,10 +879,11 @@ def execute(
     """Run the sweep batch by batch and write every output as the batches come back, in run order."""
     import contextlib
 
-    if batch_size < 1:
-        raise UsageError(f"--batch-size must be at least 1, got {batch_size}")
+    batch_size = check_count("batch_size", batch_size, MAX_BATCH_SIZE, "runs per batch", "a batch larger than the sweep is the sweep")
     columns = row_columns(system, plan)
-    runs = plan.runs()
+    total = plan.size()
+    check_stored(system, plan, len(columns), keep or (outputs.output is not None and outputs.output_format == "parquet"), keep_trajectories)
+    batch_size = batch_runs(system, plan, batch_size)
     key = fingerprint(system, plan)
     parquet = outputs.output is not None and outputs.output_format == "parquet"
     done: list[BatchRows] = []
@@ -769,8 +896,9 @@ def execute(
     elif parquet and parts_directory(outputs.output).is_dir():
         shutil.rmtree(parts_directory(outputs.output))
     finished = {run for batch in done for run in batch.runs}
-    todo = [run for run in runs if run.index not in finished]
-    work = batches(todo, batch_size)
+    # made batch by batch: a 10**6-run grid is never held as a list of runs
+    work = batches((run for run in plan.iter_runs() if run.index not in finished), batch_size)
+    todo = total - len(finished)
     kept: list[BatchRows] = list(done) if (keep or parquet) else []
     failures = sum(batch.failures() for batch in done)
     noted = sum(batch.noted() for batch in done)
@@ -783,7 +911,7 @@ def execute(
             stream = stack.enter_context(temporary.open("w", encoding="utf-8", newline=""))
         header = True
         if progress is not None:
-            progress(completed, len(runs))
+            progress(completed, total)
         for rows in run_batches(system, plan, work, engine, outputs.trajectories is not None or keep_trajectories, use_cache):
             failures += rows.failures()
             noted += rows.noted()
@@ -798,7 +926,7 @@ def execute(
             if keep or parquet:
                 kept.append(rows if keep_trajectories else BatchRows(rows.first, rows.columns))
             if progress is not None:
-                progress(completed, len(runs))
+                progress(completed, total)
         if stream is not None and header and outputs.output_format == "csv":
             stream.write(csv_text(columns, BatchRows(0, {column: [] for column in columns}), True))
         if trajectory_writer is not None:
@@ -807,7 +935,7 @@ def execute(
         write_parquet(outputs.output, columns, kept, key)
         shutil.rmtree(parts_directory(outputs.output), ignore_errors=True)
     kept.sort(key=lambda batch: batch.first)
-    return SweepResult(tuple(columns), tuple(kept) if keep else (), failures, len(todo), noted)
+    return SweepResult(tuple(columns), tuple(kept) if keep else (), failures, todo, noted)
 
 
 def data_frame(result: SweepResult) -> pandas.DataFrame:
@@ -827,7 +955,7 @@ def trajectory_dataset(system: System, plan: SweepPlan, result: SweepResult) -> 
     runs = [run for batch in result.rows for run in batch.runs]
     times = np.linspace(0.0, float(plan.settings.t_end), int(plan.settings.samples))
     names = system.coordinate_names
-    variables = [*names, *(f"dot({name})" for name in names), *system.multiplier_names]
+    variables = [*map(coordinate_column, names), *(f"dot({name})" for name in names), *system.multiplier_names]
     data = {name: np.full((len(runs), len(times)), np.nan) for name in variables}
     position = {run: i for i, run in enumerate(runs)}
     for batch in result.rows:

@@ -14,15 +14,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from holocon.errors import SystemFileError, UsageError
+from holocon.escape import matplotlib_text, one_line
 from holocon.files import replacing
 from holocon.model import Drawing, Solution, System
+from holocon.render.plot import plain_text
 
 if TYPE_CHECKING:
     import numpy as np
@@ -212,7 +213,8 @@ class _Stage:
             self.axes.grid(True, alpha=0.25)
         self.axes.tick_params(labelsize=7)
         characters = int(inches[0] * 100 / 6)  # what fits across the frame at 8 points
-        self.axes.set_title(textwrap.shorten(system.title or system.name, characters, placeholder=" ..."), fontsize=8)
+        # usetex off and the title escaped: a title is text, never mathtext or TeX (a matplotlibrc may ask for usetex)
+        self.axes.set_title(matplotlib_text(system.title or system.name, characters), fontsize=8, usetex=False)
         if self.drawing.follow is not None:
             # Ticks and their numbers would move in every frame (and the GIF with them); the beads show the motion.
             self.axes.tick_params(left=False, bottom=False, labelbottom=False, labelleft=False)
@@ -412,7 +414,7 @@ def write_animation(
 
     count = len(solution.times)
     animation = FuncAnimation(stage.figure, lambda k: stage.show(k) and [], frames=count, interval=interval_ms, blit=False, repeat=False)
-    with replacing(path) as temporary, _ProgressBar(count, progress, f"animating {path.name}") as advance:
+    with plain_text(), replacing(path) as temporary, _ProgressBar(count, progress, f"animating {one_line(path.name)}") as advance:
         animation.save(temporary, writer=GifWriter(fps=1000 / interval_ms), dpi=100, progress_callback=lambda i, n: advance())
     speed = float(solution.times[-1] - solution.times[0]) / ((count - 1) * interval_ms / 1000)
     return AnimationReport(path, count, interval_ms, speed, path.stat().st_size)
@@ -448,7 +450,7 @@ class _ProgressBar:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
         self.progress = Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+            TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
             console=Console(stderr=True), transient=True,
         )
         self.progress.start()
@@ -484,8 +486,6 @@ def command_line_problem(files: Sequence[str], path: Path | None, speed: float |
 
     if path is None:
         return (UsageError("--speed goes with --animate", "add --animate FILE.gif"), "") if speed is not None else None
-    if not path.resolve().parent.is_dir():
-        return UsageError(f"--animate {path}: the folder {path.resolve().parent} does not exist"), ""
     if len(mus) > 1:
         return UsageError("--animate draws one motion, but several --mu values are given", "give one --mu (or none for the file's mu)"), ""
     for name in files:

@@ -8,6 +8,8 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from holocon import __version__
+from holocon.columns import SOLVE_RESERVED, column
+from holocon.columns import notes as column_notes
 from holocon.model import Derivation, System
 
 if TYPE_CHECKING:
@@ -212,7 +214,10 @@ def solution_document(solution) -> dict[str, Any]:
     system = solution.system
     closed = solution.closed_form
     samples: dict[str, Any] = {"t": [_number(t) for t in solution.times]}
-    samples.update({name: [_number(v) for v in values] for name, values in solution.samples.items()})
+    # a coordinate named t (with another time variable) must not replace the time axis: it is coordinate.t
+    keys = {name: column(name, "coordinate", SOLVE_RESERVED) for name in solution.samples}
+    samples.update({keys[name]: [_number(v) for v in values] for name, values in solution.samples.items()})
+    renames = {name: key for name, key in keys.items() if key != name}
     return {
         **_header("holocon/solution", system),
         "mu": float(solution.mu),
@@ -221,7 +226,7 @@ def solution_document(solution) -> dict[str, Any]:
         "closed_form": None if closed is None else {name: _closed_text(expr) for name, expr in closed.items()},
         "samples": samples,
         "diagnostics": _json_safe(dict(solution.diagnostics)),
-        "warnings": list(solution.warnings),
+        "warnings": [*solution.warnings, *column_notes(renames)],
     }
 
 

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import re
-import unicodedata
 from collections.abc import Mapping, Sequence
 
 import sympy
 
+from holocon.escape import latex_text
 from holocon.expr import as_expr
 from holocon.model import Derivation
 from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
@@ -35,49 +35,25 @@ TITLES: Mapping[str, str] = {
     "energy": r"Energy balance $E = T + V$, $\dot{E} = P_\mu + P_Q + P_f + P_t$",
 }
 
+# amssymb and eucal (both amsfonts, like amsmath's fonts) for what sympy prints for names such as xfrak
+# (\mathfrak), xscr (\mathscr: Euler script, as mathrsfs's fonts are often missing), beth, eth, hslash, mho.
 PREAMBLE = r"""\documentclass[11pt]{article}
 \usepackage[utf8]{inputenc}
 \usepackage[T1]{fontenc}
 \usepackage{amsmath}
+\usepackage{amssymb}
+\usepackage{textcomp}
+\usepackage[mathscr]{eucal}
 \usepackage[margin=2cm]{geometry}
 \allowdisplaybreaks
 \setlength{\parindent}{0pt}
 \begin{document}
 """
 
-_SPECIAL = {
-    "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
-    "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}",
-    "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}",
-}
-_GREEK = {
-    "alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", "iota", "kappa", "lambda", "mu",
-    "nu", "xi", "pi", "rho", "sigma", "tau", "upsilon", "phi", "chi", "psi", "omega",
-}
-
-
-def _escape_char(char: str) -> str:
-    if char in _SPECIAL:
-        return _SPECIAL[char]
-    if char.isascii():
-        return char if char.isprintable() else " "
-    if 0xA0 <= ord(char) <= 0x17F and unicodedata.category(char)[0] != "C":
-        return char  # Latin-1 and Latin Extended-A: known to inputenc utf8 with T1 fonts
-    name = unicodedata.name(char, "")
-    if name.startswith("GREEK "):
-        letter = name.split()[-1].lower()
-        if letter in _GREEK:
-            command = letter.capitalize() if "CAPITAL" in name else letter
-            if letter == "omicron":
-                return "o"
-            return rf"\ensuremath{{\{command}}}"
-    ascii_form = unicodedata.normalize("NFKD", char).encode("ascii", "ignore").decode()
-    return "".join(_escape_char(c) for c in ascii_form) if ascii_form.isprintable() and ascii_form else "?"
-
 
 def escape(text: str) -> str:
-    """Prose made safe for LaTeX: special characters escaped, characters pdflatex cannot set replaced."""
-    return "".join(_escape_char(char) for char in re.sub(r"\s+", " ", text))
+    """Prose made safe for LaTeX (holocon.escape.latex_text): specials escaped, characters pdflatex cannot set replaced."""
+    return latex_text(text)
 
 
 def math(expr: sympy.Basic) -> str:

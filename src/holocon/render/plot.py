@@ -10,15 +10,19 @@ forces (the lambda_k of L = exp(mu t) L0 carry the factor exp(mu t)).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from holocon.escape import matplotlib_text
 from holocon.files import replacing
 from holocon.model import Solution
 
+TITLE_WIDTH = 120  # characters of a title set in a figure (a longer one is shortened with ' ...')
 LINE_STYLES = ("-", "--", ":", "-.")
 SCALE_RATIO = 10.0
 GREEK = frozenset({
@@ -118,12 +122,28 @@ def plot_figure(solutions: Sequence[Solution], forces: bool = False) -> Any:
     time_name = getattr(system, "time_name", None) or system.time.name
     axes[-1].set_xlabel(f"time {math_label(time_name)}")
     mus = ", ".join(_short(solution.mu) for solution in solutions)
-    figure.suptitle(f"{system.title or system.name}\n{system.name}, $\\mu$ = {mus}", fontsize="medium")
+    title = matplotlib_text(system.title or system.name, TITLE_WIDTH)
+    figure.suptitle(f"{title}\n{matplotlib_text(system.name)}, $\\mu$ = {mus}", fontsize="medium")
     return figure
 
 
 def write_plot(solutions: Sequence[Solution], path: Path, forces: bool = False) -> None:
     """Draw the solutions (several mu overlaid) and write the PNG atomically."""
-    figure = plot_figure(solutions, forces)
-    with replacing(path) as temporary:
-        figure.savefig(temporary, format="png")
+    with plain_text():
+        figure = plot_figure(solutions, forces)
+        with replacing(path) as temporary:
+            figure.savefig(temporary, format="png")
+
+
+@contextlib.contextmanager
+def plain_text() -> Iterator[None]:
+    """matplotlib settings under which figure text is what holocon wrote: no TeX, quiet about missing glyphs.
+
+    A matplotlibrc with text.usetex would hand titles to LaTeX; a title in a script the font lacks (CJK,
+    emoji) is drawn as boxes, which needs no warning per glyph on stderr.
+    """
+    import matplotlib
+
+    with matplotlib.rc_context({"text.usetex": False, "text.parse_math": True}), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Glyph \d+ .*missing from", category=UserWarning)
+        yield

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import io
+import math
 from collections.abc import Sequence
-
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from holocon.escape import latex_text, one_line
 from holocon.model import Solution
 
 if TYPE_CHECKING:
@@ -33,7 +34,7 @@ def _printer() -> object:
 
 
 def _short(value: float, digits: int = 6) -> str:
-    if value != value:
+    if math.isnan(value):
         return "nan"
     if value == 0:
         return "0"
@@ -48,9 +49,18 @@ def short_expression(expr: sympy.Expr) -> str:
 
 
 def latex_expression(expr: sympy.Expr) -> str:
-    """An expression as LaTeX with its numbers shortened to 6 significant digits (a PrintedExpression as stored)."""
+    """An expression as LaTeX with its numbers shortened to 6 significant digits (a PrintedExpression as stored).
+
+    A cached PrintedExpression's LaTeX is used only if it passes the same check as the cache's (nothing but the
+    commands sympy's printer emits, balanced braces): a damaged entry is set as escaped text, never as LaTeX.
+    """
     if hasattr(expr, "latex"):
-        return expr.latex
+        from holocon.numeric import UnsafeSource, check_printed_latex
+
+        try:
+            return check_printed_latex(expr.latex)
+        except UnsafeSource:
+            return rf"\text{{{latex_text(str(expr.text))}}}"
     import sympy
 
     return sympy.latex(expr.xreplace({f: sympy.Float(_short(float(f))) for f in expr.atoms(sympy.Float)}))
@@ -60,7 +70,7 @@ def row_indices(count: int, rows: int | None) -> list[int]:
     """`rows` sample indices spread evenly over `count` samples, both ends included (all when rows is None)."""
     if rows is None or rows >= count:
         return list(range(count))
-    return sorted(set(int(round(i)) for i in np.linspace(0, count - 1, max(rows, 2))))
+    return sorted({round(float(i)) for i in np.linspace(0, count - 1, max(rows, 2))})
 
 
 def columns(solutions: Sequence[Solution]) -> list[tuple[str, int, str]]:
@@ -77,18 +87,19 @@ def header_lines(solutions: Sequence[Solution]) -> list[str]:
     """System, parameters, initial state and the closed form of each solution, as plain lines."""
     first = solutions[0]
     system = first.system
-    lines = [f"{system.name}: {system.title}" if system.title else system.name]
+    # one_line: a title's escape sequences (OSC 52, clear screen) and line breaks must not act on a terminal
+    lines = [one_line(f"{system.name}: {system.title}" if system.title else system.name)]
     lines.append("parameters: " + (", ".join(f"{name} = {_short(value)}" for name, value in first.parameters.items()) or "none"))
     lines.append("initial: " + ", ".join(f"{name} = {_short(value)}" for name, value in first.initial.items()))
     for solution in solutions:
         lines.append("")
         if solution.closed_form is None:
             note = solution.diagnostics.get("closed_form_note", "")
-            lines.append(f"mu = {_short(solution.mu)}: no closed form" + (f" ({note})" if note else "") + "; numerical solution")
+            lines.append(f"mu = {_short(solution.mu)}: no closed form" + (f" ({one_line(note)})" if note else "") + "; numerical solution")
         else:
             lines.append(f"mu = {_short(solution.mu)}: closed form")
             for name, expr in solution.closed_form.items():
-                lines.append(f"  {name}(t) = {short_expression(expr)}")
+                lines.append(f"  {one_line(name)}(t) = {one_line(short_expression(expr))}")
     return lines
 
 
@@ -115,7 +126,7 @@ def diagnostic_lines(solutions: Sequence[Solution]) -> list[str]:
             parts.append(f"energy drift {float(d['energy_relative_drift']):.1e}")
         lines.append(f"mu = {_short(solution.mu)}: " + "; ".join(parts))
         if "stiffness_note" in d:
-            lines.append(f"mu = {_short(solution.mu)}: note: {d['stiffness_note']}")
+            lines.append(f"mu = {_short(solution.mu)}: note: {one_line(str(d['stiffness_note']))}")
     return lines
 
 
@@ -138,7 +149,8 @@ def render_table(solutions: Sequence[Solution], styled: bool, rows: int | None =
     from rich.text import Text
 
     stream = io.StringIO()
-    console = Console(file=stream, force_terminal=True, width=width or 120, highlight=False)
+    # markup and emoji off, and every cell a Text: names and titles are shown, never read as rich markup ([bold])
+    console = Console(file=stream, force_terminal=True, width=width or 120, highlight=False, markup=False, emoji=False)
     lines = header_lines(solutions)
     console.print(Text(lines[0], style="bold"))
     for line in lines[1:]:
@@ -146,9 +158,9 @@ def render_table(solutions: Sequence[Solution], styled: bool, rows: int | None =
     headers, body = _cells(solutions, TERMINAL_ROWS if rows is None else rows, 6)
     table = Table(show_edge=False, header_style="bold")
     for header in headers:
-        table.add_column(header, justify="right")
+        table.add_column(Text(one_line(header)), justify="right")
     for row in body:
-        table.add_row(*row)
+        table.add_row(*(Text(cell) for cell in row))
     console.print()
     console.print(table)
     console.print()
@@ -168,8 +180,11 @@ def render_plain(solutions: Sequence[Solution], rows: int | None = None) -> str:
 def render_latex(solutions: Sequence[Solution], rows: int | None = None) -> str:
     """The closed forms as LaTeX equations and a tabular of the samples (TERMINAL_ROWS rows unless `rows`)."""
     out = []
+    system = solutions[0].system
+    time_name = getattr(system, "time_name", None) or str(system.time)
+    names = [time_name, *system.coordinate_names, *(parameter.name for parameter in system.parameters)]
     for solution in solutions:
-        out.append(f"% {solution.system.name}, mu = {_short(solution.mu)}")
+        out.append(f"% {latex_text(solution.system.name)}, mu = {_short(solution.mu)}")
         if solution.closed_form is not None:
             out.append("\\begin{align*}")
             entries = []

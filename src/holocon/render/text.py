@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import shutil
 import textwrap
-import unicodedata
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -13,6 +12,7 @@ import sympy
 from sympy.printing.pretty.pretty import PrettyPrinter
 from sympy.printing.pretty.stringpict import prettyForm
 
+from holocon.escape import terminal
 from holocon.expr import as_expr, to_text
 from holocon.model import Derivation
 from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
@@ -30,10 +30,8 @@ PLAIN_WIDTH = 100  # prose is wrapped here; expressions stay on one line, greppa
 
 
 def clean_text(text: str) -> str:
-    """User prose with control characters (escape codes) shown as \\xNN instead of acting."""
-    return "".join(
-        char if char == "\n" or unicodedata.category(char)[0] != "C" else repr(char)[1:-1] for char in text
-    )
+    """User prose with control characters (escape codes) shown as \\xNN instead of acting (holocon.escape.terminal)."""
+    return terminal(text)
 
 
 # --- plain -------------------------------------------------------------------------------------

@@ -1,12 +1,19 @@
 # disk-on-incline: Disk of mass m and radius R rolling down an inclined plane without slipping
 # Exported by holocon 0.1.0 from disk (holocon export --lang julia).
 #
+# The worked example of the paper: y is the distance travelled down the incline, theta the rotation
+# angle of the disk; rolling without slipping ties them by y = R*theta.
+#
 # Lagrangian L = (T - V) exp(mu t); equations of motion
 #   d/dt dL/d(dot q) - dL/dq = exp(mu t) Q + sum_k lambda_k df_k/dq,
 # constraints f_k(q, t) = 0 (index-1 form: J ddot(q) + c = 0).
 #
 # state (length 4): y, theta, dot(y), dot(theta)
 # parameters p (length 4): m = 1.0, R = 0.5, g = 9.81, alpha = 0.5235987755982988
+#   m: mass of the disk (kg)
+#   R: radius of the disk (m)
+#   g: gravitational acceleration (m/s^2)
+#   alpha: angle of the incline (rad)
 # mu: an argument (the file's value: 0.1)
 # multipliers (length 1): lambda_1
 #

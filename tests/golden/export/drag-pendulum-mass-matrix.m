@@ -1,12 +1,22 @@
 % pendulum-with-drag: Cartesian pendulum with linear air drag (a non-conservative force)
 % Exported by holocon 0.1.0 from drag-pendulum (holocon export --lang octave).
 %
+% The simple pendulum x^2 + y^2 = l^2 with a drag force -c*v on the bob, given as the generalized
+% forces Q_x = -c*dot(x), Q_y = -c*dot(y) under `forces:`. They enter the equations as exp(mu*t)*Q_i,
+% so drag (rate c/m) and the time parameter mu add up to one damping. The multiplier (the rod tension
+% is -2*l*lambda_1) is that of the drag-free pendulum in the same state, because drag is perpendicular
+% to the rod.
+%
 % Lagrangian L = (T - V) exp(mu t); equations of motion
 %   d/dt dL/d(dot q) - dL/dq = exp(mu t) Q + sum_k lambda_k df_k/dq,
 % constraints f_k(q, t) = 0 (index-1 form: J ddot(q) + c = 0).
 %
 % state (length 4): x, y, dot(x), dot(y)
 % parameters p (length 4): m = 1.0, l = 1.0, c = 0.2, g = 9.81
+%   m: mass of the bob (kg)
+%   l: length of the rod (m)
+%   c: drag coefficient (kg/s)
+%   g: gravitational acceleration (m/s^2)
 % mu: an argument (the file's value: 0.05)
 % multipliers (length 1): lambda_1
 %

@@ -1,4 +1,5 @@
-# function-zoo: Bead on a moving catenary, with every function of the expression language (a printer test)
+# function-zoo: Bead on a moving catenary, with every function of the expression language (a printer
+# test)
 # Exported by holocon 0.1.0 from function-zoo.yaml (holocon export --lang julia).
 #
 # Lagrangian L = (T - V) exp(mu t); equations of motion
