@@ -109,9 +109,9 @@ def part_layouts(sizes: Sequence[int], directory: Path, env: dict[str, str]) -> 
 import json, statistics, sys, time
 import numpy as np
 from holocon.cli.solve import numeric_model
-from holocon.load import load_system
-from holocon.numeric import model_from_code
-from holocon.solve import single_threaded_blas
+from holocon.io.load import load_system
+from holocon.numeric.model import model_from_code
+from holocon.numeric.integrate import single_threaded_blas
 path, rounds = sys.argv[1], int(sys.argv[2])
 system = load_system(path)
 base = numeric_model(system, True)

@@ -3,8 +3,8 @@
     python benchmarks/sweep.py [--repeats 3] [--runs 10000] [--loop-runs 200]
 
 pendulum: 10,000 runs of systems/pendulum.yaml (100 initial angles x 100 values of mu, t in [0, 10], 101 samples)
-  - sweep:   holocon.sweep in this process (batched DOP853, the default engine)
-  - solve:   a Python loop of holocon.solve.solve over the first --loop-runs runs (one prebuilt numeric model)
+  - sweep:   holocon.analysis.sweep in this process (batched DOP853, the default engine)
+  - solve:   a Python loop of holocon.numeric.integrate.solve over the first --loop-runs runs (one prebuilt numeric model)
   - scipy:   a loop of scipy's solve_ivp (DOP853, same rtol/atol, the same samples) on the rhs of
              sympy.physics.mechanics.LagrangesMethod lambdified with cse (benchmarks/lagrange.py's pipeline)
 double pendulum: 10,000 runs of systems/double-pendulum.yaml (100 values of mu in [0, 0.5] x 100 initial x1 in [0.3, 0.9], t in [0, 10]) on a
@@ -47,9 +47,9 @@ def time_sweep(system, xs, mus) -> tuple[float, object]:
 
 
 def time_solve_loop(system, runs: list[tuple[float, float]]) -> tuple[float, list]:
-    from holocon.cache import cached_derive
-    from holocon.numeric import build_numeric_model
-    from holocon.solve import solve
+    from holocon.io.cache import cached_derive
+    from holocon.numeric.model import build_numeric_model
+    from holocon.numeric.integrate import solve
 
     model = build_numeric_model(system, cached_derive(system, explicit=False))
     started = time.perf_counter()
@@ -117,7 +117,7 @@ def main() -> None:
     threadpool_limits(1)
     import numpy as np
 
-    from holocon.load import load_system
+    from holocon.io.load import load_system
 
     pendulum = load_system(REPO / "systems" / "pendulum.yaml")
     double = load_system(REPO / "systems" / "double-pendulum.yaml")
@@ -169,8 +169,8 @@ def main() -> None:
         })
     print(f"{'pipeline':52} {'ms per run':>11}")
     rows = [
-        ("sweep", f"holocon.sweep, in process ({runs} pendulum runs)"),
-        ("solve", f"loop of holocon.solve.solve ({len(loop_runs)} runs)"),
+        ("sweep", f"holocon.analysis.sweep, in process ({runs} pendulum runs)"),
+        ("solve", f"loop of holocon.numeric.integrate.solve ({len(loop_runs)} runs)"),
         ("scipy", f"loop of solve_ivp on LagrangesMethod rhs ({len(loop_runs)})"),
         ("double_in_process", f"double pendulum, in process ({len(double_mus) * len(angles)})"),
         ("cluster1", "double pendulum, LocalCluster 1 worker"),

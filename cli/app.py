@@ -24,7 +24,7 @@ from holocon.budget import stage, time_limit
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, EXIT_USAGE, HoloconError, SystemFileError, UsageError
 from holocon.escape import one_line, terminal
 from holocon.limits import LimitError
-from holocon.files import output_problem, replacing
+from holocon.io.files import output_problem, replacing
 from holocon.model import System
 
 # The modules imported above (sympy's hundreds of thousands of objects) live until exit. Freezing them spares
@@ -135,7 +135,7 @@ def interrupted_status() -> int:
 def interrupts_raise() -> Iterator[None]:
     """SIGINT and SIGTERM raise KeyboardInterrupt in the main thread while the block runs (handlers restored after).
 
-    SIGTERM's default would end the process at once, leaving temporary files (holocon.files.replacing) behind;
+    SIGTERM's default would end the process at once, leaving temporary files (holocon.io.files.replacing) behind;
     a handler someone else installed (an embedding program) is left alone.
     """
     if threading.current_thread() is not threading.main_thread():
@@ -201,7 +201,7 @@ class OutputFile(click.ParamType):
     name = "file"
 
     def convert(self, value: object, parameter: click.Parameter | None, context: click.Context | None) -> Path:
-        """The path as a Path; its folder and writability checked (holocon.files.output_problem)."""
+        """The path as a Path; its folder and writability checked (holocon.io.files.output_problem)."""
         path = value if isinstance(value, Path) else Path(os.fsdecode(value))  # type: ignore[arg-type]
         option = max(parameter.opts, key=len) if parameter is not None and parameter.opts else "output"
         if (error := output_path_error(option, path)) is not None:
@@ -265,7 +265,7 @@ def cache_option(function: Callable) -> Callable:
 
 def complete_systems(context: click.Context, parameter: click.Parameter, incomplete: str) -> list[CompletionItem]:
     """Shell completion for FILES: built-in system names, then the shell's own file completion."""
-    from holocon.load import builtin_systems
+    from holocon.io.load import builtin_systems
 
     names = [CompletionItem(name) for name in builtin_systems() if name.startswith(incomplete)]
     return names + [CompletionItem(incomplete, type="file")]
@@ -286,7 +286,7 @@ def check_inputs(files: Sequence[str]) -> None:
 
 
 def system_path(name: str) -> Path | None:
-    """The file a FILE argument names (a path, else a built-in system's), or None; as holocon.load.resolve_system_path
+    """The file a FILE argument names (a path, else a built-in system's), or None; as holocon.io.load.resolve_system_path
     resolves it, without importing holocon.load (and sympy), so that a cached solve starts on numpy alone."""
     candidate = Path(name)
     if candidate.exists():
@@ -295,13 +295,13 @@ def system_path(name: str) -> Path | None:
         return None
     from importlib import resources
 
-    builtin = resources.files("holocon.systems") / f"{name}.yaml"  # holocon.load.BUILTIN_PACKAGE's files
+    builtin = resources.files("holocon.systems") / f"{name}.yaml"  # holocon.io.load.BUILTIN_PACKAGE's files
     return Path(str(builtin)) if builtin.is_file() else None
 
 
 def read_system(name: str) -> System:
     """Load a system from a path, a built-in name, or '-' for standard input."""
-    from holocon.load import MAX_FILE_BYTES, load_system, load_system_text
+    from holocon.io.load import MAX_FILE_BYTES, load_system, load_system_text
 
     with stage("loading"):
         if name == "-":

@@ -9,9 +9,9 @@ from pathlib import Path
 import click
 
 from holocon.budget import stage
-from holocon.cache import cached_derive
-from holocon.derive import EXPLICIT_MAX_TERMS
-from holocon.canonical import SECTION_SECONDS
+from holocon.io.cache import cached_derive
+from holocon.symbolic.derive import EXPLICIT_MAX_TERMS
+from holocon.symbolic.canonical import SECTION_SECONDS
 from holocon.cli.app import (
     EXIT_STATUS_HELP, cache_option, debug_option, files_argument, jobs_option, main, output_option, quiet_option, read_system,
     run_batch, stdout_is_terminal, timeout_option,
@@ -19,7 +19,7 @@ from holocon.cli.app import (
 from holocon.render import json as render_json
 from holocon.render.sections import SECTIONS
 
-CANONICAL_SECTIONS = ("hamiltonian", "reduced", "energy")  # the ones that need holocon.canonical
+CANONICAL_SECTIONS = ("hamiltonian", "reduced", "energy")  # the ones that need holocon.symbolic.canonical
 
 FORMATS = ("text", "latex", "json", "jsonl")
 
@@ -91,7 +91,7 @@ def derive_file(
         with_canonical = sections is None or any(name in CANONICAL_SECTIONS for name in sections)
         if unbounded and with_canonical:
             # the cache holds the bounded canonical part: only the derivation comes from it
-            from holocon.canonical import canonical
+            from holocon.symbolic.canonical import canonical
 
             derivation = cached_derive(system, mu, use_cache=use_cache, with_canonical=False, explicit=explicit)
             derivation = dataclasses.replace(derivation, canonical=canonical(derivation, seconds=None))

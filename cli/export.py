@@ -8,12 +8,12 @@ from pathlib import Path
 import click
 
 from holocon.budget import stage
-from holocon.cache import cached_derive
+from holocon.io.cache import cached_derive
 from holocon.cli.app import (
     EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, output_option, read_system, run_batch, timeout_option,
 )
 
-LANGUAGES = ("python", "c", "fortran", "julia", "octave")  # holocon.export.LANGUAGES, without importing sympy's printers here
+LANGUAGES = ("python", "c", "fortran", "julia", "octave")  # holocon.render.export.LANGUAGES, without importing sympy's printers here
 FORMS = {"auto": None, "explicit": True, "mass-matrix": False}
 
 
@@ -49,7 +49,7 @@ export_command.name = "export"
 
 def export_file(name: str, *, language: str, explicit: bool | None, use_cache: bool) -> str:
     """Load, derive (mu symbolic, through the cache) and export one file."""
-    from holocon.export import export_code
+    from holocon.render.export import export_code
 
     system = read_system(name)
     with stage("deriving"):

@@ -25,7 +25,7 @@ from holocon.cli.app import (
 from holocon.cli.solve import _assignments
 
 from holocon.budget import stage
-from holocon.cache import cached_derive
+from holocon.io.cache import cached_derive
 from holocon.errors import UsageError
 from holocon.escape import terminal
 
@@ -108,7 +108,7 @@ def linearize_file(
     quiet: bool = False,
 ) -> str:
     """Load, linearize (or sweep) and render one file; module-level so that worker processes can run it."""
-    from holocon.linearize import linearize, prepare
+    from holocon.analysis.linearize import linearize, prepare
     from holocon.render import linearize as render
 
     system = read_system(name)
@@ -119,7 +119,7 @@ def linearize_file(
     if sweep is not None:
         import numpy as np
 
-        from holocon.initial import check_names
+        from holocon.numeric.initial import check_names
 
         parameter, low, high, count = sweep
         try:

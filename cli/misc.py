@@ -20,11 +20,11 @@ from holocon.cli.app import (
     usage_exit,
 )
 
-from holocon.cache import cache_info, clear_cache
-from holocon.derive import check_system
+from holocon.io.cache import cache_info, clear_cache
+from holocon.symbolic.derive import check_system
 from holocon.errors import HoloconError, UsageError
 from holocon.escape import terminal
-from holocon.load import builtin_systems, load_system
+from holocon.io.load import builtin_systems, load_system
 
 
 @main.command(epilog=EXIT_STATUS_HELP)

@@ -27,7 +27,7 @@ from holocon.cli.app import (
 from holocon.cli.export import FORMS  # the same --form choices (importing it registers `export` too, which is harmless)
 
 from holocon.budget import stage
-from holocon.cache import cached_derive
+from holocon.io.cache import cached_derive
 from holocon.defaults import DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import UsageError
 from holocon.limits import check_samples
@@ -86,7 +86,7 @@ report_command.name = "report"
 
 def check_extra_outputs(output: Path) -> None:
     """The plot a .tex report writes beside it (a .pdf's fallback .tex and plot are not required: their failure is reported)."""
-    from holocon.report import plot_name
+    from holocon.render.report import plot_name
 
     if output.suffix.lower() == ".tex":
         check_output_option("--output", output.with_name(plot_name(output)))
@@ -109,7 +109,7 @@ def report_file(
     use_cache: bool,
 ) -> str:
     """Load, derive, solve, plot and typeset one file; a note on stderr names what was written."""
-    from holocon.report import solutions_for, write_report
+    from holocon.render.report import solutions_for, write_report
 
     system = read_system(name)
     target = output if output is not None else Path(f"{system.name}.pdf")

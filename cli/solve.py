@@ -25,14 +25,14 @@ from holocon.limits import MAX_SAMPLES, LimitError, check_count, check_samples, 
 from holocon.model import System
 
 if TYPE_CHECKING:
-    from holocon.numeric import NumericModel, SystemInfo
+    from holocon.numeric.model import NumericModel, SystemInfo
 
-# holocon.solve and holocon.numeric (numpy, scipy) are imported inside the functions below, and sympy only
+# holocon.numeric.integrate and holocon.numeric (numpy, scipy) are imported inside the functions below, and sympy only
 # where symbolic work is needed: a repeated solve of an unchanged file runs from the code cache
-# (holocon.numeric's generated source) and imports numpy and scipy alone.
+# (holocon.numeric.model's generated source) and imports numpy and scipy alone.
 
 FORMATS = ("table", "csv", "json", "jsonl", "latex")
-MAX_CACHED_FILE_BYTES = 256 * 1024  # holocon.load's limit: a larger file is never in the cache
+MAX_CACHED_FILE_BYTES = 256 * 1024  # holocon.io.load's limit: a larger file is never in the cache
 _DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 DEFAULT_SYSTEM = "disk"
 
@@ -63,7 +63,7 @@ def _constant_expression(name: str, text: str, parameter: click.Parameter) -> fl
     import sympy
 
     from holocon.errors import ExpressionError
-    from holocon.expr import Namespace, parse_expression
+    from holocon.io.expr import Namespace, parse_expression
 
     try:
         value = parse_expression(text, Namespace({}))
@@ -158,7 +158,7 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
         return
     import numpy as np
 
-    from holocon.solve import check_names, consistent_initial_state, initial_values, parameter_values
+    from holocon.numeric.integrate import check_names, consistent_initial_state, initial_values, parameter_values
     for name in files:
         if name == "-" or system_path(name) is None:
             continue
@@ -187,7 +187,7 @@ def solve_file(
     integrator: str = "auto", plot_force: bool = False,
 ) -> str:
     """Load, solve for every mu, plot and render one file; module-level so that worker processes can run it."""
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     # An unchanged file's generated code comes from the cache, with no sympy; else load, derive and generate.
     # (The animation draws from the file's draw: key, which needs the loaded System.)
@@ -243,8 +243,8 @@ def solve_file(
 
 def numeric_model(system: System, use_cache: bool) -> NumericModel:
     """The numpy functions of a system, from the code cache, else generated from its (cached) mass-matrix-form derivation."""
-    from holocon.cache import cached_derive, cached_text
-    from holocon.numeric import NumericCode, generate_code, model_from_code
+    from holocon.io.cache import cached_derive, cached_text
+    from holocon.numeric.model import NumericCode, generate_code, model_from_code
 
     def generate() -> str:
         with stage("deriving"):
@@ -261,8 +261,8 @@ NUMERIC_CODE = "numeric-code"
 
 def cached_model(name: str) -> NumericModel | None:
     """The numeric model of FILE from the code cache alone (numpy only), or None when the cache has no intact entry."""
-    from holocon.cache import cached_text
-    from holocon.numeric import NumericCode, UnsafeSource, model_from_code
+    from holocon.io.cache import cached_text
+    from holocon.numeric.model import NumericCode, UnsafeSource, model_from_code
 
     path = system_path(name)
     if path is None:

@@ -39,7 +39,7 @@ from holocon.limits import (
     worker_limit,
 )
 
-# holocon.sweep's engine (numpy, pyarrow, dask) is imported inside the command, so that the other commands,
+# holocon.analysis.sweep's engine (numpy, pyarrow, dask) is imported inside the command, so that the other commands,
 # which register this module too, do not pay for it at start-up.
 
 SWEEP_EPILOG = (
@@ -109,7 +109,7 @@ def sweep_command(
 
     Example: holocon sweep spinning-hoop --set omega=2:10:41 --t-end 100 --metric theta --plot hoop.png
     """
-    from holocon import sweep as engine
+    from holocon.analysis import sweep as engine
 
     output_format = output_format or ("parquet" if output is not None and output.suffix == ".parquet" else "csv")
     try:
@@ -206,7 +206,7 @@ def _limit_option(
     settings = {"samples": f"--samples {samples}", "seed": f"--seed {seed}", "random": f"--random {random}", "mu": f"--mu {mu}"}
     if error.setting in settings:
         return settings[error.setting]
-    from holocon.sweep import Axis
+    from holocon.analysis.sweep import Axis
 
     for kind, specs, option in (("parameter", sets, "--set"), ("initial", initial, "--initial")):
         for name, spec in specs.items():

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from holocon.derive import derive
-from holocon.load import load_system
+from holocon.symbolic.derive import derive
+from holocon.io.load import load_system
 from holocon.model import Derivation, System
 
 REPO = Path(__file__).resolve().parent.parent

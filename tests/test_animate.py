@@ -15,13 +15,13 @@ from conftest import PENDULUM_TEXT, SYSTEMS_DIR
 from holocon.cli import main
 from PIL import Image
 
-from holocon.derive import derive
+from holocon.symbolic.derive import derive
 from holocon.errors import UsageError
-from holocon.load import load_system, load_system_text
+from holocon.io.load import load_system, load_system_text
 from holocon.model import Solution, System
 from holocon.render import text
 from holocon.render.animate import FRAME_MS, MASS_COLOUR, MAX_FRAMES, frame_data, pixel_of, plan_frames, scene
-from holocon.solve import solve
+from holocon.numeric.integrate import solve
 
 DRAWN = (
     "atwood", "caldirola-kanai", "circling-pivot", "cone", "cylinders", "disk", "double-atwood", "double-pendulum", "drag-pendulum",

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from holocon import __version__
-from holocon.cache import (
+from holocon.io.cache import (
     CACHE_FORMAT,
     ENV_LOG,
     cache_dir,
@@ -24,8 +24,8 @@ from holocon.cache import (
     read_entry,
     write_entry,
 )
-from holocon.derive import derive
-from holocon.load import load_system, load_system_text
+from holocon.symbolic.derive import derive
+from holocon.io.load import load_system, load_system_text
 from holocon.render import json as render_json
 
 from conftest import SYSTEMS_DIR, loaded

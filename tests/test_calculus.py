@@ -1,4 +1,4 @@
-"""holocon.calculus: operation_count is sympy.count_ops, on random expressions and on the derivations' own results."""
+"""holocon.symbolic.calculus: operation_count is sympy.count_ops, on random expressions and on the derivations' own results."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import sympy
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from holocon.calculus import operation_count
-from holocon.derive import derive
-from holocon.load import load_system
+from holocon.symbolic.calculus import operation_count
+from holocon.symbolic.derive import derive
+from holocon.io.load import load_system
 from tests.conftest import SYSTEMS_DIR
 from tests.test_rational import expressions
 

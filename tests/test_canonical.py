@@ -15,13 +15,13 @@ import pytest
 import sympy
 
 from conftest import SYSTEMS_DIR, derived
-from holocon.calculus import total_derivative
-from holocon.canonical import Canonical, canonical, momentum_symbol
-from holocon.derive import derive, with_mu
-from holocon.load import load_system_text
+from holocon.symbolic.calculus import total_derivative
+from holocon.symbolic.canonical import Canonical, canonical, momentum_symbol
+from holocon.symbolic.derive import derive, with_mu
+from holocon.io.load import load_system_text
 from holocon.model import Derivation
 from holocon.render.json import render_derivation
-from holocon.solve import solve
+from holocon.numeric.integrate import solve
 
 OSCILLATOR = """
 name: caldirola-kanai-inline
@@ -497,7 +497,7 @@ def test_effort_bound_keeps_the_files_time_limit() -> None:
     import time
 
     from holocon.budget import time_limit
-    from holocon.calculus import within
+    from holocon.symbolic.calculus import within
 
     with time_limit(30):
         with within(0.05) as bound:

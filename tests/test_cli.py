@@ -14,7 +14,7 @@ from click.testing import CliRunner
 
 from holocon import __version__
 from holocon.cli import main
-from holocon.load import builtin_systems, load_system
+from holocon.io.load import builtin_systems, load_system
 
 REPO = Path(__file__).resolve().parent.parent
 BROKEN = "name: broken\ncoordinates: [x]\nkinetic: dot(x)**2/2\npotential: x +* 2\n"

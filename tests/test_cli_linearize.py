@@ -120,7 +120,7 @@ def test_latex_standalone_compiles(tmp_path):
 def test_every_linearize_json_key_is_in_the_reference():
     import re
 
-    from holocon.load import load_system
+    from holocon.io.load import load_system
     from tests.test_docs import JSON_REFERENCE, _data_names, _document_keys
 
     keys: set[str] = set()

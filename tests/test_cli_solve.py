@@ -16,7 +16,7 @@ import sympy
 from click.testing import CliRunner
 
 from holocon.cli import main
-from holocon.files import temporaries
+from holocon.io.files import temporaries
 from tests.conftest import SYSTEMS_DIR
 
 
@@ -151,14 +151,14 @@ def test_plot_curves_are_drawn_from_the_dense_output_not_the_samples(tmp_path: P
     """With --samples 5 the table has 5 rows, and every plotted curve has thousands of points (a smooth parabola bead)."""
     from holocon.defaults import PLOT_POINTS
     from holocon.render.plot import plot_figure
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     target = tmp_path / "bead.png"
     result = run("rotating-parabola", "--samples", "5", "--t-end", "20", "--plot", str(target), "--format", "csv")
     assert result.exit_code == 0, result.output
     assert len(result.stdout.strip().splitlines()) == 1 + 5  # --samples keeps meaning the rows
     assert target.stat().st_size > 10_000
-    from holocon.load import load_system
+    from holocon.io.load import load_system
 
     solution = solve(load_system("rotating-parabola"), t_end=20, samples=5, plot_points=PLOT_POINTS)
     figure = plot_figure([solution])
@@ -171,9 +171,9 @@ def test_plot_curves_are_drawn_from_the_dense_output_not_the_samples(tmp_path: P
 
 def test_plot_labels_are_mathtext_and_scales_get_their_own_panels():
     """The spinning hoop's phi grows far beyond theta: two coordinate panels, labelled in mathtext."""
-    from holocon.load import load_system
+    from holocon.io.load import load_system
     from holocon.render.plot import math_label, plot_figure
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     assert math_label("theta") == "$\\theta$" and math_label("lambda_1") == "$\\lambda_{1}$"
     assert math_label("dot(x2)") == "$\\dot{x_{2}}$" and math_label("phi") == "$\\phi$"
@@ -188,9 +188,9 @@ def test_plot_labels_are_mathtext_and_scales_get_their_own_panels():
 
 def test_plot_force_adds_the_physical_constraint_forces(tmp_path: Path):
     """--plot-force: a panel with exp(-mu t) lambda_k beside lambda_k; without --plot it is a usage error."""
-    from holocon.load import load_system
+    from holocon.io.load import load_system
     from holocon.render.plot import plot_figure
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     solution = solve(load_system("disk"), mu=0.5, t_end=4, samples=5, plot_points=201)
     plain, forces = plot_figure([solution]), plot_figure([solution], forces=True)

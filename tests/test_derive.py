@@ -9,14 +9,14 @@ import pytest
 import sympy
 
 from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
-from holocon.calculus import derivative_matrix, total_derivative
-from holocon.derive import (
+from holocon.symbolic.calculus import derivative_matrix, total_derivative
+from holocon.symbolic.derive import (
     GenericValues, Kinematics, _generic_point, choose_manifold, derive, generic_rank, reduced_solve, solve_exactly,
     solve_schur_on_manifold, with_mu,
 )
 from holocon.errors import DerivationError
-from holocon.load import load_system_text
-from holocon.simplify import quick_cancel
+from holocon.io.load import load_system_text
+from holocon.symbolic.simplify import quick_cancel
 
 DISK = str(SYSTEMS_DIR / "disk.yaml")
 

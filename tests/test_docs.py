@@ -114,8 +114,8 @@ def test_the_tutorial_system_is_the_example_file():
 
 
 def test_the_tutorial_shows_what_derive_prints_now():
-    from holocon.derive import derive
-    from holocon.load import load_system
+    from holocon.symbolic.derive import derive
+    from holocon.io.load import load_system
     from holocon.render.text import render_derivation
 
     sections = ["constraints", "equations", "accelerations", "multipliers", "mu-zero"]
@@ -153,10 +153,10 @@ def _data_names(system) -> set[str]:
     ids=["closed-form", "numeric", "mass-matrix"],
 )
 def test_every_json_key_is_in_the_reference(name, explicit, mu):
-    from holocon.cache import cached_derive
-    from holocon.load import load_system
+    from holocon.io.cache import cached_derive
+    from holocon.io.load import load_system
     from holocon.render.json import derivation_document, solution_document
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     system = load_system(name)
     derivation = cached_derive(system, use_cache=False, with_canonical=True, explicit=explicit)
@@ -169,7 +169,7 @@ def test_every_json_key_is_in_the_reference(name, explicit, mu):
 
 
 def test_every_system_file_key_is_in_the_format_reference():
-    from holocon.load import KEYS
+    from holocon.io.load import KEYS
 
     table = [line for line in (REPO / "docs" / "system-format.md").read_text(encoding="utf-8").splitlines() if line.startswith("| `")]
     documented = {key for line in table for key in re.findall(r"`(\w+)`", line.split("|")[1])}

@@ -1,4 +1,4 @@
-"""The batched integrator: agreement with holocon.solve run by run, independence of the batch, failures that stay alone."""
+"""The batched integrator: agreement with holocon.numeric.integrate run by run, independence of the batch, failures that stay alone."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import pytest
 from conftest import SYSTEMS_DIR
 from scipy.integrate import solve_ivp
 
-from holocon.cache import cached_derive
-from holocon.ensemble import BatchInput, constraint_functions, integrate_batch, stacked_solve
-from holocon.initial import consistent_initial_state, initial_values, parameter_values
-from holocon.load import load_system
-from holocon.numeric import build_numeric_model
-from holocon.solve import solve
+from holocon.io.cache import cached_derive
+from holocon.numeric.ensemble import BatchInput, constraint_functions, integrate_batch, stacked_solve
+from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
+from holocon.io.load import load_system
+from holocon.numeric.model import build_numeric_model
+from holocon.numeric.integrate import solve
 
 
 @pytest.fixture(scope="module")

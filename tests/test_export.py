@@ -1,4 +1,4 @@
-"""holocon.export: the exported C (compiled with the system's C compiler, loaded with ctypes), Fortran (gfortran,
+"""holocon.render.export: the exported C (compiled with the system's C compiler, loaded with ctypes), Fortran (gfortran,
 a driver reading states from stdin) and Python (imported) against holocon's numeric model at random states;
 Julia and Octave against golden files, and run where the program exists.
 
@@ -21,12 +21,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from holocon.cache import cached_derive
+from holocon.io.cache import cached_derive
 from holocon.errors import EXIT_USAGE
-from holocon.export import COMMENTS, SUFFIXES, export_code, plan
-from holocon.load import load_system, load_system_text
-from holocon.numeric import build_numeric_model
-from holocon.solve import consistent_initial_state, initial_values, parameter_values, project
+from holocon.render.export import COMMENTS, SUFFIXES, export_code, plan
+from holocon.io.load import load_system, load_system_text
+from holocon.numeric.model import build_numeric_model
+from holocon.numeric.integrate import consistent_initial_state, initial_values, parameter_values, project
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))

@@ -10,7 +10,7 @@ import pytest
 import sympy
 
 from holocon.errors import ExpressionError
-from holocon.expr import (
+from holocon.io.expr import (
     MAX_DEPTH,
     MAX_DIGITS,
     MAX_EXPONENT,

@@ -1,4 +1,4 @@
-"""holocon.files: atomic replacement of output files, plots and cache entries."""
+"""holocon.io.files: atomic replacement of output files, plots and cache entries."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from holocon.errors import UsageError
-from holocon.files import OutputError, check_output, output_problem, replacing, temporaries
+from holocon.io.files import OutputError, check_output, output_problem, replacing, temporaries
 
 
 def test_the_new_file_replaces_the_old_with_the_mode_open_would_give(tmp_path: Path) -> None:

@@ -21,11 +21,11 @@ import pytest
 import sympy
 from conftest import PENDULUM_TEXT
 
-from holocon.cache import ENV_LOG, _pickle, cached_derive, clear_cache, read_entry, write_entry
-from holocon.derive import derive
+from holocon.io.cache import ENV_LOG, _pickle, cached_derive, clear_cache, read_entry, write_entry
+from holocon.symbolic.derive import derive
 from holocon.errors import HoloconError
-from holocon.load import load_system_text
-from holocon.numeric import (
+from holocon.io.load import load_system_text
+from holocon.numeric.model import (
     MAX_POWER_EXPONENT,
     UnsafeSource,
     check_closed_code,
@@ -33,7 +33,7 @@ from holocon.numeric import (
     generate_code,
     validate_source,
 )
-from holocon.solve import solve
+from holocon.numeric.integrate import solve
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -142,7 +142,7 @@ def test_every_shipped_derivation_is_cached_faithfully(tmp_path: Path) -> None:
 
 
 def test_a_value_outside_the_set_is_not_stored(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from holocon.cache import UnfaithfulEntry
+    from holocon.io.cache import UnfaithfulEntry
 
     with pytest.raises(UnfaithfulEntry):
         write_entry(tmp_path / "x.entry", "k" * 64, sympy.Lambda((sympy.Symbol("x"),), sympy.Symbol("x")))
@@ -251,7 +251,7 @@ def test_the_validator_refuses_resource_bombs_and_foreign_code(bomb: str) -> Non
 
 
 def test_the_validator_refuses_a_long_source() -> None:
-    from holocon.numeric import MAX_SOURCE_CHARS
+    from holocon.numeric.model import MAX_SOURCE_CHARS
 
     with pytest.raises(UnsafeSource):
         validate_source("def f(t):\n" + "    x0 = t\n" * (MAX_SOURCE_CHARS // 11 + 1) + "    return [t]\n")

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-from holocon import load
+from holocon.io import load
 from holocon.errors import SystemFileError
-from holocon.load import load_system, load_system_text
+from holocon.io.load import load_system, load_system_text
 
 PENDULUM = (REPO / "systems" / "pendulum.yaml").read_text().split("draw:")[0]  # without its drawing
 DRAW = "draw:\n  points: {p: [0, 0], b: [x, y]}\n  shapes:\n"

@@ -19,7 +19,7 @@ import pytest
 from click.testing import CliRunner
 from holocon.cli import main
 
-from holocon.files import temporaries
+from holocon.io.files import temporaries
 
 # (command line before the option, the option, the output's suffix): every output option of every command.
 OUTPUT_OPTIONS = [

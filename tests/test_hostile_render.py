@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from holocon import escape
-from holocon.load import MAX_TITLE_LENGTH
+from holocon.io.load import MAX_TITLE_LENGTH
 
 ROOT = Path(__file__).resolve().parent.parent
 DISK = ROOT / "systems" / "disk.yaml"
@@ -175,9 +175,9 @@ def test_solve_on_the_terminal(folder: Path) -> None:
 
 
 def test_solve_styled_table_shows_rich_markup_as_text() -> None:
-    from holocon.load import load_system_text
+    from holocon.io.load import load_system_text
     from holocon.render.table import render_table
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     title = yaml_string("[red]x[/red] [/nothing] \x1b[2J Disk")
     with_markup = re.sub(r"(?m)^title: .*$", lambda match: "title: " + title, DISK.read_text(encoding="utf-8"))
@@ -216,7 +216,7 @@ def test_report_tex_names_a_plot_latex_can_read(folder: Path) -> None:
 
 
 def test_a_failing_pdflatex_names_its_error(tmp_path: Path) -> None:
-    from holocon.report import ReportError, compile_pdf
+    from holocon.render.report import ReportError, compile_pdf
 
     with pytest.raises(ReportError) as raised:
         compile_pdf("\\documentclass{article}\\begin{document}\\undefinedmacro \x1b[2J\\end{document}\n", {})

@@ -11,8 +11,8 @@ import pytest
 import sympy
 
 from conftest import REPO, derived
-from holocon.derive import EXPLICIT_MAX_TERMS, derive, explicit_estimate, implicit_reason, with_mu
-from holocon.load import load_system_text
+from holocon.symbolic.derive import EXPLICIT_MAX_TERMS, derive, explicit_estimate, implicit_reason, with_mu
+from holocon.io.load import load_system_text
 from holocon.render.json import render_derivation
 
 sys.path.insert(0, str(REPO / "benchmarks"))

@@ -1,4 +1,4 @@
-"""holocon.linearize against independent routes: textbook formulas, minimal coordinates, sympy.physics.mechanics."""
+"""holocon.analysis.linearize against independent routes: textbook formulas, minimal coordinates, sympy.physics.mechanics."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import sympy
 from scipy.integrate import solve_ivp
 from scipy.linalg import eigh
 
-from holocon.linearize import Linearization, LinearizeError, floquet_sweep, linearize, prepare
-from holocon.load import load_system, load_system_text
+from holocon.analysis.linearize import Linearization, LinearizeError, floquet_sweep, linearize, prepare
+from holocon.io.load import load_system, load_system_text
 from tests.conftest import SYSTEM_FILES
 
 
@@ -280,9 +280,9 @@ def test_record_is_frozen_and_import_holocon_stays_free_of_numpy():
     result = run("caldirola-kanai")
     with pytest.raises(dataclasses.FrozenInstanceError):
         result.mu = 1.0  # type: ignore[misc]
-    code = "import sys, holocon; assert 'numpy' not in sys.modules; f = holocon.linearize; assert callable(f); print(f.__module__)"
+    code = "import sys, holocon; assert 'numpy' not in sys.modules; f = holocon.analysis.linearize; assert callable(f); print(f.__module__)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "holocon.linearize"
+    assert out.strip() == "holocon.analysis.linearize"
 
 
 def test_about_names_must_be_coordinates():

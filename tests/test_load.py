@@ -9,7 +9,7 @@ import sympy
 
 from conftest import PENDULUM_TEXT, SYSTEM_FILES, SYSTEM_IDS
 from holocon.errors import SystemFileError
-from holocon.load import MAX_FILE_BYTES, builtin_systems, load_system, load_system_text
+from holocon.io.load import MAX_FILE_BYTES, builtin_systems, load_system, load_system_text
 
 BASE = PENDULUM_TEXT
 

@@ -20,7 +20,7 @@ import sympy
 from sympy.physics.mechanics import LagrangesMethod, dynamicsymbols
 
 from conftest import SYSTEMS_DIR, derived
-from holocon.load import load_system
+from holocon.io.load import load_system
 
 t = dynamicsymbols._t
 mu = sympy.Symbol("mu")
@@ -258,8 +258,8 @@ def test_helix_bead_has_a_closed_form_through_sin_squared_plus_cos_squared() -> 
     """
     import numpy as np
 
-    from holocon.closed_form import find_closed_form, pythagorean
-    from holocon.initial import InitialState
+    from holocon.symbolic.closed_form import find_closed_form, pythagorean
+    from holocon.numeric.initial import InitialState
 
     system = load_system(str(SYSTEMS_DIR / "helix.yaml"))
     values = dict(system.parameter_values)

@@ -1,4 +1,4 @@
-"""The records in notebooks: typeset reprs, to_pandas/to_xarray, and holocon.derive/solve from a path or name."""
+"""The records in notebooks: typeset reprs, to_pandas/to_xarray, and holocon.symbolic.derive/solve from a path or name."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from holocon.render.text import render_derivation
 
 @pytest.fixture(scope="module")
 def disk_solution() -> holocon.Solution:
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     return solve(loaded(str(SYSTEMS_DIR / "disk.yaml")), mu=0.1, t_end=4.0, samples=9)
 
@@ -86,7 +86,7 @@ def test_solution_markdown_and_latex_show_closed_form_samples_and_diagnostics(di
 
 
 def test_solution_table_in_a_notebook_is_a_spread_subset():
-    from holocon.solve import solve
+    from holocon.numeric.integrate import solve
 
     solution = solve(loaded(str(SYSTEMS_DIR / "disk.yaml")), t_end=10.0, samples=101)
     markdown = notebook.solution_markdown(solution)
@@ -133,19 +133,19 @@ def test_a_missing_file_is_a_clear_error():
 
 
 CHECK = """
-import sys
+import inspect
 {imports}
-assert callable(holocon.solve), type(holocon.solve)
-# reaching holocon.solve.solve with the built-in disk loaded is enough here (the solve itself is tested in-process):
+assert inspect.isfunction(holocon.solve) and inspect.isfunction(holocon.sweep) and inspect.isfunction(holocon.derive)
+# reaching the solve with the built-in disk loaded is enough here (the solve itself is tested in-process):
 # its first check refuses one sample
 try:
     holocon.solve("disk", samples=1)
 except holocon.UsageError as error:
     assert error.message == "at least 2 samples are needed, got 1", error.message
 else:
-    raise AssertionError("holocon.solve did not reach the solve function")
-import holocon.solve as module
-assert module.consistent_initial_state and module.solve is not module and callable(module.solve)
+    raise AssertionError("holocon.solve did not reach the solve")
+import holocon.numeric.integrate as module
+assert callable(module.solve) and module.solve is not holocon.solve
 print("ok")
 """
 
@@ -154,14 +154,14 @@ print("ok")
     "imports",
     [
         "import holocon",
-        "import holocon.solve\nimport holocon",
-        "from holocon.solve import solve\nimport holocon",
+        "import holocon.numeric.integrate\nimport holocon",
+        "from holocon.numeric.integrate import solve\nimport holocon",
         "from holocon import solve\nimport holocon\nassert solve is holocon.solve",
-        "import holocon\nfrom holocon.solve import solve\nassert holocon.solve.solve is solve",
+        "import holocon\nimport holocon.analysis.sweep\nimport holocon.symbolic.derive",
     ],
     ids=["lazy", "module-first", "function-first", "from-package", "package-first"],
 )
-def test_holocon_solve_is_callable_whatever_was_imported_first(imports):
+def test_holocon_solve_is_a_function_whatever_was_imported_first(imports):
     script = CHECK.format(imports=imports)
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
     assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr
@@ -173,7 +173,7 @@ def test_import_holocon_loads_neither_numpy_nor_scipy():
         import holocon
         holocon.derive, holocon.load_system, holocon.Solution
         assert "solve" in dir(holocon)
-        print(sorted(name for name in ("numpy", "scipy", "pandas", "holocon.solve") if name in sys.modules))
+        print(sorted(name for name in ("numpy", "scipy", "pandas", "holocon.numeric.integrate") if name in sys.modules))
     """)
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=False)
     assert run.returncode == 0, run.stderr
@@ -186,8 +186,8 @@ def test_unknown_attribute_is_an_attribute_error():
 
 
 def test_a_solution_from_the_code_cache_displays_the_same(tmp_path, monkeypatch, disk_solution):
-    from holocon.numeric import system_info
-    from holocon.solve import solve
+    from holocon.numeric.model import system_info
+    from holocon.numeric.integrate import solve
 
     monkeypatch.setenv("HOLOCON_CACHE_DIR", str(tmp_path))
     system = loaded(str(SYSTEMS_DIR / "disk.yaml"))

@@ -1,4 +1,4 @@
-"""holocon.numeric: the generated per-step linear system against the derivation's explicit solution."""
+"""holocon.numeric.model: the generated per-step linear system against the derivation's explicit solution."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from conftest import derived, loaded
-from holocon.derive import derive
-from holocon.numeric import build_numeric_model
-from holocon.solve import consistent_initial_state, initial_values, parameter_values
+from holocon.symbolic.derive import derive
+from holocon.numeric.model import build_numeric_model
+from holocon.numeric.integrate import consistent_initial_state, initial_values, parameter_values
 
 
 def _manifold_state(path: Path):
@@ -78,8 +78,8 @@ def test_a_system_without_constraints_solves_with_the_mass_matrix_alone() -> Non
 import ast  # noqa: E402
 import sys  # noqa: E402
 
-from holocon.load import load_system_text  # noqa: E402
-from holocon.numeric import (  # noqa: E402
+from holocon.io.load import load_system_text  # noqa: E402
+from holocon.numeric.model import (  # noqa: E402
     NumericCode,
     UnsafeSource,
     choose_layout,
@@ -197,7 +197,7 @@ def test_a_refused_source_stays_refused_after_accepted_ones() -> None:
 
 def test_tidied_source_computes_the_same_numbers() -> None:
     """Float literals and (x*x) for x**2 (exponents and other bases untouched) give lambdify's numbers."""
-    from holocon.numeric import _tidy
+    from holocon.numeric.model import _tidy
 
     source = "def f(x, y):\n    a = 2*x**2 - y/x**2 + (x - y)**2 + 3**x + 12345678901234567890*x\n    return [a, 0, -y**2, x**(-2), 9007199254740993/3]\n"
     tidied = _tidy(source)
@@ -212,7 +212,7 @@ def test_tidied_source_computes_the_same_numbers() -> None:
     rng = np.random.default_rng(5)
     for x, y in rng.uniform(-3, 3, (50, 2)):
         assert np.allclose(tidy_f(float(x), float(y)), plain_f(float(x), float(y)), rtol=4e-16, atol=0)
-    x, y = rng.uniform(0.5, 2, (2, 7))  # arrays of states (holocon.ensemble) too
+    x, y = rng.uniform(0.5, 2, (2, 7))  # arrays of states (holocon.numeric.ensemble) too
     for tidy_value, plain_value in zip(tidy_f(x, y), plain_f(x, y)):
         assert np.allclose(tidy_value, plain_value, rtol=4e-16, atol=0)
 
@@ -221,7 +221,7 @@ def test_a_difference_is_one_subtraction_and_a_squared_sum_one_multiplication() 
     """-a + b at the start of an expression is written b - a; the base of a non-symbol square becomes a temporary."""
     import sympy
 
-    from holocon.numeric import _tidy, generate_source
+    from holocon.numeric.model import _tidy, generate_source
 
     source = "def f(a, b, c):\n    d = -a + b\n    return [(-a + b, -a + b*c, c*(-a + b) - c), -a + b + c]\n"
     assert _tidy(source) == "def f(a, b, c):\n    d = b - a\n    return [(b - a, -a + b*c, c*(b - a) - c), b - a + c]\n"
@@ -239,8 +239,8 @@ def test_the_bias_keeps_the_grouping_of_its_constraint_when_that_is_shorter() ->
     """c_k = d^2 f_k/dt^2 at ddot(q) = 0: a rod's 2*(dot(x2) - dot(x1))**2 + ... equals the derivation's expanded bias."""
     import sympy
 
-    from holocon.derive import derive
-    from holocon.numeric import compact_bias
+    from holocon.symbolic.derive import derive
+    from holocon.numeric.model import compact_bias
 
     system = load_system_text(chain_yaml(3), "chain-3")
     derivation = derive(system, explicit=False)
@@ -261,7 +261,7 @@ def test_affine_entries_are_read_off_their_terms() -> None:
     """Entries affine in the state with coefficients of parameters and mu only; products, functions and t are not."""
     import sympy
 
-    from holocon.numeric import affine_part
+    from holocon.numeric.model import affine_part
 
     t, x, y, v, m, g, mu = sympy.symbols("t x y v m g mu")
     outputs = [2 * x - 3 * m * y + m, x * y, sympy.sin(x), -m * mu * v - g * m, t * x, sympy.Integer(5), x**2 + y]
@@ -273,7 +273,7 @@ def test_affine_entries_are_read_off_their_terms() -> None:
 
 def test_a_long_chain_computes_its_affine_entries_as_one_sparse_product() -> None:
     """The 30-chain's M, J and b + Q come from the linear part; the evaluator gives dynamics_values' numbers."""
-    from holocon.numeric import LINEAR_SPLIT_MIN_ENTRIES
+    from holocon.numeric.model import LINEAR_SPLIT_MIN_ENTRIES
 
     system, model, p = _chain_model(30)
     assert model.code.linear is not None and len(model.code.linear.positions) >= LINEAR_SPLIT_MIN_ENTRIES
@@ -312,7 +312,7 @@ def test_a_stored_linear_part_is_checked_before_it_is_used() -> None:
 
 def test_generated_outputs_are_read_into_new_float_arrays() -> None:
     """struct reads a list of numbers; anything else (a complex, a wrong count) is numpy's conversion, as before."""
-    from holocon.numeric import _Floats
+    from holocon.numeric.model import _Floats
 
     floats = _Floats(3)
     values = floats([1.5, 2, np.float64(-0.25)])
@@ -355,6 +355,6 @@ def test_what_lambdify_writes_is_accepted_and_runs_with_numpy_alone() -> None:
     for name, source in model.code.sources.items():
         assert validate_source(source)
         function = function_from_source(source, name)
-        assert set(function.__globals__) <= {"__builtins__", "pi", "e", *__import__("holocon.numeric").numeric.FUNCTION_NAMES}
+        assert set(function.__globals__) <= {"__builtins__", "pi", "e", *__import__("holocon.numeric.model").numeric.FUNCTION_NAMES}
         assert function.__globals__["__builtins__"] == {}
     assert isinstance(ast.parse(model.code.sources["dynamics"]).body[0], ast.FunctionDef)

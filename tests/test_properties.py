@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from conftest import SYSTEM_FILES, SYSTEM_IDS, derived
 from holocon.errors import ExpressionError, HoloconError
-from holocon.expr import MAX_DIGITS, MAX_EXPONENT, Namespace, parse_expression, to_text
+from holocon.io.expr import MAX_DIGITS, MAX_EXPONENT, Namespace, parse_expression, to_text
 
 x, y, t, mu, m = (sympy.Symbol(name, real=True) for name in ("x", "y", "t", "mu", "m"))
 xd, yd = sympy.Symbol("dot(x)", real=True), sympy.Symbol("dot(y)", real=True)

@@ -1,4 +1,4 @@
-"""holocon.rational: expressions into sympy's field of rational functions, checked against sympy.sfield itself."""
+"""holocon.symbolic.rational: expressions into sympy's field of rational functions, checked against sympy.sfield itself."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sympy.polys.fields import sfield
 
-from holocon.rational import as_fraction, in_one_field, in_own_field
+from holocon.symbolic.rational import as_fraction, in_one_field, in_own_field
 
 X, Y = sympy.symbols("x y", real=True)
 A = sympy.Symbol("a", positive=True)
@@ -92,7 +92,7 @@ def test_in_one_field_holds_every_expression_and_in_own_field_keeps_its_generato
 def test_sums_over_one_denominator_equal_the_fields_arithmetic() -> None:
     """sum_quotients and linear_combination against the field's own sums: denominators that share integer,
     monomial and polynomial parts (x + 1 and 2 y (x + 1)**2), repeated ones, and fractions over QQ."""
-    from holocon.rational import linear_combination
+    from holocon.symbolic.rational import linear_combination
 
     field, (a, b, c, d) = in_one_field([X / (X + 1), Y / (2 * Y * (X + 1) ** 2), 3 / (A * T), (X + T) / (X + 1)])
     terms = [(a, b), (c,), (d, a), (b, b, c), (a,), (d,)]

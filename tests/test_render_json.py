@@ -8,7 +8,7 @@ from pathlib import Path
 import sympy
 
 from conftest import derived
-from holocon.expr import Namespace, parse_expression
+from holocon.io.expr import Namespace, parse_expression
 from holocon.model import Derivation
 from holocon.render import json as render_json
 

@@ -14,11 +14,11 @@ import numpy as np
 import sympy
 
 from conftest import REPO, SYSTEMS_DIR, loaded
-from holocon.calculus import total_derivative
-from holocon.canonical import canonical
-from holocon.derive import derive
-from holocon.expr import Namespace, parse_expression
-from holocon.load import load_system_text
+from holocon.symbolic.calculus import total_derivative
+from holocon.symbolic.canonical import canonical
+from holocon.symbolic.derive import derive
+from holocon.io.expr import Namespace, parse_expression
+from holocon.io.load import load_system_text
 from holocon.model import Derivation, System
 from holocon.render import json as render_json
 from holocon.render import latex, text

@@ -10,9 +10,9 @@ import pytest
 import sympy
 
 from conftest import SYSTEMS_DIR, derived, loaded
-from holocon.derive import derive
+from holocon.symbolic.derive import derive
 from holocon.errors import UsageError
-from holocon.expr import Namespace, parse_expression
+from holocon.io.expr import Namespace, parse_expression
 from holocon.render import text
 from update_golden import GOLDEN_DIR, UPDATE_HINT, golden_outputs
 

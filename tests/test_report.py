@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from holocon.errors import EXIT_SYSTEM, EXIT_USAGE
-from holocon.report import ReportError, compile_pdf, first_error, write_report
+from holocon.render.report import ReportError, compile_pdf, first_error, write_report
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
@@ -135,8 +135,8 @@ def test_a_failing_compiler_leaves_the_old_pdf_and_writes_the_tex(tmp_path: Path
     """write_report with a compiler that fails: the .pdf is not replaced, the .tex is written beside it."""
     from conftest import loaded
 
-    from holocon.cache import cached_derive
-    from holocon.report import solutions_for
+    from holocon.io.cache import cached_derive
+    from holocon.render.report import solutions_for
 
     system = loaded(str(REPO / "systems" / "disk.yaml"))
     derivation = cached_derive(system, with_canonical=True)

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sympy.polys.fields import sfield
 
-from holocon.simplify import (
+from holocon.symbolic.simplify import (
     factor_terms, quick_cancel, reduce_fraction, reduce_polynomial, remainder_modulo, shortest, split_factors, tidy,
 )
 

@@ -1,4 +1,4 @@
-"""holocon.solve against independent routes: the paper's closed form, the pendulum in its angle, the rotating wire."""
+"""holocon.numeric.integrate against independent routes: the paper's closed form, the pendulum in its angle, the rotating wire."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import sympy
 from scipy.integrate import solve_ivp
 
 from holocon.errors import SolveError, SystemFileError, UsageError
-from holocon.load import load_system, load_system_text
-from holocon.numeric import build_numeric_model
-from holocon.solve import consistent_initial_state, solve
+from holocon.io.load import load_system, load_system_text
+from holocon.numeric.model import build_numeric_model
+from holocon.numeric.integrate import consistent_initial_state, solve
 
 DISK = load_system("disk")
 PENDULUM = load_system("pendulum")

@@ -1,4 +1,4 @@
-"""holocon.sweep: plans, rows, writers, resume, and the same bytes from every engine (Dask workers killed included)."""
+"""holocon.analysis.sweep: plans, rows, writers, resume, and the same bytes from every engine (Dask workers killed included)."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ from conftest import REPO, SYSTEMS_DIR
 
 import holocon
 from holocon.errors import UsageError
-from holocon.load import load_system
-from holocon.solve import solve
-from holocon.sweep import Engine, Outputs, Settings, execute, make_plan, parse_values, parts_directory
+from holocon.io.load import load_system
+from holocon.numeric.integrate import solve
+from holocon.analysis.sweep import Engine, Outputs, Settings, execute, make_plan, parse_values, parts_directory
 
 PENDULUM = SYSTEMS_DIR / "pendulum.yaml"
 DOUBLE = SYSTEMS_DIR / "double-pendulum.yaml"
@@ -71,7 +71,7 @@ def test_grid_zip_and_random_plans(pendulum) -> None:
 
 
 def test_rows_agree_with_individual_solves(pendulum) -> None:
-    """The target's test: a 200-run sweep, every run within 1e-8 (relative) of holocon.solve, residuals <= 1e-8."""
+    """The target's test: a 200-run sweep, every run within 1e-8 (relative) of holocon.numeric.integrate, residuals <= 1e-8."""
     frame = holocon.sweep(pendulum, mu="0:0.5:10", initial={"x": "-0.9:0.9:20"}, samples=11, batch_size=64)
     assert len(frame) == 200 and (frame["status"] == "ok").all()
     assert frame["constraint_residual"].max() <= 1e-8
@@ -208,7 +208,7 @@ def test_import_holocon_and_derive_stay_light() -> None:
     code = (
         "import sys, holocon\n"
         f"assert not [m for m in {heavy!r} if m in sys.modules], 'import holocon'\n"
-        "assert callable(holocon.sweep)\n"
+        "assert callable(holocon.analysis.sweep)\n"
         "from holocon.cli import main\n"
         "try:\n    main(['derive', 'pendulum', '--section', 'equations', '--no-cache'])\n"
         "except SystemExit:\n    pass\n"

@@ -24,7 +24,7 @@ import pytest
 import sympy
 
 from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
-from holocon.derive import with_mu
+from holocon.symbolic.derive import with_mu
 
 Embedding = Callable[[Mapping[str, sympy.Symbol], sympy.Symbol, tuple[sympy.Expr, ...]], dict[str, sympy.Expr]]
 

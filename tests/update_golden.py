@@ -6,9 +6,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from holocon.derive import derive
+from holocon.symbolic.derive import derive
 from holocon.errors import HoloconError
-from holocon.load import load_system
+from holocon.io.load import load_system
 from holocon.model import Derivation
 from holocon.render import latex, text
 

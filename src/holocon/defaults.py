@@ -4,7 +4,7 @@ from __future__ import annotations
 
 METHODS = ("auto", "closed-form", "numeric")
 INTEGRATOR = "DOP853"
-# --integrator: auto is DOP853, switching to LSODA where stiffness shows (holocon.solve); the others are scipy's.
+# --integrator: auto is DOP853, switching to LSODA where stiffness shows (holocon.numeric.integrate); the others are scipy's.
 INTEGRATORS = ("auto", "DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 # Points per curve of --plot, from the integrator's dense output: more than a plot's width in pixels,
 # so curves are smooth whatever --samples is (which stays the number of table/CSV/JSON rows).

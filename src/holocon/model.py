@@ -32,7 +32,7 @@ class Parameter:
 class Shape:
     """One element of a drawing: a rod, string, spring, line, mass, trace or circle through named points."""
 
-    kind: str  # one of holocon.load.DRAW_SHAPES
+    kind: str  # one of holocon.io.load.DRAW_SHAPES
     points: tuple[str, ...]  # names of Drawing.points
     radius: sympy.Expr | None = None  # circle only
     angle: sympy.Expr | None = None  # circle only: a marker at this angle (rad, counter-clockwise from +x)
@@ -144,7 +144,7 @@ class Derivation:
     mass_matrix: sympy.Matrix  # of L0: d2 L0 / dqdot_i dqdot_j
     constraint_jacobian: sympy.Matrix  # df_k/dq_i
     mu_zero: MuZero
-    canonical: object | None = None  # holocon.canonical.Canonical, when derived
+    canonical: object | None = None  # holocon.symbolic.canonical.Canonical, when derived
     # "explicit": accelerations and multipliers solved; "mass_matrix": left implicit in
     # M qdd - J^T Lambda = forcing, J qdd = -constraint_bias, lambda_k = Lambda_k exp(mu t)
     form: str = "explicit"

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from holocon.errors import SystemFileError, UsageError
 from holocon.escape import matplotlib_text, one_line
-from holocon.files import replacing
+from holocon.io.files import replacing
 from holocon.model import Drawing, Solution, System
 from holocon.render.plot import plain_text
 
@@ -98,7 +98,7 @@ class Scene:
 
 
 def scene(system: System, solution: Solution) -> Scene:
-    """The drawing evaluated at every sample of the solution (one numpy function, generated and validated as holocon.numeric's)."""
+    """The drawing evaluated at every sample of the solution (one numpy function, generated and validated as holocon.numeric.model's)."""
     import numpy as np
 
     drawing = _drawing(system)
@@ -120,7 +120,7 @@ def scene(system: System, solution: Solution) -> Scene:
     for what, part in (("width", drawing.width), ("height", drawing.height)):
         if part is not None:
             labelled.append((part, f"the {what} of 'view'", "draw.view"))
-    from holocon.numeric import function_from_source, generate_source
+    from holocon.numeric.model import function_from_source, generate_source
 
     function = function_from_source(generate_source(symbols, [part for part, _, _ in labelled]), "drawing")
     with np.errstate(all="ignore"):
@@ -482,7 +482,7 @@ def animate(
 def command_line_problem(files: Sequence[str], path: Path | None, speed: float | None, mus: Sequence[float]) -> tuple[UsageError, str] | None:
     """What is wrong with --animate and --speed, before any work (exit status 2), and the file it concerns ('' for none)."""
     from holocon.errors import HoloconError
-    from holocon.load import load_system, resolve_system_path
+    from holocon.io.load import load_system, resolve_system_path
 
     if path is None:
         return (UsageError("--speed goes with --animate", "add --animate FILE.gif"), "") if speed is not None else None

@@ -15,7 +15,7 @@ from holocon.model import Derivation, System
 if TYPE_CHECKING:
     import sympy
 
-# holocon.expr and render.sections (sympy) are imported by the derivation documents only: a cached solve
+# holocon.io.expr and render.sections (sympy) are imported by the derivation documents only: a cached solve
 # writes its JSON without sympy.
 
 
@@ -41,7 +41,7 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
     names = system.coordinate_names
     # mass matrices, equations and the canonical part print the same expressions again (365 prints of 139
     # distinct ones for the 6-chain)
-    from holocon.expr import text_printer
+    from holocon.io.expr import text_printer
     from holocon.render.sections import implicit_note
 
     text = text_printer()
@@ -121,9 +121,9 @@ def _legendre_document(
 
 
 def canonical_document(canonical, text: Callable[[sympy.Expr], str] | None = None) -> dict[str, Any]:
-    """The keys `hamiltonian`, `hamilton_equations`, `reduced`, `energy` of a holocon.canonical.Canonical."""
+    """The keys `hamiltonian`, `hamilton_equations`, `reduced`, `energy` of a holocon.symbolic.canonical.Canonical."""
     if text is None:
-        from holocon.expr import to_text as text
+        from holocon.io.expr import to_text as text
     hamiltonian, equations = _legendre_document(canonical.hamiltonian.transform, canonical.hamiltonian.note, text)
     hamiltonian["multipliers"] = {f"lambda_{k + 1}": text(value) for k, value in enumerate(canonical.hamiltonian.multipliers)}
     reduced = canonical.reduced
@@ -204,7 +204,7 @@ def _closed_text(expr: object) -> str:
     """A closed-form expression in holocon's language: as printed when cached, else printed now (imports sympy)."""
     if isinstance(getattr(expr, "text", None), str):
         return expr.text
-    from holocon.expr import to_text
+    from holocon.io.expr import to_text
 
     return to_text(expr)
 

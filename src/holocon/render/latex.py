@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 import sympy
 
 from holocon.escape import latex_text
-from holocon.expr import as_expr
+from holocon.io.expr import as_expr
 from holocon.model import Derivation
 from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
 

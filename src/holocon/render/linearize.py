@@ -1,4 +1,4 @@
-"""A Linearization (holocon.linearize) as plain text, LaTeX, or the JSON document of docs/json-output.md."""
+"""A Linearization (holocon.analysis.linearize) as plain text, LaTeX, or the JSON document of docs/json-output.md."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Any
 
 import sympy
 
-from holocon.expr import to_text
+from holocon.io.expr import to_text
 from holocon.render.json import _header, _number, dumps
 from holocon.render.latex import PREAMBLE, block_body, escape
 from holocon.render.latex import math as latex_math
@@ -245,7 +245,7 @@ def plot_sweep(results: Sequence, parameter: str, path, title: str = "") -> None
     matplotlib.use("Agg", force=True)
     from matplotlib.figure import Figure
 
-    from holocon.files import replacing
+    from holocon.io.files import replacing
 
     values = [r.parameters[parameter] for r in results]
     largest = [max(abs(v) for v in r.floquet_multipliers) for r in results]

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from holocon.escape import matplotlib_text
-from holocon.files import replacing
+from holocon.io.files import replacing
 from holocon.model import Solution
 
 TITLE_WIDTH = 120  # characters of a title set in a figure (a longer one is shortened with ' ...')

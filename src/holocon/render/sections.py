@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.derive import implicit_reason
+from holocon.symbolic.derive import implicit_reason
 from holocon.errors import UsageError
 from holocon.model import Derivation
 
@@ -218,7 +218,7 @@ def mu_zero_section(derivation: Derivation) -> Block:
 
 
 def _legendre_rows(transform, note: str, name: str) -> list[Row]:
-    """Velocities in canonical variables, the Hamiltonian `name` and Hamilton's equations of a holocon.canonical.Legendre."""
+    """Velocities in canonical variables, the Hamiltonian `name` and Hamilton's equations of a holocon.symbolic.canonical.Legendre."""
     if transform is None:
         return [Line((note,))]
     rows: list[Row] = [

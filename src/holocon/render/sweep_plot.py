@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from holocon.escape import matplotlib_text
-from holocon.files import replacing
+from holocon.io.files import replacing
 from holocon.render.plot import TITLE_WIDTH, plain_text
 
 

@@ -55,7 +55,7 @@ def latex_expression(expr: sympy.Expr) -> str:
     commands sympy's printer emits, balanced braces): a damaged entry is set as escaped text, never as LaTeX.
     """
     if hasattr(expr, "latex"):
-        from holocon.numeric import UnsafeSource, check_printed_latex
+        from holocon.numeric.model import UnsafeSource, check_printed_latex
 
         try:
             return check_printed_latex(expr.latex)

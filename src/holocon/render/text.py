@@ -13,7 +13,7 @@ from sympy.printing.pretty.pretty import PrettyPrinter
 from sympy.printing.pretty.stringpict import prettyForm
 
 from holocon.escape import terminal
-from holocon.expr import as_expr, to_text
+from holocon.io.expr import as_expr, to_text
 from holocon.model import Derivation
 from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
 

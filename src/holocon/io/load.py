@@ -20,10 +20,10 @@ from pathlib import Path
 import sympy
 import yaml
 
-from holocon.calculus import total_derivative
+from holocon.symbolic.calculus import total_derivative
 from holocon.errors import ExpressionError, SourcePosition, SystemFileError
 from holocon.escape import one_line
-from holocon.expr import (
+from holocon.io.expr import (
     CONSTANTS,
     DERIVATIVE_FUNCTIONS,
     FUNCTIONS,

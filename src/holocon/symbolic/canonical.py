@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.calculus import derivative_matrix, expanded_size, operation_count, permanent_size, total_derivative, within
-from holocon.derive import (
+from holocon.symbolic.calculus import derivative_matrix, expanded_size, operation_count, permanent_size, total_derivative, within
+from holocon.symbolic.derive import (
     EXPLICIT_MAX_TERMS,
     Kinematics,
     choose_manifold,
@@ -46,9 +46,9 @@ from holocon.derive import (
     velocity_hessian,
 )
 from holocon.errors import DerivationError
-from holocon.expr import as_expr, remembering, to_text
+from holocon.io.expr import as_expr, remembering, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
-from holocon.simplify import CANCEL_MAX_OPS, cancel_fraction, factor_terms, has_denominator, shortest, tidy
+from holocon.symbolic.simplify import CANCEL_MAX_OPS, cancel_fraction, factor_terms, has_denominator, shortest, tidy
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
 # _light skips cancel above this many operations x symbols: the double pendulum's multipliers in canonical

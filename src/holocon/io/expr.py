@@ -57,7 +57,7 @@ MAX_DEPTH = 60  # nesting levels (a long sum or product a + b + c + ... counts a
 # A long flat sum (the kinetic energy of a 100-link chain: ~2,400 nodes, 3,700 characters) is no danger:
 # sympy adds its terms in one Add. Such a sum may have up to MAX_SUM_TERMS terms (nested sums and signs
 # count as the same sum) of MAX_NODES nodes and MAX_LENGTH characters each; the whole is bounded by the file
-# size (MAX_SUM_LENGTH, holocon.load's limit) and the per-file time limit. Products, powers, depth, digits
+# size (MAX_SUM_LENGTH, holocon.io.load's limit) and the per-file time limit. Products, powers, depth, digits
 # and exponents keep their limits everywhere.
 MAX_SUM_TERMS = 512
 MAX_SUM_LENGTH = 256 * 1024
@@ -683,7 +683,7 @@ _PRINTER = _InputLanguagePrinter({"order": None})
 
 def to_text(expr: sympy.Expr, printer: StrPrinter = _PRINTER) -> str:
     """Print a sympy expression in the input language (reads back with parse_expression); a cached closed form as stored."""
-    if type(expr).__name__ == "PrintedExpression":  # holocon.solve's record of an expression printed by this function
+    if type(expr).__name__ == "PrintedExpression":  # holocon.numeric.integrate's record of an expression printed by this function
         return expr.text
     return printer.doprint(as_expr(expr))
 

@@ -1,6 +1,6 @@
 """The motion of a system: consistent initial state, closed form where one exists, numerical integration.
 
-Numerics: the index-1 equations of holocon.numeric are integrated by one scipy OdeSolver run over the whole
+Numerics: the index-1 equations of holocon.numeric.model are integrated by one scipy OdeSolver run over the whole
 interval (DOP853 by default), stepped by hand: samples and plot points come from the solver's dense output,
 and after every step the constraint residuals are measured; when they exceed PROJECTION_THRESHOLD the state
 is projected back onto the constraint manifold (positions by Gauss-Newton steps with J, velocities onto
@@ -17,7 +17,7 @@ BDF while the problem is stiff) from that point, with a note in the diagnostics.
 on a pendulum carrying a mass on a spring of k = 1e8 at rtol 1e-10 it finished in 22,000 evaluations, where
 DOP853 took 1,040,000 and Radau and BDF had covered less than 5 % of the interval after 300,000.
 
-The initial state is holocon.initial's, the closed form holocon.closed_form's (cached as generated code, so
+The initial state is holocon.numeric.initial's, the closed form holocon.symbolic.closed_form's (cached as generated code, so
 that a cached solve evaluates it without sympy).
 """
 
@@ -36,7 +36,7 @@ from holocon.defaults import (
     DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, INTEGRATORS, METHODS,
 )
 from holocon.errors import SolveError, UsageError
-from holocon.initial import (  # noqa: F401  (re-exported: callers import them from here)
+from holocon.numeric.initial import (  # noqa: F401  (re-exported: callers import them from here)
     InconsistentInitialError,
     InitialState,
     check_names,
@@ -46,7 +46,7 @@ from holocon.initial import (  # noqa: F401  (re-exported: callers import them f
 )
 from holocon.limits import MAX_SAMPLES, check_count, check_samples, check_solution_size
 from holocon.model import Solution, frozen_mapping
-from holocon.numeric import (
+from holocon.numeric.model import (
     NumericModel,
     SystemInfo,
     build_numeric_model,
@@ -376,7 +376,7 @@ def _closed_numeric(
     system: System | SystemInfo, info: SystemInfo, mu: float, values: Mapping[str, float], state: InitialState, use_cache: bool,
 ) -> _ClosedNumeric:
     """The closed form and its evaluation code: from the code cache (no sympy), else found (sympy) and cached."""
-    from holocon.cache import cached_text
+    from holocon.io.cache import cached_text
 
     options = _closed_code_options(mu, values, state)
     stored = cached_text("closed-form-code", info.text, info.source, options, None, use_cache=use_cache, check=_parse_closed_code)
@@ -389,8 +389,8 @@ def _closed_numeric(
                               bool(data["multipliers"]))
     if isinstance(system, SystemInfo):
         system = system.load()
-    from holocon.cache import cached
-    from holocon.closed_form import ClosedForm, find_closed_form
+    from holocon.io.cache import cached
+    from holocon.symbolic.closed_form import ClosedForm, find_closed_form
 
     closed = cached("closed-form", system, options, lambda: find_closed_form(system, mu, dict(values), state), ClosedForm, use_cache=use_cache)
     text, evaluate, multipliers = _closed_code(system, closed)
@@ -414,8 +414,8 @@ def _closed_code(system: System, closed: Any) -> tuple[str, Callable | None, boo
         return json.dumps({"expressions": None, "reason": closed.reason}), None, False
     import sympy
 
-    from holocon.expr import to_text
-    from holocon.numeric import generate_source
+    from holocon.io.expr import to_text
+    from holocon.numeric.model import generate_source
     from holocon.render.table import latex_expression, short_expression
 
     t = system.time

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from holocon.errors import HoloconError
-from holocon.files import replacing
+from holocon.io.files import replacing
 from holocon.model import Derivation, Solution, System
 
 PDFLATEX = "pdflatex"
@@ -169,9 +169,9 @@ def _write_tex(tex: str, plot: Path, output: Path) -> tuple[Path, Path]:
 
 def solutions_for(system: System, mus: Sequence[float], *, t_end: float, samples: int, use_cache: bool) -> list[Solution]:
     """The motion for each mu (default: the file's), with one numeric model for all of them."""
-    from holocon.cache import cached_derive
-    from holocon.numeric import build_numeric_model
-    from holocon.solve import solve
+    from holocon.io.cache import cached_derive
+    from holocon.numeric.model import build_numeric_model
+    from holocon.numeric.integrate import solve
 
     model = build_numeric_model(system, cached_derive(system, use_cache=use_cache, explicit=False))
     return [

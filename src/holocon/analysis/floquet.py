@@ -16,7 +16,7 @@ from fractions import Fraction
 import numpy as np
 import sympy
 
-from holocon.expr import as_expr
+from holocon.io.expr import as_expr
 
 TRIGONOMETRIC = (sympy.sin, sympy.cos, sympy.tan, sympy.sec, sympy.csc, sympy.cot)
 MAX_DENOMINATOR = 64  # frequency ratios p/q with q above this count as incommensurate

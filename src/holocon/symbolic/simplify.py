@@ -20,10 +20,10 @@ from sympy.polys.orderings import lex
 from sympy.polys.polyerrors import BasePolynomialError
 from sympy.polys.rings import PolyElement, PolyRing
 
-from holocon.calculus import expanded_size, operation_count
-from holocon.expr import as_expr
-from holocon import rational
-from holocon.rational import as_fraction
+from holocon.symbolic.calculus import expanded_size, operation_count
+from holocon.io.expr import as_expr
+from holocon.symbolic import rational
+from holocon.symbolic.rational import as_fraction
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
 FACTOR_MAX_OPS = 200  # splitting into factors only on small expressions

@@ -3,10 +3,10 @@
 The numeric model's functions are evaluated on arrays of states (one array per coordinate, one entry per
 run) and the index-1 linear systems [M -J^T; J 0] [qdd; Lambda] = [b + Q; -c] of all the runs are solved
 together (Gaussian elimination vectorised over the runs, on the matrix's sparsity pattern). The method is
-scipy's DOP853 (its coefficients, initial-step rule, error norm and step-size control, with holocon.solve's
+scipy's DOP853 (its coefficients, initial-step rule, error norm and step-size control, with holocon.numeric.integrate's
 rtol/atol defaults), restarted at every sample time from the state projected onto the constraint manifold
-there (holocon.solve.project's Gauss-Newton and minimum-norm velocity steps); the runs agree with
-holocon.solve to about 1e-10 relative. Every run keeps its own t, h and accept/reject decision; the runs
+there (holocon.numeric.integrate.project's Gauss-Newton and minimum-norm velocity steps); the runs agree with
+holocon.numeric.integrate to about 1e-10 relative. Every run keeps its own t, h and accept/reject decision; the runs
 merely advance in lockstep iterations. Error control is therefore per run (each run's own norm, never a
 norm across runs), and a run's result does not depend on which other runs share its batch: every
 operation here is elementwise over runs (no reductions across them, no BLAS calls that mix them), so the
@@ -25,14 +25,14 @@ import sympy
 
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL
 from holocon.model import System
-from holocon.numeric import NumericModel
+from holocon.numeric.model import NumericModel
 
-# DOP853's step-size control constants, as in scipy.integrate (holocon.solve's integrator).
+# DOP853's step-size control constants, as in scipy.integrate (holocon.numeric.integrate's integrator).
 SAFETY = 0.9
 MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
 ERROR_EXPONENT = -1.0 / 8.0  # -1 / (error estimator order 7 + 1)
-PROJECTION_ITERATIONS = 8  # Gauss-Newton steps onto f(q, t) = 0, as holocon.solve.project
+PROJECTION_ITERATIONS = 8  # Gauss-Newton steps onto f(q, t) = 0, as holocon.numeric.integrate.project
 
 
 @dataclass(frozen=True)
@@ -398,7 +398,7 @@ def _attempt(
 def project(
     model: NumericModel, constraints: ConstraintFunctions, t: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """holocon.solve.project for every run: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm).
+    """holocon.numeric.integrate.project for every run: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm).
 
     The minimum-norm steps are J^T (J J^T)^-1 r, which is lstsq's answer for a J of full row rank.
     Returns q, qd and which runs could be projected (a rank-deficient J cannot).
@@ -490,7 +490,7 @@ def _record(
 
 
 def energy_drift(model: NumericModel, times: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """holocon.solve's energy drift per run, (S, n, B) samples: max |h - h(0)| over max(|h(0)|, max |h - V|, max |V - V(0)|)."""
+    """holocon.numeric.integrate's energy drift per run, (S, n, B) samples: max |h - h(0)| over max(|h(0)|, max |h - V|, max |V - V(0)|)."""
     count = q.shape[2]
     h = np.empty((len(times), count))
     v = np.empty((len(times), count))

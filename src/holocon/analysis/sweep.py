@@ -1,7 +1,7 @@
 """Ensembles: one system solved for a grid (or zip, or random sample) of mu, parameter and initial values.
 
 A sweep is planned (SweepPlan: the axes, how they combine, the integration settings), cut into batches of
-consecutive runs, and each batch integrated by holocon.ensemble in one go. Batches run in this process or
+consecutive runs, and each batch integrated by holocon.numeric.ensemble in one go. Batches run in this process or
 on a dask.distributed cluster (--jobs N starts a LocalCluster of N worker processes); the system travels
 to the workers once, as its file text, and each worker builds its numeric model once. Results come back
 in run order and every run's numbers depend only on that run's values, so the rows (and the files
@@ -21,8 +21,6 @@ import itertools
 import json
 import math
 import shutil
-import sys
-import types
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -34,7 +32,7 @@ from holocon.columns import column as user_column
 from holocon.columns import notes as column_notes  # noqa: F401  (re-exported for the command line)
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import ExpressionError, HoloconError, UsageError
-from holocon.files import replacing
+from holocon.io.files import replacing
 from holocon.limits import (
     MAX_BATCH_CELLS,
     MAX_BATCH_SIZE,
@@ -53,8 +51,8 @@ if TYPE_CHECKING:
     import pandas
     import xarray
 
-    from holocon.ensemble import ConstraintFunctions
-    from holocon.numeric import NumericModel
+    from holocon.numeric.ensemble import ConstraintFunctions
+    from holocon.numeric.model import NumericModel
 
 DEFAULT_BATCH_SIZE = 512
 MAX_REMEMBERED_STATES = 100_000
@@ -181,7 +179,7 @@ def parse_number(text: str, what: str) -> float:
     """A number or a constant expression such as pi/6 (the whitelist parser, never eval)."""
     import sympy
 
-    from holocon.expr import Namespace, parse_expression
+    from holocon.io.expr import Namespace, parse_expression
 
     text = text.strip()
     try:
@@ -294,7 +292,7 @@ def make_plan(
     settings: Settings | None = None,
 ) -> SweepPlan:
     """Check the names and values against the system and plan the sweep."""
-    from holocon.initial import check_names
+    from holocon.numeric.initial import check_names
 
     parameters, initial = dict(parameters or {}), dict(initial or {})
     check_names(system, parameters, initial)
@@ -398,9 +396,9 @@ class SystemPayload:
 
 def prepare(system: System, use_cache: bool = True) -> Prepared:
     """Derive (through the disk cache) and generate the numeric functions once."""
-    from holocon.cache import cached_derive
-    from holocon.ensemble import constraint_functions
-    from holocon.numeric import build_numeric_model
+    from holocon.io.cache import cached_derive
+    from holocon.numeric.ensemble import constraint_functions
+    from holocon.numeric.model import build_numeric_model
 
     derivation = cached_derive(system, use_cache=use_cache, explicit=False)
     model = build_numeric_model(system, derivation)
@@ -410,7 +408,7 @@ def prepare(system: System, use_cache: bool = True) -> Prepared:
 @functools.lru_cache(maxsize=4)
 def prepared_from_payload(payload: SystemPayload) -> Prepared:
     """The prepared system of a payload, built once per process (a worker's cache of its numeric model)."""
-    from holocon.load import load_system_text
+    from holocon.io.load import load_system_text
 
     return prepare(load_system_text(payload.text, payload.source), payload.use_cache)
 
@@ -419,8 +417,8 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
     """Integrate one batch of runs and summarise each run in a row."""
     import numpy as np
 
-    from holocon.ensemble import BatchInput, energy_drift, integrate_batch
-    from holocon.initial import consistent_initial_state, initial_values, parameter_values
+    from holocon.numeric.ensemble import BatchInput, energy_drift, integrate_batch
+    from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
 
     system, model = prepared.system, prepared.model
     settings = plan.settings
@@ -735,7 +733,7 @@ def arrow_table(columns: Sequence[str], rows: Sequence[BatchRows], fingerprint: 
     schema = _arrow_schema(columns)
     data = {column: [value for batch in rows for value in batch.columns[column]] for column in columns}
     table = pa.table(data, schema=schema)
-    return table.replace_schema_metadata({"holocon.sweep": fingerprint})
+    return table.replace_schema_metadata({"holocon.analysis.sweep": fingerprint})
 
 
 def fingerprint(system: System, plan: SweepPlan) -> str:
@@ -769,7 +767,7 @@ def read_done(output: Path, columns: Sequence[str], key: str) -> list[BatchRows]
                 raise UsageError(f"--resume: {output} is not a Parquet file this sweep wrote ({error})") from None
             continue  # a part is written atomically, so this is not ours: ignore it
         metadata = table.schema.metadata or {}
-        if metadata.get(b"holocon.sweep", b"").decode() != key or table.column_names != list(columns):
+        if metadata.get(b"holocon.analysis.sweep", b"").decode() != key or table.column_names != list(columns):
             raise UsageError(
                 f"--resume: {path} was written by a different sweep (another system, other values or settings)",
                 "remove it, or run without --resume",
@@ -1003,7 +1001,7 @@ def sweep(
     address) runs the batches on Dask; the results are the same.
     """
     if isinstance(system, (str, Path)):
-        from holocon.load import load_system
+        from holocon.io.load import load_system
 
         system = load_system(system)
     plan = make_plan(
@@ -1019,12 +1017,3 @@ def sweep(
         return frame, trajectory_dataset(system, plan, result)
     return frame
 
-
-class _CallableModule(types.ModuleType):
-    """`holocon.sweep(...)` is the function even once this module (also named holocon.sweep) is imported."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return sweep(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule

@@ -41,13 +41,13 @@ from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 from sympy.polys.polyerrors import BasePolynomialError
 
-from holocon import rational
-from holocon.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
+from holocon.symbolic import rational
+from holocon.symbolic.calculus import derivative_matrix, expanded_size, permanent_size, total_derivative
 from holocon.errors import DerivationError, SystemFileError
-from holocon.expr import exact_number
-from holocon.load import as_system
+from holocon.io.expr import exact_number
+from holocon.io.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
-from holocon.simplify import quick_cancel, reduce_fraction, reduce_modulo, shortest, tidy, tidy_fraction
+from holocon.symbolic.simplify import quick_cancel, reduce_fraction, reduce_modulo, shortest, tidy, tidy_fraction
 
 # The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
 # form unless explicit=True: the shipped systems estimate at most ~10,000 (the Cartesian double pendulum

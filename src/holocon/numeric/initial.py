@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from holocon.errors import SolveError, SystemFileError, UsageError
-from holocon.numeric import NumericModel, SystemInfo
+from holocon.numeric.model import NumericModel, SystemInfo
 
 if TYPE_CHECKING:
     from holocon.model import System
@@ -45,7 +45,7 @@ class InconsistentInitialError(SolveError):
 
 
 def _did_you_mean(name: str, known: Sequence[str]) -> str | None:
-    from holocon.expr import did_you_mean  # sympy: only on the way to an error
+    from holocon.io.expr import did_you_mean  # sympy: only on the way to an error
 
     return did_you_mean(name, known)
 
@@ -114,7 +114,7 @@ def initial_values(
 def _evaluate_initial(system: System, parameters: Mapping[str, float]) -> dict[str, float]:
     import sympy
 
-    from holocon.expr import as_expr
+    from holocon.io.expr import as_expr
 
     numbers = {p.symbol: sympy.Float(parameters[p.name]) for p in system.parameters}
     values: dict[str, float] = {}

@@ -14,7 +14,7 @@ coordinates s:
 
 Without time-dependent constraints or forces, C = mu M, so every mode of natural frequency omega has the
 eigenvalues -mu/2 +- i sqrt(omega**2 - mu**2/4). Periodically driven systems have no equilibrium but a
-periodic orbit; its stability is that of the monodromy matrix (holocon.floquet).
+periodic orbit; its stability is that of the monodromy matrix (holocon.analysis.floquet).
 """
 
 from __future__ import annotations
@@ -26,16 +26,16 @@ from dataclasses import dataclass
 import numpy as np
 import sympy
 
-from holocon.calculus import derivative_matrix
-from holocon.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent
+from holocon.symbolic.calculus import derivative_matrix
+from holocon.symbolic.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent
 from holocon.errors import SolveError, UsageError
-from holocon.expr import did_you_mean, to_text
-from holocon.floquet import TimeDependence, monodromy, time_dependence
-from holocon.initial import _newton as project_positions
-from holocon.initial import check_names, consistent_initial_state, initial_values, parameter_values
+from holocon.io.expr import did_you_mean, to_text
+from holocon.analysis.floquet import TimeDependence, monodromy, time_dependence
+from holocon.numeric.initial import _newton as project_positions
+from holocon.numeric.initial import check_names, consistent_initial_state, initial_values, parameter_values
 from holocon.model import Derivation, System, frozen_mapping
-from holocon.numeric import NumericModel, build_numeric_model
-from holocon.simplify import tidy
+from holocon.numeric.model import NumericModel, build_numeric_model
+from holocon.symbolic.simplify import tidy
 
 NEWTON_ITERATIONS = 60
 FORCE_TOLERANCE = 1e-10  # relative to the forces at the start: an equilibrium's equations at rest vanish to this

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import sympy
 from sympy.core.operations import LatticeOp
 
-from holocon.expr import as_expr
+from holocon.io.expr import as_expr
 
 
 def total_derivative(

@@ -1,6 +1,6 @@
 """Numeric form of a System: the index-1 equations and the constraint functions, generated once as numpy code.
 
-The symbolic pieces come from the derivation's mass-matrix form (holocon.derive, cached on disk by the
+The symbolic pieces come from the derivation's mass-matrix form (holocon.symbolic.derive, cached on disk by the
 CLI): with E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i = M qdd - b the motion obeys
 
     [ M  -J^T ] [ qdd    ]   [ b + Q ]
@@ -9,10 +9,10 @@ CLI): with E_i = d/dt(dL0/dqdot_i) + mu dL0/dqdot_i - dL0/dq_i = M qdd - b the m
 and lambda_k = Lambda_k exp(mu t). Every function takes (t, q, qd, mu, p) or a prefix of it, with q, qd and
 p numpy vectors in the order of system.coordinates and system.parameters; mu and parameters stay
 arguments so that one generated model serves every --mu and --set. The functions are numpy code, so they
-also accept arrays of states (one array per coordinate, one entry per run; holocon.ensemble uses that).
+also accept arrays of states (one array per coordinate, one entry per run; holocon.numeric.ensemble uses that).
 
 The functions are kept as their SOURCE TEXT (`NumericCode`), which the cache stores next to the derivation
-(holocon.cache, a JSON payload, never a pickle of code). Source read back from the cache is executed only
+(holocon.io.cache, a JSON payload, never a pickle of code). Source read back from the cache is executed only
 after `validate_source` has parsed it and found nothing but one function of arithmetic, calls of the numpy
 functions in FUNCTION_NAMES and list/tuple unpacking. This module imports neither sympy nor scipy at its top:
 a cached solve builds its model from text with numpy alone (`model_from_code`).
@@ -32,7 +32,7 @@ benchmarks/numeric.py):
   S = J M^-1 J^T (assembled from J's nonzero entries only) and qdd = M^-1 (b + Q + J^T Lambda);
 - "banded": the same, with S solved as a symmetric positive definite band matrix when its bandwidth is
   small: LAPACK dptsv where S is tridiagonal (a chain), dpbsv otherwise.
-The integration (holocon.solve) limits BLAS to one thread around these small solves.
+The integration (holocon.numeric.integrate) limits BLAS to one thread around these small solves.
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ class SystemInfo(SystemLookups):
 
     def load(self) -> System:
         """The full System of this text (imports sympy)."""
-        from holocon.load import load_system_text
+        from holocon.io.load import load_system_text
 
         return load_system_text(self.text.encode("utf-8"), self.source)
 
@@ -160,7 +160,7 @@ def system_info(system: System | SystemInfo) -> SystemInfo:
     """The plain-data summary of a System (a SystemInfo is returned as it is)."""
     if isinstance(system, SystemInfo):
         return system
-    from holocon.expr import to_text
+    from holocon.io.expr import to_text
 
     return SystemInfo(
         name=system.name, source=system.source, text=system.text, title=system.title, description=system.description,
@@ -583,7 +583,7 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
     """Generate the source of the numeric functions from the derivation's mass-matrix form (mu symbolic)."""
     import sympy
 
-    from holocon.derive import augmented_matrix, derive, energy_function
+    from holocon.symbolic.derive import augmented_matrix, derive, energy_function
 
     if derivation is None:
         derivation = derive(system, explicit=False)
@@ -622,7 +622,7 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
         "energy": generate_source([t, q, qd, p], energy),
         "potential": generate_source([t, q, p], potential),
     }
-    from holocon.expr import as_expr
+    from holocon.io.expr import as_expr
 
     initial = [as_expr(value) for value in system.initial.values()]
     if all(value.free_symbols <= set(p) for value in initial):
@@ -650,7 +650,7 @@ def affine_part(outputs: Sequence[Any], time: Any, state: Sequence[Any]) -> tupl
     (then each entry's constant), read off each sum's terms; an entry whose terms are not of that shape is left out."""
     import sympy
 
-    from holocon.expr import as_expr
+    from holocon.io.expr import as_expr
 
     index = {symbol: k for k, symbol in enumerate(state)}
     positions: list[int] = []
@@ -691,7 +691,7 @@ def compact_bias(constraint: object, bias: object, system: System) -> object:
     For the chain's rods the grouped 2*(dot(x2) - dot(x1))**2 + ... has half the float operations of the
     expanded polynomial (a sixth of the 100-chain's dynamics code).
     """
-    from holocon.calculus import operation_count, second_derivative_at_rest
+    from holocon.symbolic.calculus import operation_count, second_derivative_at_rest
 
     grouped = second_derivative_at_rest(constraint, system.time, system.coordinates, system.velocities)
     return grouped if grouped is not None and operation_count(grouped) < operation_count(bias) else bias
@@ -1074,7 +1074,7 @@ def check_printed_text(text: str) -> str:
 
 
 def check_closed_code(text: str) -> dict[str, Any]:
-    """A cached closed form's JSON (holocon.solve writes it), every field checked before any reaches an output.
+    """A cached closed form's JSON (holocon.numeric.integrate writes it), every field checked before any reaches an output.
 
     The evaluation source is validated as generated code, each expression's names and printed forms as above,
     the reason (shown when there is no closed form) as one line of plain text. UnsafeSource/ValueError otherwise.

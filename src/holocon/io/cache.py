@@ -8,14 +8,14 @@ sha256 of the file's text, the derive options, holocon's version and a fingerpri
 
 followed by the value (a Derivation, or another frozen record of sympy objects) as JSON data: a table of
 expression nodes of an explicit list of classes and the records around them (see "encoding" below; never a
-pickle, and no string ever reaches sympify). Generated numeric code (holocon.numeric's source text, and the
+pickle, and no string ever reaches sympify). Generated numeric code (holocon.numeric.model's source text, and the
 closed form's evaluation code) is stored the same way under the magic "holocon-code", its payload JSON text: `cached_text` reads and writes it, keyed like
 the derivation (`text_key`: the file's text, the options, the version and the engine fingerprint), and it
 imports nothing heavier than hashlib and json, so a cached solve never loads sympy. Code read back is
-executed only after holocon.numeric.validate_source has accepted it. Writes go through a temporary file and os.replace, so concurrent
+executed only after holocon.numeric.model.validate_source has accepted it. Writes go through a temporary file and os.replace, so concurrent
 workers never see half an entry. On reading, anything unexpected (wrong header, key, length or digest,
 an entry not owned by this user or writable by others, a node or record outside the admitted lists, a name
-that is not holocon's, code that holocon.numeric's validator refuses, printed LaTeX with a command sympy does
+that is not holocon's, code that holocon.numeric.model's validator refuses, printed LaTeX with a command sympy does
 not print) makes the entry count as absent: it is rebuilt, never trusted.
 
 The header catches damage, not malice: like any cache, the directory (created 0700) must be private to
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
-from holocon.files import replacing
+from holocon.io.files import replacing
 from holocon.model import frozen_mapping
 
 if TYPE_CHECKING:
@@ -120,13 +120,13 @@ def cached_derive(
     explicit: bool | None = None,
 ) -> Derivation:
     """`derive(system, mu, explicit)` (with its canonical part when asked), from the cache when an intact entry exists."""
-    from holocon.derive import derive
+    from holocon.symbolic.derive import derive
     from holocon.model import Derivation
 
     def compute() -> Derivation:
         derivation = derive(system, mu=mu, explicit=explicit)
         if with_canonical and derivation.canonical is None:
-            from holocon.canonical import canonical
+            from holocon.symbolic.canonical import canonical
 
             derivation = dataclasses.replace(derivation, canonical=canonical(derivation))
         return derivation
@@ -247,8 +247,8 @@ def cached_text(
 
 
 # The cache's own check of each kind of code entry whose fields reach an output, applied whatever check the
-# caller passes: a closed form's printed LaTeX goes into reports (holocon.numeric.check_closed_code).
-TEXT_CHECKS = {"closed-form-code": ("holocon.numeric", "check_closed_code")}
+# caller passes: a closed form's printed LaTeX goes into reports (holocon.numeric.model.check_closed_code).
+TEXT_CHECKS = {"closed-form-code": ("holocon.numeric.model", "check_closed_code")}
 
 
 def _text_check(kind: str) -> Callable[[str], object] | None:
@@ -393,8 +393,8 @@ _SINGLETON_NAMES = ("Zero", "One", "NegativeOne", "Half", "Pi", "Exp1", "Imagina
 _RECORD_NAMES = {
     "holocon.model": ("System", "Parameter", "Shape", "Drawing", "Equation", "MuZero", "Derivation"),
     "holocon.errors": ("SourcePosition",),
-    "holocon.canonical": ("Canonical", "EnergyBalance", "HamiltonEquation", "Hamiltonian", "Legendre", "Reduced"),
-    "holocon.closed_form": ("ClosedForm",),
+    "holocon.symbolic.canonical": ("Canonical", "EnergyBalance", "HamiltonEquation", "Hamiltonian", "Legendre", "Reduced"),
+    "holocon.symbolic.closed_form": ("ClosedForm",),
 }
 # The symbols holocon makes: a name of the language, dot(name), ddot(name), p_name, lambda_k, L0, mu, t.
 _SYMBOL_NAME = re.compile(r"(?:d{1,2}ot\()?[A-Za-z][A-Za-z0-9_]{0,79}\)?")

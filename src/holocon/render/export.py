@@ -26,9 +26,9 @@ from pathlib import Path
 import sympy
 
 from holocon import escape
-from holocon.derive import augmented_matrix
+from holocon.symbolic.derive import augmented_matrix
 from holocon.errors import HoloconError
-from holocon.expr import as_expr
+from holocon.io.expr import as_expr
 from holocon.model import Derivation, System
 
 LANGUAGES = ("python", "c", "fortran", "julia", "octave")

@@ -1,0 +1,138 @@
+"""The public functions: each takes a path, a built-in name or a System, and shares its defaults with the others.
+
+They import the stages they need on their first call, so that `import holocon` stays free of sympy and numpy.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Union
+
+from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
+from holocon.model import Derivation, Solution, System
+
+if TYPE_CHECKING:
+    from holocon.analysis.linearize import Linearization
+    from holocon.analysis.sweep import SweepResult
+    from holocon.render.report import Written
+
+SystemLike = Union[System, str, os.PathLike]
+
+
+def as_system(system: SystemLike) -> System:
+    """A System as given, or the system a path or built-in name holds."""
+    if isinstance(system, System):
+        return system
+    from holocon.io.load import as_system as load
+
+    return load(system)
+
+
+def derive(system: SystemLike, *, mu: float | None = None, explicit: bool | None = None, canonical: bool = False,
+           use_cache: bool = True) -> Derivation:
+    """The equations of motion, accelerations, multipliers, momenta and mu -> 0 limit (mu symbolic by default)."""
+    from holocon.io.cache import cached_derive
+
+    return cached_derive(as_system(system), mu, use_cache=use_cache, with_canonical=canonical, explicit=explicit)
+
+
+def solve(
+    system: SystemLike,
+    *,
+    mu: float | None = None,
+    parameters: Mapping[str, float] | None = None,
+    initial: Mapping[str, float] | None = None,
+    t_end: float = DEFAULT_T_END,
+    samples: int = DEFAULT_SAMPLES,
+    method: str = "auto",
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    integrator: str = "auto",
+    plot_points: int = 0,
+    use_cache: bool = True,
+) -> Solution:
+    """The motion for one mu: a consistent initial state, the closed form where one exists, DOP853 always."""
+    from holocon.numeric.integrate import solve as integrate
+
+    return integrate(
+        as_system(system), mu=mu, parameters=parameters, initial=initial, t_end=t_end, samples=samples, method=method,
+        rtol=rtol, atol=atol, integrator=integrator, plot_points=plot_points, use_cache=use_cache,
+    )
+
+
+def linearize(
+    system: SystemLike,
+    *,
+    about: Mapping[str, float] | None = None,
+    mu: float | None = None,
+    parameters: Mapping[str, float] | None = None,
+    floquet: bool = False,
+    use_cache: bool = True,
+) -> Linearization:
+    """The equilibrium (or, with floquet=True, the periodic orbit) near `about`, its linear equations and stability."""
+    from holocon.analysis.linearize import linearize as linearize_system, prepare
+
+    loaded = as_system(system)
+    prepared = prepare(loaded, derive(loaded, explicit=False, use_cache=use_cache))
+    return linearize_system(loaded, about=about, mu=mu, parameters=parameters, floquet=floquet, prepared=prepared)
+
+
+def export(system: SystemLike, language: str, *, explicit: bool | None = None, use_cache: bool = True) -> str:
+    """The source code of the right-hand side, multipliers and residuals in `language` (mu an argument)."""
+    from holocon.render.export import export_code
+
+    return export_code(derive(system, explicit=explicit, use_cache=use_cache), language)
+
+
+def report(
+    system: SystemLike,
+    output: str | os.PathLike,
+    *,
+    mu: float | tuple[float, ...] | None = None,
+    t_end: float = DEFAULT_T_END,
+    samples: int = DEFAULT_SAMPLES,
+    explicit: bool | None = None,
+    use_cache: bool = True,
+) -> Written:
+    """Write the report of a system (its derivation and its motion for each mu) to a .pdf or .tex file."""
+    from holocon.render.report import solutions_for, write_report
+
+    loaded = as_system(system)
+    mus = () if mu is None else (mu,) if isinstance(mu, (int, float)) else tuple(mu)
+    derivation = derive(loaded, explicit=explicit, canonical=True, use_cache=use_cache)
+    solutions = solutions_for(loaded, mus, t_end=t_end, samples=samples, use_cache=use_cache)
+    return write_report(derivation, solutions, Path(output))
+
+
+def sweep(
+    system: SystemLike,
+    *,
+    mu: object = None,
+    parameters: Mapping[str, object] | None = None,
+    initial: Mapping[str, object] | None = None,
+    zipped: bool = False,
+    random: int | None = None,
+    seed: int = 0,
+    t_end: float = DEFAULT_T_END,
+    samples: int = DEFAULT_SAMPLES,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    trajectories: bool = False,
+    batch_size: int | None = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    client: object | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    use_cache: bool = True,
+) -> object:
+    """Solve `system` for every combination of the given values (a grid, zipped pairs or random draws)."""
+    from holocon.analysis.sweep import DEFAULT_BATCH_SIZE, sweep as sweep_system
+
+    return sweep_system(
+        as_system(system), mu=mu, parameters=parameters, initial=initial, zipped=zipped, random=random, seed=seed,
+        t_end=t_end, samples=samples, rtol=rtol, atol=atol, trajectories=trajectories,
+        batch_size=DEFAULT_BATCH_SIZE if batch_size is None else batch_size, jobs=jobs, scheduler=scheduler,
+        client=client, use_cache=use_cache, progress=progress,
+    )

@@ -1,0 +1,1 @@
+"""Studies built on derive and solve: linearization, Floquet multipliers, parameter sweeps."""

@@ -1,0 +1,1 @@
+"""Reading systems: YAML files and text (load, the whitelist expression parser), the cache, atomic files."""

@@ -1,0 +1,1 @@
+"""The sympy world: kinematics, Euler-Lagrange equations, linear solves, simplification, canonical parts, closed forms."""
