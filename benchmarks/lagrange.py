@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from chain import MU, Chain, lagranges_method, parameter_values  # noqa: E402
+from chain import MU, Chain, lagranges_method, parameter_values
 
 T_END = 10.0
 TOLERANCE = 1e-9

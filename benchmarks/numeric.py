@@ -30,10 +30,9 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from chain import chain_yaml  # noqa: E402
-from lagrange import chain_residual  # noqa: E402
-from run import PYTHON, WARMUP, compare, machine  # noqa: E402
-
+from chain import chain_yaml
+from lagrange import chain_residual
+from run import PYTHON, WARMUP, compare, machine
 
 
 def run_process(command: Sequence[str], env: dict[str, str]) -> tuple[float, str, float]:
@@ -108,7 +107,7 @@ def part_layouts(sizes: Sequence[int], directory: Path, env: dict[str, str]) -> 
     script = r'''
 import json, statistics, sys, time
 import numpy as np
-from holocon.cli.solve import numeric_model
+from holocon.numeric.cached import numeric_model
 from holocon.io.load import load_system
 from holocon.numeric.model import model_from_code
 from holocon.numeric.integrate import single_threaded_blas
@@ -148,13 +147,13 @@ print(json.dumps({"n": base.n, "m": base.m, "auto": auto, "agree": agree,
     ]
     for links in sizes:
         path = chain_file(directory, links)
-        done = subprocess.run([PYTHON, "-c", script, str(path), "7"], capture_output=True, text=True, env=env, cwd=REPO)
+        done = subprocess.run([PYTHON, "-c", script, str(path), "7"], capture_output=True, text=True, env=env, cwd=REPO, check=False)
         if done.returncode != 0:
             lines.append(f"| {links} | FAILED: {done.stderr.strip().splitlines()[-1][:100]} |")
             continue
         data = json.loads(done.stdout.strip().splitlines()[-1])
         us = data["us"]
-        cell = lambda key: f"{us[key]:.0f}" if key in us else "-"  # noqa: E731
+        cell = lambda key, us=us: f"{us[key]:.0f}" if key in us else "-"
         lines.append(
             f"| {links} | {data['n'] + data['m']} | {cell('dense')} | {cell('dense, BLAS threads')} | {cell('schur')} | {cell('banded')}"
             f" | {data['auto']} | {data['agree']:.1e} |"
@@ -195,7 +194,8 @@ def part_cached(runs: int, directory: Path, env: dict[str, str]) -> list[str]:
     results = interleaved(commands, runs, env)
     mine, theirs, as_json = median(results["holocon"]), median(results["reference"]), median(results["holocon-json"])
     reference = json.loads(results["reference"][-1][1])
-    importtime = subprocess.run([PYTHON, "-X", "importtime", *csv[1:]], capture_output=True, text=True, env=env, cwd=REPO)
+    importtime = subprocess.run([PYTHON, "-X", "importtime", *csv[1:]], capture_output=True, text=True, env=env, cwd=REPO,
+                                check=False)
     modules = [line.rsplit("|", 1)[-1].strip() for line in importtime.stderr.splitlines() if line.startswith("import time:")]
     sympy_modules = [name for name in modules if name.split(".")[0] == "sympy"]
     return [

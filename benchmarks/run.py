@@ -30,8 +30,8 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from chain import chain_yaml  # noqa: E402
-from lagrange import TOLERANCE, T_END, chain_residual  # noqa: E402
+from chain import chain_yaml
+from lagrange import T_END, TOLERANCE, chain_residual
 
 PYTHON = sys.executable
 
@@ -39,7 +39,7 @@ PYTHON = sys.executable
 def timed(command: Sequence[str], env: dict[str, str]) -> tuple[float, str]:
     """Wall time of one process and its stdout; a failing process stops the benchmark with its stderr."""
     started = time.perf_counter()
-    done = subprocess.run(list(command), capture_output=True, text=True, env=env, cwd=REPO)
+    done = subprocess.run(list(command), capture_output=True, text=True, env=env, cwd=REPO, check=False)
     elapsed = time.perf_counter() - started
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr.strip()}")

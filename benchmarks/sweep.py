@@ -34,7 +34,7 @@ def pendulum_values(runs: int) -> tuple[list[float], list[float]]:
     """sqrt(runs) initial x = sin(theta0), theta0 in [0.05, 1.5], and as many mu in [0, 1]."""
     import numpy as np
 
-    side = int(round(runs**0.5))
+    side = round(runs**0.5)
     return [float(v) for v in np.sin(np.linspace(0.05, 1.5, side))], [float(v) for v in np.linspace(0.0, 1.0, side)]
 
 
@@ -42,14 +42,14 @@ def time_sweep(system, xs, mus) -> tuple[float, object]:
     import holocon
 
     started = time.perf_counter()
-    frame = holocon.sweep(system, mu=mus, initial={"x": xs})
+    frame = holocon.sweep(system, mu=mus, initial={"x": xs}).runs
     return time.perf_counter() - started, frame
 
 
 def time_solve_loop(system, runs: list[tuple[float, float]]) -> tuple[float, list]:
     from holocon.io.cache import cached_derive
-    from holocon.numeric.model import build_numeric_model
     from holocon.numeric.integrate import solve
+    from holocon.numeric.model import build_numeric_model
 
     model = build_numeric_model(system, cached_derive(system, explicit=False))
     started = time.perf_counter()
@@ -96,7 +96,7 @@ def time_cluster(system, workers: int, mus: list[float], angles: list[float]) ->
     import holocon
 
     started = time.perf_counter()
-    frame = holocon.sweep(system, mu=mus, initial={"x1": angles}, scheduler="local", jobs=workers, batch_size=250)
+    frame = holocon.sweep(system, mu=mus, initial={"x1": angles}, scheduler="local", jobs=workers, batch_size=250).runs
     return time.perf_counter() - started, frame
 
 
@@ -126,7 +126,7 @@ def main() -> None:
     grid = [(mu, x) for mu in mus for x in xs]  # the sweep's run order: mu slowest
     loop_runs = grid[:: max(1, len(grid) // args.loop_runs)][: args.loop_runs]
     function = scipy_rhs()
-    side = int(round(args.runs**0.5))
+    side = round(args.runs**0.5)
     double_mus = [float(v) for v in np.linspace(0.0, 0.5, side)]
     angles = [float(v) for v in np.linspace(0.3, 0.9, side)]  # x2 = 1.2 (the file's) needs x1 >= 0.2
     time_sweep(pendulum, xs[:2], mus[:2])  # derive and generate once (the disk cache), as any later sweep would
@@ -154,7 +154,7 @@ def main() -> None:
     result: dict[str, object] = {"runs": runs, "loop_runs": len(loop_runs), "all_repeats": timings}
     if args.only != "pendulum":
         started = time.perf_counter()
-        in_process = __import__("holocon").sweep(double, mu=double_mus, initial={"x1": angles}, batch_size=97)
+        in_process = __import__("holocon").sweep(double, mu=double_mus, initial={"x1": angles}, batch_size=97).runs
         timings["double_in_process"] = [(time.perf_counter() - started) / len(in_process)]
         result["cluster_rows_identical_to_in_process"] = bool(in_process.equals(cluster_frame))
         result["local_2_vs_1_worker"] = statistics.median(timings["cluster1"]) / statistics.median(timings["cluster2"])

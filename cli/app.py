@@ -11,21 +11,23 @@ import signal
 import sys
 import threading
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, NoReturn, final
 
 import click
 from click.shell_completion import CompletionItem
+from holocon.cli.flags import for_command_line
 
 from holocon import __version__
 from holocon.budget import stage, time_limit
 from holocon.errors import EXIT_OK, EXIT_SYSTEM, EXIT_USAGE, HoloconError, SystemFileError, UsageError
 from holocon.escape import one_line, terminal
-from holocon.limits import LimitError
 from holocon.io.files import output_problem, replacing
+from holocon.limits import LimitError
 from holocon.model import System
+from holocon.numeric.cached import system_path
 
 # The modules imported above (sympy's hundreds of thousands of objects) live until exit. Freezing them spares
 # every later collection a scan of them, and freezing again at exit spares the interpreter's final collection:
@@ -40,66 +42,31 @@ EXIT_STATUS_HELP = (
 )
 
 
-class _LazyCommands(dict):
-    """A group's commands, each module imported on the first look-up of its name; listing them imports all."""
-
-    def __init__(self, group: LazyGroup) -> None:
-        super().__init__()
-        self.group = group
-
-    def _load(self, name: object) -> None:
-        if not dict.__contains__(self, name) and name in self.group.lazy_commands:
-            import importlib
-
-            importlib.import_module(self.group.lazy_commands[name])  # its decorator registers the command here
-
-    def _load_all(self) -> None:
-        for name in list(self.group.lazy_commands):
-            self._load(name)
-
-    def __getitem__(self, name: str) -> click.Command:
-        self._load(name)
-        return dict.__getitem__(self, name)
-
-    def get(self, name: str, default: object = None) -> object:
-        self._load(name)
-        return dict.get(self, name, default)
-
-    def __contains__(self, name: object) -> bool:
-        return dict.__contains__(self, name) or name in self.group.lazy_commands
-
-    def __iter__(self):
-        self._load_all()
-        return dict.__iter__(self)
-
-    def __len__(self) -> int:
-        self._load_all()
-        return dict.__len__(self)
-
-    def keys(self):
-        self._load_all()
-        return dict.keys(self)
-
-    def values(self):
-        self._load_all()
-        return dict.values(self)
-
-    def items(self):
-        self._load_all()
-        return dict.items(self)
-
-
 class LazyGroup(click.Group):
-    """A group whose commands' modules are imported when a command runs (or is listed), not at start-up.
+    """A group whose commands' modules are imported when a command is looked up, not at start-up (click's lazy group).
 
     A cached `holocon solve` then imports numpy and scipy but never sympy, which `derive` and the others load.
     """
 
-    lazy_commands: dict[str, str] = {}  # command name -> the module that registers it
-
-    def __init__(self, *args: object, **kwargs: object) -> None:
+    def __init__(self, *args: Any, lazy_commands: Mapping[str, str] | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.commands = _LazyCommands(self)
+        self.lazy_commands = dict(lazy_commands or {})  # command name -> "package.module.attribute" of its click command
+
+    def list_commands(self, context: click.Context) -> list[str]:
+        """Every command's name, sorted, without importing any of their modules."""
+        return sorted({*self.commands, *self.lazy_commands})
+
+    def get_command(self, context: click.Context, name: str) -> click.Command | None:
+        """The command `name`, its module imported on this first look-up; None for an unknown name."""
+        if name in self.commands or name not in self.lazy_commands:
+            return self.commands.get(name)
+        import importlib
+
+        module, _, attribute = self.lazy_commands[name].rpartition(".")
+        command = getattr(importlib.import_module(module), attribute)
+        if not isinstance(command, click.Command):
+            raise TypeError(f"{self.lazy_commands[name]} is not a click command")
+        return command
 
     def invoke(self, context: click.Context) -> object:
         """Run the command with SIGTERM raised like SIGINT, so that every `finally` (and temporary file) is cleaned up."""
@@ -209,7 +176,25 @@ class OutputFile(click.ParamType):
         return path
 
 
-@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP)
+# Each command's module is imported when that command runs (LazyGroup): a cached `holocon solve` never imports sympy.
+# A new command is one line here: its name -> the click command object, as "module.attribute".
+COMMANDS = {
+    "derive": "holocon.cli.derive.derive_command",
+    "export": "holocon.cli.export.export_command",
+    "report": "holocon.cli.report.report_command",
+    "linearize": "holocon.cli.linearize.linearize_command",
+    "check": "holocon.cli.misc.check",
+    "list": "holocon.cli.misc.list_command",
+    "show": "holocon.cli.misc.show",
+    "cache": "holocon.cli.misc.cache",
+    "solve": "holocon.cli.solve.solve_command",
+    "sweep": "holocon.cli.sweep.sweep_command",
+}
+
+
+@click.group(
+    cls=LazyGroup, lazy_commands=COMMANDS, context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_STATUS_HELP,
+)
 @click.version_option(__version__, prog_name="holocon")
 def main() -> None:
     """Derive and solve equations of motion with time-dependent holonomic constraints.
@@ -285,20 +270,6 @@ def check_inputs(files: Sequence[str]) -> None:
             raise UsageError(f"no such file or built-in system: '{name}'", "`holocon list` names the built-in systems")
 
 
-def system_path(name: str) -> Path | None:
-    """The file a FILE argument names (a path, else a built-in system's), or None; as holocon.io.load.resolve_system_path
-    resolves it, without importing holocon.load (and sympy), so that a cached solve starts on numpy alone."""
-    candidate = Path(name)
-    if candidate.exists():
-        return candidate if candidate.is_file() else None
-    if not name or "/" in name or "\\" in name or name.startswith("."):
-        return None
-    from importlib import resources
-
-    builtin = resources.files("holocon.systems") / f"{name}.yaml"  # holocon.io.load.BUILTIN_PACKAGE's files
-    return Path(str(builtin)) if builtin.is_file() else None
-
-
 def read_system(name: str) -> System:
     """Load a system from a path, a built-in name, or '-' for standard input."""
     from holocon.io.load import MAX_FILE_BYTES, load_system, load_system_text
@@ -325,8 +296,8 @@ class Outcome:
 
 
 def describe(error: HoloconError, name: str) -> str:
-    """An error as printed on stderr, naming the file."""
-    message = error.format()
+    """An error as printed on stderr, naming the file (and the flags for the library settings it quotes)."""
+    message = for_command_line(error).format()
     if not isinstance(error, SystemFileError) or error.position is None:
         message = f"{name}: {message}" if name else message
     # file names and the names and texts quoted in messages are user text: escape codes are shown, not run
@@ -466,7 +437,7 @@ def run_one(name: str, process: Callable[[str], str], timeout: float, debug: boo
         return Outcome(name, error=describe(error, name), trace=traceback.format_exc() if debug else None, status=error.exit_code)
     except RecursionError:
         return Outcome(name, error=describe(HoloconError("the system is too deeply nested to process"), name), status=EXIT_SYSTEM)
-    except Exception as error:  # a bug in holocon: say so plainly, without a traceback unless asked
+    except Exception as error:  # noqa: BLE001  (a bug in holocon: say so plainly, without a traceback unless asked)
         internal = HoloconError(f"internal error: {type(error).__name__}: {error}", "run with --debug and report it")
         return Outcome(name, error=describe(internal, name), trace=traceback.format_exc() if debug else None, status=EXIT_SYSTEM)
 
@@ -479,6 +450,7 @@ def show_progress(count: int, output: Path | None, quiet: bool) -> bool:
     return output is not None or not sys.stdout.isatty()
 
 
+@final
 class _Display:
     """Where a batch writes: results on stdout, diagnostics on stderr, and a rich progress bar when enabled."""
 

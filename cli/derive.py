@@ -7,24 +7,33 @@ import functools
 from pathlib import Path
 
 import click
+from holocon.cli.app import (
+    EXIT_STATUS_HELP,
+    cache_option,
+    debug_option,
+    files_argument,
+    jobs_option,
+    output_option,
+    quiet_option,
+    read_system,
+    run_batch,
+    stdout_is_terminal,
+    timeout_option,
+)
 
 from holocon.budget import stage
 from holocon.io.cache import cached_derive
-from holocon.symbolic.derive import EXPLICIT_MAX_TERMS
-from holocon.symbolic.canonical import SECTION_SECONDS
-from holocon.cli.app import (
-    EXIT_STATUS_HELP, cache_option, debug_option, files_argument, jobs_option, main, output_option, quiet_option, read_system,
-    run_batch, stdout_is_terminal, timeout_option,
-)
 from holocon.render import json as render_json
 from holocon.render.sections import SECTIONS
+from holocon.symbolic.canonical import SECTION_SECONDS
+from holocon.symbolic.derive import EXPLICIT_MAX_TERMS
 
 CANONICAL_SECTIONS = ("hamiltonian", "reduced", "energy")  # the ones that need holocon.symbolic.canonical
 
 FORMATS = ("text", "latex", "json", "jsonl")
 
 
-@main.command(epilog=EXIT_STATUS_HELP)
+@click.command("derive", epilog=EXIT_STATUS_HELP)
 @files_argument
 @click.option("-f", "--format", "output_format", type=click.Choice(FORMATS), default="text", show_default=True, help="Output format.")
 @click.option("--standalone", is_flag=True, help="With --format latex: a complete document that compiles with pdflatex.")
@@ -76,8 +85,6 @@ def derive_command(
     )
     run_batch(files, process, output=output, timeout=timeout, debug=debug, jobs=jobs, quiet=quiet)
 
-
-derive_command.name = "derive"
 
 
 def derive_file(

@@ -6,18 +6,25 @@ import functools
 from pathlib import Path
 
 import click
+from holocon.cli.app import (
+    EXIT_STATUS_HELP,
+    cache_option,
+    complete_systems,
+    debug_option,
+    output_option,
+    read_system,
+    run_batch,
+    timeout_option,
+)
 
 from holocon.budget import stage
 from holocon.io.cache import cached_derive
-from holocon.cli.app import (
-    EXIT_STATUS_HELP, cache_option, complete_systems, debug_option, main, output_option, read_system, run_batch, timeout_option,
-)
 
 LANGUAGES = ("python", "c", "fortran", "julia", "octave")  # holocon.render.export.LANGUAGES, without importing sympy's printers here
 FORMS = {"auto": None, "explicit": True, "mass-matrix": False}
 
 
-@main.command(epilog=EXIT_STATUS_HELP)
+@click.command("export", epilog=EXIT_STATUS_HELP)
 @click.argument("file", shell_complete=complete_systems)
 @click.option("-l", "--lang", "language", type=click.Choice(LANGUAGES), required=True, help="Target language.")
 @click.option(
@@ -43,8 +50,6 @@ def export_command(
     process = functools.partial(export_file, language=language, explicit=FORMS[form], use_cache=use_cache)
     run_batch([file], process, output=output, timeout=timeout, debug=debug)
 
-
-export_command.name = "export"
 
 
 def export_file(name: str, *, language: str, explicit: bool | None, use_cache: bool) -> str:

@@ -14,7 +14,6 @@ from holocon.cli.app import (
     cache_option,
     complete_systems,
     debug_option,
-    main,
     output_option,
     quiet_option,
     read_system,
@@ -22,12 +21,12 @@ from holocon.cli.app import (
     timeout_option,
     usage_exit,
 )
-from holocon.cli.solve import _assignments
+from holocon.cli.options import parse_numbers, set_option
 
 from holocon.budget import stage
-from holocon.io.cache import cached_derive
 from holocon.errors import UsageError
 from holocon.escape import terminal
+from holocon.io.cache import cached_derive
 
 FORMATS = ("text", "latex", "json", "jsonl")
 
@@ -49,13 +48,13 @@ def _sweep(context: click.Context, parameter: click.Parameter, value: str | None
     return name.strip(), low, high, count
 
 
-@main.command(epilog=EXIT_STATUS_HELP)
+@click.command("linearize", epilog=EXIT_STATUS_HELP)
 @click.argument("files", nargs=-1, required=True, shell_complete=complete_systems)
-@click.option("--about", "about", multiple=True, callback=_assignments, metavar="NAME=VALUE",
+@click.option("--about", "about", multiple=True, callback=parse_numbers, metavar="NAME=VALUE",
               help="Start Newton's method here: a coordinate's value (repeatable); the others are solved from the constraints"
                    " (lowest potential energy first). Default: the file's initial positions.")
 @click.option("--mu", type=float, default=None, help="Value of mu for the eigenvalues and the verdict; default: the file's mu.")
-@click.option("--set", "sets", multiple=True, callback=_assignments, metavar="NAME=VALUE", help="Set a parameter (repeatable).")
+@set_option(parse_numbers)
 @click.option("--floquet", is_flag=True, help="Periodic driving: the periodic orbit near the start and its Floquet multipliers.")
 @click.option("--sweep-param", "sweep", callback=_sweep, default=None, metavar="NAME=LO:HI:N",
               help="With --floquet and --plot: the largest |multiplier| for N values of parameter NAME from LO to HI.")
@@ -69,7 +68,7 @@ def _sweep(context: click.Context, parameter: click.Parameter, value: str | None
 @timeout_option
 @debug_option
 def linearize_command(
-    files: tuple[str, ...], about: dict[str, float], mu: float | None, sets: dict[str, float], floquet: bool,
+    files: tuple[str, ...], about: dict[str, float], mu: float | None, parameters: dict[str, float], floquet: bool,
     sweep: tuple[str, float, float, int] | None, plot: Path | None, output_format: str, standalone: bool, output: Path | None,
     quiet: bool, use_cache: bool, timeout: float, debug: bool,
 ) -> None:
@@ -93,13 +92,11 @@ def linearize_command(
     if sweep is not None and len(files) > 1:
         usage_exit(UsageError("--sweep-param takes one FILE"))
     process = functools.partial(
-        linearize_file, about=about, mu=mu, sets=sets, floquet=floquet, sweep=sweep, plot=plot, output_format=output_format,
+        linearize_file, about=about, mu=mu, sets=parameters, floquet=floquet, sweep=sweep, plot=plot, output_format=output_format,
         standalone=standalone, use_cache=use_cache, quiet=quiet,
     )
     run_batch(files, process, output=output, timeout=timeout, debug=debug, quiet=quiet)
 
-
-linearize_command.name = "linearize"
 
 
 def linearize_file(
@@ -130,12 +127,12 @@ def linearize_file(
         for value in np.linspace(low, high, count):
             with stage(f"Floquet analysis at {parameter} = {value:g}"):
                 results.append(linearize(system, about=about, mu=mu, parameters={**sets, parameter: float(value)},
-                                         floquet=True, prepared=prepared, from_cli=True))
+                                         floquet=True, prepared=prepared))
         with stage("plotting"):
             render.plot_sweep(results, parameter, plot)
         return _sweep_text(results, parameter, output_format)
     with stage("linearizing"):
-        result = linearize(system, about=about, mu=mu, parameters=sets, floquet=floquet, prepared=prepared, from_cli=True)
+        result = linearize(system, about=about, mu=mu, parameters=sets, floquet=floquet, prepared=prepared)
     if not quiet:
         for warning in result.notes:
             if "periodic orbit starts" not in warning:

@@ -11,7 +11,6 @@ from holocon.cli.app import (
     debug_option,
     files_argument,
     jobs_option,
-    main,
     quiet_option,
     read_system,
     report,
@@ -20,14 +19,14 @@ from holocon.cli.app import (
     usage_exit,
 )
 
-from holocon.io.cache import cache_info, clear_cache
-from holocon.symbolic.derive import check_system
 from holocon.errors import HoloconError, UsageError
 from holocon.escape import terminal
+from holocon.io.cache import cache_info, clear_cache
 from holocon.io.load import builtin_systems, load_system
+from holocon.symbolic.derive import check_system
 
 
-@main.command(epilog=EXIT_STATUS_HELP)
+@click.command("check", epilog=EXIT_STATUS_HELP)
 @files_argument
 @jobs_option
 @quiet_option
@@ -58,14 +57,14 @@ def check_file(name: str, *, quiet: bool) -> str:
     )
 
 
-@main.command("list")
+@click.command("list")
 def list_command() -> None:
     """Name the built-in systems with their titles (use a NAME wherever a FILE goes)."""
     for name, path in builtin_systems().items():
         click.echo(f"{name:<18} {load_system(path).title}")
 
 
-@main.command(epilog="Example: holocon show disk > mine.yaml")
+@click.command("show", epilog="Example: holocon show disk > mine.yaml")
 @click.argument("name", shell_complete=lambda context, parameter, incomplete: [n for n in builtin_systems() if n.startswith(incomplete)])
 def show(name: str) -> None:
     """Print the file of the built-in system NAME, to start a new system from it."""
@@ -75,7 +74,7 @@ def show(name: str) -> None:
     click.echo(systems[name].read_text(encoding="utf-8"), nl=False)
 
 
-@main.group()
+@click.group("cache")
 def cache() -> None:
     """The derivation cache: repeated derive/solve runs of unchanged files skip the symbolic work.
 

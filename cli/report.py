@@ -11,30 +11,27 @@ from pathlib import Path
 
 import click
 from holocon.cli.app import (
-    limited,
     EXIT_STATUS_HELP,
     OutputFile,
     cache_option,
     check_output_option,
     complete_systems,
     debug_option,
-    main,
     read_system,
     run_batch,
     timeout_option,
     usage_exit,
 )
-from holocon.cli.export import FORMS  # the same --form choices (importing it registers `export` too, which is harmless)
+from holocon.cli.export import FORMS  # the same --form choices
+from holocon.cli.options import samples_option, t_end_option
 
 from holocon.budget import stage
-from holocon.io.cache import cached_derive
-from holocon.defaults import DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import UsageError
-from holocon.limits import check_samples
 from holocon.escape import terminal
+from holocon.io.cache import cached_derive
 
 
-@main.command(epilog=EXIT_STATUS_HELP)
+@click.command("report", epilog=EXIT_STATUS_HELP)
 @click.argument("file", shell_complete=complete_systems)
 @click.option(
     "-o", "--output", type=OutputFile(), default=None,
@@ -42,9 +39,8 @@ from holocon.escape import terminal
     " default: SYSTEM-NAME.pdf in the current folder. Written atomically.",
 )
 @click.option("--mu", "mus", type=float, multiple=True, help="mu of the motion (repeat to overlay several); default: the file's mu.")
-@click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_T_END, show_default=True, help="End time of the motion.")
-@click.option("--samples", type=int, default=DEFAULT_SAMPLES, show_default=True, help="Samples of the motion.",
-              callback=lambda c, p, v: limited(p, v, check_samples))
+@t_end_option
+@samples_option
 @click.option(
     "--form", type=click.Choice(list(FORMS)), default="auto", show_default=True,
     help="auto: derive's choice; explicit or mass-matrix force the solved accelerations or the mass-matrix form.",
@@ -80,8 +76,6 @@ def report_command(
     )
     run_batch([file], process, output=None, timeout=timeout, debug=debug, quiet=quiet)
 
-
-report_command.name = "report"
 
 
 def check_extra_outputs(output: Path) -> None:

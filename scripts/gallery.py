@@ -68,7 +68,7 @@ GALLERY = (
 def holocon(*arguments: str) -> str:
     """Run the installed holocon in the repository and return its standard output."""
     command = [sys.executable, "-m", "holocon", *arguments]
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, check=False)
     if result.returncode != 0:
         raise SystemExit(f"failed ({result.returncode}): {' '.join(command[2:])}\n{result.stderr}")
     return result.stdout
@@ -89,7 +89,8 @@ def render_equations(stem: str, work: Path) -> Path:
     tex = work / f"{stem}.tex"
     tex.write_text(PREAMBLE + body + "\n\\end{document}\n", encoding="utf-8")
     run = subprocess.run(
-        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", tex.name], cwd=work, capture_output=True, text=True
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", tex.name], cwd=work, capture_output=True, text=True,
+        check=False,
     )
     if run.returncode != 0:
         raise SystemExit(f"pdflatex failed on the LaTeX of {stem}:\n{run.stdout[-2000:]}")

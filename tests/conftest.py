@@ -8,13 +8,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from helpers import REPO, SYSTEMS_DIR
 
-from holocon.symbolic.derive import derive
 from holocon.io.load import load_system
 from holocon.model import Derivation, System
+from holocon.symbolic.derive import derive
 
-REPO = Path(__file__).resolve().parent.parent
-SYSTEMS_DIR = REPO / "systems"
+__all__ = ["PENDULUM_TEXT", "REPO", "SYSTEMS_DIR", "SYSTEM_FILES", "SYSTEM_IDS", "derived", "loaded"]
+
 SYSTEM_FILES = sorted(SYSTEMS_DIR.glob("*.yaml"))
 SYSTEM_IDS = [path.stem for path in SYSTEM_FILES]
 
@@ -33,13 +34,13 @@ constraints:
 """
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def loaded(path: str) -> System:
     """A shipped system, loaded once."""
     return load_system(path)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def derived(path: str) -> Derivation:
     """A shipped system, derived once with mu symbolic."""
     return derive(loaded(path))

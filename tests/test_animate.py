@@ -3,25 +3,24 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import PENDULUM_TEXT, SYSTEMS_DIR
+from helpers import run_holocon
 from holocon.cli import main
 from PIL import Image
 
-from holocon.symbolic.derive import derive
 from holocon.errors import UsageError
 from holocon.io.load import load_system, load_system_text
 from holocon.model import Solution, System
+from holocon.numeric.integrate import solve
 from holocon.render import text
 from holocon.render.animate import FRAME_MS, MASS_COLOUR, MAX_FRAMES, frame_data, pixel_of, plan_frames, scene
-from holocon.numeric.integrate import solve
+from holocon.symbolic.derive import derive
 
 DRAWN = (
     "atwood", "caldirola-kanai", "circling-pivot", "cone", "cylinders", "disk", "double-atwood", "double-pendulum", "drag-pendulum",
@@ -47,6 +46,7 @@ def test_frames_are_every_40_ms_in_real_time_and_bounded() -> None:
         plan_frames(1, 0)
 
 
+@pytest.mark.slow
 def test_drawn_points_are_the_solution_positions() -> None:
     """Read back from the artists of frames 0, 12, 25: rods, masses and the trace at the solved (x1, y1), (x2, y2)."""
     system = load_system(SYSTEMS_DIR / "double-pendulum.yaml")
@@ -67,6 +67,7 @@ def test_drawn_points_are_the_solution_positions() -> None:
         assert np.hypot(bob2[0] - bob1[0], bob2[1] - bob1[1]) == pytest.approx(1, abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "rolling_radius"), [("disk", "R"), ("hoop", "R"), ("sphere", "R"), ("yoyo", "r")])
 def test_rolling_bodies_are_drawn_rolling_without_slipping(name: str, rolling_radius: str) -> None:
     """The marker turns clockwise by (distance travelled)/(rolling radius), at the rolling radius from the line it rolls on."""
@@ -123,10 +124,10 @@ def test_a_drawing_does_not_change_the_derivation() -> None:
 
 
 def holocon(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    environment = {**os.environ, "HOLOCON_CACHE_DIR": str(cwd / "cache")}
-    return subprocess.run([sys.executable, "-m", "holocon", *args], check=False, capture_output=True, text=True, cwd=cwd, env=environment, timeout=300)
+    return run_holocon(*args, cwd=cwd, cache=cwd / "cache", text=True)
 
 
+@pytest.mark.slow
 def test_the_gif_has_a_frame_per_40_ms_with_the_bob_where_the_solution_puts_it(tmp_path: Path) -> None:
     """End to end in a real process: frame count and delay from Pillow, and the bob's pixels in every 5th frame."""
     result = holocon("solve", "pendulum", "--animate", "swing.gif", "--t-end", "1", "-q", cwd=tmp_path)
@@ -150,6 +151,7 @@ def _close(pixel: tuple[int, ...], colour: tuple[int, int, int]) -> bool:
     return max(abs(a - b) for a, b in zip(pixel, colour)) <= 24
 
 
+@pytest.mark.slow
 def test_speed_sets_the_frames_and_a_rounded_speed_is_noted(tmp_path: Path) -> None:
     runner = CliRunner()
     with runner.isolated_filesystem(temp_dir=tmp_path):
@@ -179,6 +181,7 @@ def test_animate_usage_errors_exit_2_and_write_nothing(tmp_path: Path, args: lis
         assert sorted(path.name for path in Path(folder).iterdir()) == ["f.yaml"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("draw", "message"),
     [
@@ -196,6 +199,7 @@ def test_what_is_not_finite_fails_at_its_position_and_writes_nothing(tmp_path: P
         assert sorted(path.name for path in Path(folder).iterdir()) == ["f.yaml"]
 
 
+@pytest.mark.slow
 def test_several_files_get_one_gif_each(tmp_path: Path) -> None:
     runner = CliRunner()
     with runner.isolated_filesystem(temp_dir=tmp_path) as folder:

@@ -7,10 +7,11 @@ import multiprocessing
 import os
 import pickle
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import SYSTEMS_DIR, loaded
+from helpers import run_holocon
 
 from holocon import __version__
 from holocon.io.cache import (
@@ -24,13 +25,10 @@ from holocon.io.cache import (
     read_entry,
     write_entry,
 )
-from holocon.symbolic.derive import derive
 from holocon.io.load import load_system, load_system_text
 from holocon.render import json as render_json
+from holocon.symbolic.derive import derive
 
-from conftest import SYSTEMS_DIR, loaded
-
-REPO = Path(__file__).resolve().parent.parent
 CHEAP = str(SYSTEMS_DIR / "rotating-wire.yaml")
 
 
@@ -158,6 +156,7 @@ def _hammer(arguments: tuple[Path, str, int]) -> list[str]:
     return seen
 
 
+@pytest.mark.slow
 def test_concurrent_writers_never_leave_half_an_entry(tmp_path: Path) -> None:
     path, key = tmp_path / "shared.entry", "k" * 64
     context = multiprocessing.get_context("fork")
@@ -188,10 +187,10 @@ def test_clear_removes_only_holocon_entries(tmp_path: Path) -> None:
 
 
 def run_cli(*args: str, cache: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache), ENV_LOG: str(cache.parent / "events.log")}
-    return subprocess.run([sys.executable, "-m", "holocon", *args], capture_output=True, cwd=REPO, env=env, timeout=300)
+    return run_holocon(*args, cache=cache, env={ENV_LOG: str(cache.parent / "events.log")})
 
 
+@pytest.mark.slow
 def test_a_repeated_cli_derive_skips_the_derivation(tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     first = run_cli("derive", "disk", "--format", "json", cache=cache)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
 import sympy
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
+from holocon.io.load import load_system
 from holocon.symbolic.calculus import operation_count
 from holocon.symbolic.derive import derive
-from holocon.io.load import load_system
 from tests.conftest import SYSTEMS_DIR
 from tests.test_rational import expressions
 
@@ -16,6 +16,7 @@ X, Y, Z = sympy.symbols("x y z", real=True)
 A = sympy.Symbol("a", positive=True)
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(expressions)
 def test_operation_count_is_count_ops(expr: sympy.Expr) -> None:
@@ -36,6 +37,7 @@ def test_operation_count_follows_count_ops_in_its_corners() -> None:
         assert operation_count(expr) == sympy.count_ops(expr), expr
 
 
+@pytest.mark.slow
 def test_operation_count_on_derived_results() -> None:
     """Every acceleration, multiplier and momentum of two built-in systems, and their subexpressions."""
     for name in ("circling-pivot", "double-atwood"):

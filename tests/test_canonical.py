@@ -7,21 +7,21 @@ import functools
 import json
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy
-
 from conftest import SYSTEMS_DIR, derived
+from helpers import run_holocon
+
+from holocon.io.load import load_system_text
+from holocon.model import Derivation
+from holocon.numeric.integrate import solve
+from holocon.render.json import render_derivation
 from holocon.symbolic.calculus import total_derivative
 from holocon.symbolic.canonical import Canonical, canonical, momentum_symbol
 from holocon.symbolic.derive import derive, with_mu
-from holocon.io.load import load_system_text
-from holocon.model import Derivation
-from holocon.render.json import render_derivation
-from holocon.numeric.integrate import solve
 
 OSCILLATOR = """
 name: caldirola-kanai-inline
@@ -35,7 +35,7 @@ potential: k*q**2/2
 """
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def canonical_of(path: str) -> Canonical:
     """The canonical part of a shipped system, computed once (unbounded: these tests check results, not effort)."""
     return canonical(derived(path), seconds=None)
@@ -64,6 +64,7 @@ def symbols_of(derivation: Derivation) -> dict[str, sympy.Symbol]:
 # --- Hamilton's equations against the Euler-Lagrange equations, for every shipped system ---------------
 
 
+@pytest.mark.slow
 def test_hamilton_equations_are_the_euler_lagrange_equations(system_path: Path) -> None:
     derivation = derived(str(system_path))
     system = derivation.system
@@ -82,6 +83,7 @@ def test_hamilton_equations_are_the_euler_lagrange_equations(system_path: Path) 
         assert vanishes(residual - (equation.lhs - equation.rhs)), hamilton.coordinate
 
 
+@pytest.mark.slow
 def test_hamilton_equations_are_the_derivatives_of_the_hamiltonian(system_path: Path) -> None:
     """dot(q) = dH/dp and dot(p) = -dH/dq + exp(mu t) Q + sum lambda_k df_k/dq, differentiating the H shown.
 
@@ -112,6 +114,7 @@ def test_hamiltonian_is_the_energy_function_in_canonical_variables(system_path: 
     assert not found.hamiltonian.transform.hamiltonian.has(*derivation.system.velocities)
 
 
+@pytest.mark.slow
 def test_reduced_system_agrees_with_the_full_derivation(system_path: Path) -> None:
     derivation = derived(str(system_path))
     system = derivation.system
@@ -241,7 +244,7 @@ def test_pendulum_says_it_has_no_explicit_reduction() -> None:
     assert found.reduced.lagrangian is None and found.reduced.hamiltonian is None and found.reduced.equations == ()
     assert "do not solve explicitly" in found.reduced.note and "branch" in found.reduced.note
     # The unreduced Hamiltonian still exists, with the multiplier in dot(p).
-    x, y = derivation.system.coordinates
+    x, _ = derivation.system.coordinates
     lam = derivation.multiplier_symbols[0]
     p_x_rate = found.hamiltonian.transform.equations[0].momentum_rate
     assert vanishes(p_x_rate - 2 * lam * x)
@@ -292,6 +295,7 @@ def _along_path(derivation: Derivation, expr: sympy.Expr, times: np.ndarray, sam
     return np.broadcast_to(np.asarray(function(*columns), dtype=float), times.shape)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["disk", "rotating-wire", "varying-length"])
 def test_energy_rate_matches_a_numerical_solution(name: str) -> None:
     path = str(SYSTEMS_DIR / f"{name}.yaml")
@@ -367,7 +371,7 @@ def test_json_of_a_non_reducible_system() -> None:
 
 
 def _holocon(*arguments: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "holocon", *arguments], capture_output=True, text=True, timeout=300)
+    return run_holocon(*arguments, text=True)
 
 
 def _read_back(text: str) -> sympy.Expr:
@@ -377,6 +381,7 @@ def _read_back(text: str) -> sympy.Expr:
     return sympy.sympify(text, locals={name: sympy.Symbol(name) for name in ("R", "m", "g", "alpha", "mu", "t", "theta", "p_theta", "E")})
 
 
+@pytest.mark.slow
 def test_cli_prints_equation_16_and_the_reduced_hamiltonian() -> None:
     result = _holocon("derive", str(SYSTEMS_DIR / "disk.yaml"), "--section", "reduced", "--section", "hamiltonian", "--no-cache")
     assert result.returncode == 0, result.stderr
@@ -396,6 +401,7 @@ def test_cli_prints_equation_16_and_the_reduced_hamiltonian() -> None:
     assert vanishes(_read_back(hamiltonian.removeprefix("H_red = ")) - expected)
 
 
+@pytest.mark.slow
 def test_cli_json_carries_the_canonical_keys_and_refuses_sections() -> None:
     result = _holocon("derive", str(SYSTEMS_DIR / "rotating-wire.yaml"), "--format", "json", "--no-cache")
     assert result.returncode == 0, result.stderr
@@ -510,6 +516,7 @@ def test_effort_bound_keeps_the_files_time_limit() -> None:
     assert signal.getitimer(signal.ITIMER_REAL)[0] == 0  # and the file's limit is gone after it
 
 
+@pytest.mark.slow
 def test_unbounded_option_computes_every_part() -> None:
     result = _holocon("derive", "disk", "--format", "json", "--no-cache", "--unbounded")
     assert result.returncode == 0, result.stderr

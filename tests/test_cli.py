@@ -11,26 +11,27 @@ from pathlib import Path
 import click
 import pytest
 from click.testing import CliRunner
+from helpers import REPO, run_holocon
+from holocon.cli import main
 
 from holocon import __version__
-from holocon.cli import main
 from holocon.io.load import builtin_systems, load_system
 
-REPO = Path(__file__).resolve().parent.parent
 BROKEN = "name: broken\ncoordinates: [x]\nkinetic: dot(x)**2/2\npotential: x +* 2\n"
 
 
 def run(*args: str, env: dict[str, str] | None = None, stdin: bytes = b"") -> subprocess.CompletedProcess:
     """`python -m holocon ARGS` as a real subprocess with pipes."""
-    return subprocess.run(
-        [sys.executable, "-m", "holocon", *args], input=stdin, capture_output=True, cwd=REPO, env={**os.environ, **(env or {})}, timeout=300
-    )
+    return run_holocon(*args, env=env, stdin=stdin)
 
 
 def all_commands(group: click.Group = main, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], click.Command]]:
     """Every command and subcommand, with the words that invoke it."""
     found = []
-    for name, command in sorted(group.commands.items()):
+    context = click.Context(group)
+    for name in group.list_commands(context):  # click's documented look-up: the lazy group imports each command here
+        command = group.get_command(context, name)
+        assert command is not None, name
         found.append(((*prefix, name), command))
         if isinstance(command, click.Group):
             found.extend(all_commands(command, (*prefix, name)))
@@ -67,6 +68,7 @@ def test_exit_statuses_are_documented_in_help() -> None:
         assert "0 every file succeeded" in output and "2 the command line is wrong" in output
 
 
+@pytest.mark.slow
 def test_exit_statuses(tmp_path: Path) -> None:
     broken = tmp_path / "broken.yaml"
     broken.write_text(BROKEN)
@@ -81,6 +83,7 @@ def test_exit_statuses(tmp_path: Path) -> None:
     assert run("check").returncode == 2  # FILES is required
 
 
+@pytest.mark.slow
 def test_check_validates_without_deriving_and_quiet_is_silent(tmp_path: Path) -> None:
     redundant = tmp_path / "redundant.yaml"
     redundant.write_text(
@@ -94,6 +97,7 @@ def test_check_validates_without_deriving_and_quiet_is_silent(tmp_path: Path) ->
     assert run("check", "-q", "disk", "pendulum").stdout == b""
 
 
+@pytest.mark.slow
 def test_list_names_every_builtin_with_its_title() -> None:
     result = CliRunner().invoke(main, ["list"])
     assert result.exit_code == 0
@@ -104,6 +108,7 @@ def test_list_names_every_builtin_with_its_title() -> None:
         assert line.split(None, 1) == [name, load_system(path).title]
 
 
+@pytest.mark.slow
 def test_show_prints_the_file_and_the_copy_works(tmp_path: Path) -> None:
     shown = run("show", "disk")
     assert shown.returncode == 0
@@ -115,6 +120,7 @@ def test_show_prints_the_file_and_the_copy_works(tmp_path: Path) -> None:
     assert unknown.returncode == 2 and b"built-in systems: " in unknown.stderr and unknown.stdout == b""
 
 
+@pytest.mark.slow
 def test_no_escape_codes_in_pipes() -> None:
     for args in (["derive", "rotating-wire"], ["list"], ["check", "disk"], ["show", "disk"], ["derive", "--help"]):
         result = run(*args)
@@ -122,6 +128,7 @@ def test_no_escape_codes_in_pipes() -> None:
         assert b"\x1b" not in result.stdout + result.stderr, args
 
 
+@pytest.mark.slow
 def test_no_colour_on_a_terminal_with_no_color() -> None:
     master, slave = pty.openpty()
     env = {**os.environ, "NO_COLOR": "1", "TERM": "xterm"}
@@ -142,17 +149,20 @@ def test_no_colour_on_a_terminal_with_no_color() -> None:
     assert b"\x1b" not in output
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shell, marker", [("bash", "complete -o nosort -F"), ("zsh", "compdef"), ("fish", "complete --no-files --command holocon")])
 def test_shell_completion_scripts(shell: str, marker: str) -> None:
-    result = subprocess.run(["holocon"], capture_output=True, env={**os.environ, "_HOLOCON_COMPLETE": f"{shell}_source"}, timeout=300)
+    result = subprocess.run(["holocon"], capture_output=True, env={**os.environ, "_HOLOCON_COMPLETE": f"{shell}_source"}, timeout=300,
+                            check=False)
     assert result.returncode == 0
     assert marker in result.stdout.decode()
 
 
+@pytest.mark.slow
 def test_completion_offers_commands_and_builtin_names() -> None:
     def complete(words: str) -> list[str]:
         env = {**os.environ, "_HOLOCON_COMPLETE": "bash_complete", "COMP_WORDS": words, "COMP_CWORD": str(len(words.split()) - (0 if words.endswith(" ") else 1))}
-        result = subprocess.run(["holocon"], capture_output=True, env=env, timeout=300)
+        result = subprocess.run(["holocon"], capture_output=True, env=env, timeout=300, check=False)
         return result.stdout.decode().splitlines()
 
     assert "plain,show" in complete("holocon sh")

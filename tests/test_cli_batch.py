@@ -13,20 +13,18 @@ import sys
 from pathlib import Path
 
 import pytest
-
+from helpers import REPO, run_holocon
 from holocon.cli.app import run_batch, worker_count
+
+pytestmark = pytest.mark.slow  # real CLI batches in worker processes, on terminals and in pipes
 
 BATCH = ["systems/rotating-wire.yaml", "caldirola-kanai", "systems/disk.yaml"]  # cheap ones
 BROKEN = "name: broken\ncoordinates: [x]\nparameters: {m: 1}\nkinetic: m*dot(x)**2/2 +\n"
-REPO = Path(__file__).resolve().parent.parent
 
 
 def holocon(*args: str, cache: Path, stdin: bytes | None = None, cwd: Path = REPO) -> subprocess.CompletedProcess:
     """The installed command as a real subprocess, with its own cache directory."""
-    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache), "HOLOCON_CACHE_LOG": str(cache / "log")}
-    return subprocess.run(
-        [sys.executable, "-m", "holocon", *args], input=stdin or b"", capture_output=True, cwd=cwd, env=env, timeout=300
-    )
+    return run_holocon(*args, cwd=cwd, cache=cache, env={"HOLOCON_CACHE_LOG": str(cache / "log")}, stdin=stdin or b"")
 
 
 @pytest.fixture(scope="module")
@@ -75,11 +73,12 @@ def test_jq_pipeline_over_the_shipped_systems(tmp_path: Path) -> None:
         pytest.fail("jq is part of the test environment")
     env = {**os.environ, "HOLOCON_CACHE_DIR": str(tmp_path)}
     command = f"set -o pipefail; {sys.executable} -m holocon derive {' '.join(BATCH)} --format jsonl --jobs 2 | jq -r .system"
-    run = subprocess.run(["bash", "-c", command], capture_output=True, cwd=REPO, env=env, timeout=300)
+    run = subprocess.run(["bash", "-c", command], capture_output=True, cwd=REPO, env=env, timeout=300, check=False)
     assert run.returncode == 0, run.stderr
     assert run.stdout.decode().split() == ["bead-on-rotating-wire", "caldirola-kanai", "disk-on-incline"]
     failing = subprocess.run(
-        ["bash", "-c", command.replace("--jobs 2", "--jobs 2 missing.yaml")], capture_output=True, cwd=REPO, env=env, timeout=300
+        ["bash", "-c", command.replace("--jobs 2", "--jobs 2 missing.yaml")], capture_output=True, cwd=REPO, env=env, timeout=300,
+        check=False,
     )
     assert failing.returncode == 2 and failing.stdout == b""
 

@@ -4,27 +4,25 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from holocon.cli import main
+from helpers import invoke as invoke_cli
+from helpers import run_holocon
 
 
 def holocon(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """A real `python -m holocon` process (no cache, so that nothing outside the test is touched)."""
-    env = {**os.environ, "NO_COLOR": "1"}
-    return subprocess.run([sys.executable, "-m", "holocon", *args, "--no-cache"], capture_output=True, text=True, env=env, check=False,
-                          cwd=cwd, timeout=300)
+    return run_holocon(*args, "--no-cache", cwd=cwd, env={"NO_COLOR": "1"}, text=True)
 
 
 def invoke(*args: str):
-    return CliRunner().invoke(main, [*args, "--no-cache"], catch_exceptions=False)
+    return invoke_cli(*args, "--no-cache", catch_exceptions=False)
 
 
+@pytest.mark.slow
 def test_pendulum_text_reports_equilibrium_matrices_modes_and_verdict():
     done = holocon("linearize", "pendulum", "--mu", "0.1")
     assert done.returncode == 0, done.stderr
@@ -66,6 +64,7 @@ def test_spinning_hoop_json_is_symbolic_where_the_reduced_system_is_explicit():
     assert document["velocities"]["phi"] == pytest.approx(6.0)
 
 
+@pytest.mark.slow
 def test_disk_has_no_equilibrium_exit_1_and_nothing_on_stdout():
     done = holocon("linearize", "disk")
     assert done.returncode == 1
@@ -73,6 +72,7 @@ def test_disk_has_no_equilibrium_exit_1_and_nothing_on_stdout():
     assert "disk: error: 'disk-on-incline' has no equilibrium" in done.stderr and "Traceback" not in done.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (["linearize", "pendulum", "--about", "q=1"], "--about q: 'pendulum-cartesian' has no coordinate 'q'"),
     (["linearize", "pendulum", "--about", "x"], "is not NAME=VALUE"),
@@ -88,12 +88,14 @@ def test_wrong_command_lines_exit_2(args, message, tmp_path):
     assert not (tmp_path / "x.png").exists()
 
 
+@pytest.mark.slow
 def test_periodic_driving_without_floquet_is_explained():
     done = holocon("linearize", "varying-length")
     assert done.returncode == 1
     assert "depend on t periodically" in done.stderr and "--floquet" in done.stderr
 
 
+@pytest.mark.slow
 def test_floquet_json_and_sweep_plot(tmp_path):
     result = invoke("linearize", "shaken-pendulum", "--floquet", "--about", "x=0", "--about", "y=0.55", "--format", "json")
     document = json.loads(result.stdout)
@@ -108,6 +110,7 @@ def test_floquet_json_and_sweep_plot(tmp_path):
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_latex_standalone_compiles(tmp_path):
     result = invoke("linearize", "spinning-hoop", "--format", "latex", "--standalone", "--about", "theta=1")
     assert result.exit_code == 0
@@ -117,6 +120,7 @@ def test_latex_standalone_compiles(tmp_path):
     assert done.returncode == 0, done.stdout[-2000:]
 
 
+@pytest.mark.slow
 def test_every_linearize_json_key_is_in_the_reference():
     import re
 

@@ -4,26 +4,24 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
-import os
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
+import pytest
 import sympy
-from click.testing import CliRunner
+from helpers import SYSTEMS_DIR, invoke, run_holocon
 
-from holocon.cli import main
 from holocon.io.files import temporaries
-from tests.conftest import SYSTEMS_DIR
 
 
 def run(*args: str, input: str | None = None):
-    return CliRunner().invoke(main, ["solve", *args], input=input)
+    return invoke("solve", *args, input=input)
 
 
+@pytest.mark.slow
 def test_default_is_the_disk_with_closed_form_and_table():
     result = run("--mu", "0.1")
     assert result.exit_code == 0, result.output
@@ -36,6 +34,7 @@ def test_default_is_the_disk_with_closed_form_and_table():
     assert table[-1].split()[0] == "10"
 
 
+@pytest.mark.slow
 def test_csv_shape():
     result = run("disk", "--mu", "0.1", "--mu", "0", "--format", "csv", "--samples", "11")
     assert result.exit_code == 0, result.output
@@ -65,6 +64,7 @@ def test_json_document_follows_the_spec():
     assert abs(float(theta.subs(t, 10)) - document["samples"]["theta"][-1]) < 1e-9
 
 
+@pytest.mark.slow
 def test_jsonl_one_line_per_mu_and_json_set_for_several():
     result = run("pendulum", "--mu", "0", "--mu", "0.2", "--format", "jsonl", "--t-end", "2", "--samples", "3")
     assert result.exit_code == 0, result.output
@@ -81,6 +81,7 @@ def png_size(data: bytes) -> tuple[int, int]:
     return struct.unpack(">II", data[16:24])
 
 
+@pytest.mark.slow
 def test_plot_is_a_real_png(tmp_path: Path):
     target = tmp_path / "disk.png"
     result = run("--mu", "0.1", "--mu", "0.5", "--plot", str(target), "--format", "csv")
@@ -117,6 +118,7 @@ def test_values_accept_constant_expressions_and_rounding_is_projected():
     assert "projected onto the constraints" in result.stderr
 
 
+@pytest.mark.slow
 def test_system_errors_exit_1(tmp_path: Path):
     open_parameter = tmp_path / "open.yaml"
     open_parameter.write_text((SYSTEMS_DIR / "disk.yaml").read_text().replace(
@@ -133,11 +135,9 @@ def test_system_errors_exit_1(tmp_path: Path):
     assert run("pendulum", "--method", "closed-form").exit_code == 1
 
 
+@pytest.mark.slow
 def test_real_subprocess_of_the_readme_command():
-    environment = {**os.environ, "NO_COLOR": "1"}
-    completed = subprocess.run(
-        [sys.executable, "-m", "holocon", "solve", "--mu", "0.1"], capture_output=True, text=True, timeout=300, env=environment
-    )
+    completed = run_holocon("solve", "--mu", "0.1", env={"NO_COLOR": "1"}, text=True)
     assert completed.returncode == 0, completed.stderr
     assert "theta(t) = 65.4*t - 654 + 654*exp(-0.1*t)" in completed.stdout
     assert completed.stdout.count("\n") > 101
@@ -147,11 +147,12 @@ def test_real_subprocess_of_the_readme_command():
 # --- smooth plots, labels, panels, forces; integrators ----------------------------------------------
 
 
+@pytest.mark.slow
 def test_plot_curves_are_drawn_from_the_dense_output_not_the_samples(tmp_path: Path):
     """With --samples 5 the table has 5 rows, and every plotted curve has thousands of points (a smooth parabola bead)."""
     from holocon.defaults import PLOT_POINTS
-    from holocon.render.plot import plot_figure
     from holocon.numeric.integrate import solve
+    from holocon.render.plot import plot_figure
 
     target = tmp_path / "bead.png"
     result = run("rotating-parabola", "--samples", "5", "--t-end", "20", "--plot", str(target), "--format", "csv")
@@ -166,14 +167,14 @@ def test_plot_curves_are_drawn_from_the_dense_output_not_the_samples(tmp_path: P
     assert lines and all(len(line.get_xdata()) == PLOT_POINTS > 5 for line in lines)
     # consecutive plotted points are close: no straight chords between samples 5 s apart
     t = lines[0].get_xdata()
-    assert float(max(b - a for a, b in zip(t, t[1:]))) <= 20 / (PLOT_POINTS - 1) + 1e-12
+    assert float(max(b - a for a, b in itertools.pairwise(t))) <= 20 / (PLOT_POINTS - 1) + 1e-12
 
 
 def test_plot_labels_are_mathtext_and_scales_get_their_own_panels():
     """The spinning hoop's phi grows far beyond theta: two coordinate panels, labelled in mathtext."""
     from holocon.io.load import load_system
-    from holocon.render.plot import math_label, plot_figure
     from holocon.numeric.integrate import solve
+    from holocon.render.plot import math_label, plot_figure
 
     assert math_label("theta") == "$\\theta$" and math_label("lambda_1") == "$\\lambda_{1}$"
     assert math_label("dot(x2)") == "$\\dot{x_{2}}$" and math_label("phi") == "$\\phi$"
@@ -186,11 +187,12 @@ def test_plot_labels_are_mathtext_and_scales_get_their_own_panels():
     assert sorted(map(sorted, coordinates)) == [["$\\phi$"], ["$\\theta$", "$r$"]]
 
 
+@pytest.mark.slow
 def test_plot_force_adds_the_physical_constraint_forces(tmp_path: Path):
     """--plot-force: a panel with exp(-mu t) lambda_k beside lambda_k; without --plot it is a usage error."""
     from holocon.io.load import load_system
-    from holocon.render.plot import plot_figure
     from holocon.numeric.integrate import solve
+    from holocon.render.plot import plot_figure
 
     solution = solve(load_system("disk"), mu=0.5, t_end=4, samples=5, plot_points=201)
     plain, forces = plot_figure([solution]), plot_figure([solution], forces=True)

@@ -4,24 +4,23 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pandas
 import pytest
-from conftest import REPO
+from helpers import run_holocon
 
 import holocon
+
+pytestmark = pytest.mark.slow  # real `holocon sweep` processes, some on a dask cluster
 
 SMALL = ["pendulum", "--mu", "0,0.2", "--initial", "x=0.2:0.6:3", "--t-end", "2", "--samples", "11"]
 
 
 def sweep(*args: str, cache: Path) -> subprocess.CompletedProcess:
     """The installed command as a real subprocess, with its own cache directory."""
-    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache), "NO_COLOR": "1"}
-    return subprocess.run([sys.executable, "-m", "holocon", "sweep", *args], capture_output=True, cwd=REPO, env=env, timeout=300)
+    return run_holocon("sweep", *args, cache=cache, env={"NO_COLOR": "1"})
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +38,7 @@ def test_csv_on_stdout_matches_the_library(serial: subprocess.CompletedProcess) 
     rows = pandas.read_csv(io.BytesIO(serial.stdout), keep_default_na=False)
     assert rows.columns.tolist()[:4] == ["run", "mu", "initial.x", "x"]
     assert rows["run"].tolist() == list(range(6))
-    frame = holocon.sweep("pendulum", mu=[0, 0.2], initial={"x": "0.2:0.6:3"}, t_end=2, samples=11)
+    frame = holocon.sweep("pendulum", mu=[0, 0.2], initial={"x": "0.2:0.6:3"}, t_end=2, samples=11).runs
     assert rows["x"].tolist() == frame["x"].tolist()  # shortest round-trip floats: exactly the same numbers
     assert b"6 of 6 runs have a note" in serial.stderr  # the lower of the two positions of y was chosen
 

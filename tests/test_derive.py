@@ -7,15 +7,23 @@ from pathlib import Path
 
 import pytest
 import sympy
-
 from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
-from holocon.symbolic.calculus import derivative_matrix, total_derivative
-from holocon.symbolic.derive import (
-    GenericValues, Kinematics, _generic_point, choose_manifold, derive, generic_rank, reduced_solve, solve_exactly,
-    solve_schur_on_manifold, with_mu,
-)
+
 from holocon.errors import DerivationError
 from holocon.io.load import load_system_text
+from holocon.symbolic.calculus import derivative_matrix, total_derivative
+from holocon.symbolic.derive import (
+    GenericValues,
+    Kinematics,
+    _generic_point,
+    choose_manifold,
+    derive,
+    generic_rank,
+    reduced_solve,
+    solve_exactly,
+    solve_schur_on_manifold,
+    with_mu,
+)
 from holocon.symbolic.simplify import quick_cancel
 
 DISK = str(SYSTEMS_DIR / "disk.yaml")
@@ -239,6 +247,7 @@ potential: m*g*py
 """
 
 
+@pytest.mark.slow
 def test_definitions_dot_is_the_total_derivative() -> None:
     """dot() of a definition is its total time derivative, through earlier definitions and explicit t."""
     system = load_system_text(DEFINITIONS, "definitions.yaml")
@@ -273,6 +282,7 @@ constraints:
 DISK_BY_Y = (SYSTEMS_DIR / "disk.yaml").read_text() + "independent: [y]\n"
 
 
+@pytest.mark.slow
 def test_independent_is_honoured() -> None:
     plain = derive(load_system_text(SPHERICAL, "spherical.yaml"))
     chosen = derive(load_system_text(SPHERICAL + "independent: [x, y]\n", "spherical.yaml"))
@@ -323,6 +333,7 @@ def test_every_system_is_documented(system_path: Path) -> None:
 X, Y, Z = sympy.symbols("x y z", real=True)
 
 
+@pytest.mark.slow
 def test_generic_rank_of_blocks_matches_sympy_rank() -> None:
     """One evaluation of the matrix serves the rank of any block; a dependent row is found."""
     matrix = sympy.Matrix([
@@ -400,6 +411,7 @@ REDUCED_ROUTE = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", REDUCED_ROUTE, ids=[path.stem for path in REDUCED_ROUTE])
 def test_reduced_route_equals_the_full_solve(path: Path) -> None:
     """The null-space route solves the same linear system: its accelerations and Lambda_k are the same rational functions.
@@ -441,6 +453,7 @@ def _double_pendulum_state(angles: tuple[float, float], rates: tuple[float, floa
     }
 
 
+@pytest.mark.slow
 def test_schur_route_on_the_manifold_equals_the_full_solve_there() -> None:
     """J M^-1 J^T and its right side reduced modulo the constraints before the solve: the same accelerations and
     Lambda_k as the full solve of the (n + m) system at points of the manifold (not off it: that is the point)."""
@@ -499,6 +512,7 @@ def test_the_schur_route_on_the_manifold_leaves_functions_to_the_expression_rout
     assert solve_schur_on_manifold(mass, sympy.Matrix([0, -m]), jacobian, sympy.Matrix([0, 0]), (), (x, y)) is None
 
 
+@pytest.mark.slow
 def test_schur_route_equals_the_full_solve_for_the_cartesian_double_pendulum() -> None:
     """Point masses (diagonal M) with two rods: the Schur complement route gives the full solve's rational functions."""
     derivation = derived(str(SYSTEMS_DIR / "double-pendulum.yaml"))

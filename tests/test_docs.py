@@ -114,9 +114,9 @@ def test_the_tutorial_system_is_the_example_file():
 
 
 def test_the_tutorial_shows_what_derive_prints_now():
-    from holocon.symbolic.derive import derive
     from holocon.io.load import load_system
     from holocon.render.text import render_derivation
+    from holocon.symbolic.derive import derive
 
     sections = ["constraints", "equations", "accelerations", "multipliers", "mu-zero"]
     printed = render_derivation(derive(load_system(WEDGE)), styled=False, sections=sections)
@@ -147,6 +147,7 @@ def _data_names(system) -> set[str]:
     return names | {system.time.name}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "explicit", "mu"),
     [("disk", None, 0.1), ("pendulum", None, 0.0), ("double-pendulum", False, 0.0)],
@@ -155,8 +156,8 @@ def _data_names(system) -> set[str]:
 def test_every_json_key_is_in_the_reference(name, explicit, mu):
     from holocon.io.cache import cached_derive
     from holocon.io.load import load_system
-    from holocon.render.json import derivation_document, solution_document
     from holocon.numeric.integrate import solve
+    from holocon.render.json import derivation_document, solution_document
 
     system = load_system(name)
     derivation = cached_derive(system, use_cache=False, with_canonical=True, explicit=explicit)

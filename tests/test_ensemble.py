@@ -8,11 +8,11 @@ from conftest import SYSTEMS_DIR
 from scipy.integrate import solve_ivp
 
 from holocon.io.cache import cached_derive
+from holocon.io.load import load_system
 from holocon.numeric.ensemble import BatchInput, constraint_functions, integrate_batch, stacked_solve
 from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
-from holocon.io.load import load_system
-from holocon.numeric.model import build_numeric_model
 from holocon.numeric.integrate import solve
+from holocon.numeric.model import build_numeric_model
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +40,7 @@ def _state(result, run):
     return np.concatenate([result.q[-1][:, run], result.qd[-1][:, run]])
 
 
+@pytest.mark.slow
 def test_every_run_agrees_with_an_individual_solve(pendulum) -> None:
     system, model, constraints = pendulum
     rng = np.random.default_rng(5)
@@ -56,6 +57,7 @@ def test_every_run_agrees_with_an_individual_solve(pendulum) -> None:
         assert result.position_residual[run] <= 1e-8
 
 
+@pytest.mark.slow
 def test_minimal_coordinates_agree(pendulum) -> None:
     """An independent route: theta'' = -(g/l) sin(theta) - mu theta' in the angle alone, x = l sin(theta)."""
     system, model, constraints = pendulum
@@ -69,6 +71,7 @@ def test_minimal_coordinates_agree(pendulum) -> None:
         assert np.abs(result.q[:, 1, run] + np.cos(exact.y[0])).max() < 1e-7
 
 
+@pytest.mark.slow
 def test_a_run_does_not_depend_on_its_batch(pendulum) -> None:
     system, model, constraints = pendulum
     xs, mus = np.array([0.1, 0.9, -0.5, 0.3, 0.7]), np.array([0.0, 2.0, 0.1, 0.0, 0.5])

@@ -20,15 +20,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import REPO, run_holocon
 
-from holocon.io.cache import cached_derive
 from holocon.errors import EXIT_USAGE
-from holocon.render.export import COMMENTS, SUFFIXES, export_code, plan
+from holocon.io.cache import cached_derive
 from holocon.io.load import load_system, load_system_text
-from holocon.numeric.model import build_numeric_model
 from holocon.numeric.integrate import consistent_initial_state, initial_values, parameter_values, project
+from holocon.numeric.model import build_numeric_model
+from holocon.render.export import COMMENTS, SUFFIXES, export_code, plan
 
-REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
 from chain import chain_yaml
 
@@ -232,6 +232,7 @@ def _run_fortran(derivation, p: np.ndarray, rows: list, directory: Path) -> Outp
 RUNNERS = {"python": _run_python, "c": _run_c, "fortran": _run_fortran}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("language", list(RUNNERS))
 @pytest.mark.parametrize("case", CASES, ids=_case_id)
 def test_export_agrees_with_the_numeric_model(case, language: str, tmp_path: Path) -> None:
@@ -344,9 +345,10 @@ constraints:
 
 
 def _holocon(*arguments: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "holocon", *arguments], capture_output=True, text=True, cwd=cwd, check=False)
+    return run_holocon(*arguments, cwd=cwd, text=True)
 
 
+@pytest.mark.slow
 def test_cli_writes_the_file_and_refuses_a_bad_language(tmp_path: Path) -> None:
     """`holocon export disk --lang c -o disk.c` writes the C; an unknown --lang is a usage error (exit 2)."""
     written = _holocon("export", "disk", "--lang", "c", "-o", "disk.c", cwd=tmp_path)

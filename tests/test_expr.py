@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import ast
 import re
-from pathlib import Path
 
 import pytest
 import sympy
+from helpers import REPO
 
 from holocon.errors import ExpressionError
 from holocon.io.expr import (
@@ -26,7 +26,6 @@ from holocon.io.expr import (
     to_text,
 )
 
-REPO = Path(__file__).resolve().parent.parent
 x, y, t, m = (sympy.Symbol(name, real=True) for name in ("x", "y", "t", "m"))
 xd = sympy.Symbol("dot(x)", real=True)
 NS = Namespace(

@@ -6,15 +6,13 @@ Each case is a whole file run with `holocon derive FILE`; the error must be one 
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-
 from conftest import PENDULUM_TEXT
+from helpers import run_holocon
 from holocon.cli import main
 
 GOOD = PENDULUM_TEXT
@@ -148,16 +146,14 @@ def test_at_least_25_distinct_hostile_inputs() -> None:
     assert len({case.content for case in CASES}) == len(CASES) >= 25
 
 
+@pytest.mark.slow
 def test_import_in_kinetic_energy_runs_nothing(tmp_path: Path) -> None:
     """A real process: the kinetic energy `__import__('os').system('touch X')` leaves no X behind."""
     system = tmp_path / "evil.yaml"
     system.write_text(replace("kinetic: m*(dot(x)**2 + dot(y)**2)/2", "kinetic: \"__import__('os').system('touch X')\""))
     unquoted = tmp_path / "evil-plain.yaml"
     unquoted.write_text(replace("kinetic: m*(dot(x)**2 + dot(y)**2)/2", "kinetic: __import__('os').system('touch X')"))
-    result = subprocess.run(
-        [sys.executable, "-m", "holocon", "derive", str(system), str(unquoted)],
-        cwd=tmp_path, capture_output=True, text=True, timeout=120,
-    )
+    result = run_holocon("derive", str(system), str(unquoted), cwd=tmp_path, text=True, timeout=120)
     assert result.returncode == 1
     assert result.stdout == ""
     lines = [line for line in result.stderr.splitlines() if "error:" in line]
@@ -169,6 +165,7 @@ def test_import_in_kinetic_energy_runs_nothing(tmp_path: Path) -> None:
     assert sorted(entry.name for entry in tmp_path.iterdir()) == ["evil-plain.yaml", "evil.yaml"]
 
 
+@pytest.mark.slow
 def test_pathological_but_valid_system_times_out(tmp_path: Path) -> None:
     """Ten coordinates with a dense nonlinear kinetic energy: --timeout 1 ends it, naming the stage."""
     names = [f"q{i}" for i in range(10)]
@@ -220,11 +217,12 @@ def test_failed_file_leaves_no_output_file(tmp_path: Path) -> None:
     assert sorted(entry.name for entry in tmp_path.iterdir()) == ["broken.yaml"]
 
 
+@pytest.mark.slow
 def test_debug_shows_a_traceback_only_when_asked(tmp_path: Path) -> None:
     broken = tmp_path / "broken.yaml"
     broken.write_text(replace("potential: m*g*y", "potential: m*gg*y"))
-    plain = subprocess.run([sys.executable, "-m", "holocon", "derive", str(broken)], capture_output=True, text=True, timeout=120)
-    debug = subprocess.run([sys.executable, "-m", "holocon", "derive", str(broken), "--debug"], capture_output=True, text=True, timeout=120)
+    plain = run_holocon("derive", str(broken), text=True, timeout=120)
+    debug = run_holocon("derive", str(broken), "--debug", text=True, timeout=120)
     assert plain.returncode == debug.returncode == 1
     assert "Traceback" not in plain.stderr
     assert "Traceback" in debug.stderr

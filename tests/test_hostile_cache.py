@@ -12,7 +12,6 @@ import os
 import pickle
 import re
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,11 +19,12 @@ import numpy as np
 import pytest
 import sympy
 from conftest import PENDULUM_TEXT
+from helpers import run_holocon
 
-from holocon.io.cache import ENV_LOG, _pickle, cached_derive, clear_cache, read_entry, write_entry
-from holocon.symbolic.derive import derive
 from holocon.errors import HoloconError
+from holocon.io.cache import ENV_LOG, _pickle, cached_derive, clear_cache, read_entry, write_entry
 from holocon.io.load import load_system_text
+from holocon.numeric.integrate import solve
 from holocon.numeric.model import (
     MAX_POWER_EXPONENT,
     UnsafeSource,
@@ -33,14 +33,13 @@ from holocon.numeric.model import (
     generate_code,
     validate_source,
 )
-from holocon.numeric.integrate import solve
+from holocon.symbolic.derive import derive
 
-REPO = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.slow  # real CLI runs against planted cache entries
 
 
 def run_cli(*args: str, cache: Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache), ENV_LOG: str(cache.parent / "events.log")}
-    return subprocess.run([sys.executable, "-m", "holocon", *args], capture_output=True, cwd=REPO, env=env, timeout=timeout, check=False)
+    return run_holocon(*args, cache=cache, env={ENV_LOG: str(cache.parent / "events.log")}, timeout=timeout)
 
 
 def events(cache: Path) -> list[str]:

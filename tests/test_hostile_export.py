@@ -23,11 +23,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from holocon.symbolic.derive import derive
 from holocon.errors import SystemFileError
 from holocon.escape import COMMENT_MARKERS, comment_lines
-from holocon.render.export import LANGUAGES, MAX_IDENTIFIER, RESERVED, export_code, plan
 from holocon.io.load import CONSTANTS, FUNCTIONS, load_system_text
+from holocon.render.export import LANGUAGES, MAX_IDENTIFIER, RESERVED, export_code, plan
+from holocon.symbolic.derive import derive
+
+pytestmark = pytest.mark.slow  # each test compiles or runs exported code (gcc, gfortran, python) for hostile names
 
 MARKER = "pwned"  # the file every injection below tries to create in the current directory
 PAYLOAD = f"__import__('os').system('touch {MARKER}')"

@@ -7,16 +7,15 @@ FILE:LINE:COL); the worst cases of issue 22 go through a real `python -m holocon
 from __future__ import annotations
 
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import REPO
+from helpers import REPO, run_holocon, slow_cases
 
-from holocon.io import load
 from holocon.errors import SystemFileError
+from holocon.io import load
 from holocon.io.load import load_system, load_system_text
 
 PENDULUM = (REPO / "systems" / "pendulum.yaml").read_text().split("draw:")[0]  # without its drawing
@@ -149,7 +148,10 @@ LIMITS = [
 ]
 
 
-@pytest.mark.parametrize("limit", LIMITS, ids=lambda limit: limit.name)
+SLOW_LIMITS = {"written-out depth of a definition"}  # writing out 30 levels of definitions takes seconds
+
+
+@pytest.mark.parametrize("limit", slow_cases(LIMITS, SLOW_LIMITS, key=lambda limit: limit.name), ids=lambda limit: limit.name)
 def test_just_under_each_limit_is_accepted(limit: Limit) -> None:
     """At the limit itself the file loads (or, for nesting, gets past the limit to the next check)."""
     if limit.under is None:
@@ -158,7 +160,7 @@ def test_just_under_each_limit_is_accepted(limit: Limit) -> None:
         assert _refusal(limit.make(limit.value)).message == limit.under
 
 
-@pytest.mark.parametrize("limit", LIMITS, ids=lambda limit: limit.name)
+@pytest.mark.parametrize("limit", slow_cases(LIMITS, SLOW_LIMITS, key=lambda limit: limit.name), ids=lambda limit: limit.name)
 def test_just_over_each_limit_is_refused_at_its_place(limit: Limit) -> None:
     """One past the limit: the exact message, at the first character or entry past it."""
     text = limit.make(limit.value + 1)
@@ -167,6 +169,7 @@ def test_just_over_each_limit_is_refused_at_its_place(limit: Limit) -> None:
     assert (error.position.file, error.position.line, error.position.column) == ("limits.yaml", *limit.place(text))
 
 
+@pytest.mark.slow
 def test_written_out_size_of_a_definition_is_bounded() -> None:
     """d_k = d_(k-1)*(d_(k-1) + y) doubles (d6 is 318 nodes, d7 638): d7 is refused before it is differentiated."""
     accepted = load_system_text(_doubled(6), "limits.yaml")
@@ -195,9 +198,10 @@ def test_any_other_list_is_bounded_while_composing() -> None:
 
 
 def _run(*args: str, cwd: Path, timeout: float = 20) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "holocon", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False)
+    return run_holocon(*args, cwd=cwd, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_100000_levels_of_nesting_are_refused_quickly(tmp_path: Path) -> None:
     """The issue's case: `check` used to take over a minute; now the scanner stops at level 21."""
     path = tmp_path / "deep.yaml"
@@ -214,6 +218,7 @@ def test_100000_levels_of_nesting_are_refused_quickly(tmp_path: Path) -> None:
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("style", ["flow", "block"])
 def test_1500_levels_with_animate_are_refused_without_traceback(tmp_path: Path, style: str) -> None:
     """The issue's RecursionError case, in flow and in block style; nothing is written."""
@@ -228,6 +233,7 @@ def test_1500_levels_with_animate_are_refused_without_traceback(tmp_path: Path, 
     assert not (tmp_path / "out.gif").exists()
 
 
+@pytest.mark.slow
 def test_14000_shapes_are_refused_quickly(tmp_path: Path) -> None:
     """The issue's case (minutes before): refused at shape 201, while the YAML is still being read."""
     path = tmp_path / "shapes.yaml"
@@ -243,6 +249,7 @@ def test_14000_shapes_are_refused_quickly(tmp_path: Path) -> None:
     assert "more than 200 shapes in 'draw' (limit 200)" in result.stderr
 
 
+@pytest.mark.slow
 def test_240_kb_title_is_refused_by_its_own_limit(tmp_path: Path) -> None:
     """A 240 KB title fits the file limit (256 KiB) and is refused by name, not by pdflatex."""
     path = tmp_path / "title.yaml"

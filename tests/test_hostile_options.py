@@ -15,7 +15,8 @@ import pytest
 import holocon
 from holocon.limits import MAX_BATCH_SIZE, MAX_RUNS, MAX_SAMPLES, LimitError, usable_cores
 
-REPO = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.slow  # real CLI runs under a memory limit
+
 SECONDS = 60  # a refusal takes about a second (plus sympy for the sweep's value specs); an allocation of GiB far more
 ADDRESS_SPACE = 3 * 2**30  # the child may not map more: an allocation of what was asked (7 GiB for --mu 0:1:1e9) fails loudly
 
@@ -186,7 +187,8 @@ def test_hostile_names_give_sweep_csv_and_parquet_with_distinct_correct_columns(
 
 
 def test_hostile_names_in_the_python_sweep_and_its_dataset(hostile: Path) -> None:
-    frame, dataset = holocon.sweep(str(hostile / "hostile.yaml"), parameters={"message": [1.0, 2.0]}, t_end=0.5, samples=3, trajectories=True)
+    result = holocon.sweep(str(hostile / "hostile.yaml"), parameters={"message": [1.0, 2.0]}, t_end=0.5, samples=3, trajectories=True)
+    frame, dataset = result.runs, result.trajectories
     assert list(frame["run"]) == [0, 1] and list(frame["status"]) == ["ok", "ok"]
     assert list(frame["parameter.message"]) == [1.0, 2.0]
     assert list(dataset["t"].values) == [0.0, 0.25, 0.5]

@@ -125,6 +125,7 @@ def test_an_unwritable_output_is_refused_before_any_work(
     assert elapsed < 20, f"refused only after {elapsed:.1f} s: the check must come before the work"
 
 
+@pytest.mark.slow
 def test_the_refusal_comes_before_the_work_in_a_real_process(tmp_path: Path) -> None:
     """`derive` of a system whose derivation alone takes seconds refuses a missing folder in start-up time."""
     started = time.monotonic()
@@ -160,6 +161,7 @@ def test_the_default_report_name_is_checked_too(tmp_path: Path, monkeypatch: pyt
     assert "pendulum-cartesian.pdf' is a folder, not a file" in result.output and "Traceback" not in result.output
 
 
+@pytest.mark.slow
 def test_several_files_check_each_derived_plot_name(tmp_path: Path) -> None:
     (tmp_path / "out-disk-on-incline.png").mkdir()
     result = CliRunner().invoke(main, ["solve", "disk", "--plot", str(tmp_path / "out.png")])
@@ -226,6 +228,7 @@ def folder(tmp_path: Path) -> Path:
     return work
 
 
+@pytest.mark.slow
 def test_sigterm_during_animate_removes_the_temporary(folder: Path) -> None:
     result = _interrupt_while_writing(folder, ["solve", "pendulum", "--animate", "out.gif", "-q"], signal.SIGTERM)
     assert result.returncode == 128 + signal.SIGTERM
@@ -233,6 +236,7 @@ def test_sigterm_during_animate_removes_the_temporary(folder: Path) -> None:
     assert list(folder.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_sigint_during_a_sweep_removes_its_temporaries(folder: Path) -> None:
     arguments = ["sweep", "pendulum", "--mu", "0:1:3000", "--batch-size", "50", "-o", "rows.csv", "--trajectories", "t.parquet", "-q"]
     result = _interrupt_while_writing(folder, arguments, signal.SIGINT, temporaries_seen=2)
@@ -243,6 +247,7 @@ def test_sigint_during_a_sweep_removes_its_temporaries(folder: Path) -> None:
     assert list(folder.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_sigterm_stops_worker_processes_and_their_temporaries(folder: Path) -> None:
     """With -j 2 each worker writes its own animation; SIGTERM to the parent alone still leaves nothing."""
     arguments = ["solve", "pendulum", "disk", "--animate", "out.gif", "-q", "-j", "2"]

@@ -8,21 +8,21 @@ as \\mathscr/\\mathfrak; every command must finish, show the text inertly, and n
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import subprocess
-import sys
 import unicodedata
 from pathlib import Path
 
 import pytest
+from helpers import SYSTEMS_DIR, run_holocon
 
 from holocon import escape
 from holocon.io.load import MAX_TITLE_LENGTH
 
-ROOT = Path(__file__).resolve().parent.parent
-DISK = ROOT / "systems" / "disk.yaml"
+pytestmark = pytest.mark.slow  # pdflatex, matplotlib and real CLI runs on hostile text
+
+DISK = SYSTEMS_DIR / "disk.yaml"
 
 HOSTILE_TEXTS = [
     "\x1b]52;c;cHduZWQ=\x07",  # OSC 52: write the clipboard
@@ -67,9 +67,7 @@ def hostile_system(folder: Path) -> Path:
 
 def holocon(*arguments: str, cwd: Path) -> subprocess.CompletedProcess[bytes]:
     """A real `python -m holocon` run, output as bytes (so that any escape byte can be seen)."""
-    environment = {**os.environ, "MPLBACKEND": "Agg", "NO_COLOR": ""}
-    return subprocess.run([sys.executable, "-m", "holocon", *arguments], cwd=cwd, capture_output=True, timeout=600,
-                          check=False, env=environment)
+    return run_holocon(*arguments, cwd=cwd, env={"MPLBACKEND": "Agg", "NO_COLOR": ""}, timeout=600)
 
 
 def pdf_text(path: Path) -> str:
@@ -176,8 +174,8 @@ def test_solve_on_the_terminal(folder: Path) -> None:
 
 def test_solve_styled_table_shows_rich_markup_as_text() -> None:
     from holocon.io.load import load_system_text
-    from holocon.render.table import render_table
     from holocon.numeric.integrate import solve
+    from holocon.render.table import render_table
 
     title = yaml_string("[red]x[/red] [/nothing] \x1b[2J Disk")
     with_markup = re.sub(r"(?m)^title: .*$", lambda match: "title: " + title, DISK.read_text(encoding="utf-8"))

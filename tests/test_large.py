@@ -9,14 +9,14 @@ import sys
 import numpy as np
 import pytest
 import sympy
-
 from conftest import REPO, derived
-from holocon.symbolic.derive import EXPLICIT_MAX_TERMS, derive, explicit_estimate, implicit_reason, with_mu
+
 from holocon.io.load import load_system_text
 from holocon.render.json import render_derivation
+from holocon.symbolic.derive import EXPLICIT_MAX_TERMS, derive, explicit_estimate, implicit_reason, with_mu
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from chain import MU, Chain, chain_yaml, lagranges_method, parameter_values  # noqa: E402
+from chain import MU, Chain, chain_yaml, lagranges_method, parameter_values
 
 DOUBLE = str(REPO / "systems" / "double-pendulum.yaml")
 
@@ -92,6 +92,7 @@ def test_mass_matrix_form_agrees_with_the_explicit_accelerations() -> None:
     assert np.allclose(scaled * math.exp(0.3 * t), expected_lambda, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_three_chain_matches_lagranges_method() -> None:
     n = 3
     derivation = derive(_chain(n))

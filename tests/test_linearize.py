@@ -173,8 +173,8 @@ def test_equilibria_are_refused_where_the_reduced_equations_depend_on_t():
         linearize(pulled)
     with pytest.raises(LinearizeError, match="periodically") as caught:
         run("varying-length")
-    assert "--floquet" in caught.value.hint
-    with pytest.raises(LinearizeError, match="--floquet needs periodic driving"):
+    assert "`floquet`" in caught.value.hint  # the library names its setting; the CLI shows --floquet
+    with pytest.raises(LinearizeError, match="`floquet` needs periodic driving"):
         run("pendulum", floquet=True)
 
 
@@ -191,6 +191,7 @@ def shipped_names() -> list[str]:
     return [path.stem for path in SYSTEM_FILES]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", shipped_names())
 def test_mu_over_two_rule_on_every_shipped_system_with_an_equilibrium(name):
     if name in PERIODIC:
@@ -241,6 +242,7 @@ def test_kapitza_multipliers_against_the_angle_equation(nu, mu):
     assert np.allclose(found, expected, atol=1e-7), (found, expected)
 
 
+@pytest.mark.slow
 def test_kapitza_threshold_within_ten_percent_of_a2_w2_equal_2gl():
     ready = prepared("shaken-pendulum")
 
@@ -280,9 +282,9 @@ def test_record_is_frozen_and_import_holocon_stays_free_of_numpy():
     result = run("caldirola-kanai")
     with pytest.raises(dataclasses.FrozenInstanceError):
         result.mu = 1.0  # type: ignore[misc]
-    code = "import sys, holocon; assert 'numpy' not in sys.modules; f = holocon.analysis.linearize; assert callable(f); print(f.__module__)"
+    code = "import sys, holocon; assert 'numpy' not in sys.modules; f = holocon.linearize; assert callable(f); print(f.__module__)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "holocon.analysis.linearize"
+    assert out.strip() == "holocon._api"
 
 
 def test_about_names_must_be_coordinates():
@@ -312,6 +314,7 @@ constraints:
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("nu", [6.26, 4.0])
 def test_floquet_chart_route_agrees_with_the_reduced_route(nu):
     # the length-driven pendulum in polar coordinates (r eliminated: reduced route) and in Cartesian ones (chart route)
@@ -324,6 +327,7 @@ def test_floquet_chart_route_agrees_with_the_reduced_route(nu):
     assert_same_eigenvalues(cartesian.floquet_multipliers, polar.floquet_multipliers, tolerance=1e-7)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, about, parameters", [
     ("shaken-pendulum", INVERTED, {"nu": 100.0}),
     ("shaken-pendulum", INVERTED, {"nu": 40.0}),

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 import sympy
-
 from conftest import PENDULUM_TEXT, SYSTEM_FILES, SYSTEM_IDS
+
 from holocon.errors import SystemFileError
 from holocon.io.load import MAX_FILE_BYTES, builtin_systems, load_system, load_system_text
 
@@ -127,7 +127,7 @@ def test_definitions_in_order_with_derivatives() -> None:
     assert sympy.expand(dict(system.definitions)["s"] - 2 * (x**2 + y**2)) == 0
 
 
-def m_symbol(system) -> sympy.Symbol:  # noqa: ANN001
+def m_symbol(system) -> sympy.Symbol:
     return system.parameters[0].symbol
 
 
@@ -256,6 +256,7 @@ DRAW_PIECES = (
 )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_scrambled_drawings_give_a_system_or_a_positioned_error() -> None:
     """Random stacks of draw: lines, valid or not: never anything but a System or a SystemFileError with a position."""
     import random

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy
 import pytest
 import sympy
+from conftest import SYSTEMS_DIR, derived
 from sympy.physics.mechanics import LagrangesMethod, dynamicsymbols
 
-from conftest import SYSTEMS_DIR, derived
 from holocon.io.load import load_system
 
 t = dynamicsymbols._t
@@ -229,6 +229,7 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= RELATIVE_TOLERANCE * max(1.0, abs(a), abs(b))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stem", sorted(CASES))
 @pytest.mark.parametrize("mu_case", ["mu=0", "mu!=0"])
 def test_against_lagranges_method(stem: str, mu_case: str) -> None:
@@ -249,6 +250,7 @@ def test_against_lagranges_method(stem: str, mu_case: str) -> None:
             assert _close(got, -lam_sympy), f"{stem} lambda_{k + 1}: holocon {got}, -LagrangesMethod {-lam_sympy}"
 
 
+@pytest.mark.slow
 def test_helix_bead_has_a_closed_form_through_sin_squared_plus_cos_squared() -> None:
     """The reduced Lagrangian keeps R**2 (sin(z/c)**2 + cos(z/c)**2)/c**2; the closed-form test sees it is R**2/c**2.
 
@@ -258,8 +260,8 @@ def test_helix_bead_has_a_closed_form_through_sin_squared_plus_cos_squared() -> 
     """
     import numpy as np
 
-    from holocon.symbolic.closed_form import find_closed_form, pythagorean
     from holocon.numeric.initial import InitialState
+    from holocon.symbolic.closed_form import find_closed_form, pythagorean
 
     system = load_system(str(SYSTEMS_DIR / "helix.yaml"))
     values = dict(system.parameter_values)

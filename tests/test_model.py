@@ -51,6 +51,7 @@ def test_derivation_markdown_shows_prose_as_text_and_the_verdict():
     assert "\\textasciicircum" not in markdown and r"\text{gravitational acceleration (m/s^2)}" in markdown
 
 
+@pytest.mark.slow
 def test_derivation_latex_compiles_with_pdflatex(tmp_path):
     import shutil
 
@@ -66,6 +67,7 @@ def test_derivation_latex_compiles_with_pdflatex(tmp_path):
     assert run.returncode == 0, run.stdout[-2000:]
 
 
+@pytest.mark.slow
 def test_pretty_text_is_the_plain_report():
     from IPython.lib.pretty import pretty
 
@@ -150,6 +152,7 @@ print("ok")
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "imports",
     [
@@ -167,6 +170,7 @@ def test_holocon_solve_is_a_function_whatever_was_imported_first(imports):
     assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr
 
 
+@pytest.mark.slow
 def test_import_holocon_loads_neither_numpy_nor_scipy():
     script = textwrap.dedent("""
         import sys
@@ -185,9 +189,10 @@ def test_unknown_attribute_is_an_attribute_error():
         holocon.solver  # noqa: B018
 
 
+@pytest.mark.slow
 def test_a_solution_from_the_code_cache_displays_the_same(tmp_path, monkeypatch, disk_solution):
-    from holocon.numeric.model import system_info
     from holocon.numeric.integrate import solve
+    from holocon.numeric.model import system_info
 
     monkeypatch.setenv("HOLOCON_CACHE_DIR", str(tmp_path))
     system = loaded(str(SYSTEMS_DIR / "disk.yaml"))
@@ -199,6 +204,7 @@ def test_a_solution_from_the_code_cache_displays_the_same(tmp_path, monkeypatch,
     assert cached.to_pandas().equals(fresh.to_pandas())
 
 
+@pytest.mark.slow
 def test_every_shipped_system_displays_and_its_latex_compiles(tmp_path):
     import shutil
 

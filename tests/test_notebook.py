@@ -8,6 +8,8 @@ import json
 import pytest
 from conftest import REPO
 
+pytestmark = pytest.mark.slow  # runs the tutorial notebook in a Jupyter kernel
+
 EXAMPLES = REPO / "docs" / "examples"
 NOTEBOOK = EXAMPLES / "disk.ipynb"
 MULTIPLIER = r"\lambda_{1} &= - \frac{g m e^{\mu t} \sin{\left(\alpha \right)}}{3}"

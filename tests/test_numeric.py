@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SYSTEM_FILES, SYSTEM_IDS, derived, loaded
+from helpers import slow_cases
 
-from conftest import derived, loaded
-from holocon.symbolic.derive import derive
-from holocon.numeric.model import build_numeric_model
 from holocon.numeric.integrate import consistent_initial_state, initial_values, parameter_values
+from holocon.numeric.model import build_numeric_model
+from holocon.symbolic.derive import derive
 
 
 def _manifold_state(path: Path):
@@ -24,6 +25,8 @@ def _manifold_state(path: Path):
     return system, model, values, p, state
 
 
+# the triangle's explicit accelerations take most of a minute to derive
+@pytest.mark.parametrize("system_path", slow_cases(SYSTEM_FILES, {"triangle"}, key=lambda path: path.stem), ids=SYSTEM_IDS)
 def test_accelerations_are_the_explicit_ones_on_the_manifold(system_path: Path) -> None:
     """Scattering the nonzero entries into [M -J^T; J 0] and solving gives derive's explicit qdd and lambda."""
     system, model, values, p, state = _manifold_state(system_path)
@@ -75,11 +78,11 @@ def test_a_system_without_constraints_solves_with_the_mass_matrix_alone() -> Non
 
 # --- the linear-algebra layouts -----------------------------------------------------------------------
 
-import ast  # noqa: E402
-import sys  # noqa: E402
+import ast
+import sys
 
-from holocon.io.load import load_system_text  # noqa: E402
-from holocon.numeric.model import (  # noqa: E402
+from holocon.io.load import load_system_text
+from holocon.numeric.model import (
     NumericCode,
     UnsafeSource,
     choose_layout,
@@ -89,7 +92,7 @@ from holocon.numeric.model import (  # noqa: E402
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
-from chain import Chain, chain_yaml  # noqa: E402
+from chain import Chain, chain_yaml
 
 
 def _chain_model(links: int, layout: str = "auto"):
@@ -100,6 +103,7 @@ def _chain_model(links: int, layout: str = "auto"):
     return system, model, p
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("links", [3, 30])
 def test_schur_and_banded_layouts_solve_the_same_system_as_the_dense_one(links: int) -> None:
     """Lambda from S = J M^-1 J^T (dense or LAPACK band) and qdd = M^-1 (b + J^T Lambda) equal the (n+m)^2 solve."""
@@ -117,6 +121,7 @@ def test_schur_and_banded_layouts_solve_the_same_system_as_the_dense_one(links: 
         assert np.allclose(model._solver.jacobian_times(values, qd), model.jacobian_matrix(0.4, q, p) @ qd, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_the_layout_follows_size_and_structure() -> None:
     """Small systems solve densely; a long chain (diagonal M, tridiagonal S) uses the band solve; a non-diagonal M never the Schur one."""
     assert _chain_model(2)[1].layout == "dense"
@@ -239,8 +244,8 @@ def test_the_bias_keeps_the_grouping_of_its_constraint_when_that_is_shorter() ->
     """c_k = d^2 f_k/dt^2 at ddot(q) = 0: a rod's 2*(dot(x2) - dot(x1))**2 + ... equals the derivation's expanded bias."""
     import sympy
 
-    from holocon.symbolic.derive import derive
     from holocon.numeric.model import compact_bias
+    from holocon.symbolic.derive import derive
 
     system = load_system_text(chain_yaml(3), "chain-3")
     derivation = derive(system, explicit=False)
@@ -271,6 +276,7 @@ def test_affine_entries_are_read_off_their_terms() -> None:
     assert coefficients == [2, -3 * m, -m * mu, m, -g * m, 5]
 
 
+@pytest.mark.slow
 def test_a_long_chain_computes_its_affine_entries_as_one_sparse_product() -> None:
     """The 30-chain's M, J and b + Q come from the linear part; the evaluator gives dynamics_values' numbers."""
     from holocon.numeric.model import LINEAR_SPLIT_MIN_ENTRIES
@@ -291,6 +297,7 @@ def test_a_long_chain_computes_its_affine_entries_as_one_sparse_product() -> Non
     assert _chain_model(3)[1].code.linear is None  # small: generated arithmetic alone is faster
 
 
+@pytest.mark.slow
 def test_a_stored_linear_part_is_checked_before_it_is_used() -> None:
     """Indices out of range, or a linear part without its functions (or the reverse), are refused on reading."""
     import json
@@ -355,6 +362,6 @@ def test_what_lambdify_writes_is_accepted_and_runs_with_numpy_alone() -> None:
     for name, source in model.code.sources.items():
         assert validate_source(source)
         function = function_from_source(source, name)
-        assert set(function.__globals__) <= {"__builtins__", "pi", "e", *__import__("holocon.numeric.model").numeric.FUNCTION_NAMES}
+        assert set(function.__globals__) <= {"__builtins__", "pi", "e", *__import__("holocon.numeric.model").numeric.model.FUNCTION_NAMES}
         assert function.__globals__["__builtins__"] == {}
     assert isinstance(ast.parse(model.code.sources["dynamics"]).body[0], ast.FunctionDef)

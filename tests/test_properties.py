@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import os
-
 from pathlib import Path
 
 import pytest
 import sympy
-from sympy.core.parameters import distribute
+from conftest import SYSTEM_FILES, SYSTEM_IDS, derived
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from sympy.core.parameters import distribute
 
-from conftest import SYSTEM_FILES, SYSTEM_IDS, derived
 from holocon.errors import ExpressionError, HoloconError
 from holocon.io.expr import MAX_DIGITS, MAX_EXPONENT, Namespace, parse_expression, to_text
 
@@ -59,6 +58,7 @@ def assert_total(text: str) -> None:
         assert isinstance(result, sympy.Expr)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(st.text(max_size=200))
 def test_any_string_parses_or_raises_expression_error(text: str) -> None:
@@ -71,6 +71,7 @@ def test_language_like_characters_parse_or_raise_expression_error(text: str) -> 
     assert_total(text)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(st.lists(LANGUAGE_WORDS, max_size=30).map("".join))
 def test_language_like_words_parse_or_raise_expression_error(text: str) -> None:
@@ -101,6 +102,7 @@ def _combine(children: st.SearchStrategy[str]) -> st.SearchStrategy[str]:
 EXPRESSION_TEXT = st.recursive(LEAVES, _combine, max_leaves=12)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(EXPRESSION_TEXT)
 def test_printed_expressions_parse_back_to_the_same_expression(text: str) -> None:
@@ -173,6 +175,7 @@ def reevaluated(expr: sympy.Expr) -> sympy.Expr:
         return expr.func(*(reevaluated(arg) for arg in expr.args))
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(st.recursive(SYMPY_LEAVES, _sympy_combine, max_leaves=10))
 def test_printed_sympy_trees_parse_back_to_the_same_expression(expr: sympy.Expr) -> None:
@@ -233,6 +236,7 @@ def derivation_expressions(path: Path) -> tuple[Namespace, list[sympy.Expr]]:
     return namespace, [sympy.sympify(e) for e in expressions]  # sympify of holocon's own sympy objects
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SYSTEM_FILES, ids=SYSTEM_IDS)
 def test_every_printed_derivation_expression_parses_back(path: Path) -> None:
     namespace, expressions = derivation_expressions(path)

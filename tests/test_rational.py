@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import sympy
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -44,6 +45,7 @@ def _same_as_sfield(expr: sympy.Expr) -> None:
     assert (fraction.numer, fraction.denom) == (expected.numer, expected.denom)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(expressions)
 def test_as_fraction_is_sfield(expr: sympy.Expr) -> None:

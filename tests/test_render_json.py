@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 import sympy
-
 from conftest import derived
+
 from holocon.io.expr import Namespace, parse_expression
 from holocon.model import Derivation
 from holocon.render import json as render_json
@@ -115,6 +116,7 @@ def test_json_has_every_key_with_the_right_type(system_path: Path) -> None:
     assert isinstance(limit["agrees_with_natural_lagrangian"], bool)
 
 
+@pytest.mark.slow
 def test_every_expression_reads_back_through_sympify_and_holocons_parser(system_path: Path) -> None:
     derivation = derived(str(system_path))
     document = json.loads(render_json.render_derivation(derivation))

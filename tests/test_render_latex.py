@@ -9,10 +9,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
 from conftest import SYSTEMS_DIR, derived
-from holocon.render import latex
 from update_golden import GOLDEN_DIR, UPDATE_HINT, golden_outputs
+
+from holocon.render import latex
 
 PDFLATEX = shutil.which("pdflatex") or "/usr/bin/pdflatex"
 DISK = str(SYSTEMS_DIR / "disk.yaml")
@@ -23,13 +23,14 @@ def compile_document(source: str, directory: Path) -> subprocess.CompletedProces
     (directory / "doc.tex").write_text(source, encoding="utf-8")
     result = subprocess.run(
         [PDFLATEX, "-interaction=nonstopmode", "-halt-on-error", "doc.tex"],
-        cwd=directory, capture_output=True, text=True, timeout=120,
+        cwd=directory, capture_output=True, text=True, timeout=120, check=False,
     )
     assert result.returncode == 0, result.stdout[-3000:]
     assert (directory / "doc.pdf").stat().st_size > 0
     return result
 
 
+@pytest.mark.slow
 def test_standalone_document_compiles_with_pdflatex(system_path: Path, tmp_path: Path) -> None:
     document = latex.render_derivation(derived(str(system_path)), standalone=True)
     assert document.startswith("\\documentclass") and document.rstrip().endswith("\\end{document}")
@@ -41,7 +42,7 @@ def test_latex_has_dot_notation_and_no_derivative_objects(system_path: Path) -> 
     assert "\\documentclass" not in fragment
     assert "\\begin{align*}" in fragment and "\\end{align*}" in fragment
     assert fragment.count("\\begin{align*}") == fragment.count("\\end{align*}")
-    formulas = "".join(re.findall(r"\\begin\{align\*\}(.*?)\\end\{align\*\}", fragment, flags=re.S))
+    formulas = "".join(re.findall(r"\\begin\{align\*\}(.*?)\\end\{align\*\}", fragment, flags=re.DOTALL))
     for forbidden in ("Derivative", "\\frac{d}{d t}", "\\frac{d}{dt}", "dot(", "\\operatorname{dot}"):
         assert forbidden not in formulas, forbidden
 
@@ -81,6 +82,7 @@ def test_sections_are_selected_by_name() -> None:
     assert "p_{y}" in fragment and "\\lambda_{1} &=" not in fragment
 
 
+@pytest.mark.slow
 def test_long_expressions_are_broken_across_lines(tmp_path: Path) -> None:
     document = latex.render_derivation(derived(str(SYSTEMS_DIR / "double-pendulum.yaml")), standalone=True)
     assert "&\\quad {}+" in document or "&\\quad {}-" in document

@@ -5,27 +5,28 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import sympy
-
 from conftest import REPO, SYSTEMS_DIR, loaded
-from holocon.symbolic.calculus import total_derivative
-from holocon.symbolic.canonical import canonical
-from holocon.symbolic.derive import derive
+from helpers import run_holocon
+from test_render_latex import compile_document
+
 from holocon.io.expr import Namespace, parse_expression
 from holocon.io.load import load_system_text
 from holocon.model import Derivation, System
 from holocon.render import json as render_json
 from holocon.render import latex, text
-from test_render_latex import compile_document
+from holocon.symbolic.calculus import total_derivative
+from holocon.symbolic.canonical import canonical
+from holocon.symbolic.derive import derive
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from chain import Chain, chain_yaml  # noqa: E402
+from chain import Chain, chain_yaml
 
 SHAKEN = str(SYSTEMS_DIR / "shaken-pendulum.yaml")
 NOTE_12 = (
@@ -70,10 +71,7 @@ constraints:
 
 def run(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     """`python -m holocon ARGS` as a real subprocess."""
-    return subprocess.run(
-        [sys.executable, "-m", "holocon", *args], capture_output=True, text=True, cwd=REPO,
-        env={**os.environ, **(env or {})}, timeout=300,
-    )
+    return run_holocon(*args, env=env, text=True)
 
 
 def namespace(system: System) -> Namespace:
@@ -168,6 +166,7 @@ def test_text_lists_every_nonzero_entry_of_the_linear_system() -> None:
     assert "entries not listed are 0" in report
 
 
+@pytest.mark.slow
 def test_text_of_the_four_chain_says_where_the_accelerations_went(tmp_path: Path) -> None:
     path = tmp_path / "chain-4.yaml"
     path.write_text(chain_yaml(4), encoding="utf-8")
@@ -195,6 +194,7 @@ def test_styled_text_of_the_linear_system() -> None:
 # --- LaTeX -----------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_latex_of_the_four_chain_compiles(tmp_path: Path) -> None:
     path = tmp_path / "chain-4.yaml"
     path.write_text(chain_yaml(4), encoding="utf-8")
@@ -243,6 +243,7 @@ def test_json_linear_system_agrees_with_the_explicit_accelerations() -> None:
         assert np.allclose(scaled * math.exp(0.3 * t), expected_lambda, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_derive_explicit_flag_gives_the_explicit_form_and_its_own_cache_entry(tmp_path: Path) -> None:
     path = tmp_path / "trio.yaml"
     path.write_text(TRIO, encoding="utf-8")
@@ -280,6 +281,7 @@ def test_derive_explicit_flag_gives_the_explicit_form_and_its_own_cache_entry(tm
     assert math.isclose(scaled[0] * math.exp(0.2 * 1.3), multiplier, rel_tol=1e-9, abs_tol=1e-9)
 
 
+@pytest.mark.slow
 def test_explicit_flag_on_a_small_file_keeps_the_explicit_form() -> None:
     result = run("derive", "shaken-pendulum", "--format", "json", "--explicit", "--no-cache")
     assert result.returncode == 0, result.stderr

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 import sympy
-
 from conftest import SYSTEMS_DIR, derived, loaded
-from holocon.symbolic.derive import derive
+from update_golden import GOLDEN_DIR, UPDATE_HINT, golden_outputs
+
 from holocon.errors import UsageError
 from holocon.io.expr import Namespace, parse_expression
 from holocon.render import text
-from update_golden import GOLDEN_DIR, UPDATE_HINT, golden_outputs
+from holocon.symbolic.derive import derive
 
 DISK = str(SYSTEMS_DIR / "disk.yaml")
 

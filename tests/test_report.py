@@ -9,11 +9,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import REPO, SYSTEMS_DIR, run_holocon
 
 from holocon.errors import EXIT_SYSTEM, EXIT_USAGE
 from holocon.render.report import ReportError, compile_pdf, first_error, write_report
 
-REPO = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.slow  # each test builds a report and compiles it with pdflatex
+
 sys.path.insert(0, str(REPO / "benchmarks"))
 from chain import chain_yaml
 
@@ -25,9 +27,7 @@ DERIVATION_HEADINGS = [
 
 
 def _holocon(*arguments: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "holocon", *arguments], capture_output=True, text=True, cwd=cwd, env=env, check=False,
-    )
+    return run_holocon(*arguments, cwd=cwd, env=env, text=True)
 
 
 def _pages(pdf: Path) -> int:
@@ -138,7 +138,7 @@ def test_a_failing_compiler_leaves_the_old_pdf_and_writes_the_tex(tmp_path: Path
     from holocon.io.cache import cached_derive
     from holocon.render.report import solutions_for
 
-    system = loaded(str(REPO / "systems" / "disk.yaml"))
+    system = loaded(str(SYSTEMS_DIR / "disk.yaml"))
     derivation = cached_derive(system, with_canonical=True)
     solutions = solutions_for(system, (), t_end=1.0, samples=11, use_cache=True)
     target = tmp_path / "disk.pdf"

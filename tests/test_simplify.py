@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import pytest
 import sympy
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from sympy.polys.fields import sfield
 
 from holocon.symbolic.simplify import (
-    factor_terms, quick_cancel, reduce_fraction, reduce_polynomial, remainder_modulo, shortest, split_factors, tidy,
+    factor_terms,
+    quick_cancel,
+    reduce_fraction,
+    reduce_polynomial,
+    remainder_modulo,
+    shortest,
+    split_factors,
+    tidy,
 )
 
 X, Y, Z = sympy.symbols("x y z", real=True)
@@ -68,6 +76,7 @@ polynomials = st.lists(
 ).map(lambda terms: sympy.Add(*[c * X**i * Y**j * Z**k for c, i, j, k in terms]))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(polynomials, polynomials, polynomials)
 def test_split_factors_and_tidy_are_the_same_function(p: sympy.Expr, q: sympy.Expr, r: sympy.Expr) -> None:
@@ -80,6 +89,7 @@ def test_split_factors_and_tidy_are_the_same_function(p: sympy.Expr, q: sympy.Ex
     assert sympy.cancel(split_factors(fraction) - expr) == 0
 
 
+@pytest.mark.slow
 @settings(max_examples=80, deadline=None)
 @given(polynomials, polynomials)
 def test_factor_terms_in_the_ring_is_sympys(p: sympy.Expr, q: sympy.Expr) -> None:
@@ -128,6 +138,7 @@ state_polynomials = st.lists(
 ).map(lambda terms: sympy.Add(*[c * X**i * Y**j * _XD**k * _L**a * _M**b for c, i, j, k, a, b in terms]))
 
 
+@pytest.mark.slow
 @settings(max_examples=120, deadline=None)
 @given(state_polynomials, st.sampled_from(range(len(_CONSTRAINTS))), st.integers(1, 3))
 def test_remainder_modulo_is_sympy_reduced(part: sympy.Expr, which: int, scale: int) -> None:

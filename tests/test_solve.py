@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp
 
 from holocon.errors import SolveError, SystemFileError, UsageError
 from holocon.io.load import load_system, load_system_text
-from holocon.numeric.model import build_numeric_model
 from holocon.numeric.integrate import consistent_initial_state, solve
+from holocon.numeric.model import build_numeric_model
 
 DISK = load_system("disk")
 PENDULUM = load_system("pendulum")
@@ -34,6 +34,7 @@ def disk_theta(t, mu, theta0, omega0, g=9.81, alpha=0.5235987755982988, R=0.5):
     return theta0 + c * t / mu + (omega0 - c / mu) * (1 - np.exp(-mu * t)) / mu
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mu", [0.0, 0.1, 0.5, 2.0])
 def test_disk_numeric_matches_the_paper_closed_form(mu):
     initial = {"theta": 0.3, "dot(theta)": 1.2}
@@ -76,6 +77,7 @@ def pendulum_by_angle(mu: float, theta0: float, t_end: float, times):
     return result.y
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mu", [0.0, 0.1])
 def test_cartesian_pendulum_matches_the_angle_integration(mu):
     solution = solve(PENDULUM, mu=mu, t_end=10.0, samples=201)
@@ -91,6 +93,7 @@ def test_cartesian_pendulum_matches_the_angle_integration(mu):
     assert any("lowest potential energy" in warning for warning in solution.warnings)
 
 
+@pytest.mark.slow
 def test_hundred_periods_residuals_and_energy():
     period = 2 * math.pi * math.sqrt(1.0 / 9.81) * 1.0174  # 30 degrees amplitude: K(sin 15 deg) correction
     solution = solve(PENDULUM, mu=0.0, t_end=100 * period, samples=101, method="numeric")
@@ -113,6 +116,7 @@ def wire_r(t, mu, omega, r0, v0):
     return a * np.exp(s1 * t) + b * np.exp(s2 * t), a * s1 * np.exp(s1 * t) + b * s2 * np.exp(s2 * t)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mu", [0.0, 0.3])
 def test_time_dependent_constraint_rotating_wire(mu):
     initial = {"r": 0.1, "dot(r)": 0.05}
@@ -132,6 +136,7 @@ def test_time_dependent_constraint_rotating_wire(mu):
     assert "energy_relative_drift" not in numeric.diagnostics  # the moving wire does work
 
 
+@pytest.mark.slow
 def test_atwood_closed_form_against_numeric():
     atwood = load_system("atwood")
     solution = solve(atwood, mu=0.05)
@@ -153,7 +158,7 @@ def test_initial_values_projected_when_rounded_refused_when_wrong():
     state = consistent_initial_state(model, p, {"x": 0.5, "y": -0.866})
     assert abs(state.q @ state.q - 1) < 1e-13 and state.warnings and "projected" in state.warnings[0]
     with pytest.raises(UsageError, match="violate constraint 1"):
-        consistent_initial_state(model, p, {"x": 0.5, "y": 0.5}, from_cli=["y"])
+        consistent_initial_state(model, p, {"x": 0.5, "y": 0.5}, overrides=["y"])
     with pytest.raises(UsageError, match="violate"):
         solve(PENDULUM, initial={"x": 2.0})
 
@@ -165,6 +170,7 @@ def test_file_initial_values_that_violate_the_constraint_are_a_file_error():
     assert caught.value.position is not None and caught.value.position.file == "bad.yaml"
 
 
+@pytest.mark.slow
 def test_parameter_without_value_and_unknown_names():
     text = DISK.text.replace("g: {value: 9.81, description: gravitational acceleration (m/s^2)}", "g: {}")
     system = load_system_text(text, "open.yaml")
@@ -206,6 +212,7 @@ initial: {x: 0.1, dot(x): 0}
         solve(load_system_text(text, "zero-stiffness.yaml"), method="numeric")
 
 
+@pytest.mark.slow
 def test_a_zero_divisor_in_the_affine_part_is_the_same_solve_error():
     """A long chain computes gravity's terms as coefficients once per solve: a zero divisor there is reported alike."""
     import sys
@@ -253,6 +260,7 @@ def stiff_system(k: str, c: str):
     return load_system_text(STIFF.replace("{K}", k).replace("{C}", c), "stiff.yaml")
 
 
+@pytest.mark.slow
 def test_a_stiff_spring_switches_to_lsoda_with_a_note_and_agrees_with_dop853():
     """k = 1e8 with critical damping: DOP853's step is held at its stability limit (h rho ~ 5.5), so auto goes on with LSODA."""
     system = stiff_system("100000000.0", "20000.0")
@@ -269,6 +277,7 @@ def test_a_stiff_spring_switches_to_lsoda_with_a_note_and_agrees_with_dop853():
     assert auto.diagnostics["max_constraint_residual"] < 2e-8
 
 
+@pytest.mark.slow
 def test_an_undamped_stiff_spring_is_resolved_not_switched():
     """Without damping the fast mode is an oscillation that accuracy must follow: h rho ~ 1, so DOP853 stays."""
     system = stiff_system("1000000.0", "0")
@@ -277,6 +286,7 @@ def test_an_undamped_stiff_spring_is_resolved_not_switched():
     assert "stiffness_note" not in solution.diagnostics
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["RK45", "Radau", "LSODA"])
 def test_explicitly_chosen_integrators_agree_on_the_pendulum(integrator):
     reference = solve(PENDULUM, t_end=2.0, samples=5, method="numeric")

@@ -8,14 +8,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+import pytest
+from helpers import REPO, run_holocon
+
+pytestmark = pytest.mark.slow  # each test runs `holocon solve` as real processes, twice
 
 
 def solve(*args: str, cache: Path, log: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache), "HOLOCON_CACHE_LOG": str(log)}
-    return subprocess.run(
-        [sys.executable, "-m", "holocon", "solve", *args, "--format", "json"], capture_output=True, cwd=REPO, env=env, timeout=300
-    )
+    return run_holocon("solve", *args, "--format", "json", cache=cache, env={"HOLOCON_CACHE_LOG": str(log)})
 
 
 def events(log: Path) -> list[str]:
@@ -69,7 +69,7 @@ def _no_sympy_solve(cache: Path, *args: str) -> subprocess.CompletedProcess:
         "main()\n"
     )
     env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache)}
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, cwd=REPO, env=env, timeout=300)
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, cwd=REPO, env=env, timeout=300, check=False)
 
 
 def test_a_cached_solve_imports_numpy_and_scipy_but_not_sympy(tmp_path: Path) -> None:
@@ -97,8 +97,8 @@ def test_python_importtime_of_a_cached_solve_shows_no_sympy(tmp_path: Path) -> N
     cache = tmp_path / "cache"
     env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache)}
     command = [sys.executable, "-X", "importtime", "-m", "holocon", "solve", "pendulum", "--t-end", "1", "--samples", "3"]
-    assert subprocess.run(command, capture_output=True, cwd=REPO, env=env, timeout=300).returncode == 0
-    run = subprocess.run(command, capture_output=True, cwd=REPO, env=env, timeout=300)
+    assert subprocess.run(command, capture_output=True, cwd=REPO, env=env, timeout=300, check=False).returncode == 0
+    run = subprocess.run(command, capture_output=True, cwd=REPO, env=env, timeout=300, check=False)
     imported = [line.rsplit("|", 1)[-1].strip() for line in run.stderr.decode().splitlines() if line.startswith("import time:")]
     assert "numpy" in imported and "scipy" in imported
     assert not [name for name in imported if name.split(".")[0] == "sympy"]

@@ -4,21 +4,22 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pandas
 import pyarrow.parquet as pq
 import pytest
-from conftest import REPO, SYSTEMS_DIR
+from conftest import SYSTEMS_DIR
+from helpers import run_python
 
 import holocon
+from holocon.analysis.sweep import Engine, Outputs, Settings, execute, make_plan, parse_values, parts_directory
 from holocon.errors import UsageError
 from holocon.io.load import load_system
 from holocon.numeric.integrate import solve
-from holocon.analysis.sweep import Engine, Outputs, Settings, execute, make_plan, parse_values, parts_directory
+
+pytestmark = pytest.mark.slow  # sweeps through batches, dask clusters and killed workers
 
 PENDULUM = SYSTEMS_DIR / "pendulum.yaml"
 DOUBLE = SYSTEMS_DIR / "double-pendulum.yaml"
@@ -72,7 +73,7 @@ def test_grid_zip_and_random_plans(pendulum) -> None:
 
 def test_rows_agree_with_individual_solves(pendulum) -> None:
     """The target's test: a 200-run sweep, every run within 1e-8 (relative) of holocon.numeric.integrate, residuals <= 1e-8."""
-    frame = holocon.sweep(pendulum, mu="0:0.5:10", initial={"x": "-0.9:0.9:20"}, samples=11, batch_size=64)
+    frame = holocon.sweep(pendulum, mu="0:0.5:10", initial={"x": "-0.9:0.9:20"}, samples=11, batch_size=64).runs
     assert len(frame) == 200 and (frame["status"] == "ok").all()
     assert frame["constraint_residual"].max() <= 1e-8
     keys = ["x", "y", "dot(x)", "dot(y)"]
@@ -87,7 +88,7 @@ def test_rows_agree_with_individual_solves(pendulum) -> None:
 
 
 def test_energy_drift_only_at_mu_zero(pendulum) -> None:
-    frame = holocon.sweep(pendulum, mu="0,0.1", initial={"x": "0.3,0.8"}, samples=21)
+    frame = holocon.sweep(pendulum, mu="0,0.1", initial={"x": "0.3,0.8"}, samples=21).runs
     at_zero = frame[frame["mu"] == 0.0]["energy_drift"]
     assert at_zero.notna().all() and (at_zero < 1e-8).all()
     assert frame[frame["mu"] != 0.0]["energy_drift"].isna().all()
@@ -102,7 +103,7 @@ def test_failed_runs_are_rows_and_do_not_stop_the_others(pendulum, tmp_path: Pat
     assert "singular" in rows["message"][2] and "initial state" in rows["message"][1]
     assert result.failures == 3
     assert rows["x"][1] == ""  # no state for a failed run (NaN is an empty field)
-    alone = holocon.sweep(pendulum, initial={"x": 0.5}, t_end=2.0, samples=11)
+    alone = holocon.sweep(pendulum, initial={"x": 0.5}, t_end=2.0, samples=11).runs
     assert float(rows["x"][0]) == alone["x"].iloc[0]
 
 
@@ -134,7 +135,8 @@ def test_parquet_and_trajectories_do_not_depend_on_the_batches(pendulum, tmp_pat
     last = table[table["t"] == 2.0].set_index("run")
     assert np.array_equal(last["x"].to_numpy(), rows["x"].to_numpy())
     assert not parts_directory(tmp_path / "rows-9.parquet").exists()
-    frame, dataset = holocon.sweep(pendulum, mu="0,0.2", initial={"x": "0.1:0.9:70"}, t_end=2.0, samples=11, trajectories=True)
+    result = holocon.sweep(pendulum, mu="0,0.2", initial={"x": "0.1:0.9:70"}, t_end=2.0, samples=11, trajectories=True)
+    frame, dataset = result.runs, result.trajectories
     assert np.array_equal(dataset["x"].to_numpy().reshape(-1), table["x"].to_numpy())
     assert dataset["mu"].values.tolist() == frame["mu"].tolist()
 
@@ -208,12 +210,12 @@ def test_import_holocon_and_derive_stay_light() -> None:
     code = (
         "import sys, holocon\n"
         f"assert not [m for m in {heavy!r} if m in sys.modules], 'import holocon'\n"
-        "assert callable(holocon.analysis.sweep)\n"
+        "assert callable(holocon.sweep)\n"
         "from holocon.cli import main\n"
         "try:\n    main(['derive', 'pendulum', '--section', 'equations', '--no-cache'])\n"
         "except SystemExit:\n    pass\n"
         f"loaded = [m for m in {heavy[1:]!r} if m in sys.modules]\n"
         "assert not loaded, loaded\n"
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    run = run_python(code, timeout=120)
     assert run.returncode == 0, run.stderr

@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy
 import pytest
 import sympy
-
 from conftest import SYSTEM_FILES, SYSTEMS_DIR, derived, loaded
+from helpers import slow_cases
+
 from holocon.symbolic.derive import with_mu
 
 Embedding = Callable[[Mapping[str, sympy.Symbol], sympy.Symbol, tuple[sympy.Expr, ...]], dict[str, sympy.Expr]]
@@ -172,7 +173,7 @@ def _chart(path: Path) -> Chart:
     return CHARTS[stem]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def reference(path: Path) -> Reference:
     """Derive the system again through its minimal coordinates."""
     system, chart = loaded(str(path)), _chart(path)
@@ -326,6 +327,7 @@ def test_every_system_has_a_chart() -> None:
     assert len(SYSTEM_FILES) >= 22
 
 
+@pytest.mark.slow
 def test_chart_parametrizes_the_manifold(system_path: Path) -> None:
     """Phi satisfies every constraint identically and has as many minimal coordinates as freedoms."""
     system, chart, ref = loaded(str(system_path)), _chart(system_path), reference(system_path)
@@ -394,7 +396,7 @@ def _simplified(expr: sympy.Expr) -> sympy.Expr:
     return simplified if simplified == 0 else sympy.simplify(sympy.expand_trig(simplified))
 
 
-@pytest.mark.parametrize("stem", SYMBOLIC)
+@pytest.mark.parametrize("stem", slow_cases(SYMBOLIC, {"cone", "double-atwood", "drag-pendulum", "helix", "pendulum"}))
 def test_symbolic_agreement_where_small(stem: str) -> None:
     """For the small systems the accelerations and multipliers agree exactly, with mu symbolic.
 

@@ -6,13 +6,14 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from holocon.symbolic.derive import derive
+from helpers import REPO, SYSTEMS_DIR
+
 from holocon.errors import HoloconError
 from holocon.io.load import load_system
 from holocon.model import Derivation
 from holocon.render import latex, text
+from holocon.symbolic.derive import derive
 
-REPO = Path(__file__).resolve().parent.parent
 GOLDEN_DIR = REPO / "tests" / "golden"
 UPDATE_HINT = "run python tests/update_golden.py"
 
@@ -36,7 +37,7 @@ def main() -> int:
     """Write every golden file (and say which changed)."""
     GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
     failed = 0
-    for path in sorted((REPO / "systems").glob("*.yaml")):
+    for path in sorted(SYSTEMS_DIR.glob("*.yaml")):
         try:
             outputs = golden_outputs(derive(load_system(path)), path)
         except HoloconError as error:

@@ -16,8 +16,8 @@ __version__ = "0.1.0"
 _LAZY = {
     "parse_expression": "holocon.io.expr", "to_text": "holocon.io.expr",
     "builtin_systems": "holocon.io.load", "load_system": "holocon.io.load", "load_system_text": "holocon.io.load",
-    "with_mu": "holocon.symbolic.derive",
-    "Linearization": "holocon.analysis.linearize",
+    "with_mu": "holocon.symbolic.derive", "system": "holocon.io.build",
+    "Linearization": "holocon.analysis.linearize", "SweepResult": "holocon.analysis.sweep",
     "export_code": "holocon.render.export", "ReportError": "holocon.render.report", "write_report": "holocon.render.report",
 }
 
@@ -48,6 +48,7 @@ __all__ = [
     "Shape",
     "Solution",
     "SolveError",
+    "SweepResult",
     "System",
     "SystemFileError",
     "UsageError",
@@ -64,6 +65,7 @@ __all__ = [
     "report",
     "solve",
     "sweep",
+    "system",
     "to_text",
     "with_mu",
     "write_report",

@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Union
+from typing import TYPE_CHECKING
 
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.model import Derivation, Solution, System
@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from holocon.analysis.sweep import SweepResult
     from holocon.render.report import Written
 
-SystemLike = Union[System, str, os.PathLike]
+SystemLike = System | str | os.PathLike  # what every public function takes
 
 
 def as_system(system: SystemLike) -> System:
@@ -54,11 +54,18 @@ def solve(
     use_cache: bool = True,
 ) -> Solution:
     """The motion for one mu: a consistent initial state, the closed form where one exists, DOP853 always."""
+    from holocon.numeric.cached import cached_model, numeric_model
     from holocon.numeric.integrate import solve as integrate
 
+    # `holocon solve`'s policy: an unchanged file's generated code comes from the cache without sympy (the
+    # solution then carries the file's sympy-free SystemInfo); anything else is loaded and its code generated once.
+    model = cached_model(system) if use_cache and not isinstance(system, System) else None
+    target = model.info if model is not None else as_system(system)
+    if model is None:
+        model = numeric_model(target, use_cache)
     return integrate(
-        as_system(system), mu=mu, parameters=parameters, initial=initial, t_end=t_end, samples=samples, method=method,
-        rtol=rtol, atol=atol, integrator=integrator, plot_points=plot_points, use_cache=use_cache,
+        target, mu=mu, parameters=parameters, initial=initial, t_end=t_end, samples=samples, method=method,
+        rtol=rtol, atol=atol, integrator=integrator, plot_points=plot_points, model=model, use_cache=use_cache,
     )
 
 
@@ -72,7 +79,8 @@ def linearize(
     use_cache: bool = True,
 ) -> Linearization:
     """The equilibrium (or, with floquet=True, the periodic orbit) near `about`, its linear equations and stability."""
-    from holocon.analysis.linearize import linearize as linearize_system, prepare
+    from holocon.analysis.linearize import linearize as linearize_system
+    from holocon.analysis.linearize import prepare
 
     loaded = as_system(system)
     prepared = prepare(loaded, derive(loaded, explicit=False, use_cache=use_cache))
@@ -126,9 +134,10 @@ def sweep(
     client: object | None = None,
     progress: Callable[[int, int], None] | None = None,
     use_cache: bool = True,
-) -> object:
-    """Solve `system` for every combination of the given values (a grid, zipped pairs or random draws)."""
-    from holocon.analysis.sweep import DEFAULT_BATCH_SIZE, sweep as sweep_system
+) -> SweepResult:
+    """Solve `system` for every combination of the given values (a grid, zipped pairs or random draws): rows, samples."""
+    from holocon.analysis.sweep import DEFAULT_BATCH_SIZE
+    from holocon.analysis.sweep import sweep as sweep_system
 
     return sweep_system(
         as_system(system), mu=mu, parameters=parameters, initial=initial, zipped=zipped, random=random, seed=seed,

@@ -9,6 +9,8 @@ from contextlib import contextmanager
 
 from holocon.errors import StageTimeout
 
+REPEAT = 0.05  # seconds between repeated alarms after the budget is spent
+
 
 class _Expired(BaseException):
     """Raised by the alarm; a BaseException so that no `except Exception` inside sympy swallows it."""
@@ -26,11 +28,14 @@ def time_limit(seconds: float | None) -> Iterator[None]:
         yield
         return
     previous = signal.signal(signal.SIGALRM, _on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, float(seconds))
+    # The alarm repeats every REPEAT seconds once it has fired: an _Expired raised where Python only prints
+    # it (a gc callback, a __del__) is then followed by another, instead of the work running on unbounded.
+    signal.setitimer(signal.ITIMER_REAL, float(seconds), REPEAT)
     try:
         yield
     except _Expired:
-        raise StageTimeout(f"timed out after {seconds:g} s", "raise --timeout, or simplify the system") from None
+        _disarm()
+        raise StageTimeout(f"timed out after {seconds:g} s", "raise `timeout`, or simplify the system") from None
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
@@ -42,4 +47,10 @@ def stage(name: str) -> Iterator[None]:
     try:
         yield
     except _Expired:
-        raise StageTimeout(f"timed out while {name}", "raise --timeout, or simplify the system") from None
+        _disarm()  # before the StageTimeout travels up, so that no repeated alarm replaces it
+        raise StageTimeout(f"timed out while {name}", "raise `timeout`, or simplify the system") from None
+
+
+def _disarm() -> None:
+    if hasattr(signal, "setitimer"):
+        signal.setitimer(signal.ITIMER_REAL, 0)

@@ -16,3 +16,4 @@ DEFAULT_RTOL = 1e-10
 DEFAULT_ATOL = 1e-12
 DEFAULT_T_END = 10.0
 DEFAULT_SAMPLES = 101
+DEFAULT_BATCH_SIZE = 512  # sweep runs integrated together: bounds the memory; the results do not depend on it

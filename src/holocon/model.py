@@ -106,6 +106,12 @@ class System(SystemLookups):
         """lambda_1 ... lambda_m, in the order of the constraints."""
         return tuple(f"lambda_{index + 1}" for index in range(len(self.constraints)))
 
+    def to_yaml(self) -> str:
+        """The system as system-file text (expressions through holocon's printer) that loads to an equal System."""
+        from holocon.io.build import to_yaml
+
+        return to_yaml(self)
+
 
 
 @dataclass(frozen=True)
@@ -158,6 +164,12 @@ class Derivation:
 
         return None if isinstance(self.mu, sympy.Symbol) else float(self.mu)
 
+    def to_json(self, lines: bool = False) -> str:
+        """The document `holocon derive -f json` prints (one line, as `-f jsonl`, when `lines`)."""
+        from holocon.render.json import render_derivation
+
+        return render_derivation(self, lines)
+
     # Jupyter shows the report typeset (holocon.render.notebook); IPython's text form is the plain report.
     def _repr_markdown_(self) -> str:
         from holocon.render.notebook import derivation_markdown
@@ -202,6 +214,12 @@ class Solution:
         from holocon.render.notebook import solution_dataset
 
         return solution_dataset(self)
+
+    def to_json(self, lines: bool = False) -> str:
+        """The document `holocon solve -f json` prints (one line, as `-f jsonl`, when `lines`)."""
+        from holocon.render.json import render_solution
+
+        return render_solution(self, lines)
 
     def _repr_markdown_(self) -> str:
         from holocon.render.notebook import solution_markdown

@@ -21,20 +21,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import sympy
 
-from holocon.symbolic.calculus import derivative_matrix
-from holocon.symbolic.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent
+from holocon.analysis.floquet import TimeDependence, monodromy, time_dependence
 from holocon.errors import SolveError, UsageError
 from holocon.io.expr import did_you_mean, to_text
-from holocon.analysis.floquet import TimeDependence, monodromy, time_dependence
+from holocon.model import Derivation, System, frozen_mapping
 from holocon.numeric.initial import _newton as project_positions
 from holocon.numeric.initial import check_names, consistent_initial_state, initial_values, parameter_values
-from holocon.model import Derivation, System, frozen_mapping
 from holocon.numeric.model import NumericModel, build_numeric_model
+from holocon.symbolic.calculus import derivative_matrix
+from holocon.symbolic.derive import Kinematics, choose_manifold, derive, lagrange_expressions, reduce_to_independent
 from holocon.symbolic.simplify import tidy
 
 NEWTON_ITERATIONS = 60
@@ -84,6 +84,12 @@ class Linearization:
     def damping_rates(self) -> tuple[float, ...]:
         """-Re of each eigenvalue: the decay rate of its mode (negative: growth)."""
         return tuple(-value.real for value in self.eigenvalues)
+
+    def to_json(self, lines: bool = False) -> str:
+        """The document `holocon linearize -f json` prints (one line, as `-f jsonl`, when `lines`)."""
+        from holocon.render.linearize import render_json
+
+        return render_json(self, lines)
 
 
 # --------------------------------------------------------------------------------------- preparation
@@ -333,7 +339,6 @@ def linearize(
     parameters: Mapping[str, float] | None = None,
     floquet: bool = False,
     prepared: Prepared | None = None,
-    from_cli: bool = False,
 ) -> Linearization:
     """The equilibrium near `about` (default: the file's initial positions), its linear equations and stability.
 
@@ -347,7 +352,7 @@ def linearize(
         if name not in system.coordinate_names:
             velocity = name.startswith("dot(")
             raise UsageError(
-                f"--about {name}: " + ("give coordinates only (an equilibrium is at rest)" if velocity
+                f"`about` {name}: " + ("give coordinates only (an equilibrium is at rest)" if velocity
                                        else f"'{system.name}' has no coordinate '{name}'"),
                 (None if velocity else did_you_mean(name, system.coordinate_names)) or f"use one of: {', '.join(system.coordinate_names)}",
             )
@@ -360,7 +365,7 @@ def linearize(
     start_values = about if about else {
         key: value for key, value in initial_values(system, values).items() if not key.startswith("dot(")
     }
-    state = consistent_initial_state(prepared.model, p, start_values, list(about) if from_cli else ())
+    state = consistent_initial_state(prepared.model, p, start_values, list(about))  # `about` is the caller's, not the file's
     if prepared.reduced is not None:
         dependence = time_dependence(prepared.reduced.equations, system.time, numbers)
     else:
@@ -394,18 +399,18 @@ def _check_time_dependence(system: System, dependence: TimeDependence, floquet: 
         raise LinearizeError(
             f"{where} of '{system.name}' depend on {system.time} and not periodically ({dependence.reason}):"
             " there is no equilibrium and no periodic orbit to linearize about",
-            "linearize needs equations free of t (equilibria, relative equilibria) or periodic in t (--floquet)",
+            "linearize needs equations free of t (equilibria, relative equilibria) or periodic in t (`floquet`)",
         )
     if dependence.kind == "periodic" and not floquet:
         raise LinearizeError(
             f"{where} of '{system.name}' depend on {system.time} periodically (period {dependence.period:.6g}):"
             " there is no equilibrium at rest, only periodic orbits",
-            "use --floquet for the stability of the periodic orbit near the start (Floquet multipliers)",
+            "use `floquet` for the stability of the periodic orbit near the start (Floquet multipliers)",
         )
     if dependence.kind == "none" and floquet:
         raise LinearizeError(
-            f"--floquet needs periodic driving, but {where} of '{system.name}' do not depend on {system.time}",
-            "leave out --floquet: the eigenvalues of the state matrix decide the stability of its equilibria",
+            f"`floquet` needs periodic driving, but {where} of '{system.name}' do not depend on {system.time}",
+            "leave out `floquet`: the eigenvalues of the state matrix decide the stability of its equilibria",
         )
 
 
@@ -413,7 +418,7 @@ def _no_equilibrium(context: _Context, names: Sequence[str], start: Sequence[flo
     return LinearizeError(
         f"no equilibrium found near {_describe(names, start)}: Newton's method on the equations at rest did not converge"
         f" (residual {residual:.3g}){hint_extra}",
-        "start elsewhere with --about NAME=VALUE (repeatable), or check that the system can be at rest",
+        "start elsewhere with `about` NAME=VALUE (repeatable), or check that the system can be at rest",
     )
 
 
@@ -605,178 +610,268 @@ def _rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
 
 def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
     """Shooting for the periodic orbit near the start, then the multipliers of its monodromy matrix."""
-    system, prepared, p, mu = context.system, context.prepared, context.p, context.mu
     period = float(dependence.period)
-    model = prepared.model
-    n = model.n
-    if prepared.reduced is not None:
-        reduced = prepared.reduced
-        index = [system.coordinates.index(q) for q in reduced.kinematics.q]
-        names = [q.name for q in reduced.kinematics.q]
-        d = len(index)
-
-        def variational(t: float, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            s, sd = z[:d], z[d:]
-            mass_value, free = reduced.motion(s, sd, t, mu, p)
-            mass = _matrix(mass_value, d, d)
-            sdd = np.linalg.solve(mass, -_vector(free, d))
-            by_s, by_sd = (_matrix(value, d, d) for value in reduced.derivatives(s, sd, sdd, t, mu, p))
-            matrix = np.block([[np.zeros((d, d)), np.eye(d)], [-np.linalg.solve(mass, by_s), -np.linalg.solve(mass, by_sd)]])
-            return np.concatenate([sd, sdd]), matrix
-
-        def period_map(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            end, phi = monodromy(variational, z, np.eye(2 * d), 0.0, period)
-            return end, phi, variational(0.0, z)[1]
-
-        def full_state(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            return _vector(reduced.coordinates(z[:d], 0.0, p), n), _vector(reduced.velocities(z[:d], z[d:], 0.0, p), n)
-
-        def mass_at(z: np.ndarray) -> np.ndarray:
-            return _matrix(reduced.motion(z[:d], z[d:], 0.0, mu, p)[0], d, d)
-
-        def rechart(z: np.ndarray) -> tuple[np.ndarray, bool]:
-            return z, False
-
-        def chart_names() -> list[str]:
-            return names
-
-        start = np.concatenate([context.start[index], np.zeros(d)])
-        route = "reduced"
-    else:
-        chart = prepared.chart
-        assert chart is not None
-        # the chart's columns are chosen where the orbit is at t = 0, and chosen again as the iterate moves
-        # (the circling pivot's bob passes the bottom, where y alone cannot give x)
-        columns: dict[str, list[int]] = {}
-        guess = [context.start.copy()]
-
-        def choose(q: np.ndarray) -> bool:
-            independent, dependent = _chart_columns(model.jacobian_matrix(0.0, q, p), prepared.preferred_independent)
-            changed = columns.get("independent") != independent
-            columns.update(independent=independent, dependent=dependent, pick=independent + [n + i for i in independent])
-            return changed
-
-        choose(context.start)
-        d = len(columns["independent"])
-
-        def full_state(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            independent, dependent = columns["independent"], columns["dependent"]
-            q = guess[0].copy()
-            q[independent] = z[:d]
-            projected = project_positions(model, 0.0, q, dependent, p)
-            if projected is None:
-                raise LinearizeError(
-                    f"the chart of {', '.join(system.coordinate_names[i] for i in independent)} left the constraint manifold"
-                    " while looking for a periodic orbit", "start closer to the orbit with --about")
-            guess[0] = projected
-            J = model.jacobian_matrix(0.0, projected, p)
-            qd = np.zeros(n)
-            qd[independent] = z[d:]
-            qd[dependent] = np.linalg.solve(J[:, dependent], -(J[:, independent] @ z[d:] + model.rate_values(0.0, projected, p)))
-            return projected, qd
-
-        def rechart(z: np.ndarray) -> tuple[np.ndarray, bool]:
-            q, qd = full_state(z)
-            changed = choose(q)
-            independent = columns["independent"]
-            return np.concatenate([q[independent], qd[independent]]), changed
-
-        def full_variational(t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            q, qd = y[:n], y[n:]
-            qdd, lam = model.accelerations(t, q, qd, mu, p)
-            J = model.jacobian_matrix(t, q, p)
-            m = J.shape[0]
-            augmented = np.block([[_matrix(chart.mass(t, q, qd, p), n, n), -J.T], [J, np.zeros((m, m))]])
-            right = -np.block([
-                [_matrix(chart.r1_q(t, q, qd, qdd, lam, mu, p), n, n), _matrix(chart.r1_qd(t, q, qd, qdd, mu, p), n, n)],
-                [_matrix(chart.r2_q(t, q, qd, qdd, p), m, n), _matrix(chart.r2_qd(t, q, qd, p), m, n)],
-            ])
-            rows = np.linalg.solve(augmented, right)[:n]
-            return np.concatenate([qd, qdd]), np.block([[np.zeros((n, n)), np.eye(n)], [rows]])
-
-        def tangent(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-            """(ds, ds') -> (dq, dq') on the tangent space of the state manifold at t = 0."""
-            independent, dependent = columns["independent"], columns["dependent"]
-            J = model.jacobian_matrix(0.0, q, p)
-            basis = _null_basis(J, independent, dependent)
-            velocity = np.zeros((n, d))
-            velocity[dependent] = -np.linalg.solve(J[:, dependent], _matrix(chart.velocity_q(0.0, q, qd, p), len(dependent), n) @ basis)
-            return np.block([[basis, np.zeros((n, d))], [velocity, basis]])
-
-        def period_map(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            q, qd = full_state(z)
-            lift = tangent(q, qd)
-            pick = columns["pick"]
-            end, phi = monodromy(full_variational, np.concatenate([q, qd]), lift, 0.0, period)
-            return end[pick], phi[pick], full_variational(0.0, np.concatenate([q, qd]))[1][pick] @ lift
-
-        def mass_at(z: np.ndarray) -> np.ndarray:
-            q, qd = full_state(z)
-            basis = _null_basis(model.jacobian_matrix(0.0, q, p), columns["independent"], columns["dependent"])
-            return basis.T @ _matrix(chart.mass(0.0, q, qd, p), n, n) @ basis
-
-        def chart_names() -> list[str]:
-            return [system.coordinate_names[i] for i in columns["independent"]]
-
-        start = np.concatenate([context.start[columns["independent"]], np.zeros(d)])
-        route = "chart"
-
-    z = start.copy()
-    start_names = chart_names()
-
-    def gap_size(gap: np.ndarray, z: np.ndarray) -> float:
-        return float(np.abs(gap).max(initial=0.0)) / max(1.0, float(np.abs(z).max(initial=0.0)))
-
-    end, phi, state = period_map(z)
-    gap = end - z
-    for _ in range(SHOOTING_ITERATIONS):
-        if gap_size(gap, z) <= SHOOTING_TOLERANCE:
-            break
-        step = -np.linalg.lstsq(phi - np.eye(2 * d), gap, rcond=None)[0]
-        # Newton's step on the period map, halved while it leaves the chart or does not bring z(T) closer to z(0)
-        for size in (1.0, 0.5, 0.25, 0.125, 0.0625):
-            trial = z + size * step
-            try:
-                trial_end, trial_phi, trial_state = period_map(trial)
-            except LinearizeError:
-                continue
-            if gap_size(trial_end - trial, trial) < gap_size(gap, z):
-                z, end, phi, state, gap = trial, trial_end, trial_phi, trial_state, trial_end - trial
-                z, changed = rechart(z)
-                if changed:
-                    end, phi, state = period_map(z)
-                    gap = end - z
-                break
-        else:
-            break
-    if gap_size(gap, z) > SHOOTING_TOLERANCE:
+    orbit: _Orbit = _ReducedOrbit(context, period) if context.prepared.reduced is not None else _ChartOrbit(context, period)
+    start, chart = orbit.start()
+    start_names = orbit.names(chart)
+    d = len(start) // 2
+    shot = _shoot(orbit, start.copy(), chart)
+    if _gap_size(shot.gap, shot.z) > SHOOTING_TOLERANCE:
         raise LinearizeError(
             f"no periodic orbit found near {_describe(start_names, start[:d])}: shooting over the period T = {period:.6g}"
-            f" did not converge (|z(T) - z(0)| = {float(np.abs(gap).max()):.3g})",
-            "start elsewhere with --about NAME=VALUE",
+            f" did not converge (|z(T) - z(0)| = {float(np.abs(shot.gap).max()):.3g})",
+            "start elsewhere with `about` NAME=VALUE",
         )
-    multipliers = sorted((complex(v) for v in np.linalg.eigvals(phi)), key=lambda v: (-abs(v), v.real, v.imag))
+    multipliers = sorted((complex(v) for v in np.linalg.eigvals(shot.phi)), key=lambda v: (-abs(v), v.real, v.imag))
     stable, verdict, reason = _floquet_verdict(multipliers, period)
-    q, qd = full_state(z)
-    mass = mass_at(z)
+    q, qd, chart = orbit.full_state(shot.z, shot.chart)
+    mass, chart = orbit.mass(shot.z, chart)
+    state = shot.state
     damping, stiffness = -mass @ state[d:, d:], -mass @ state[d:, :d]
     return _record(
-        context, q, qd, float(np.abs(gap).max(initial=0.0)), chart_names(), route, (mass, damping, stiffness, state),
+        context, q, qd, float(np.abs(shot.gap).max(initial=0.0)), orbit.names(chart), orbit.route, (mass, damping, stiffness, state),
         symbolic=None, omega_squared=(), natural_frequencies=(), eigenvalues=(), stable=stable, verdict=verdict, reason=reason,
         period=period, floquet_multipliers=tuple(multipliers),
         notes=context.notes + ("the periodic orbit starts at t = 0; matrices are those of the variational equation at t = 0",),
     )
 
 
+@dataclass(frozen=True)
+class _OrbitChart:
+    """The chart the shooting iterates in: independent and dependent coordinates, and the latest point on the manifold.
+
+    Each projection onto the manifold starts from the point the previous one found (a continuation along the
+    iterates), so every step that projects returns the chart with its new point. The reduced route has none.
+    """
+
+    independent: tuple[int, ...] = ()
+    dependent: tuple[int, ...] = ()
+    guess: np.ndarray | None = None
+
+    def pick(self, n: int) -> list[int]:
+        """The rows of (s, s') in the full state (q, qd)."""
+        return [*self.independent, *(n + i for i in self.independent)]
+
+
+@dataclass(frozen=True)
+class _ReducedOrbit:
+    """A periodic orbit in the reduced system's independent coordinates s: z = (s, s'), one chart throughout."""
+
+    context: _Context
+    period: float
+    route = "reduced"
+
+    @property
+    def _reduced(self) -> _Reduced:
+        assert self.context.prepared.reduced is not None
+        return self.context.prepared.reduced
+
+    def names(self, chart: _OrbitChart) -> list[str]:
+        """The coordinates of z."""
+        return [q.name for q in self._reduced.kinematics.q]
+
+    def start(self) -> tuple[np.ndarray, _OrbitChart]:
+        """z at the start: the reduced coordinates of the consistent start, at rest."""
+        index = [self.context.system.coordinates.index(q) for q in self._reduced.kinematics.q]
+        return np.concatenate([self.context.start[index], np.zeros(len(index))]), _OrbitChart()
+
+    def variational(self, t: float, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """dz/dt and the matrix of the variational equation at (t, z)."""
+        reduced, mu, p = self._reduced, self.context.mu, self.context.p
+        d = len(z) // 2
+        s, sd = z[:d], z[d:]
+        mass_value, free = reduced.motion(s, sd, t, mu, p)
+        mass = _matrix(mass_value, d, d)
+        sdd = np.linalg.solve(mass, -_vector(free, d))
+        by_s, by_sd = (_matrix(value, d, d) for value in reduced.derivatives(s, sd, sdd, t, mu, p))
+        matrix = np.block([[np.zeros((d, d)), np.eye(d)], [-np.linalg.solve(mass, by_s), -np.linalg.solve(mass, by_sd)]])
+        return np.concatenate([sd, sdd]), matrix
+
+    def period_map(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, np.ndarray, np.ndarray, _OrbitChart]:
+        """z(T), the monodromy matrix and the variational matrix at t = 0."""
+        end, phi = monodromy(self.variational, z, np.eye(len(z)), 0.0, self.period)
+        return end, phi, self.variational(0.0, z)[1], chart
+
+    def full_state(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, np.ndarray, _OrbitChart]:
+        """Every coordinate and velocity at t = 0."""
+        d, n, p = len(z) // 2, self.context.prepared.model.n, self.context.p
+        return _vector(self._reduced.coordinates(z[:d], 0.0, p), n), _vector(self._reduced.velocities(z[:d], z[d:], 0.0, p), n), chart
+
+    def mass(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, _OrbitChart]:
+        """The reduced mass matrix at (z, t = 0)."""
+        d = len(z) // 2
+        return _matrix(self._reduced.motion(z[:d], z[d:], 0.0, self.context.mu, self.context.p)[0], d, d), chart
+
+    def rechart(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, bool, _OrbitChart]:
+        """The reduced coordinates never change."""
+        return z, False, chart
+
+
+@dataclass(frozen=True)
+class _ChartOrbit:
+    """A periodic orbit in a chart of the constraint manifold: z = (s, s') for the chart's independent coordinates.
+
+    The chart's columns are chosen where the orbit is at t = 0, and chosen again as the iterate moves (the
+    circling pivot's bob passes the bottom, where y alone cannot give x).
+    """
+
+    context: _Context
+    period: float
+    route = "chart"
+
+    def names(self, chart: _OrbitChart) -> list[str]:
+        """The coordinates of z."""
+        return [self.context.system.coordinate_names[i] for i in chart.independent]
+
+    def start(self) -> tuple[np.ndarray, _OrbitChart]:
+        """z at the start (the consistent start at rest) and the chart chosen there."""
+        chart, _ = self._choose(self.context.start, _OrbitChart(guess=self.context.start.copy()))
+        return np.concatenate([self.context.start[list(chart.independent)], np.zeros(len(chart.independent))]), chart
+
+    def _choose(self, q: np.ndarray, chart: _OrbitChart) -> tuple[_OrbitChart, bool]:
+        """The chart for the point q, and whether its columns differ from `chart`'s."""
+        model, prepared = self.context.prepared.model, self.context.prepared
+        independent, dependent = _chart_columns(model.jacobian_matrix(0.0, q, self.context.p), prepared.preferred_independent)
+        changed = list(chart.independent) != independent
+        return _OrbitChart(tuple(independent), tuple(dependent), chart.guess), changed
+
+    def full_state(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, np.ndarray, _OrbitChart]:
+        """(q, qd) at t = 0 on the manifold for the chart's z, and the chart with that point."""
+        model, p, n = self.context.prepared.model, self.context.p, self.context.prepared.model.n
+        independent, dependent = list(chart.independent), list(chart.dependent)
+        d = len(independent)
+        assert chart.guess is not None
+        q = chart.guess.copy()
+        q[independent] = z[:d]
+        projected = project_positions(model, 0.0, q, dependent, p)
+        if projected is None:
+            raise LinearizeError(
+                f"the chart of {', '.join(self.names(chart))} left the constraint manifold"
+                " while looking for a periodic orbit", "start closer to the orbit with `about`")
+        J = model.jacobian_matrix(0.0, projected, p)
+        qd = np.zeros(n)
+        qd[independent] = z[d:]
+        qd[dependent] = np.linalg.solve(J[:, dependent], -(J[:, independent] @ z[d:] + model.rate_values(0.0, projected, p)))
+        return projected, qd, replace(chart, guess=projected)
+
+    def rechart(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, bool, _OrbitChart]:
+        """z in the chart chosen where z is, whether that chart is new, and the chart."""
+        q, qd, chart = self.full_state(z, chart)
+        chart, changed = self._choose(q, chart)
+        independent = list(chart.independent)
+        return np.concatenate([q[independent], qd[independent]]), changed, chart
+
+    def variational(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """d(q, qd)/dt and the matrix of the full variational equation at (t, q, qd)."""
+        model, derivatives, mu, p = self.context.prepared.model, self.context.prepared.chart, self.context.mu, self.context.p
+        assert derivatives is not None
+        n = model.n
+        q, qd = y[:n], y[n:]
+        qdd, lam = model.accelerations(t, q, qd, mu, p)
+        J = model.jacobian_matrix(t, q, p)
+        m = J.shape[0]
+        augmented = np.block([[_matrix(derivatives.mass(t, q, qd, p), n, n), -J.T], [J, np.zeros((m, m))]])
+        right = -np.block([
+            [_matrix(derivatives.r1_q(t, q, qd, qdd, lam, mu, p), n, n), _matrix(derivatives.r1_qd(t, q, qd, qdd, mu, p), n, n)],
+            [_matrix(derivatives.r2_q(t, q, qd, qdd, p), m, n), _matrix(derivatives.r2_qd(t, q, qd, p), m, n)],
+        ])
+        rows = np.linalg.solve(augmented, right)[:n]
+        return np.concatenate([qd, qdd]), np.block([[np.zeros((n, n)), np.eye(n)], [rows]])
+
+    def _tangent(self, q: np.ndarray, qd: np.ndarray, chart: _OrbitChart) -> np.ndarray:
+        """(ds, ds') -> (dq, dq') on the tangent space of the state manifold at t = 0."""
+        model, derivatives, p = self.context.prepared.model, self.context.prepared.chart, self.context.p
+        assert derivatives is not None
+        n, independent, dependent = model.n, list(chart.independent), list(chart.dependent)
+        d = len(independent)
+        J = model.jacobian_matrix(0.0, q, p)
+        basis = _null_basis(J, independent, dependent)
+        velocity = np.zeros((n, d))
+        velocity[dependent] = -np.linalg.solve(J[:, dependent], _matrix(derivatives.velocity_q(0.0, q, qd, p), len(dependent), n) @ basis)
+        return np.block([[basis, np.zeros((n, d))], [velocity, basis]])
+
+    def period_map(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, np.ndarray, np.ndarray, _OrbitChart]:
+        """z(T), the monodromy matrix and the variational matrix at t = 0, in the chart; and the chart with its new point."""
+        q, qd, chart = self.full_state(z, chart)
+        lift = self._tangent(q, qd, chart)
+        pick = chart.pick(self.context.prepared.model.n)
+        end, phi = monodromy(self.variational, np.concatenate([q, qd]), lift, 0.0, self.period)
+        return end[pick], phi[pick], self.variational(0.0, np.concatenate([q, qd]))[1][pick] @ lift, chart
+
+    def mass(self, z: np.ndarray, chart: _OrbitChart) -> tuple[np.ndarray, _OrbitChart]:
+        """N^T M N at (z, t = 0): the mass matrix in the chart's coordinates."""
+        model, derivatives, p = self.context.prepared.model, self.context.prepared.chart, self.context.p
+        assert derivatives is not None
+        q, qd, chart = self.full_state(z, chart)
+        basis = _null_basis(model.jacobian_matrix(0.0, q, p), list(chart.independent), list(chart.dependent))
+        return basis.T @ _matrix(derivatives.mass(0.0, q, qd, p), model.n, model.n) @ basis, chart
+
+
+_Orbit = _ReducedOrbit | _ChartOrbit
+
+
+@dataclass(frozen=True)
+class _Shot:
+    """One iterate of the shooting: z(0), z(T), the monodromy matrix, the variational matrix at t = 0, the gap
+    z(T) - z(0) as it was measured (before a rechart moved z), and the chart."""
+
+    z: np.ndarray
+    end: np.ndarray
+    phi: np.ndarray
+    state: np.ndarray
+    gap: np.ndarray
+    chart: _OrbitChart
+
+
+def _gap_size(gap: np.ndarray, z: np.ndarray) -> float:
+    return float(np.abs(gap).max(initial=0.0)) / max(1.0, float(np.abs(z).max(initial=0.0)))
+
+
+def _shot(orbit: _Orbit, z: np.ndarray, chart: _OrbitChart) -> _Shot:
+    end, phi, state, chart = orbit.period_map(z, chart)
+    return _Shot(z, end, phi, state, end - z, chart)
+
+
+def _shoot(orbit: _Orbit, z: np.ndarray, chart: _OrbitChart) -> _Shot:
+    """Newton's method on the period map z -> z(T) - z(0) from z, at most SHOOTING_ITERATIONS steps."""
+    shot = _shot(orbit, z, chart)
+    for _ in range(SHOOTING_ITERATIONS):
+        if _gap_size(shot.gap, shot.z) <= SHOOTING_TOLERANCE:
+            break
+        step = -np.linalg.lstsq(shot.phi - np.eye(len(shot.z)), shot.gap, rcond=None)[0]
+        shot, improved = _line_search(orbit, shot, step)
+        if not improved:
+            break
+    return shot
+
+
+def _line_search(orbit: _Orbit, shot: _Shot, step: np.ndarray) -> tuple[_Shot, bool]:
+    """Newton's step, halved while it leaves the chart or does not bring z(T) closer to z(0); the shot taken (recharted
+    where the chart changed) or, if none was better, the same shot with the chart's latest point."""
+    chart = shot.chart
+    for size in (1.0, 0.5, 0.25, 0.125, 0.0625):
+        trial = shot.z + size * step
+        try:
+            trial_end, trial_phi, trial_state, chart = orbit.period_map(trial, chart)
+        except LinearizeError:
+            continue
+        if _gap_size(trial_end - trial, trial) < _gap_size(shot.gap, shot.z):
+            z, changed, chart = orbit.rechart(trial, chart)
+            if changed:
+                return _shot(orbit, z, chart), True
+            return _Shot(z, trial_end, trial_phi, trial_state, trial_end - trial, chart), True
+    return replace(shot, chart=chart), False
+
+
 def floquet_sweep(
     system: System, name: str, values: Sequence[float], about: Mapping[str, float] | None = None, mu: float | None = None,
-    parameters: Mapping[str, float] | None = None, prepared: Prepared | None = None, from_cli: bool = False,
+    parameters: Mapping[str, float] | None = None, prepared: Prepared | None = None,
 ) -> tuple[Linearization, ...]:
     """The Floquet analysis at each value of one parameter (the symbolic work done once)."""
     prepared = prepared if prepared is not None else prepare(system)
     check_names(prepared.system, {name: 0.0}, {})
     return tuple(
         linearize(prepared.system, about=about, mu=mu, parameters={**dict(parameters or {}), name: float(value)}, floquet=True,
-                  prepared=prepared, from_cli=from_cli)
+                  prepared=prepared)
         for value in values
     )

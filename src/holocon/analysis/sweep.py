@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 from holocon.columns import SWEEP_RESERVED, renamed
 from holocon.columns import column as user_column
 from holocon.columns import notes as column_notes  # noqa: F401  (re-exported for the command line)
-from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
+from holocon.defaults import DEFAULT_ATOL, DEFAULT_BATCH_SIZE, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import ExpressionError, HoloconError, UsageError
 from holocon.io.files import replacing
 from holocon.limits import (
@@ -46,6 +46,7 @@ from holocon.limits import (
     worker_limit,
 )
 from holocon.model import System
+from holocon.settings import Integration
 
 if TYPE_CHECKING:
     import pandas
@@ -54,7 +55,6 @@ if TYPE_CHECKING:
     from holocon.numeric.ensemble import ConstraintFunctions
     from holocon.numeric.model import NumericModel
 
-DEFAULT_BATCH_SIZE = 512
 MAX_REMEMBERED_STATES = 100_000
 TRAJECTORY_RUNS_PER_GROUP = 64  # Parquet row groups of the trajectories: a fixed number of runs, not a batch
 OUTPUT_ROWS_PER_GROUP = 65536
@@ -81,14 +81,7 @@ class Axis:
         return self.name if self.kind == "mu" else user_column(self.name, "parameter", SWEEP_RESERVED)
 
 
-@dataclass(frozen=True)
-class Settings:
-    """How every run is integrated."""
-
-    t_end: float = DEFAULT_T_END
-    samples: int = DEFAULT_SAMPLES
-    rtol: float = DEFAULT_RTOL
-    atol: float = DEFAULT_ATOL
+Settings = Integration  # how every run is integrated (holocon.settings, validated when made)
 
 
 @dataclass(frozen=True)
@@ -265,7 +258,7 @@ def check_sizes(axes: Sequence[tuple[str, str, object]], combine: str, count: in
 
 def axis_from(kind: str, name: str, values: object) -> Axis:
     """An axis from a spec string, a number or a sequence of numbers."""
-    what = {"mu": "--mu", "parameter": f"--set {name}", "initial": f"--initial {name}"}[kind]
+    what = {"mu": "`mu`", "parameter": f"`parameters` {name}", "initial": f"`initial` {name}"}[kind]
     if isinstance(values, str):
         numbers, bounds = parse_values(values, what)
         return Axis(kind, name, numbers, bounds)
@@ -297,9 +290,9 @@ def make_plan(
     parameters, initial = dict(parameters or {}), dict(initial or {})
     check_names(system, parameters, initial)
     if zipped and random is not None:
-        raise UsageError("--zip and --random exclude each other", "a random sweep draws every value independently")
+        raise UsageError("`zipped` and `random` exclude each other", "a random sweep draws every value independently")
     if random is not None and random < 1:
-        raise UsageError(f"--random needs a positive number of runs, got {random}")
+        raise UsageError(f"`random` needs a positive number of runs, got {random}")
     specs = ([("mu", "mu", mu)] if mu is not None else [])
     specs += [("parameter", name, value) for name, value in parameters.items()]
     specs += [("initial", name, value) for name, value in initial.items()]
@@ -322,7 +315,7 @@ def make_plan(
         raise UsageError(f"the end time must be a positive number, got {settings.t_end!r}")
     if zipped and len({len(axis.values) for axis in axes}) > 1:
         lengths = ", ".join(f"{axis.column}: {len(axis.values)}" for axis in axes)
-        raise UsageError(f"--zip pairs the values, so every swept quantity needs as many values ({lengths})")
+        raise UsageError(f"`zipped` pairs the values, so every swept quantity needs as many values ({lengths})")
     combine = "random" if random is not None else "zip" if zipped else "grid"
     return SweepPlan(tuple(axes), combine, random, int(seed), settings)
 
@@ -651,7 +644,7 @@ def _dask_batches(
                 try:
                     client = stack.enter_context(Client(engine.scheduler, timeout="20s"))
                 except (OSError, TimeoutError) as error:
-                    raise UsageError(f"--scheduler {engine.scheduler}: cannot reach the Dask scheduler ({error})") from None
+                    raise UsageError(f"`scheduler` {engine.scheduler}: cannot reach the Dask scheduler ({error})") from None
         from dask.distributed import as_completed
 
         shared = client.scatter(payload, broadcast=True, hash=False)
@@ -753,6 +746,7 @@ def parts_directory(output: Path) -> Path:
 
 def read_done(output: Path, columns: Sequence[str], key: str) -> list[BatchRows]:
     """The batches a previous run of the same sweep wrote (its part files, or the finished output)."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     found: list[BatchRows] = []
@@ -762,15 +756,15 @@ def read_done(output: Path, columns: Sequence[str], key: str) -> list[BatchRows]
     for path in candidates:
         try:
             table = pq.read_table(path)
-        except Exception as error:
+        except (OSError, ValueError, pa.ArrowException) as error:  # a damaged or foreign file: what pyarrow raises
             if path == output:
-                raise UsageError(f"--resume: {output} is not a Parquet file this sweep wrote ({error})") from None
+                raise UsageError(f"`resume`: {output} is not a Parquet file this sweep wrote ({error})") from None
             continue  # a part is written atomically, so this is not ours: ignore it
         metadata = table.schema.metadata or {}
         if metadata.get(b"holocon.analysis.sweep", b"").decode() != key or table.column_names != list(columns):
             raise UsageError(
-                f"--resume: {path} was written by a different sweep (another system, other values or settings)",
-                "remove it, or run without --resume",
+                f"`resume`: {path} was written by a different sweep (another system, other values or settings)",
+                "remove it, or run without `resume`",
             )
         data = table.to_pydict()
         found.append(BatchRows(int(data["run"][0]) if data["run"] else 0, data))
@@ -852,8 +846,8 @@ class Outputs:
 
 
 @dataclass(frozen=True)
-class SweepResult:
-    """What a sweep produced: every batch's rows in order (when kept), the failures and the runs computed now."""
+class SweepBatches:
+    """What execute produced: every batch's rows in order (when kept), the failures and the runs computed now."""
 
     columns: tuple[str, ...]
     rows: tuple[BatchRows, ...]
@@ -873,7 +867,7 @@ def execute(
     keep: bool = True,
     keep_trajectories: bool = False,
     progress: Callable[[int, int], None] | None = None,
-) -> SweepResult:
+) -> SweepBatches:
     """Run the sweep batch by batch and write every output as the batches come back, in run order."""
     import contextlib
 
@@ -887,9 +881,9 @@ def execute(
     done: list[BatchRows] = []
     if outputs.resume:
         if not parquet:
-            raise UsageError("--resume needs a Parquet --output (--format parquet)", "the batches already written are read back from it")
+            raise UsageError("`resume` needs a Parquet `output` (`output_format` parquet)", "the batches already written are read back from it")
         if outputs.trajectories is not None:
-            raise UsageError("--resume cannot be combined with --trajectories", "the trajectories of earlier batches are not kept")
+            raise UsageError("`resume` cannot be combined with `trajectories`", "the trajectories of earlier batches are not kept")
         done = read_done(outputs.output, columns, key)
     elif parquet and parts_directory(outputs.output).is_dir():
         shutil.rmtree(parts_directory(outputs.output))
@@ -933,10 +927,10 @@ def execute(
         write_parquet(outputs.output, columns, kept, key)
         shutil.rmtree(parts_directory(outputs.output), ignore_errors=True)
     kept.sort(key=lambda batch: batch.first)
-    return SweepResult(tuple(columns), tuple(kept) if keep else (), failures, todo, noted)
+    return SweepBatches(tuple(columns), tuple(kept) if keep else (), failures, todo, noted)
 
 
-def data_frame(result: SweepResult) -> pandas.DataFrame:
+def data_frame(result: SweepBatches) -> pandas.DataFrame:
     """The rows as a pandas DataFrame, one row per run, in run order."""
     import pandas
 
@@ -945,7 +939,7 @@ def data_frame(result: SweepResult) -> pandas.DataFrame:
     return frame.set_index("run", drop=False)
 
 
-def trajectory_dataset(system: System, plan: SweepPlan, result: SweepResult) -> xarray.Dataset:
+def trajectory_dataset(system: System, plan: SweepPlan, result: SweepBatches) -> xarray.Dataset:
     """The samples of every run as an xarray Dataset over (run, t); NaN after a failure."""
     import numpy as np
     import xarray
@@ -972,6 +966,39 @@ def trajectory_dataset(system: System, plan: SweepPlan, result: SweepResult) -> 
     )
 
 
+@dataclass(frozen=True, eq=False)
+class SweepResult:
+    """What `holocon.sweep` returns: one row per run, and every sample of every run when trajectories were asked for."""
+
+    runs: pandas.DataFrame  # indexed by run, with the columns of `holocon sweep`'s rows
+    trajectories: xarray.Dataset | None = None  # over (run, t); None unless sweep(..., trajectories=True)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SweepResult):
+            return NotImplemented
+        same_samples = (self.trajectories is None) == (other.trajectories is None) and (
+            self.trajectories is None or self.trajectories.identical(other.trajectories)
+        )
+        return self.runs.equals(other.runs) and same_samples
+
+    __hash__ = None  # a DataFrame is mutable: no hash
+
+    def to_pandas(self) -> pandas.DataFrame:
+        """The rows, one per run (the DataFrame itself)."""
+        return self.runs
+
+    def to_xarray(self) -> xarray.Dataset:
+        """The trajectories over (run, t) when kept, else the rows as a Dataset along run."""
+        if self.trajectories is not None:
+            return self.trajectories
+        return self.runs.drop(columns="run").to_xarray()
+
+    def to_json(self) -> str:
+        """The rows as the JSON Lines `holocon sweep -f jsonl` writes (one object per run, NaN as null)."""
+        columns = list(self.runs.columns)
+        return jsonl_text(columns, BatchRows(0, {column: self.runs[column].tolist() for column in columns}))
+
+
 def sweep(
     system: System | str,
     *,
@@ -992,8 +1019,8 @@ def sweep(
     client: object | None = None,
     use_cache: bool = True,
     progress: Callable[[int, int], None] | None = None,
-) -> pandas.DataFrame | tuple[pandas.DataFrame, xarray.Dataset]:
-    """Solve `system` for every combination of the given values; one DataFrame row per run (and the samples, when asked).
+) -> SweepResult:
+    """Solve `system` for every combination of the given values: a SweepResult of one row per run (and the samples).
 
     Each of mu, a parameter or an initial value ("theta", "dot(theta)") takes a number, a sequence of numbers
     or a spec string ("0:1:21" for 21 values from 0 to 1, "9.7,9.81"). The values form a full grid, or are
@@ -1012,8 +1039,5 @@ def sweep(
         system, plan, engine=Engine(jobs, scheduler, client), batch_size=batch_size, use_cache=use_cache,
         keep_trajectories=trajectories, progress=progress,
     )
-    frame = data_frame(result)
-    if trajectories:
-        return frame, trajectory_dataset(system, plan, result)
-    return frame
+    return SweepResult(data_frame(result), trajectory_dataset(system, plan, result) if trajectories else None)
 

@@ -120,8 +120,8 @@ def cached_derive(
     explicit: bool | None = None,
 ) -> Derivation:
     """`derive(system, mu, explicit)` (with its canonical part when asked), from the cache when an intact entry exists."""
-    from holocon.symbolic.derive import derive
     from holocon.model import Derivation
+    from holocon.symbolic.derive import derive
 
     def compute() -> Derivation:
         derivation = derive(system, mu=mu, explicit=explicit)
@@ -226,7 +226,7 @@ def cached_text(
             try:
                 for check_text in checks:
                     check_text(stored)
-            except Exception:  # anything a parser of our own format raises is damage, not an error
+            except Exception:  # noqa: BLE001  (anything a parser of our own format raises is damage, not an error)
                 stored = None
         if stored is not None:
             _log("hit", key, source)
@@ -642,7 +642,7 @@ def _decode(data: bytes, key: str, expected: type) -> object | None:
         return None
     try:
         value = _unpickle(payload)
-    except Exception:  # a digest-valid but unreadable payload (say, a sympy upgrade) is just a miss
+    except Exception:  # noqa: BLE001  (a digest-valid but unreadable payload, say after a sympy upgrade, is a miss)
         return None
     return value if type(value) is expected else None
 

@@ -70,7 +70,7 @@ MAX_NAME_LENGTH = 64  # characters of a name
 # The only numerals of the language: 12, 0.5, .5, 5., 1e-3, 2.5E+2 (no 0x1F, 0o17, 1_000, 1j).
 _DECIMAL = re.compile(r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 _NUMERAL_TOKEN = re.compile(r"(?<![A-Za-z_0-9.])(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?[A-Za-z_0-9.]*")
-_DIGIT_RUN = re.compile(r"\d{%d,}" % (MAX_DIGITS + 1))
+_DIGIT_RUN = re.compile(rf"\d{{{MAX_DIGITS + 1},}}")
 _BARE_EQUALS = re.compile(r"(?<![:<>!=])=(?!=)")
 _UNDEFINED = (sympy.zoo, sympy.nan, sympy.oo, -sympy.oo)
 

@@ -20,7 +20,6 @@ from pathlib import Path
 import sympy
 import yaml
 
-from holocon.symbolic.calculus import total_derivative
 from holocon.errors import ExpressionError, SourcePosition, SystemFileError
 from holocon.escape import one_line
 from holocon.io.expr import (
@@ -34,6 +33,7 @@ from holocon.io.expr import (
     parse_expression,
 )
 from holocon.model import Drawing, Parameter, Shape, System, frozen_mapping
+from holocon.symbolic.calculus import total_derivative
 
 MAX_FILE_BYTES = 256 * 1024
 # Sizes a system file can ask for (docs/system-format.md, "Limits"); each is checked as its part of the
@@ -83,10 +83,11 @@ BUILTIN_PACKAGE = "holocon.systems"
 
 @dataclass(frozen=True)
 class _Context:
-    """The file being read (its name and text), for positions in messages."""
+    """The file being read (its name and text), for positions in messages; none for a tree built from Python."""
 
     source: str
     text: str = ""
+    located: bool = True  # False for holocon.io.build's trees: their nodes have no marks, messages no positions
 
     @cached_property
     def _line_starts(self) -> list[int]:
@@ -101,9 +102,15 @@ class _Context:
         column = index - self._line_starts[line - 1] + 1
         return SourcePosition(self.source, line, column)
 
-    def at(self, node: yaml.Node, offset: int = 0) -> SourcePosition:
+    def start(self) -> SourcePosition | None:
+        """The top of the file, for what is missing from it."""
+        return SourcePosition(self.source, 1, 1) if self.located else None
+
+    def at(self, node: yaml.Node, offset: int = 0) -> SourcePosition | None:
         """Where character `offset` of a scalar's value stands in the file (plain, quoted or block)."""
         mark = node.start_mark
+        if mark is None:
+            return None
         if not self.text or not isinstance(node, yaml.ScalarNode):
             return SourcePosition(self.source, mark.line + 1, mark.column + 1)
         index = _value_index(node, self.text, offset)
@@ -295,6 +302,8 @@ def _check_tree(node: yaml.Node, context: _Context) -> None:
 
 def _duplicate(key_node: yaml.Node, first: yaml.Node, context: _Context, shown: str | None = None) -> SystemFileError:
     one, two = context.at(first), context.at(key_node)
+    if one is None or two is None:
+        return SystemFileError(f"duplicate key '{shown or key_node.value}'", two, "keep one of them")
     where = (
         f"first at line {one.line}, column {one.column}; again at column {two.column}"
         if one.line == two.line else f"first at line {one.line}, again at line {two.line}"
@@ -388,6 +397,8 @@ def _refuse_yaml_accidents(text: str, node: yaml.Node, namespace: Namespace, con
     """Whole scalars YAML 1.1 reads as something else (no -> False, 1:30 -> 90) are errors, said plainly."""
     word = text.strip()
     column = len(text) - len(text.lstrip())
+    if not context.located:
+        return  # a value from Python was never YAML: its strings mean what they say
     if not isinstance(node, yaml.ScalarNode) or node.style in ("'", '"') or word in namespace.names:
         return  # quoted text, or a name such as a coordinate 'y': the expression parser speaks for itself
     if word.lower() in YAML_BOOLEANS:
@@ -430,7 +441,7 @@ class _Reader:
     def __init__(self, root: yaml.MappingNode, context: _Context) -> None:
         self.context = context
         self.values: dict[str, yaml.Node] = {}
-        self.positions: dict[str, SourcePosition] = {"": SourcePosition(context.source, 1, 1)}
+        self.positions: dict[str, SourcePosition | None] = {"": context.start()}
         for key, key_node, value_node in _items(root, context, "the system"):
             if key not in KEYS:
                 raise context.error(
@@ -440,7 +451,7 @@ class _Reader:
             self.positions[key] = context.at(key_node)
         self.names: dict[str, sympy.Expr] = {}
         self.kinds: dict[str, str] = {}
-        self.declared: dict[str, SourcePosition] = {}
+        self.declared: dict[str, SourcePosition | None] = {}
         self.velocities: dict[str, sympy.Expr] = {}
         self.accelerations: dict[str, sympy.Expr] = {}
 
@@ -449,7 +460,7 @@ class _Reader:
 
     def require(self, key: str, hint: str) -> yaml.Node:
         if key not in self.values:
-            raise SystemFileError(f"missing required key '{key}'", SourcePosition(self.context.source, 1, 1), hint)
+            raise SystemFileError(f"missing required key '{key}'", self.context.start(), hint)
         return self.values[key]
 
     def text(self, key: str, default: str = "") -> str:
@@ -472,9 +483,8 @@ class _Reader:
             raise context.error(node, f"'{name}' is reserved ({role}) and cannot be a {kind}", "choose another name")
         if name in self.declared:
             first = self.declared[name]
-            raise context.error(
-                node, f"'{name}' is declared twice (first as {self.kinds[name]} at line {first.line})", "rename one of them"
-            )
+            where = f" at line {first.line}" if first is not None else ""
+            raise context.error(node, f"'{name}' is declared twice (first as {self.kinds[name]}{where})", "rename one of them")
         self.declared[name] = context.at(node)
         self.kinds[name] = {"coordinate": "a coordinate", "parameter": "a parameter", "definition": "a definition"}[kind]
 
@@ -518,8 +528,39 @@ def load_system_text(text: str | bytes, source: str = "<string>") -> System:
     data = text.encode("utf-8") if isinstance(text, str) else text
     decoded = _decode(data, source)
     context = _Context(source, decoded)
-    reader = _Reader(_compose(decoded, context), context)
-    return _build_system(reader, decoded)
+    return _build_system(_Reader(_compose(decoded, context), context), decoded)
+
+
+def validate_tree(root: yaml.Node, source: str) -> System:
+    """The loader's validation, with its messages, on a tree built without a file (holocon.io.build); no positions.
+
+    YAML reading ends with a tree of nodes (text, lists and mappings; marks give positions). Everything after
+    that is this validation, which a tree from Python arguments (yaml's node classes as plain records, no
+    marks) goes through unchanged: the same checks, the same messages, without file:line:column.
+    """
+    context = _Context(source, located=False)
+    _check_entries(root, context)
+    return _build_system(_Reader(root, context), "")
+
+
+def _check_entries(root: yaml.Node, context: _Context) -> None:
+    """The entry limits _GuardedLoader applies while it composes a file, for a tree that was never composed."""
+    stack: list[tuple[yaml.Node, tuple[str, ...]]] = [(root, ())]
+    while stack:
+        node, path = stack.pop()
+        if isinstance(node, yaml.SequenceNode):
+            children = [(child, (*path, "[]")) for child in node.value]
+        elif isinstance(node, yaml.MappingNode):
+            children = [(value, (*path, getattr(key, "value", "?"))) for key, value in node.value]
+        else:
+            continue
+        limit, what = _entry_limit(path)
+        if len(children) > limit:
+            raise SystemFileError(
+                f"more than {limit} {what} (limit {limit})", context.start(),
+                "a system file is meant for a human to read: split the model, or simplify it",
+            )
+        stack.extend(children)
 
 
 def load_system(path: str | Path) -> System:
@@ -626,7 +667,7 @@ def _build_system(reader: _Reader, text: str) -> System:
         definitions=definitions,
         independent=independent,
         initial=frozen_mapping(initial),
-        positions=frozen_mapping(reader.positions),
+        positions=frozen_mapping({key: place for key, place in reader.positions.items() if place is not None}),
         text=text,
         drawing=drawing,
     )
@@ -737,7 +778,7 @@ def _read_energy(reader: _Reader, accelerations: tuple[sympy.Symbol, ...]) -> tu
         raise context.error(reader.values["lagrangian"], "give either 'kinetic' (with 'potential') or 'lagrangian', not both")
     if not has_kinetic and not has_lagrangian:
         raise SystemFileError(
-            "missing required key 'kinetic' (or 'lagrangian')", SourcePosition(context.source, 1, 1),
+            "missing required key 'kinetic' (or 'lagrangian')", context.start(),
             "add the kinetic energy, for example 'kinetic: m*dot(x)**2/2'",
         )
     if has_lagrangian:

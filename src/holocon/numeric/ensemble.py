@@ -5,7 +5,7 @@ run) and the index-1 linear systems [M -J^T; J 0] [qdd; Lambda] = [b + Q; -c] of
 together (Gaussian elimination vectorised over the runs, on the matrix's sparsity pattern). The method is
 scipy's DOP853 (its coefficients, initial-step rule, error norm and step-size control, with holocon.numeric.integrate's
 rtol/atol defaults), restarted at every sample time from the state projected onto the constraint manifold
-there (holocon.numeric.integrate.project's Gauss-Newton and minimum-norm velocity steps); the runs agree with
+there (holocon.numeric.projection's Gauss-Newton and minimum-norm velocity steps); the runs agree with
 holocon.numeric.integrate to about 1e-10 relative. Every run keeps its own t, h and accept/reject decision; the runs
 merely advance in lockstep iterations. Error control is therefore per run (each run's own norm, never a
 norm across runs), and a run's result does not depend on which other runs share its batch: every
@@ -19,20 +19,23 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import sympy
 
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL
 from holocon.model import System
 from holocon.numeric.model import NumericModel
+from holocon.numeric.projection import POSITION_TOLERANCE, PROJECTION_ITERATIONS
+
+if TYPE_CHECKING:  # sympy only in annotations: numeric/ imports it where it generates code (tests/test_architecture.py)
+    import sympy
 
 # DOP853's step-size control constants, as in scipy.integrate (holocon.numeric.integrate's integrator).
 SAFETY = 0.9
 MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
 ERROR_EXPONENT = -1.0 / 8.0  # -1 / (error estimator order 7 + 1)
-PROJECTION_ITERATIONS = 8  # Gauss-Newton steps onto f(q, t) = 0, as holocon.numeric.integrate.project
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,8 @@ class ConstraintFunctions:
 
 def constraint_functions(system: System) -> ConstraintFunctions:
     """Generate the constraint functions in list form (the model's return numpy matrices, which cannot mix scalars and arrays)."""
+    import sympy
+
     t, q = system.time, list(system.coordinates)
     p = [parameter.symbol for parameter in system.parameters]
     f = sympy.Matrix(list(system.constraints))
@@ -398,7 +403,7 @@ def _attempt(
 def project(
     model: NumericModel, constraints: ConstraintFunctions, t: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """holocon.numeric.integrate.project for every run: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm).
+    """holocon.numeric.projection.project for every run: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm).
 
     The minimum-norm steps are J^T (J J^T)^-1 r, which is lstsq's answer for a J of full row rank.
     Returns q, qd and which runs could be projected (a rank-deficient J cannot).
@@ -413,7 +418,7 @@ def project(
         for _ in range(PROJECTION_ITERATIONS):
             f = np.array(_entries(constraints.values(t, q, p), count))
             scale = np.maximum(1.0, np.abs(q).max(axis=0))
-            done |= np.abs(f).max(axis=0) <= 1e-15 * scale
+            done |= np.abs(f).max(axis=0) <= POSITION_TOLERANCE * scale
             if done.all():
                 break
             step, solved = _minimum_norm(model, constraints, t, q, p, f)

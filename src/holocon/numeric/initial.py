@@ -11,7 +11,6 @@ import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -51,17 +50,17 @@ def _did_you_mean(name: str, known: Sequence[str]) -> str | None:
 
 
 def check_names(system: System | SystemInfo, parameters: Mapping[str, object], initial: Mapping[str, object]) -> None:
-    """Refuse --set / --initial names the system does not have, with the closest known name."""
+    """Refuse parameter and initial-value names the system does not have, with the closest known name."""
     known = [p.name for p in system.parameters]
     for name in parameters:
         if name not in known:
             hint = _did_you_mean(name, known) or f"the parameters of {system.name} are: {', '.join(known) or 'none'}"
-            raise UsageError(f"--set {name}: '{system.name}' has no parameter '{name}'", hint)
+            raise UsageError(f"`parameters` {name}: '{system.name}' has no parameter '{name}'", hint)
     states = [*system.coordinate_names, *(f"dot({name})" for name in system.coordinate_names)]
     for name in initial:
         if name not in states:
             raise UsageError(
-                f"--initial {name}: '{system.name}' has no coordinate or velocity '{name}'",
+                f"`initial` {name}: '{system.name}' has no coordinate or velocity '{name}'",
                 _did_you_mean(name, states) or f"use one of: {', '.join(states)}",
             )
 
@@ -77,7 +76,7 @@ def parameter_values(system: System | SystemInfo, overrides: Mapping[str, float]
             raise SystemFileError(
                 f"parameter '{parameter.name}' has no value",
                 system.position(f"parameters.{parameter.name}"),
-                f"give it a value in the file or on the command line: --set {parameter.name}=VALUE",
+                f"give it a value in the file, or with `parameters` {parameter.name}=VALUE",
             )
         if not math.isfinite(float(value)):
             raise UsageError(f"parameter '{parameter.name}' must be a finite number, got {value!r}")
@@ -221,7 +220,7 @@ def _describe_constraint(system: SystemInfo, k: int) -> str:
 
 
 def _project_given(
-    model: NumericModel, t: float, guess: np.ndarray, given: Sequence[int], p: np.ndarray, names: Sequence[str], from_cli: bool
+    model: NumericModel, t: float, guess: np.ndarray, given: Sequence[int], p: np.ndarray, names: Sequence[str], by_caller: bool
 ) -> tuple[np.ndarray, str]:
     """Project over-determined positions onto the manifold; refuse if that moves given values beyond rounding."""
     system = model.info
@@ -233,7 +232,7 @@ def _project_given(
     if moved > PROJECTION_TOLERANCE * scale:
         _refuse(system, f"the initial values violate {_describe_constraint(system, worst)}: residual {residual[worst]:.3g} at t = {t:g}"
                 + (f"; the nearest consistent state is {moved:.3g} away" if math.isfinite(moved) else "; no consistent state was found near them"),
-                from_cli)
+                by_caller)
     if moved <= 1e-12 * scale:
         return projected, ""  # consistent to double precision already: nothing worth a warning
     note = (
@@ -243,22 +242,24 @@ def _project_given(
     return projected, note
 
 
-def _refuse(system: SystemInfo, message: str, from_cli: bool) -> None:
+def _refuse(system: SystemInfo, message: str, by_caller: bool) -> None:
+    """Refuse inconsistent initial values: the caller's mistake (UsageError) when it gave them, else the file's."""
     hint = "give fewer initial values: dependent coordinates and velocities are solved from the constraints"
-    if from_cli:
+    if by_caller:
         raise UsageError(message, hint)
     position = system.position("initial")
     raise SystemFileError(message, position, hint) if position else InconsistentInitialError(message, hint)
 
 
 def consistent_initial_state(
-    model: NumericModel, p: np.ndarray, values: Mapping[str, float], from_cli: Sequence[str] = (), t: float = 0.0
+    model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str] = (), t: float = 0.0
 ) -> InitialState:
     """Initial q and qd on the constraint manifold: given values kept, missing independent ones 0, dependent ones solved.
 
     Where the constraints allow several positions, the one of lowest potential energy is taken (a warning
     says so). Given values that over-determine the state are projected if that moves them by at most
-    PROJECTION_TOLERANCE of their scale, else refused, naming the violated constraint.
+    PROJECTION_TOLERANCE of their scale, else refused, naming the violated constraint: as the caller's UsageError
+    when `overrides` (the names of the values the caller gave, not the file) includes one of them.
     """
     system = model.info
     names = system.coordinate_names
@@ -272,7 +273,7 @@ def consistent_initial_state(
     unknown = [i for i in range(n) if i not in given]
     independent = system.independent_names
     preferred = [i for i, name in enumerate(names) if independent is not None and name not in independent]
-    positions_from_cli = any(names[i] in from_cli for i in given)
+    positions_by_caller = any(names[i] in overrides for i in given)
 
     subset = _solvable_subset(model, unknown, preferred, t, q, p)
     roots = _roots(model, t, q, subset, p) if subset else []
@@ -290,7 +291,7 @@ def consistent_initial_state(
             )
         q = chosen
     else:
-        q, note = _project_given(model, t, q, given, p, names, positions_from_cli)
+        q, note = _project_given(model, t, q, given, p, names, positions_by_caller)
         if note:
             warnings.append(note)
 
@@ -310,7 +311,7 @@ def consistent_initial_state(
         if moved > PROJECTION_TOLERANCE * scale:
             worst = int(np.argmax(np.abs(residual)))
             _refuse(system, f"the initial velocities violate the time derivative of {_describe_constraint(system, worst)}:"
-                    f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in from_cli for i in given_v))
+                    f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in overrides for i in given_v))
         qd = qd - correction
         if moved > 1e-12 * scale:
             warnings.append(

@@ -33,9 +33,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from holocon.defaults import (
-    DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END, INTEGRATOR, INTEGRATORS, METHODS,
+    DEFAULT_ATOL,
+    DEFAULT_RTOL,
+    DEFAULT_SAMPLES,
+    DEFAULT_T_END,
+    INTEGRATOR,
+    INTEGRATORS,
+    METHODS,
 )
 from holocon.errors import SolveError, UsageError
+from holocon.limits import MAX_SAMPLES, check_count, check_samples, check_solution_size
+from holocon.model import Solution, frozen_mapping
 from holocon.numeric.initial import (  # noqa: F401  (re-exported: callers import them from here)
     InconsistentInitialError,
     InitialState,
@@ -44,8 +52,6 @@ from holocon.numeric.initial import (  # noqa: F401  (re-exported: callers impor
     initial_values,
     parameter_values,
 )
-from holocon.limits import MAX_SAMPLES, check_count, check_samples, check_solution_size
-from holocon.model import Solution, frozen_mapping
 from holocon.numeric.model import (
     NumericModel,
     SystemInfo,
@@ -54,6 +60,7 @@ from holocon.numeric.model import (
     function_from_source,
     system_info,
 )
+from holocon.numeric.projection import project  # also imported from here by callers
 
 if TYPE_CHECKING:
     from holocon.model import System
@@ -82,33 +89,6 @@ def _not_evaluable(t: float, error: ArithmeticError) -> _IntegrationFailure:
     # the generated code runs on Python floats, which raise where numpy would give inf or nan
     return _IntegrationFailure(t, f"the equations of motion cannot be evaluated here ({error}: a parameter value or the state "
                                   "makes a denominator 0 or a power overflow)")
-
-
-def project(model: NumericModel, t: float, q: np.ndarray, qd: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The nearest state on the manifold: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm)."""
-    if not model.m:
-        return q, qd
-    q = q.copy()
-    for _ in range(8):
-        f = model.constraint_values(t, q, p)
-        if np.abs(f).max() <= 1e-15 * max(1.0, float(np.abs(q).max())):
-            break
-        q -= _minimum_norm(model.jacobian_matrix(t, q, p), f)
-    jacobian = model.jacobian_matrix(t, q, p)
-    qd = qd - _minimum_norm(jacobian, jacobian @ qd + model.rate_values(t, q, p))
-    return q, qd
-
-
-def _minimum_norm(jacobian: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """The least-norm x with J x = right, J^T (J J^T)^-1 right, for J of full row rank; lstsq (SVD) where J J^T is singular.
-
-    The normal equations took 0.3 ms for the 100-chain's 100 x 200 J where lstsq took 2.2 ms (same step to 5e-13);
-    the steps are corrections of ~1e-10, so squaring J's condition number costs nothing visible.
-    """
-    try:
-        return jacobian.T @ np.linalg.solve(jacobian @ jacobian.T, right)
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(jacobian, right, rcond=None)[0]
 
 
 @dataclass(frozen=True)
@@ -161,159 +141,234 @@ def _integrate(
     integrator: str = "auto", plot_times: np.ndarray | None = None,
 ) -> _Path:
     """One OdeSolver run over [times[0], times[-1]], projected where the residuals grow (see the module docstring)."""
+    plot = np.asarray(plot_times, dtype=float) if plot_times is not None else np.zeros(0)
+    run = _Run(model, mu, p, times, plot, rtol, atol, integrator, float(times[0]), float(times[-1]))
     with single_threaded_blas(), np.errstate(all="ignore"):
-        return _integrate_steps(model, mu, p, state, times, rtol, atol, integrator, plot_times)
+        return _integrate_steps(run, state)
 
 
-def _integrate_steps(
-    model: NumericModel, mu: float, p: np.ndarray, state: InitialState, times: np.ndarray, rtol: float, atol: float,
-    integrator: str, plot_times: np.ndarray | None,
-) -> _Path:
-    n, m = model.n, model.m
-    p_list = p.tolist()  # Python floats: the generated code runs twice as fast on them as on numpy scalars
-    evaluations = 0
-    last: list[Any] = [None, None, None]  # t, y and dynamics output of the latest evaluation (FSAL methods reuse it)
+@dataclass(frozen=True)
+class _Run:
+    """What one integration is asked for."""
 
-    solve_values = model._solver.solve
-    zeros = np.zeros(n)
+    model: NumericModel
+    mu: float
+    p: np.ndarray
+    times: np.ndarray  # the sample times, times[0] the start
+    plot: np.ndarray  # plot times (dense output), possibly none
+    rtol: float
+    atol: float
+    integrator: str  # "auto" or a scipy method name
+    t0: float
+    t_end: float
 
-    def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        nonlocal evaluations
-        evaluations += 1
+
+@dataclass(frozen=True)
+class _Drift:
+    """The largest constraint residuals measured (before any projection) and what projecting them took."""
+
+    position: float = 0.0
+    velocity: float = 0.0
+    correction: float = 0.0  # largest |projected state - state|
+    projections: int = 0  # projections of a step (samples are always projected, and not counted)
+
+    def measured(self, position: float, velocity: float) -> _Drift:
+        """With one more pair of residuals."""
+        return _Drift(max(self.position, position), max(self.velocity, velocity), self.correction, self.projections)
+
+    def corrected(self, correction: float, projections: int = 0) -> _Drift:
+        """With one more projection's correction."""
+        return _Drift(self.position, self.velocity, max(self.correction, correction), self.projections + projections)
+
+
+class _RightHandSide:
+    """d(q, qd)/dt for the solver; counts its evaluations and keeps the latest (FSAL methods reuse it for residuals)."""
+
+    __slots__ = ("evaluations", "last_t", "last_values", "last_y", "n", "solve_values", "values", "zeros")
+
+    def __init__(self, model: NumericModel, values: Callable[[float, np.ndarray], Any]) -> None:
+        self.n = model.n
+        self.values = values  # the dynamics evaluator for the run's mu and parameters
+        self.solve_values = model._solver.solve
+        self.zeros = np.zeros(model.n)
+        self.evaluations = 0
+        self.last_t: float | None = None
+        self.last_y: np.ndarray | None = None
+        self.last_values: Any = None
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self.evaluations += 1
         try:
-            values = dynamics_values(t, y)
+            values = self.values(t, y)
         except (ZeroDivisionError, OverflowError) as error:
             raise _not_evaluable(t, error) from None
         try:
-            qdd, _ = solve_values(values)
+            qdd, _ = self.solve_values(values)
         except np.linalg.LinAlgError:
             raise _IntegrationFailure(t, "the equations of motion are singular here (the augmented matrix [M -J^T; J 0] cannot be inverted)") from None
         # qdd . 0 is 0 exactly when every entry is finite and NaN otherwise: one call instead of isfinite and all
         # (the method: 1.2 against 2.3 us for the @ operator, measured)
-        if not math.isfinite(qdd.dot(zeros)):
+        if not math.isfinite(qdd.dot(self.zeros)):
             raise _IntegrationFailure(t, "the accelerations are not finite (a singular or overflowing expression)")
-        last[0], last[1], last[2] = t, y, values
-        return np.concatenate((y[n:], qdd))
+        self.last_t, self.last_y, self.last_values = t, y, values
+        return np.concatenate((y[self.n:], qdd))
 
-    def residuals(t: float, y: np.ndarray) -> tuple[float, float]:
-        if not m:
-            return 0.0, 0.0
-        q, qd = y[:n], y[n:]
-        f = model.constraint_values(t, q, p)
-        if last[0] == t and last[1] is y:
-            g = model._solver.jacobian_times(last[2], qd) + model.rate_values(t, q, p)
-        else:
-            g = model.jacobian_matrix(t, q, p) @ qd + model.rate_values(t, q, p)
-        return (float(np.abs(f).max()) / max(1.0, float(np.abs(q).max())),
-                float(np.abs(g).max()) / max(1.0, float(np.abs(qd).max())))
 
-    t0, t_end = float(times[0]), float(times[-1])
-    plot = np.asarray(plot_times, dtype=float) if plot_times is not None else np.zeros(0)
-    q_out, qd_out = np.empty((len(times), n)), np.empty((len(times), n))
-    q_out[0], qd_out[0] = state.q, state.qd
-    dense = np.empty((len(plot), 2 * n))
-    method = INTEGRATOR if integrator == "auto" else integrator
+def _residuals(run: _Run, rhs: _RightHandSide, t: float, y: np.ndarray) -> tuple[float, float]:
+    """|f| relative to max(1, |q|) and |J qd + df/dt| relative to max(1, |qd|) at (t, y)."""
+    model, p, n = run.model, run.p, run.model.n
+    if not model.m:
+        return 0.0, 0.0
+    q, qd = y[:n], y[n:]
+    f = model.constraint_values(t, q, p)
+    if rhs.last_t == t and rhs.last_y is y:  # the solver's latest evaluation: J qd from its values, no J built
+        g = model._solver.jacobian_times(rhs.last_values, qd) + model.rate_values(t, q, p)
+    else:
+        g = model.jacobian_matrix(t, q, p) @ qd + model.rate_values(t, q, p)
+    return (float(np.abs(f).max()) / max(1.0, float(np.abs(q).max())),
+            float(np.abs(g).max()) / max(1.0, float(np.abs(qd).max())))
+
+
+class _Samples:
+    """The sample and plot arrays, filled in time order from each step's dense output."""
+
+    def __init__(self, run: _Run, state: InitialState) -> None:
+        n = run.model.n
+        self.q, self.qd = np.empty((len(run.times), n)), np.empty((len(run.times), n))
+        self.q[0], self.qd[0] = state.q, state.qd
+        self.dense = np.empty((len(run.plot), 2 * n))
+        self.next_sample, self.next_plot = 1, 0
+        while self.next_plot < len(run.plot) and run.plot[self.next_plot] <= run.t0:
+            self.dense[self.next_plot] = np.concatenate([state.q, state.qd])
+            self.next_plot += 1
+
+    def missing(self, run: _Run) -> bool:
+        """Whether sample times are left."""
+        return self.next_sample < len(run.times)
+
+    def take(self, run: _Run, rhs: _RightHandSide, solver: Any, t_new: float, y_new: np.ndarray, drift: _Drift) -> _Drift:
+        """The samples and plot points up to t_new; every sample measured and projected."""
+        times, plot, n = run.times, run.plot, run.model.n
+        inside = self.next_sample < len(times) and times[self.next_sample] <= t_new
+        inside_plot = self.next_plot < len(plot) and plot[self.next_plot] <= t_new
+        interpolant = solver.dense_output() if inside or inside_plot else None
+        while self.next_sample < len(times) and times[self.next_sample] <= t_new:
+            t = float(times[self.next_sample])
+            y = y_new if t == t_new else interpolant(t)
+            drift = drift.measured(*(_residuals(run, rhs, t, y) if t != t_new else (0.0, 0.0)))
+            q, qd = project(run.model, t, y[:n], y[n:], run.p) if run.model.m else (y[:n], y[n:])
+            drift = drift.corrected(float(np.abs(np.concatenate([q, qd]) - y).max()))
+            self.q[self.next_sample], self.qd[self.next_sample] = q, qd
+            self.next_sample += 1
+        while self.next_plot < len(plot) and plot[self.next_plot] <= t_new:
+            self.dense[self.next_plot] = y_new if plot[self.next_plot] == t_new else interpolant(float(plot[self.next_plot]))
+            self.next_plot += 1
+        return drift
+
+
+def _start(run: _Run, method: str, rhs: _RightHandSide, t: float, y: np.ndarray, first_step: float | None) -> Any:
+    """A scipy OdeSolver of `method` from (t, y) to the end time."""
+    options: dict[str, Any] = {"rtol": run.rtol, "atol": run.atol}
+    if first_step is not None:
+        options["first_step"] = min(first_step, run.t_end - t)
+    return _solver_class(method)(rhs, t, y, run.t_end, **options)
+
+
+def _projection_threshold(method: str) -> float:
+    return PROJECTION_THRESHOLD if method == INTEGRATOR else PROJECTION_THRESHOLD_LOW_ORDER
+
+
+def _needs_stiffness_test(run: _Run, rhs: _RightHandSide, solver: Any, t_new: float) -> bool:
+    """Whether the evaluations, extrapolated over the interval, or the step size call for a stiffness test."""
+    span = max(t_new - run.t0, 1e-300)
+    expected = rhs.evaluations * (run.t_end - run.t0) / span
+    return expected > STIFF_EVALUATIONS or solver.step_size < STIFF_STEP * (run.t_end - run.t0)
+
+
+def _stiffness_note(rhs: _RightHandSide, solver: Any, t_new: float, y_new: np.ndarray, steps: int) -> str | None:
+    """The note of a switch to STIFF_INTEGRATOR if h rho is at DOP853's stability limit at (t_new, y_new), else None."""
+    rho = _spectral_radius(rhs, t_new, y_new, rhs(t_new, y_new))
+    if solver.step_size * rho < STIFF_RATIO:
+        return None
+    return (f"stiff: {INTEGRATOR} took {steps} steps and {rhs.evaluations} evaluations to t = {t_new:.6g} "
+            f"(step {solver.step_size:.3g}, spectral radius {rho:.3g}, h*rho = {solver.step_size * rho:.2f}, "
+            f"its stability limit); continued with {STIFF_INTEGRATOR}")
+
+
+def _integrate_steps(run: _Run, state: InitialState) -> _Path:
+    """The solver's steps: samples from the dense output, residuals and projection after each step, the stiff switch."""
+    model, n = run.model, run.model.n
+    samples, drift = _Samples(run, state), _Drift()
+    method = INTEGRATOR if run.integrator == "auto" else run.integrator
     notes: list[str] = []
-    position_residual = velocity_residual = correction = 0.0
-    projections = restarts = steps = 0
-    next_sample, next_plot = 1, 0
-    while next_plot < len(plot) and plot[next_plot] <= t0:
-        dense[next_plot] = np.concatenate([state.q, state.qd])
-        next_plot += 1
-
-    def start(t: float, y: np.ndarray, first_step: float | None) -> Any:
-        options: dict[str, Any] = {"rtol": rtol, "atol": atol}
-        if first_step is not None:
-            options["first_step"] = min(first_step, t_end - t)
-        return _solver_class(method)(rhs, t, y, t_end, **options)
-
+    steps, stiff_check_at = 0, 200
     try:
         try:
             # inside the try: with an affine part, its coefficients are evaluated here, once per solve
-            dynamics_values = model.evaluator(mu, p_list)
+            rhs = _RightHandSide(model, model.evaluator(run.mu, run.p.tolist()))  # Python floats: twice as fast as numpy's
         except (ZeroDivisionError, OverflowError) as error:
-            raise _not_evaluable(t0, error) from None
-        solver = start(t0, np.concatenate([state.q, state.qd]), None)
-        stiff_check_at = 200
+            raise _not_evaluable(run.t0, error) from None
+        solver = _start(run, method, rhs, run.t0, np.concatenate([state.q, state.qd]), None)
         while solver.status == "running":
             message = solver.step()
             if solver.status == "failed":
                 raise SolveError(
                     f"the integration failed at t = {solver.t:.6g}: {message}",
-                    "loosen --rtol/--atol, shorten --t-end, try --integrator LSODA, or check the system for a singularity",
+                    "loosen `rtol`/`atol`, shorten `t_end`, try `integrator` LSODA, or check the system for a singularity",
                 )
             steps += 1
             t_new, y_new = solver.t, solver.y
             if not np.all(np.isfinite(y_new)):
                 raise _IntegrationFailure(t_new, "the state is not finite")
-            inside = next_sample < len(times) and times[next_sample] <= t_new
-            inside_plot = next_plot < len(plot) and plot[next_plot] <= t_new
-            interpolant = solver.dense_output() if inside or inside_plot else None
-            while next_sample < len(times) and times[next_sample] <= t_new:
-                t = float(times[next_sample])
-                y = y_new if t == t_new else interpolant(t)
-                f_res, g_res = residuals(t, y) if t != t_new else (0.0, 0.0)
-                position_residual, velocity_residual = max(position_residual, f_res), max(velocity_residual, g_res)
-                q, qd = project(model, t, y[:n], y[n:], p) if m else (y[:n], y[n:])
-                correction = max(correction, float(np.abs(np.concatenate([q, qd]) - y).max()))
-                q_out[next_sample], qd_out[next_sample] = q, qd
-                next_sample += 1
-            while next_plot < len(plot) and plot[next_plot] <= t_new:
-                dense[next_plot] = y_new if plot[next_plot] == t_new else interpolant(float(plot[next_plot]))
-                next_plot += 1
+            drift = samples.take(run, rhs, solver, t_new, y_new, drift)
             if solver.status != "running":
                 break
-            f_res, g_res = residuals(t_new, y_new)
-            position_residual, velocity_residual = max(position_residual, f_res), max(velocity_residual, g_res)
+            f_res, g_res = _residuals(run, rhs, t_new, y_new)
+            drift = drift.measured(f_res, g_res)
             restart_with: str | None = None
-            if max(f_res, g_res) > (PROJECTION_THRESHOLD if method == INTEGRATOR else PROJECTION_THRESHOLD_LOW_ORDER):
-                q, qd = project(model, t_new, y_new[:n], y_new[n:], p)
+            if max(f_res, g_res) > _projection_threshold(method):
+                q, qd = project(model, t_new, y_new[:n], y_new[n:], run.p)
                 y_projected = np.concatenate([q, qd])
-                correction = max(correction, float(np.abs(y_projected - y_new).max()))
-                projections += 1
+                drift = drift.corrected(float(np.abs(y_projected - y_new).max()), projections=1)
                 restart_with, y_new = method, y_projected
-            if integrator == "auto" and method == INTEGRATOR and steps >= stiff_check_at:
-                span = max(t_new - t0, 1e-300)
-                expected = evaluations * (t_end - t0) / span
-                if expected > STIFF_EVALUATIONS or solver.step_size < STIFF_STEP * (t_end - t0):
-                    stiff_check_at = 2 * steps  # not stiff after all: look again much later
-                    rho = _spectral_radius(rhs, t_new, y_new, rhs(t_new, y_new))
-                    if solver.step_size * rho >= STIFF_RATIO:
-                        notes.append(
-                            f"stiff: {INTEGRATOR} took {steps} steps and {evaluations} evaluations to t = {t_new:.6g} "
-                            f"(step {solver.step_size:.3g}, spectral radius {rho:.3g}, h*rho = {solver.step_size * rho:.2f}, "
-                            f"its stability limit); continued with {STIFF_INTEGRATOR}"
-                        )
-                        method = restart_with = STIFF_INTEGRATOR
+            watching = run.integrator == "auto" and method == INTEGRATOR and steps >= stiff_check_at
+            if watching and _needs_stiffness_test(run, rhs, solver, t_new):
+                stiff_check_at = 2 * steps  # not stiff after all: look again much later
+                note = _stiffness_note(rhs, solver, t_new, y_new, steps)
+                if note is not None:
+                    notes.append(note)
+                    method = restart_with = STIFF_INTEGRATOR
             if restart_with is not None:
-                first = solver.step_size if restart_with == INTEGRATOR else None
-                solver = start(t_new, y_new, first)
-                restarts += 1
+                solver = _start(run, restart_with, rhs, t_new, y_new, solver.step_size if restart_with == INTEGRATOR else None)
     except _IntegrationFailure as failure:
         raise SolveError(f"the integration failed at t = {failure.time:.6g}: {failure.reason}", "check the system near that state") from None
-    if next_sample < len(times):
-        raise SolveError(f"the integration stopped at t = {solver.t:.6g} before the end time", "shorten --t-end")
-    multipliers = _multipliers(model, mu, p, times, q_out, qd_out)
+    if samples.missing(run):
+        raise SolveError(f"the integration stopped at t = {solver.t:.6g} before the end time", "shorten `t_end`")
+    multipliers = _multipliers(model, run.mu, run.p, run.times, samples.q, samples.qd)
+    dense_q, dense_qd = (samples.dense[:, :n], samples.dense[:, n:]) if len(run.plot) else (None, None)
+    return _Path(samples.q, samples.qd, multipliers, _diagnostics(run, rhs, steps, drift, method, notes), dense_q, dense_qd)
+
+
+def _diagnostics(run: _Run, rhs: _RightHandSide, steps: int, drift: _Drift, method: str, notes: Sequence[str]) -> dict[str, object]:
+    """What the integration reports: method, tolerances, work, residuals and projections."""
     diagnostics: dict[str, object] = {
         "method": method if not notes else f"{INTEGRATOR}+{STIFF_INTEGRATOR}",
-        "rtol": rtol,
-        "atol": atol,
-        "rhs_evaluations": evaluations,
+        "rtol": run.rtol,
+        "atol": run.atol,
+        "rhs_evaluations": rhs.evaluations,
         "steps": steps,
-        "max_constraint_residual": position_residual,
-        "max_velocity_constraint_residual": velocity_residual,
+        "max_constraint_residual": drift.position,
+        "max_velocity_constraint_residual": drift.velocity,
         "residuals_measured": "at every step and sample, before any projection (relative to max(1, |q|) and max(1, |qd|))",
         "drift_control": "projection onto the constraint manifold where a residual exceeds"
-                         f" {PROJECTION_THRESHOLD if method == INTEGRATOR else PROJECTION_THRESHOLD_LOW_ORDER:g}, and of every sample",
-        "projections": projections,
-        "max_projection_correction": correction,
-        "linear_algebra": model.layout,
+                         f" {_projection_threshold(method):g}, and of every sample",
+        "projections": drift.projections,
+        "max_projection_correction": drift.correction,
+        "linear_algebra": run.model.layout,
     }
     if notes:
         diagnostics["stiffness_note"] = "; ".join(notes)
-    dense_q = dense[:, :n] if len(plot) else None
-    dense_qd = dense[:, n:] if len(plot) else None
-    return _Path(q_out, qd_out, multipliers, diagnostics, dense_q, dense_qd)
+    return diagnostics
 
 
 def _multipliers(model: NumericModel, mu: float, p: np.ndarray, times: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -485,7 +540,7 @@ def solve(
 
     closed = _closed_numeric(system, info, mu, values, state, use_cache)
     if method == "closed-form" and closed.expressions is None:
-        raise SolveError(f"no closed form for '{info.name}': {closed.reason}", "use --method numeric or auto")
+        raise SolveError(f"no closed form for '{info.name}': {closed.reason}", "use `method` numeric or auto")
     use_closed = closed.expressions is not None and method != "numeric"
     path = _integrate(model, mu, p, state, times, rtol, atol, integrator, plot_times) if method != "closed-form" else None
 

@@ -24,14 +24,13 @@ from holocon.escape import matplotlib_text, one_line
 from holocon.io.files import replacing
 from holocon.model import Drawing, Solution, System
 from holocon.render.plot import plain_text
+from holocon.settings import FRAME_MS, MAX_FRAMES  # frame delay and limit: AnimateSettings' defaults
 
 if TYPE_CHECKING:
     import numpy as np
     import sympy
     from matplotlib.figure import Figure
 
-FRAME_MS = 40  # 25 frames per second; GIF delays are whole hundredths of a second, so 40 ms is exact
-MAX_FRAMES = 500  # 20 s of animation at 25 frames per second; longer motions play faster instead
 PIXELS = 400  # the longer side of a frame
 PALETTE_SHADES = 7  # of each colour, blended with white (anti-aliased edges, transparent faces)
 ANIMATE_HINT = (
@@ -75,7 +74,7 @@ class FramePlan:
 def plan_frames(t_end: float, speed: float = 1.0, *, interval_ms: int = FRAME_MS, max_frames: int = MAX_FRAMES) -> FramePlan:
     """Frames every interval_ms of animation, `speed` seconds of motion per second, at most max_frames of them."""
     if not (speed > 0 and math.isfinite(speed)):
-        raise UsageError(f"--speed must be a positive number, got {speed!r}")
+        raise UsageError(f"`speed` must be a positive number, got {speed!r}")
     steps = max(1, min(max_frames - 1, round(t_end / (speed * interval_ms / 1000))))
     return FramePlan(steps + 1, interval_ms, t_end / (steps * interval_ms / 1000), speed)
 
@@ -83,7 +82,7 @@ def plan_frames(t_end: float, speed: float = 1.0, *, interval_ms: int = FRAME_MS
 def check_drawable(system: System) -> None:
     """A UsageError (exit status 2) when the system has no `draw:` key to animate."""
     if system.drawing is None:
-        raise UsageError(f"--animate: the system '{system.name}' has no 'draw:' key, so there is nothing to draw", ANIMATE_HINT)
+        raise UsageError(f"`animate`: the system '{system.name}' has no 'draw:' key, so there is nothing to draw", ANIMATE_HINT)
 
 
 @dataclass(frozen=True)
@@ -475,26 +474,5 @@ def animate(
     if not plan.slowed_or_hurried:
         return report
     why = f"at most {MAX_FRAMES} frames" if plan.count == MAX_FRAMES else f"whole frames of {plan.interval_ms} ms"
-    note = f"--animate: the animation plays at {plan.speed:.3g} times real time, not {plan.requested_speed:g} ({why} for t_end = {t_end:g})"
+    note = f"`animate`: the animation plays at {plan.speed:.3g} times real time, not {plan.requested_speed:g} ({why} for t_end = {t_end:g})"
     return dataclasses.replace(report, note=note)
-
-
-def command_line_problem(files: Sequence[str], path: Path | None, speed: float | None, mus: Sequence[float]) -> tuple[UsageError, str] | None:
-    """What is wrong with --animate and --speed, before any work (exit status 2), and the file it concerns ('' for none)."""
-    from holocon.errors import HoloconError
-    from holocon.io.load import load_system, resolve_system_path
-
-    if path is None:
-        return (UsageError("--speed goes with --animate", "add --animate FILE.gif"), "") if speed is not None else None
-    if len(mus) > 1:
-        return UsageError("--animate draws one motion, but several --mu values are given", "give one --mu (or none for the file's mu)"), ""
-    for name in files:
-        if name == "-" or not resolve_system_path(name).is_file():
-            continue  # standard input is checked when it is solved, missing files by the batch
-        try:
-            check_drawable(load_system(name))
-        except UsageError as error:
-            return error, name
-        except HoloconError:
-            continue  # reported, with its position, when the file is processed
-    return None

@@ -170,8 +170,8 @@ def _write_tex(tex: str, plot: Path, output: Path) -> tuple[Path, Path]:
 def solutions_for(system: System, mus: Sequence[float], *, t_end: float, samples: int, use_cache: bool) -> list[Solution]:
     """The motion for each mu (default: the file's), with one numeric model for all of them."""
     from holocon.io.cache import cached_derive
-    from holocon.numeric.model import build_numeric_model
     from holocon.numeric.integrate import solve
+    from holocon.numeric.model import build_numeric_model
 
     model = build_numeric_model(system, cached_derive(system, use_cache=use_cache, explicit=False))
     return [

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.symbolic.derive import implicit_reason
 from holocon.errors import UsageError
 from holocon.model import Derivation
+from holocon.symbolic.derive import implicit_reason
 
 DERIVATIVE_NAME = re.compile(r"^(dot|ddot)\((\w+)\)$")
 

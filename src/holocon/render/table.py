@@ -180,9 +180,6 @@ def render_plain(solutions: Sequence[Solution], rows: int | None = None) -> str:
 def render_latex(solutions: Sequence[Solution], rows: int | None = None) -> str:
     """The closed forms as LaTeX equations and a tabular of the samples (TERMINAL_ROWS rows unless `rows`)."""
     out = []
-    system = solutions[0].system
-    time_name = getattr(system, "time_name", None) or str(system.time)
-    names = [time_name, *system.coordinate_names, *(parameter.name for parameter in system.parameters)]
     for solution in solutions:
         out.append(f"% {latex_text(solution.system.name)}, mu = {_short(solution.mu)}")
         if solution.closed_form is not None:

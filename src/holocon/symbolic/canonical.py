@@ -30,7 +30,17 @@ from dataclasses import dataclass
 
 import sympy
 
-from holocon.symbolic.calculus import derivative_matrix, expanded_size, operation_count, permanent_size, total_derivative, within
+from holocon.errors import DerivationError
+from holocon.io.expr import as_expr, remembering, to_text
+from holocon.model import Derivation, Equation, System, frozen_mapping
+from holocon.symbolic.calculus import (
+    derivative_matrix,
+    expanded_size,
+    operation_count,
+    permanent_size,
+    total_derivative,
+    within,
+)
 from holocon.symbolic.derive import (
     EXPLICIT_MAX_TERMS,
     Kinematics,
@@ -45,9 +55,6 @@ from holocon.symbolic.derive import (
     velocity_derivatives,
     velocity_hessian,
 )
-from holocon.errors import DerivationError
-from holocon.io.expr import as_expr, remembering, to_text
-from holocon.model import Derivation, Equation, System, frozen_mapping
 from holocon.symbolic.simplify import CANCEL_MAX_OPS, cancel_fraction, factor_terms, has_denominator, shortest, tidy
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole

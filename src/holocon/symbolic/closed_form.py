@@ -12,11 +12,17 @@ import numpy as np
 import sympy
 
 from holocon.budget import stage
-from holocon.symbolic.calculus import pythagorean
-from holocon.symbolic.derive import Kinematics, choose_manifold, euler_lagrange, lagrange_expressions, reduce_to_independent
 from holocon.io.expr import exact_number
-from holocon.numeric.initial import InitialState
 from holocon.model import System, frozen_mapping
+from holocon.numeric.initial import InitialState
+from holocon.symbolic.calculus import pythagorean
+from holocon.symbolic.derive import (
+    Kinematics,
+    choose_manifold,
+    euler_lagrange,
+    lagrange_expressions,
+    reduce_to_independent,
+)
 
 MAX_CLOSED_FORM_COORDINATES = 3
 

@@ -20,9 +20,9 @@ from sympy.polys.orderings import lex
 from sympy.polys.polyerrors import BasePolynomialError
 from sympy.polys.rings import PolyElement, PolyRing
 
-from holocon.symbolic.calculus import expanded_size, operation_count
 from holocon.io.expr import as_expr
 from holocon.symbolic import rational
+from holocon.symbolic.calculus import expanded_size, operation_count
 from holocon.symbolic.rational import as_fraction
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)

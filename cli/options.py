@@ -1,0 +1,184 @@
+"""Options shared by commands, each defined once, and bundles of them that reach a command as one record.
+
+A bundle (like sqlite-utils' option decorators) adds its options to a command and hands the command one value
+built from them: `@integration_options` gives `integration: Integration` instead of t_end, samples, rtol and atol.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+from holocon.cli.app import (
+    cache_option,
+    debug_option,
+    jobs_option,
+    limited,
+    output_option,
+    quiet_option,
+    split_assignment,
+    timeout_option,
+    usage_exit,
+)
+from holocon.cli.flags import for_command_line
+
+from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
+from holocon.errors import UsageError
+from holocon.limits import MAX_SAMPLES, check_samples
+from holocon.settings import Integration
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+_DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
+
+# ------------------------------------------------------------------------------------------- bundles
+
+
+def _option_names(options: Sequence[Callable[[F], F]]) -> list[str]:
+    """The parameter names the option decorators define (applied to a stand-in function)."""
+
+    def probe() -> None: ...
+
+    for option in options:
+        option(probe)
+    return [parameter.name for parameter in getattr(probe, "__click_params__", ()) if parameter.name]
+
+
+def bundle(parameter: str, build: Callable[..., Any], *options: Callable[[F], F]) -> Callable[[F], F]:
+    """A decorator adding `options` (listed in this order) whose values reach the command as `parameter=build(...)`."""
+    names = _option_names(options)
+
+    def decorate(function: F) -> F:
+        @functools.wraps(function)
+        def command(*args: Any, **kwargs: Any) -> Any:
+            values = {name: kwargs.pop(name) for name in names}
+            try:
+                record = build(**values)
+            except UsageError as error:
+                usage_exit(for_command_line(error))
+            return function(*args, **kwargs, **{parameter: record})
+
+        command.__click_params__ = list(getattr(function, "__click_params__", []))  # type: ignore[attr-defined]
+        for option in reversed(options):  # click lists options in the reverse order of their decorators
+            option(command)
+        return command  # type: ignore[return-value]
+
+    return decorate
+
+
+# ------------------------------------------------------------------------------------------- values
+
+
+def parse_numbers(context: click.Context, parameter: click.Parameter, values: Sequence[str]) -> dict[str, float]:
+    """NAME=VALUE pairs; VALUE a number or a constant expression such as pi/6 (whitelist parser, no eval)."""
+    result: dict[str, float] = {}
+    for item in values:
+        name, text = split_assignment(item, parameter, "NAME=VALUE (for example g=9.81 or 'dot(theta)=1')")
+        number = float(text) if _DECIMAL.fullmatch(text) else _constant_expression(name, text, parameter)
+        if not math.isfinite(number):
+            raise click.BadParameter(f"{name}: '{text}' is not a finite number", param=parameter)
+        result[name] = number
+    return result
+
+
+def _constant_expression(name: str, text: str, parameter: click.Parameter) -> float:
+    """A constant expression such as pi/6, through the whitelist parser (which needs sympy: plain numbers do not)."""
+    import sympy
+
+    from holocon.errors import ExpressionError
+    from holocon.io.expr import Namespace, parse_expression
+
+    try:
+        value = parse_expression(text, Namespace({}))
+    except ExpressionError as error:
+        raise click.BadParameter(f"{name}: '{text}' is not a number ({error.message})", param=parameter) from None
+    if value.free_symbols or not value.is_number:
+        raise click.BadParameter(f"{name}: '{text}' is not a number", param=parameter)
+    return float(sympy.N(value))
+
+
+def parse_specs(context: click.Context, parameter: click.Parameter, values: Sequence[str]) -> dict[str, str]:
+    """NAME=VALUES pairs (VALUES: START:STOP:COUNT, V1,V2,... or one value), checked later against the system."""
+    result: dict[str, str] = {}
+    for item in values:
+        name, text = split_assignment(item, parameter, "NAME=VALUES (for example g=9.7,9.81 or theta=0:1.5:31)")
+        result[name] = text
+    return result
+
+
+@dataclass(frozen=True)
+class Values:
+    """The --set and --initial values of a command line: numbers (solve) or value specs (sweep), by name."""
+
+    parameters: Mapping[str, Any]
+    initial: Mapping[str, Any]
+
+
+def set_option(parse: Callable[..., Mapping[str, Any]]) -> Callable[[F], F]:
+    """--set NAME=VALUE (repeatable), its values read by `parse`."""
+    return click.option("--set", "parameters", multiple=True, callback=parse, metavar="NAME=VALUE",
+                        help="Set a parameter, e.g. g=9.81 (repeatable).")
+
+
+def initial_option(parse: Callable[..., Mapping[str, Any]]) -> Callable[[F], F]:
+    """--initial NAME=VALUE (repeatable), its values read by `parse`."""
+    return click.option("--initial", "initial", multiple=True, callback=parse, metavar="NAME=VALUE",
+                        help="Initial value of a coordinate or velocity, e.g. theta=0.2 or 'dot(theta)=1' (repeatable).")
+
+
+def values_options(parse: Callable[..., Mapping[str, Any]]) -> Callable[[F], F]:
+    """--set and --initial, reaching the command as `values: Values`."""
+    return bundle("values", Values, set_option(parse), initial_option(parse))
+
+
+# ------------------------------------------------------------------------------------------- integration
+
+t_end_option = click.option(
+    "--t-end", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_T_END, show_default=True, help="End time.",
+)
+samples_option = click.option(
+    "--samples", type=int, default=DEFAULT_SAMPLES, show_default=True, callback=lambda c, p, v: limited(p, v, check_samples),
+    help=f"Evenly spaced samples of each solution, both ends included (2 to {MAX_SAMPLES:,}).",
+)
+rtol_option = click.option(
+    "--rtol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_RTOL, show_default=True,
+    help="Relative tolerance of the integrator.",
+)
+atol_option = click.option(
+    "--atol", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_ATOL, show_default=True,
+    help="Absolute tolerance of the integrator.",
+)
+INTEGRATION_OPTIONS = (t_end_option, samples_option, rtol_option, atol_option)
+
+
+
+def integration_options(function: F) -> F:
+    """--t-end, --samples, --rtol and --atol, reaching the command as `integration: Integration`."""
+    return bundle("integration", Integration, *INTEGRATION_OPTIONS)(function)
+
+
+# ------------------------------------------------------------------------------------------- a batch of files
+
+
+@dataclass(frozen=True)
+class Batch:
+    """How a command runs over its files: where the output goes, the workers, quiet, the cache, the time budget, --debug."""
+
+    output: Path | None
+    jobs: int
+    quiet: bool
+    use_cache: bool
+    timeout: float
+    debug: bool
+
+
+def batch_options(function: F) -> F:
+    """-o, -j, -q, --cache/--no-cache, --timeout and --debug, reaching the command as `batch: Batch`."""
+    return bundle("batch", Batch, output_option, jobs_option, quiet_option, cache_option, timeout_option, debug_option)(function)

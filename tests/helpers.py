@@ -1,0 +1,56 @@
+"""What the tests share besides fixtures: the repository's paths and the two ways of running the command line."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Callable, Collection, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner, Result
+
+REPO = Path(__file__).resolve().parent.parent
+SYSTEMS_DIR = REPO / "systems"
+
+
+def run_holocon(
+    *args: str,
+    cwd: Path | str | None = REPO,
+    env: Mapping[str, str] | None = None,
+    cache: Path | None = None,
+    stdin: bytes | str | None = None,
+    text: bool = False,
+    timeout: float = 300,
+) -> subprocess.CompletedProcess:
+    """`python -m holocon ARGS` as a real subprocess with pipes (`env` over os.environ; `cache`: HOLOCON_CACHE_DIR)."""
+    environment = {**os.environ, **(env or {})}
+    if cache is not None:
+        environment["HOLOCON_CACHE_DIR"] = str(cache)
+    return subprocess.run(
+        [sys.executable, "-m", "holocon", *args], input=stdin, capture_output=True, text=text, cwd=cwd, env=environment,
+        timeout=timeout, check=False,
+    )
+
+
+def run_python(code: str, *, cwd: Path | str | None = REPO, env: Mapping[str, str] | None = None,
+               timeout: float = 300) -> subprocess.CompletedProcess:
+    """`python -c CODE` in a fresh interpreter (text output), for what must hold in a process of its own."""
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=cwd,
+                          env={**os.environ, **(env or {})}, timeout=timeout, check=False)
+
+
+def invoke(*args: str, input: str | bytes | None = None, catch_exceptions: bool = True) -> Result:
+    """`holocon ARGS` in this process through click's CliRunner (fast; no real terminal, pipes or signals)."""
+    from holocon.cli import main  # on first use, so that importing this module loads no command
+
+    return CliRunner().invoke(main, list(args), input=input, catch_exceptions=catch_exceptions)
+
+
+def slow_cases(
+    values: Iterable[Any], slow: Collection[object], key: Callable[[Any], object] = lambda value: value
+) -> list[Any]:
+    """Parameters for pytest.mark.parametrize: the cases whose key is in `slow` marked slow, the others left quick."""
+    return [pytest.param(value, marks=pytest.mark.slow) if key(value) in slow else value for value in values]
