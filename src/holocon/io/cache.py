@@ -409,17 +409,34 @@ class _Refused(ValueError):
 
 
 @functools.lru_cache(maxsize=1)
-def _classes() -> tuple[dict[str, type], dict[type, str], dict[str, object], dict[str, type], dict[type, str]]:
-    """The admitted classes (imported once, on first use): compound, their keys, singletons, records, their keys."""
-    import importlib
-
+def _classes() -> tuple[dict[str, type], dict[type, str], dict[str, object]]:
+    """The admitted sympy classes (imported once, on first use): compound, their keys, singletons."""
     import sympy
 
     compound = {key: getattr(sympy, name) for key, name in _COMPOUND_NAMES.items()}
     singletons = {name: getattr(sympy.S, name) for name in _SINGLETON_NAMES}
-    records = {f"{module}.{name}": getattr(importlib.import_module(module), name)
-               for module, names in _RECORD_NAMES.items() for name in names}
-    return compound, {cls: key for key, cls in compound.items()}, singletons, records, {cls: key for key, cls in records.items()}
+    return compound, {cls: key for key, cls in compound.items()}, singletons
+
+
+@functools.cache
+def _record_class(key: str) -> type | None:
+    """The admitted record class named `key` ('module.Name'), its module imported on first use; else None.
+
+    One module at a time: a cached derivation holds no ClosedForm, so reading it never imports
+    closed_form (and numpy with it).
+    """
+    import importlib
+
+    module, _, name = key.rpartition(".")
+    if name not in _RECORD_NAMES.get(module, ()):
+        return None
+    return getattr(importlib.import_module(module), name)
+
+
+def _record_key(cls: type) -> str | None:
+    """The key of an admitted record class, or None for any other class."""
+    key = f"{cls.__module__}.{cls.__qualname__}"
+    return key if cls.__qualname__ in _RECORD_NAMES.get(cls.__module__, ()) and _record_class(key) is cls else None
 
 
 class _Encoder:
@@ -429,7 +446,7 @@ class _Encoder:
         import sympy
 
         self.sympy = sympy
-        self.compound, self.compound_keys, singletons, _, self.record_keys = _classes()
+        self.compound, self.compound_keys, singletons = _classes()
         self.singleton_keys = {type(value): name for name, value in singletons.items()}
         self.nodes: list[list] = []
         self.index: dict[int, int] = {}
@@ -455,8 +472,8 @@ class _Encoder:
                           [self.node(entry) for entry in obj]]}
         if isinstance(obj, sympy.Basic):
             return {"n": self.node(obj)}
-        if kind in self.record_keys:
-            return {"r": self.record_keys[kind], "f": [self.value(getattr(obj, f.name)) for f in dataclasses.fields(obj)]}
+        if (record := _record_key(kind)) is not None:
+            return {"r": record, "f": [self.value(getattr(obj, f.name)) for f in dataclasses.fields(obj)]}
         raise _Refused(f"{kind.__module__}.{kind.__qualname__} cannot be cached")
 
     def node(self, expr: object) -> int:
@@ -505,7 +522,7 @@ class _Decoder:
         from mpmath.libmp import MPZ
 
         self.sympy, self.mpz = sympy, MPZ
-        self.compound, _, self.singletons, self.records, _ = _classes()
+        self.compound, _, self.singletons = _classes()
         from sympy.core.assumptions import _assume_defined
 
         self.assumptions = frozenset(_assume_defined)
@@ -584,7 +601,7 @@ class _Decoder:
             if tag == "M" and type(body) is list and len(body) == 4:
                 return self.matrix(*body)
             raise _Refused("unknown value")
-        cls = self.records.get(data.get("r")) if type(data.get("r")) is str else None
+        cls = _record_class(data["r"]) if type(data.get("r")) is str else None
         fields = data.get("f")
         if cls is None or type(fields) is not list or len(fields) != len(dataclasses.fields(cls)):
             raise _Refused("unknown record")
