@@ -136,12 +136,25 @@ def sweep(
     use_cache: bool = True,
 ) -> SweepResult:
     """Solve `system` for every combination of the given values (a grid, zipped pairs or random draws): rows, samples."""
-    from holocon.analysis.sweep import DEFAULT_BATCH_SIZE
-    from holocon.analysis.sweep import sweep as sweep_system
-
-    return sweep_system(
-        as_system(system), mu=mu, parameters=parameters, initial=initial, zipped=zipped, random=random, seed=seed,
-        t_end=t_end, samples=samples, rtol=rtol, atol=atol, trajectories=trajectories,
-        batch_size=DEFAULT_BATCH_SIZE if batch_size is None else batch_size, jobs=jobs, scheduler=scheduler,
-        client=client, use_cache=use_cache, progress=progress,
+    from holocon.analysis.sweep import (
+        Engine,
+        Settings,
+        SweepResult,
+        data_frame,
+        execute,
+        make_plan,
+        trajectory_dataset,
     )
+    from holocon.defaults import DEFAULT_BATCH_SIZE
+
+    loaded = as_system(system)
+    plan = make_plan(
+        loaded, mu=mu, parameters=parameters, initial=initial, zipped=zipped, random=random, seed=seed,
+        settings=Settings(float(t_end), int(samples), float(rtol), float(atol)),
+    )
+    result = execute(
+        loaded, plan, engine=Engine(jobs, scheduler, client),
+        batch_size=DEFAULT_BATCH_SIZE if batch_size is None else batch_size, use_cache=use_cache,
+        keep_trajectories=trajectories, progress=progress,
+    )
+    return SweepResult(data_frame(result), trajectory_dataset(loaded, plan, result) if trajectories else None)

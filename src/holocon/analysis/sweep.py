@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 from holocon.columns import SWEEP_RESERVED, renamed
 from holocon.columns import column as user_column
 from holocon.columns import notes as column_notes  # noqa: F401  (re-exported for the command line)
-from holocon.defaults import DEFAULT_ATOL, DEFAULT_BATCH_SIZE, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
+from holocon.defaults import DEFAULT_BATCH_SIZE
 from holocon.errors import ExpressionError, HoloconError, UsageError
 from holocon.io.files import replacing
 from holocon.limits import (
@@ -998,46 +998,4 @@ class SweepResult:
         columns = list(self.runs.columns)
         return jsonl_text(columns, BatchRows(0, {column: self.runs[column].tolist() for column in columns}))
 
-
-def sweep(
-    system: System | str,
-    *,
-    mu: object = None,
-    parameters: Mapping[str, object] | None = None,
-    initial: Mapping[str, object] | None = None,
-    zipped: bool = False,
-    random: int | None = None,
-    seed: int = 0,
-    t_end: float = DEFAULT_T_END,
-    samples: int = DEFAULT_SAMPLES,
-    rtol: float = DEFAULT_RTOL,
-    atol: float = DEFAULT_ATOL,
-    trajectories: bool = False,
-    batch_size: int = DEFAULT_BATCH_SIZE,
-    jobs: int | None = None,
-    scheduler: str | None = None,
-    client: object | None = None,
-    use_cache: bool = True,
-    progress: Callable[[int, int], None] | None = None,
-) -> SweepResult:
-    """Solve `system` for every combination of the given values: a SweepResult of one row per run (and the samples).
-
-    Each of mu, a parameter or an initial value ("theta", "dot(theta)") takes a number, a sequence of numbers
-    or a spec string ("0:1:21" for 21 values from 0 to 1, "9.7,9.81"). The values form a full grid, or are
-    paired with zipped=True, or drawn uniformly (random=N, seed=S). jobs > 1 or scheduler ("local" or an
-    address) runs the batches on Dask; the results are the same.
-    """
-    if isinstance(system, (str, Path)):
-        from holocon.io.load import load_system
-
-        system = load_system(system)
-    plan = make_plan(
-        system, mu=mu, parameters=parameters, initial=initial, zipped=zipped, random=random, seed=seed,
-        settings=Settings(float(t_end), int(samples), float(rtol), float(atol)),
-    )
-    result = execute(
-        system, plan, engine=Engine(jobs, scheduler, client), batch_size=batch_size, use_cache=use_cache,
-        keep_trajectories=trajectories, progress=progress,
-    )
-    return SweepResult(data_frame(result), trajectory_dataset(system, plan, result) if trajectories else None)
 
