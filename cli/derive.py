@@ -20,8 +20,9 @@ from holocon.cli.app import (
     stdout_is_terminal,
     timeout_option,
 )
+from holocon.cli.options import Values, budget_options, parse_numbers, values_options
 
-from holocon.budget import stage
+from holocon.budget import Budgets, Profile, stage, timed
 from holocon.io.cache import cached_derive
 from holocon.render import json as render_json
 from holocon.render.sections import SECTIONS
@@ -38,6 +39,7 @@ FORMATS = ("text", "latex", "json", "jsonl")
 @click.option("-f", "--format", "output_format", type=click.Choice(FORMATS), default="text", show_default=True, help="Output format.")
 @click.option("--standalone", is_flag=True, help="With --format latex: a complete document that compiles with pdflatex.")
 @click.option("--mu", type=float, default=None, help="Substitute this number for mu (default: mu stays symbolic).")
+@values_options(parse_numbers)
 @click.option(
     "--explicit", is_flag=True,
     help=f"Solve accelerations and multipliers symbolically even where the exact solve is estimated above {EXPLICIT_MAX_TERMS:,}"
@@ -53,6 +55,12 @@ FORMATS = ("text", "latex", "json", "jsonl")
     "-s", "--section", "sections", multiple=True, type=click.Choice(list(SECTIONS)),
     help="Print only this part of the report (repeatable, in the order given; text and latex formats).",
 )
+@budget_options
+@click.option(
+    "--profile", "show_profile", is_flag=True,
+    help="Print to stderr where each file's time went (load, equations, checks, solve, simplify, canonical part,"
+    " rendering), in wall and CPU seconds; --debug prints it too.",
+)
 @output_option
 @jobs_option
 @cache_option
@@ -62,6 +70,7 @@ FORMATS = ("text", "latex", "json", "jsonl")
 def derive_command(
     files: tuple[str, ...], output_format: str, standalone: bool, mu: float | None, explicit: bool, sections: tuple[str, ...],
     output: Path | None, jobs: int, use_cache: bool, quiet: bool, timeout: float, debug: bool, unbounded: bool = False,
+    budgets: Budgets | None = None, show_profile: bool = False, values: Values | None = None,
 ) -> None:
     """Derive the equations of motion of FILES (paths, built-in names, or - for stdin).
 
@@ -78,10 +87,17 @@ def derive_command(
     """
     if sections and output_format in ("json", "jsonl"):
         raise click.UsageError("--section selects parts of the text and latex reports; JSON always holds every key")
+    if values is not None and values.initial:
+        # the derivation holds for every state: evaluating one is solve's work (its table starts at t = 0)
+        raise click.UsageError(
+            "--initial: derive's results hold for every state, so there is no initial state to give;"
+            " for the motion from one, use `holocon solve FILE --initial NAME=VALUE` (--set substitutes parameters here)"
+        )
     styled = stdout_is_terminal() and output is None
     process = functools.partial(
-        derive_file, output_format=output_format, standalone=standalone, styled=styled, mu=mu, use_cache=use_cache,
-        sections=sections or None, explicit=explicit or None, unbounded=unbounded,
+        derive_file, parameters=dict(values.parameters) if values is not None else {}, output_format=output_format, standalone=standalone, styled=styled, mu=mu, use_cache=use_cache,
+        sections=sections or None, explicit=explicit or None, unbounded=unbounded, budgets=budgets,
+        show_profile=show_profile or debug,
     )
     run_batch(files, process, output=output, timeout=timeout, debug=debug, jobs=jobs, quiet=quiet)
 
@@ -90,9 +106,19 @@ def derive_command(
 def derive_file(
     name: str, *, output_format: str, standalone: bool, styled: bool, mu: float | None, use_cache: bool,
     sections: tuple[str, ...] | None = None, explicit: bool | None = None, unbounded: bool = False,
+    budgets: Budgets | None = None, show_profile: bool = False, parameters: dict[str, float] | None = None,
 ) -> str:
-    """Load, derive (through the cache) and render one file; module-level so that worker processes can run it."""
-    system = read_system(name)
+    """Load, derive (through the cache) and render one file; module-level so that worker processes can run it.
+
+    show_profile: print where the time went to stderr once the file is rendered.
+    """
+    profile = Profile() if show_profile else None
+    with timed(profile, "load"):
+        system = read_system(name)
+    if parameters:  # --set: the numbers replace the parameters in every result
+        from holocon.symbolic.substitute import with_parameters
+
+        system = with_parameters(system, parameters)
     with stage("deriving"):
         # The canonical part is cached with the derivation: it costs about as much again.
         with_canonical = sections is None or any(name in CANONICAL_SECTIONS for name in sections)
@@ -100,12 +126,21 @@ def derive_file(
             # the cache holds the bounded canonical part: only the derivation comes from it
             from holocon.symbolic.canonical import canonical
 
-            derivation = cached_derive(system, mu, use_cache=use_cache, with_canonical=False, explicit=explicit)
-            derivation = dataclasses.replace(derivation, canonical=canonical(derivation, seconds=None))
+            derivation = cached_derive(
+                system, mu, use_cache=use_cache, with_canonical=False, explicit=explicit, budgets=budgets, profile=profile,
+            )
+            with timed(profile, "canonical"):
+                derivation = dataclasses.replace(derivation, canonical=canonical(derivation, seconds=None))
         else:
-            derivation = cached_derive(system, mu, use_cache=use_cache, with_canonical=with_canonical, explicit=explicit)
-    with stage("rendering"):
-        return render(derivation, output_format, standalone, styled, sections)
+            derivation = cached_derive(
+                system, mu, use_cache=use_cache, with_canonical=with_canonical, explicit=explicit, budgets=budgets,
+                profile=profile,
+            )
+    with stage("rendering"), timed(profile, "rendering"):
+        text = render(derivation, output_format, standalone, styled, sections)
+    if profile is not None:
+        click.echo(profile.table(name), err=True)
+    return text
 
 
 def render(derivation, output_format: str, standalone: bool, styled: bool, sections: tuple[str, ...] | None = None) -> str:

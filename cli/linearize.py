@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -21,6 +22,7 @@ from holocon.cli.app import (
     timeout_option,
     usage_exit,
 )
+from holocon.cli.flags import flag_text
 from holocon.cli.options import parse_numbers, set_option
 
 from holocon.budget import stage
@@ -105,7 +107,7 @@ def linearize_file(
     quiet: bool = False,
 ) -> str:
     """Load, linearize (or sweep) and render one file; module-level so that worker processes can run it."""
-    from holocon.analysis.linearize import linearize, prepare
+    from holocon.analysis.linearize import LinearizeError, floquet_point, linearize, prepare
     from holocon.render import linearize as render
 
     system = read_system(name)
@@ -123,14 +125,22 @@ def linearize_file(
             check_names(system, {parameter: 0.0}, {})
         except UsageError as error:
             raise UsageError(f"--sweep-param {error.message.partition(': ')[2]}", error.hint) from None
-        results = []
+        points = []
         for value in np.linspace(low, high, count):
             with stage(f"Floquet analysis at {parameter} = {value:g}"):
-                results.append(linearize(system, about=about, mu=mu, parameters={**sets, parameter: float(value)},
-                                         floquet=True, prepared=prepared))
+                point = floquet_point(system, parameter, float(value), about=about, mu=mu, parameters=sets, prepared=prepared)
+            points.append(point if not point.failed else dataclasses.replace(
+                point, error=flag_text(point.error or ""), hint=None if point.hint is None else flag_text(point.hint)))
+        failed = [point for point in points if point.failed]
+        if len(failed) == len(points):
+            raise LinearizeError(
+                f"the Floquet analysis failed at all {len(points)} values of {parameter}; at {parameter} = {failed[0].value:g}:"
+                f" {failed[0].error}", failed[0].hint)
         with stage("plotting"):
-            render.plot_sweep(results, parameter, plot)
-        return _sweep_text(results, parameter, output_format)
+            render.plot_sweep(points, parameter, plot)
+        if failed and not quiet:
+            click.echo(terminal(f"{name}: warning: {failure_summary(failed, len(points), parameter)}"), err=True)
+        return _sweep_text(system, points, parameter, output_format)
     with stage("linearizing"):
         result = linearize(system, about=about, mu=mu, parameters=sets, floquet=floquet, prepared=prepared)
     if not quiet:
@@ -144,18 +154,26 @@ def linearize_file(
     return render.render_text(result)
 
 
-def _sweep_text(results: Sequence, parameter: str, output_format: str) -> str:
-    """The sweep as a table (text) or one document per value (JSON Lines; a list for JSON)."""
+def failure_summary(failed: Sequence, total: int, parameter: str) -> str:
+    """One line: how many values of the sweep failed, at which, and why (the first few reasons)."""
+    shown = "; ".join(f"{parameter} = {point.value:g}: {point.error}" for point in failed[:FAILURES_SHOWN])
+    more = f"; and {len(failed) - FAILURES_SHOWN} more" if len(failed) > FAILURES_SHOWN else ""
+    return (f"the Floquet analysis failed at {len(failed)} of {total} values of {parameter} (marked 'failed' in the output"
+            f" and x in the plot): {shown}{more}")
+
+
+FAILURES_SHOWN = 3
+
+
+def _sweep_text(system: object, points: Sequence, parameter: str, output_format: str) -> str:
+    """The sweep as a table (text) or one document per value (JSON Lines; a list for JSON), failed values marked."""
     from holocon.render import linearize as render
+    from holocon.render.json import dumps
 
     if output_format == "jsonl":
-        return "".join(render.render_json(result, lines=True) for result in results)
+        return "".join(dumps(render.sweep_document(point, system), True) for point in points)
     if output_format == "json":
-        from holocon.render.json import dumps
-
         return dumps({"format": "holocon/linearizations", "version": 1, "sweep": parameter,
-                      "linearizations": [render.document(result) for result in results]})
-    lines = [f"{parameter:>12}  {'max |rho|':>14}  verdict"]
-    lines += [f"{result.parameters[parameter]:12.6g}  {max(abs(v) for v in result.floquet_multipliers):14.9g}  {result.verdict}"
-              for result in results]
-    return "\n".join(lines) + "\n"
+                      "failed": sum(point.failed for point in points),
+                      "linearizations": [render.sweep_document(point, system) for point in points]})
+    return render.sweep_table(points, parameter)

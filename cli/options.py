@@ -28,6 +28,7 @@ from holocon.cli.app import (
 )
 from holocon.cli.flags import for_command_line
 
+from holocon.budget import SIMPLIFY_SECONDS, SOLVE_SECONDS, Budgets
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.errors import UsageError
 from holocon.limits import MAX_SAMPLES, check_samples
@@ -182,3 +183,32 @@ class Batch:
 def batch_options(function: F) -> F:
     """-o, -j, -q, --cache/--no-cache, --timeout and --debug, reaching the command as `batch: Batch`."""
     return bundle("batch", Batch, output_option, jobs_option, quiet_option, cache_option, timeout_option, debug_option)(function)
+
+
+# ------------------------------------------------------------------------------------------- budgets of derive's exact steps
+
+def _finite(context: click.Context, parameter: click.Parameter, value: float) -> float:
+    """The value, unless it is not finite (FloatRange lets nan through)."""
+    if not math.isfinite(value):
+        raise click.BadParameter(f"{value!r} is not a finite number of seconds", param=parameter)
+    return value
+
+
+solve_budget_option = click.option(
+    "--solve-budget", type=click.FloatRange(min=0, min_open=True), default=SOLVE_SECONDS, show_default=True, metavar="SECONDS",
+    callback=_finite,
+    help="CPU seconds for the exact solve of the accelerations and multipliers; past it the derivation gives the"
+    " mass-matrix form, with a note (--explicit: no budget).",
+)
+simplify_budget_option = click.option(
+    "--simplify-budget", type=click.FloatRange(min=0, min_open=True), default=SIMPLIFY_SECONDS, show_default=True,
+    metavar="SECONDS", callback=_finite, help="CPU seconds for simplifying the derived results, all together; past it the rest are kept as solved.",
+)
+
+
+def budget_options(function: F) -> F:
+    """--solve-budget and --simplify-budget, reaching the command as `budgets: Budgets`."""
+    return bundle(
+        "budgets", lambda solve_budget, simplify_budget: Budgets(solve_budget, simplify_budget),
+        solve_budget_option, simplify_budget_option,
+    )(function)

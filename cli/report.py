@@ -23,7 +23,7 @@ from holocon.cli.app import (
     usage_exit,
 )
 from holocon.cli.export import FORMS  # the same --form choices
-from holocon.cli.options import samples_option, t_end_option
+from holocon.cli.options import Values, parse_numbers, samples_option, t_end_option, values_options
 
 from holocon.budget import stage
 from holocon.errors import UsageError
@@ -35,10 +35,12 @@ from holocon.io.cache import cached_derive
 @click.argument("file", shell_complete=complete_systems)
 @click.option(
     "-o", "--output", type=OutputFile(), default=None,
-    help="report.pdf (compiled with pdflatex) or report.tex (with its plot, report-solve.png, beside it);"
-    " default: SYSTEM-NAME.pdf in the current folder. Written atomically.",
+    help="report.pdf (compiled with pdflatex) or NAME.tex (with its plot, NAME-solve.png, beside it; a file"
+    " of that name that an earlier report did not write is never replaced); default: SYSTEM-NAME.pdf in the current folder."
+    " Written atomically.",
 )
 @click.option("--mu", "mus", type=float, multiple=True, help="mu of the motion (repeat to overlay several); default: the file's mu.")
+@values_options(parse_numbers)
 @t_end_option
 @samples_option
 @click.option(
@@ -50,7 +52,7 @@ from holocon.io.cache import cached_derive
 @timeout_option
 @debug_option
 def report_command(
-    file: str, output: Path | None, mus: tuple[float, ...], t_end: float, samples: int, form: str, quiet: bool,
+    file: str, output: Path | None, mus: tuple[float, ...], values: Values, t_end: float, samples: int, form: str, quiet: bool,
     use_cache: bool, timeout: float, debug: bool,
 ) -> None:
     """Typeset FILE's derivation and motion as a PDF (or LaTeX) report.
@@ -59,6 +61,7 @@ def report_command(
     motion, accelerations, multipliers, constraint forces, momenta, the mu -> 0 check, Hamiltonian,
     reduced system, energy balance), then the motion of `holocon solve` with its plot, table and
     diagnostics. A .pdf needs pdflatex; when it is missing or fails, the .tex is still written beside it.
+    --set substitutes parameter values into the derivation and the motion; --initial sets the motion's initial state.
 
     Example: holocon report disk -o disk.pdf
     """
@@ -72,18 +75,24 @@ def report_command(
         except UsageError as error:
             usage_exit(error)
     process = functools.partial(
-        report_file, output=output, mus=mus, t_end=t_end, samples=samples, explicit=FORMS[form], quiet=quiet, use_cache=use_cache,
+        report_file, output=output, mus=mus, parameters=dict(values.parameters), initial=dict(values.initial), t_end=t_end, samples=samples, explicit=FORMS[form], quiet=quiet, use_cache=use_cache,
     )
     run_batch([file], process, output=None, timeout=timeout, debug=debug, quiet=quiet)
 
 
 
 def check_extra_outputs(output: Path) -> None:
-    """The plot a .tex report writes beside it (a .pdf's fallback .tex and plot are not required: their failure is reported)."""
-    from holocon.render.report import plot_name
+    """The plot a .tex report writes beside it: writable, and no file that a report did not write (a .pdf's fallback
+    .tex and plot are not required: their failure is reported)."""
+    from holocon.render.report import ReportError, check_ours, plot_name
 
     if output.suffix.lower() == ".tex":
-        check_output_option("--output", output.with_name(plot_name(output)))
+        figure = output.with_name(plot_name(output))
+        check_output_option("--output", figure)
+        try:
+            check_ours(figure)
+        except ReportError as error:
+            raise UsageError(error.message, error.hint) from None
 
 
 @contextlib.contextmanager
@@ -100,12 +109,13 @@ def _status(enabled: bool) -> Iterator:
 
 def report_file(
     name: str, *, output: Path | None, mus: tuple[float, ...], t_end: float, samples: int, explicit: bool | None, quiet: bool,
-    use_cache: bool,
+    use_cache: bool, parameters: dict[str, float] | None = None, initial: dict[str, float] | None = None,
 ) -> str:
     """Load, derive, solve, plot and typeset one file; a note on stderr names what was written."""
     from holocon.render.report import solutions_for, write_report
+    from holocon.symbolic.substitute import with_parameters
 
-    system = read_system(name)
+    system = with_parameters(read_system(name), parameters or {})  # --set reaches the derivation and the motion
     target = output if output is not None else Path(f"{system.name}.pdf")
     if output is None:  # the default name is known once the file is read: checked before the work all the same
         check_output_option("report", target)
@@ -116,7 +126,9 @@ def report_file(
             derivation = cached_derive(system, use_cache=use_cache, with_canonical=True, explicit=explicit)
         show("solving")
         with stage("solving"):
-            solutions = solutions_for(system, mus, t_end=t_end, samples=samples, use_cache=use_cache)
+            solutions = solutions_for(
+                system, mus, t_end=t_end, samples=samples, use_cache=use_cache, parameters=parameters, initial=initial,
+            )
         with stage("typesetting"):
             written = write_report(derivation, solutions, target, on_stage=show)
     if not quiet:

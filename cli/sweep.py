@@ -233,14 +233,15 @@ def _execute(
 def _plot(system: System, swept: SweepPlan, result: SweepBatches, metric: str, path: Path) -> None:
     """The PNG of the metric against one swept value (a line) or two (a heat map)."""
     from holocon.analysis import sweep as engine
-    from holocon.render.sweep_plot import write_sweep_plot
+    from holocon.render.sweep_plot import axis_label, parameter_units, write_sweep_plot
 
     t_end = swept.settings.t_end
     data = {column: [value for batch in result.rows for value in batch.columns[column]] for column in result.columns}
     state = {*map(engine.coordinate_column, system.coordinate_names), *(f"dot({name})" for name in system.coordinate_names)}
     when = f"at t = {t_end:g}" if metric in state else f"over t in [0, {t_end:g}]" if "(" in metric else ""
-    title = f"{system.title or system.name}\n{metric} {when}".rstrip()
-    write_sweep_plot(data, swept.swept_columns, metric, path, title=title, grid=swept.combine == "grid")
+    title = f"{system.title or system.name}\n{axis_label(metric)} {when}".rstrip()
+    write_sweep_plot(data, swept.swept_columns, metric, path, title=title, grid=swept.combine == "grid",
+                     units=parameter_units(system))
 
 
 def _limit_option(error: LimitError, plan: PlanOptions, values: Values, samples: int) -> str:

@@ -16,13 +16,14 @@ initial:
   x: 1.0
   dot(x): 0
 draw:
-  # The spring is fixed to a wall 1.5 to the left of the equilibrium x = 0.
+  # The spring is fixed to a wall 1.5 to the left of the equilibrium x = 0 and to the left face of the block.
   points:
     wall_top: [-1.5, 0.3]
     wall_bottom: [-1.5, -0.3]
     anchor: [-1.5, 0]
     mass: [x, 0]
+    face: [x - 0.2, 0]
   shapes:
     - path: [wall_top, wall_bottom]
-    - spring: [anchor, mass]
-    - mass: mass
+    - spring: [anchor, face]
+    - {rectangle: mass, width: 0.4, height: 0.3}

@@ -24,20 +24,11 @@ draw:
   # Left: the plane of the wire, turning with it (the bead at r, z on z = k*r^2).
   # Right: seen from above, where the bead circles with the wire.
   points:
-    w1: [-0.6, 0.36*k]
-    w2: [-0.45, 0.2025*k]
-    w3: [-0.3, 0.09*k]
-    w4: [-0.15, 0.0225*k]
-    w5: [0, 0]
-    w6: [0.15, 0.0225*k]
-    w7: [0.3, 0.09*k]
-    w8: [0.45, 0.2025*k]
-    w9: [0.6, 0.36*k]
     bead: [r, z]
     axis: [1.5, 0.36*k/2]
     top: [1.5 + r*cos(phi), 0.36*k/2 + r*sin(phi)]
   shapes:
-    - path: [w1, w2, w3, w4, w5, w6, w7, w8, w9]
+    - {curve: [s, k*s**2], s: [-0.6, 0.6]}
     - trace: top
     - rod: [axis, top]
     - mass: [bead, top]

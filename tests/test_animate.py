@@ -14,7 +14,7 @@ from helpers import run_holocon
 from holocon.cli import main
 from PIL import Image
 
-from holocon.errors import UsageError
+from holocon.errors import SystemFileError, UsageError
 from holocon.io.load import load_system, load_system_text
 from holocon.model import Solution, System
 from holocon.numeric.integrate import solve
@@ -208,3 +208,134 @@ def test_several_files_get_one_gif_each(tmp_path: Path) -> None:
         written = sorted(path.name for path in Path(folder).iterdir())
         assert written == ["out-disk-on-incline.gif", "out-pendulum-cartesian.gif"]
         assert [Image.open(name).n_frames for name in written] == [6, 6]
+
+
+# --- rectangles and curves ---------------------------------------------------------------------------
+
+SHAPES = (
+    "draw:\n  points: {pivot: [0, 0], bob: [x, y]}\n  shapes:\n    - rod: [pivot, bob]\n"
+    "    - {rectangle: bob, width: 0.4, height: 0.2, angle: \"atan2(y, x)\"}\n"
+    "    - {curve: [\"cos(s)*cos(t) - sin(s)*sin(t)/2\", \"cos(s)*sin(t) + sin(s)*cos(t)/2\"], s: [0, 2*pi], samples: 40}\n"
+)
+
+
+def _hand_solution(system: System, times: np.ndarray, x: np.ndarray, y: np.ndarray) -> Solution:
+    """A Solution made of given samples: the drawing is a function of them, whatever solved them."""
+    return Solution(system, 0.0, {p.name: p.value for p in system.parameters}, {}, tuple(times), {"x": tuple(x), "y": tuple(y)}, None, {})
+
+
+def test_rectangles_and_curves_are_drawn_where_their_formulas_put_them() -> None:
+    """Read back from the matplotlib artists: the turned rectangle's corners and the turning ellipse's points."""
+    system = load_system_text(PENDULUM_TEXT + SHAPES, "f.yaml")
+    times = np.linspace(0, 1.2, 13)
+    theta = 0.3 + 0.5 * np.sin(3 * times)  # any motion of the bob on its circle
+    x, y = np.sin(theta), -np.cos(theta)
+    frames = [0, 5, 12]
+    drawn = frame_data(system, _hand_solution(system, times, x, y), frames)
+    (rectangle,), (curve,) = shapes_of(system, "rectangle"), shapes_of(system, "curve")
+    for k in frames:
+        turn = np.arctan2(y[k], x[k])
+        along, across = np.array([np.cos(turn), np.sin(turn)]), np.array([-np.sin(turn), np.cos(turn)])
+        corners = [np.array([x[k], y[k]]) + a * 0.2 * along + b * 0.1 * across for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        np.testing.assert_allclose(drawn[k][rectangle], corners, rtol=0, atol=1e-12)
+        s = np.linspace(0, 2 * np.pi, 40)
+        t = times[k]
+        ellipse = np.column_stack([np.cos(s) * np.cos(t) - np.sin(s) * np.sin(t) / 2, np.cos(s) * np.sin(t) + np.sin(s) * np.cos(t) / 2])
+        np.testing.assert_allclose(drawn[k][curve], ellipse, rtol=0, atol=1e-12)
+    # The view holds the whole drawing, the ellipse (1 from its centre along its long axis) included.
+    centre, size = scene(system, _hand_solution(system, times, x, y)).view
+    assert np.all(centre[0] - size[0] / 2 <= -1) and np.all(centre[0] + size[0] / 2 >= 1)
+
+
+def test_a_curve_range_may_move_and_a_rectangle_defaults_to_no_turn() -> None:
+    draw = (
+        "draw:\n  points: {bob: [x, y]}\n  shapes:\n    - {rectangle: bob, width: 2, height: 1}\n"
+        "    - {curve: [s, x*s], s: [0, 1 + t]}\n"
+    )
+    system = load_system_text(PENDULUM_TEXT + draw, "f.yaml")
+    times = np.array([0.0, 1.0])
+    drawn = frame_data(system, _hand_solution(system, times, np.array([0.6, 0.8]), np.array([-0.8, -0.6])), [1])[1]
+    np.testing.assert_allclose(drawn[0], [(-0.2, -1.1), (1.8, -1.1), (1.8, -0.1), (-0.2, -0.1)], atol=1e-12)
+    assert len(drawn[1]) == 100  # the default samples
+    np.testing.assert_allclose(drawn[1][-1], (2.0, 1.6), atol=1e-12)  # s runs to 1 + t = 2; y = x*s
+
+
+@pytest.mark.parametrize(
+    ("shape", "token", "message", "hint"),
+    [
+        ("{rectangle: bob, width: 1}", "rectangle", "a rectangle of 'draw' needs a 'height'", "for example '- {rectangle: block, width: 2*a, height: a, angle: theta}'"),
+        ("{rectangle: bob, width: 1, height: 1, radius: 2}", "radius", "unknown key 'radius' in a rectangle of 'draw'", "a rectangle has 'width', 'height' and 'angle'"),
+        ("{rectangle: bob, widht: 1, height: 1}", "widht", "unknown key 'widht' in a rectangle of 'draw'", "did you mean 'width'?"),
+        ("{rectangle: [bob, pivot], width: 1, height: 1}", "[bob", "a rectangle of 'draw' names 2 points: a rectangle (a block) is drawn around 1 centre point", None),
+        ("{rectangle: bob, width: dot(x), height: 1}", "dot(x)", "the width of a rectangle contains a velocity", None),
+        ("{rectangle: bob, width: 1, height: 1, angle: u}", "u}", "in the angle of a rectangle: unknown name 'u'", None),
+        ("{curve: [s, s**2]}", "curve", "a curve of 'draw' needs 's', the range of its parameter", "for example '- {curve: [a*cos(s), b*sin(s)], s: [0, 2*pi]}'"),
+        ("{curve: [s, s**2, 1], s: [0, 1]}", "[s, s**2, 1]", "a curve of 'draw' must be [x, y] (2 expressions of s), not a list of 3", None),
+        ("{curve: bob, s: [0, 1]}", "bob", "a curve of 'draw' must be [x, y] (2 expressions of s), not a single value", None),
+        ("{curve: [s, s**2], s: 1}", "1}", "the range 's' of a curve must be [from, to] (2 expressions), not a single value", None),
+        ("{curve: [s, u], s: [0, 1]}", "u]", "in the y of a curve: unknown name 'u'", None),
+        ("{curve: [s, s], s: [0, s]}", "s]}", "in the end of the range of a curve: unknown name 's'", None),
+        ("{curve: [s, s], s: [0, 1], samples: 1}", "1}", "the samples of a curve must be a whole number from 2 to 1000, not '1'", "the points drawn along the curve (default 100)"),
+        ("{curve: [s, s], s: [0, 1], samples: 2.5}", "2.5", "the samples of a curve must be a whole number from 2 to 1000, not '2.5'", None),
+        ("{curve: [s, s], s: [0, 1], radius: 1}", "radius", "unknown key 'radius' in a curve of 'draw'", "a curve has 's' and 'samples'"),
+        ("{curve: [s, dot(y)], s: [0, 1]}", "dot(y)", "the y of a curve contains a velocity", None),
+    ],
+)
+def test_rectangle_and_curve_errors_point_at_the_token(shape: str, token: str, message: str, hint: str | None) -> None:
+    """Each message with its exact wording, at the line and column of the token it is about."""
+    line = f"    - {shape}"
+    draw = f"draw:\n  points: {{pivot: [0, 0], bob: [x, y]}}\n  shapes:\n    - rod: [pivot, bob]\n{line}\n"
+    with pytest.raises(SystemFileError) as caught:
+        load_system_text(PENDULUM_TEXT + draw, "f.yaml")
+    error = caught.value
+    assert f"{error.position}: error: {error.message}" == f"f.yaml:14:{line.rindex(token) + 1}: error: {message}"
+    if hint is not None:
+        assert error.hint == hint
+
+
+def test_a_curve_in_a_system_with_its_own_s_is_refused() -> None:
+    text = PENDULUM_TEXT.replace("  g: 9.81\n", "  g: 9.81\n  s: 2\n")
+    draw = "draw:\n  points: {bob: [x, y]}\n  shapes:\n    - {curve: [s, s], s: [0, 1]}\n"
+    with pytest.raises(SystemFileError) as caught:
+        load_system_text(text + draw, "f.yaml")
+    error = caught.value
+    column = "    - {curve: [s, s], s: [0, 1]}".index(" s:") + 2  # at the key 's'
+    assert (str(error.position), error.message) == (f"f.yaml:14:{column}", "a curve's parameter is 's', which is also a parameter of the system")
+    assert error.hint == "rename the system's 's': in a curve's expressions 's' is the curve's parameter"
+
+
+def test_rectangles_and_curves_round_trip_through_to_yaml() -> None:
+    system = load_system_text(PENDULUM_TEXT + SHAPES, "f.yaml")
+    again = load_system_text(system.to_yaml(), "copy.yaml")
+    assert again.drawing == system.drawing
+
+
+@pytest.mark.slow
+def test_the_gif_shows_the_block_where_the_solution_puts_it(tmp_path: Path) -> None:
+    """caldirola-kanai draws its mass as a rectangle: its colour at the solved x in frames of the GIF."""
+    result = holocon("solve", "caldirola-kanai", "--t-end", "2", "--samples", "51", "--animate", "out.gif", "-q", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    system = load_system(SYSTEMS_DIR / "caldirola-kanai.yaml")
+    solution = solve(system, t_end=2, samples=51)
+    gif = Image.open(tmp_path / "out.gif")
+    purple = np.array([0x94, 0x67, 0xBD])
+    for k in (0, 25, 50):
+        gif.seek(k)
+        frame = np.asarray(gif.convert("RGB"), dtype=float)
+        column, row = pixel_of(system, solution, k, (solution.samples["x"][k], 0.1))  # inside the block, off the spring
+        blended = 255 - 0.35 * (255 - purple)  # the face is drawn at alpha 0.35 over white
+        assert np.abs(frame[row, column] - blended).max() < 40, (k, frame[row, column])
+
+
+def test_the_documented_rectangle_and_curve_example_draws() -> None:
+    """docs/system-format.md's block and turning ellipse, under a system with x, a, b and w: loaded and evaluated."""
+    page = (SYSTEMS_DIR.parent / "docs" / "system-format.md").read_text(encoding="utf-8")
+    example = next(block for block in page.split("```yaml\n")[1:] if "rectangle: block" in block).split("```")[0]
+    base = "name: block\ncoordinates: [x]\nparameters: {a: 1.0, b: 0.5, w: 2.0}\nkinetic: dot(x)**2/2\npotential: x**2/2\n"
+    system = load_system_text(base + example, "f.yaml")
+    times = np.linspace(0, 1, 3)
+    solution = Solution(system, 0.0, {p.name: p.value for p in system.parameters}, {}, tuple(times), {"x": (0.1, 0.2, 0.3)}, None, {})
+    drawn = frame_data(system, solution, [2])[2]
+    (rectangle,), (curve,) = shapes_of(system, "rectangle"), shapes_of(system, "curve")
+    np.testing.assert_allclose(drawn[rectangle][0], (0.3 - 0.2, -0.15), atol=1e-12)
+    np.testing.assert_allclose(drawn[curve][0], (np.cos(2.0), np.sin(2.0)), atol=1e-12)  # s = 0: a*(cos(w t), sin(w t))

@@ -52,7 +52,7 @@ def test_public_names_are_plain_documented_functions(name: str) -> None:
 
 def test_shared_parameters_have_the_same_names_kinds_and_defaults() -> None:
     signatures = {name: inspect.signature(getattr(holocon, name)).parameters for name in PUBLIC}
-    shared = {"mu", "parameters", "initial", "t_end", "samples", "rtol", "atol", "use_cache", "explicit"}
+    shared = {"mu", "parameters", "initial", "t_end", "samples", "rtol", "atol", "use_cache", "explicit", "solve_budget", "simplify_budget"}
     for parameter in shared:
         owners = {name: parameters[parameter] for name, parameters in signatures.items() if parameter in parameters}
         assert len(owners) >= 2, parameter

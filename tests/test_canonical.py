@@ -94,9 +94,19 @@ def test_hamilton_equations_are_the_derivatives_of_the_hamiltonian(system_path: 
     system = derivation.system
     transform = canonical_of(str(system_path)).hamiltonian.transform
     hamiltonian, grow = transform.hamiltonian, sympy.exp(derivation.mu * system.time)
-    velocity_of = dict(zip(system.velocities, transform.velocities))
+    if transform.implicit:  # H and the rates are written in the velocities solving M dot(q) = rhs: solve it here
+        solved = transform.mass_matrix.LUsolve(sympy.Matrix(transform.velocity_rhs))
+        velocity_of = dict(zip(system.velocities, solved))
+        hamiltonian = hamiltonian.xreplace(velocity_of)
+    else:
+        velocity_of = dict(zip(system.velocities, transform.velocities))
     for i, hamilton in enumerate(transform.equations):
         q, p = hamilton.coordinate, hamilton.momentum
+        if transform.implicit:
+            hamilton = dataclasses.replace(
+                hamilton, coordinate_rate=hamilton.coordinate_rate.xreplace(velocity_of),
+                momentum_rate=hamilton.momentum_rate.xreplace(velocity_of),
+            )
         assert vanishes(hamilton.coordinate_rate - sympy.diff(hamiltonian, p)), q
         constraint_term = sum(
             (lam * derivation.constraint_jacobian[k, i] for k, lam in enumerate(derivation.multiplier_symbols)), sympy.Integer(0)
@@ -109,9 +119,14 @@ def test_hamiltonian_is_the_energy_function_in_canonical_variables(system_path: 
     derivation = derived(str(system_path))
     found = canonical_of(str(system_path))
     to_state = dict(zip(found.hamiltonian.transform.momentum_symbols, derivation.momenta))
-    assert vanishes(found.hamiltonian.transform.hamiltonian.xreplace(to_state) - found.energy.energy_function)
-    # The Hamiltonian is a function of (q, p, t) only.
-    assert not found.hamiltonian.transform.hamiltonian.has(*derivation.system.velocities)
+    transform = found.hamiltonian.transform
+    assert vanishes(transform.hamiltonian.xreplace(to_state) - found.energy.energy_function)
+    if transform.implicit:  # H in (q, p, t) and the velocities solving M dot(q) = p exp(-mu t) - a, which are dot(q) at p(q, dot(q))
+        velocities = sympy.Matrix(derivation.system.velocities)
+        rhs = sympy.Matrix([value.xreplace(to_state) for value in transform.velocity_rhs])
+        assert all(vanishes(entry) for entry in transform.mass_matrix * velocities - rhs)
+    else:  # the Hamiltonian is a function of (q, p, t) only
+        assert not transform.hamiltonian.has(*derivation.system.velocities)
 
 
 @pytest.mark.slow
@@ -173,7 +188,42 @@ def test_energy_split_is_the_time_derivative_of_the_energy(system_path: Path) ->
         + energy.constraints_in_multipliers
         + energy.explicit_time
     )
-    assert vanishes(direct - motion - velocity_constraints - split - remainder)
+    balance = direct - motion - velocity_constraints - split - remainder
+    # the explicit-time part may be written on the constraint manifold (the slider-crank's holds the rod's
+    # angle solved from its constraint): then the identity holds there, at any accelerations and multipliers
+    assert vanishes(balance) or _vanishes_on_the_manifold(system_path, system, balance)
+
+
+def _vanishes_on_the_manifold(path: Path, system, expr: sympy.Expr, points: int = 4) -> bool:
+    """expr is zero at random states on the manifold, given by the minimal-coordinate chart of test_systems."""
+    import random
+
+    from test_systems import CHARTS
+
+    chart = CHARTS[path.stem]
+    t = system.time
+    by_name = {parameter.name: parameter.symbol for parameter in system.parameters}
+    minimal = sympy.symbols(f"s0:{len(chart.minimal)}", real=True)
+    rates = sympy.symbols(f"v0:{len(chart.minimal)}", real=True)
+    embedding = chart.embed(by_name, t, minimal)
+    rng = random.Random(7)
+    for _ in range(points):
+        values: dict[sympy.Basic, float] = {parameter.symbol: parameter.value for parameter in system.parameters}
+        values[t] = rng.uniform(0.1, 1.5)
+        for symbol, name in zip(minimal, chart.minimal):
+            low, high = chart.ranges.get(name, (0.3, 1.2))
+            values[symbol] = rng.uniform(low, high)
+        values.update({rate: rng.uniform(-1.0, 1.0) for rate in rates})
+        state: dict[sympy.Basic, float] = {}
+        for q, qd in zip(system.coordinates, system.velocities):
+            position = embedding[q.name]
+            velocity = sympy.diff(position, t) + sum((sympy.diff(position, s) * v for s, v in zip(minimal, rates)), sympy.Integer(0))
+            state[q], state[qd] = float(position.subs(values)), float(velocity.subs(values))
+        rest = {symbol: rng.uniform(-1.0, 1.0) for symbol in expr.free_symbols if symbol not in state and symbol not in values}
+        value = complex(expr.subs({**values, **state, **rest}).evalf(30))
+        if abs(value) > 1e-9:
+            return False
+    return True
 
 
 # --- The paper's disk and the Caldirola-Kanai oscillator -------------------------------------------------

@@ -144,6 +144,7 @@ def _document_keys(document: object, data_names: set[str], found: set[str]) -> s
 def _data_names(system) -> set[str]:
     names = set(system.coordinate_names) | set(system.multiplier_names) | {p.name for p in system.parameters}
     names |= {f"dot({q})" for q in system.coordinate_names} | {f"p_{q}" for q in system.coordinate_names}
+    names |= {name for name, _ in system.definitions}  # the keys of `abbreviated.definitions`
     return names | {system.time.name}
 
 

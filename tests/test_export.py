@@ -28,6 +28,7 @@ from holocon.io.load import load_system, load_system_text
 from holocon.numeric.integrate import consistent_initial_state, initial_values, parameter_values, project
 from holocon.numeric.model import build_numeric_model
 from holocon.render.export import COMMENTS, SUFFIXES, export_code, plan
+from holocon.render.export.c import c_header, c_source
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 from chain import chain_yaml
@@ -354,13 +355,109 @@ def test_cli_writes_the_file_and_refuses_a_bad_language(tmp_path: Path) -> None:
     written = _holocon("export", "disk", "--lang", "c", "-o", "disk.c", cwd=tmp_path)
     assert written.returncode == 0, written.stderr
     assert written.stdout == ""
-    assert (tmp_path / "disk.c").read_text() == export_code(_derivation("disk", None), "c")
+    exported = plan(_derivation("disk", None))
+    assert (tmp_path / "disk.c").read_text() == c_source(exported, "disk.h")
+    assert (tmp_path / "disk.h").read_text() == c_header(exported, "disk.h")
     printed = _holocon("export", "pendulum", "--lang", "python", "--form", "mass-matrix", cwd=tmp_path)
     assert printed.returncode == 0 and "np.linalg.solve(aug_matrix, aug_rhs)" in printed.stdout
     wrong = _holocon("export", "disk", "--lang", "rust", cwd=tmp_path)
     assert wrong.returncode == EXIT_USAGE and "rust" in wrong.stderr and "Traceback" not in wrong.stderr
     missing = _holocon("export", "no-such-system", "--lang", "c", "-o", "x.c", cwd=tmp_path)
     assert missing.returncode == EXIT_USAGE and "no-such-system" in missing.stderr and not (tmp_path / "x.c").exists()
+
+
+def _cpp_driver(prefix: str, header: str) -> str:
+    """A C++ program (C where no C++ compiler is installed) that includes the header twice and evaluates stdin's states."""
+    upper = prefix.upper()
+    return f"""#include <stdio.h>
+#include "{header}"
+#include "{header}"
+
+int main(void)
+{{
+    enum {{ N = {upper}_COORDINATES, M = {upper}_CONSTRAINTS, P = {upper}_PARAMETERS }};
+    double t, mu, state[2 * N], p[P > 0 ? P : 1], dstate[2 * N], lam[M > 0 ? M : 1], f[M > 0 ? M : 1], g[M > 0 ? M : 1];
+    int samples;
+    if (scanf("%d", &samples) != 1) return 2;
+    for (int s = 0; s < samples; ++s) {{
+        if (scanf("%lf %lf", &t, &mu) != 2) return 2;
+        for (int i = 0; i < 2 * N; ++i) if (scanf("%lf", &state[i]) != 1) return 2;
+        for (int i = 0; i < P; ++i) if (scanf("%lf", &p[i]) != 1) return 2;
+        if ({prefix}_rhs(t, state, mu, p, dstate) || {prefix}_multipliers(t, state, mu, p, lam)) return 3;
+        {prefix}_residuals(t, state, p, f, g);
+        for (int i = 0; i < 2 * N; ++i) printf("%.17g ", dstate[i]);
+        for (int k = 0; k < M; ++k) printf("%.17g %.17g %.17g ", lam[k], f[k], g[k]);
+        printf("\\n");
+    }}
+    return 0;
+}}
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [("pendulum", None), ("double-pendulum", False)], ids=_case_id)
+def test_c_export_with_its_header_compiles_warning_free_as_c_and_cpp_and_agrees(case, tmp_path: Path) -> None:
+    """-o model.c writes model.h too: gcc -Werror on the .c, a C++ driver through the header (twice), the numbers right."""
+    name, explicit = case
+    form = ["--form", "mass-matrix"] if explicit is False else []
+    written = _holocon("export", name, "--lang", "c", *form, "-o", "model.c", cwd=tmp_path)
+    assert written.returncode == 0, written.stderr
+    header = (tmp_path / "model.h").read_text()
+    assert '#include "model.h"' in (tmp_path / "model.c").read_text()
+    assert header.splitlines()[1].startswith("// Exported by holocon")
+    assert '#ifdef __cplusplus\nextern "C" {\n#endif' in header and "#ifndef HOLOCON_" in header
+    gcc = shutil.which("gcc") or shutil.which("cc")
+    assert gcc, "a C compiler is needed (gcc or cc)"
+    strict = ["-Wall", "-Wextra", "-Werror", "-pedantic"]
+    subprocess.run([gcc, "-std=c99", *strict, "-Wmissing-prototypes", "-O2", "-c", "model.c", "-o", "model.o"],
+                   cwd=tmp_path, check=True, capture_output=True, text=True)
+    cpp = shutil.which("g++")
+    driver = tmp_path / ("driver.cpp" if cpp else "driver.c")
+    exported = plan(_derivation(name, explicit))
+    driver.write_text(_cpp_driver(exported.prefix, "model.h"))
+    compiler = [cpp, "-std=c++11"] if cpp else [gcc, "-std=c99"]
+    built = subprocess.run([*compiler, *strict, driver.name, "model.o", "-o", "driver", "-lm"],
+                           cwd=tmp_path, capture_output=True, text=True, check=False)
+    assert built.returncode == 0, built.stderr
+    _, p, rows = _reference(name, explicit)
+    lines = [str(len(rows))] + [" ".join(repr(float(v)) for v in (t, mu, *state, *p)) for t, mu, state, *_ in rows]
+    run = subprocess.run([str(tmp_path / "driver")], input="\n".join(lines) + "\n", capture_output=True, text=True, check=True)
+    n, m = exported.n, exported.m
+    for row, line in zip(rows, run.stdout.splitlines(), strict=True):
+        values = np.array(line.split(), dtype=float)
+        extra = values[2 * n :].reshape(m, 3) if m else np.zeros((0, 3))
+        _check(row, values[: 2 * n], extra[:, 0], extra[:, 1], extra[:, 2])
+
+
+def test_the_c_header_never_overwrites_a_file_holocon_did_not_write(tmp_path: Path) -> None:
+    """An existing model.h of the user's: exit 2 before any work, both files untouched; holocon's own header is replaced."""
+    from click.testing import CliRunner
+    from holocon.cli import main
+
+    runner = CliRunner()
+    with runner.isolated_filesystem(temp_dir=tmp_path) as folder:
+        Path("model.h").write_text("/* my own header */\n")
+        refused = runner.invoke(main, ["export", "caldirola-kanai", "--lang", "c", "-o", "model.c"])
+        assert refused.exit_code == EXIT_USAGE, refused.output
+        assert refused.stderr == (
+            "error: --output model.c: model.h exists and holocon did not write it\n"
+            "  hint: the C export writes its header there: move model.h away, or give -o another name\n"
+        )
+        assert sorted(path.name for path in Path(folder).iterdir()) == ["model.h"]
+        assert Path("model.h").read_text() == "/* my own header */\n"
+        Path("model.h").unlink()
+        for _ in range(2):  # the second run replaces the header the first one wrote
+            again = runner.invoke(main, ["export", "caldirola-kanai", "--lang", "c", "-o", "model.c"])
+            assert again.exit_code == 0, again.output
+        assert sorted(path.name for path in Path(folder).iterdir()) == ["model.c", "model.h"]
+        quoted = runner.invoke(main, ["export", "caldirola-kanai", "--lang", "c", "-o", 'a"b.c'])
+        assert quoted.exit_code == EXIT_USAGE
+        assert "error: --output a\"b.c: the header a\"b.h: its name has '\"', which an #include cannot hold" in quoted.stderr
+        printed = runner.invoke(main, ["export", "caldirola-kanai", "--lang", "c"])  # standard output: one self-contained file
+        assert printed.exit_code == 0 and "#include \"" not in printed.stdout and "_COORDINATES = 1" in printed.stdout
+        other = runner.invoke(main, ["export", "caldirola-kanai", "--lang", "c", "-o", "other.txt"])  # not a .c: no header
+        assert other.exit_code == 0 and not Path("other.h").exists()
+        assert "#include \"" not in Path("other.txt").read_text()
 
 
 def update_golden() -> None:

@@ -279,12 +279,13 @@ def _chain_kinetic(links: int) -> tuple[str, Namespace]:
     return text, Namespace({**coordinates, **masses}, velocities)
 
 
-def test_the_100_chain_kinetic_energy_parses() -> None:
-    """~2,400 syntax nodes in one flat sum of 100 terms: accepted, and exactly the sum it says."""
-    text, namespace = _chain_kinetic(100)
+def test_a_long_chain_kinetic_energy_parses() -> None:
+    """A flat sum of more syntax nodes than one expression may have (~24 a link): accepted, and exactly the sum it says."""
+    links = MAX_NODES // 24 + 20
+    text, namespace = _chain_kinetic(links)
     assert sum(1 for _ in ast.walk(ast.parse(text, mode="eval"))) > MAX_NODES
     kinetic = parse_expression(text, namespace)
-    assert len(kinetic.args) == 100
+    assert len(kinetic.args) == links
     m7, xd7 = sympy.Symbol("m7", positive=True), sympy.Symbol("dot(x7)", real=True)
     assert kinetic.coeff(m7).coeff(xd7**2) == sympy.Rational(1, 2)
 
@@ -301,7 +302,7 @@ def test_a_flat_sum_longer_than_the_character_limit_parses_when_its_terms_are_sh
         # one term beyond the node limit, inside an otherwise small sum
         ("x + " + "*".join(["x"] * (MAX_NODES // 2 + 10)), f"more than {MAX_NODES} syntax nodes (limit {MAX_NODES})"),
         # more terms than a flat sum may have
-        ("+".join(["x*y"] * (MAX_SUM_TERMS + 1)), f"a sum of more than {MAX_SUM_TERMS} terms"),
+        ("+".join(["x*y*x*y*x*y*x"] * (MAX_SUM_TERMS + 1)), f"a sum of more than {MAX_SUM_TERMS} terms"),
         # a product of two long sums is not flat: its expansion is the danger, so the plain limit holds
         ("(" + "+".join(f"x*{i}" for i in range(1, 400)) + ")*(" + "+".join(f"y*{i}" for i in range(1, 400)) + ")",
          f"more than {MAX_NODES} syntax nodes (limit {MAX_NODES})"),

@@ -110,7 +110,7 @@ CASES = [
     Case("((9**9)**9)**9", replace("potential: m*g*y", "potential: ((9**9)**9)**9"), "more than 100 digits (limit 100)", 7, 12),
     Case("powers that combine", replace("potential: m*g*y", "potential: (y**90)**90"), "powers combine into exponent 8100, larger than 100 (limit 100)", 7, 12),
     Case("deep nesting", replace("potential: m*g*y", "potential: " + "(" * 80 + "y" + ")" * 80), "nested more than 60 levels deep (limit 60)", 7, 72),
-    Case("too many nodes", replace("potential: m*g*y", "potential: " + "+".join("m*y" for _ in range(800))), "more than 2000 syntax nodes (limit 2000)", 7, 12),
+    Case("too many nodes", replace("potential: m*g*y", "potential: " + "+".join("m*y*y*y" for _ in range(800))), "more than 5000 syntax nodes (limit 5000)", 7, 12),
     Case("too long", replace("potential: m*g*y", "potential: " + "y" * 6000), "longer than 5000 characters (limit 5000)", 7, 12),
     Case("file too large", GOOD + "# padding\n" * 30000, "larger than 256 KiB (limit 262144 bytes)", 1, 1),
     Case("undefined value", replace("potential: m*g*y", "potential: m*g*y + log(0)"), "undefined or infinite", 7, 12),

@@ -180,7 +180,7 @@ def test_equilibria_are_refused_where_the_reduced_equations_depend_on_t():
 
 # ------------------------------------------------------------------------------------- the mu/2 rule
 
-WITH_EQUILIBRIUM = {"caldirola-kanai", "cylinders", "double-pendulum", "drag-pendulum", "pendulum", "rotating-parabola",
+WITH_EQUILIBRIUM = {"caldirola-kanai", "cylinders", "double-pendulum", "drag-pendulum", "four-bar", "pendulum", "rotating-parabola",
                     "rotating-wire", "spherical", "spinning-hoop", "triangle"}
 # the file's initial positions of the triangle over-determine it and miss its third side by 0.03: start from three of its coordinates
 STARTS = {"triangle": {"x1": 0.0, "y1": 0.0, "x2": 0.8}}
@@ -271,8 +271,9 @@ def test_driven_length_pendulum_resonates_at_twice_the_natural_frequency():
 def test_floquet_sweep_reuses_one_preparation():
     results = floquet_sweep(prepared("shaken-pendulum").system, "nu", [40.0, 100.0], about=INVERTED, mu=0.0,
                             prepared=prepared("shaken-pendulum"))
-    assert [r.verdict for r in results] == ["unstable", "marginal"]
-    assert [r.parameters["nu"] for r in results] == [40.0, 100.0]
+    assert [point.failed for point in results] == [False, False]
+    assert [point.result.verdict for point in results] == ["unstable", "marginal"]
+    assert [point.result.parameters["nu"] for point in results] == [40.0, 100.0] == [point.value for point in results]
 
 
 # ------------------------------------------------------------------------------------------ the record

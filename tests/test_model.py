@@ -48,7 +48,10 @@ def test_derivation_markdown_shows_prose_as_text_and_the_verdict():
     # prose escapes what Markdown would take as emphasis: y = R*theta stays a product
     assert r"y = R\*theta" in markdown
     # pdflatex's escape of ^ inside \text{} would show literally under MathJax
-    assert "\\textasciicircum" not in markdown and r"\text{gravitational acceleration (m/s^2)}" in markdown
+    assert "\\textasciicircum" not in markdown
+    # the units typeset as math inside the note, which MathJax and KaTeX read in \text; tags sit in a column of
+    # their own, since neither accepts \tag inside aligned
+    assert r"&& \text{gravitational acceleration ($\mathrm{m}/\mathrm{s}^{2}$)}" in markdown and r"\tag" not in markdown
 
 
 @pytest.mark.slow

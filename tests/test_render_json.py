@@ -104,7 +104,9 @@ def test_json_has_every_key_with_the_right_type(system_path: Path) -> None:
     # the mass-matrix form (the rigid triangle) leaves accelerations and multipliers to the linear system, and says why
     assert document["form"] in ("explicit", "mass_matrix")
     assert (document["form_note"] == "") == explicit
-    assert explicit or ("estimated at" in document["form_note"] and "use --explicit" in document["form_note"])
+    assert explicit or (
+        ("estimated at" in document["form_note"] or "operations, more than" in document["form_note"]) and "use --explicit" in document["form_note"]
+    )
     solved = ("accelerations", "constraint_forces") if explicit else ()
     for key in (*solved, "momenta"):
         assert list(document[key]) == document["coordinates"], key

@@ -147,5 +147,6 @@ def test_a_failing_compiler_leaves_the_old_pdf_and_writes_the_tex(tmp_path: Path
         write_report(derivation, solutions, target, program="false")
     assert caught.value.message.startswith("false failed: no error message in the log; the LaTeX source is in ")
     assert target.read_bytes() == b"old"
-    assert (tmp_path / "disk.tex").read_text().startswith("\\documentclass")
+    tex = (tmp_path / "disk.tex").read_text()
+    assert tex.startswith("% holocon report") and tex.splitlines()[1].startswith("\\documentclass")
     assert sorted(path.name for path in tmp_path.iterdir()) == ["disk-solve.png", "disk.pdf", "disk.tex"]

@@ -159,7 +159,7 @@ def test_initial_values_projected_when_rounded_refused_when_wrong():
     assert abs(state.q @ state.q - 1) < 1e-13 and state.warnings and "projected" in state.warnings[0]
     with pytest.raises(UsageError, match="violate constraint 1"):
         consistent_initial_state(model, p, {"x": 0.5, "y": 0.5}, overrides=["y"])
-    with pytest.raises(UsageError, match="violate"):
+    with pytest.raises(UsageError, match="is outside what constraint 1"):
         solve(PENDULUM, initial={"x": 2.0})
 
 

@@ -46,6 +46,7 @@ class Chart:
     embed: Embedding
     ranges: Mapping[str, tuple[float, float]] = field(default_factory=dict)  # parameters and minimal coordinates
     symbolic: bool = True  # also compare exactly (after simplification), not only numerically
+    exact_closure: bool = True  # Phi checked on the constraints by simplify, else at random points (inverse trig. charts)
 
 
 def _rolling(radius: str) -> Chart:
@@ -96,6 +97,28 @@ def _triangle(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Exp
 
 SIDE_RANGE = (1.0, 1.2)  # any three such sides make a triangle
 
+
+def _four_bar(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Expr, ...]) -> dict[str, sympy.Expr]:
+    """The rocker pin where the circles about the crank pin (radius b) and the ground pivot (radius c) meet, above BD."""
+    a, b, c, d = p["a"], p["b"], p["c"], p["d"]
+    across, down = d - a * sympy.cos(s[0]), -a * sympy.sin(s[0])  # from the crank pin to the pivot at (d, 0)
+    theta2 = sympy.atan2(down, across) + sympy.acos((b**2 + across**2 + down**2 - c**2) / (2 * b * sympy.sqrt(across**2 + down**2)))
+    theta3 = sympy.atan2(a * sympy.sin(s[0]) + b * sympy.sin(theta2), a * sympy.cos(s[0]) + b * sympy.cos(theta2) - d)
+    return {"theta1": s[0], "theta2": theta2, "theta3": theta3}
+
+
+def _slider_crank(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Expr, ...]) -> dict[str, sympy.Expr]:
+    """The driven mechanism in closed form; the pendulum's angle is free."""
+    height = p["e"] - p["r"] * sympy.sin(p["omega"] * t)
+    phi = sympy.asin(height / p["l"])
+    return {"phi": phi, "x": p["r"] * sympy.cos(p["omega"] * t) + p["l"] * sympy.cos(phi), "psi": s[0]}
+
+def _rotating_ellipse(p: Mapping[str, sympy.Symbol], t: sympy.Symbol, s: tuple[sympy.Expr, ...]) -> dict[str, sympy.Expr]:
+    """The wire's own coordinates u = a cos(phi), v = b sin(phi), turned by w t into the fixed frame."""
+    u, v, turn = p["a"] * sympy.cos(s[0]), p["b"] * sympy.sin(s[0]), p["w"] * t
+    return {"x": u * sympy.cos(turn) - v * sympy.sin(turn), "y": u * sympy.sin(turn) + v * sympy.cos(turn)}
+
+
 CHARTS: dict[str, Chart] = {
     "disk": _rolling("R"),
     "hoop": _rolling("R"),
@@ -142,6 +165,12 @@ CHARTS: dict[str, Chart] = {
     "triangle": Chart(
         ("X", "Y", "theta"), _triangle, ranges={"a": SIDE_RANGE, "b": SIDE_RANGE, "c": SIDE_RANGE}, symbolic=False,
     ),
+    "four-bar": Chart(  # lengths near the file's, a crank-rocker (Grashof, crank shortest)
+        ("theta1",), _four_bar, ranges={"a": (0.25, 0.35), "b": (1.0, 1.15), "c": (0.8, 0.9), "d": (0.85, 0.95)}, symbolic=False,
+        exact_closure=False,
+    ),
+    "rotating-ellipse": Chart(("phi",), _rotating_ellipse, ranges={"a": (0.6, 0.8), "b": (0.3, 0.5)}, symbolic=False),
+    "slider-crank": Chart(("psi",), _slider_crank, ranges={"r": (0.1, 0.15), "l": (0.4, 0.5), "e": (0.02, 0.05)}, symbolic=False),
 }
 
 
@@ -333,9 +362,14 @@ def test_chart_parametrizes_the_manifold(system_path: Path) -> None:
     system, chart, ref = loaded(str(system_path)), _chart(system_path), reference(system_path)
     assert len(chart.minimal) == len(system.coordinates) - len(system.constraints)
     on_manifold = dict(zip(system.coordinates, ref.coordinates))
-    for constraint in system.constraints:
-        assert sympy.simplify(constraint.xreplace(on_manifold)) == 0, f"chart leaves {constraint} = 0"
     rng = random.Random(f"rank-{system_path.stem}")
+    for constraint in system.constraints:
+        if chart.exact_closure:
+            assert sympy.simplify(constraint.xreplace(on_manifold)) == 0, f"chart leaves {constraint} = 0"
+            continue
+        for _ in range(POINTS):
+            residual = _number(constraint.xreplace(on_manifold), _random_point(system_path, rng, 0.3))
+            assert abs(residual) < 1e-20, f"chart leaves {constraint} = {residual}"
     point = _random_point(system_path, rng, 0.3)
     assert ref.reduced_mass.xreplace(point).evalf(30).rank(iszerofunc=lambda v: abs(v) < 1e-20) == len(chart.minimal)
 

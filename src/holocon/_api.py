@@ -10,6 +10,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from holocon.budget import SIMPLIFY_SECONDS, SOLVE_SECONDS, Budgets, Profile
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLES, DEFAULT_T_END
 from holocon.model import Derivation, Solution, System
 
@@ -31,11 +32,19 @@ def as_system(system: SystemLike) -> System:
 
 
 def derive(system: SystemLike, *, mu: float | None = None, explicit: bool | None = None, canonical: bool = False,
-           use_cache: bool = True) -> Derivation:
+           use_cache: bool = True, solve_budget: float | None = SOLVE_SECONDS, simplify_budget: float | None = SIMPLIFY_SECONDS,
+           profile: Profile | None = None, parameters: Mapping[str, float] | None = None) -> Derivation:
     """The equations of motion, accelerations, multipliers, momenta and mu -> 0 limit (mu symbolic by default)."""
+    # parameters (name -> number) are substituted into every result, as `holocon derive --set` does
+    # solve_budget: CPU seconds of the exact solve before the mass-matrix form is given instead (explicit=True: no
+    # budget); simplify_budget: CPU seconds of simplifying the results, past which they are kept as solved (None:
+    # unbounded for either); `profile` (a holocon.budget.Profile the caller owns) collects the seconds of each step.
     from holocon.io.cache import cached_derive
+    from holocon.symbolic.substitute import with_parameters
 
-    return cached_derive(as_system(system), mu, use_cache=use_cache, with_canonical=canonical, explicit=explicit)
+    budgets = Budgets(solve_budget, simplify_budget)
+    return cached_derive(with_parameters(as_system(system), parameters or {}), mu, use_cache=use_cache, with_canonical=canonical, explicit=explicit,
+                         budgets=budgets, profile=profile)
 
 
 def solve(
@@ -87,11 +96,13 @@ def linearize(
     return linearize_system(loaded, about=about, mu=mu, parameters=parameters, floquet=floquet, prepared=prepared)
 
 
-def export(system: SystemLike, language: str, *, explicit: bool | None = None, use_cache: bool = True) -> str:
+def export(system: SystemLike, language: str, *, explicit: bool | None = None, use_cache: bool = True,
+           solve_budget: float | None = SOLVE_SECONDS, simplify_budget: float | None = SIMPLIFY_SECONDS) -> str:
     """The source code of the right-hand side, multipliers and residuals in `language` (mu an argument)."""
     from holocon.render.export import export_code
 
-    return export_code(derive(system, explicit=explicit, use_cache=use_cache), language)
+    derivation = derive(system, explicit=explicit, use_cache=use_cache, solve_budget=solve_budget, simplify_budget=simplify_budget)
+    return export_code(derivation, language)
 
 
 def report(
@@ -103,14 +114,22 @@ def report(
     samples: int = DEFAULT_SAMPLES,
     explicit: bool | None = None,
     use_cache: bool = True,
+    solve_budget: float | None = SOLVE_SECONDS,
+    simplify_budget: float | None = SIMPLIFY_SECONDS,
+    parameters: Mapping[str, float] | None = None,
+    initial: Mapping[str, float] | None = None,
 ) -> Written:
     """Write the report of a system (its derivation and its motion for each mu) to a .pdf or .tex file."""
+    # parameters are substituted into the derivation and used for the motion; initial sets the motion's initial state
     from holocon.render.report import solutions_for, write_report
+    from holocon.symbolic.substitute import with_parameters
 
-    loaded = as_system(system)
+    loaded = with_parameters(as_system(system), parameters or {})
     mus = () if mu is None else (mu,) if isinstance(mu, (int, float)) else tuple(mu)
-    derivation = derive(loaded, explicit=explicit, canonical=True, use_cache=use_cache)
-    solutions = solutions_for(loaded, mus, t_end=t_end, samples=samples, use_cache=use_cache)
+    derivation = derive(loaded, explicit=explicit, canonical=True, use_cache=use_cache, solve_budget=solve_budget,
+                        simplify_budget=simplify_budget)
+    solutions = solutions_for(loaded, mus, t_end=t_end, samples=samples, use_cache=use_cache, parameters=parameters,
+                              initial=initial)
     return write_report(derivation, solutions, Path(output))
 
 

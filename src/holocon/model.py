@@ -30,12 +30,18 @@ class Parameter:
 
 @dataclass(frozen=True)
 class Shape:
-    """One element of a drawing: a rod, string, spring, line, mass, trace or circle through named points."""
+    """One element of a drawing: a rod, string, spring, line, mass, trace, circle or rectangle through named points, or a curve."""
 
     kind: str  # one of holocon.io.load.DRAW_SHAPES
-    points: tuple[str, ...]  # names of Drawing.points
+    points: tuple[str, ...]  # names of Drawing.points (none for a curve)
     radius: sympy.Expr | None = None  # circle only
-    angle: sympy.Expr | None = None  # circle only: a marker at this angle (rad, counter-clockwise from +x)
+    angle: sympy.Expr | None = None  # circle: a marker at this angle (rad, counter-clockwise from +x); rectangle: its turn
+    width: sympy.Expr | None = None  # rectangle only: its sides before the turn by `angle`
+    height: sympy.Expr | None = None
+    curve: tuple[sympy.Expr, sympy.Expr] | None = None  # curve only: x and y as expressions of `along`
+    along: sympy.Symbol | None = None  # curve only: its parameter s
+    span: tuple[sympy.Expr, sympy.Expr] | None = None  # curve only: the range of s
+    samples: int = 0  # curve only: points drawn along it
 
 
 @dataclass(frozen=True)
@@ -156,6 +162,12 @@ class Derivation:
     form: str = "explicit"
     forcing: tuple[sympy.Expr, ...] = ()  # Q_i - E_i at qdd = 0 (E_i the equation over exp(mu t)), mu symbolic
     constraint_bias: tuple[sympy.Expr, ...] = ()  # c_k = d^2 f_k/dt^2 at qdd = 0
+    solve_budget: float | None = None  # the CPU seconds an exact solve ran past (the form is then "mass_matrix"), else None
+    explicit_operations: int | None = None  # the solved form's size that made derive keep the mass-matrix form, else None
+    # results written through the file's definitions where shorter (holocon.symbolic.abbreviate), keyed
+    # "accelerations.q", "multipliers.lambda_k", "constraint_forces.q", "mu_zero.accelerations.q", ...; the
+    # fields above keep the expanded forms
+    abbreviated: Mapping[str, sympy.Expr] = field(default_factory=frozen_mapping)
 
     @property
     def mu_value(self) -> float | None:

@@ -38,8 +38,15 @@ from holocon.symbolic.derive import Kinematics, choose_manifold, derive, lagrang
 from holocon.symbolic.simplify import tidy
 
 NEWTON_ITERATIONS = 60
+GLOBAL_ITERATIONS = 200  # steps of the damped Newton's method, tried where plain Newton's does not converge
+LEVENBERG_DAMPING = (0.0, 1e-6, 1e-4, 1e-2, 1.0, 1e2)  # relative to |K|^2; 0 is Newton's step
+LINE_SEARCH_SMALLEST = 2.0 ** -12  # the shortest fraction of a step tried
+RANK_TOLERANCE = 1e-10  # a mass matrix's singular values below this (relative to its largest) count as zero
+NEARBY = 1e-3  # the step (relative) to a nearby point, to tell a singular chart from singular parameter values
+ARMIJO = 1e-4  # a step of fraction a must reduce |r| by the factor (1 - ARMIJO a)
 FORCE_TOLERANCE = 1e-10  # relative to the forces at the start: an equilibrium's equations at rest vanish to this
 SHOOTING_ITERATIONS = 20
+RESONANCE_TOLERANCE = 1e-8  # singular values of Phi - I below this (relative) count as zero (integration error ~1e-10)
 SHOOTING_TOLERANCE = 1e-10  # |z(T) - z(0)| relative to |z| for a periodic orbit
 STABILITY_TOLERANCE = 1e-8  # real parts within this of zero (relative to the largest eigenvalue) count as zero
 MULTIPLIER_TOLERANCE = 1e-6  # |multiplier| within this of 1 counts as on the unit circle (integration error ~1e-10)
@@ -253,6 +260,100 @@ def _newton(residual: Callable[[np.ndarray], np.ndarray], jacobian: Callable[[np
     return x, r, converged(r)
 
 
+def _damped_newton(
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray] | None],
+    retract: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray | None],
+    x0: np.ndarray, converged: Callable[[np.ndarray], bool],
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """A globalised Newton's method: Levenberg-Marquardt steps (Newton's first) with a backtracking line search on |r|.
+
+    evaluate(x) gives the residual r, its Jacobian K in local coordinates and the basis of those coordinates
+    (None where x is not admissible); retract(x, basis, ds) maps a local step back to a point (None where it
+    cannot, for example off the constraint manifold). Each accepted step decreases |r| by a sufficient amount
+    (Armijo); where no step of Newton's direction does, the direction is bent towards steepest descent of |r|^2.
+    """
+    x = x0.copy()
+    local = evaluate(x)
+    if local is None:
+        return x, np.full(1, np.inf), False
+    r, jacobian, basis = local
+    for _ in range(GLOBAL_ITERATIONS):
+        if converged(r):
+            return x, r, True
+        norm = float(np.linalg.norm(r))
+        gradient = jacobian.T @ r
+        scale = max(float(np.linalg.norm(jacobian, 2)) ** 2 if jacobian.size else 0.0, 1e-300)
+        accepted = None
+        for damping in LEVENBERG_DAMPING:
+            if damping == 0.0:
+                step = np.linalg.lstsq(jacobian, -r, rcond=None)[0]
+            else:
+                step = np.linalg.solve(jacobian.T @ jacobian + damping * scale * np.eye(len(gradient)), -gradient)
+            if not np.all(np.isfinite(step)):
+                continue
+            size = 1.0
+            while size >= LINE_SEARCH_SMALLEST:
+                trial = retract(x, basis, size * step)
+                trial_local = evaluate(trial) if trial is not None else None
+                if trial_local is not None and np.all(np.isfinite(trial_local[0])) and (
+                        float(np.linalg.norm(trial_local[0])) <= (1.0 - ARMIJO * size) * norm):
+                    accepted = trial, trial_local
+                    break
+                size /= 2
+            if accepted is not None:
+                break
+        if accepted is None:
+            break
+        x, (r, jacobian, basis) = accepted
+    return x, r, converged(r)
+
+
+def _singular_mass(
+    context: _Context, names: Sequence[str], s: np.ndarray, mass: np.ndarray, mass_at: Callable[[np.ndarray], np.ndarray],
+) -> LinearizeError | None:
+    """The error for a mass matrix that loses rank at the point s of the coordinates `names` (None where it is regular).
+
+    mass_at(s) is the mass matrix at another point: where moving one coordinate a little restores the rank, the
+    chart is singular at this point (Euler angles at theta = 0); where none does, the parameter values make it so.
+    """
+    d = len(names)
+    if not d:
+        return None
+    singular_values = np.linalg.svd(mass, compute_uv=False)
+    largest = float(singular_values.max())
+    rank = int(np.sum(singular_values > RANK_TOLERANCE * largest)) if largest > 0 else 0
+    if rank == d and np.all(np.isfinite(mass)):
+        return None
+    null = np.linalg.svd(mass)[2][-1]
+    null = null / float(np.abs(null).max())
+    moving = [i for i in range(d) if abs(null[i]) > 1e-6]
+    null = null if null[moving[0]] > 0 else -null
+    motion = ", ".join(f"dot({names[i]}) = {null[i]:.3g}" for i in moving)
+    where = _describe(names, s)
+    cause = []
+    for i in range(d):
+        shifted = s.copy()
+        shifted[i] += NEARBY * max(1.0, abs(s[i]))
+        values = np.linalg.svd(mass_at(shifted), compute_uv=False)
+        if np.all(np.isfinite(values)) and values.min() > RANK_TOLERANCE * values.max():
+            cause.append(i)
+    moved = ", ".join(names[i] for i in moving)
+    detail = (f"the mass matrix has rank {rank} of {d} there: the motion {motion} carries no kinetic energy,"
+              f" so the accelerations of {moved} cannot be solved for")
+    if cause:
+        regular = " or ".join(f"{names[i]} != {s[i]:.6g}" for i in cause)
+        return LinearizeError(
+            f"the coordinates are singular at {where}: {detail} (they are regular where {regular})",
+            "describe the system in coordinates that are regular at this point (another chart: angles measured from"
+            " another axis, or Cartesian coordinates with constraints), or look for another point with `about`",
+        )
+    values = ", ".join(f"{name} = {value:g}" for name, value in context.parameters.items())
+    return LinearizeError(
+        f"the mass matrix is singular at {where} and nearby for the parameter values {values}: {detail}",
+        "check the masses and moments of inertia (`parameters`): every coordinate needs kinetic energy",
+    )
+
+
 def _describe(names: Sequence[str], values: Sequence[float]) -> str:
     return ", ".join(f"{name} = {value:.6g}" for name, value in zip(names, values))
 
@@ -372,11 +473,17 @@ def linearize(
         dependence = time_dependence([system.lagrangian0, *system.constraints, *system.forces], system.time, numbers)
     _check_time_dependence(system, dependence, floquet, prepared.reduced is not None)
     context = _Context(system, prepared, mu, p, frozen_mapping(values), state.q, tuple(state.warnings))
-    if floquet:
-        return _floquet(context, dependence)
-    if prepared.reduced is not None:
-        return _reduced_equilibrium(context)
-    return _chart_equilibrium(context)
+    try:
+        if floquet:
+            return _floquet(context, dependence)
+        if prepared.reduced is not None:
+            return _reduced_equilibrium(context)
+        return _chart_equilibrium(context)
+    except np.linalg.LinAlgError as error:  # a singular matrix the checks above did not foresee (mid-integration)
+        raise LinearizeError(
+            f"the linear equations of '{system.name}' could not be solved: a matrix is singular ({error})",
+            "start elsewhere with `about`, or check the parameter values (`parameters`)",
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -437,7 +544,13 @@ def _reduced_equilibrium(context: _Context) -> Linearization:
         return _matrix(reduced.matrices(s, 0.0, mu, p)[2], d, d)
 
     scale = max(float(np.abs(residual(s0)).max(initial=0.0)), float(np.abs(stiffness(s0)).max(initial=0.0)) * max(1.0, float(np.abs(s0).max(initial=0.0))))
-    s, r, ok = _newton(residual, stiffness, s0, lambda r: float(np.abs(r).max(initial=0.0)) <= FORCE_TOLERANCE * scale)
+    def small(r: np.ndarray) -> bool:
+        return float(np.abs(r).max(initial=0.0)) <= FORCE_TOLERANCE * scale
+
+    s, r, ok = _newton(residual, stiffness, s0, small)
+    if not ok:
+        identity = np.eye(d)
+        s, r, ok = _damped_newton(lambda s: (residual(s), stiffness(s), identity), lambda s, basis, step: s + step, s0, small)
     if not ok:
         free = [e.xreplace({v: 0 for v in (*reduced.kinematics.qd, *reduced.kinematics.qdd)}) for e in reduced.equations]
         if not any(e.has(*reduced.kinematics.q) for e in free):
@@ -449,6 +562,9 @@ def _reduced_equilibrium(context: _Context) -> Linearization:
             )
         raise _no_equilibrium(context, names, s0, float(np.abs(r).max()))
     mass, damping, stiff = (_matrix(value, d, d) for value in reduced.matrices(s, 0.0, mu, p))
+    singular = _singular_mass(context, names, s, mass, lambda point: _matrix(reduced.matrices(point, 0.0, mu, p)[0], d, d))
+    if singular is not None:
+        raise singular
     mass0, _, stiff0 = (_matrix(value, d, d) for value in reduced.matrices(s, 0.0, 0.0, p))
     symbolic = _symbolic_matrices(system, reduced, s)
     q = _vector(reduced.coordinates(s, 0.0, p), len(system.coordinates))
@@ -538,6 +654,11 @@ def _chart_equilibrium(context: _Context) -> Linearization:
         return float(np.abs(r[:n]).max(initial=0.0)) <= FORCE_TOLERANCE * force_scale and float(np.abs(r[n:]).max(initial=0.0)) <= 1e-12 * length_scale
 
     x, r, ok = _newton(residual, jacobian, np.concatenate([q0, lam0]), converged)
+    if not ok:
+        found = _manifold_search(context, q0, FORCE_TOLERANCE * force_scale)
+        if found is not None:
+            multipliers = np.linalg.lstsq(model.jacobian_matrix(0.0, found, p).T, _vector(chart.rest(0.0, found, mu, p), n), rcond=None)[0]
+            x, r, ok = _newton(residual, jacobian, np.concatenate([found, multipliers]), converged)
     q, lam = split(x)
     J = model.jacobian_matrix(0.0, q, p)
     independent, dependent = _chart_columns(J, prepared.preferred_independent)
@@ -553,9 +674,49 @@ def _chart_equilibrium(context: _Context) -> Linearization:
         return mass, damping, stiffness
 
     mass, damping, stiffness = reduced_matrices(mu)
+
+    def mass_at(point: np.ndarray) -> np.ndarray:
+        shifted = q.copy()
+        shifted[independent] = point
+        return basis.T @ _matrix(chart.mass(0.0, shifted, zeros, p), n, n) @ basis
+
+    singular = _singular_mass(context, names, q[independent], mass, mass_at)
+    if singular is not None:
+        raise singular
     mass0, _, stiffness0 = reduced_matrices(0.0)
     return _static_result(context, names, "chart", q, np.zeros(n), float(np.abs(r).max(initial=0.0)),
                           mass, damping, stiffness, mass0, stiffness0, None, conservative=_conservative(system, reduced=False))
+
+
+def _manifold_search(context: _Context, q0: np.ndarray, tolerance: float) -> np.ndarray | None:
+    """An equilibrium on the constraint manifold by the damped Newton's method, every iterate projected onto it.
+
+    The residual is the generalized force along the manifold, Z^T E with Z an orthonormal basis of the null
+    space of J (E - J^T Lambda in any chart), so the constraints hold at every iterate and the multipliers drop out.
+    """
+    from scipy.linalg import null_space
+
+    model, chart, p, mu = context.prepared.model, context.prepared.chart, context.p, context.mu
+    assert chart is not None
+    n, zeros, columns = model.n, np.zeros(model.n), list(range(model.n))
+
+    def evaluate(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        forces = _vector(chart.rest(0.0, q, mu, p), n)
+        J = model.jacobian_matrix(0.0, q, p)
+        if not (np.all(np.isfinite(forces)) and np.all(np.isfinite(J))):
+            return None
+        multipliers = np.linalg.lstsq(J.T, forces, rcond=None)[0] if J.size else np.zeros(0)
+        basis = null_space(J) if J.size else np.eye(n)
+        hessian = _matrix(chart.r1_q(0.0, q, zeros, zeros, multipliers, mu, p), n, n)
+        if not np.all(np.isfinite(hessian)):
+            return None
+        return basis.T @ forces, basis.T @ hessian @ basis, basis
+
+    def retract(q: np.ndarray, basis: np.ndarray, step: np.ndarray) -> np.ndarray | None:
+        return project_positions(model, 0.0, q + basis @ step, columns, p)
+
+    q, _, ok = _damped_newton(evaluate, retract, q0, lambda r: float(np.abs(r).max(initial=0.0)) <= tolerance)
+    return q if ok else None
 
 
 def _static_result(
@@ -615,11 +776,18 @@ def _floquet(context: _Context, dependence: TimeDependence) -> Linearization:
     start, chart = orbit.start()
     start_names = orbit.names(chart)
     d = len(start) // 2
+    singular = _singular_mass(context, start_names, start[:d], orbit.mass(start, chart)[0],
+                              lambda point: orbit.mass(np.concatenate([point, start[d:]]), chart)[0])
+    if singular is not None:
+        raise singular
     shot = _shoot(orbit, start.copy(), chart)
     if _gap_size(shot.gap, shot.z) > SHOOTING_TOLERANCE:
+        singular = np.linalg.svd(shot.phi - np.eye(len(shot.z)), compute_uv=False)
+        resonant = singular.size and singular.min() <= _resonance_threshold(shot.phi)
         raise LinearizeError(
             f"no periodic orbit found near {_describe(start_names, start[:d])}: shooting over the period T = {period:.6g}"
-            f" did not converge (|z(T) - z(0)| = {float(np.abs(shot.gap).max()):.3g})",
+            f" did not converge (|z(T) - z(0)| = {float(np.abs(shot.gap).max()):.3g})"
+            + ("; a Floquet multiplier is 1 (Phi - I is singular): the driving is resonant with a free motion" if resonant else ""),
             "start elsewhere with `about` NAME=VALUE",
         )
     multipliers = sorted((complex(v) for v in np.linalg.eigvals(shot.phi)), key=lambda v: (-abs(v), v.real, v.imag))
@@ -838,11 +1006,26 @@ def _shoot(orbit: _Orbit, z: np.ndarray, chart: _OrbitChart) -> _Shot:
     for _ in range(SHOOTING_ITERATIONS):
         if _gap_size(shot.gap, shot.z) <= SHOOTING_TOLERANCE:
             break
-        step = -np.linalg.lstsq(shot.phi - np.eye(len(shot.z)), shot.gap, rcond=None)[0]
+        step = _shooting_step(shot.phi, shot.gap)
         shot, improved = _line_search(orbit, shot, step)
         if not improved:
             break
     return shot
+
+
+def _shooting_step(phi: np.ndarray, gap: np.ndarray) -> np.ndarray:
+    """Newton's step -(Phi - I)^+ gap, without the directions where Phi - I vanishes to integration error.
+
+    Those are resonances (a multiplier 1): following them would walk to an "orbit" at infinity whose gap is
+    small only relative to its size. The threshold is relative to |Phi|, not to |Phi - I|, which may be all noise.
+    """
+    u, singular, vt = np.linalg.svd(phi - np.eye(len(gap)))
+    kept = singular > _resonance_threshold(phi)
+    return -(vt[kept].T @ ((u[:, kept].T @ gap) / singular[kept]))
+
+
+def _resonance_threshold(phi: np.ndarray) -> float:
+    return RESONANCE_TOLERANCE * max(1.0, float(np.linalg.norm(phi, 2)) if phi.size else 0.0)
 
 
 def _line_search(orbit: _Orbit, shot: _Shot, step: np.ndarray) -> tuple[_Shot, bool]:
@@ -863,15 +1046,44 @@ def _line_search(orbit: _Orbit, shot: _Shot, step: np.ndarray) -> tuple[_Shot, b
     return replace(shot, chart=chart), False
 
 
+@dataclass(frozen=True)
+class SweepPoint:
+    """One value of a Floquet sweep: its linearization, or the message of the error that stopped it there."""
+
+    parameter: str
+    value: float
+    result: Linearization | None
+    error: str | None = None
+    hint: str | None = None
+
+    @property
+    def failed(self) -> bool:
+        """Whether the analysis failed at this value."""
+        return self.result is None
+
+
+def floquet_point(
+    system: System, name: str, value: float, about: Mapping[str, float] | None = None, mu: float | None = None,
+    parameters: Mapping[str, float] | None = None, prepared: Prepared | None = None,
+) -> SweepPoint:
+    """The Floquet analysis at one value of a swept parameter; a failure of the analysis there is recorded, not raised.
+
+    What fails at one value (no periodic orbit, a singular matrix, an inconsistent start) is a SolveError; errors
+    that would fail every value alike (an unknown name, a missing parameter value) are raised.
+    """
+    try:
+        result = linearize(system, about=about, mu=mu, parameters={**dict(parameters or {}), name: float(value)}, floquet=True,
+                           prepared=prepared)
+    except SolveError as error:
+        return SweepPoint(name, float(value), None, error.message, error.hint)
+    return SweepPoint(name, float(value), result)
+
+
 def floquet_sweep(
     system: System, name: str, values: Sequence[float], about: Mapping[str, float] | None = None, mu: float | None = None,
     parameters: Mapping[str, float] | None = None, prepared: Prepared | None = None,
-) -> tuple[Linearization, ...]:
-    """The Floquet analysis at each value of one parameter (the symbolic work done once)."""
+) -> tuple[SweepPoint, ...]:
+    """The Floquet analysis at each value of one parameter (the symbolic work done once), failed values marked."""
     prepared = prepared if prepared is not None else prepare(system)
     check_names(prepared.system, {name: 0.0}, {})
-    return tuple(
-        linearize(prepared.system, about=about, mu=mu, parameters={**dict(parameters or {}), name: float(value)}, floquet=True,
-                  prepared=prepared)
-        for value in values
-    )
+    return tuple(floquet_point(prepared.system, name, value, about, mu, parameters, prepared) for value in values)

@@ -337,7 +337,8 @@ def renamed_columns(system: System, plan: SweepPlan) -> dict[str, str]:
 def row_columns(system: System, plan: SweepPlan) -> list[str]:
     """The columns of a row, in order."""
     names = system.coordinate_names
-    columns = ["run", *plan.swept_columns, *map(coordinate_column, names), *(f"dot({name})" for name in names)]
+    mu = [] if "mu" in plan.swept_columns else ["mu"]  # the value used, the file's when mu is not swept
+    columns = ["run", *plan.swept_columns, *mu, *map(coordinate_column, names), *(f"dot({name})" for name in names)]
     for name in names:
         columns += [f"min({name})", f"max({name})"]
     columns += [f"max_abs({name})" for name in system.multiplier_names]
@@ -496,6 +497,8 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
         for axis in plan.axes:
             plan_values[axis.column].append(float(lookup[axis.kind, axis.name]))
     columns.update(plan_values)
+    if "mu" not in plan_values:
+        columns["mu"] = [float(system.mu_value if run.mu is None else run.mu) for run in runs]
     names = system.coordinate_names
     for i, name in enumerate(names):
         columns[coordinate_column(name)] = final_q[i].tolist()

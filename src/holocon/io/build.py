@@ -231,11 +231,14 @@ def _drawing_lines(drawing: Drawing) -> list[str]:
     if drawing.shapes:
         lines.append("  shapes:")
         for shape in drawing.shapes:
+            if shape.curve is not None and shape.span is not None:  # a curve: [x, y] of its parameter, and the range
+                lines += [f"    - {shape.kind}:", *(f"        - {_expression(part)}" for part in shape.curve)]
+                lines += ["      s:", *(f"        - {_expression(end)}" for end in shape.span), f"      samples: {shape.samples}"]
+                continue
             lines += [f"    - {shape.kind}:", *(f"        - {_value(point)}" for point in shape.points)]
-            if shape.radius is not None:
-                lines.append(f"      radius: {_expression(shape.radius)}")
-            if shape.angle is not None:
-                lines.append(f"      angle: {_expression(shape.angle)}")
+            for key in ("radius", "width", "height", "angle"):
+                if getattr(shape, key) is not None:
+                    lines.append(f"      {key}: {_expression(getattr(shape, key))}")
     view = [(key, getattr(drawing, key)) for key in ("follow", "width", "height") if getattr(drawing, key) is not None]
     if view:
         lines.append("  view:")

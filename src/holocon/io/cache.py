@@ -32,12 +32,14 @@ import json
 import os
 import re
 import stat
+import time
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
+from holocon.budget import Budgets, Profile, timed
 from holocon.io.files import replacing
 from holocon.model import frozen_mapping
 
@@ -118,29 +120,52 @@ def cached_derive(
     with_canonical: bool = False,
     directory: Path | None = None,
     explicit: bool | None = None,
+    budgets: Budgets | None = None,
+    profile: Profile | None = None,
 ) -> Derivation:
-    """`derive(system, mu, explicit)` (with its canonical part when asked), from the cache when an intact entry exists."""
+    """`derive(system, mu, explicit, budgets)` (with its canonical part when asked), from the cache when an intact entry exists.
+
+    `profile` collects the seconds of derive's steps, the canonical part's and the cache's own (reading, writing).
+    """
     from holocon.model import Derivation
     from holocon.symbolic.derive import derive
 
+    computing = [0.0, 0.0]  # the wall and CPU seconds of compute(), when the cache missed
+
     def compute() -> Derivation:
-        derivation = derive(system, mu=mu, explicit=explicit)
+        started, cpu = time.perf_counter(), time.process_time()
+        derivation = derive(system, mu=mu, explicit=explicit, budgets=budgets, profile=profile)
         if with_canonical and derivation.canonical is None:
             from holocon.symbolic.canonical import canonical
 
-            derivation = dataclasses.replace(derivation, canonical=canonical(derivation))
+            with timed(profile, "canonical"):
+                derivation = dataclasses.replace(derivation, canonical=canonical(derivation))
+        computing[:] = [time.perf_counter() - started, time.process_time() - cpu]
         return derivation
 
     options: dict[str, object] = {"mu": None if mu is None else repr(float(mu))}
     if explicit is not None:
         # only when forced, so that the keys of entries written without the option stay valid
         options["explicit"] = bool(explicit)
+    if budgets is not None and budgets != Budgets():
+        # a result a budget cut short (the mass-matrix form, results left as solved) is not served to a run that
+        # gives more; the default budgets stay out of the key, as `explicit` does
+        options["budgets"] = budgets.key()
+    started, cpu = time.perf_counter(), time.process_time()
     derivation = cached(
         "derive+canonical" if with_canonical else "derive", system, options, compute, Derivation,
         use_cache=use_cache, directory=directory,
     )
-    # The text is identical; only the name it was read under may differ, so the fresh System is kept.
-    return derivation if derivation.system is system else dataclasses.replace(derivation, system=system)
+    if profile is not None and use_cache and system.text:  # what the cache itself took: reading, decoding, writing
+        profile.seconds["cache"] = profile.seconds.get("cache", 0.0) + time.perf_counter() - started - computing[0]
+        profile.cpu["cache"] = profile.cpu.get("cache", 0.0) + time.process_time() - cpu - computing[1]
+    # The text is identical; only the name it was read under may differ, so the fresh System is kept, with the
+    # energies in the shortest form derive gave them (derive's reduced Lagrangian), as a fresh derivation has them.
+    if derivation.system is system:
+        return derivation
+    reduced = derivation.system
+    fresh = dataclasses.replace(system, kinetic=reduced.kinetic, potential=reduced.potential, lagrangian0=reduced.lagrangian0)
+    return dataclasses.replace(derivation, system=fresh)
 
 
 def cached(

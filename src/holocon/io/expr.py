@@ -52,7 +52,10 @@ DERIVATIVE_FUNCTIONS = ("dot", "ddot")
 RESERVED_NAMES = frozenset({"mu", *DERIVATIVE_FUNCTIONS, *FUNCTIONS, *CONSTANTS})
 
 MAX_LENGTH = 5000  # characters of one expression, or of each term of a long flat sum
-MAX_NODES = 2000  # syntax-tree nodes of one expression, or of each term of a long flat sum
+# syntax-tree nodes of one expression, or of each term of a long flat sum: enough that every result holocon
+# prints for a shipped system reads back (the rotating ellipse's expanded accelerations are one fraction of
+# about 3,900 nodes)
+MAX_NODES = 5000
 MAX_DEPTH = 60  # nesting levels (a long sum or product a + b + c + ... counts as one level)
 # A long flat sum (the kinetic energy of a 100-link chain: ~2,400 nodes, 3,700 characters) is no danger:
 # sympy adds its terms in one Add. Such a sum may have up to MAX_SUM_TERMS terms (nested sums and signs
@@ -120,6 +123,83 @@ def did_you_mean(name: str, candidates: Sequence[str]) -> str | None:
     """The hint "did you mean 'x'?" for the closest candidate, or None."""
     best = closest(name, candidates)
     return f"did you mean '{best}'?" if best else None
+
+
+# Other ways of writing dot(x) and ddot(x) (prefix, suffix), accelerations first: 'xddot' also ends in 'dot'.
+_ACCELERATION_SPELLINGS = (("", "''"), ("", "_ddot"), ("", "ddot"), ("", "_dd"), ("", "dd"), ("ddot_", ""), ("ddot", ""), ("dd_", ""), ("dd", ""))
+_VELOCITY_SPELLINGS = (
+    ("", "'"), ("", "_dot"), ("", "dot"), ("", "_d"), ("", "d"), ("dot_", ""), ("dot", ""), ("v_", ""), ("v", ""), ("d_", ""), ("d", ""),
+)  # fmt: skip
+# Spellings explicit enough that a misspelt name inside them ('thetdot') still means a derivative.
+_WORD_AFFIXES = frozenset({"_ddot", "ddot", "ddot_", "_dot", "dot", "dot_", "''", "'"})
+DERIVATIVE_HINT = "velocities are written dot(x), accelerations ddot(x)"
+
+
+def meant_derivative(name: str, targets: Sequence[str]) -> tuple[str, str] | None:
+    """('dot' or 'ddot', target) when `name` spells a derivative of a target another way (xdot, x_dot, vx, dx, x', xddot, x'').
+
+    Each spelling's prefix or suffix is stripped and what is left compared with the targets: exactly first,
+    then, for the explicit spellings (dot, ddot, primes), by the nearest name ('thetdot' -> dot(theta)).
+    """
+    spellings = [("ddot", spelling) for spelling in _ACCELERATION_SPELLINGS] + [("dot", spelling) for spelling in _VELOCITY_SPELLINGS]
+    bases = []
+    for function, (prefix, suffix) in spellings:
+        if name.startswith(prefix) and name.endswith(suffix) and len(name) > len(prefix) + len(suffix):
+            base = name[len(prefix) : len(name) - len(suffix)]
+            if base in targets:
+                return function, base
+            if (prefix or suffix) in _WORD_AFFIXES and len(base) >= 3:
+                bases.append((function, base))
+    for function, base in bases:
+        matches = difflib.get_close_matches(base, list(targets), n=1, cutoff=0.75)
+        if matches:
+            return function, matches[0]
+    return None
+
+
+def derivative_hint(name: str, velocities: Sequence[str], accelerations: Sequence[str] | None = None) -> str | None:
+    """The hint "did you mean 'dot(x)'?" for a name that spells a derivative another way, or None.
+
+    `accelerations` are the targets ddot() may take here (None: as `velocities`); an acceleration spelt
+    where none is allowed is said to be so.
+    """
+    meant = meant_derivative(name, velocities)
+    if meant is None:
+        return None
+    function, target = meant
+    if function == "ddot" and accelerations is not None and target not in accelerations:
+        return f"ddot({target}), the acceleration of {target}, is not allowed here"
+    what = "velocity" if function == "dot" else "acceleration"
+    return f"did you mean '{function}({target})'? The {what} of {target} is written {function}({target})"
+
+
+_COMPARISON = re.compile(r"<=|>=|==|!=|<|>")
+
+
+def split_equation(text: str, what: str = "the constraint") -> tuple[str, str | None, int]:
+    """(lhs, rhs or None, offset of rhs) of an equation 'lhs = rhs' or an expression meaning '= 0'.
+
+    Inequalities, '==' and more than one '=' are refused at their column, each with its own message.
+    """
+    comparison = _COMPARISON.search(text)
+    if comparison:
+        operator, column = comparison.group(0), comparison.start()
+        if operator == "==":
+            raise ExpressionError(f"{what} uses '==': an equation is written with one '='", column, "write 'lhs = rhs'")
+        if operator == "!=":
+            raise ExpressionError(f"{what} uses '!=': holocon's constraints are equations f(q, t) = 0", column, "write an equation 'lhs = rhs'")
+        raise ExpressionError(
+            f"{what} is an inequality ('{operator}'): holocon's constraints are equations f(q, t) = 0",
+            column,
+            "an inequality is a unilateral constraint (one that can come apart, like a contact), which holocon does not model;"
+            " write an equation 'lhs = rhs'",
+        )
+    parts = text.split("=")
+    if len(parts) > 2:
+        raise ExpressionError("a constraint has at most one '='", len(parts[0]) + 1 + len(parts[1]), "write 'lhs = rhs' or an expression meaning '= 0'")
+    if len(parts) == 2:
+        return parts[0], parts[1], len(parts[0]) + 1
+    return text, None, 0
 
 
 def remembering(function: Callable[[sympy.Expr], T]) -> Callable[[sympy.Expr], T]:
@@ -381,8 +461,16 @@ class _Builder:
         if name.startswith("__"):
             raise self.fail(f"'{name}': double-underscore names are never allowed", node)
         declare = f"declare '{name}' under parameters, coordinates or definitions"
+        derivative = derivative_hint(name, self._derivative_targets(), sorted(self.namespace.accelerations))
+        if derivative:
+            raise self.fail(f"unknown name '{name}'", node, derivative)
         suggestion = did_you_mean(name, self.namespace.known_names())
         raise self.fail(f"unknown name '{name}'", node, f"{suggestion} Or {declare}." if suggestion else declare)
+
+    def _derivative_targets(self) -> list[str]:
+        """The names dot() takes, coordinates first (a definition's rate is rarer)."""
+        velocities = self.namespace.velocities
+        return sorted(velocities, key=lambda name: (self.namespace.kinds.get(name) != "a coordinate", name))
 
     def build_UnaryOp(self, node: ast.UnaryOp) -> sympy.Expr:
         if isinstance(node.op, ast.USub):
@@ -557,6 +645,24 @@ def _scan(text: str) -> None:
             raise ExpressionError(f"expression is nested more than {MAX_DEPTH} levels deep (limit {MAX_DEPTH})", index)
 
 
+_PRIMED = re.compile(r"(?<![A-Za-z_0-9.'\"])([A-Za-z_][A-Za-z_0-9]*)\s*('+)")
+
+
+def _refuse_primes(text: str, namespace: Namespace) -> None:
+    """Refuse x' and x'' (Python would read a string), saying how a derivative is written."""
+    primed = _PRIMED.search(text)
+    if primed is None:
+        return
+    name, primes = primed.groups()
+    written = f"{name}{primes}"
+    targets = sorted(namespace.velocities)
+    if len(primes) <= 2 and name in targets:
+        hint = derivative_hint(written, targets, sorted(namespace.accelerations))
+    else:
+        hint = DERIVATIVE_HINT[0].upper() + DERIVATIVE_HINT[1:]
+    raise ExpressionError(f"\"{written}\": a prime is not a derivative in holocon", primed.start(), hint)
+
+
 def _paren_depth(text: str, end: int) -> int:
     return text.count("(", 0, end) - text.count(")", 0, end)
 
@@ -600,6 +706,7 @@ def parse_expression(text: str, namespace: Namespace) -> sympy.Expr:
     try:
         tree = ast.parse(source.text, mode="eval")
     except SyntaxError as error:
+        _refuse_primes(text, namespace)  # x' reads as the start of a string: say what it meant instead
         raise _syntax_error(error, source) from None
     except (RecursionError, MemoryError, ValueError):
         if len(text) > MAX_LENGTH:

@@ -28,9 +28,11 @@ from holocon.io.expr import (
     FUNCTIONS,
     MAX_NAME_LENGTH,
     Namespace,
+    derivative_hint,
     did_you_mean,
     is_valid_name,
     parse_expression,
+    split_equation,
 )
 from holocon.model import Drawing, Parameter, Shape, System, frozen_mapping
 from holocon.symbolic.calculus import total_derivative
@@ -47,7 +49,7 @@ MAX_COORDINATES = 500  # also bounds constraints, forces, 'independent' and 'ini
 MAX_PARAMETERS = 1000
 MAX_DEFINITIONS = 500
 # A definition is written out wherever it is used and differentiated twice as it is read, at a cost that
-# grows with the cube of its depth (sin(sin(...))) and the square of its size: 2000 nodes or 60 levels
+# grows with the cube of its depth (sin(sin(...))) and the square of its size: 5000 nodes or 60 levels
 # (one expression's limits) would take minutes, these take seconds.
 MAX_DEFINITION_NODES = 500  # nodes of a definition, with the definitions it uses written out
 MAX_DEFINITION_DEPTH = 30  # levels of a definition, written out the same way
@@ -801,13 +803,11 @@ def _refuse_accelerations(expr: sympy.Expr, accelerations: tuple[sympy.Symbol, .
         raise context.error(node, f"{what} contains an acceleration", "energies depend on coordinates and velocities only")
 
 
-def _split_equation(text: str, node: yaml.Node, context: _Context) -> tuple[str, str | None, int]:
-    parts = text.split("=")
-    if len(parts) > 2 or "==" in text:
-        raise context.error(node, "a constraint has at most one '='", "write 'lhs = rhs' or an expression meaning '= 0'")
-    if len(parts) == 2:
-        return parts[0], parts[1], len(parts[0]) + 1
-    return text, None, 0
+def _split_equation(text: str, node: yaml.Node, context: _Context, what: str = "the constraint") -> tuple[str, str | None, int]:
+    try:
+        return split_equation(text, what)
+    except ExpressionError as error:  # inequalities, '==' and a second '=', at their column
+        raise context.error(node, error.message, error.hint, error.offset) from None
 
 
 def _read_constraints(
@@ -836,7 +836,7 @@ def _read_constraints(
         text = _scalar(entry, context, what)
         if _is_null(entry) or not text.strip():
             raise context.error(entry, f"{what} is empty")
-        lhs_text, rhs_text, rhs_offset = _split_equation(text, entry, context)
+        lhs_text, rhs_text, rhs_offset = _split_equation(text, entry, context, what)
         lhs = _parse_at(lhs_text, entry, namespace, context, what)
         rhs = _parse_at(rhs_text, entry, namespace, context, what, rhs_offset) if rhs_text is not None else sympy.Integer(0)
         constraint = lhs - rhs
@@ -907,7 +907,8 @@ def _read_initial(reader: _Reader, coordinates: tuple[sympy.Symbol, ...], parame
         if normalized not in allowed:
             raise context.error(
                 key_node, f"'initial' names '{key}', which is not a coordinate or its velocity",
-                did_you_mean(normalized, allowed) or "use 'q' or 'dot(q)'",
+                derivative_hint(normalized, [q.name for q in coordinates], [])
+                or did_you_mean(normalized, allowed) or "use 'q' or 'dot(q)'",
             )
         reader.positions[f"initial.{normalized}"] = context.at(key_node)
         initial[normalized] = _constant(value_node, context, f"the initial value of '{key}'", namespace)
@@ -930,8 +931,17 @@ DRAW_SHAPES: dict[str, tuple[int, int | None, str]] = {
     "trace": (1, None, "a trace follows the path of 1 or more points"),
     "circle": (1, 1, "a circle (a disk, filled) is drawn around 1 centre point"),
     "ring": (1, 1, "a ring (a hoop, not filled) is drawn around 1 centre point"),
+    "rectangle": (1, 1, "a rectangle (a block) is drawn around 1 centre point"),
+    "curve": (2, 2, "a curve is [x, y], 2 expressions of its parameter s"),
 }
 CIRCLE_KEYS = ("radius", "angle")
+# the keys a shape takes beside its kind, by kind (the other kinds take none)
+SHAPE_KEYS: dict[str, tuple[str, ...]] = {
+    "circle": CIRCLE_KEYS, "ring": CIRCLE_KEYS, "rectangle": ("width", "height", "angle"), "curve": ("s", "samples"),
+}
+CURVE_PARAMETER = "s"  # the name of a curve's parameter in its expressions
+CURVE_SAMPLES = 100  # points drawn along a curve unless its 'samples' says otherwise
+MAX_CURVE_SAMPLES = 1000
 
 
 def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Drawing | None:
@@ -987,7 +997,8 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
         items = _items(entry, context, f"shape {index + 1} of 'draw'")
         kinds = [(key, key_node, value_node) for key, key_node, value_node in items if key in DRAW_SHAPES]
         if len(kinds) != 1:
-            unknown = next((key_node for key, key_node, _ in items if key not in DRAW_SHAPES and key not in CIRCLE_KEYS), None)
+            options = {key for keys in SHAPE_KEYS.values() for key in keys}
+            unknown = next((key_node for key, key_node, _ in items if key not in DRAW_SHAPES and key not in options), None)
             if unknown is not None:
                 raise context.error(unknown, f"unknown shape '{unknown.value}' in 'draw'", did_you_mean(unknown.value, list(DRAW_SHAPES)) or "kinds: " + ", ".join(DRAW_SHAPES))
             message = f"shape {index + 1} of 'draw' has " + ("no kind" if not kinds else f"{len(kinds)} kinds ({', '.join(k for k, _, _ in kinds)})")
@@ -995,11 +1006,16 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
         kind, kind_node, value_node = kinds[0]
         fewest, most, meaning = DRAW_SHAPES[kind]
         options = {key: (key_node, value) for key, key_node, value in items if key != kind}
-        allowed = CIRCLE_KEYS if kind in ("circle", "ring") else ()
+        allowed = SHAPE_KEYS.get(kind, ())
         for key, (key_node, _) in options.items():
             if key not in allowed:
-                hint = did_you_mean(key, list(allowed)) or (f"a {kind} has 'radius' and 'angle'" if allowed else f"a {kind} takes no other keys")
+                listed = ", ".join(f"'{name}'" for name in allowed[:-1]) + f" and '{allowed[-1]}'" if allowed else ""
+                hint = did_you_mean(key, list(allowed)) or (f"a {kind} has {listed}" if allowed else f"a {kind} takes no other keys")
                 raise context.error(key_node, f"unknown key '{key}' in a {kind} of 'draw'", hint)
+        if kind == "curve":
+            reader.positions[f"draw.shapes.{index}"] = context.at(entry)
+            shapes.append(_read_curve(reader, value_node, kind_node, options, expression))
+            continue
         members = [value_node] if isinstance(value_node, yaml.ScalarNode) and not _is_null(value_node) else _sequence(value_node, context, f"the points of a {kind}")
         if drawn + len(members) > MAX_DRAWN_POINTS:
             raise context.error(
@@ -1010,15 +1026,14 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
         if len(members) < fewest or (most is not None and len(members) > most):
             raise context.error(value_node, f"a {kind} of 'draw' names {len(members)} point{'s' if len(members) != 1 else ''}: {meaning}", f"for example {_shape_example(kind)}")
         members_names = tuple(point(member, f"a {kind} of 'draw'") for member in members)
-        radius = angle = None
-        if allowed:
-            if "radius" not in options:
-                raise context.error(kind_node, f"a {kind} of 'draw' needs a 'radius'", f"for example {_shape_example(kind)}")
-            radius = expression(options["radius"][1], f"the radius of a {kind}")
-            if "angle" in options:
-                angle = expression(options["angle"][1], f"the angle of a {kind}")
+        sizes: dict[str, sympy.Expr] = {}
+        for key in [key for key in allowed if key != "angle"]:  # required: a circle's radius, a rectangle's width and height
+            if key not in options:
+                raise context.error(kind_node, f"a {kind} of 'draw' needs a '{key}'", f"for example {_shape_example(kind)}")
+            sizes[key] = expression(options[key][1], f"the {key} of a {kind}")
+        angle = expression(options["angle"][1], f"the angle of a {kind}") if "angle" in options else None
         reader.positions[f"draw.shapes.{index}"] = context.at(entry)
-        shapes.append(Shape(kind, members_names, radius, angle))
+        shapes.append(Shape(kind, members_names, sizes.get("radius"), angle, width=sizes.get("width"), height=sizes.get("height")))
 
     follow = width = height = None
     view_node = parts.get("view", (None, None))[1]
@@ -1040,10 +1055,56 @@ def _read_drawing(reader: _Reader, velocities: tuple[sympy.Symbol, ...]) -> Draw
     return Drawing(tuple(points), tuple(shapes), follow, width, height)
 
 
+def _read_curve(
+    reader: _Reader, value_node: yaml.Node, kind_node: yaml.Node, options: dict[str, tuple[yaml.Node, yaml.Node]],
+    expression: Callable[[yaml.Node, str], sympy.Expr],
+) -> Shape:
+    """A curve of 'draw': [x, y] as expressions of its parameter s (and of everything a point may use), s over a range."""
+    context = reader.context
+    example = f"for example {_shape_example('curve')}"
+    if not isinstance(value_node, yaml.SequenceNode) or len(value_node.value) != 2:
+        got = f"a list of {len(value_node.value)}" if isinstance(value_node, yaml.SequenceNode) else "a single value" if isinstance(value_node, yaml.ScalarNode) else "a mapping"
+        raise context.error(value_node, f"a curve of 'draw' must be [x, y] (2 expressions of s), not {got}", example)
+    if "s" not in options:
+        raise context.error(kind_node, "a curve of 'draw' needs 's', the range of its parameter", example)
+    key_node, range_node = options["s"]
+    if CURVE_PARAMETER in reader.names:
+        raise context.error(
+            key_node, f"a curve's parameter is '{CURVE_PARAMETER}', which is also {reader.kinds.get(CURVE_PARAMETER, 'a name')} of the system",
+            f"rename the system's '{CURVE_PARAMETER}': in a curve's expressions '{CURVE_PARAMETER}' is the curve's parameter",
+        )
+    if not isinstance(range_node, yaml.SequenceNode) or len(range_node.value) != 2:
+        got = f"a list of {len(range_node.value)}" if isinstance(range_node, yaml.SequenceNode) else "a single value" if isinstance(range_node, yaml.ScalarNode) else "a mapping"
+        raise context.error(range_node, f"the range 's' of a curve must be [from, to] (2 expressions), not {got}", example)
+    start, stop = (expression(node, f"the {end} of the range of a curve") for node, end in zip(range_node.value, ("start", "end")))
+    along = sympy.Symbol(CURVE_PARAMETER, real=True)
+    namespace = reader.namespace()
+    inner = Namespace({**namespace.names, CURVE_PARAMETER: along}, namespace.velocities, namespace.accelerations,
+                      {**namespace.kinds, CURVE_PARAMETER: "the curve's parameter"})
+    x, y = (_expression(node, inner, context, f"the {axis} of a curve") for node, axis in zip(value_node.value, "xy"))
+    velocities = set(namespace.velocities.values())
+    for node, part, axis in zip(value_node.value, (x, y), "xy"):
+        if part.has(*velocities):
+            raise context.error(node, f"the {axis} of a curve contains a velocity", "a drawing is made of positions: coordinates, parameters and time")
+    samples = CURVE_SAMPLES
+    if "samples" in options:
+        samples_node = options["samples"][1]
+        text = _scalar(samples_node, context, "the samples of a curve").strip()
+        if not text.isdigit() or not 2 <= int(text) <= MAX_CURVE_SAMPLES:
+            raise context.error(
+                samples_node, f"the samples of a curve must be a whole number from 2 to {MAX_CURVE_SAMPLES}, not '{text}'",
+                f"the points drawn along the curve (default {CURVE_SAMPLES})",
+            )
+        samples = int(text)
+    return Shape("curve", (), curve=(x, y), along=along, span=(start, stop), samples=samples)
+
+
 def _shape_example(kind: str) -> str:
     return {
         "rod": "'- rod: [pivot, bob]'", "spring": "'- spring: [wall, block]'", "line": "'- line: [top, foot]'",
         "string": "'- string: [left, pulley, right]'", "path": "'- path: [rim_left, vertex, rim_right]'", "mass": "'- mass: bob' or '- mass: [bob1, bob2]'",
         "trace": "'- trace: bob'", "circle": "'- {circle: centre, radius: R, angle: -theta}'",
         "ring": "'- {ring: centre, radius: R, angle: -theta}'",
+        "rectangle": "'- {rectangle: block, width: 2*a, height: a, angle: theta}'",
+        "curve": "'- {curve: [a*cos(s), b*sin(s)], s: [0, 2*pi]}'",
     }[kind]

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 from holocon.errors import SystemFileError, UsageError
 from holocon.escape import matplotlib_text, one_line
 from holocon.io.files import replacing
-from holocon.model import Drawing, Solution, System
+from holocon.model import Drawing, Shape, Solution, System
 from holocon.render.plot import plain_text
 from holocon.settings import FRAME_MS, MAX_FRAMES  # frame delay and limit: AnimateSettings' defaults
 
@@ -40,10 +40,10 @@ ANIMATE_HINT = (
 )
 
 # Later kinds are drawn on top of earlier ones.
-DRAW_ORDER = ("line", "path", "trace", "string", "spring", "rod", "circle", "ring", "mass")
+DRAW_ORDER = ("line", "path", "curve", "trace", "string", "spring", "rectangle", "rod", "circle", "ring", "mass")
 COLOURS = {
-    "line": "#7f7f7f", "path": "#7f7f7f", "trace": "#ff7f0e", "string": "#8c564b", "spring": "#2ca02c", "rod": "#303030",
-    "circle": "#1f77b4", "ring": "#1f77b4", "mass": "#d62728",
+    "line": "#7f7f7f", "path": "#7f7f7f", "curve": "#7f7f7f", "trace": "#ff7f0e", "string": "#8c564b", "spring": "#2ca02c",
+    "rectangle": "#9467bd", "rod": "#303030", "circle": "#1f77b4", "ring": "#1f77b4", "mass": "#d62728",
 }  # fmt: skip
 
 
@@ -94,6 +94,8 @@ class Scene:
     radii: tuple[np.ndarray | None, ...]  # per shape of the drawing: the circle's radius per frame
     angles: tuple[np.ndarray | None, ...]  # per shape: the circle's marker angle per frame
     view: tuple[np.ndarray, np.ndarray]  # per frame: centre (frames x 2) and size (frames x 2) of the visible box
+    # per shape: a rectangle's closed outline (frames x 5 x 2) or a curve's points (frames x samples x 2), else None
+    outlines: tuple[np.ndarray | None, ...] = ()
 
 
 def scene(system: System, solution: Solution) -> Scene:
@@ -113,7 +115,7 @@ def scene(system: System, solution: Solution) -> Scene:
         for name, x, y in drawing.points for axis, part in (("x", x), ("y", y))
     ]  # fmt: skip
     for index, shape in enumerate(drawing.shapes):
-        for what, part in (("radius", shape.radius), ("angle", shape.angle)):
+        for what, part in _shape_parts(shape):
             if part is not None:
                 labelled.append((part, f"the {what} of shape {index + 1} of 'draw'", f"draw.shapes.{index}"))
     for what, part in (("width", drawing.width), ("height", drawing.height)):
@@ -134,14 +136,66 @@ def scene(system: System, solution: Solution) -> Scene:
             raise SystemFileError(f"{what} is {array[0]:.6g}, not a positive length", system.position(key), "give the view's size")
     results = iter(evaluated)
     points = {name: np.column_stack([next(results), next(results)]) for name, _, _ in drawing.points}
-    radii, angles = [], []
-    for shape in drawing.shapes:
-        radii.append(next(results) if shape.radius is not None else None)
-        angles.append(next(results) if shape.angle is not None else None)
+    radii, angles, outlines = [], [], []
+    for index, shape in enumerate(drawing.shapes):
+        parts = {what: next(results) if part is not None else None for what, part in _shape_parts(shape)}
+        radii.append(parts["radius"])
+        angles.append(parts["angle"])
+        if shape.kind == "rectangle":
+            outlines.append(_rectangle(points[shape.points[0]], parts["width"], parts["height"], parts["angle"]))
+        elif shape.kind == "curve":
+            outlines.append(_curve(system, shape, index, symbols, values, parts["start of the range"], parts["end of the range"]))
+        else:
+            outlines.append(None)
     width = next(results) if drawing.width is not None else None
     height = next(results) if drawing.height is not None else width
-    view = _view(drawing, points, radii, width, height)
-    return Scene(times, points, tuple(radii), tuple(angles), view)
+    view = _view(drawing, points, radii, width, height, outlines)
+    return Scene(times, points, tuple(radii), tuple(angles), view, tuple(outlines))
+
+
+def _shape_parts(shape: Shape) -> tuple[tuple[str, sympy.Expr | None], ...]:
+    """A shape's expressions evaluated per frame, named as in the messages (None where the shape has none)."""
+    start, stop = shape.span if shape.span is not None else (None, None)
+    return (
+        ("radius", shape.radius), ("angle", shape.angle), ("width", shape.width), ("height", shape.height),
+        ("start of the range", start), ("end of the range", stop),
+    )  # fmt: skip
+
+
+def _rectangle(centre: np.ndarray, width: np.ndarray, height: np.ndarray, angle: np.ndarray | None) -> np.ndarray:
+    """The closed outline (frames x 5 x 2) of a rectangle of sides width x height around centre, turned by angle."""
+    import numpy as np
+
+    across = np.array([-0.5, 0.5, 0.5, -0.5, -0.5])  # the corners counter-clockwise from the lower left, and back
+    up = np.array([-0.5, -0.5, 0.5, 0.5, -0.5])
+    u, v = width[:, None] * across, height[:, None] * up
+    turn = np.zeros_like(width) if angle is None else angle
+    cos, sin = np.cos(turn)[:, None], np.sin(turn)[:, None]
+    return np.stack([centre[:, :1] + u * cos - v * sin, centre[:, 1:] + u * sin + v * cos], axis=-1)
+
+
+def _curve(
+    system: System, shape: Shape, index: int, symbols: list, values: list, start: np.ndarray, stop: np.ndarray
+) -> np.ndarray:
+    """A curve's points (frames x samples x 2): its x and y at `samples` values of s evenly across the range, every frame."""
+    import numpy as np
+
+    from holocon.numeric.model import function_from_source, generate_source
+
+    assert shape.curve is not None and shape.along is not None  # for the type checker: the loader sets them for a curve
+    along = start[:, None] + (stop - start)[:, None] * np.linspace(0.0, 1.0, shape.samples)[None, :]
+    function = function_from_source(generate_source([*symbols, shape.along], list(shape.curve)), "drawing")
+    columns = [value[:, None] if isinstance(value, np.ndarray) else value for value in values]
+    with np.errstate(all="ignore"):
+        x, y = (np.broadcast_to(np.asarray(part, dtype=float), along.shape) for part in function(*columns, along))
+    for axis, array in (("x", x), ("y", y)):
+        if not np.all(np.isfinite(array)):
+            frame, sample = np.unravel_index(int(np.argmin(np.isfinite(array))), array.shape)
+            raise SystemFileError(
+                f"the {axis} of shape {index + 1} of 'draw' (a curve) is not a finite number at t = {values[0][frame]:.6g},"
+                f" s = {along[frame, sample]:.6g}", system.position(f"draw.shapes.{index}"), "check its expression along the motion and the range of s",
+            )
+    return np.stack([x, y], axis=-1)
 
 
 def _drawing(system: System) -> Drawing:
@@ -151,7 +205,8 @@ def _drawing(system: System) -> Drawing:
 
 
 def _view(
-    drawing: Drawing, points: Mapping[str, np.ndarray], radii: Sequence[np.ndarray | None], width: np.ndarray | None, height: np.ndarray | None
+    drawing: Drawing, points: Mapping[str, np.ndarray], radii: Sequence[np.ndarray | None], width: np.ndarray | None, height: np.ndarray | None,
+    outlines: Sequence[np.ndarray | None] = (),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Centre and size of the visible box per frame: following a point, or one box around the whole motion."""
     import numpy as np
@@ -164,6 +219,7 @@ def _view(
         if radius is not None:
             centre = points[shape.points[0]]
             corners += [centre - np.abs(radius)[:, None], centre + np.abs(radius)[:, None]]
+    corners += [outline.reshape(-1, 2) for outline in outlines if outline is not None]
     stacked = np.concatenate(corners)
     low, high = stacked.min(axis=0), stacked.max(axis=0)
     span = high - low
@@ -183,10 +239,11 @@ class _Stage:
 
     def __init__(self, system: System, scene_: Scene, pixels: int = PIXELS) -> None:
         # A bare Figure on its own Agg canvas: no pyplot, and no change to matplotlib's global backend.
+        import numpy as np
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
         from matplotlib.lines import Line2D
-        from matplotlib.patches import Circle
+        from matplotlib.patches import Circle, Polygon
 
         self.scene = scene_
         self.drawing = _drawing(system)
@@ -233,9 +290,15 @@ class _Stage:
                         self.axes.add_line(marker)
                     self.artists.append((index, patch, marker))
                     continue
+                if kind == "rectangle":
+                    block = Polygon(np.zeros((4, 2)), closed=True, facecolor=colour, edgecolor=colour, alpha=0.35, lw=2)
+                    self.axes.add_patch(block)
+                    self.artists.append((index, block, None))
+                    continue
                 style = {
                     "line": {"lw": 1.5}, "path": {"lw": 1.5}, "trace": {"lw": 1, "alpha": 0.6}, "string": {"lw": 1}, "spring": {"lw": 1.5},
                     "rod": {"lw": 3, "solid_capstyle": "round"}, "mass": {"ls": "none", "marker": "o", "markersize": 10},
+                    "curve": {"lw": 1.5},
                 }[kind]  # fmt: skip
                 beads = None
                 if kind == "line" and self.drawing.follow is not None:
@@ -282,6 +345,15 @@ class _Stage:
         for index, artist, marker in self.artists:
             shape = self.drawing.shapes[index]
             at = [points[name][k] for name in shape.points]
+            outline = self.scene.outlines[index] if self.scene.outlines else None
+            if shape.kind == "rectangle" and outline is not None:
+                artist.set_xy(outline[k][:4])
+                drawn[index] = [tuple(corner) for corner in artist.get_xy()[:4]]  # read back: what matplotlib draws
+                continue
+            if shape.kind == "curve" and outline is not None:
+                artist.set_data(outline[k][:, 0], outline[k][:, 1])
+                drawn[index] = artist.get_xydata()
+                continue
             if shape.kind in ("circle", "ring"):
                 radius = float(self.scene.radii[index][k])
                 artist.center, artist.radius = tuple(at[0]), abs(radius)

@@ -65,6 +65,8 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
             "multipliers": dict(zip(system.multiplier_names, map(text, derivation.mu_zero.multipliers))),
             "agrees_with_natural_lagrangian": derivation.mu_zero.agrees_with_natural_lagrangian,
         },
+        # the results above that are shorter written through the file's definitions, in those forms
+        "abbreviated": _abbreviated(derivation, text),
         # M qdd - J^T Lambda = forcing, J qdd = -constraint_bias (always present; the only form of the
         # accelerations when "form" is "mass_matrix", where accelerations and multipliers are {})
         "form": derivation.form,
@@ -77,6 +79,21 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
     }
     if derivation.canonical is not None:
         document.update(canonical_document(derivation.canonical, text))
+    return document
+
+
+def _abbreviated(derivation: Derivation, text: Callable[[object], str]) -> dict[str, Any]:
+    """The definitions and the results written through them (Derivation.abbreviated), grouped as the expanded keys."""
+    document: dict[str, Any] = {
+        "definitions": {name: text(value) for name, value in derivation.system.definitions},
+        "accelerations": {}, "multipliers": {}, "constraint_forces": {}, "mu_zero": {"accelerations": {}, "multipliers": {}},
+    }
+    for key, value in derivation.abbreviated.items():
+        *group, name = key.split(".")
+        target = document
+        for part in group:
+            target = target[part]
+        target[name] = text(value)
     return document
 
 
@@ -97,16 +114,25 @@ def _legendre_document(
 ) -> tuple[dict[str, Any], list[dict[str, str]]]:
     """A Legendre transform as the `hamiltonian` mapping and the `hamilton_equations` list."""
     if transform is None:
-        return {"available": False, "note": note, "momenta": {}, "velocities": {}, "hamiltonian": None}, []
+        document = {"available": False, "note": note, "momenta": {}, "velocities": {}, "hamiltonian": None}
+        return {**document, "form": None, "implicit": None}, []
     import sympy
 
     velocities = [sympy.Symbol(f"dot({q.name})") for q in transform.coordinates]
+    momenta = _texts(zip(transform.momentum_symbols, transform.momenta), text)
+    if getattr(transform, "implicit", False):
+        # no inversion of M: the explicit keys are null, the implicit form has its own mapping
+        document = {"available": True, "note": note, "momenta": momenta, "velocities": None, "hamiltonian": None,
+                    "form": "implicit", "implicit": _implicit_document(transform, text)}
+        return document, []
     document = {
         "available": True,
         "note": note,
-        "momenta": _texts(zip(transform.momentum_symbols, transform.momenta), text),
+        "momenta": momenta,
         "velocities": _texts(zip(velocities, transform.velocities), text),
         "hamiltonian": text(transform.hamiltonian),
+        "form": "explicit",
+        "implicit": None,
     }
     equations = [
         {
@@ -118,6 +144,21 @@ def _legendre_document(
         for e in transform.equations
     ]
     return document, equations
+
+
+def _implicit_document(transform, text: Callable[[sympy.Expr], str]) -> dict[str, Any]:
+    """The implicit form of a Legendre transform: M dot(q) = p exp(-mu t) - a, H and Hamilton's equations at dot(q)."""
+    return {
+        "reason": transform.reason,
+        "mass_matrix": _rows(transform.mass_matrix, text),
+        "velocity_equations": {q.name: text(rhs) for q, rhs in zip(transform.coordinates, transform.velocity_rhs)},
+        "hamiltonian": text(transform.hamiltonian),
+        "hamilton_equations": [
+            {"coordinate": e.coordinate.name, "momentum": e.momentum.name, "dot_coordinate": text(e.coordinate_rate),
+             "dot_momentum": text(e.momentum_rate)}
+            for e in transform.equations
+        ],
+    }
 
 
 def canonical_document(canonical, text: Callable[[sympy.Expr], str] | None = None) -> dict[str, Any]:

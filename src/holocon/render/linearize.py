@@ -238,34 +238,97 @@ def render_latex(result, standalone: bool = False) -> str:
     return PREAMBLE + body + "\\end{document}\n"
 
 
-def plot_sweep(results: Sequence, parameter: str, path, title: str = "") -> None:
-    """max |Floquet multiplier| against a swept parameter, written as a PNG (matplotlib, Agg, atomically)."""
+def sweep_document(point, system) -> dict[str, Any]:
+    """One value of a Floquet sweep as JSON: its linearization with "status": "ok", or "status": "failed" and the error."""
+    if point.result is not None:
+        return {**document(point.result), "status": "ok", "error": None, "hint": None}
+    return {
+        **_header("holocon/linearization", system),
+        "parameters": {point.parameter: _number(point.value)},
+        "status": "failed",
+        "error": point.error,
+        "hint": point.hint,
+    }
+
+
+def sweep_table(points: Sequence, parameter: str) -> str:
+    """The sweep as a table: the value, max |rho| and the verdict, or "failed" and the error's message."""
+    lines = [f"{parameter:>12}  {'max |rho|':>14}  verdict"]
+    for point in points:
+        if point.result is None:
+            lines.append(f"{point.value:12.6g}  {'-':>14}  failed: {clean_text(point.error or '')}")
+        else:
+            largest = max(abs(v) for v in point.result.floquet_multipliers)
+            lines.append(f"{point.value:12.6g}  {largest:14.9g}  {point.result.verdict}")
+    return "\n".join(lines) + "\n"
+
+
+def _log_scale(sizes: Sequence[float]) -> bool:
+    """Whether multiplier moduli span enough decades (or sit far enough from 1) that a linear axis would flatten them."""
+    positive = [v for v in sizes if v > 0]
+    if not positive:
+        return False
+    return max(positive) / min(min(positive), 1.0) > LOG_RANGE
+
+
+FLAT_RANGE = 1e-6  # max |rho| varying less than this (relative) is drawn as a flat line, not magnified
+LOG_RANGE = 30.0  # max |rho| over min(min |rho|, 1) above this: a logarithmic axis
+
+
+def plot_sweep(points: Sequence, parameter: str, path, title: str = "") -> None:
+    """max |Floquet multiplier| against a swept parameter, failed values marked, written as a PNG (matplotlib, Agg)."""
+    from holocon.io.files import replacing
+
+    figure = sweep_figure(points, parameter, title)
+    with replacing(path) as temporary:
+        figure.savefig(temporary, format="png")
+
+
+def sweep_figure(points: Sequence, parameter: str, title: str = ""):
+    """The matplotlib Figure plot_sweep saves (a bare Figure, no pyplot state)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     from matplotlib.figure import Figure
 
-    from holocon.io.files import replacing
-
-    values = [r.parameters[parameter] for r in results]
-    largest = [max(abs(v) for v in r.floquet_multipliers) for r in results]
-    figure = Figure(figsize=(8, 4.5), dpi=110, layout="constrained")
-    ax = figure.subplots()
-    ax.plot(values, largest, "-", color="0.6", linewidth=1)
-    colours = {"stable": "tab:green", "marginal": "tab:blue", "unstable": "tab:red"}
-    for verdict, colour in colours.items():
-        points = [(v, size) for v, size, r in zip(values, largest, results) if r.verdict == verdict]
-        if points:
-            ax.plot(*zip(*points), "o", markersize=3.5, color=colour, label=verdict)
-    ax.axhline(1.0, color="gray", linestyle="--", linewidth=1)
-    ax.set_xlabel(parameter)
-    ax.set_ylabel("max |Floquet multiplier|")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    system = results[0].system
-    where = ", ".join(f"{name} = {_g(v)}" for name, v in results[0].start.items())
-    ax.set_title(title or f"{system.title or system.name}\n{system.name}: periodic orbit from {where}, mu = {_g(results[0].mu)}", fontsize="medium")
+    done = [point for point in points if point.result is not None]
+    failed = [point for point in points if point.result is None]
+    if not done:
+        raise ValueError("no value of the sweep has a result to plot")
+    largest = [max(abs(v) for v in point.result.floquet_multipliers) for point in done]
     if any(not math.isfinite(v) for v in largest):
         raise ValueError("a Floquet multiplier is not finite")
-    with replacing(path) as temporary:
-        figure.savefig(temporary, format="png")
+    figure = Figure(figsize=(8, 4.5), dpi=110, layout="constrained")
+    ax = figure.subplots()
+    # the line breaks at a failed value (nan), so that it does not suggest a value there
+    ordered = sorted(points, key=lambda point: point.value)
+    ax.plot([point.value for point in ordered],
+            [max(abs(v) for v in point.result.floquet_multipliers) if point.result is not None else math.nan for point in ordered],
+            "-", color="0.6", linewidth=1)
+    colours = {"stable": "tab:green", "marginal": "tab:blue", "unstable": "tab:red"}
+    for verdict, colour in colours.items():
+        shown = [(point.value, size) for point, size in zip(done, largest) if point.result.verdict == verdict]
+        if shown:
+            ax.plot(*zip(*shown), "o", markersize=3.5, color=colour, label=verdict)
+    if _log_scale(largest):
+        ax.set_yscale("log")
+    elif max(largest) - min(largest) <= FLAT_RANGE * max(largest):
+        # integration noise (1e-12) on a flat curve would fill the axis: show the level, not the noise
+        middle = (max(largest) + min(largest)) / 2
+        ax.set_ylim(middle * 0.9, middle * 1.1)
+    ax.axhline(1.0, color="gray", linestyle="--", linewidth=1)
+    for point in failed:
+        ax.axvline(point.value, color="black", linestyle=":", linewidth=0.8, alpha=0.6)
+    if failed:
+        # at |rho| = 1 on the axis, where every verdict changes: a failed value has no multiplier to place it
+        ax.plot([point.value for point in failed], [1.0] * len(failed), "x", markersize=7, color="black",
+                label=f"failed ({len(failed)} of {len(points)})")
+    ax.set_xlabel(parameter)
+    ax.set_ylabel("max |Floquet multiplier|" + (" (log scale)" if ax.get_yscale() == "log" else ""))
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    first = done[0].result
+    system = first.system
+    where = ", ".join(f"{name} = {_g(v)}" for name, v in first.start.items())
+    ax.set_title(title or f"{system.title or system.name}\n{system.name}: periodic orbit from {where}, mu = {_g(first.mu)}", fontsize="medium")
+    return figure

@@ -30,6 +30,29 @@ _TEXT_ESCAPES = {r"\textasciicircum{}": "^", r"\textasciitilde{}": "~", r"\textb
 _ALIGN = re.compile(r"\\begin\{align\*\}\n?(.*?)\n?\\end\{align\*\}", re.DOTALL)
 
 
+def _untagged(body: str) -> str:
+    """The report's right-margin notes (`\\tag*{...}`) as a last aligned column: MathJax and KaTeX refuse tags in aligned."""
+    marker = r" \tag*{"
+    pieces, start = [], 0
+    while (found := body.find(marker, start)) >= 0:
+        close = _closing_brace(body, found + len(marker) - 1)
+        pieces += [body[start:found], r" && \text{", body[found + len(marker):close], "}"]
+        start = close + 1
+    return "".join(pieces) + body[start:]
+
+
+def _closing_brace(text: str, opening: int) -> int:
+    """The index of the brace that closes the one at `opening` (escaped braces skipped)."""
+    depth = 0
+    for index in range(opening, len(text)):
+        if text[index - 1] == "\\":
+            continue
+        depth += {"{": 1, "}": -1}.get(text[index], 0)
+        if depth == 0:
+            return index
+    return len(text) - 1
+
+
 def _display(body: str) -> str:
     """A display formula every notebook frontend typesets (and pdflatex compiles)."""
     return f"$$\n\\begin{{aligned}}\n{body}\n\\end{{aligned}}\n$$"
@@ -65,7 +88,7 @@ def _formulas(block: Block, rows: tuple[Row, ...], markdown: bool) -> str:
         # MathJax sets \text{...} literally: pdflatex's escapes of prose characters would show
         for escaped, char in _TEXT_ESCAPES.items():
             body = body.replace(escaped, char)
-    return "\n".join(_display(match.group(1)) for match in _ALIGN.finditer(body))
+    return "\n".join(_display(_untagged(match.group(1))) for match in _ALIGN.finditer(body))
 
 
 def _prose_text(rows: tuple[Row, ...]) -> list[str]:

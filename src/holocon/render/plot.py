@@ -127,12 +127,12 @@ def plot_figure(solutions: Sequence[Solution], forces: bool = False) -> Any:
     return figure
 
 
-def write_plot(solutions: Sequence[Solution], path: Path, forces: bool = False) -> None:
-    """Draw the solutions (several mu overlaid) and write the PNG atomically."""
+def write_plot(solutions: Sequence[Solution], path: Path, forces: bool = False, software: str | None = None) -> None:
+    """Draw the solutions (several mu overlaid) and write the PNG atomically (`software`: its PNG Software text)."""
     with plain_text():
         figure = plot_figure(solutions, forces)
         with replacing(path) as temporary:
-            figure.savefig(temporary, format="png")
+            figure.savefig(temporary, format="png", metadata={"Software": software} if software else None)
 
 
 @contextlib.contextmanager

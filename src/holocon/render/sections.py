@@ -168,8 +168,29 @@ def accelerations_section(derivation: Derivation) -> Block:
     if is_implicit(derivation):
         return linear_system_section(derivation)
     system = derivation.system
-    rows = tuple(Relation(a, value) for a, value in zip(system.accelerations, derivation.accelerations))
-    return Block("accelerations", "Accelerations", rows)
+    values = _abbreviated(derivation, "accelerations", system.coordinate_names, derivation.accelerations)
+    rows = tuple(Relation(a, value) for a, value in zip(system.accelerations, values))
+    return Block("accelerations", "Accelerations", rows + _definitions_note(derivation, values))
+
+
+def _abbreviated(derivation: Derivation, group: str, names: Sequence[str], values: Sequence[sympy.Expr]) -> tuple[sympy.Expr, ...]:
+    """The results of one group ("accelerations", "mu_zero.multipliers", ...) in their forms through the definitions,
+    where the derivation has shorter ones (Derivation.abbreviated)."""
+    shorter = derivation.abbreviated
+    return tuple(shorter.get(f"{group}.{name}", value) for name, value in zip(names, values))
+
+
+def _definitions_note(derivation: Derivation, values: Sequence[sympy.Expr]) -> tuple[Row, ...]:
+    """A line naming the definitions the values are written in (their expressions are in the system section)."""
+    used = set().union(*(value.free_symbols for value in values)) if values else set()
+    names = {symbol.name for symbol in used}
+    written = tuple(
+        sympy.Symbol(name, real=True) for name, _ in derivation.system.definitions if name in names or f"dot({name})" in names
+    )
+    if not written:
+        return ()
+    rates = " and their time derivatives" if any(name.startswith("dot(") for name in names) else ""
+    return (Line(("written with the definitions ", written, f" of the system section{rates}")),)
 
 
 def _multiplier_rows(derivation: Derivation, values: Sequence[sympy.Expr]) -> tuple[Row, ...]:
@@ -182,7 +203,8 @@ def multipliers_section(derivation: Derivation) -> Block:
     """lambda_k on the constraint manifold."""
     if is_implicit(derivation) and derivation.multiplier_symbols:
         return Block("multipliers", "Multipliers", (Line((implicit_note(derivation),)),))
-    return Block("multipliers", "Multipliers", _multiplier_rows(derivation, derivation.multipliers))
+    values = _abbreviated(derivation, "multipliers", derivation.system.multiplier_names, derivation.multipliers)
+    return Block("multipliers", "Multipliers", _multiplier_rows(derivation, values) + _definitions_note(derivation, values))
 
 
 def constraint_forces_section(derivation: Derivation) -> Block:
@@ -192,7 +214,8 @@ def constraint_forces_section(derivation: Derivation) -> Block:
         # in the multiplier symbols they are the right-hand sides of the equations of motion already
         rows: tuple[Row, ...] = (Line((implicit_note(derivation),)),)
     else:
-        rows = tuple(Relation(Label("F", q), force) for q, force in zip(system.coordinates, derivation.constraint_forces))
+        values = _abbreviated(derivation, "constraint_forces", system.coordinate_names, derivation.constraint_forces)
+        rows = tuple(Relation(Label("F", q), force) for q, force in zip(system.coordinates, values)) + _definitions_note(derivation, values)
     return Block("constraint-forces", "Constraint forces F_i = sum_k lambda_k df_k/dq_i", rows)
 
 
@@ -207,20 +230,46 @@ def mu_zero_section(derivation: Derivation) -> Block:
     """The mu -> 0 limit of accelerations and multipliers, and the check against L0 alone."""
     system = derivation.system
     limit = derivation.mu_zero
-    rows: list[Row] = [Relation(a, value) for a, value in zip(system.accelerations, limit.accelerations)]
+    accelerations = _abbreviated(derivation, "mu_zero.accelerations", system.coordinate_names, limit.accelerations)
+    multipliers = _abbreviated(derivation, "mu_zero.multipliers", system.multiplier_names, limit.multipliers)
+    rows: list[Row] = [Relation(a, value) for a, value in zip(system.accelerations, accelerations)]
     if is_implicit(derivation):
         rows.append(Line((implicit_note(derivation),)))
     elif derivation.multiplier_symbols:
-        rows.extend(_multiplier_rows(derivation, limit.multipliers))
+        rows.extend(_multiplier_rows(derivation, multipliers))
+    rows.extend(_definitions_note(derivation, accelerations + multipliers))
     verdict = "yes" if limit.agrees_with_natural_lagrangian else "NO"
     rows.append(Line((f"agrees with the natural Lagrangian L0: {verdict}",)))
     return Block("mu-zero", "Limit mu -> 0", tuple(rows))
 
 
-def _legendre_rows(transform, note: str, name: str) -> list[Row]:
+def _implicit_legendre_rows(transform, name: str, mass_shown: bool) -> list[Row]:
+    """The implicit form of a Legendre transform: M dot(q) = p exp(-mu t) - a, H and dot(p) at those velocities."""
+    q = transform.coordinates
+    mass = transform.mass_matrix
+    where = "M as in the linear system above" if mass_shown else "M the entries below"
+    explanation = (
+        f"implicit form ({transform.reason}): the velocities dot(q) are the solution of M dot(q) = p exp(-mu t) - a,"
+        f" {where}, a = dL0/d(dot q) at dot(q) = 0; {name} and dot(p) are written in q, p, t and these velocities"
+    )
+    rows: list[Row] = [Line((explanation,))]
+    if not mass_shown:
+        rows.extend(
+            Relation(Entry("M", (q[i], q[j])), mass[i, j]) for i in range(mass.rows) for j in range(mass.cols) if mass[i, j] != 0
+        )
+    rows.extend(Relation(Entry("M dot(q)", (qi,)), rhs) for qi, rhs in zip(q, transform.velocity_rhs))
+    rows.append(Relation(sympy.Symbol(name), transform.hamiltonian, note="p.dot(q) - L at M dot(q) = p exp(-mu t) - a"))
+    for e in transform.equations:
+        rows.append(Relation(sympy.Symbol(f"dot({e.momentum.name})"), e.momentum_rate, tag=e.coordinate))
+    return rows
+
+
+def _legendre_rows(transform, note: str, name: str, mass_shown: bool = False) -> list[Row]:
     """Velocities in canonical variables, the Hamiltonian `name` and Hamilton's equations of a holocon.symbolic.canonical.Legendre."""
     if transform is None:
         return [Line((note,))]
+    if getattr(transform, "implicit", False):
+        return _implicit_legendre_rows(transform, name, mass_shown)
     rows: list[Row] = [
         Relation(sympy.Symbol(f"dot({q.name})"), v, note="from the momenta")
         for q, v in zip(transform.coordinates, transform.velocities)
@@ -232,12 +281,19 @@ def _legendre_rows(transform, note: str, name: str) -> list[Row]:
     return rows
 
 
+def _mass_shown(derivation: Derivation, transform) -> bool:
+    """Whether an implicit transform's M is the derivation's, printed already in the linear-system section."""
+    mass = getattr(transform, "mass_matrix", None)
+    return is_implicit(derivation) and mass is not None and mass.shape == derivation.mass_matrix.shape \
+        and mass == derivation.mass_matrix
+
+
 def hamiltonian_section(derivation: Derivation) -> Block | None:
     """H(q, p, t) = sum p dot(q) - L and Hamilton's equations dot(p) = -dH/dq + exp(mu t) Q + sum lambda_k df_k/dq."""
     if derivation.canonical is None:
         return None
     hamiltonian = derivation.canonical.hamiltonian
-    rows = _legendre_rows(hamiltonian.transform, hamiltonian.note, "H")
+    rows = _legendre_rows(hamiltonian.transform, hamiltonian.note, "H", _mass_shown(derivation, hamiltonian.transform))
     if hamiltonian.transform is not None and hamiltonian.note:
         rows.append(Line((hamiltonian.note,)))  # e.g. why the multipliers are not in canonical variables
     for symbol, value in zip(derivation.multiplier_symbols, hamiltonian.multipliers):
@@ -263,7 +319,7 @@ def reduced_section(derivation: Derivation) -> Block | None:
         rows.append(Line((reduced.note,)))  # why the accelerations are missing
     if reduced.hamiltonian is not None:
         rows.extend(Relation(Label("p", q), p) for q, p in zip(reduced.hamiltonian.coordinates, reduced.hamiltonian.momenta))
-    rows.extend(_legendre_rows(reduced.hamiltonian, reduced.hamiltonian_note, "H_red"))
+    rows.extend(_legendre_rows(reduced.hamiltonian, reduced.hamiltonian_note, "H_red", _mass_shown(derivation, reduced.hamiltonian)))
     return Block("reduced", title, tuple(rows))
 
 

@@ -27,6 +27,7 @@ HEADING_STYLE = "bold cyan"
 NOTE_STYLE = "dim"
 INDENT = "  "
 PLAIN_WIDTH = 100  # prose is wrapped here; expressions stay on one line, greppable
+NOTE_COLUMN = 72  # notes are aligned after bodies up to this wide
 
 
 def clean_text(text: str) -> str:
@@ -77,7 +78,9 @@ def _tag_width(block: Block) -> int:
 def plain_block(block: Block) -> str:
     """One section as plain ASCII lines: the title underlined, then one row a line."""
     rows = [_plain_row(row, _tag_width(block)) for row in block.rows]
-    column = max((len(body) for body, note in rows if note), default=0)
+    # Notes line up after the short bodies only: one long expression must not push every note (and pad every
+    # line with spaces) hundreds of columns to the right. A longer body has its note right after it.
+    column = max((len(body) for body, note in rows if note and len(body) <= NOTE_COLUMN), default=0)
     lines = [block.title, "-" * len(block.title)]
     lines += [f"{body.ljust(column)}    ({note})" if note else body for body, note in rows]
     return "\n".join(lines) + "\n"

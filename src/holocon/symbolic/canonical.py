@@ -15,6 +15,12 @@ The energy balance follows from the equations divided by exp(mu t) (E_i = Q_i + 
 
 using sum_i J_ki qd_i = -df_k/dt|explicit on the motion; Lambda_k = lambda_k exp(-mu t).
 
+Where derive leaves the accelerations implicit (the mass-matrix form), so is the inversion of M, unless M is
+diagonal: with L0 = qd.M.qd/2 + a.qd + L0(q, 0, t), the velocities are left as the solution of
+M dot(q) = p exp(-mu t) - a, H = p.dot(q)/2 - exp(mu t) (a.dot(q)/2 + L0(q, 0, t)) and
+dot(p_i) = exp(mu t) (dL0/dq_i + Q_i) + sum_k lambda_k df_k/dq_i at those velocities (Legendre.implicit).
+Without constraints the reduced system is then the system itself, taken from the derivation.
+
 Every part has a bounded effort: simplifications are skipped where their inputs are large (derive's
 size estimates; the expression is then printed as formed, which is correct), the exact solves of the
 Legendre transforms are estimated first like derive's, and each part (the Hamiltonian, the reduced
@@ -55,6 +61,7 @@ from holocon.symbolic.derive import (
     velocity_derivatives,
     velocity_hessian,
 )
+from holocon.symbolic.kinematics import velocity_degree
 from holocon.symbolic.simplify import CANCEL_MAX_OPS, cancel_fraction, factor_terms, has_denominator, shortest, tidy
 
 SPLIT_MAX_OPS = 400  # by_growth expands; above this size the tidied expression is kept whole
@@ -92,8 +99,15 @@ class Legendre:
     momentum_symbols: tuple[sympy.Symbol, ...]  # p_<coordinate>
     momenta: tuple[sympy.Expr, ...]  # p_i = dL/d(dot(q_i)) in (q, dot(q), t)
     velocities: tuple[sympy.Expr, ...]  # dot(q_i) in (q, p, t)
-    hamiltonian: sympy.Expr  # H(q, p, t)
+    hamiltonian: sympy.Expr  # H(q, p, t); in the implicit form H(q, p, dot(q), t) at the velocities solving the system below
     equations: tuple[HamiltonEquation, ...]
+    # The implicit form (implicit=True), where the inversion of M is left undone: `velocities` is empty, the
+    # velocities dot(q) are the solution of mass dot(q) = velocity_rhs (= p exp(-mu t) - dL0/d(dot q) at dot(q) = 0),
+    # and H and dot(p) are written in q, p, t and those velocities (dot(q_i) = dH/dp_i is dot(q_i) itself).
+    implicit: bool = False
+    mass_matrix: sympy.Matrix | None = None  # M of the implicit form: d2 L0/d(dot q)2
+    velocity_rhs: tuple[sympy.Expr, ...] = ()
+    reason: str = ""  # why the form is implicit
 
 
 @dataclass(frozen=True)
@@ -197,8 +211,26 @@ def _effort(derivation: Derivation) -> Effort:
 
     The three parts simplify the same expressions again (half of the disk's calls).
     """
-    chosen = EXPLICIT_EFFORT if derivation.form == "explicit" else MASS_MATRIX_EFFORT
-    return Effort(remembering(chosen.full), remembering(chosen.light))
+    if derivation.form == "explicit":
+        return Effort(remembering(EXPLICIT_EFFORT.full), remembering(EXPLICIT_EFFORT.light))
+    settled = _settled(_cheap)  # one memo for both: they are the same function
+    return Effort(settled, settled)
+
+
+def _settled(simplifier: Callable[[sympy.Expr], sympy.Expr]) -> Callable[[sympy.Expr], sympy.Expr]:
+    """`simplifier` remembering its results, each also as its own result: factor_terms of a factored expression
+    is that expression, and the energy balance passes its factored parts through again (h, dh/dt)."""
+    memo: dict[sympy.Expr, sympy.Expr] = {}
+
+    def remembered(expr: sympy.Expr) -> sympy.Expr:
+        expr = as_expr(expr)
+        if expr not in memo:
+            result = simplifier(expr)
+            memo[expr] = result
+            memo.setdefault(result, result)
+        return memo[expr]
+
+    return remembered
 
 
 def momentum_symbol(coordinate: sympy.Symbol) -> sympy.Symbol:
@@ -207,9 +239,13 @@ def momentum_symbol(coordinate: sympy.Symbol) -> sympy.Symbol:
 
 
 def by_growth(
-    expr: sympy.Expr, time: sympy.Symbol, mu: sympy.Expr, simplifier: Callable[[sympy.Expr], sympy.Expr] = tidy
+    expr: sympy.Expr, time: sympy.Symbol, mu: sympy.Expr, simplifier: Callable[[sympy.Expr], sympy.Expr] = tidy,
+    expand_products: bool = True,
 ) -> sympy.Expr:
-    """Collect an expression by its factors exp(k mu t) (exp(-mu t) T + exp(mu t) V), each coefficient tidied."""
+    """Collect an expression by its factors exp(k mu t) (exp(-mu t) T + exp(mu t) V), each coefficient tidied.
+
+    expand_products=False keeps a product exp(k mu t) X whole (X simplified as it is) instead of expanding it.
+    """
     expr = as_expr(expr)
     if expr.is_Atom or mu == 0:
         return simplifier(expr)
@@ -220,10 +256,17 @@ def by_growth(
     marked = expr.xreplace({e: growth**rate for e, rate in rates.items() if not rate.has(time)})
     # G**k times one fraction (the velocities in canonical variables) needs no expand, which would split the fraction
     # into a sum of fractions over its denominator for the simplifier to join again
-    groups = _growth_groups([marked], growth) if _is_one_fraction(marked) else None
+    whole = _is_one_fraction(marked) or (not expand_products and marked.is_Mul)
+    groups = _growth_groups([marked], growth) if whole else None
     if groups is None:
         if operation_count(marked) > SPLIT_MAX_OPS:
-            return simplifier(expr)
+            # a large product exp(k mu t) X (the mass-matrix form's energy function and its rate) splits without
+            # expand: simplifying X alone, not exp(k mu t) X again after X was simplified
+            groups = _growth_groups([marked], growth) if marked.is_Mul else None
+            if groups is None:
+                return simplifier(expr)
+            ordered = sorted(groups.items(), key=lambda item: str(item[0]))
+            return sympy.Add(*[sympy.exp(power * mu * time) * simplifier(c) for power, c in ordered])
         groups = _growth_groups(sympy.Add.make_args(sympy.expand(marked)), growth)
         if groups is None:
             return simplifier(expr)
@@ -288,8 +331,14 @@ def _legendre(
     forces: Sequence[sympy.Expr],
     constraint_terms: Sequence[sympy.Expr],
     effort: Effort = EXPLICIT_EFFORT,
+    implicit: str = "",
+    mass: sympy.Matrix | None = None,
 ) -> Legendre | str:
-    """Legendre transform of L = L0 exp(mu t) in the given coordinates, or the reason it is not explicit."""
+    """Legendre transform of L = L0 exp(mu t) in the given coordinates, or the reason there is none.
+
+    `implicit` (a reason) asks for the implicit form unless M is diagonal; it is also chosen where the inversion
+    is estimated too large. `mass` is M = d2 L0/d(dot q)2 where the caller has it already.
+    """
     t = system.time
     n = len(coordinates)
     grow = sympy.exp(mu * t)
@@ -298,20 +347,25 @@ def _legendre(
     if clash:
         return clash
     first = velocity_derivatives(lagrangian0, velocities)
-    mass = velocity_hessian(first, velocities)
+    mass = velocity_hessian(first, velocities) if mass is None else mass
     if mass.has(*velocities):
         return "the momenta are not linear in the velocities (L0 is not quadratic in them): no explicit Legendre transform"
-    estimate = solve_estimate(mass)
-    if estimate > EXPLICIT_MAX_TERMS:
-        return (
-            f"the exact inversion of the {n} x {n} mass matrix is estimated at {estimate:,} terms > {EXPLICIT_MAX_TERMS:,}:"
-            " the Legendre transform is left implicit (p = exp(mu t) dL0/d(dot q))"
-        )
+    if implicit and mass.is_diagonal():
+        implicit = ""  # inverting a diagonal M is a division per entry: nothing to leave implicit
+    if not implicit:
+        estimate = solve_estimate(mass)
+        if estimate > EXPLICIT_MAX_TERMS:
+            implicit = f"the exact inversion of the {n} x {n} mass matrix is estimated at {estimate:,} terms > {EXPLICIT_MAX_TERMS:,}"
     rank = generic_rank(mass)
     if rank < n:
         return (
             f"the Lagrangian is singular (d2L0/d(dot(q))2 has rank {rank} < {n}): the momenta do not determine the"
             " velocities, so there is no Hamiltonian in these coordinates"
+        )
+    if implicit:
+        return _implicit_legendre(
+            lagrangian0, t, mu, coordinates, velocities, momentum_symbols, first, mass, forces, constraint_terms, effort,
+            implicit,
         )
     at_rest = {qd: 0 for qd in velocities}
     linear = sympy.Matrix([derivative.xreplace(at_rest) for derivative in first])
@@ -360,6 +414,44 @@ def _legendre(
     return Legendre(tuple(coordinates), momentum_symbols, momenta, canonical_velocities, hamiltonian, equations)
 
 
+def _implicit_legendre(
+    lagrangian0: sympy.Expr,
+    t: sympy.Symbol,
+    mu: sympy.Expr,
+    coordinates: Sequence[sympy.Symbol],
+    velocities: Sequence[sympy.Symbol],
+    momentum_symbols: tuple[sympy.Symbol, ...],
+    first: Sequence[sympy.Expr],
+    mass: sympy.Matrix,
+    forces: Sequence[sympy.Expr],
+    constraint_terms: Sequence[sympy.Expr],
+    effort: Effort,
+    reason: str,
+) -> Legendre:
+    """The Legendre transform with M dot(q) = p exp(-mu t) - a left unsolved: H and dot(p) in q, p, t and dot(q).
+
+    With L0 = qd.M.qd/2 + a.qd + L0(q, 0, t) and M qd = s - a (s = p exp(-mu t)), qd.M.qd = qd.(s - a), so
+    H = exp(mu t) (s.qd - L0) = p.qd/2 - exp(mu t) (a.qd/2 + L0(q, 0, t)): no inverse and no product of fractions.
+    dot(p_i) = -dH/dq_i at fixed p is exp(mu t) dL0/dq_i at the same velocities (the Legendre duality).
+    """
+    grow = sympy.exp(mu * t)
+    at_rest = {qd: 0 for qd in velocities}
+    linear = [effort.light(derivative.xreplace(at_rest)) for derivative in first]
+    rest = lagrangian0.xreplace(at_rest)
+    kinetic_half = sum((p * qd for p, qd in zip(momentum_symbols, velocities)), sympy.Integer(0)) / 2
+    rest_part = effort.full(sum((a * qd for a, qd in zip(linear, velocities)), sympy.Integer(0)) / 2 + rest)
+    hamiltonian = kinetic_half - grow * rest_part
+    equations = tuple(
+        HamiltonEquation(q, p, qd, grow * effort.light(sympy.diff(lagrangian0, q) + force) + constraint_term)
+        for q, qd, p, force, constraint_term in zip(coordinates, velocities, momentum_symbols, forces, constraint_terms)
+    )
+    momenta = tuple(grow * sympy.factor_terms(derivative) for derivative in first)
+    velocity_rhs = tuple(p * sympy.exp(-mu * t) - a for p, a in zip(momentum_symbols, linear))
+    return Legendre(
+        tuple(coordinates), momentum_symbols, momenta, (), hamiltonian, equations, True, mass, velocity_rhs, reason,
+    )
+
+
 def solve_estimate(mass: sympy.Matrix) -> int:
     """Estimated terms of inverting a mass matrix exactly (derive.explicit_estimate's measure, for M qd = s - a)."""
     return permanent_size(term_counts(mass))
@@ -375,7 +467,7 @@ def _hamiltonian(derivation: Derivation, effort: Effort | None = None) -> Hamilt
     ]
     transform = _legendre(
         system, system.lagrangian0, derivation.mu, system.coordinates, system.velocities, system.forces, terms,
-        effort,
+        effort, _implicit_request(derivation), derivation.mass_matrix,
     )
     if isinstance(transform, str):
         return Hamiltonian(None, (), transform)
@@ -385,6 +477,13 @@ def _hamiltonian(derivation: Derivation, effort: Effort | None = None) -> Hamilt
     velocity_of = dict(zip(system.velocities, transform.velocities))
     multipliers = tuple(effort.light(lam.xreplace(velocity_of)) for lam in derivation.multipliers)
     return Hamiltonian(transform, multipliers)
+
+
+def _implicit_request(derivation: Derivation) -> str:
+    """Why the canonical part leaves M uninverted, where derive left the accelerations implicit; else ""."""
+    if derivation.form == "explicit":
+        return ""
+    return "M is not inverted, as the accelerations are not (mass-matrix form)"
 
 
 def _not_reduced(system: System, independent: tuple[sympy.Symbol, ...]) -> Reduced:
@@ -399,12 +498,34 @@ def _not_reduced(system: System, independent: tuple[sympy.Symbol, ...]) -> Reduc
     )
 
 
-def _reduced(derivation: Derivation, effort: Effort | None = None, seconds: float | None = None) -> Reduced:
+def _reduced(
+    derivation: Derivation, effort: Effort | None = None, seconds: float | None = None, whole: Legendre | None = None,
+) -> Reduced:
     system = derivation.system
     kin = Kinematics.of(system)
     t, mu = system.time, derivation.mu
     grow = sympy.exp(mu * t)
     effort = effort or _effort(derivation)
+    implicit_request = _implicit_request(derivation)
+    if not system.constraints and implicit_request:
+        # The reduced system is the system: its equations are derive's, and its Hamiltonian (also implicit, as
+        # the accelerations are) the whole system's; forming them again was most of the canonical part.
+        transform = whole if whole is not None else _legendre(
+            system, system.lagrangian0, mu, system.coordinates, system.velocities, system.forces,
+            [sympy.Integer(0)] * len(system.coordinates), effort, implicit_request, derivation.mass_matrix,
+        )
+        return Reduced(
+            True,
+            "no constraints: the reduced system is the system itself; its accelerations are left implicit, as the"
+            " derivation's (mass-matrix form)",
+            system.coordinates,
+            frozen_mapping(),
+            derivation.lagrangian,
+            derivation.equations,
+            (),
+            None if isinstance(transform, str) else transform,
+            transform if isinstance(transform, str) else "",
+        )
     if not system.constraints:
         independent, dependent = system.coordinates, {}
     elif not derivation.dependent_velocities:
@@ -443,10 +564,13 @@ def _reduced(derivation: Derivation, effort: Effort | None = None, seconds: floa
                 accelerations = ()
     if not bound.finished:
         return Reduced(False, unfinished("the reduced system", seconds), derivation.independent, frozen_mapping(dependent))
-    with within(seconds) as bound:
-        transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n, effort)
-    if not bound.finished:
-        transform = unfinished("the reduced Hamiltonian", seconds)
+    if not system.constraints and whole is not None:
+        transform: Legendre | str = whole  # without constraint terms, the whole system's transform is the reduced one
+    else:
+        with within(seconds) as bound:
+            transform = _legendre(system, lagrangian0, mu, q_ind, qd_ind, forces, [sympy.Integer(0)] * n, effort, implicit_request)
+        if not bound.finished:
+            transform = unfinished("the reduced Hamiltonian", seconds)
     note = "no constraints: the reduced system is the system itself" if not system.constraints else (
         "the constraints solved for " + ", ".join(f"{q.name} = {to_text(value)}" for q, value in dependent.items())
     )
@@ -473,7 +597,16 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
     lagrangian0 = system.lagrangian0
     light = (effort or _effort(derivation)).light
     momenta0 = velocity_derivatives(lagrangian0, qd)
+    # T homogeneous of degree 2 and V free of the velocities: sum dot(q) dL0/d(dot q) = 2 T and h0 = T + V exactly
+    quadratic = (
+        system.kinetic is not None and lagrangian0 == system.kinetic - (system.potential or 0)
+        and not as_expr(system.potential or 0).has(*qd) and velocity_degree(system.kinetic, qd) == 2
+    )
+    velocity_sum = sum((v * p for v, p in zip(qd, momenta0)), sympy.Integer(0))
     h0 = energy_function(lagrangian0, qd, momenta0)
+    if quadratic and derivation.form != "explicit":
+        # in the mass-matrix form (simplified only by factor_terms), the short forms instead of the formed ones
+        velocity_sum, h0 = 2 * system.kinetic, system.kinetic + (system.potential or 0)
     if system.kinetic is not None:
         kinetic, potential = system.kinetic, system.potential if system.potential is not None else sympy.Integer(0)
         energy, source = kinetic + potential, "T + V"
@@ -491,19 +624,25 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
     multipliers = derivation.multipliers if solved else derivation.multiplier_symbols
     constraint_sum = sum((lam * ft for lam, ft in zip(multipliers, explicit)), sympy.Integer(0))
     symbol_sum = sum((lam * ft for lam, ft in zip(derivation.multiplier_symbols, explicit)), sympy.Integer(0))
-    dissipation = put(-mu * sum((v * p for v, p in zip(qd, momenta0)), sympy.Integer(0)))
+    dissipation = put(-mu * velocity_sum)
     forces = put(sum((force * v for force, v in zip(system.forces, qd)), sympy.Integer(0)))
     constraints = put(sympy.expand(-sympy.exp(-mu * t) * constraint_sum))
     explicit_time = put(-sympy.diff(lagrangian0, t))
     remainder = sympy.Integer(0)
     difference = energy - h0
-    if sympy.expand(difference) != 0:
+    if not quadratic and sympy.expand(difference) != 0:
         rate = total_derivative(difference, t, q, qd, system.accelerations)
         remainder = put(rate.xreplace(dict(zip(system.accelerations, derivation.accelerations))) if solved else rate)
     total = light(dissipation + forces + constraints + explicit_time + remainder)
-    h_explicit = by_growth(put(-sympy.diff(grow * lagrangian0, t)), t, mu, light)
-    h_forces = by_growth(grow * forces, t, mu, light)
-    h_constraints = by_growth(put(-constraint_sum), t, mu, light)
+    # the mass-matrix form's parts are large: exp(mu t) X is kept a product, not expanded to be collected again
+    expand_products = solved
+
+    def grouped(expr: sympy.Expr) -> sympy.Expr:
+        return by_growth(expr, t, mu, light, expand_products)
+
+    h_explicit = grouped(put(-sympy.diff(grow * lagrangian0, t)))
+    h_forces = grouped(grow * forces)
+    h_constraints = grouped(put(-constraint_sum))
     return EnergyBalance(
         source=source,
         kinetic=kinetic,
@@ -512,15 +651,15 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
         dissipation=dissipation,
         forces=forces,
         constraints=constraints,
-        constraints_in_multipliers=by_growth(-sympy.exp(-mu * t) * symbol_sum, t, mu, light),
+        constraints_in_multipliers=grouped(-sympy.exp(-mu * t) * symbol_sum),
         explicit_time=explicit_time,
         remainder=remainder,
         rate=total,
-        energy_function=by_growth(grow * h0, t, mu, light),
+        energy_function=grouped(grow * h0),
         energy_function_explicit_time=h_explicit,
         energy_function_forces=h_forces,
         energy_function_constraints=h_constraints,
-        energy_function_rate=by_growth(h_explicit + h_forces + h_constraints, t, mu, light),
+        energy_function_rate=grouped(h_explicit + h_forces + h_constraints),
     )
 
 
@@ -543,7 +682,8 @@ def canonical(derivation: Derivation, seconds: float | None = SECTION_SECONDS) -
         hamiltonian = _hamiltonian(derivation, effort)
     if not bound.finished:
         hamiltonian = Hamiltonian(None, (), unfinished("the Hamiltonian", seconds))
-    reduced = _reduced(derivation, effort, seconds)  # its equations and its Hamiltonian are bounded separately
+    # its equations and its Hamiltonian are bounded separately
+    reduced = _reduced(derivation, effort, seconds, hamiltonian.transform)
     with within(seconds) as bound:
         energy = _energy(derivation, effort)
     if not bound.finished:

@@ -33,17 +33,21 @@ This module assembles the Derivation; the names other modules import from it are
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import sympy
 
+from holocon.budget import Budgets, Pool, Profile, cpu_limit, timed
 from holocon.errors import DerivationError
 from holocon.io.expr import exact_number
 from holocon.io.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
-from holocon.symbolic.calculus import derivative_matrix
+from holocon.symbolic.abbreviate import with_abbreviations
+from holocon.symbolic.calculus import derivative_matrix, operation_count
 from holocon.symbolic.kinematics import (  # noqa: F401  (re-exported)
     Kinematics,
     Reduction,
@@ -62,18 +66,27 @@ from holocon.symbolic.routes import (  # noqa: F401  (re-exported)
     SchurSolution,
     explicit_estimate,
     reduced_solve,
+    schur_plain,
     schur_results,
     solve_exactly,
     solve_schur_on_manifold,
     term_counts,
 )
-from holocon.symbolic.simplify import shortest, tidy, tidy_fraction
+from holocon.symbolic.simplify import reduced_lagrangian, shortest, tidy, tidy_fraction
 from holocon.symbolic.solvability import check_solvable
 
 # The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
 # form unless explicit=True: the shipped systems estimate at most ~10,000 (the Cartesian double pendulum
 # 8,064); the 3-link Cartesian chain, whose exact solve took minutes, 580,608; the rigid triangle 3,265,920.
 EXPLICIT_MAX_TERMS = 50_000
+
+# The explicit accelerations and multipliers, as solved and written on the manifold, are given only while their
+# operation count is at most this many times that of the linear system they solve (M, J, forcing and bias):
+# beyond it the solved form says the same as the linear system in far more text (benchmarks/README.md has the
+# ratios of the shipped systems), and its simplification and printing cost more than the solve.
+EXPLICIT_MAX_RATIO = 40
+
+T = TypeVar("T")
 
 
 def _forcing(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr]) -> sympy.Matrix:
@@ -95,9 +108,28 @@ def implicit_reason(derivation: Derivation) -> str:
         derivation.mass_matrix, derivation.forcing, derivation.constraint_jacobian, derivation.constraint_bias, dependent,
     )
     route = "the reduced equations" if dependent is not None else "the linear system"
+    if derivation.explicit_operations is not None:
+        return (
+            f"the exact solve of {route} gives accelerations and multipliers of {derivation.explicit_operations:,} operations,"
+            f" more than {EXPLICIT_MAX_RATIO} x the {linear_operations(derivation):,} of the linear system"
+        )
+    if derivation.solve_budget is not None:
+        return (
+            f"the exact solve of {route} (estimated at {estimate:,} terms) ran past its budget of {derivation.solve_budget:g} s"
+            " of CPU time"
+        )
     if estimate > EXPLICIT_MAX_TERMS:
         return f"the exact solve of {route} is estimated at {estimate:,} terms > {EXPLICIT_MAX_TERMS:,}"
     return f"the exact solve of {route} is estimated at {estimate:,} terms; mass-matrix form requested"
+
+
+def linear_operations(derivation: Derivation) -> int:
+    """The operation count of the mass-matrix form: M, J, forcing and bias."""
+    return _operations(derivation.mass_matrix, derivation.constraint_jacobian, derivation.forcing, derivation.constraint_bias)
+
+
+def _operations(*parts: Sequence[sympy.Expr] | sympy.Matrix) -> int:
+    return sum(operation_count(entry) for part in parts for entry in part)
 
 
 def _vanishes(matrix: sympy.Matrix) -> bool:
@@ -118,30 +150,105 @@ def check_system(system: System) -> None:
     check_solvable(system, *_mass_and_jacobian(system, velocity_derivatives(system.lagrangian0, system.velocities)))
 
 
-def derive(system: System, mu: float | None = None, explicit: bool | None = None) -> Derivation:
+def derive(
+    system: System, mu: float | None = None, explicit: bool | None = None, budgets: Budgets | None = None,
+    profile: Profile | None = None,
+) -> Derivation:
     """Derive equations of motion, accelerations, multipliers, momenta and the mu -> 0 limit.
 
-    explicit=None solves for the accelerations exactly where explicit_estimate is at most EXPLICIT_MAX_TERMS
-    and gives the mass-matrix form above; True or False forces one or the other.
+    explicit=None solves for the accelerations exactly where explicit_estimate is at most EXPLICIT_MAX_TERMS and
+    the solve finishes within budgets.solve CPU seconds, and gives the mass-matrix form otherwise; True forces the
+    exact solve (no budget), False the mass-matrix form. The simplifications of the results share budgets.simplify
+    CPU seconds; past it the remaining results are kept as solved (correct, longer). `profile` collects the
+    seconds of each step.
     """
+    budgets = Budgets() if budgets is None else budgets
+    pool = Pool(budgets.simplify)
     system = as_system(system)
-    kin = Kinematics.of(system)
-    momenta0 = velocity_derivatives(system.lagrangian0, kin.qd)
-    mass0, jacobian = _mass_and_jacobian(system, momenta0)
-    check_solvable(system, mass0, jacobian)
-    bias = _constraint_bias(system, kin, jacobian)
-    manifold = choose_manifold(system, kin, jacobian)
-    dependent = dependent_columns(manifold, kin)
-    equations_e, forcing, agrees = _equations_over_growth(system, kin, momenta0, mass0)
-    linear = _Linear(mass0, forcing, jacobian, bias, tuple(sympy.expand(entry) for entry in bias), manifold, dependent)
-    multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
-    # estimated on the stored (expanded) bias, as implicit_reason estimates it again
-    within_bound = explicit is not False and explicit_estimate(mass0, forcing, jacobian, linear.constraint_bias, dependent) <= EXPLICIT_MAX_TERMS
+    with timed(profile, "equations"):  # the Lagrangian's shortest form, which every later step starts from
+        system = _simplified(pool, lambda: _with_reduced_lagrangian(system), lambda: system)
+    with timed(profile, "equations"):
+        kin = Kinematics.of(system)
+        momenta0 = velocity_derivatives(system.lagrangian0, kin.qd)
+        mass0, jacobian = _mass_and_jacobian(system, momenta0)
+    with timed(profile, "solvability checks"):
+        check_solvable(system, mass0, jacobian)
+    with timed(profile, "equations"):
+        bias = _constraint_bias(system, kin, jacobian)
+    with timed(profile, "manifold"):
+        manifold = choose_manifold(system, kin, jacobian)
+        dependent = dependent_columns(manifold, kin)
+    with timed(profile, "equations"):
+        equations_e, forcing, agrees = _equations_over_growth(system, kin, momenta0, mass0)
+        linear = _Linear(mass0, forcing, jacobian, bias, tuple(sympy.expand(entry) for entry in bias), manifold, dependent)
+        multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
+    with timed(profile, "size estimate"):
+        # estimated on the stored (expanded) bias, as implicit_reason estimates it again
+        within_bound = explicit is not False and explicit_estimate(mass0, forcing, jacobian, linear.constraint_bias, dependent) <= EXPLICIT_MAX_TERMS
+    forced = explicit is True
     if explicit is None:
         explicit = within_bound
-    solution = _explicit_solution(system, kin, linear, within_bound) if explicit else _Solution()
-    derivation = _assemble(system, kin, linear, equations_e, multiplier_symbols, momenta0, solution, agrees, explicit)
+    solution, ran_past, too_long = _Solution(), None, None
+    if explicit:
+        limit = None if forced else EXPLICIT_MAX_RATIO * _linear_size(linear)
+        solved = _explicit_solution(system, kin, linear, within_bound, None if forced else budgets.solve, pool, profile, limit)
+        if solved is None:  # the solve ran past its budget: the mass-matrix form, with the note saying so
+            explicit, ran_past = False, budgets.solve
+        elif isinstance(solved, int):  # the solved form is far longer than the linear system
+            explicit, too_long = False, solved
+        else:
+            solution = solved
+    derivation = _assemble(system, kin, linear, equations_e, multiplier_symbols, momenta0, solution, agrees, explicit, ran_past)
+    if too_long is not None:
+        derivation = dataclasses.replace(derivation, explicit_operations=too_long)
+    with timed(profile, "simplify"):
+        derivation = _abbreviated(derivation, pool)
+    if profile is not None and pool.exhausted:
+        profile.notes.append(f"the simplifications ran past their budget of {budgets.simplify:g} s: later results are kept as solved")
+    if profile is not None and ran_past is not None:
+        profile.notes.append(f"the exact solve ran past its budget of {ran_past:g} s: mass-matrix form")
     return with_mu(derivation, mu) if mu is not None else derivation
+
+
+def _abbreviated(derivation: Derivation, pool: Pool) -> Derivation:
+    """with_abbreviations within what is left of the simplify budget; the derivation as it is where that runs out."""
+    left = pool.left()
+    if left == 0:
+        return derivation
+    with cpu_limit(left) as spent:
+        abbreviated = with_abbreviations(derivation)
+    pool.used += spent.used
+    if not spent.finished:
+        pool.exhausted = True
+        return derivation
+    return abbreviated
+
+
+def _with_reduced_lagrangian(system: System) -> System:
+    """The system with T, V (or L0) in their shortest trigonometric form (reduced_lagrangian), as derive uses them."""
+    velocities = system.velocities
+    if system.kinetic is None:
+        return dataclasses.replace(system, lagrangian0=reduced_lagrangian(system.lagrangian0, velocities))
+    kinetic = reduced_lagrangian(system.kinetic, velocities)
+    potential = None if system.potential is None else reduced_lagrangian(system.potential, velocities)
+    if kinetic is system.kinetic and potential is system.potential:
+        return system
+    return dataclasses.replace(system, kinetic=kinetic, potential=potential, lagrangian0=kinetic - (potential or 0))
+
+
+def _simplified(pool: Pool, simplify: Callable[[], T], fallback: Callable[[], T]) -> T:
+    """simplify() within what is left of the pool, else fallback() (the correct result as solved, cheap)."""
+    left = pool.left()
+    if left == 0:  # spent by the simplifications before: this one is cut too
+        pool.exhausted = True
+        return fallback()
+    with cpu_limit(left) as spent:
+        value = simplify()
+    pool.used += spent.used
+    if not spent.finished:
+        pool.exhausted = True
+        return fallback()
+    return value
 
 
 @dataclass(frozen=True)
@@ -197,29 +304,55 @@ def _equations_over_growth(
     return equations_e, forcing, agrees
 
 
-def _explicit_solution(system: System, kin: Kinematics, linear: _Linear, within_bound: bool) -> _Solution:
-    """The accelerations, multipliers and constraint forces solved exactly on the manifold, and their mu = 0 limits."""
+def _linear_size(linear: _Linear) -> int:
+    """The operation count of M, J, forcing and bias as derive stores them (linear_operations of the Derivation)."""
+    return _operations(linear.mass, linear.jacobian, linear.forcing, linear.constraint_bias)
+
+
+def _explicit_solution(
+    system: System, kin: Kinematics, linear: _Linear, within_bound: bool, seconds: float | None, pool: Pool,
+    profile: Profile | None, limit: int | None = None,
+) -> _Solution | int | None:
+    """The accelerations, multipliers and constraint forces solved exactly on the manifold, and their mu = 0 limits.
+
+    The solve runs within `seconds` of CPU time (None: unbounded) and gives None past it; each simplification of
+    its results within what is left of `pool`, past which the results are kept as solved. Where the results on
+    the manifold, before simplification, exceed `limit` operations, their count is returned instead.
+    """
     mu_symbol, grow = system.mu, sympy.exp(system.mu * kin.time)
     mass0, jacobian, manifold = linear.mass, linear.jacobian, linear.manifold
     n, m = len(kin.q), jacobian.rows
-    # the manifold route cancels in the field as it goes: only within the bound (forced above it, the gcds of
-    # the rigid triangle's 3 x 3 solve ran for minutes; the fraction-free _solve_schur keeps them out)
-    schur = (
-        solve_schur_on_manifold(mass0, linear.forcing, jacobian, linear.bias, manifold.polynomial_constraints, manifold.state)
-        if within_bound and linear.dependent is None and m >= 2 and mass0.is_diagonal() else None
-    )
-    if schur is None:
-        solved = [manifold.apply(value, kin.q) for value in solve_exactly(mass0, linear.forcing, jacobian, linear.bias, linear.dependent)]
-        limits = [tidy(value.subs(mu_symbol, 0)) for value in solved]
-        scaled_forces = [
-            tidy(sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0))) for i in range(n)
-        ]
-    else:
-        solved, limits = schur_results(schur, mu_symbol)
-        scaled_forces = [  # as with the accelerations: the one fraction, or the sum that holds the Lambda_k whole
-            shortest([tidy_fraction(force), sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0))])
-            for i, force in enumerate(schur.constraint_forces)
-        ]
+    with timed(profile, "solve"), cpu_limit(seconds) as spent:
+        # the manifold route cancels in the field as it goes: only within the bound (forced above it, the gcds of
+        # the rigid triangle's 3 x 3 solve ran for minutes; the fraction-free _solve_schur keeps them out)
+        schur = (
+            solve_schur_on_manifold(mass0, linear.forcing, jacobian, linear.bias, manifold.polynomial_constraints, manifold.state)
+            if within_bound and linear.dependent is None and m >= 2 and mass0.is_diagonal() else None
+        )
+        raw = None if schur is not None else solve_exactly(mass0, linear.forcing, jacobian, linear.bias, linear.dependent)
+    if not spent.finished:
+        return None
+    with timed(profile, "simplify"):
+        if schur is None:
+            # tidy, then the reduction modulo the constraints (the dearer step): where the budget runs out in the
+            # reduction, the tidied result is kept
+            on_manifold = [manifold.substitute(value) for value in raw]
+            if limit is not None and (size := _operations(on_manifold)) > limit:
+                return size
+            tidied = [_simplified(pool, lambda v=value: tidy(v), lambda v=value: v) for value in on_manifold]
+            solved = [_simplified(pool, lambda v=value: manifold.reduce(v, kin.q), lambda v=value: v) for value in tidied]
+            limits = [
+                _simplified(pool, lambda v=value: tidy(v.subs(mu_symbol, 0)), lambda v=value: v.subs(mu_symbol, 0)) for value in solved
+            ]
+            sums = [sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0)) for i in range(n)]
+            scaled_forces = [_simplified(pool, lambda v=value: tidy(v), lambda v=value: v) for value in sums]
+        else:
+            solved, limits = _simplified(pool, lambda: schur_results(schur, mu_symbol), lambda: schur_plain(schur, mu_symbol))
+            sums = [sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0)) for i in range(n)]
+            scaled_forces = [  # as with the accelerations: the one fraction, or the sum that holds the Lambda_k whole
+                _simplified(pool, lambda f=force, v=value: shortest([tidy_fraction(f), v]), lambda v=value: v)
+                for force, value in zip(schur.constraint_forces, sums)
+            ]
     return _Solution(
         accelerations=tuple(solved[:n]),
         multipliers=tuple(grow * value for value in solved[n:]),
@@ -231,7 +364,7 @@ def _explicit_solution(system: System, kin: Kinematics, linear: _Linear, within_
 
 def _assemble(
     system: System, kin: Kinematics, linear: _Linear, equations_e: Sequence[sympy.Expr], multiplier_symbols: tuple[sympy.Symbol, ...],
-    momenta0: Sequence[sympy.Expr], solution: _Solution, agrees: bool, explicit: bool,
+    momenta0: Sequence[sympy.Expr], solution: _Solution, agrees: bool, explicit: bool, ran_past: float | None = None,
 ) -> Derivation:
     """The Derivation record: equations and momenta with exp(mu t), the linear system, the solution."""
     grow = sympy.exp(system.mu * kin.time)
@@ -263,6 +396,7 @@ def _assemble(
         form="explicit" if explicit else "mass_matrix",
         forcing=tuple(linear.forcing),
         constraint_bias=linear.constraint_bias,
+        solve_budget=ran_past,
     )
 
 
@@ -295,4 +429,7 @@ def with_mu(derivation: Derivation, mu: float) -> Derivation:
         form=derivation.form,
         forcing=tuple(put(f) for f in derivation.forcing),
         constraint_bias=derivation.constraint_bias,
+        solve_budget=derivation.solve_budget,
+        explicit_operations=derivation.explicit_operations,
+        abbreviated=frozen_mapping({key: put(value) for key, value in derivation.abbreviated.items()}),
     )

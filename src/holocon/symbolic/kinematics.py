@@ -102,3 +102,37 @@ def velocity_hessian(first: Sequence[sympy.Expr], velocities: Sequence[sympy.Sym
         for i in range(n) for j in range(i, n)
     }
     return sympy.Matrix(n, n, lambda i, j: upper[min(i, j), max(i, j)])
+
+
+def velocity_degree(expr: sympy.Expr, velocities: Sequence[sympy.Symbol]) -> int | None:
+    """The degree d with expr(q, c dot(q), t) = c**d expr, read off the tree (a sum whose terms all have degree d,
+    a product, an integer power), or None where the tree does not show one (it may still be homogeneous).
+
+    Exact where it answers, and linear in the size: the expand that checks sum dot(q) dT/d(dot q) = 2 T
+    otherwise was a fifth of the energy balance of an n-link pendulum.
+    """
+    moving = set(velocities)
+    known: dict[sympy.Expr, int | None] = {}
+
+    def degree(node: sympy.Expr) -> int | None:
+        if node in known:
+            return known[node]
+        if node in moving:
+            found: int | None = 1
+        elif not (node.free_symbols & moving):
+            found = 0
+        elif node.is_Add:
+            degrees = {degree(arg) for arg in node.args}
+            found = degrees.pop() if len(degrees) == 1 else None
+        elif node.is_Mul:
+            parts = [degree(arg) for arg in node.args]
+            found = None if None in parts else sum(parts)  # type: ignore[arg-type]
+        elif node.is_Pow and node.exp.is_Integer and node.exp >= 0:
+            base = degree(node.base)
+            found = None if base is None else base * int(node.exp)
+        else:
+            found = None
+        known[node] = found
+        return found
+
+    return degree(expr)

@@ -32,11 +32,22 @@ class Manifold:
 
     def apply(self, expr: sympy.Expr, coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
         """Substitute eliminated velocities and coordinates, reduce modulo the constraints, tidy."""
+        return self.simplify(self.substitute(expr), coordinates)
+
+    def substitute(self, expr: sympy.Expr) -> sympy.Expr:
+        """Substitute eliminated velocities and coordinates: the result on the manifold, correct but not simplified."""
         if self.dependent_velocities:
             expr = expr.xreplace(self.dependent_velocities)
         if self.dependent_coordinates:
             expr = expr.xreplace(self.dependent_coordinates)
-        expr = tidy(expr)
+        return expr
+
+    def simplify(self, expr: sympy.Expr, coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
+        """Tidy, and reduce modulo the polynomial constraints (the steps derive's simplify budget bounds)."""
+        return self.reduce(tidy(expr), coordinates)
+
+    def reduce(self, expr: sympy.Expr, coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
+        """Reduce modulo the polynomial constraints, where there are any."""
         if self.polynomial_constraints:
             expr = reduce_modulo(expr, self.polynomial_constraints, self.state or tuple(coordinates))
         return expr

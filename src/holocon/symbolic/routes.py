@@ -305,6 +305,16 @@ def schur_results(schur: SchurSolution, mu: sympy.Symbol) -> tuple[list[sympy.Ex
     return accelerations + multipliers, limit_accelerations + limit_multipliers
 
 
+def schur_plain(schur: SchurSolution, mu: sympy.Symbol) -> tuple[list[sympy.Expr], list[sympy.Expr]]:
+    """schur_results without its simplifications: each result as its one fraction (lowest terms), the limits by mu = 0."""
+    values = [value.as_expr() for value in (*schur.accelerations, *schur.multipliers)]
+    limits = []
+    for fraction, value in zip((*schur.accelerations, *schur.multipliers), values):
+        limit = _limit_mu(fraction, mu)
+        limits.append(limit.as_expr() if limit is not None else value.subs(mu, 0))
+    return values, limits
+
+
 def term_counts(matrix: sympy.Matrix) -> list[list[int]]:
     """expanded_size of every entry (0 for a zero entry): the weights of explicit_estimate's permanent."""
     return [[0 if matrix[i, j] == 0 else expanded_size(matrix[i, j]) for j in range(matrix.cols)] for i in range(matrix.rows)]

@@ -75,7 +75,47 @@ def tidy(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy.Expr:
             rewritten = _pythagorean_fraction(fraction, squares)
             if rewritten is not None:
                 candidates.append(factor_terms(rewritten.as_expr(), rewritten))
+                candidates.append(collected_by_trig(rewritten))
+    if fraction is not None and len(fraction.numer) <= COLLECT_MAX_TERMS:
+        candidates.append(collected_by_trig(fraction))
     return shortest(candidates, {expr: ops, cancelled: small})
+
+
+COLLECT_MAX_TERMS = 2000  # numerator terms above which tidy does not group them by their sines and cosines
+
+
+def collected_by_trig(fraction: FracElement) -> sympy.Expr:
+    """The numerator as a sum over its monomials in the trigonometric generators, each coefficient in its content form.
+
+    A rotation by an angle w t multiplies every term by one of a few products of cos(w t) and sin(w t): grouped by
+    them, each group's coefficient is free of the angle and often has a common factor (in the rotating frame's
+    coordinates, u and v, a product such as a**2 v). Linear in the terms; the expression itself where the fraction
+    has no trigonometric generator.
+    """
+    ring = fraction.numer.ring
+    trig = [i for i, generator in enumerate(ring.symbols) if isinstance(generator, _TRIGONOMETRIC)]
+    if not trig or not fraction.numer:
+        return fraction.as_expr()
+    groups: dict[tuple[int, ...], dict[tuple[int, ...], object]] = {}
+    for monomial, coefficient in fraction.numer.terms():
+        key = tuple(monomial[i] for i in trig)
+        rest = list(monomial)
+        for i in trig:
+            rest[i] = 0
+        groups.setdefault(key, {})[tuple(rest)] = coefficient
+    numerator = sympy.Add(*[
+        sympy.Mul(*[ring.symbols[i] ** power for i, power in zip(trig, key)]) * _grouped_form(ring.from_dict(group))
+        for key, group in groups.items()
+    ])
+    return numerator / _grouped_form(fraction.denom)
+
+
+_TRIGONOMETRIC = (sympy.sin, sympy.cos, sympy.sinh, sympy.cosh)
+
+
+def _grouped_form(poly: PolyElement) -> sympy.Expr:
+    """A polynomial with its integer content and monomial gcd taken out (over ZZ), else as it is."""
+    return _content_form(poly) if poly.ring.domain.is_ZZ and poly else poly.as_expr()
 
 
 def quick_cancel(expr: sympy.Expr) -> sympy.Expr:
@@ -208,10 +248,6 @@ def _by_power(poly: PolyElement, index: int, step: int) -> dict[int, dict[tuple[
     return groups
 
 
-# A fixed point of large primes, one per generator: a common factor c of polynomials divides the gcd of their
-# values there, so where those values are coprime there is none (unless c happens to be +-1 at that point, when
-# a factor goes unwritten, never a wrong one). It spared 1,876 of 1,924 multivariate gcds (1.0 s of 1.1 s) over
-# four of the built-in systems.
 # A fixed point of large primes, one per generator: a common factor c of polynomials divides the gcd of their
 # values there, so where those values are coprime there is none (unless c happens to be +-1 at that point, when
 # a factor goes unwritten, never a wrong one). It spared 1,876 of 1,924 multivariate gcds (1.0 s of 1.1 s) over
@@ -448,3 +484,34 @@ def reduce_fraction(fraction: FracElement, divisors: Sequence[PolyElement]) -> F
 def has_denominator(expr: sympy.Expr) -> bool:
     """Whether a symbolic base occurs with a negative exponent."""
     return any(power.exp.is_negative for power in expr.atoms(sympy.Pow) if not power.base.is_number)
+
+
+def reduced_lagrangian(lagrangian: sympy.Expr, velocities: Sequence[sympy.Symbol]) -> sympy.Expr:
+    """L0 with each velocity monomial's coefficient tidied and its products of sines and cosines joined
+    (sin a sin b + cos a cos b = cos(a - b): the kinetic energy of linked rods), where that is shorter.
+
+    Every derivative, mass matrix and solve after it starts from fewer terms; a Lagrangian without sines
+    and cosines, or one too long for the rewrite, is returned as given.
+    """
+    if not lagrangian.has(sympy.sin, sympy.cos) or len(sympy.Add.make_args(lagrangian)) > REWRITE_MAX_TERMS:
+        return lagrangian
+    from sympy.simplify.fu import TR10i
+
+    expanded = sympy.expand(lagrangian)
+    if len(sympy.Add.make_args(expanded)) > REWRITE_MAX_TERMS:
+        return lagrangian
+    groups: dict[sympy.Expr, list[sympy.Expr]] = {}
+    for term in sympy.Add.make_args(expanded):
+        monomial, coefficient = sympy.Integer(1), []
+        for factor in sympy.Mul.make_args(term):
+            (monomial := monomial * factor) if factor.free_symbols & set(velocities) else coefficient.append(factor)
+        groups.setdefault(monomial, []).append(sympy.Mul(*coefficient))
+    rewritten = sympy.Integer(0)
+    for monomial, coefficients in groups.items():
+        coefficient = sympy.Add(*coefficients)
+        tidied = tidy(coefficient)
+        rewritten += monomial * shortest([tidied, TR10i(tidied), coefficient])
+    return shortest([rewritten, lagrangian])
+
+
+REWRITE_MAX_TERMS = 2_000  # terms of an expanded Lagrangian above which reduced_lagrangian leaves it as given

@@ -9,36 +9,88 @@ from typing import TYPE_CHECKING
 
 import sympy
 
-from holocon.render.export.plans import Computation, Plan, header_comment
+from holocon.render.export.plans import Computation, ExportError, Plan, header_comment
 
 if TYPE_CHECKING:
     from sympy.printing.c import C99CodePrinter
 
 
-def c_source(plan: Plan) -> str:
-    """The C source of a plan."""
+MARK = "Exported by holocon"  # in the second line of every export: how a header holocon wrote is recognised
+
+
+def c_source(plan: Plan, header: str | None = None) -> str:
+    """The C source of a plan: self-contained, or with `header` (a file name) including the header c_header wrote."""
     from sympy.printing.c import C99CodePrinter
 
+    if header is not None and (problem := header_name_problem(header)) is not None:
+        raise ExportError(f"the header '{header}': {problem}", "name the file with letters, digits, '-', '_' and '.'")
     printer = C99CodePrinter()
     functions = _explicit_functions(plan, printer) if plan.form == "explicit" else _mass_matrix_functions(plan, printer)
-    code = [*_enum(plan), *functions, *_residuals_function(plan, printer)]
+    code = [*([] if header else _enum(plan)), *functions, *_residuals_function(plan, printer)]
     definitions = _macro_definitions(code)
-    return "\n".join([*_file_head(plan), *([*definitions, ""] if definitions else []), *code]) + "\n"
+    return "\n".join([*_file_head(plan, header), *([*definitions, ""] if definitions else []), *code]) + "\n"
 
 
-def _file_head(plan: Plan) -> list[str]:
-    """Header comment, a summary of the functions and arrays, the include."""
-    n, m, prefix = plan.n, plan.m, plan.prefix
-    return [
+def header_name_problem(name: str) -> str | None:
+    """Why `name` cannot be written in `#include "name"` (a quote, a backslash, a control or non-ASCII character), or None."""
+    bad = next((c for c in name if c in '"\\' or not " " <= c <= "~"), None)
+    return None if bad is None else f"its name has {bad!r}, which an #include cannot hold"
+
+
+def c_header(plan: Plan, name: str) -> str:
+    """The C header `name` of a plan: the sizes and the three prototypes, include guards, extern "C" for C++."""
+    if (problem := header_name_problem(name)) is not None:
+        raise ExportError(f"the header '{name}': {problem}", "name the file with letters, digits, '-', '_' and '.'")
+    guard = re.sub(r"[^A-Z0-9]+", "_", f"HOLOCON_{plan.prefix}_{name}".upper()).strip("_")
+    prefix = plan.prefix
+    return "\n".join([
         *header_comment(plan, "c"),
         "//",
+        *_summary(plan, name),
+        "",
+        f"#ifndef {guard}",
+        f"#define {guard}",
+        "",
+        "#ifdef __cplusplus",
+        'extern "C" {',
+        "#endif",
+        "",
+        *_enum(plan),
+        f"int {prefix}_rhs({_SIGNATURE}, double *dstate);",
+        f"int {prefix}_multipliers({_SIGNATURE}, double *lam);",
+        f"void {prefix}_residuals({_RESIDUALS_SIGNATURE});",
+        "",
+        "#ifdef __cplusplus",
+        "}",
+        "#endif",
+        "",
+        f"#endif /* {guard} */",
+    ]) + "\n"
+
+
+def _summary(plan: Plan, header: str | None) -> list[str]:
+    """Comment lines naming the functions, the array sizes and how to compile."""
+    n, m, prefix = plan.n, plan.m, plan.prefix
+    how = (f"C99 (and C++), needs only <math.h>; #include \"{header}\" and compile the .c, e.g. cc -O2 -c FILE.c (link with -lm)."
+           if header else "C99, needs only <math.h>; compile e.g. cc -O2 -c FILE.c (link with -lm).")
+    return [
         f"// int  {prefix}_rhs(t, state, mu, p, dstate)         d(state)/dt; returns 0, or 1 if the linear system is singular",
         f"// int  {prefix}_multipliers(t, state, mu, p, lam)    lambda_k; returns 0 or 1 likewise",
         f"// void {prefix}_residuals(t, state, p, pos, vel)     f_k and J dot(q) + df_k/dt",
         f"// Arrays: state[{2 * n}], dstate[{2 * n}], p[{len(plan.parameter_names)}], lam[{m}], pos[{m}], vel[{m}].",
-        "// C99, needs only <math.h>; compile e.g. cc -O2 -c FILE.c (link with -lm).",
+        f"// {how}",
+    ]
+
+
+def _file_head(plan: Plan, header: str | None) -> list[str]:
+    """Header comment, a summary of the functions and arrays, the includes."""
+    return [
+        *header_comment(plan, "c"),
+        "//",
+        *_summary(plan, header),
         "",
         "#include <math.h>",
+        *([f'#include "{header}"'] if header else []),
         "",
     ]
 
@@ -76,6 +128,7 @@ def _body(plan: Plan, printer: C99CodePrinter, computation: Computation, argumen
 
 
 _SIGNATURE = "double t, const double *state, double mu, const double *p"
+_RESIDUALS_SIGNATURE = "double t, const double *state, const double *p, double *pos_residual, double *vel_residual"
 
 
 def _explicit_functions(plan: Plan, printer: C99CodePrinter) -> list[str]:
@@ -169,7 +222,7 @@ def _residuals_function(plan: Plan, printer: C99CodePrinter) -> list[str]:
     """{prefix}_residuals: the constraints and their time derivatives."""
     return [
         "",
-        f"void {plan.prefix}_residuals(double t, const double *state, const double *p, double *pos_residual, double *vel_residual)",
+        f"void {plan.prefix}_residuals({_RESIDUALS_SIGNATURE})",
         "{",
         *_body(plan, printer, plan.residuals, ("t", "state", "p", "pos_residual", "vel_residual")),
         "}",
