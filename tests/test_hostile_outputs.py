@@ -198,8 +198,10 @@ def test_writing_to_dev_null_leaves_the_device(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------------- signals
 
 
-def _interrupt_while_writing(folder: Path, arguments: list[str], signum: int, temporaries_seen: int = 1) -> subprocess.CompletedProcess:
-    """Start `python -m holocon ARGUMENTS` in folder, send `signum` once its temporaries exist, and wait for it."""
+def _interrupt_while_writing(
+    folder: Path, arguments: list[str], signum: int, temporaries_seen: int = 1, settle: float = 0.3,
+) -> subprocess.CompletedProcess:
+    """Start `python -m holocon ARGUMENTS` in folder, send `signum` `settle` s after its temporaries exist, and wait for it."""
     environment = {**os.environ, "HOLOCON_CACHE_DIR": str(folder.parent / "cache")}
     process = subprocess.Popen(
         [sys.executable, "-m", "holocon", *arguments], cwd=folder, env=environment,
@@ -211,7 +213,7 @@ def _interrupt_while_writing(folder: Path, arguments: list[str], signum: int, te
             assert process.poll() is None, f"finished before it was interrupted: {process.stderr.read()}"
             assert time.monotonic() < deadline, "no temporary file appeared"
             time.sleep(0.02)
-        time.sleep(0.3)  # well inside the write
+        time.sleep(settle)  # well inside the write
         process.send_signal(signum)
         stdout, stderr = process.communicate(timeout=120)
     finally:
@@ -239,7 +241,8 @@ def test_sigterm_during_animate_removes_the_temporary(folder: Path) -> None:
 @pytest.mark.slow
 def test_sigint_during_a_sweep_removes_its_temporaries(folder: Path) -> None:
     arguments = ["sweep", "pendulum", "--mu", "0:1:3000", "--batch-size", "50", "-o", "rows.csv", "--trajectories", "t.parquet", "-q"]
-    result = _interrupt_while_writing(folder, arguments, signal.SIGINT, temporaries_seen=2)
+    # both temporaries exist only for the last part of the sweep, which a quiet machine finishes in under 0.3 s
+    result = _interrupt_while_writing(folder, arguments, signal.SIGINT, temporaries_seen=2, settle=0.0)
     # 130, or death by SIGINT, which CPython chooses when a KeyboardInterrupt once went unhandled in exec'd code;
     # a shell shows both as $? = 130
     assert result.returncode in (128 + signal.SIGINT, -signal.SIGINT), result.stderr
