@@ -203,8 +203,14 @@ def _interrupt_while_writing(
 ) -> subprocess.CompletedProcess:
     """Start `python -m holocon ARGUMENTS` in folder, send `signum` `settle` s after its temporaries exist, and wait for it."""
     environment = {**os.environ, "HOLOCON_CACHE_DIR": str(folder.parent / "cache")}
+    # `python -m holocon`, with the SIGINT handling a shell's foreground job gets: a test run started in the
+    # background of a non-interactive shell inherits SIGINT ignored, which Python (rightly) keeps
+    foreground = (
+        "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler);"
+        " sys.argv[0] = 'holocon'; runpy.run_module('holocon', run_name='__main__', alter_sys=True)"
+    )
     process = subprocess.Popen(
-        [sys.executable, "-m", "holocon", *arguments], cwd=folder, env=environment,
+        [sys.executable, "-c", foreground, *arguments], cwd=folder, env=environment,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
