@@ -247,7 +247,7 @@ def test_sigterm_during_animate_removes_the_temporary(folder: Path) -> None:
 @pytest.mark.slow
 def test_sigint_during_a_sweep_removes_its_temporaries(folder: Path) -> None:
     arguments = ["sweep", "pendulum", "--mu", "0:1:3000", "--batch-size", "50", "-o", "rows.csv", "--trajectories", "t.parquet", "-q"]
-    # both temporaries exist only for the last part of the sweep, which a quiet machine finishes in under 0.3 s
+    # signalled as soon as both temporaries (the CSV's and the Parquet file's) exist: inside the write
     result = _interrupt_while_writing(folder, arguments, signal.SIGINT, temporaries_seen=2, settle=0.0)
     # 130, or death by SIGINT, which CPython chooses when a KeyboardInterrupt once went unhandled in exec'd code;
     # a shell shows both as $? = 130
