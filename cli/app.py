@@ -277,8 +277,12 @@ def read_system(name: str) -> System:
     with stage("loading"):
         if name == "-":
             # One byte past the limit is enough for the loader to refuse an oversized input.
-            return load_system_text(sys.stdin.buffer.read(MAX_FILE_BYTES + 1), "<stdin>")
-        return load_system(name)
+            system = load_system_text(sys.stdin.buffer.read(MAX_FILE_BYTES + 1), "<stdin>")
+        else:
+            system = load_system(name)
+    for warning in system.warnings:  # load notes (units given for some names only): the file still runs
+        click.echo(terminal(f"warning: {'<stdin>' if name == '-' else name}: {warning}"), err=True)
+    return system
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from holocon.cli.app import (
     stdout_is_terminal,
     timeout_option,
 )
-from holocon.cli.options import Values, budget_options, parse_numbers, values_options
+from holocon.cli.options import Values, budget_options, parse_numbers, values_in_units, values_options
 
 from holocon.budget import Budgets, Profile, stage, timed
 from holocon.io.cache import cached_derive
@@ -115,6 +115,8 @@ def derive_file(
     profile = Profile() if show_profile else None
     with timed(profile, "load"):
         system = read_system(name)
+    if parameters:  # values with units (--set l=80cm) in the units of this file
+        parameters = dict(values_in_units(Values(parameters, {}), system).parameters)
     if parameters:  # --set: the numbers replace the parameters in every result
         from holocon.symbolic.substitute import with_parameters
 

@@ -23,7 +23,7 @@ from holocon.cli.app import (
     usage_exit,
 )
 from holocon.cli.flags import flag_text
-from holocon.cli.options import parse_numbers, set_option
+from holocon.cli.options import Values, parse_numbers, set_option, values_in_units
 
 from holocon.budget import stage
 from holocon.errors import UsageError
@@ -111,6 +111,9 @@ def linearize_file(
     from holocon.render import linearize as render
 
     system = read_system(name)
+    # values with units (--set l=80cm, --about theta=10deg) in the units of this file
+    values = values_in_units(Values(sets, about), system, initial_option="--about")
+    sets, about = values.parameters, values.initial
     with stage("deriving"):
         derivation = cached_derive(system, use_cache=use_cache, explicit=False)
     with stage("preparing the linearization"):

@@ -77,16 +77,90 @@ def bundle(parameter: str, build: Callable[..., Any], *options: Callable[[F], F]
 # ------------------------------------------------------------------------------------------- values
 
 
-def parse_numbers(context: click.Context, parameter: click.Parameter, values: Sequence[str]) -> dict[str, float]:
-    """NAME=VALUE pairs; VALUE a number or a constant expression such as pi/6 (whitelist parser, no eval)."""
-    result: dict[str, float] = {}
+def parse_numbers(context: click.Context, parameter: click.Parameter, values: Sequence[str]) -> dict[str, float | str]:
+    """NAME=VALUE pairs; VALUE a number or a constant expression such as pi/6 (whitelist parser, no eval), or either
+    with a unit (80cm, 'dot(x)=2 m/s', 30deg).
+
+    A value with a unit stays text: only the loaded system says what unit its name is in (`in_units` converts it).
+    """
+    from holocon.io.units import split_value  # no sympy: the unit is read when it is converted
+
+    result: dict[str, float | str] = {}
     for item in values:
         name, text = split_assignment(item, parameter, "NAME=VALUE (for example g=9.81 or 'dot(theta)=1')")
-        number = float(text) if _DECIMAL.fullmatch(text) else _constant_expression(name, text, parameter)
+        if _DECIMAL.fullmatch(text):
+            number = float(text)
+        else:
+            try:
+                number = _constant_expression(name, text, parameter)
+            except click.BadParameter:
+                number_text, unit_text = split_value(text)
+                if not (number_text and unit_text):
+                    raise
+                result[name] = text  # a number and a unit (sqrt(2) and 2*pi are numbers, read above)
+                continue
         if not math.isfinite(number):
             raise click.BadParameter(f"{name}: '{text}' is not a finite number", param=parameter)
         result[name] = number
     return result
+
+
+def parse_mus(context: click.Context, parameter: click.Parameter, values: Sequence[str]) -> tuple[float | str, ...]:
+    """--mu values: numbers, or numbers with a unit of 1/time (0.1/min) kept as text until the system gives [t].
+
+    What float() reads stays a float, nan and inf included: the command refuses those as it always did.
+    """
+    mus: list[float | str] = []
+    for value in values:
+        try:
+            mus.append(float(value))
+        except ValueError:
+            mus.append(parse_numbers(context, parameter, [f"mu={value}"])["mu"])
+    return tuple(mus)
+
+
+def in_units(values: Mapping[str, float | str], units: Mapping[str, str], option: str) -> dict[str, float]:
+    """The values of `option` as numbers in the system's units: a text with a unit converted, a number kept as given.
+
+    A unit of another dimension, or a unit for a name the system gives none, is a UsageError naming the option.
+    """
+    from holocon.errors import ExpressionError
+    from holocon.io.units import value_in_unit
+
+    result: dict[str, float] = {}
+    for name, value in values.items():
+        if isinstance(value, str):
+            try:
+                value = value_in_unit(value, units.get(name, ""), name)
+            except ExpressionError as error:
+                raise UsageError(f"{option} {error.message}", error.hint) from None
+            if not math.isfinite(value):
+                raise UsageError(f"{option} {name}: '{values[name]}' is not a finite number")
+        result[name] = value
+    return result
+
+
+def mus_in_units(mus: Sequence[float | str], units: Mapping[str, str]) -> tuple[float, ...]:
+    """--mu values as numbers in 1/[t] of the system (0.1/min with t in s: 0.1/60)."""
+    return tuple(in_units({"mu": mu}, units, "--mu")["mu"] for mu in mus)
+
+
+def values_in_units(values: Values, system: Any, initial_option: str = "--initial") -> Values:
+    """--set and --initial of a loaded system (a System or its cached SystemInfo) as numbers in its units.
+
+    Names the system does not have are refused first (their message names the closest name), so that a value
+    with a unit for a misspelt name is not reported as a unit problem.
+    """
+    if not any(isinstance(value, str) for value in (*values.parameters.values(), *values.initial.values())):
+        return values
+    from holocon.numeric.initial import check_names
+
+    try:
+        check_names(system, values.parameters, {} if initial_option == "--about" else values.initial)
+    except UsageError as error:
+        raise for_command_line(error) from None
+    units = system.units
+    return Values(in_units(values.parameters, units, "--set"), in_units(values.initial, units, initial_option))
 
 
 def _constant_expression(name: str, text: str, parameter: click.Parameter) -> float:

@@ -23,7 +23,16 @@ from holocon.cli.app import (
     usage_exit,
 )
 from holocon.cli.export import FORMS  # the same --form choices
-from holocon.cli.options import Values, parse_numbers, samples_option, t_end_option, values_options
+from holocon.cli.options import (
+    Values,
+    mus_in_units,
+    parse_mus,
+    parse_numbers,
+    samples_option,
+    t_end_option,
+    values_in_units,
+    values_options,
+)
 
 from holocon.budget import stage
 from holocon.errors import UsageError
@@ -39,7 +48,8 @@ from holocon.io.cache import cached_derive
     " of that name that an earlier report did not write is never replaced); default: SYSTEM-NAME.pdf in the current folder."
     " Written atomically.",
 )
-@click.option("--mu", "mus", type=float, multiple=True, help="mu of the motion (repeat to overlay several); default: the file's mu.")
+@click.option("--mu", "mus", multiple=True, callback=parse_mus,
+              help="mu of the motion (repeat to overlay several), e.g. 0.1 or 0.1/min in a file with units; default: the file's mu.")
 @values_options(parse_numbers)
 @t_end_option
 @samples_option
@@ -52,7 +62,7 @@ from holocon.io.cache import cached_derive
 @timeout_option
 @debug_option
 def report_command(
-    file: str, output: Path | None, mus: tuple[float, ...], values: Values, t_end: float, samples: int, form: str, quiet: bool,
+    file: str, output: Path | None, mus: tuple[float | str, ...], values: Values, t_end: float, samples: int, form: str, quiet: bool,
     use_cache: bool, timeout: float, debug: bool,
 ) -> None:
     """Typeset FILE's derivation and motion as a PDF (or LaTeX) report.
@@ -65,7 +75,7 @@ def report_command(
 
     Example: holocon report disk -o disk.pdf
     """
-    if any(not math.isfinite(mu) for mu in mus):
+    if any(isinstance(mu, float) and not math.isfinite(mu) for mu in mus):
         usage_exit(UsageError("--mu must be a finite number"))
     if output is not None:
         if output.suffix.lower() not in (".pdf", ".tex"):
@@ -108,14 +118,18 @@ def _status(enabled: bool) -> Iterator:
 
 
 def report_file(
-    name: str, *, output: Path | None, mus: tuple[float, ...], t_end: float, samples: int, explicit: bool | None, quiet: bool,
+    name: str, *, output: Path | None, mus: tuple[float | str, ...], t_end: float, samples: int, explicit: bool | None, quiet: bool,
     use_cache: bool, parameters: dict[str, float] | None = None, initial: dict[str, float] | None = None,
 ) -> str:
     """Load, derive, solve, plot and typeset one file; a note on stderr names what was written."""
     from holocon.render.report import solutions_for, write_report
     from holocon.symbolic.substitute import with_parameters
 
-    system = with_parameters(read_system(name), parameters or {})  # --set reaches the derivation and the motion
+    system = read_system(name)
+    # values with units (--set l=80cm, --initial theta=30deg, --mu 0.1/min) in the units of this file
+    values = values_in_units(Values(parameters or {}, initial or {}), system)
+    parameters, initial, mus = dict(values.parameters), dict(values.initial), mus_in_units(mus, system.units)
+    system = with_parameters(system, parameters)  # --set reaches the derivation and the motion
     target = output if output is not None else Path(f"{system.name}.pdf")
     if output is None:  # the default name is known once the file is read: checked before the work all the same
         check_output_option("report", target)

@@ -6,7 +6,7 @@ import dataclasses
 import functools
 import math
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,7 +25,18 @@ from holocon.cli.app import (
     usage_exit,
 )
 from holocon.cli.flags import flag_text
-from holocon.cli.options import INTEGRATION_OPTIONS, Batch, Values, batch_options, bundle, parse_numbers, values_options
+from holocon.cli.options import (
+    INTEGRATION_OPTIONS,
+    Batch,
+    Values,
+    batch_options,
+    bundle,
+    mus_in_units,
+    parse_mus,
+    parse_numbers,
+    values_in_units,
+    values_options,
+)
 
 from holocon.budget import stage
 from holocon.defaults import INTEGRATORS, METHODS, PLOT_POINTS
@@ -90,13 +101,14 @@ solve_output_options = bundle(
 
 @click.command("solve", epilog=EXIT_STATUS_HELP)
 @click.argument("files", nargs=-1, shell_complete=complete_systems)
-@click.option("--mu", "mus", type=float, multiple=True, help="Value of mu (repeat to overlay several); default: the file's mu.")
+@click.option("--mu", "mus", multiple=True, callback=parse_mus,
+              help="Value of mu (repeat to overlay several), e.g. 0.1 or 0.1/min in a file with units; default: the file's mu.")
 @values_options(parse_numbers)
 @solve_settings_options
 @solve_output_options
 @batch_options
 def solve_command(
-    files: tuple[str, ...], mus: tuple[float, ...], values: Values, settings: SolveSettings, outputs: SolveOutputs, batch: Batch,
+    files: tuple[str, ...], mus: tuple[float | str, ...], values: Values, settings: SolveSettings, outputs: SolveOutputs, batch: Batch,
 ) -> None:
     """Solve the motion of FILES (paths, built-in names, or - for stdin; default: the built-in disk).
 
@@ -109,13 +121,13 @@ def solve_command(
     Example: holocon solve --mu 0.1 --mu 0.5 --plot disk.png
     """
     files = files or (DEFAULT_SYSTEM,)
-    if any(not math.isfinite(mu) for mu in mus):
+    if any(isinstance(mu, float) and not math.isfinite(mu) for mu in mus):
         usage_exit(UsageError("--mu must be a finite number"))
     if outputs.plot_force and outputs.plot is None:
         usage_exit(UsageError("--plot-force draws into the plot: give --plot FILE.png too"))
     if outputs.animate is not None or outputs.speed is not None:  # loading the files needs sympy: only when asked
         _check_animation(files, outputs, mus)
-    _check_command_line(files, values.parameters, values.initial, batch.use_cache)
+    _check_command_line(files, values, mus, batch.use_cache)
     jobs, clamped = worker_limit(batch.jobs)
     if clamped and not batch.quiet:
         click.echo(f"note: --jobs: {clamped}", err=True)
@@ -148,12 +160,12 @@ def _check_animation(files: Sequence[str], outputs: SolveOutputs, mus: Sequence[
             continue  # reported, with its position, when the file is processed
 
 
-def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial: Mapping[str, float], use_cache: bool) -> None:
-    """--set/--initial names, and --initial values against the constraints, before any work (exit status 2).
+def _check_command_line(files: Sequence[str], given: Values, mus: Sequence[float | str], use_cache: bool) -> None:
+    """--set/--initial names, values with units, and --initial values against the constraints, before any work (exit status 2).
 
     Files that do not load are left for run_batch to report; standard input is checked when it is solved.
     """
-    if not sets and not initial:
+    if not given.parameters and not given.initial and not any(isinstance(mu, str) for mu in mus):
         return
     import numpy as np
 
@@ -167,6 +179,9 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
         except HoloconError:
             continue
         try:
+            mus_in_units(mus, system.units)
+            values = values_in_units(given, system)
+            sets, initial = values.parameters, values.initial
             check_names(system, sets, initial)
             if initial:
                 values = parameter_values(system, sets)
@@ -180,7 +195,7 @@ def _check_command_line(files: Sequence[str], sets: Mapping[str, float], initial
 
 
 def solve_file(
-    name: str, *, mus: Sequence[float], values: Values, settings: SolveSettings, outputs: SolveOutputs,
+    name: str, *, mus: Sequence[float | str], values: Values, settings: SolveSettings, outputs: SolveOutputs,
     animation: AnimateSettings, styled: bool, several: bool, quiet: bool, use_cache: bool = True,
 ) -> str:
     """Load, solve for every mu, plot and render one file; module-level so that worker processes can run it."""
@@ -201,6 +216,8 @@ def solve_file(
                 check_output_option(option, path.with_name(f"{path.stem}-{system.name}{path.suffix}"))
     if model is None:
         model = numeric_model(system, use_cache)
+    # values with units (--set l=80cm, --mu 0.1/min) are read in the units of this file
+    values, mus = values_in_units(values, system), mus_in_units(mus, system.units)
     given = {"parameters": values.parameters, "initial": values.initial, "model": model, "use_cache": use_cache}
     solutions = []
     try:

@@ -240,8 +240,10 @@ def _plot(system: System, swept: SweepPlan, result: SweepBatches, metric: str, p
     state = {*map(engine.coordinate_column, system.coordinate_names), *(f"dot({name})" for name in system.coordinate_names)}
     when = f"at t = {t_end:g}" if metric in state else f"over t in [0, {t_end:g}]" if "(" in metric else ""
     title = f"{system.title or system.name}\n{axis_label(metric)} {when}".rstrip()
+    # the system's units where it gives them (every column whose unit is known); else units written in descriptions
+    units = engine.column_units(system, swept)
     write_sweep_plot(data, swept.swept_columns, metric, path, title=title, grid=swept.combine == "grid",
-                     units=parameter_units(system))
+                     units=units or parameter_units(system), brackets=bool(units))
 
 
 def _limit_option(error: LimitError, plan: PlanOptions, values: Values, samples: int) -> str:

@@ -5,13 +5,14 @@ description: >
   and radius r. The heights y1, y2 and the pulley angle phi are tied by two constraints: the
   string length and rolling of the string on the pulley.
 coordinates: [y1, y2, phi]
+units: {y1: m, y2: m, phi: rad, t: s}
 parameters:
-  m1: {value: 2.0, description: mass on the left (kg)}
-  m2: {value: 1.0, description: mass on the right (kg)}
-  I: {value: 0.05, description: moment of inertia of the pulley (kg m^2)}
-  r: {value: 0.1, description: radius of the pulley (m)}
-  ell: {value: 2.0, description: "length of the string, less the part on the pulley (m)"}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m1: {value: 2.0, unit: kg, description: mass on the left}
+  m2: {value: 1.0, unit: kg, description: mass on the right}
+  I: {value: 0.05, unit: kg*m^2, description: moment of inertia of the pulley}
+  r: {value: 0.1, unit: m, description: radius of the pulley}
+  ell: {value: 2.0, unit: m, description: "length of the string, less the part on the pulley"}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 kinetic: m1*dot(y1)**2/2 + m2*dot(y2)**2/2 + I*dot(phi)**2/2
 potential: m1*g*y1 + m2*g*y2

@@ -6,9 +6,10 @@ description: >
   is the damped oscillator ddot(x) = -mu*dot(x) - (k/m)*x, so mu plays the role of a damping
   rate, and as mu -> 0 it becomes the undamped oscillator.
 coordinates: [x]
+units: {x: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass (kg)}
-  k: {value: 4.0, description: stiffness of the spring (N/m)}
+  m: {value: 1.0, unit: kg, description: mass}
+  k: {value: 4.0, unit: N/m, description: stiffness of the spring}
 mu: 0.3
 kinetic: m*dot(x)**2/2
 potential: k*x**2/2

@@ -5,12 +5,13 @@ description: >
   from a pivot that is driven around a vertical circle of radius a with angular velocity omega.
   The rod-length constraint depends on time and is nonlinear in the coordinates.
 coordinates: [x, y]
+units: {x: m, y: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the bob (kg)}
-  l: {value: 1.0, description: length of the rod (m)}
-  a: {value: 0.1, description: radius of the pivot's circle (m)}
-  omega: {value: 3.0, description: angular velocity of the pivot (rad/s)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the bob}
+  l: {value: 1.0, unit: m, description: length of the rod}
+  a: {value: 0.1, unit: m, description: radius of the pivot's circle}
+  omega: {value: 3.0, unit: rad/s, description: angular velocity of the pivot}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 definitions:
   u: x - a*cos(omega*t)

@@ -7,10 +7,11 @@ description: >
   (rho, phi, z), a normal force of size lambda_1/cos(alpha). With
   some angular momentum the particle circles between two heights instead of falling to the vertex.
 coordinates: [rho, phi, z]
+units: {rho: m, phi: rad, z: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the particle (kg)}
-  alpha: {value: 0.7853981633974483, description: half-opening angle of the cone (rad)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the particle}
+  alpha: {value: 0.7853981633974483, unit: rad, description: half-opening angle of the cone}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 kinetic: m*(dot(rho)**2 + rho**2*dot(phi)**2 + dot(z)**2)/2
 potential: m*g*z

@@ -7,11 +7,12 @@ description: >
   the constraint (R - a)*phi + a*psi = 0. Small oscillations have the frequency
   sqrt(2*g/(3*(R - a))), and the multiplier is the friction force at the contact.
 coordinates: [phi, psi]
+units: {phi: rad, psi: rad, t: s}
 parameters:
-  M: {value: 1.0, description: mass of the rolling cylinder (kg)}
-  a: {value: 0.1, description: radius of the rolling cylinder (m)}
-  R: {value: 1.0, description: inner radius of the fixed cylinder (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  M: {value: 1.0, unit: kg, description: mass of the rolling cylinder}
+  a: {value: 0.1, unit: m, description: radius of the rolling cylinder}
+  R: {value: 1.0, unit: m, description: inner radius of the fixed cylinder}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.1
 kinetic: M*(R - a)**2*dot(phi)**2/2 + M*a**2*dot(psi)**2/4
 potential: -M*g*(R - a)*cos(phi)

@@ -4,11 +4,12 @@ description: >
   The worked example of the paper: y is the distance travelled down the incline, theta the
   rotation angle of the disk; rolling without slipping ties them by y = R*theta.
 coordinates: [y, theta]
+units: {y: m, theta: rad, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the disk (kg)}
-  R: {value: 0.5, description: radius of the disk (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
-  alpha: {value: 0.5235987755982988, description: angle of the incline (rad)}
+  m: {value: 1.0, unit: kg, description: mass of the disk}
+  R: {value: 0.5, unit: m, description: radius of the disk}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
+  alpha: {value: 0.5235987755982988, unit: rad, description: angle of the incline}
 mu: 0.1
 kinetic: m*dot(y)**2/2 + m*R**2*dot(theta)**2/4
 potential: -m*g*y*sin(alpha)

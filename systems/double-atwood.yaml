@@ -7,18 +7,19 @@ description: >
   lengths, both linear constraints; the pulleys turn with the rope without slipping, so their
   angular velocities are dot(y1)/rA and (dot(y2) - dot(yB))/rB. Two degrees of freedom remain.
 coordinates: [y1, yB, y2, y3]
+units: {y1: m, yB: m, y2: m, y3: m, t: s}
 parameters:
-  m1: {value: 3.0, description: mass on the fixed pulley's left rope (kg)}
-  mB: {value: 0.5, description: mass of the movable pulley B (kg)}
-  m2: {value: 1.0, description: first mass on the movable pulley (kg)}
-  m3: {value: 1.5, description: second mass on the movable pulley (kg)}
-  IA: {value: 0.02, description: moment of inertia of the fixed pulley A (kg m^2)}
-  rA: {value: 0.1, description: radius of the fixed pulley A (m)}
-  IB: {value: 0.01, description: moment of inertia of the movable pulley B (kg m^2)}
-  rB: {value: 0.08, description: radius of the movable pulley B (m)}
-  l1: {value: 2.0, description: "length of the first rope, less the part on pulley A (m)"}
-  l2: {value: 1.5, description: "length of the second rope, less the part on pulley B (m)"}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m1: {value: 3.0, unit: kg, description: mass on the fixed pulley's left rope}
+  mB: {value: 0.5, unit: kg, description: mass of the movable pulley B}
+  m2: {value: 1.0, unit: kg, description: first mass on the movable pulley}
+  m3: {value: 1.5, unit: kg, description: second mass on the movable pulley}
+  IA: {value: 0.02, unit: kg*m^2, description: moment of inertia of the fixed pulley A}
+  rA: {value: 0.1, unit: m, description: radius of the fixed pulley A}
+  IB: {value: 0.01, unit: kg*m^2, description: moment of inertia of the movable pulley B}
+  rB: {value: 0.08, unit: m, description: radius of the movable pulley B}
+  l1: {value: 2.0, unit: m, description: "length of the first rope, less the part on pulley A"}
+  l2: {value: 1.5, unit: m, description: "length of the second rope, less the part on pulley B"}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 kinetic: >
   m1*dot(y1)**2/2 + mB*dot(yB)**2/2 + m2*dot(y2)**2/2 + m3*dot(y3)**2/2

@@ -5,12 +5,13 @@ description: >
   first, written in the Cartesian coordinates of both bobs (y up) with two rod-length
   constraints. The definitions give the relative position of the second bob.
 coordinates: [x1, y1, x2, y2]
+units: {x1: m, y1: m, x2: m, y2: m, t: s}
 parameters:
-  m1: {value: 1.0, description: mass of the upper bob (kg)}
-  m2: {value: 1.0, description: mass of the lower bob (kg)}
-  l1: {value: 1.0, description: length of the upper rod (m)}
-  l2: {value: 1.0, description: length of the lower rod (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m1: {value: 1.0, unit: kg, description: mass of the upper bob}
+  m2: {value: 1.0, unit: kg, description: mass of the lower bob}
+  l1: {value: 1.0, unit: m, description: length of the upper rod}
+  l2: {value: 1.0, unit: m, description: length of the lower rod}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 definitions:
   u: x2 - x1

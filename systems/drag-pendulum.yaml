@@ -7,11 +7,12 @@ description: >
   damping. The multiplier (the rod tension is -2*l*lambda_1) is that of the drag-free pendulum
   in the same state, because drag is perpendicular to the rod.
 coordinates: [x, y]
+units: {x: m, y: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the bob (kg)}
-  l: {value: 1.0, description: length of the rod (m)}
-  c: {value: 0.2, description: drag coefficient (kg/s)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the bob}
+  l: {value: 1.0, unit: m, description: length of the rod}
+  c: {value: 0.2, unit: kg/s, description: drag coefficient}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 kinetic: m*(dot(x)**2 + dot(y)**2)/2
 potential: m*g*y

@@ -15,16 +15,17 @@ description: >
   theta2, theta3 close the loop with the rocker pin above the line from the crank pin to the
   ground pivot at (d, 0); the mirrored assembly below it is the other solution.
 coordinates: [theta1, theta2, theta3]
+units: {theta1: rad, theta2: rad, theta3: rad, t: s}
 independent: [theta1]
 parameters:
-  a: {value: 0.31, description: length of the crank (m)}
-  b: {value: 1.07, description: length of the coupler (m)}
-  c: {value: 0.83, description: length of the rocker (m)}
-  d: {value: 0.9, description: distance between the two ground pivots (m)}
-  m1: {value: 0.4, description: mass of the crank (kg)}
-  m2: {value: 1.1, description: mass of the coupler (kg)}
-  m3: {value: 0.7, description: mass of the rocker (kg)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  a: {value: 0.31, unit: m, description: length of the crank}
+  b: {value: 1.07, unit: m, description: length of the coupler}
+  c: {value: 0.83, unit: m, description: length of the rocker}
+  d: {value: 0.9, unit: m, description: distance between the two ground pivots}
+  m1: {value: 0.4, unit: kg, description: mass of the crank}
+  m2: {value: 1.1, unit: kg, description: mass of the coupler}
+  m3: {value: 0.7, unit: kg, description: mass of the rocker}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 definitions:
   xb: a*cos(theta1)

@@ -5,11 +5,12 @@ description: >
   vertical axis, under gravity. The two constraints are linear in x and y but not polynomial in z;
   the reduced motion is uniformly accelerated along the wire, which the closed form shows.
 coordinates: [x, y, z]
+units: {x: m, y: m, z: m, t: s}
 parameters:
-  m: {value: 0.2, description: mass of the bead (kg)}
-  R: {value: 0.5, description: radius of the helix (m)}
-  c: {value: 0.1, description: "pitch of the helix over 2 pi (m per radian)"}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 0.2, unit: kg, description: mass of the bead}
+  R: {value: 0.5, unit: m, description: radius of the helix}
+  c: {value: 0.1, unit: m/rad, description: "pitch of the helix over 2 pi"}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.1
 kinetic: m*(dot(x)**2 + dot(y)**2 + dot(z)**2)/2
 potential: m*g*z

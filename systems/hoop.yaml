@@ -7,11 +7,12 @@ description: >
   hoop accelerates at g*sin(alpha)/2, slower than the disk (2/3) and the sphere (5/7);
   the multiplier is the friction force at the contact, -m*g*sin(alpha)*exp(mu*t)/2.
 coordinates: [y, theta]
+units: {y: m, theta: rad, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the hoop (kg)}
-  R: {value: 0.5, description: radius of the hoop (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
-  alpha: {value: 0.5235987755982988, description: angle of the incline (rad)}
+  m: {value: 1.0, unit: kg, description: mass of the hoop}
+  R: {value: 0.5, unit: m, description: radius of the hoop}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
+  alpha: {value: 0.5235987755982988, unit: rad, description: angle of the incline}
 mu: 0.1
 kinetic: m*dot(y)**2/2 + m*R**2*dot(theta)**2/2
 potential: -m*g*y*sin(alpha)

@@ -6,10 +6,11 @@ description: >
   The rod pulls on the bob with 2*lambda_1*(x, y), so the tension is -2*l*lambda_1; at rest at
   the bottom lambda_1 = -m*g/(2*l).
 coordinates: [x, y]
+units: {x: m, y: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the bob (kg)}
-  l: {value: 1.0, description: length of the rod (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the bob}
+  l: {value: 1.0, unit: m, description: length of the rod}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.1
 kinetic: m*(dot(x)**2 + dot(y)**2)/2
 potential: m*g*y

@@ -7,12 +7,13 @@ description: >
   w t, and the wire's shape u**2/a**2 + v**2/b**2 = 1 is a nonlinear, time-dependent constraint; its
   multiplier is the wire's normal force.
 coordinates: [x, y]
+units: {x: m, y: m, t: s}
 parameters:
-  m: {value: 0.2, description: mass of the bead (kg)}
-  a: {value: 0.7, description: semi-axis of the wire along its own u axis (m)}
-  b: {value: 0.4, description: semi-axis of the wire along its own v axis (m)}
-  w: {value: 1.3, description: angular velocity of the wire (rad/s)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 0.2, unit: kg, description: mass of the bead}
+  a: {value: 0.7, unit: m, description: semi-axis of the wire along its own u axis}
+  b: {value: 0.4, unit: m, description: semi-axis of the wire along its own v axis}
+  w: {value: 1.3, unit: rad/s, description: angular velocity of the wire}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.1
 definitions:
   u: x*cos(w*t) + y*sin(w*t)

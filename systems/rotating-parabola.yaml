@@ -6,11 +6,12 @@ description: >
   shape of the wire is a nonlinear constraint and its rotation phi = omega*t a time-dependent one;
   the multipliers are the wire's normal force and the torque that keeps it turning.
 coordinates: [r, phi, z]
+units: {r: m, phi: rad, z: m, t: s}
 parameters:
-  m: {value: 0.1, description: mass of the bead (kg)}
-  k: {value: 2.0, description: "curvature of the parabola z = k r^2 (1/m)"}
-  omega: {value: 5.0, description: angular velocity of the wire (rad/s)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 0.1, unit: kg, description: mass of the bead}
+  k: {value: 2.0, unit: 1/m, description: "curvature of the parabola z = k r^2"}
+  omega: {value: 5.0, unit: rad/s, description: angular velocity of the wire}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.1
 kinetic: m*(dot(r)**2 + r**2*dot(phi)**2 + dot(z)**2)/2
 potential: m*g*z

@@ -6,9 +6,10 @@ description: >
   constraint phi = omega*t depends explicitly on time; its multiplier is the torque the wire
   applies.
 coordinates: [r, phi]
+units: {r: m, phi: rad, t: s}
 parameters:
-  m: {value: 0.1, description: mass of the bead (kg)}
-  omega: {value: 2.0, description: angular velocity of the wire (rad/s)}
+  m: {value: 0.1, unit: kg, description: mass of the bead}
+  omega: {value: 2.0, unit: rad/s, description: angular velocity of the wire}
 mu: 0.1
 kinetic: m*(dot(r)**2 + r**2*dot(phi)**2)/2
 constraints:

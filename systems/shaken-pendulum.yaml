@@ -6,12 +6,13 @@ description: >
   one constraint x^2 + (y - a*cos(nu*t))^2 = l^2 depends explicitly on time. Driven fast
   enough (a*nu > sqrt(2*g*l)) the inverted position becomes stable: Kapitza's pendulum.
 coordinates: [x, y]
+units: {x: m, y: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the bob (kg)}
-  l: {value: 0.5, description: length of the rod (m)}
-  a: {value: 0.05, description: amplitude of the support's motion (m)}
-  nu: {value: 200.0, description: angular frequency of the support's motion (rad/s)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the bob}
+  l: {value: 0.5, unit: m, description: length of the rod}
+  a: {value: 0.05, unit: m, description: amplitude of the support's motion}
+  nu: {value: 200.0, unit: rad/s, description: angular frequency of the support's motion}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 definitions:
   h: a*cos(nu*t)

@@ -13,17 +13,18 @@ description: >
   the slider (times exp(mu t)); the torque that keeps the crank turning follows from them, as
   torque * omega = -exp(-mu t) (lambda_1 df_1/dt + lambda_2 df_2/dt).
 coordinates: [phi, x, psi]
+units: {phi: rad, x: m, psi: rad, t: s}
 independent: [psi]
 parameters:
-  r: {value: 0.12, description: radius of the crank (m)}
-  l: {value: 0.47, description: length of the connecting rod (m)}
-  e: {value: 0.035, description: height of the slider's line above the crank axis (m)}
-  omega: {value: 4.3, description: angular velocity of the crank (rad/s)}
-  mr: {value: 0.6, description: mass of the connecting rod (kg)}
-  ms: {value: 0.9, description: mass of the slider (kg)}
-  mb: {value: 0.35, description: mass of the pendulum bob (kg)}
-  L: {value: 0.28, description: length of the pendulum (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  r: {value: 0.12, unit: m, description: radius of the crank}
+  l: {value: 0.47, unit: m, description: length of the connecting rod}
+  e: {value: 0.035, unit: m, description: height of the slider's line above the crank axis}
+  omega: {value: 4.3, unit: rad/s, description: angular velocity of the crank}
+  mr: {value: 0.6, unit: kg, description: mass of the connecting rod}
+  ms: {value: 0.9, unit: kg, description: mass of the slider}
+  mb: {value: 0.35, unit: kg, description: mass of the pendulum bob}
+  L: {value: 0.28, unit: m, description: length of the pendulum}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 definitions:
   xp: r*cos(omega*t)

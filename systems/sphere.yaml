@@ -6,11 +6,12 @@ description: >
   It accelerates at 5*g*sin(alpha)/7, faster than the disk and the hoop, and the friction
   force (the multiplier) is -2*m*g*sin(alpha)*exp(mu*t)/7.
 coordinates: [y, theta]
+units: {y: m, theta: rad, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the sphere (kg)}
-  R: {value: 0.1, description: radius of the sphere (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
-  alpha: {value: 0.5235987755982988, description: angle of the incline (rad)}
+  m: {value: 1.0, unit: kg, description: mass of the sphere}
+  R: {value: 0.1, unit: m, description: radius of the sphere}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
+  alpha: {value: 0.5235987755982988, unit: rad, description: angle of the incline}
 mu: 0.1
 kinetic: m*dot(y)**2/2 + m*R**2*dot(theta)**2/5
 potential: -m*g*y*sin(alpha)

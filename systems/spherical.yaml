@@ -6,10 +6,11 @@ description: >
   with the single constraint x^2 + y^2 + z^2 = l^2. The multiplier is the rod tension divided
   by -2*l; a sideways initial velocity gives the precessing, rosette-like orbits.
 coordinates: [x, y, z]
+units: {x: m, y: m, z: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the bob (kg)}
-  l: {value: 1.0, description: length of the rod (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the bob}
+  l: {value: 1.0, unit: m, description: length of the rod}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 kinetic: m*(dot(x)**2 + dot(y)**2 + dot(z)**2)/2
 potential: m*g*z

@@ -8,11 +8,12 @@ description: >
   The multipliers are the radial force of the hoop and the torque that keeps it spinning. For
   omega^2 > g/R the bottom becomes unstable and the bead settles at cos(theta) = g/(R*omega^2).
 coordinates: [r, theta, phi]
+units: {r: m, theta: rad, phi: rad, t: s}
 parameters:
-  m: {value: 0.1, description: mass of the bead (kg)}
-  R: {value: 0.5, description: radius of the hoop (m)}
-  omega: {value: 6.0, description: angular velocity of the hoop (rad/s)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 0.1, unit: kg, description: mass of the bead}
+  R: {value: 0.5, unit: m, description: radius of the hoop}
+  omega: {value: 6.0, unit: rad/s, description: angular velocity of the hoop}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.2
 kinetic: m*(dot(r)**2 + r**2*dot(theta)**2 + r**2*sin(theta)**2*dot(phi)**2)/2
 potential: -m*g*r*cos(theta)

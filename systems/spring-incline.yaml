@@ -8,13 +8,14 @@ description: >
   of the plane, m_i*g*cos(alpha)*exp(mu*t). The centre of mass accelerates at g*sin(alpha)
   while the blocks oscillate about it at sqrt(k*(m1 + m2)/(m1*m2)).
 coordinates: [s1, n1, s2, n2]
+units: {s1: m, n1: m, s2: m, n2: m, t: s}
 parameters:
-  m1: {value: 1.0, description: mass of the upper block (kg)}
-  m2: {value: 2.0, description: mass of the lower block (kg)}
-  k: {value: 20.0, description: stiffness of the spring (N/m)}
-  L0: {value: 0.5, description: natural length of the spring (m)}
-  alpha: {value: 0.5235987755982988, description: angle of the incline (rad)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m1: {value: 1.0, unit: kg, description: mass of the upper block}
+  m2: {value: 2.0, unit: kg, description: mass of the lower block}
+  k: {value: 20.0, unit: N/m, description: stiffness of the spring}
+  L0: {value: 0.5, unit: m, description: natural length of the spring}
+  alpha: {value: 0.5235987755982988, unit: rad, description: angle of the incline}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 definitions:
   h1: n1*cos(alpha) - s1*sin(alpha)

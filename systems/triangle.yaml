@@ -6,15 +6,16 @@ description: >
   stiffness k. Six Cartesian coordinates and three rod-length constraints leave three degrees of
   freedom: the position of the first corner and the angle of the triangle.
 coordinates: [x1, y1, x2, y2, x3, y3]
+units: {x1: m, y1: m, x2: m, y2: m, x3: m, y3: m, t: s}
 parameters:
-  m1: {value: 1.0, description: mass at the first corner (kg)}
-  m2: {value: 1.5, description: mass at the second corner (kg)}
-  m3: {value: 2.0, description: mass at the third corner (kg)}
-  a: {value: 1.0, description: "side from the first to the second corner (m)"}
-  b: {value: 1.1, description: "side from the first to the third corner (m)"}
-  c: {value: 1.2, description: "side from the second to the third corner (m)"}
-  k: {value: 20.0, description: "stiffness of the spring at the first corner (N/m)"}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m1: {value: 1.0, unit: kg, description: mass at the first corner}
+  m2: {value: 1.5, unit: kg, description: mass at the second corner}
+  m3: {value: 2.0, unit: kg, description: mass at the third corner}
+  a: {value: 1.0, unit: m, description: "side from the first to the second corner"}
+  b: {value: 1.1, unit: m, description: "side from the first to the third corner"}
+  c: {value: 1.2, unit: m, description: "side from the second to the third corner"}
+  k: {value: 20.0, unit: N/m, description: "stiffness of the spring at the first corner"}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.1
 kinetic: m1*(dot(x1)**2 + dot(y1)**2)/2 + m2*(dot(x2)**2 + dot(y2)**2)/2 + m3*(dot(x3)**2 + dot(y3)**2)/2
 potential: g*(m1*y1 + m2*y2 + m3*y3) + k*(x1**2 + y1**2)/2

@@ -7,12 +7,13 @@ description: >
   the natural frequency (nu near 2*sqrt(g/l0)) is the swing's parametric resonance. The
   multiplier is the string force, which also does work on the mass.
 coordinates: [r, phi]
+units: {r: m, phi: rad, t: s}
 parameters:
-  m: {value: 1.0, description: mass of the bob (kg)}
-  l0: {value: 1.0, description: mean length of the string (m)}
-  epsilon: {value: 0.1, description: relative amplitude of the length modulation (1)}
-  nu: {value: 6.26, description: angular frequency of the length modulation (rad/s)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the bob}
+  l0: {value: 1.0, unit: m, description: mean length of the string}
+  epsilon: {value: 0.1, unit: 1, description: relative amplitude of the length modulation}
+  nu: {value: 6.26, unit: rad/s, description: angular frequency of the length modulation}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 kinetic: m*(dot(r)**2 + r**2*dot(phi)**2)/2
 potential: -m*g*r*cos(phi)

@@ -7,11 +7,12 @@ description: >
   g/(1 + I/(M*r^2)) and the multiplier is the string tension (with sign), which is smaller than
   the weight.
 coordinates: [y, theta]
+units: {y: m, theta: rad, t: s}
 parameters:
-  M: {value: 0.2, description: mass of the yo-yo (kg)}
-  I: {value: 2.0e-4, description: moment of inertia about the axle (kg m^2)}
-  r: {value: 0.01, description: radius of the axle the string winds on (m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  M: {value: 0.2, unit: kg, description: mass of the yo-yo}
+  I: {value: 2.0e-4, unit: kg*m^2, description: moment of inertia about the axle}
+  r: {value: 0.01, unit: m, description: radius of the axle the string winds on}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.05
 kinetic: M*dot(y)**2/2 + I*dot(theta)**2/2
 potential: -M*g*y

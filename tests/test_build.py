@@ -72,8 +72,9 @@ def test_system_is_a_plain_function() -> None:
 def test_pendulum_from_sympy_objects_solves_as_the_file(reference: holocon.Solution) -> None:
     built = pendulum_from_sympy()
     loaded = load_system(PENDULUM)
-    # the same system as the file: only the parameters' descriptions, the file's description and drawing differ
-    assert same_system(built, loaded) == ["parameters", "description", "drawing"]
+    # the same system as the file: only the parameters' descriptions and units, the file's description, drawing and
+    # units differ
+    assert same_system(built, loaded) == ["parameters", "description", "drawing", "units"]
     assert [(p.name, p.value) for p in built.parameters] == [(p.name, p.value) for p in loaded.parameters]
     assert built.source == "<python>" and dict(built.positions) == {}
     assert built.text == built.to_yaml()

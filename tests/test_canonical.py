@@ -445,10 +445,10 @@ def test_cli_prints_equation_16_and_the_reduced_hamiltonian() -> None:
     theta, theta_d, theta_dd = sympy.symbols("theta theta_dot theta_ddot")
     equation16 = sympy.Rational(3, 2) * m * R**2 * (theta_dd + mu * theta_d) - m * g * R * sympy.sin(alpha)
     assert vanishes(_read_back(lhs) - _read_back(rhs) - sympy.exp(mu * t) * equation16)
-    (hamiltonian,) = [line for line in lines if line.startswith("H_red = ")]
+    (hamiltonian,) = [line for line in lines if line.startswith("H_red [J] = ")]
     p_theta = sympy.Symbol("p_theta")
     expected = sympy.exp(-mu * t) * p_theta**2 / (3 * m * R**2) - sympy.exp(mu * t) * m * g * R * theta * sympy.sin(alpha)
-    assert vanishes(_read_back(hamiltonian.removeprefix("H_red = ")) - expected)
+    assert vanishes(_read_back(hamiltonian.removeprefix("H_red [J] = ")) - expected)
 
 
 @pytest.mark.slow

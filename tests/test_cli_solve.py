@@ -39,7 +39,7 @@ def test_csv_shape():
     result = run("disk", "--mu", "0.1", "--mu", "0", "--format", "csv", "--samples", "11")
     assert result.exit_code == 0, result.output
     rows = list(csv.reader(io.StringIO(result.output)))
-    assert rows[0] == ["system", "mu", "t", "y", "theta", "dot(y)", "dot(theta)", "lambda_1"]
+    assert rows[0] == ["system", "mu [1/s]", "t [s]", "y [m]", "theta [rad]", "dot(y) [m/s]", "dot(theta) [rad/s]", "lambda_1 [N]"]
     assert len(rows) == 1 + 2 * 11
     assert {row[1] for row in rows[1:]} == {"0.1", "0.0"}
     last = rows[11]
@@ -122,7 +122,7 @@ def test_values_accept_constant_expressions_and_rounding_is_projected():
 def test_system_errors_exit_1(tmp_path: Path):
     open_parameter = tmp_path / "open.yaml"
     open_parameter.write_text((SYSTEMS_DIR / "disk.yaml").read_text().replace(
-        "g: {value: 9.81, description: gravitational acceleration (m/s^2)}", "g: {}"))
+        "g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}", "g: {unit: m/s^2}"))
     result = run(str(open_parameter))
     assert result.exit_code == 1 and "parameter 'g' has no value" in result.stderr and "open.yaml:" in result.stderr
     assert run(str(open_parameter), "--set", "g=9.81", "--samples", "3").exit_code == 0

@@ -36,10 +36,10 @@ def serial(cache: Path) -> subprocess.CompletedProcess:
 def test_csv_on_stdout_matches_the_library(serial: subprocess.CompletedProcess) -> None:
     assert serial.returncode == 0, serial.stderr
     rows = pandas.read_csv(io.BytesIO(serial.stdout), keep_default_na=False)
-    assert rows.columns.tolist()[:4] == ["run", "mu", "initial.x", "x"]
+    assert rows.columns.tolist()[:4] == ["run", "mu [1/s]", "initial.x [m]", "x [m]"]
     assert rows["run"].tolist() == list(range(6))
     frame = holocon.sweep("pendulum", mu=[0, 0.2], initial={"x": "0.2:0.6:3"}, t_end=2, samples=11).runs
-    assert rows["x"].tolist() == frame["x"].tolist()  # shortest round-trip floats: exactly the same numbers
+    assert rows["x [m]"].tolist() == frame["x"].tolist()  # shortest round-trip floats: exactly the same numbers
     assert b"6 of 6 runs have a note" in serial.stderr  # the lower of the two positions of y was chosen
 
 
@@ -64,7 +64,8 @@ def test_output_files_and_formats(tmp_path: Path, cache: Path, serial: subproces
     parquet = tmp_path / "rows.parquet"
     trajectories = tmp_path / "traj.parquet"
     assert sweep(*SMALL, "-o", str(parquet), "--trajectories", str(trajectories), cache=cache).returncode == 0
-    assert pandas.read_parquet(parquet)["x"].tolist() == pandas.read_csv(target)["x"].tolist()
+    # the CSV's headers carry units, the Parquet's column names are plain keys
+    assert pandas.read_parquet(parquet)["x"].tolist() == pandas.read_csv(target)["x [m]"].tolist()
     assert len(pandas.read_parquet(trajectories)) == 6 * 11
     resumed = sweep(*SMALL, "-o", str(parquet), "--resume", cache=cache)
     assert resumed.returncode == 0 and pandas.read_parquet(parquet)["x"].tolist() == pandas.read_csv(target)["x"].tolist()

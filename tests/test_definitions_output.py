@@ -32,7 +32,7 @@ def test_text_prints_accelerations_and_multiplier_in_the_definitions():
     assert len(accelerations) < 2500  # the expanded pair was over 10,000 characters
     assert "written with the definitions u, v" in _section(result.output, "Multipliers")
     # the definitions themselves are listed once, in the system section
-    assert result.output.count("u = x*cos(t*w) + y*sin(t*w)") == 1
+    assert result.output.count("u [m] = x*cos(t*w) + y*sin(t*w)") == 1
 
 
 def test_json_keeps_the_expanded_forms_and_adds_the_abbreviated_ones():

@@ -317,12 +317,12 @@ def test_agrees_with_natural_lagrangian_for_every_system(system_path: Path) -> N
 
 
 def test_every_system_is_documented(system_path: Path) -> None:
-    """Issue 8: name, title, description, parameter descriptions with units, mu, initial values."""
+    """Issues 8 and 24: name, title, description, parameter descriptions and units, mu, initial values."""
     system = loaded(str(system_path))
     assert system.name and system.title and len(system.description) > 40
     for parameter in system.parameters:
         assert parameter.description, f"{parameter.name} has no description"
-        assert parameter.description.rstrip().endswith(")"), f"{parameter.name}: give the unit in parentheses"
+        assert parameter.unit, f"{parameter.name}: give its unit"
         assert parameter.value is not None
     assert "mu:" in system.text and system.mu_value > 0
     assert system.initial, "initial values for solve"

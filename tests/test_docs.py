@@ -145,6 +145,7 @@ def _data_names(system) -> set[str]:
     names = set(system.coordinate_names) | set(system.multiplier_names) | {p.name for p in system.parameters}
     names |= {f"dot({q})" for q in system.coordinate_names} | {f"p_{q}" for q in system.coordinate_names}
     names |= {name for name, _ in system.definitions}  # the keys of `abbreviated.definitions`
+    names |= {f"f_{k + 1}" for k in range(len(system.constraints))}  # the keys of `units.constraints`
     return names | {system.time.name}
 
 

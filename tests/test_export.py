@@ -307,7 +307,7 @@ def test_header_names_the_system_state_order_and_parameter_order() -> None:
         code = export_code(derivation, language)
         marker = COMMENTS[language]
         head = "\n".join(itertools.takewhile(lambda line, marker=marker: line.startswith(marker), code.splitlines()))
-        assert "m: mass of the disk (kg)" in head
+        assert "m: mass of the disk [kg]" in head and "g: gravitational acceleration [m/s^2]" in head
         assert "disk-on-incline" in head
         assert "state (length 4): y, theta, dot(y), dot(theta)" in head
         assert "parameters p (length 4): m = 1.0, R = 0.5, g = 9.81, alpha = 0.5235987755982988" in head

@@ -6,6 +6,7 @@ FILE:LINE:COL); the worst cases of issue 22 go through a real `python -m holocon
 
 from __future__ import annotations
 
+import re
 import subprocess
 import time
 from dataclasses import dataclass
@@ -99,17 +100,22 @@ def _nested(levels: int) -> str:
 def _chained(depth: int) -> str:
     """A definition nested `depth` levels deep once the ones it uses are written out."""
     lines = ["  d1: sin(y)\n"] + [f"  d{k}: sin(d{k - 1})\n" for k in range(2, depth)]
-    return PENDULUM.replace("mu: 0.1\n", "mu: 0.1\ndefinitions:\n" + "".join(lines))
+    return _without_units(PENDULUM).replace("mu: 0.1\n", "mu: 0.1\ndefinitions:\n" + "".join(lines))
+
+
+def _without_units(text: str) -> str:
+    """The file without its units: only a size limit is under test where these are used (sin(y) of a length)."""
+    return re.sub(r"(?m)unit: [^,}]+, |^units: .*\n", "", text)
 
 
 def _doubled(steps: int) -> str:
     """A definition that doubles its written-out size at each step."""
     lines = ["  d0: x*y\n"] + [f"  d{k}: d{k - 1}*(d{k - 1} + y)\n" for k in range(1, steps + 1)]
-    return PENDULUM.replace("mu: 0.1\n", "mu: 0.1\ndefinitions:\n" + "".join(lines))
+    return _without_units(PENDULUM).replace("mu: 0.1\n", "mu: 0.1\ndefinitions:\n" + "".join(lines))
 
 
 def _parameter_description(n: int) -> str:
-    return PENDULUM.replace("{value: 1.0, description: mass of the bob (kg)}", "{value: 1.0, description: " + "m" * n + "}")
+    return PENDULUM.replace("{value: 1.0, unit: kg, description: mass of the bob}", "{value: 1.0, unit: kg, description: " + "m" * n + "}")
 
 
 def _col_after(marker: str, skip: int = 0):
@@ -131,7 +137,7 @@ LIMITS = [
     Limit("description length", load.MAX_DESCRIPTION_LENGTH, lambda n: _without_description(PENDULUM).replace("name: pendulum-cartesian\n", "name: pendulum-cartesian\ndescription: " + "D" * n + "\n"),
           "'description' is longer than 5000 characters (limit 5000)", _col_after("description: ", 5000)),
     Limit("parameter description length", load.MAX_PARAMETER_DESCRIPTION_LENGTH, _parameter_description,
-          "the description of parameter 'm' is longer than 500 characters (limit 500)", _col_after("{value: 1.0, description: ", 500)),
+          "the description of parameter 'm' is longer than 500 characters (limit 500)", _col_after("{value: 1.0, unit: kg, description: ", 500)),
     Limit("system name length", load.MAX_SYSTEM_NAME_LENGTH, lambda n: PENDULUM.replace("name: pendulum-cartesian", "name: " + "n" * n),
           "'name' is longer than 64 characters (limit 64)", _col_after("name: ", 64)),
     Limit("YAML nesting", load.MAX_YAML_DEPTH, _nested, "the YAML is nested more than 20 levels deep (limit 20)", _col_after("extra: ", 19),

@@ -57,9 +57,15 @@ def hostile_system(folder: Path) -> Path:
     description = "description: " + yaml_string("\n".join(HOSTILE_TEXTS)) + "\n"
     text = re.sub(r"(?m)^title: .*$", lambda match: title, text)
     text = re.sub(r"description: >\n(  .*\n)+", lambda match: description, text, count=1)
-    text = text.replace("mass of the disk (kg)", yaml_string(HOSTILE_TITLE))
+    assert "description: mass of the disk}" in text  # the hostile text must reach a parameter's description
+    text = text.replace("description: mass of the disk}", "description: " + yaml_string(HOSTILE_TITLE) + "}")
     for old, new in SCRIPT_NAMES.items():
         text = re.sub(rf"\b{old}\b", new, text)
+    # names, not units: `unit: m` and the values of `units: {yscr: m}` keep their metres
+    restore = {new: old for old, new in SCRIPT_NAMES.items()}
+    unit_text = re.compile(r"(unit: |units: \{.*?: |, [a-z]+: )(\w+)")
+    text = "\n".join(unit_text.sub(lambda match: match.group(1) + restore.get(match.group(2), match.group(2)), line)
+                     if "unit" in line else line for line in text.split("\n"))
     path = folder / "hostile.yaml"
     path.write_text(text, encoding="utf-8")
     return path

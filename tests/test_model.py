@@ -29,8 +29,8 @@ def test_derivation_markdown_has_every_section_of_the_text_report_typeset():
     derivation = derived(str(SYSTEMS_DIR / "disk.yaml"))
     markdown = derivation._repr_markdown_()
     # the multiplier lambda_1 = -g m exp(mu t) sin(alpha)/3, as the LaTeX report typesets it
-    assert r"\lambda_{1} &= " + latex_math(derivation.multipliers[0]) in markdown
-    assert r"\lambda_{1} &= - \frac{g m e^{\mu t} \sin{\left(\alpha \right)}}{3}" in markdown
+    assert r"\lambda_{1}\,[\mathrm{N}] &= " + latex_math(derivation.multipliers[0]) in markdown
+    assert r"\lambda_{1}\,[\mathrm{N}] &= - \frac{g m e^{\mu t} \sin{\left(\alpha \right)}}{3}" in markdown
     for block in blocks(derivation):
         assert block.name in SECTIONS
     headings = [line for line in markdown.splitlines() if line.startswith("#### ")]
@@ -49,9 +49,9 @@ def test_derivation_markdown_shows_prose_as_text_and_the_verdict():
     assert r"y = R\*theta" in markdown
     # pdflatex's escape of ^ inside \text{} would show literally under MathJax
     assert "\\textasciicircum" not in markdown
-    # the units typeset as math inside the note, which MathJax and KaTeX read in \text; tags sit in a column of
-    # their own, since neither accepts \tag inside aligned
-    assert r"&& \text{gravitational acceleration ($\mathrm{m}/\mathrm{s}^{2}$)}" in markdown and r"\tag" not in markdown
+    # the unit typeset after the value, the description as a note; tags sit in a column of their own, since
+    # neither MathJax nor KaTeX accepts \tag inside aligned
+    assert r"g &= 9.81\,\mathrm{m}/\mathrm{s}^{2} && \text{gravitational acceleration}" in markdown and r"\tag" not in markdown
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ pytestmark = pytest.mark.slow  # runs the tutorial notebook in a Jupyter kernel
 
 EXAMPLES = REPO / "docs" / "examples"
 NOTEBOOK = EXAMPLES / "disk.ipynb"
-MULTIPLIER = r"\lambda_{1} &= - \frac{g m e^{\mu t} \sin{\left(\alpha \right)}}{3}"
+MULTIPLIER = r"\lambda_{1}\,[\mathrm{N}] &= - \frac{g m e^{\mu t} \sin{\left(\alpha \right)}}{3}"
 
 
 def _execute_module():
@@ -54,7 +54,7 @@ def test_the_derivation_is_typeset_with_the_disk_multiplier(executed):
     assert MULTIPLIER in markdown
     assert "#### Multipliers $\\lambda_k$" in markdown and "#### Limit $\\mu \\to 0$" in markdown
     assert r"\lambda_{1}" in _data(outputs, "text/latex")
-    assert "lambda_1 = -g*m*exp(mu*t)*sin(alpha)/3" in _data(outputs, "text/plain")  # the plain report
+    assert "lambda_1 [N] = -g*m*exp(mu*t)*sin(alpha)/3" in _data(outputs, "text/plain")  # the plain report
 
 
 def test_the_multiplier_alone_is_sympy_typeset(executed):

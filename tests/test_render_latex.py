@@ -52,8 +52,8 @@ def test_disk_latex_symbols() -> None:
     for expected in ("\\dot{\\theta}", "\\ddot{\\theta}", "\\ddot{y}", "\\lambda_{1}", "\\alpha", "p_{\\theta}",
                      "e^{\\mu t}"):
         assert expected in fragment, expected
-    assert "\\ddot{\\theta} &= - \\dot{\\theta} \\mu + \\frac{2 g \\sin{\\left(\\alpha \\right)}}{3 R}" in fragment
-    assert "\\lambda_{1} &= - \\frac{g m e^{\\mu t} \\sin{\\left(\\alpha \\right)}}{3}" in fragment
+    assert "\\ddot{\\theta}\\,[\\mathrm{rad}/\\mathrm{s}^{2}] &= - \\dot{\\theta} \\mu + \\frac{2 g \\sin{\\left(\\alpha \\right)}}{3 R}" in fragment
+    assert "\\lambda_{1}\\,[\\mathrm{N}] &= - \\frac{g m e^{\\mu t} \\sin{\\left(\\alpha \\right)}}{3}" in fragment
 
 
 def test_subscripted_names_get_latex_subscripts() -> None:
@@ -79,7 +79,7 @@ def test_hostile_title_and_description_still_compile(tmp_path: Path) -> None:
 
 def test_sections_are_selected_by_name() -> None:
     fragment = latex.render_derivation(derived(DISK), sections=["momenta"])
-    assert "p_{y}" in fragment and "\\lambda_{1} &=" not in fragment
+    assert "p_{y}" in fragment and "\\lambda_{1}\\,[\\mathrm{N}] &=" not in fragment
 
 
 @pytest.mark.slow

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -162,7 +163,7 @@ def test_text_lists_every_nonzero_entry_of_the_linear_system() -> None:
     a, nu = (p.symbol for p in system.parameters if p.name in ("a", "nu"))
     assert vanishes(read["J"]["J[1,x]"] - 2 * x) and vanishes(read["J"]["J[1,y]"] - 2 * (y - a * sympy.cos(nu * system.time)))
     assert set(read["c"]) == {"c[1]"} and vanishes(read["c"]["c[1]"] - derivation.constraint_bias[0])
-    assert "lambda_1 = Lambda_1*exp(mu*t)" in report
+    assert re.search(r"^  lambda_1 \[[^]]+\] = Lambda_1\*exp\(mu\*t\)$", report, re.MULTILINE)
     assert "entries not listed are 0" in report
 
 

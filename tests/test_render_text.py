@@ -38,8 +38,8 @@ def section_lines(report: str, title_start: str) -> list[str]:
 
 
 def value_of(rows: list[str], lhs: str, namespace: Namespace) -> sympy.Expr:
-    """The right-hand side of the row `lhs = ...`, parsed back with holocon's parser."""
-    matches = [row.split(" = ", 1)[1] for row in rows if row.startswith(lhs + " = ")]
+    """The right-hand side of the row `lhs = ...` (or `lhs [unit] = ...`), parsed back with holocon's parser."""
+    matches = [row.split(" = ", 1)[1] for row in rows if re.match(re.escape(lhs) + r"( \[[^]]+\])? = ", row)]
     assert len(matches) == 1, f"expected one row '{lhs} = ...' in {rows}"
     return parse_expression(matches[0], namespace)
 
@@ -82,7 +82,7 @@ def test_disk_plain_text_has_the_papers_results() -> None:
     assert any(row.startswith("y:") and row.endswith("= lambda_1") for row in equations), equations
     assert any(row.startswith("theta:") and row.endswith("= -R*lambda_1") for row in equations), equations
     assert "f_1: -R*theta + y = 0" in section_lines(report, "Constraints")
-    assert any(re.fullmatch(r"m = 1\.0 +\(mass of the disk \(kg\)\)", row) for row in section_lines(report, "System"))
+    assert any(re.fullmatch(r"m = 1\.0 kg +\(mass of the disk\)", row) for row in section_lines(report, "System"))
 
 
 def test_styled_output_has_ansi_codes_and_unicode() -> None:
@@ -117,8 +117,8 @@ def test_control_characters_in_user_text_do_not_reach_the_terminal() -> None:
 
 def test_forced_mu_is_shown_as_a_number() -> None:
     report = text.render_derivation(derive(loaded(DISK), mu=0.1), styled=False)
-    assert any(re.fullmatch(r"mu = 0\.1 +\(forced\)", row) for row in section_lines(report, "System"))
-    assert "ddot(theta) = -dot(theta)/10 + 2*g*sin(alpha)/(3*R)" in section_lines(report, "Accelerations")
+    assert any(re.fullmatch(r"mu \[1/s\] = 0\.1 +\(forced\)", row) for row in section_lines(report, "System"))
+    assert "ddot(theta) [rad/s^2] = -dot(theta)/10 + 2*g*sin(alpha)/(3*R)" in section_lines(report, "Accelerations")
 
 
 def test_plain_text_matches_golden(system_path: Path) -> None:

@@ -157,8 +157,7 @@ def test_report_set_and_initial_reach_the_derivation_and_the_motion(tmp_path: Pa
     accelerations = tex[tex.index(r"\section*{Accelerations}"):tex.index(r"\section*{Multipliers")]
     assert "10 m_{1}" in accelerations and " g " not in accelerations
     motion = tex[tex.index(r"\section*{Motion"):]
-    assert "$g = 10$" in motion and r"$\dot{\phi} = 0.5$" in motion
-    assert r"($\mathrm{m}/\mathrm{s}^{2}$)" in tex  # the unit of g, typeset
+    assert r"$g = 10\,\mathrm{m}/\mathrm{s}^{2}$" in motion and r"$\dot{\phi} = 0.5\,\mathrm{rad}/\mathrm{s}$" in motion
     assert tex.startswith("% holocon report")
 
 

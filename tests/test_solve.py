@@ -172,7 +172,7 @@ def test_file_initial_values_that_violate_the_constraint_are_a_file_error():
 
 @pytest.mark.slow
 def test_parameter_without_value_and_unknown_names():
-    text = DISK.text.replace("g: {value: 9.81, description: gravitational acceleration (m/s^2)}", "g: {}")
+    text = DISK.text.replace("g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}", "g: {unit: m/s^2}")
     system = load_system_text(text, "open.yaml")
     with pytest.raises(SystemFileError, match="parameter 'g' has no value"):
         solve(system)

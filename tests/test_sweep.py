@@ -102,9 +102,9 @@ def test_failed_runs_are_rows_and_do_not_stop_the_others(pendulum, tmp_path: Pat
     assert rows["status"].tolist() == ["ok", "failed", "failed", "failed"]
     assert "singular" in rows["message"][2] and "initial state" in rows["message"][1]
     assert result.failures == 3
-    assert rows["x"][1] == ""  # no state for a failed run (NaN is an empty field)
+    assert rows["x [m]"][1] == ""  # no state for a failed run (NaN is an empty field)
     alone = holocon.sweep(pendulum, initial={"x": 0.5}, t_end=2.0, samples=11).runs
-    assert float(rows["x"][0]) == alone["x"].iloc[0]
+    assert float(rows["x [m]"][0]) == alone["x"].iloc[0]
 
 
 # ------------------------------------------------------------------------------------------ same bytes

@@ -18,8 +18,8 @@ def test_csv_records_the_files_mu_when_mu_is_not_swept():
     result = invoke("sweep", "pendulum", "--initial", "x=0.2:0.6:3", *SMALL)
     assert result.exit_code == 0, result.output
     rows = list(csv.DictReader(io.StringIO(result.stdout)))
-    assert list(rows[0])[:4] == ["run", "initial.x", "mu", "x"]
-    assert [row["mu"] for row in rows] == ["0.1", "0.1", "0.1"]  # systems/pendulum.yaml: mu: 0.1
+    assert list(rows[0])[:4] == ["run", "initial.x [m]", "mu [1/s]", "x [m]"]
+    assert [row["mu [1/s]"] for row in rows] == ["0.1", "0.1", "0.1"]  # systems/pendulum.yaml: mu: 0.1
 
 
 def test_jsonl_records_mu_and_a_swept_mu_is_not_doubled():
@@ -27,8 +27,8 @@ def test_jsonl_records_mu_and_a_swept_mu_is_not_doubled():
     assert [json.loads(line)["mu"] for line in result.stdout.splitlines()] == [0.1, 0.1]
     swept = invoke("sweep", "pendulum", "--mu", "0,0.3", *SMALL)
     header = swept.stdout.splitlines()[0].split(",")
-    assert header.count("mu") == 1 and header[:2] == ["run", "mu"]
-    assert [row["mu"] for row in csv.DictReader(io.StringIO(swept.stdout))] == ["0.0", "0.3"]
+    assert header.count("mu [1/s]") == 1 and header[:2] == ["run", "mu [1/s]"]
+    assert [row["mu [1/s]"] for row in csv.DictReader(io.StringIO(swept.stdout))] == ["0.0", "0.3"]
 
 
 @pytest.mark.parametrize(("column", "label"), [
@@ -46,7 +46,7 @@ def test_axis_labels_read_as_quantities(column, label):
     assert axis_label(column, {"omega": "rad/s"}) == label
 
 
-def test_units_come_from_the_parameter_descriptions():
+def test_units_come_from_the_parameters():
     from holocon.io.load import load_system
 
     assert parameter_units(load_system("pendulum")) == {"m": "kg", "l": "m", "g": "m/s^2"}

@@ -33,23 +33,29 @@ def golden_outputs(derivation: Derivation, path: Path) -> dict[str, str]:
     }
 
 
+# Two shipped files as they were before units existed, with their goldens beside them: a file without units
+# must print without any (tests/test_render_units.py).
+UNITS_FREE_DIR = REPO / "tests" / "units_free"
+
+
 def main() -> int:
     """Write every golden file (and say which changed)."""
     GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
     failed = 0
-    for path in sorted(SYSTEMS_DIR.glob("*.yaml")):
-        try:
-            outputs = golden_outputs(derive(load_system(path)), path)
-        except HoloconError as error:
-            print(f"FAILED {path.relative_to(REPO)}: {error}", file=sys.stderr)
-            failed += 1
-            continue
-        for name, content in outputs.items():
-            target = GOLDEN_DIR / name
-            old = target.read_text(encoding="utf-8") if target.exists() else None
-            if old != content:
-                target.write_text(content, encoding="utf-8")
-                print(("updated " if old is not None else "created ") + str(target.relative_to(REPO)))
+    for folder, goldens in ((SYSTEMS_DIR, GOLDEN_DIR), (UNITS_FREE_DIR, UNITS_FREE_DIR)):
+        for path in sorted(folder.glob("*.yaml")):
+            try:
+                outputs = golden_outputs(derive(load_system(path)), path)
+            except HoloconError as error:
+                print(f"FAILED {path.relative_to(REPO)}: {error}", file=sys.stderr)
+                failed += 1
+                continue
+            for name, content in outputs.items():
+                target = goldens / name
+                old = target.read_text(encoding="utf-8") if target.exists() else None
+                if old != content:
+                    target.write_text(content, encoding="utf-8")
+                    print(("updated " if old is not None else "created ") + str(target.relative_to(REPO)))
     return 1 if failed else 0
 
 

@@ -5,12 +5,13 @@ description: >
   with a constant acceleration a, so the constraint that keeps the block on its face moves in time.
   x and y are the block's horizontal and vertical positions in the ground frame.
 coordinates: [x, y]
+units: {x: m, y: m, t: s}
 independent: [x]
 parameters:
-  m: {value: 1.0, description: mass of the block (kg)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
-  beta: {value: 0.5235987755982988, description: angle of the wedge (rad)}
-  a: {value: 2.0, description: acceleration of the wedge (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of the block}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
+  beta: {value: 0.5235987755982988, unit: rad, description: angle of the wedge}
+  a: {value: 2.0, unit: m/s^2, description: acceleration of the wedge}
 mu: 0.1
 definitions:
   X: a*t**2/2

@@ -17,6 +17,7 @@ from holocon.model import Derivation, Solution, System
 if TYPE_CHECKING:
     from holocon.analysis.linearize import Linearization
     from holocon.analysis.sweep import SweepResult
+    from holocon.numeric.model import SystemInfo
     from holocon.render.report import Written
 
 SystemLike = System | str | os.PathLike  # what every public function takes
@@ -51,8 +52,8 @@ def solve(
     system: SystemLike,
     *,
     mu: float | None = None,
-    parameters: Mapping[str, float] | None = None,
-    initial: Mapping[str, float] | None = None,
+    parameters: Mapping[str, float | str] | None = None,
+    initial: Mapping[str, float | str] | None = None,
     t_end: float = DEFAULT_T_END,
     samples: int = DEFAULT_SAMPLES,
     method: str = "auto",
@@ -63,6 +64,7 @@ def solve(
     use_cache: bool = True,
 ) -> Solution:
     """The motion for one mu: a consistent initial state, the closed form where one exists, DOP853 always."""
+    # a parameter or initial value may be text with a unit ("80cm", "30deg"): it is read in the system's units
     from holocon.numeric.cached import cached_model, numeric_model
     from holocon.numeric.integrate import solve as integrate
 
@@ -72,10 +74,31 @@ def solve(
     target = model.info if model is not None else as_system(system)
     if model is None:
         model = numeric_model(target, use_cache)
+    parameters, initial = _in_units(parameters, target, "parameters"), _in_units(initial, target, "initial")
     return integrate(
         target, mu=mu, parameters=parameters, initial=initial, t_end=t_end, samples=samples, method=method,
         rtol=rtol, atol=atol, integrator=integrator, plot_points=plot_points, model=model, use_cache=use_cache,
     )
+
+
+def _in_units(values: Mapping[str, float | str] | None, system: System | SystemInfo, setting: str) -> dict[str, float] | None:
+    """Values of a setting with the texts among them ("80cm") read as numbers in the system's units."""
+    if values is None or not any(isinstance(value, str) for value in values.values()):
+        return None if values is None else dict(values)
+    from holocon.errors import ExpressionError, UsageError
+    from holocon.io.units import value_in_unit
+    from holocon.numeric.initial import check_names
+
+    # a misspelt name is reported as such, not as a name without a unit
+    check_names(system, values if setting == "parameters" else {}, values if setting == "initial" else {})
+    units = system.units
+    converted: dict[str, float] = {}
+    for name, value in values.items():
+        try:
+            converted[name] = value_in_unit(value, units.get(name, ""), name) if isinstance(value, str) else value
+        except ExpressionError as error:
+            raise UsageError(f"`{setting}` {error.message}", error.hint) from None
+    return converted
 
 
 def linearize(

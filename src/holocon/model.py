@@ -26,6 +26,7 @@ class Parameter:
     symbol: sympy.Symbol
     value: float | None
     description: str = ""
+    unit: str = ""  # canonical unit text (holocon.io.units), "" when the file gives none
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,10 @@ class System(SystemLookups):
     positions: Mapping[str, SourcePosition] = field(default_factory=frozen_mapping)  # key path -> place
     text: str = ""  # the file's text, for `show` and cache keys
     drawing: Drawing | None = None  # the `draw:` key, for `solve --animate`; derivations never read it
+    # name -> canonical unit text: the time, coordinates, parameters, definitions and the derived keys
+    # ("dot(q)", "ddot(q)", "lambda_k", "f_k", "Q(q)", "p(q)", "energy", "mu"); empty when the file gives no units
+    units: Mapping[str, str] = field(default_factory=frozen_mapping)
+    warnings: tuple[str, ...] = ()  # notes from loading, for stderr (units given for some names only)
 
     @property
     def coordinate_names(self) -> tuple[str, ...]:

@@ -7,12 +7,13 @@ description: >
   precession) and psi (the spin). It rests hanging straight down at theta = 0, exactly where
   the Euler angles are singular: phi and psi turn about the same axis there.
 coordinates: [theta, phi, psi]
+units: {theta: rad, phi: rad, psi: rad, t: s}
 parameters:
-  M: {value: 1.0, description: mass (kg)}
-  h: {value: 0.2, description: distance of the centre of mass from the tip (m)}
-  I1: {value: 0.05, description: moment of inertia about a transverse axis through the tip (kg m^2)}
-  I3: {value: 0.02, description: moment of inertia about the symmetry axis (kg m^2)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  M: {value: 1.0, unit: kg, description: mass}
+  h: {value: 0.2, unit: m, description: distance of the centre of mass from the tip}
+  I1: {value: 0.05, unit: kg*m^2, description: moment of inertia about a transverse axis through the tip}
+  I3: {value: 0.02, unit: kg*m^2, description: moment of inertia about the symmetry axis}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0
 kinetic: I1*(dot(theta)**2 + sin(theta)**2*dot(phi)**2)/2 + I3*(dot(psi) + cos(theta)*dot(phi))**2/2
 potential: -M*g*h*cos(theta)

@@ -6,11 +6,12 @@ description: >
   w = 2 the response grows without bound and there is no periodic orbit, at every other w there
   is one. A test file for a Floquet sweep with a value that must fail.
 coordinates: [x]
+units: {x: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass (kg)}
-  k: {value: 4.0, description: stiffness of the spring (N/m)}
-  F: {value: 0.5, description: amplitude of the driving force (N)}
-  w: {value: 1.0, description: angular frequency of the driving (rad/s)}
+  m: {value: 1.0, unit: kg, description: mass}
+  k: {value: 4.0, unit: N/m, description: stiffness of the spring}
+  F: {value: 0.5, unit: N, description: amplitude of the driving force}
+  w: {value: 1.0, unit: rad/s, description: angular frequency of the driving}
 mu: 0
 kinetic: m*dot(x)**2/2
 potential: k*x**2/2 - F*x*cos(w*t)

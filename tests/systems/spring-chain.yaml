@@ -7,11 +7,12 @@ description: >
   so the chain rests bent, neither hanging nor straight. The initial state (three links straight
   down, the last two folded back up) is far from that equilibrium: a test of the equilibrium search.
 coordinates: [x1, y1, x2, y2, x3, y3, x4, y4, x5, y5]
+units: {x1: m, y1: m, x2: m, y2: m, x3: m, y3: m, x4: m, y4: m, x5: m, y5: m, t: s}
 parameters:
-  m: {value: 1.0, description: mass of each bob (kg)}
-  l: {value: 1.0, description: length of each rod (m)}
-  k: {value: 40.0, description: stiffness of each spring (N/m)}
-  g: {value: 9.81, description: gravitational acceleration (m/s^2)}
+  m: {value: 1.0, unit: kg, description: mass of each bob}
+  l: {value: 1.0, unit: m, description: length of each rod}
+  k: {value: 40.0, unit: N/m, description: stiffness of each spring}
+  g: {value: 9.81, unit: m/s^2, description: gravitational acceleration}
 mu: 0.1
 kinetic: >
   m*(dot(x1)**2 + dot(y1)**2 + dot(x2)**2 + dot(y2)**2 + dot(x3)**2 + dot(y3)**2

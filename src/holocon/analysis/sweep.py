@@ -345,6 +345,25 @@ def row_columns(system: System, plan: SweepPlan) -> list[str]:
     return columns + ["constraint_residual", "velocity_residual", "energy_drift", "status", "message"]
 
 
+def column_units(system: System, plan: SweepPlan) -> dict[str, str]:
+    """The unit of each row column whose unit the system's units give (none at all for a system without units)."""
+    units = system.units
+    if not units:
+        return {}
+    # residuals mix the constraints' units and the energy drift is relative: they get none
+    sources = {"mu": "mu", **{axis.column: axis.name for axis in plan.axes}}
+    for name in system.coordinate_names:
+        sources.update({coordinate_column(name): name, f"dot({name})": f"dot({name})", f"min({name})": name, f"max({name})": name})
+    sources.update({f"max_abs({name})": name for name in system.multiplier_names})
+    return {column: units[key] for column, key in sources.items() if key in units}
+
+
+def column_labels(system: System, plan: SweepPlan, columns: Sequence[str]) -> list[str]:
+    """The CSV header: each column with its unit in brackets where known (`x [m]`), else the plain column name."""
+    units = column_units(system, plan)
+    return [f"{column} [{units[column]}]" if column in units else column for column in columns]
+
+
 @dataclass(frozen=True)
 class BatchRows:
     """The rows of one batch (column name -> values, in run order), and its trajectories when asked."""
@@ -685,12 +704,12 @@ def _number(value: object) -> str:
     return str(value)
 
 
-def csv_text(columns: Sequence[str], rows: BatchRows, header: bool) -> str:
-    """Rows as CSV (floats in shortest round-trip form, NaN empty)."""
+def csv_text(columns: Sequence[str], rows: BatchRows, header: bool, labels: Sequence[str] | None = None) -> str:
+    """Rows as CSV (floats in shortest round-trip form, NaN empty); the header row is `labels` (default: the columns)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     if header:
-        writer.writerow(columns)
+        writer.writerow(columns if labels is None else labels)
     data = [rows.columns[column] for column in columns]
     for values in zip(*data):
         writer.writerow([_number(value) for value in values])
@@ -876,6 +895,7 @@ def execute(
 
     batch_size = check_count("batch_size", batch_size, MAX_BATCH_SIZE, "runs per batch", "a batch larger than the sweep is the sweep")
     columns = row_columns(system, plan)
+    labels = column_labels(system, plan, columns)  # units in the CSV header only: JSON and Parquet keys stay plain
     total = plan.size()
     check_stored(system, plan, len(columns), keep or (outputs.output is not None and outputs.output_format == "parquet"), keep_trajectories)
     batch_size = batch_runs(system, plan, batch_size)
@@ -912,7 +932,7 @@ def execute(
             noted += rows.noted()
             completed += len(rows.runs)
             if stream is not None:
-                stream.write(csv_text(columns, rows, header) if outputs.output_format == "csv" else jsonl_text(columns, rows))
+                stream.write(csv_text(columns, rows, header, labels) if outputs.output_format == "csv" else jsonl_text(columns, rows))
                 header = False
             if trajectory_writer is not None:
                 trajectory_writer.add(rows)
@@ -923,7 +943,7 @@ def execute(
             if progress is not None:
                 progress(completed, total)
         if stream is not None and header and outputs.output_format == "csv":
-            stream.write(csv_text(columns, BatchRows(0, {column: [] for column in columns}), True))
+            stream.write(csv_text(columns, BatchRows(0, {column: [] for column in columns}), True, labels))
         if trajectory_writer is not None:
             trajectory_writer.flush()
     if parquet:

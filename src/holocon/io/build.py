@@ -56,11 +56,14 @@ def system(
     title: str = "",
     description: str = "",
     time: sympy.Symbol | str | None = None,
+    units: Mapping[object, object] | None = None,
 ) -> System:
     """A validated System from sympy objects (Symbols, dynamicsymbols, sp.Eq) or expression strings.
 
     Every argument is checked as the same key of a system file is, with the same messages (without
     file:line:column); the System's `text` is its to_yaml(), so caches and `holocon check` work on it.
+    `units` maps the time, coordinates, parameters and definitions to unit text ('m', 'kg*m^2', 'rad') or
+    holocon.io.units.Unit values; a parameter may also be given as {"value": 0.3, "unit": "kg"}.
     """
     time_name = time if isinstance(time, str) else time.name if isinstance(time, sympy.Symbol) else "t"
     convert = _Converter(time_name)
@@ -68,11 +71,20 @@ def system(
         "name": name, "title": title or None, "description": description or None, "time": time,
         "coordinates": coordinates, "independent": independent, "parameters": parameters, "mu": mu, "definitions": definitions,
         "kinetic": kinetic, "potential": potential, "lagrangian": lagrangian, "constraints": None if isinstance(constraints, (list, tuple)) and not constraints else constraints,
-        "forces": forces, "initial": initial,
+        "forces": forces, "initial": initial, "units": _unit_texts(units),
     }  # fmt: skip
     pairs = [(_scalar(key), convert.node(value, _what(key))) for key, value in values.items() if value is not None]
     built = validate_tree(yaml.MappingNode(_MAP, pairs), SOURCE)
     return replace(built, text=to_yaml(built))
+
+
+def _unit_texts(units: Mapping[object, object] | None) -> Mapping[object, object] | None:
+    """Unit values as unit text for the loader to parse (a Unit prints canonically)."""
+    if units is None:
+        return None
+    from holocon.io.units import Unit
+
+    return {name: unit.text if isinstance(unit, Unit) else unit for name, unit in units.items()}
 
 
 def _what(key: str) -> str:
@@ -200,10 +212,16 @@ def to_yaml(system: System) -> str:
         lines.append("parameters:")
         for parameter in system.parameters:
             lines += [f"  {_value(parameter.name)}:", f"    value: {'null' if parameter.value is None else repr(float(parameter.value))}"]
+            if parameter.unit:
+                lines.append(f"    unit: {_value(parameter.unit)}")
             if parameter.description:
                 lines.append(f"    description: {_quoted(parameter.description)}")
     if system.mu_value:
-        lines.append(f"mu: {float(system.mu_value)!r}")
+        lines.append(f"mu: {float(system.mu_value)!r}")  # in 1/[t]: a unit given for it was converted on loading
+    named = [system.time.name, *system.coordinate_names, *(name for name, _ in system.definitions)]
+    declared = [(name, system.units[name]) for name in named if name in system.units]
+    if declared:
+        lines += ["units:", *(f"  {_value(name)}: {_value(unit)}" for name, unit in declared)]
     if system.definitions:
         lines += ["definitions:", *(f"  {_value(name)}: {_expression(value)}" for name, value in system.definitions)]
     if system.kinetic is not None:

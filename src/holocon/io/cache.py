@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from holocon.model import Derivation, System
 
 T = TypeVar("T")
-CACHE_FORMAT = 2  # 2: value entries are JSON node tables (1 was pickle)
+CACHE_FORMAT = 3  # 3: SystemInfo carries the units; 2: value entries are JSON node tables (1 was pickle)
 MAGIC = "holocon-cache"
 CODE_MAGIC = "holocon-code"
 ENTRY_SUFFIX = ".entry"

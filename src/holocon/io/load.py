@@ -12,7 +12,7 @@ import keyword
 import math
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -34,6 +34,7 @@ from holocon.io.expr import (
     parse_expression,
     split_equation,
 )
+from holocon.io.units import Unit, parse_unit
 from holocon.model import Drawing, Parameter, Shape, System, frozen_mapping
 from holocon.symbolic.calculus import total_derivative
 
@@ -69,7 +70,7 @@ ENTRY_LIMITS: dict[tuple[str, ...], tuple[int, str]] = {
 SUPPORTED_FORMAT = 1
 KEYS = (
     "format", "name", "title", "description", "time", "coordinates", "independent", "parameters",
-    "mu", "definitions", "kinetic", "potential", "lagrangian", "constraints", "forces", "initial", "draw",
+    "mu", "definitions", "kinetic", "potential", "lagrangian", "constraints", "forces", "initial", "draw", "units",
 )  # fmt: skip
 STANDARD_TAGS = {
     "tag:yaml.org,2002:str", "tag:yaml.org,2002:int", "tag:yaml.org,2002:float",
@@ -456,6 +457,10 @@ class _Reader:
         self.declared: dict[str, SourcePosition | None] = {}
         self.velocities: dict[str, sympy.Expr] = {}
         self.accelerations: dict[str, sympy.Expr] = {}
+        self.units: dict[str, Unit] = {}  # name -> its declared unit (`unit:` of a parameter, the `units:` mapping)
+        self.unit_nodes: dict[str, yaml.Node] = {}  # name -> the node that declared its unit
+        self.mu_unit: tuple[Unit, yaml.Node] | None = None  # the unit `mu: {value, unit}` was given in
+        self.expressions: dict[str, tuple[yaml.Node, str, int]] = {}  # key -> (node, text, offset) for the unit check
 
     def node(self, key: str) -> yaml.Node | None:
         return self.values.get(key)
@@ -639,8 +644,8 @@ def _build_system(reader: _Reader, text: str) -> System:
     derivative = lambda expr: total_derivative(expr, time, coordinates, velocities, accelerations)
     definitions = _read_definitions(reader, reserved, derivative)
 
-    mu_node = reader.node("mu")
-    mu_value = float(_constant(mu_node, context, "'mu'")) if mu_node is not None else 0.0
+    parameters = _read_units(reader, time_name, coordinates, parameters, definitions)
+    mu_value = _read_mu(reader, time_name)
 
     kinetic, potential, lagrangian0 = _read_energy(reader, accelerations)
     constraints = _read_constraints(reader, coordinates, velocities, accelerations)
@@ -672,6 +677,7 @@ def _build_system(reader: _Reader, text: str) -> System:
         positions=frozen_mapping({key: place for key, place in reader.positions.items() if place is not None}),
         text=text,
         drawing=drawing,
+        **_unit_fields(reader, time_name, coordinates, parameters, definitions),
     )
 
 
@@ -711,10 +717,14 @@ def _read_parameters(reader: _Reader, reserved: set[str]) -> tuple[Parameter, ..
                 elif field_name == "description":
                     description = _scalar(field_value, context, "a description")
                     _refuse_length(description, MAX_PARAMETER_DESCRIPTION_LENGTH, field_value, context, f"the description of parameter '{name}'")
+                elif field_name == "unit":
+                    reader.units[name] = _unit(field_value, context, f"the unit of parameter '{name}'")
+                    reader.unit_nodes[name] = field_value
+                    reader.positions[f"units.{name}"] = context.at(field_value)
                 else:
                     raise context.error(
                         field_key, f"unknown key '{field_name}' in parameter '{name}'",
-                        did_you_mean(field_name, ["value", "description"]) or "a parameter has 'value' and 'description'",
+                        did_you_mean(field_name, ["value", "description", "unit"]) or "a parameter has 'value', 'unit' and 'description'",
                     )
         elif _is_null(value_node):
             value_expr = None
@@ -723,8 +733,98 @@ def _read_parameters(reader: _Reader, reserved: set[str]) -> tuple[Parameter, ..
             value = float(_constant(value_expr, context, f"the value of parameter '{name}'"))
         symbol = sympy.Symbol(name, real=True)
         reader.names[name] = symbol
-        parameters.append(Parameter(name, symbol, value, description))
+        parameters.append(Parameter(name, symbol, value, description, reader.units[name].text if name in reader.units else ""))
     return tuple(parameters)
+
+
+def _unit(node: yaml.Node, context: _Context, what: str) -> Unit:
+    """A unit written in the file (kg, m/s^2, 1), errors at their column."""
+    text = _scalar(node, context, what)
+    if _is_null(node) or not text.strip():
+        raise context.error(node, f"{what} is empty", "write a unit such as kg or m/s^2, or 1 for none")
+    try:
+        return parse_unit(text)
+    except ExpressionError as error:
+        raise context.error(node, f"in {what}: {error.message}", error.hint, error.offset) from None
+
+
+def _read_units(
+    reader: _Reader, time_name: str, coordinates: tuple[sympy.Symbol, ...], parameters: tuple[Parameter, ...],
+    definitions: tuple[tuple[str, sympy.Expr], ...],
+) -> tuple[Parameter, ...]:
+    """The top-level `units:` mapping (time, coordinates, definitions, parameters); the parameters with their units."""
+    context = reader.context
+    node = reader.node("units")
+    if node is None or _is_null(node):
+        return parameters
+    allowed = [time_name, *(q.name for q in coordinates), *(p.name for p in parameters), *(name for name, _ in definitions)]
+    for name, key_node, value_node in _items(node, context, "'units'"):
+        name = name.strip()
+        if name not in allowed:
+            if name == "mu":
+                raise context.error(key_node, "'units' names 'mu', whose unit is given with its value", "write for example 'mu: {value: 0.1, unit: 1/s}'")
+            raise context.error(
+                key_node, f"'units' names '{name}', which is not the time, a coordinate, a parameter or a definition",
+                derivative_hint(name, [q.name for q in coordinates], []) or did_you_mean(name, allowed),
+            )
+        if name in reader.units:
+            first = context.at(reader.unit_nodes[name])
+            where = f" (first at line {first.line})" if first is not None else ""
+            raise context.error(key_node, f"'{name}' is given a unit twice{where}", "keep one of them")
+        reader.units[name] = _unit(value_node, context, f"the unit of '{name}'")
+        reader.unit_nodes[name] = value_node
+        reader.positions[f"units.{name}"] = context.at(value_node)
+    return tuple(
+        replace(parameter, unit=reader.units[parameter.name].text) if parameter.name in reader.units and not parameter.unit else parameter
+        for parameter in parameters
+    )
+
+
+def _read_mu(reader: _Reader, time_name: str) -> float:
+    """mu's value, a number or {value, unit} (a unit of 1/time, converted to 1/[t])."""
+    context = reader.context
+    node = reader.node("mu")
+    if node is None:
+        return 0.0
+    if not isinstance(node, yaml.MappingNode):
+        return float(_constant(node, context, "'mu'"))
+    value_node = unit_node = None
+    for key, key_node, field in _items(node, context, "'mu'"):
+        if key == "value":
+            value_node = field
+        elif key == "unit":
+            unit_node = field
+        else:
+            raise context.error(key_node, f"unknown key '{key}' in 'mu'", did_you_mean(key, ["value", "unit"]) or "'mu' has 'value' and 'unit'")
+    if value_node is None:
+        raise context.error(node, "'mu' has no 'value'", "write for example 'mu: {value: 0.1, unit: 1/s}'")
+    value = float(_constant(value_node, context, "'mu'"))
+    if unit_node is None:
+        return value
+    unit = _unit(unit_node, context, "the unit of 'mu'")
+    time_unit = reader.units.get(time_name) or parse_unit("s")
+    expected = time_unit ** -1
+    if unit.dimension != expected.dimension:
+        from holocon.io.units import dimension_name
+
+        raise context.error(
+            unit_node, f"the unit of 'mu' is {unit.text}, of dimension {dimension_name(unit)}; mu has dimension 1/time ({expected.text})",
+            "mu is a rate: give it in 1/s, 1/min, Hz, ...",
+        )
+    reader.mu_unit = (unit, unit_node)
+    return value * (unit / expected).scale
+
+
+def _unit_fields(
+    reader: _Reader, time_name: str, coordinates: tuple[sympy.Symbol, ...], parameters: tuple[Parameter, ...],
+    definitions: tuple[tuple[str, sympy.Expr], ...],
+) -> dict[str, object]:
+    """System.units and System.warnings: none at all when the file gives no unit; else checked (holocon.io.dimensions)."""
+    if not reader.units and reader.mu_unit is None:
+        return {}
+    from holocon.io.dimensions import check_units
+
+    return check_units(reader, time_name, coordinates, parameters, definitions)
 
 
 def _read_definitions(

@@ -41,6 +41,7 @@ import ast
 import functools
 import json
 import math
+import re
 import struct
 import types
 from collections.abc import Callable, Mapping, Sequence
@@ -50,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from holocon.errors import SourcePosition
-from holocon.model import SystemLookups
+from holocon.model import SystemLookups, frozen_mapping
 
 if TYPE_CHECKING:
     from holocon.model import Derivation, System
@@ -115,6 +116,7 @@ class SystemInfo(SystemLookups):
     constraint_texts: tuple[str, ...]
     initial_keys: tuple[str, ...]
     positions: Mapping[str, SourcePosition] = field(default_factory=dict)
+    units: Mapping[str, str] = field(default_factory=frozen_mapping)  # System.units: name -> canonical unit text
 
     @property
     def multiplier_names(self) -> tuple[str, ...]:
@@ -137,6 +139,7 @@ class SystemInfo(SystemLookups):
             "independent_names": None if self.independent_names is None else list(self.independent_names),
             "constraint_texts": list(self.constraint_texts), "initial_keys": list(self.initial_keys),
             "positions": {key: [pos.file, pos.line, pos.column] for key, pos in self.positions.items()},
+            "units": dict(self.units),
         }
 
     @classmethod
@@ -153,6 +156,7 @@ class SystemInfo(SystemLookups):
             constraint_texts=tuple(str(text) for text in data["constraint_texts"]),
             initial_keys=tuple(str(key) for key in data["initial_keys"]),
             positions={str(key): SourcePosition(str(f), int(line), int(col)) for key, (f, line, col) in data["positions"].items()},
+            units=frozen_mapping({_unit_key(key): _unit_text(unit) for key, unit in data["units"].items()}),
         )
 
 
@@ -168,8 +172,26 @@ def system_info(system: System | SystemInfo) -> SystemInfo:
         parameters=tuple(ParameterInfo(p.name, p.value, p.description) for p in system.parameters), mu_value=float(system.mu_value),
         independent_names=None if system.independent is None else tuple(symbol.name for symbol in system.independent),
         constraint_texts=tuple(to_text(f) for f in system.constraints), initial_keys=tuple(system.initial),
-        positions=dict(system.positions),
+        positions=dict(system.positions), units=frozen_mapping(system.units),
     )
+
+
+# a stored unit is printed into CSV headers and plot labels: only the characters of a canonical unit text and of
+# the keys of System.units are accepted from the cache, so a damaged entry is a miss, never markup
+_UNIT_TEXT = re.compile(r"[A-Za-z0-9_*/^().\- ]{1,200}")
+_UNIT_KEY = re.compile(r"(?:[A-Za-z][A-Za-z0-9_]*|d?dot\([A-Za-z][A-Za-z0-9_]*\)|[Qp]\([A-Za-z][A-Za-z0-9_]*\))")
+
+
+def _unit_text(value: object) -> str:
+    if not isinstance(value, str) or not _UNIT_TEXT.fullmatch(value):
+        raise ValueError("not a unit text")
+    return value
+
+
+def _unit_key(value: object) -> str:
+    if not isinstance(value, str) or not _UNIT_KEY.fullmatch(value):
+        raise ValueError("not a unit key")
+    return value
 
 
 # ------------------------------------------------------------------------------------------ source code

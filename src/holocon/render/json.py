@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from holocon import __version__
@@ -79,6 +79,34 @@ def derivation_document(derivation: Derivation) -> dict[str, Any]:
     }
     if derivation.canonical is not None:
         document.update(canonical_document(derivation.canonical, text))
+    units = system.units
+    if units:  # a system without units keeps today's document, key for key
+        document["units"] = units_document(system, units)
+    return document
+
+
+def units_document(system: System, units: Mapping[str, str]) -> dict[str, Any]:
+    """The `units` object of a derivation: System.units grouped as the document's own keys (a key only where known)."""
+    names = system.coordinate_names
+
+    def group(keys: dict[str, str]) -> dict[str, str]:
+        # document key -> System.units key; absent where the unit cannot be derived (a name without unit)
+        return {name: units[key] for name, key in keys.items() if key in units}
+
+    document: dict[str, Any] = {key: units[name] for key, name in
+                                (("time", system.time.name), ("energy", "energy"), ("mu", "mu")) if name in units}
+    document.update({
+        "coordinates": group({q: q for q in names}),
+        "velocities": group({q: f"dot({q})" for q in names}),
+        "accelerations": group({q: f"ddot({q})" for q in names}),
+        "multipliers": group({name: name for name in system.multiplier_names}),
+        # f_k: the unit of the k-th entry of "constraints" (its lhs - rhs)
+        "constraints": group({f"f_{k + 1}": f"f_{k + 1}" for k in range(len(system.constraints))}),
+        "constraint_forces": group({q: f"Q({q})" for q in names}),
+        "momenta": group({q: f"p({q})" for q in names}),
+        "parameters": group({p.name: p.name for p in system.parameters}),
+        "definitions": group({name: name for name, _ in system.definitions}),
+    })
     return document
 
 
@@ -259,7 +287,7 @@ def solution_document(solution) -> dict[str, Any]:
     keys = {name: column(name, "coordinate", SOLVE_RESERVED) for name in solution.samples}
     samples.update({keys[name]: [_number(v) for v in values] for name, values in solution.samples.items()})
     renames = {name: key for name, key in keys.items() if key != name}
-    return {
+    document = {
         **_header("holocon/solution", system),
         "mu": float(solution.mu),
         "parameters": {name: _number(value) for name, value in solution.parameters.items()},
@@ -269,6 +297,19 @@ def solution_document(solution) -> dict[str, Any]:
         "diagnostics": _json_safe(dict(solution.diagnostics)),
         "warnings": [*solution.warnings, *column_notes(renames)],
     }
+    units = system.units
+    if units:  # a system without units keeps today's document, key for key
+        document["units"] = _sample_units(system, units, keys)
+    return document
+
+
+def _sample_units(system, units: Mapping[str, str], keys: Mapping[str, str]) -> dict[str, str]:
+    """Sample key ("t", "x", "dot(x)", "lambda_1") -> its unit, for the samples whose unit is known."""
+    # a System (solve after derive) names its time by a symbol, the cached solve's SystemInfo by text
+    time = system.time.name if hasattr(system, "time") else system.time_name
+    document = {"t": units[time]} if time in units else {}
+    document.update({keys[name]: units[name] for name in keys if name in units})
+    return document
 
 
 def render_solution(solution, lines: bool = False) -> str:

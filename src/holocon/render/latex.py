@@ -12,7 +12,17 @@ from holocon.io.expr import as_expr
 from holocon.model import Derivation
 from holocon.render import layout, prose
 from holocon.render.layout import LINE_EM, QUAD
-from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
+from holocon.render.sections import (
+    Block,
+    Entry,
+    Label,
+    Line,
+    Relation,
+    UnitMark,
+    blocks,
+    display_names,
+    unit_after_value,
+)
 
 NUMBER = re.compile(r"-?\d+(\.\d*)?(e[-+]?\d+)?")
 
@@ -70,6 +80,24 @@ def _lhs(lhs: sympy.Expr | Label | Entry) -> str:
     return math(lhs)
 
 
+def unit(text: str) -> str:
+    """A canonical unit text as LaTeX math (holocon.io.units.unit_latex): \\mathrm{m}/\\mathrm{s}^{2}."""
+    from holocon.io.units import unit_latex
+
+    return unit_latex(text)
+
+
+def _row_lhs(row: Relation) -> str:
+    """The left-hand side with the row's unit after it when the value is an expression: \\ddot{y}\\,[\\mathrm{m}/\\mathrm{s}^{2}]."""
+    lhs = _lhs(row.lhs)
+    return lhs + rf"\,[{unit(row.unit)}]" if row.unit and not unit_after_value(row) else lhs
+
+
+def _value_unit(row: Relation) -> str:
+    """The unit after a number (m = 0.3\\,\\mathrm{kg}), or nothing."""
+    return rf"\,{unit(row.unit)}" if row.unit and unit_after_value(row) else ""
+
+
 def display_lines(expr: sympy.Expr | str, budget: float = LINE_EM, first: float | None = None) -> list[str]:
     """The right-hand side as one display line, or several of at most `budget` em when it is long (render/layout)."""
     if isinstance(expr, str):
@@ -89,21 +117,25 @@ def _annotation(row: Relation) -> str:
 
 def _relation_rows(row: Relation, split: bool, column: float) -> list[str]:
     """The display lines of `lhs = rhs`; `column` is the width of the block's left-hand sides (align* lines them up)."""
-    lhs = _lhs(row.lhs)
+    lhs = _row_lhs(row)
     if not split or isinstance(row.lhs, (Label, Entry)):
         room = LINE_EM - column - 1.4
         lines = display_lines(row.rhs, room - QUAD, room)
+        lines[-1] += _value_unit(row)
         return [f"{lhs} &= {lines[0]}{_annotation(row)}"] + [rf"&\quad {line}" for line in lines[1:]]
     # a long left-hand side (an equation of motion) gets lines of its own, '=' starts the next one
     left = display_lines(row.lhs, LINE_EM - QUAD)
+    if row.unit and not unit_after_value(row):
+        left[-1] += rf"\,[{unit(row.unit)}]"
     lines = display_lines(row.rhs, LINE_EM - QUAD, LINE_EM - QUAD - 1.4)
+    lines[-1] += _value_unit(row)
     return [f"&{left[0]}", *(rf"&\quad {line}" for line in left[1:]),
             rf"&\quad = {lines[0]}{_annotation(row)}", *(rf"&\quad {line}" for line in lines[1:])]
 
 
 def _column(block: Block, split: bool) -> float:
     """The width of the left-hand sides in the first column of a block (on the split layout: labels and entries), in em."""
-    return max((layout.width(_lhs(row.lhs)) for row in block.rows
+    return max((layout.width(_row_lhs(row)) for row in block.rows
                 if isinstance(row, Relation) and (not split or isinstance(row.lhs, (Label, Entry)))), default=0.0)
 
 
@@ -111,14 +143,16 @@ def _too_wide(row: Relation | Line) -> bool:
     """Whether `lhs = rhs` of a row does not fit on one line with its left-hand side, which is long itself."""
     if not isinstance(row, Relation) or isinstance(row.lhs, (Label, Entry)):
         return False
-    left = layout.width(_lhs(row.lhs))
+    left = layout.width(_row_lhs(row))
     return left > LINE_EM / 3 and left + layout.width(display_lines(row.rhs, float("inf"))[0]) + 1.4 > LINE_EM
 
 
 def _line_row(row: Line) -> str:
     pieces = []
     for part in row.parts:
-        if isinstance(part, str):
+        if isinstance(part, UnitMark):
+            pieces.append(rf"\,[{unit(part.text)}]")
+        elif isinstance(part, str):
             pieces.append(rf"\text{{{prose.typeset(part)}}}" if part.strip() else r"\ ")
         elif isinstance(part, tuple):
             pieces.append(", ".join(math(item) for item in part) if part else r"\text{(none)}")

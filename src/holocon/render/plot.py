@@ -14,7 +14,7 @@ import contextlib
 import math
 import re
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,27 @@ def math_label(key: str) -> str:
     return f"${_symbol(key)}$"
 
 
+def unit_text(unit: str) -> str:
+    """A canonical unit text as mathtext in brackets for a label (" [$\\mathrm{m}/\\mathrm{s}^{2}$]"), "" for none."""
+    if not unit:
+        return ""
+    from holocon.io.units import unit_latex
+
+    return f" [${unit_latex(unit)}$]"
+
+
+def panel_label(label: str, keys: Sequence[str], units: Mapping[str, str], scaled: bool = False) -> str:
+    """A panel's y label with units: a single curve's name (`theta [rad]`), else `label` and the unit all its curves share.
+
+    Without units the label is `label` as it always was. exp(-mu t) is dimensionless: a scaled curve keeps its unit.
+    """
+    if not units:
+        return label
+    shared = {units.get(key, "") for key in keys}
+    unit = shared.pop() if len(shared) == 1 else ""
+    return (math_label(keys[0]) if len(keys) == 1 and not scaled else label) + unit_text(unit)
+
+
 def _curve(solution: Solution, key: str) -> tuple[Sequence[float], Sequence[float]]:
     dense = solution.dense
     if dense and key in dense:
@@ -93,6 +114,7 @@ def plot_figure(solutions: Sequence[Solution], forces: bool = False) -> Any:
     from matplotlib.figure import Figure  # a bare Figure: no pyplot state, nothing global
 
     system = solutions[0].system
+    units = system.units
     multipliers = list(system.multiplier_names)
     panels: list[tuple[list[str], str, bool]] = [
         (group, "coordinates", False) for group in scale_groups(solutions, list(system.coordinate_names))
@@ -116,11 +138,11 @@ def plot_figure(solutions: Sequence[Solution], forces: bool = False) -> Any:
                     t, values, LINE_STYLES[s % len(LINE_STYLES)], color=colour[key],
                     label=f"{name}  ($\\mu$ = {_short(solution.mu)})" if len(solutions) > 1 else name,
                 )
-        ax.set_ylabel(label)
+        ax.set_ylabel(panel_label(label, keys, units, scaled))
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small")
     time_name = getattr(system, "time_name", None) or system.time.name
-    axes[-1].set_xlabel(f"time {math_label(time_name)}")
+    axes[-1].set_xlabel(f"time {math_label(time_name)}" + unit_text(units.get(time_name, "")))
     mus = ", ".join(_short(solution.mu) for solution in solutions)
     title = matplotlib_text(system.title or system.name, TITLE_WIDTH)
     figure.suptitle(f"{title}\n{matplotlib_text(system.name)}, $\\mu$ = {mus}", fontsize="medium")

@@ -113,8 +113,20 @@ def _name(name: str) -> str:
     return latex.math(sympy.Symbol(name))
 
 
-def _assignments(values: Mapping[str, float]) -> str:
-    return ", ".join(f"${_name(name)} = {value:.6g}$" for name, value in values.items()) or "none"
+def _assignments(values: Mapping[str, float], units: Mapping[str, str] | None = None) -> str:
+    """Values as `$m = 0.3\\,\\mathrm{kg}$, ...` (a unit where the system gives one), or "none"."""
+    from holocon.render.latex import unit
+
+    units = units or {}
+
+    def value_text(name: str, value: float) -> str:
+        # "0.1 1/s" would read as a product: a unit starting with 1 goes in brackets
+        known = units.get(name, "")
+        if not known:
+            return f"{value:.6g}"
+        return f"{value:.6g}\\,[{unit(known)}]" if known.startswith("1") else f"{value:.6g}\\,{unit(known)}"
+
+    return ", ".join(f"${_name(name)} = {value_text(name, value)}$" for name, value in values.items()) or "none"
 
 
 def _closed_forms(solution: Solution) -> list[str]:
@@ -149,8 +161,9 @@ def _motion_section(solutions: Sequence[Solution], figure: str) -> str:
 
     first = solutions[0]
     mus = ", ".join(f"{solution.mu:g}" for solution in solutions)
-    lines = [rf"\section*{{Motion at $\mu = {mus}$}}", f"Parameters: {_assignments(first.parameters)}.\\\\",
-             f"Initial state: {_assignments(first.initial)}.", ""]
+    units = first.system.units
+    lines = [rf"\section*{{Motion at $\mu = {mus}$}}", f"Parameters: {_assignments(first.parameters, units)}.\\\\",
+             f"Initial state: {_assignments(first.initial, units)}.", ""]
     diagnostics = []
     for line in table.diagnostic_lines(solutions):
         head, _, rest = line.partition(": ")  # 'mu = 0.1: method ...'

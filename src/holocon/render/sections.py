@@ -44,13 +44,21 @@ class Relation:
     rhs: sympy.Expr | str  # a str is shown verbatim (numbers exactly as given, 'not set')
     tag: sympy.Expr | None = None
     note: str = ""
+    unit: str = ""  # canonical unit text of the quantity (System.units), "" when the system gives none
+
+
+@dataclass(frozen=True)
+class UnitMark:
+    """A unit in a row of prose, such as the [m] after a coordinate (canonical text, never the file's)."""
+
+    text: str
 
 
 @dataclass(frozen=True)
 class Line:
-    """A row of prose: text pieces and expressions (a tuple of expressions prints as a list)."""
+    """A row of prose: text pieces, expressions (a tuple of expressions prints as a list) and units."""
 
-    parts: tuple[str | sympy.Expr | tuple[sympy.Expr, ...], ...]
+    parts: tuple[str | sympy.Expr | tuple[sympy.Expr, ...] | UnitMark, ...]
 
 
 Row = Relation | Line
@@ -72,37 +80,85 @@ def _number(value: float | None) -> str:
     return "not set" if value is None else repr(float(value))
 
 
+NUMBER_TEXT = re.compile(r"-?\d+(\.\d*)?(e[-+]?\d+)?")
+
+
+def units_of(derivation: Derivation) -> Mapping[str, str]:
+    """The system's units (System.units): name or key such as "ddot(x)", "lambda_1" -> canonical text; {} without units."""
+    return derivation.system.units
+
+
+def unit_after_value(row: Relation) -> bool:
+    """Whether a row's unit follows its value (m = 0.3 kg) rather than its name (ddot(x) [m/s^2] = ...).
+
+    Only a number takes its unit after it, and not a unit starting with 1 ("0.1 1/s" would read as a product).
+    """
+    return isinstance(row.rhs, str) and NUMBER_TEXT.fullmatch(row.rhs) is not None and not row.unit.startswith("1")
+
+
+def _quotient(numerator: str | None, denominator: str | None) -> str:
+    """The canonical text of numerator/denominator (a power from an energy, say), "" when either is unknown."""
+    if not numerator or not denominator:
+        return ""
+    from holocon.io.units import parse_unit
+
+    return (parse_unit(numerator) / parse_unit(denominator)).text
+
+
+def _marked(symbols: Sequence[sympy.Symbol], units: Mapping[str, str]) -> tuple[str | sympy.Expr | UnitMark, ...]:
+    """Symbols as a comma-separated list, each followed by its unit where it has one: y [m], theta [rad]."""
+    parts: list[str | sympy.Expr | UnitMark] = []
+    for position, symbol in enumerate(symbols):
+        if position:
+            parts.append(", ")
+        parts.append(symbol)
+        if symbol.name in units:
+            parts.append(UnitMark(units[symbol.name]))
+    return tuple(parts) if parts else ("(none)",)
+
+
 def system_section(derivation: Derivation) -> Block:
     """Name, title, coordinates, independent coordinates, time, mu, parameters and definitions."""
     system = derivation.system
+    units = units_of(derivation)
     rows: list[Row] = []
     if system.title:
         rows.append(Line((system.title,)))
     if system.description.strip():
         rows.append(Line((" ".join(system.description.split()),)))
     rows.append(Line(("source: " + system.source,)))
-    rows.append(Line(("coordinates: ", system.coordinates)))
-    rows.append(Line(("independent: ", derivation.independent)))
-    rows.append(Line(("time: ", system.time)))
-    if derivation.mu_value is None:
-        rows.append(Line(("time parameter ", system.mu, f" symbolic (file value {_number(system.mu_value)})")))
+    if units:
+        # the units of the coordinates and of time belong to the system's description, beside their names
+        rows.append(Line(("coordinates: ", *_marked(system.coordinates, units))))
+        rows.append(Line(("independent: ", derivation.independent)))
+        rows.append(Line(("time: ", *_marked((system.time,), units))))
     else:
-        rows.append(Relation(system.mu, _number(derivation.mu_value), note="forced"))
+        rows.append(Line(("coordinates: ", system.coordinates)))
+        rows.append(Line(("independent: ", derivation.independent)))
+        rows.append(Line(("time: ", system.time)))
+    mu_unit = units.get("mu", "")
+    if derivation.mu_value is None:
+        mark = (UnitMark(mu_unit),) if mu_unit else ()
+        rows.append(Line(("time parameter ", system.mu, *mark, f" symbolic (file value {_number(system.mu_value)})")))
+    else:
+        rows.append(Relation(system.mu, _number(derivation.mu_value), note="forced", unit=mu_unit))
     for parameter in system.parameters:
-        rows.append(Relation(parameter.symbol, _number(parameter.value), note=parameter.description))
+        unit = parameter.unit or units.get(parameter.name, "")
+        rows.append(Relation(parameter.symbol, _number(parameter.value), note=parameter.description, unit=unit))
     for name, expression in system.definitions:
-        rows.append(Relation(sympy.Symbol(name), expression, note="definition"))
+        rows.append(Relation(sympy.Symbol(name), expression, note="definition", unit=units.get(name, "")))
     return Block("system", f"System {system.name}", tuple(rows))
 
 
 def lagrangian_section(derivation: Derivation) -> Block:
     """L = L0 exp(mu t) and its parts T and V when the file gave them."""
     system = derivation.system
-    rows: list[Row] = [Relation(sympy.Symbol("L"), derivation.lagrangian)]
+    energy = units_of(derivation).get("energy", "")
+    rows: list[Row] = [Relation(sympy.Symbol("L"), derivation.lagrangian, unit=energy)]
     if system.kinetic is not None:
-        rows.append(Relation(sympy.Symbol("T"), system.kinetic))
+        rows.append(Relation(sympy.Symbol("T"), system.kinetic, unit=energy))
     if system.potential is not None:
-        rows.append(Relation(sympy.Symbol("V"), system.potential))
+        rows.append(Relation(sympy.Symbol("V"), system.potential, unit=energy))
     return Block("lagrangian", "Lagrangian L = (T - V) exp(mu t)", tuple(rows))
 
 
@@ -115,8 +171,10 @@ def constraints_section(derivation: Derivation) -> Block:
         Relation(constraint, sympy.Integer(0), tag=sympy.Symbol(f"f_{index + 1}"))
         for index, constraint in enumerate(system.constraints)
     ]
+    units = units_of(derivation)
     for velocity, expression in derivation.dependent_velocities.items():
-        rows.append(Relation(velocity, expression, note="dependent velocity, from the velocity constraints"))
+        rows.append(Relation(velocity, expression, note="dependent velocity, from the velocity constraints",
+                             unit=units.get(velocity.name, "")))
     return Block("constraints", "Constraints f_k(q, t) = 0", tuple(rows))
 
 
@@ -146,8 +204,9 @@ def linear_system_section(derivation: Derivation) -> Block:
     system = derivation.system
     q = system.coordinates
     grow = sympy.exp(derivation.mu * system.time)
+    units = units_of(derivation)
     rows: list[Row] = [Line((implicit_note(derivation),))]
-    rows.extend(Relation(lam, scaled_multiplier(lam) * grow) for lam in derivation.multiplier_symbols)
+    rows.extend(Relation(lam, scaled_multiplier(lam) * grow, unit=units.get(lam.name, "")) for lam in derivation.multiplier_symbols)
     mass, jacobian = derivation.mass_matrix, derivation.constraint_jacobian
     rows.extend(
         Relation(Entry("M", (q[i], q[j])), mass[i, j]) for i in range(mass.rows) for j in range(mass.cols) if mass[i, j] != 0
@@ -169,7 +228,7 @@ def accelerations_section(derivation: Derivation) -> Block:
         return linear_system_section(derivation)
     system = derivation.system
     values = _abbreviated(derivation, "accelerations", system.coordinate_names, derivation.accelerations)
-    rows = tuple(Relation(a, value) for a, value in zip(system.accelerations, values))
+    rows = _acceleration_rows(derivation, values)
     return Block("accelerations", "Accelerations", rows + _definitions_note(derivation, values))
 
 
@@ -193,10 +252,17 @@ def _definitions_note(derivation: Derivation, values: Sequence[sympy.Expr]) -> t
     return (Line(("written with the definitions ", written, f" of the system section{rates}")),)
 
 
+def _acceleration_rows(derivation: Derivation, values: Sequence[sympy.Expr]) -> tuple[Row, ...]:
+    units = units_of(derivation)
+    return tuple(Relation(a, value, unit=units.get(a.name, "")) for a, value in zip(derivation.system.accelerations, values))
+
+
 def _multiplier_rows(derivation: Derivation, values: Sequence[sympy.Expr]) -> tuple[Row, ...]:
     if not derivation.multiplier_symbols:
         return (Line(("none (no constraints)",)),)
-    return tuple(Relation(symbol, value) for symbol, value in zip(derivation.multiplier_symbols, values))
+    units = units_of(derivation)
+    return tuple(Relation(symbol, value, unit=units.get(symbol.name, ""))
+                 for symbol, value in zip(derivation.multiplier_symbols, values))
 
 
 def multipliers_section(derivation: Derivation) -> Block:
@@ -215,14 +281,18 @@ def constraint_forces_section(derivation: Derivation) -> Block:
         rows: tuple[Row, ...] = (Line((implicit_note(derivation),)),)
     else:
         values = _abbreviated(derivation, "constraint_forces", system.coordinate_names, derivation.constraint_forces)
-        rows = tuple(Relation(Label("F", q), force) for q, force in zip(system.coordinates, values)) + _definitions_note(derivation, values)
+        units = units_of(derivation)
+        rows = tuple(Relation(Label("F", q), force, unit=units.get(f"Q({q.name})", ""))
+                     for q, force in zip(system.coordinates, values)) + _definitions_note(derivation, values)
     return Block("constraint-forces", "Constraint forces F_i = sum_k lambda_k df_k/dq_i", rows)
 
 
 def momenta_section(derivation: Derivation) -> Block:
     """p_i = dL/d dot(q_i)."""
     system = derivation.system
-    rows = tuple(Relation(Label("p", q), p) for q, p in zip(system.coordinates, derivation.momenta))
+    units = units_of(derivation)
+    rows = tuple(Relation(Label("p", q), p, unit=units.get(f"p({q.name})", ""))
+                 for q, p in zip(system.coordinates, derivation.momenta))
     return Block("momenta", "Canonical momenta p_i = dL/d(dot q_i)", rows)
 
 
@@ -232,7 +302,7 @@ def mu_zero_section(derivation: Derivation) -> Block:
     limit = derivation.mu_zero
     accelerations = _abbreviated(derivation, "mu_zero.accelerations", system.coordinate_names, limit.accelerations)
     multipliers = _abbreviated(derivation, "mu_zero.multipliers", system.multiplier_names, limit.multipliers)
-    rows: list[Row] = [Relation(a, value) for a, value in zip(system.accelerations, accelerations)]
+    rows: list[Row] = list(_acceleration_rows(derivation, accelerations))
     if is_implicit(derivation):
         rows.append(Line((implicit_note(derivation),)))
     elif derivation.multiplier_symbols:
@@ -243,7 +313,12 @@ def mu_zero_section(derivation: Derivation) -> Block:
     return Block("mu-zero", "Limit mu -> 0", tuple(rows))
 
 
-def _implicit_legendre_rows(transform, name: str, mass_shown: bool) -> list[Row]:
+def _momentum_rate_unit(units: Mapping[str, str], coordinate: sympy.Symbol, time: str) -> str:
+    """The unit of dot(p_q): the momentum's over time."""
+    return _quotient(units.get(f"p({coordinate.name})"), units.get(time))
+
+
+def _implicit_legendre_rows(transform, name: str, mass_shown: bool, units: Mapping[str, str], time: str) -> list[Row]:
     """The implicit form of a Legendre transform: M dot(q) = p exp(-mu t) - a, H and dot(p) at those velocities."""
     q = transform.coordinates
     mass = transform.mass_matrix
@@ -258,26 +333,33 @@ def _implicit_legendre_rows(transform, name: str, mass_shown: bool) -> list[Row]
             Relation(Entry("M", (q[i], q[j])), mass[i, j]) for i in range(mass.rows) for j in range(mass.cols) if mass[i, j] != 0
         )
     rows.extend(Relation(Entry("M dot(q)", (qi,)), rhs) for qi, rhs in zip(q, transform.velocity_rhs))
-    rows.append(Relation(sympy.Symbol(name), transform.hamiltonian, note="p.dot(q) - L at M dot(q) = p exp(-mu t) - a"))
+    rows.append(Relation(sympy.Symbol(name), transform.hamiltonian, note="p.dot(q) - L at M dot(q) = p exp(-mu t) - a",
+                         unit=units.get("energy", "")))
     for e in transform.equations:
-        rows.append(Relation(sympy.Symbol(f"dot({e.momentum.name})"), e.momentum_rate, tag=e.coordinate))
+        rows.append(Relation(sympy.Symbol(f"dot({e.momentum.name})"), e.momentum_rate, tag=e.coordinate,
+                             unit=_momentum_rate_unit(units, e.coordinate, time)))
     return rows
 
 
-def _legendre_rows(transform, note: str, name: str, mass_shown: bool = False) -> list[Row]:
+def _legendre_rows(
+    transform, note: str, name: str, mass_shown: bool = False, units: Mapping[str, str] | None = None, time: str = ""
+) -> list[Row]:
     """Velocities in canonical variables, the Hamiltonian `name` and Hamilton's equations of a holocon.symbolic.canonical.Legendre."""
     if transform is None:
         return [Line((note,))]
+    units = units or {}
     if getattr(transform, "implicit", False):
-        return _implicit_legendre_rows(transform, name, mass_shown)
+        return _implicit_legendre_rows(transform, name, mass_shown, units, time)
     rows: list[Row] = [
-        Relation(sympy.Symbol(f"dot({q.name})"), v, note="from the momenta")
+        Relation(sympy.Symbol(f"dot({q.name})"), v, note="from the momenta", unit=units.get(f"dot({q.name})", ""))
         for q, v in zip(transform.coordinates, transform.velocities)
     ]
-    rows.append(Relation(sympy.Symbol(name), transform.hamiltonian))
+    rows.append(Relation(sympy.Symbol(name), transform.hamiltonian, unit=units.get("energy", "")))
     for e in transform.equations:
-        rows.append(Relation(sympy.Symbol(f"dot({e.coordinate.name})"), e.coordinate_rate, tag=e.coordinate, note="dH/dp"))
-        rows.append(Relation(sympy.Symbol(f"dot({e.momentum.name})"), e.momentum_rate, tag=e.coordinate))
+        rows.append(Relation(sympy.Symbol(f"dot({e.coordinate.name})"), e.coordinate_rate, tag=e.coordinate, note="dH/dp",
+                             unit=units.get(f"dot({e.coordinate.name})", "")))
+        rows.append(Relation(sympy.Symbol(f"dot({e.momentum.name})"), e.momentum_rate, tag=e.coordinate,
+                             unit=_momentum_rate_unit(units, e.coordinate, time)))
     return rows
 
 
@@ -293,11 +375,13 @@ def hamiltonian_section(derivation: Derivation) -> Block | None:
     if derivation.canonical is None:
         return None
     hamiltonian = derivation.canonical.hamiltonian
-    rows = _legendre_rows(hamiltonian.transform, hamiltonian.note, "H", _mass_shown(derivation, hamiltonian.transform))
+    units = units_of(derivation)
+    rows = _legendre_rows(hamiltonian.transform, hamiltonian.note, "H", _mass_shown(derivation, hamiltonian.transform),
+                          units, derivation.system.time.name)
     if hamiltonian.transform is not None and hamiltonian.note:
         rows.append(Line((hamiltonian.note,)))  # e.g. why the multipliers are not in canonical variables
     for symbol, value in zip(derivation.multiplier_symbols, hamiltonian.multipliers):
-        rows.append(Relation(symbol, value, note="in canonical variables"))
+        rows.append(Relation(symbol, value, note="in canonical variables", unit=units.get(symbol.name, "")))
     return Block("hamiltonian", "Hamiltonian H(q, p, t) = sum p dot(q) - L; Hamilton's equations with multipliers", tuple(rows))
 
 
@@ -309,17 +393,22 @@ def reduced_section(derivation: Derivation) -> Block | None:
     title = "Reduced system in the independent coordinates"
     if not reduced.available:
         return Block("reduced", title, (Line((reduced.note,)),))
-    rows: list[Row] = [Relation(q, value, note="from the constraints") for q, value in reduced.dependent.items()]
-    rows.append(Relation(sympy.Symbol("L_red"), reduced.lagrangian))
+    units = units_of(derivation)
+    rows: list[Row] = [Relation(q, value, note="from the constraints", unit=units.get(q.name, ""))
+                       for q, value in reduced.dependent.items()]
+    rows.append(Relation(sympy.Symbol("L_red"), reduced.lagrangian, unit=units.get("energy", "")))
     rows.extend(Relation(e.lhs, e.rhs, tag=e.coordinate) for e in reduced.equations)
     system = derivation.system
     index = {q: i for i, q in enumerate(system.coordinates)}
-    rows.extend(Relation(system.accelerations[index[q]], a) for q, a in zip(reduced.independent, reduced.accelerations))
+    rows.extend(Relation(system.accelerations[index[q]], a, unit=units.get(system.accelerations[index[q]].name, ""))
+                for q, a in zip(reduced.independent, reduced.accelerations))
     if reduced.equations and not reduced.accelerations:
         rows.append(Line((reduced.note,)))  # why the accelerations are missing
     if reduced.hamiltonian is not None:
-        rows.extend(Relation(Label("p", q), p) for q, p in zip(reduced.hamiltonian.coordinates, reduced.hamiltonian.momenta))
-    rows.extend(_legendre_rows(reduced.hamiltonian, reduced.hamiltonian_note, "H_red", _mass_shown(derivation, reduced.hamiltonian)))
+        rows.extend(Relation(Label("p", q), p, unit=units.get(f"p({q.name})", ""))
+                    for q, p in zip(reduced.hamiltonian.coordinates, reduced.hamiltonian.momenta))
+    rows.extend(_legendre_rows(reduced.hamiltonian, reduced.hamiltonian_note, "H_red", _mass_shown(derivation, reduced.hamiltonian),
+                               units, system.time.name))
     return Block("reduced", title, tuple(rows))
 
 
@@ -331,18 +420,23 @@ def energy_section(derivation: Derivation) -> Block | None:
     title = "Energy balance E = T + V; dE/dt = P_mu + P_Q + P_f + P_t"
     if not getattr(energy, "available", True):
         return Block("energy", title, (Line((energy.note,)),))
+    units = units_of(derivation)
+    joules = units.get("energy", "")
+    watts = _quotient(joules, units.get(derivation.system.time.name))
     rows: list[Row] = [
-        Relation(sympy.Symbol("E"), energy.energy, note=energy.source),
-        Relation(sympy.Symbol("dot(E)"), energy.rate, note="dE/dt along the motion"),
-        Relation(sympy.Symbol("P_mu"), energy.dissipation, note="power dissipated through mu"),
-        Relation(sympy.Symbol("P_Q"), energy.forces, note="power of the forces"),
-        Relation(sympy.Symbol("P_f"), energy.constraints, note="power of the time-dependent constraints"),
-        Relation(sympy.Symbol("P_t"), energy.explicit_time, note="explicit time dependence of L0"),
+        Relation(sympy.Symbol("E"), energy.energy, note=energy.source, unit=joules),
+        Relation(sympy.Symbol("dot(E)"), energy.rate, note="dE/dt along the motion", unit=watts),
+        Relation(sympy.Symbol("P_mu"), energy.dissipation, note="power dissipated through mu", unit=watts),
+        Relation(sympy.Symbol("P_Q"), energy.forces, note="power of the forces", unit=watts),
+        Relation(sympy.Symbol("P_f"), energy.constraints, note="power of the time-dependent constraints", unit=watts),
+        Relation(sympy.Symbol("P_t"), energy.explicit_time, note="explicit time dependence of L0", unit=watts),
     ]
     if energy.remainder != 0:
-        rows.append(Relation(sympy.Symbol("P_other"), energy.remainder, note="d/dt(E - h0): T not quadratic in the velocities"))
-    rows.append(Relation(sympy.Symbol("h"), energy.energy_function, note="energy function"))
-    rows.append(Relation(sympy.Symbol("dot(h)"), energy.energy_function_rate, note="-dL/dt at fixed state, plus the work of forces and constraints"))
+        rows.append(Relation(sympy.Symbol("P_other"), energy.remainder, note="d/dt(E - h0): T not quadratic in the velocities",
+                             unit=watts))
+    rows.append(Relation(sympy.Symbol("h"), energy.energy_function, note="energy function", unit=joules))
+    rows.append(Relation(sympy.Symbol("dot(h)"), energy.energy_function_rate,
+                         note="-dL/dt at fixed state, plus the work of forces and constraints", unit=watts))
     return Block("energy", title, tuple(rows))
 
 

@@ -42,9 +42,16 @@ def readable_name(name: str) -> str:
     return f"{base}_{GREEK.get(subscript, subscript)}"
 
 
-def axis_label(column: str, units: Mapping[str, str] | None = None) -> str:
-    """A sweep column as an axis label: max_abs(lambda_1) -> max |λ₁|, dot(theta) -> dθ/dt, with the unit where known."""
+def axis_label(column: str, units: Mapping[str, str] | None = None, brackets: bool = False) -> str:
+    """A sweep column as an axis label: max_abs(lambda_1) -> max |λ₁|, dot(theta) -> dθ/dt, with the unit where known.
+
+    `units` maps columns to units: the system's canonical units (`brackets`: `x [m]`), or units found in parameter
+    descriptions, which only parameters have (`m (kg)`).
+    """
     units = units or {}
+    if brackets:
+        unit = units.get(column, "")
+        return axis_label(column) + (f" [{unit}]" if unit else "")
     for prefix in ("parameter.", "coordinate."):  # a user name moved off a reserved column
         column = column.removeprefix(prefix)
     if column.startswith("initial."):  # a swept initial value
@@ -62,25 +69,27 @@ def axis_label(column: str, units: Mapping[str, str] | None = None) -> str:
 
 
 def parameter_units(system: object) -> dict[str, str]:
-    """The unit of each parameter whose description ends in one, in parentheses ("mass of the bob (kg)" -> kg)."""
+    """Each parameter's unit: its `unit:`, else one its description ends in, in parentheses ("mass of the bob (kg)")."""
     units = {}
     for parameter in getattr(system, "parameters", ()):
         found = re.search(r"\(([^()]{1,20})\)\s*$", parameter.description or "")
-        if found:
+        if getattr(parameter, "unit", ""):
+            units[parameter.name] = parameter.unit
+        elif found:
             units[parameter.name] = found.group(1)
     return units
 
 
 def write_sweep_plot(
     columns: Mapping[str, Sequence], swept: Sequence[str], metric: str, path: Path, *, title: str, grid: bool,
-    units: Mapping[str, str] | None = None,
+    units: Mapping[str, str] | None = None, brackets: bool = False,
 ) -> None:
     """Draw `metric` against the swept value (a line), or over two swept values (a heat map on a grid, else a scatter).
 
     Failed runs (status other than "ok", or no value of the metric) are marked: a grey cell or an x, with a legend entry.
     """
     with plain_text():
-        figure = sweep_figure(columns, swept, metric, title=title, grid=grid, units=units or {})
+        figure = sweep_figure(columns, swept, metric, title=title, grid=grid, units=units or {}, brackets=brackets)
         with replacing(path) as temporary:
             figure.savefig(temporary, format="png")
 
@@ -91,7 +100,7 @@ def _failed(columns: Mapping[str, Sequence], values: Sequence[float]) -> list[bo
 
 
 def sweep_figure(columns: Mapping[str, Sequence], swept: Sequence[str], metric: str, *, title: str, grid: bool,
-                 units: Mapping[str, str]) -> Figure:
+                 units: Mapping[str, str], brackets: bool = False) -> Figure:
     """The matplotlib Figure write_sweep_plot saves (a bare Figure, no pyplot state)."""
     import matplotlib
 
@@ -118,8 +127,8 @@ def sweep_figure(columns: Mapping[str, Sequence], swept: Sequence[str], metric: 
             for position in x[failed]:
                 ax.axvline(position, color="black", linestyle=":", linewidth=0.8, alpha=0.5)
             ax.legend(loc="best", fontsize="small")
-        ax.set_xlabel(matplotlib_text(axis_label(swept[0], units)))
-        ax.set_ylabel(matplotlib_text(axis_label(metric, units)))
+        ax.set_xlabel(matplotlib_text(axis_label(swept[0], units, brackets)))
+        ax.set_ylabel(matplotlib_text(axis_label(metric, units, brackets)))
         ax.grid(True, alpha=0.3)
     else:
         x = np.array(columns[swept[0]], dtype=float)
@@ -139,9 +148,9 @@ def sweep_figure(columns: Mapping[str, Sequence], swept: Sequence[str], metric: 
         if failed.any():
             ax.legend(handles=[Patch(facecolor=FAILED_COLOUR, edgecolor="black", label=label)], loc="upper right",
                       fontsize="small", framealpha=0.9)
-        figure.colorbar(mesh, ax=ax, label=matplotlib_text(axis_label(metric, units)))
-        ax.set_xlabel(matplotlib_text(axis_label(swept[0], units)))
-        ax.set_ylabel(matplotlib_text(axis_label(swept[1], units)))
+        figure.colorbar(mesh, ax=ax, label=matplotlib_text(axis_label(metric, units, brackets)))
+        ax.set_xlabel(matplotlib_text(axis_label(swept[0], units, brackets)))
+        ax.set_ylabel(matplotlib_text(axis_label(swept[1], units, brackets)))
     # the last line (the metric's) on its own, all before it (the system's title) as one line; escaped for mathtext
     head, _, tail = title.rpartition("\n")
     lines = [matplotlib_text(line, TITLE_WIDTH) for line in (head, tail) if line]

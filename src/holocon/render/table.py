@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -89,8 +89,9 @@ def header_lines(solutions: Sequence[Solution]) -> list[str]:
     system = first.system
     # one_line: a title's escape sequences (OSC 52, clear screen) and line breaks must not act on a terminal
     lines = [one_line(f"{system.name}: {system.title}" if system.title else system.name)]
-    lines.append("parameters: " + (", ".join(f"{name} = {_short(value)}" for name, value in first.parameters.items()) or "none"))
-    lines.append("initial: " + ", ".join(f"{name} = {_short(value)}" for name, value in first.initial.items()))
+    units = system.units
+    lines.append("parameters: " + (", ".join(_value(name, value, units) for name, value in first.parameters.items()) or "none"))
+    lines.append("initial: " + ", ".join(_value(name, value, units) for name, value in first.initial.items()))
     for solution in solutions:
         lines.append("")
         if solution.closed_form is None:
@@ -101,6 +102,12 @@ def header_lines(solutions: Sequence[Solution]) -> list[str]:
             for name, expr in solution.closed_form.items():
                 lines.append(f"  {one_line(name)}(t) = {one_line(short_expression(expr))}")
     return lines
+
+
+def _value(name: str, value: float, units: Mapping[str, str]) -> str:
+    """`name = value`, followed by the name's unit where the system gives one (l = 0.8 m)."""
+    unit = units.get(name, "")
+    return f"{name} = {_short(value)}" + (f" {unit}" if unit and unit != "1" else "")  # no "m = 2 1"
 
 
 def diagnostic_lines(solutions: Sequence[Solution]) -> list[str]:
@@ -130,10 +137,28 @@ def diagnostic_lines(solutions: Sequence[Solution]) -> list[str]:
     return lines
 
 
-def _cells(solutions: Sequence[Solution], rows: int | None, digits: int) -> tuple[list[str], list[list[str]]]:
+def column_units(solutions: Sequence[Solution]) -> list[str]:
+    """The unit of t and of each column after it ("" where the system gives none)."""
+    system = solutions[0].system
+    units = system.units
+    time = getattr(system, "time_name", None) or system.time.name
+    return [units.get(time, "")] + [units.get(key, "") for _, _, key in columns(solutions)]
+
+
+def _with_unit(header: str, unit: str) -> str:
+    # the unit goes after the name, before a "(mu=...)" suffix: "x [m] (mu=0.1)"
+    if not unit:
+        return header
+    label, space, rest = header.partition(" (mu=")
+    return f"{label} [{unit}]" + (space + rest if space else "")
+
+
+def _cells(solutions: Sequence[Solution], rows: int | None, digits: int, units: bool = True) -> tuple[list[str], list[list[str]]]:
     spec = columns(solutions)
     times = solutions[0].times
     headers = ["t"] + [header for header, _, _ in spec]
+    if units:
+        headers = [_with_unit(header, unit) for header, unit in zip(headers, column_units(solutions))]
     body = []
     for i in row_indices(len(times), rows):
         body.append([_short(times[i], digits)] + [_short(solutions[index].samples[key][i], digits) for _, index, key in spec])
@@ -189,15 +214,15 @@ def render_latex(solutions: Sequence[Solution], rows: int | None = None) -> str:
                 entries.append(f"  {_latex_name(name)}(t) &= {latex_expression(expr)}")
             out.append(" \\\\\n".join(entries))
             out.append("\\end{align*}")
-    headers, body = _cells(solutions, TERMINAL_ROWS if rows is None else rows, 6)
+    headers, body = _cells(solutions, TERMINAL_ROWS if rows is None else rows, 6, units=False)
     out.append("\\begin{tabular}{" + "r" * len(headers) + "}")
-    out.append(" & ".join(f"${_latex_name(h)}$" for h in headers) + " \\\\ \\hline")
+    out.append(" & ".join(f"${_latex_name(h, unit)}$" for h, unit in zip(headers, column_units(solutions))) + " \\\\ \\hline")
     out.extend(" & ".join(row) + " \\\\" for row in body)
     out.append("\\end{tabular}")
     return "\n".join(out) + "\n"
 
 
-def _latex_name(name: str) -> str:
+def _latex_name(name: str, unit: str = "") -> str:
     import sympy
 
     label, _, rest = name.partition(" (mu=")
@@ -205,5 +230,10 @@ def _latex_name(name: str) -> str:
         text = f"\\dot{{{sympy.latex(sympy.Symbol(label[4:-1]))}}}"
     else:
         text = sympy.latex(sympy.Symbol(label))
+    # the unit is the canonical text of the system's units, set by unit_latex (never the file's own string)
+    if unit:
+        from holocon.io.units import unit_latex
+
+        text += f"\\ [{unit_latex(unit)}]"
     return text + (f"\\ (\\mu={rest[:-1]})" if rest else "")
 

@@ -15,7 +15,17 @@ from sympy.printing.pretty.stringpict import prettyForm
 from holocon.escape import terminal
 from holocon.io.expr import as_expr, to_text
 from holocon.model import Derivation
-from holocon.render.sections import Block, Entry, Label, Line, Relation, blocks, display_names
+from holocon.render.sections import (
+    Block,
+    Entry,
+    Label,
+    Line,
+    Relation,
+    UnitMark,
+    blocks,
+    display_names,
+    unit_after_value,
+)
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -45,7 +55,9 @@ def _prose(row: Relation | Line) -> str | None:
     return None
 
 
-def _plain_value(value: sympy.Expr | str | tuple[sympy.Expr, ...]) -> str:
+def _plain_value(value: sympy.Expr | str | tuple[sympy.Expr, ...] | UnitMark) -> str:
+    if isinstance(value, UnitMark):
+        return f" [{value.text}]"
     if isinstance(value, str):
         return clean_text(value)
     if isinstance(value, tuple):
@@ -67,7 +79,14 @@ def _plain_row(row: Relation | Line, tag_width: int) -> tuple[str, str]:
     if isinstance(row, Line):
         return INDENT + "".join(_plain_value(part) for part in row.parts), ""
     tag = f"{to_text(row.tag)}:".ljust(tag_width + 2) if row.tag is not None else ""
-    return f"{INDENT}{tag}{_plain_lhs(row.lhs)} = {_plain_value(row.rhs)}", clean_text(row.note)
+    lhs, rhs = _plain_lhs(row.lhs), _plain_value(row.rhs)
+    # a number takes its unit after it (m = 0.3 kg); an expression, which may run for a thousand characters,
+    # has it after the name, where it is read first (ddot(x) [m/s^2] = ...), as in a CSV header
+    if row.unit and unit_after_value(row):
+        rhs = f"{rhs} {row.unit}"
+    elif row.unit:
+        lhs = f"{lhs} [{row.unit}]"
+    return f"{INDENT}{tag}{lhs} = {rhs}", clean_text(row.note)
 
 
 def _tag_width(block: Block) -> int:
@@ -94,7 +113,9 @@ def _dotted(expr: sympy.Basic) -> sympy.Basic:
     return expr.xreplace(display_names(expr))
 
 
-def _pretty_form(value: sympy.Expr | str | Label | Entry | tuple[sympy.Expr, ...], printer: PrettyPrinter) -> prettyForm:
+def _pretty_form(value: sympy.Expr | str | Label | Entry | tuple[sympy.Expr, ...] | UnitMark, printer: PrettyPrinter) -> prettyForm:
+    if isinstance(value, UnitMark):
+        return prettyForm(f" [{value.text}]")
     if isinstance(value, str):
         return prettyForm(clean_text(value))
     if isinstance(value, Entry):
@@ -126,7 +147,12 @@ def _pretty_row(row: Relation | Line, printer: PrettyPrinter, width: int) -> str
             form = prettyForm(*form.right(_pretty_form(part, printer)))
     else:
         form = _pretty_form(row.lhs, printer)
-        form = prettyForm(*form.right(" = ", _pretty_form(row.rhs, printer)))
+        value = _pretty_form(row.rhs, printer)
+        if row.unit and unit_after_value(row):
+            value = prettyForm(*value.right(" " + row.unit))
+        elif row.unit:
+            form = prettyForm(*form.right(f" [{row.unit}]"))
+        form = prettyForm(*form.right(" = ", value))
         if row.tag is not None:
             form = prettyForm(*_pretty_form(row.tag, printer).right(": ", form))
     picture = form.render(wrap_line=True, num_columns=max(width - len(INDENT), 20), use_unicode=True)

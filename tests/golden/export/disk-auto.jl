@@ -10,10 +10,10 @@
 #
 # state (length 4): y, theta, dot(y), dot(theta)
 # parameters p (length 4): m = 1.0, R = 0.5, g = 9.81, alpha = 0.5235987755982988
-#   m: mass of the disk (kg)
-#   R: radius of the disk (m)
-#   g: gravitational acceleration (m/s^2)
-#   alpha: angle of the incline (rad)
+#   m: mass of the disk [kg]
+#   R: radius of the disk [m]
+#   g: gravitational acceleration [m/s^2]
+#   alpha: angle of the incline [rad]
 # mu: an argument (the file's value: 0.1)
 # multipliers (length 1): lambda_1
 #

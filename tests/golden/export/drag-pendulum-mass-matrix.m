@@ -13,10 +13,10 @@
 %
 % state (length 4): x, y, dot(x), dot(y)
 % parameters p (length 4): m = 1.0, l = 1.0, c = 0.2, g = 9.81
-%   m: mass of the bob (kg)
-%   l: length of the rod (m)
-%   c: drag coefficient (kg/s)
-%   g: gravitational acceleration (m/s^2)
+%   m: mass of the bob [kg]
+%   l: length of the rod [m]
+%   c: drag coefficient [kg/s]
+%   g: gravitational acceleration [m/s^2]
 % mu: an argument (the file's value: 0.05)
 % multipliers (length 1): lambda_1
 %

@@ -249,7 +249,8 @@ def header_lines(plan: Plan, language: str) -> list[str]:
         f"state (length {2 * n}): " + ", ".join(system.coordinate_names + tuple(f"dot({name})" for name in system.coordinate_names)),
         f"parameters p (length {len(system.parameters)}): "
         + (", ".join(f"{par.name} = {'not set' if par.value is None else repr(float(par.value))}" for par in system.parameters) or "none"),
-        *(f"  {par.name}: {par.description.strip()}" for par in system.parameters if par.description.strip()),
+        *(f"  {par.name}: " + " ".join(filter(None, (par.description.strip(), f"[{par.unit}]" if par.unit else "")))
+          for par in system.parameters if par.description.strip() or par.unit),
         f"mu: an argument (the file's value: {float(system.mu_value)!r})",
         f"multipliers (length {m}): " + (", ".join(system.multiplier_names) or "none (no constraints)"),
     ]
