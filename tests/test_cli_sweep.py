@@ -68,7 +68,7 @@ def test_output_files_and_formats(tmp_path: Path, cache: Path, serial: subproces
     assert pandas.read_parquet(parquet)["x"].tolist() == pandas.read_csv(target)["x [m]"].tolist()
     assert len(pandas.read_parquet(trajectories)) == 6 * 11
     resumed = sweep(*SMALL, "-o", str(parquet), "--resume", cache=cache)
-    assert resumed.returncode == 0 and pandas.read_parquet(parquet)["x"].tolist() == pandas.read_csv(target)["x"].tolist()
+    assert resumed.returncode == 0 and pandas.read_parquet(parquet)["x"].tolist() == pandas.read_csv(target)["x [m]"].tolist()
 
 
 def test_plots(tmp_path: Path, cache: Path) -> None:

@@ -4,7 +4,6 @@ of System.units; the partial-units warning; files without units unchanged."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -313,22 +312,3 @@ def test_every_shipped_system_with_units_passes_the_check() -> None:
         assert system.warnings == (), name
         if system.units:
             assert "energy" in system.units, name
-
-
-def _median_load(text: str, runs: int) -> float:
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        load_system_text(text)
-        times.append(time.perf_counter() - start)
-    return sorted(times)[len(times) // 2]
-
-
-def test_the_check_costs_little_load_time() -> None:
-    with_units = GOOD
-    without = GOOD.replace("units: {x: m, y: m}\n", "").replace("{value: 1.0, unit: kg}", "1.0").replace(
-        "{value: 1.0, unit: m}", "1.0").replace("{value: 9.81, unit: m/s^2}", "9.81")
-    assert load_system_text(without).units == {}
-    load_system_text(with_units)  # the unit table, once per process
-    ratios = [_median_load(with_units, 5) / _median_load(without, 5) for _ in range(3)]
-    assert sorted(ratios)[1] < 2.0

@@ -182,7 +182,9 @@ def test_written_out_size_of_a_definition_is_bounded() -> None:
     assert load._written_out(accepted.definitions[-1][1])[0] == 318
     start = time.monotonic()
     error = _refusal(_doubled(40))
-    assert time.monotonic() - start < 20  # d0 to d6 are differentiated; 2**40 nodes are never built
+    # d0 to d6 are differentiated; 2**40 nodes are never built (they would take hours): the bound is generous,
+    # as a loaded CI machine took 21 s here
+    assert time.monotonic() - start < 120
     assert error.message == "definition 'd7', with the definitions it uses written out, is more than 500 nodes (limit 500)"
     assert (error.position.line, error.position.column) == (_line_of(_doubled(40), "  d7:"), 7)
 

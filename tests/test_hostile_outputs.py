@@ -237,8 +237,9 @@ def folder(tmp_path: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_sigterm_during_animate_removes_the_temporary(folder: Path) -> None:
-    result = _interrupt_while_writing(folder, ["solve", "pendulum", "--animate", "out.gif", "-q"], signal.SIGTERM)
+@pytest.mark.parametrize("settle", [0.0, 0.3], ids=["before the first frame", "inside the frames"])
+def test_sigterm_during_animate_removes_the_temporary(folder: Path, settle: float) -> None:
+    result = _interrupt_while_writing(folder, ["solve", "pendulum", "--animate", "out.gif", "-q"], signal.SIGTERM, settle=settle)
     assert result.returncode == 128 + signal.SIGTERM
     assert "interrupted by SIGTERM" in result.stderr and "Traceback" not in result.stderr
     assert list(folder.iterdir()) == []

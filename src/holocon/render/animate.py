@@ -479,6 +479,10 @@ def write_animation(
             self.frames.append(stage.render().quantize(palette=self.palette, dither=Image.Dither.NONE))
 
         def finish(self) -> None:
+            # matplotlib calls finish in a `finally`, also when a signal stopped the drawing before its first frame:
+            # an IndexError here would replace the interruption (and its exit status) with an internal error
+            if not self.frames:
+                return
             self.frames[0].save(
                 self.outfile, format="GIF", save_all=True, append_images=self.frames[1:], duration=interval_ms, loop=0
             )
