@@ -68,6 +68,23 @@ class LazyGroup(click.Group):
             raise TypeError(f"{self.lazy_commands[name]} is not a click command")
         return command
 
+    def format_commands(self, context: click.Context, formatter: click.HelpFormatter) -> None:
+        """The commands' list of `holocon --help` from SUMMARIES: listing them imports none of their modules (nor sympy)."""
+        names = [name for name in self.list_commands(context) if name in self.commands or name in SUMMARIES]
+        if not names:
+            return
+        limit = formatter.width - 6 - max(len(name) for name in names)
+        rows = []
+        for name in names:
+            if name in self.commands:
+                if self.commands[name].hidden:
+                    continue
+                rows.append((name, self.commands[name].get_short_help_str(limit)))
+            else:
+                rows.append((name, click.utils.make_default_short_help(SUMMARIES[name], limit)))
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
     def invoke(self, context: click.Context) -> object:
         """Run the command with SIGTERM raised like SIGINT, so that every `finally` (and temporary file) is cleaned up."""
         with interrupts_raise():
@@ -189,6 +206,20 @@ COMMANDS = {
     "cache": "holocon.cli.misc.cache",
     "solve": "holocon.cli.solve.solve_command",
     "sweep": "holocon.cli.sweep.sweep_command",
+}
+# The first paragraph of each command's help, as `holocon --help` lists it (tests/test_fixed_costs.py checks that
+# these are the commands' own): importing the commands to list them loaded sympy for a --help.
+SUMMARIES = {
+    "derive": "Derive the equations of motion of FILES (paths, built-in names, or - for stdin).",
+    "export": "Write FILE's index-1 right-hand side, multipliers and constraint residuals as LANG source code.",
+    "report": "Typeset FILE's derivation and motion as a PDF (or LaTeX) report.",
+    "linearize": "Linearize FILES about an equilibrium: M, C, K, the state matrix, frequencies, eigenvalues and stability.",
+    "check": "Validate FILES without deriving: the file format, every expression, and solvability.",
+    "list": "Name the built-in systems with their titles (use a NAME wherever a FILE goes).",
+    "show": "Print the file of the built-in system NAME, to start a new system from it.",
+    "cache": "The derivation cache: repeated derive/solve runs of unchanged files skip the symbolic work.",
+    "solve": "Solve the motion of FILES (paths, built-in names, or - for stdin; default: the built-in disk).",
+    "sweep": "Solve FILE (a path or a built-in name) for every combination of the given values: one row per run.",
 }
 
 

@@ -15,9 +15,9 @@ from holocon.symbolic.calculus import derivative_matrix, total_derivative
 from holocon.symbolic.derive import (
     GenericValues,
     Kinematics,
-    _generic_point,
     choose_manifold,
     derive,
+    generic_point,
     generic_rank,
     reduced_solve,
     solve_exactly,
@@ -363,7 +363,7 @@ def test_generic_rank_moves_off_a_singular_point() -> None:
     det = 1/(x - x0) is nonzero wherever it is defined, so the generic rank is 2 (sympy's own rank at the
     first point raised "Invalid NaN comparison" before).
     """
-    x0 = _generic_point({X, Y})[X]
+    x0 = generic_point({X, Y})[X]
     matrix = sympy.Matrix([[1 / (X - x0) + Y, 1], [Y, 1]])
     values = GenericValues.of(matrix)
     assert values.rows is not None and values.point[X] != x0

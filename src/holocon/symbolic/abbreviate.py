@@ -21,6 +21,7 @@ from sympy.polys.fields import FracElement
 
 from holocon.model import Derivation, System, frozen_mapping
 from holocon.symbolic.calculus import expanded_size, operation_count, within
+from holocon.symbolic.rational import in_one_field, in_own_field
 from holocon.symbolic.simplify import (
     CANCEL_MAX_TERMS,
     PYTHAGOREAN_SQUARES,
@@ -120,8 +121,12 @@ def _velocities(system: System, names: Sequence[str], positions: Mapping[sympy.S
     return result
 
 
-def abbreviate(expr: sympy.Expr, rules: Rewriting) -> sympy.Expr | None:
-    """expr written through the definitions where that has fewer operations, else None (bounded in time and size)."""
+def abbreviate(expr: sympy.Expr, rules: Rewriting, substituted: Sequence[FracElement | None] | None = None) -> sympy.Expr | None:
+    """expr written through the definitions where that has fewer operations, else None (bounded in time and size).
+
+    substituted: expr under each of rules.substitutions as a fraction in lowest terms (None where it is too large),
+    where the caller converted them already (shared_fractions); converted here otherwise.
+    """
     ops = operation_count(expr)
     if expr.is_Atom or ops > MAX_OPS:
         return None
@@ -129,7 +134,9 @@ def abbreviate(expr: sympy.Expr, rules: Rewriting) -> sympy.Expr | None:
     with within(SECONDS_PER_RESULT) as effort:
         if rules.whole:
             candidates.append(expr.xreplace(dict(rules.whole)))
-        fractions = [fraction for substitution in rules.substitutions for fraction in _fractions(expr.xreplace(dict(substitution)))]
+        if substituted is None:
+            substituted = [_fraction(expr.xreplace(dict(substitution))) for substitution in rules.substitutions]
+        fractions = [variant for fraction in substituted if fraction is not None for variant in _variants(fraction)]
         if fractions:
             # the form with the fewest terms is the one written out: tidying every substitution and every
             # identity's variant was four times the time, for results at most a few operations shorter
@@ -141,13 +148,46 @@ def abbreviate(expr: sympy.Expr, rules: Rewriting) -> sympy.Expr | None:
     return None if best is expr or operation_count(best) >= ops else best
 
 
-def _fractions(expr: sympy.Expr) -> list[FracElement]:
-    """An expression in the definitions as a fraction in lowest terms, and its variants with sin**2 + cos**2 = 1."""
-    if expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS:
-        return []
-    fraction = _as_fraction(expr)
-    if fraction is None:
-        return []
+def _fraction(expr: sympy.Expr) -> FracElement | None:
+    """An expression in the definitions as a fraction in lowest terms; None above the size bound of a cancel."""
+    if not _convertible(expr):
+        return None
+    return _as_fraction(expr)
+
+
+def _convertible(expr: sympy.Expr) -> bool:
+    """Whether an expression is small enough to be brought into lowest terms (CANCEL_MAX_TERMS).
+
+    I is not looked for here: in_one_field refuses it and _as_fraction looks for it, so a walk of has(I) over each
+    substituted result would be a second one.
+    """
+    return expanded_size(expr, CANCEL_MAX_TERMS + 1) <= CANCEL_MAX_TERMS
+
+
+def shared_fractions(values: Sequence[sympy.Expr], rules: Rewriting) -> dict[sympy.Expr, list[FracElement | None]] | None:
+    """Each value under each substitution as a fraction in lowest terms, converted in one walk (None: convert each).
+
+    A derivation's results share their large parts (the solve's common denominator, the substituted coordinates):
+    one field and one memo of converted nodes for all of them is cheaper than a conversion per result; each fraction
+    is then taken into the field of its own generators, which makes it the one as_fraction gives.
+    """
+    items = [(value, index, value.xreplace(dict(substitution)))
+             for value in dict.fromkeys(values) if not value.is_Atom and operation_count(value) <= MAX_OPS
+             for index, substitution in enumerate(rules.substitutions)]
+    items = [item for item in items if _convertible(item[2])]
+    if not items:
+        return None
+    converted = in_one_field([expr for _, _, expr in items])
+    if converted is None:  # something the one-walk conversion does not take: each result is converted alone
+        return None
+    shared: dict[sympy.Expr, list[FracElement | None]] = {value: [None] * len(rules.substitutions) for value, _, _ in items}
+    for (value, index, _), fraction in zip(items, converted[1]):
+        shared[value][index] = in_own_field(fraction)
+    return shared
+
+
+def _variants(fraction: FracElement) -> list[FracElement]:
+    """A fraction and its variants with sin**2 + cos**2 = 1 (and cosh**2 - sinh**2 = 1)."""
     variants = [fraction]
     for squares in PYTHAGOREAN_SQUARES:
         rewritten = _pythagorean_fraction(fraction, squares)
@@ -164,9 +204,14 @@ def abbreviations(
     rules = rewriting(system)
     if rules is None:
         return frozen_mapping()
+    with within(SECONDS_PER_RESULT) as effort:
+        shared = shared_fractions(list(named.values()), rules)
+    if not effort.finished:  # as one result past its bound: the expanded forms are printed
+        return frozen_mapping()
+    shared = shared or {}
     shorter = {}
     for key, value in named.items():
-        rewritten = abbreviate(value, rules)
+        rewritten = abbreviate(value, rules, shared.get(value))
         if rewritten is not None:
             shorter[key] = rewritten
     return frozen_mapping(shorter)

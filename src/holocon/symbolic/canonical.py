@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import sympy
 
+from holocon.budget import cpu_limit
 from holocon.errors import DerivationError
 from holocon.io.expr import as_expr, remembering, to_text
 from holocon.model import Derivation, Equation, System, frozen_mapping
@@ -75,9 +76,22 @@ LIGHT_MAX_WORK = 6000
 # variables (263 ops, 7,112) took 0.95 s to come back unchanged.
 LIGHT_MAX_EXPANDED_WORK = 1000
 SECTION_SECONDS = 5.0  # wall time of each canonical part before it is given up as unavailable
+# The explicit Legendre transform is given only while M^-1 (s - a) is at most this many times the size of M and a
+# (operations, each nonzero entry at least 1): past it the implicit form, M dot(q) = p exp(-mu t) - a, says the
+# same in far less text, and H and dot(p) formed from the inverse are larger still (the ratios of the shipped
+# systems and of the 3-link pendulum: benchmarks/README.md, "Session 9, H6").
+LEGENDRE_MAX_RATIO = 10
+# CPU seconds of the exact inversion of M before the implicit form is given instead: far above what the shipped
+# systems' inversions take, far below what a large coupled M's takes (the same section).
+LEGENDRE_SOLVE_SECONDS = 1.0
 IMPLICIT_MULTIPLIERS = (
     "the multipliers lambda_k are left implicit (mass-matrix form): Hamilton's equations hold with the symbols"
     " lambda_k, whose values solve M ddot(q) - J^T Lambda = forcing, J ddot(q) = -c (use --explicit to solve them)"
+)
+
+IMPLICIT_VELOCITY_MULTIPLIERS = (
+    "the multipliers lambda_k in canonical variables are the derivation's lambda_k(q, dot(q), t) at the velocities"
+    " solving M dot(q) = p exp(-mu t) - a (the inversion of M is left undone: see above)"
 )
 
 
@@ -197,6 +211,7 @@ class Effort:
 
     full: Callable[[sympy.Expr], sympy.Expr]
     light: Callable[[sympy.Expr], sympy.Expr]
+    solve_seconds: float | None = LEGENDRE_SOLVE_SECONDS  # CPU budget of each exact inversion of M (None: unbounded)
 
 
 EXPLICIT_EFFORT = Effort(tidy, _light)
@@ -206,15 +221,15 @@ EXPLICIT_EFFORT = Effort(tidy, _light)
 MASS_MATRIX_EFFORT = Effort(_cheap, _cheap)
 
 
-def _effort(derivation: Derivation) -> Effort:
+def _effort(derivation: Derivation, solve_seconds: float | None = LEGENDRE_SOLVE_SECONDS) -> Effort:
     """The simplifiers for one derivation's canonical part, each remembering its results for that call.
 
     The three parts simplify the same expressions again (half of the disk's calls).
     """
     if derivation.form == "explicit":
-        return Effort(remembering(EXPLICIT_EFFORT.full), remembering(EXPLICIT_EFFORT.light))
+        return Effort(remembering(EXPLICIT_EFFORT.full), remembering(EXPLICIT_EFFORT.light), solve_seconds)
     settled = _settled(_cheap)  # one memo for both: they are the same function
-    return Effort(settled, settled)
+    return Effort(settled, settled, solve_seconds)
 
 
 def _settled(simplifier: Callable[[sympy.Expr], sympy.Expr]) -> Callable[[sympy.Expr], sympy.Expr]:
@@ -362,17 +377,17 @@ def _legendre(
             f"the Lagrangian is singular (d2L0/d(dot(q))2 has rank {rank} < {n}): the momenta do not determine the"
             " velocities, so there is no Hamiltonian in these coordinates"
         )
-    if implicit:
-        return _implicit_legendre(
-            lagrangian0, t, mu, coordinates, velocities, momentum_symbols, first, mass, forces, constraint_terms, effort,
-            implicit,
-        )
     at_rest = {qd: 0 for qd in velocities}
     linear = sympy.Matrix([derivative.xreplace(at_rest) for derivative in first])
     # Solve for the scaled momenta s = p exp(-mu t) first: the matrix is then free of exp(mu t).
     scaled = [sympy.Dummy(f"s_{q.name}") for q in coordinates]
-    # qd = M^-1 s + M^-1 (-a): the part linear in s and the free part, from one elimination with two right sides
-    homogeneous, free = solve_linear_columns(mass, sympy.Matrix.hstack(sympy.Matrix(scaled), -linear))
+    inverse = implicit or _bounded_inverse(mass, linear, scaled, effort.solve_seconds)
+    if isinstance(inverse, str):
+        return _implicit_legendre(
+            lagrangian0, t, mu, coordinates, velocities, momentum_symbols, first, mass, forces, constraint_terms, effort,
+            inverse,
+        )
+    homogeneous, free = inverse
     solved = [v + v0 for v, v0 in zip(homogeneous, free)]
     to_canonical = {s: p * sympy.exp(-mu * t) for s, p in zip(scaled, momentum_symbols)}
     velocity_of = dict(zip(velocities, solved))
@@ -412,6 +427,34 @@ def _legendre(
     )
     momenta = tuple(grow * sympy.factor_terms(derivative) for derivative in first)
     return Legendre(tuple(coordinates), momentum_symbols, momenta, canonical_velocities, hamiltonian, equations)
+
+
+def _entries_size(entries: Sequence[sympy.Expr]) -> int:
+    """Operations of the entries, each nonzero entry at least 1 (a matrix of symbols is not of size 0)."""
+    return sum(max(1, operation_count(entry)) for entry in entries if entry != 0)
+
+
+def _bounded_inverse(
+    mass: sympy.Matrix, linear: sympy.Matrix, scaled: Sequence[sympy.Symbol], seconds: float | None,
+) -> tuple[list[sympy.Expr], list[sympy.Expr]] | str:
+    """M^-1 s and M^-1 (-a) from one elimination within `seconds` of CPU time, or why the implicit form is given.
+
+    The implicit form is given where the solve runs past its budget, or where its result is more than
+    LEGENDRE_MAX_RATIO x the size of M and a: the derivation's own form does not decide it (an explicit
+    derivation's accelerations can be short while M^-1 is not, as for the 3-link pendulum).
+    """
+    n = mass.rows
+    with cpu_limit(seconds) as spent:
+        # qd = M^-1 s + M^-1 (-a): the part linear in s and the free part, from one elimination with two right sides
+        homogeneous, free = solve_linear_columns(mass, sympy.Matrix.hstack(sympy.Matrix(scaled), -linear))
+    if not spent.finished:
+        return f"the exact inversion of the {n} x {n} mass matrix ran past its budget of {seconds:g} s of CPU time"
+    solved, given = _entries_size([*homogeneous, *free]), _entries_size([*mass, *linear])
+    if solved > LEGENDRE_MAX_RATIO * given:
+        return (
+            f"M^-1 (p exp(-mu t) - a) has {solved:,} operations, more than {LEGENDRE_MAX_RATIO} x the {given:,} of M and a"
+        )
+    return list(homogeneous), list(free)
 
 
 def _implicit_legendre(
@@ -474,6 +517,9 @@ def _hamiltonian(derivation: Derivation, effort: Effort | None = None) -> Hamilt
     if derivation.form != "explicit" and system.constraints:
         # Hamilton's equations keep the symbols lambda_k; only their values need the solve that was skipped.
         return Hamiltonian(transform, (), IMPLICIT_MULTIPLIERS)
+    if transform.implicit and system.constraints:
+        # the velocities are not given in (q, p, t), so neither are the multipliers derive gave in (q, dot(q), t)
+        return Hamiltonian(transform, (), IMPLICIT_VELOCITY_MULTIPLIERS)
     velocity_of = dict(zip(system.velocities, transform.velocities))
     multipliers = tuple(effort.light(lam.xreplace(velocity_of)) for lam in derivation.multipliers)
     return Hamiltonian(transform, multipliers)
@@ -626,7 +672,11 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
     symbol_sum = sum((lam * ft for lam, ft in zip(derivation.multiplier_symbols, explicit)), sympy.Integer(0))
     dissipation = put(-mu * velocity_sum)
     forces = put(sum((force * v for force, v in zip(system.forces, qd)), sympy.Integer(0)))
-    constraints = put(sympy.expand(-sympy.exp(-mu * t) * constraint_sum))
+    # exp(-mu t) into each multiplier (lambda_k = exp(mu t) Lambda_k), not expand of the whole sum: expanding
+    # products of the solved multipliers' numerators with df_k/dt multiplied the terms (benchmarks/README.md, H6)
+    constraints = put(sympy.Add(*[
+        sympy.expand(-sympy.exp(-mu * t) * lam, deep=False) * ft for lam, ft in zip(multipliers, explicit)
+    ]))
     explicit_time = put(-sympy.diff(lagrangian0, t))
     remainder = sympy.Integer(0)
     difference = energy - h0
@@ -677,7 +727,7 @@ def canonical(derivation: Derivation, seconds: float | None = SECTION_SECONDS) -
 
     Each part gets `seconds` of wall time (None: unbounded); one that does not finish is marked unavailable.
     """
-    effort = _effort(derivation)
+    effort = _effort(derivation, None if seconds is None else LEGENDRE_SOLVE_SECONDS)
     with within(seconds) as bound:
         hamiltonian = _hamiltonian(derivation, effort)
     if not bound.finished:

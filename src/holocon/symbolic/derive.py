@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -60,7 +60,7 @@ from holocon.symbolic.kinematics import (  # noqa: F401  (re-exported)
 )
 from holocon.symbolic.linear import augmented_matrix, solve_linear, solve_linear_columns  # noqa: F401  (re-exported)
 from holocon.symbolic.manifold import Manifold, choose_manifold, dependent_columns
-from holocon.symbolic.rank import GenericValues, _generic_point, generic_rank  # noqa: F401  (re-exported)
+from holocon.symbolic.rank import GenericValues, generic_point, generic_rank  # noqa: F401  (re-exported)
 from holocon.symbolic.routes import (  # noqa: F401  (re-exported)
     ReducedSolve,
     SchurSolution,
@@ -70,6 +70,7 @@ from holocon.symbolic.routes import (  # noqa: F401  (re-exported)
     schur_results,
     solve_exactly,
     solve_schur_on_manifold,
+    solved_in_order,
     term_counts,
 )
 from holocon.symbolic.simplify import reduced_lagrangian, shortest, tidy, tidy_fraction
@@ -110,7 +111,7 @@ def implicit_reason(derivation: Derivation) -> str:
     route = "the reduced equations" if dependent is not None else "the linear system"
     if derivation.explicit_operations is not None:
         return (
-            f"the exact solve of {route} gives accelerations and multipliers of {derivation.explicit_operations:,} operations,"
+            f"the exact solve of {route} gives accelerations and multipliers of at least {derivation.explicit_operations:,} operations,"
             f" more than {EXPLICIT_MAX_RATIO} x the {linear_operations(derivation):,} of the linear system"
         )
     if derivation.solve_budget is not None:
@@ -183,8 +184,13 @@ def derive(
         linear = _Linear(mass0, forcing, jacobian, bias, tuple(sympy.expand(entry) for entry in bias), manifold, dependent)
         multiplier_symbols = tuple(sympy.Symbol(name, real=True) for name in system.multiplier_names)
     with timed(profile, "size estimate"):
-        # estimated on the stored (expanded) bias, as implicit_reason estimates it again
-        within_bound = explicit is not False and explicit_estimate(mass0, forcing, jacobian, linear.constraint_bias, dependent) <= EXPLICIT_MAX_TERMS
+        # estimated on the stored (expanded) bias, as implicit_reason estimates it again; the reduced route's first
+        # half is built once, for the estimate and the solve
+        if explicit is not False and dependent is not None and jacobian.rows:
+            linear = dataclasses.replace(linear, reduced=reduced_solve(mass0, forcing, jacobian, sympy.Matrix(linear.constraint_bias), dependent))
+        within_bound = explicit is not False and explicit_estimate(
+            mass0, forcing, jacobian, linear.constraint_bias, dependent, linear.reduced,
+        ) <= EXPLICIT_MAX_TERMS
     forced = explicit is True
     if explicit is None:
         explicit = within_bound
@@ -262,6 +268,7 @@ class _Linear:
     constraint_bias: tuple[sympy.Expr, ...]  # c expanded (a polynomial in the velocities): what the derivation stores
     manifold: Manifold
     dependent: tuple[int, ...] | None  # the columns of a coordinate-free block J_d (the reduced route), or None
+    reduced: ReducedSolve | None = None  # the reduced route's equations, where it is taken
 
 
 @dataclass(frozen=True)
@@ -317,7 +324,8 @@ def _explicit_solution(
 
     The solve runs within `seconds` of CPU time (None: unbounded) and gives None past it; each simplification of
     its results within what is left of `pool`, past which the results are kept as solved. Where the results on
-    the manifold, before simplification, exceed `limit` operations, their count is returned instead.
+    the manifold, before simplification, exceed `limit` operations, the count of those found when the bound was
+    passed is returned instead (the solve stops there).
     """
     mu_symbol, grow = system.mu, sympy.exp(system.mu * kin.time)
     mass0, jacobian, manifold = linear.mass, linear.jacobian, linear.manifold
@@ -329,16 +337,17 @@ def _explicit_solution(
             solve_schur_on_manifold(mass0, linear.forcing, jacobian, linear.bias, manifold.polynomial_constraints, manifold.state)
             if within_bound and linear.dependent is None and m >= 2 and mass0.is_diagonal() else None
         )
-        raw = None if schur is not None else solve_exactly(mass0, linear.forcing, jacobian, linear.bias, linear.dependent)
+        on_manifold = None if schur is not None else _on_manifold(
+            solved_in_order(mass0, linear.forcing, jacobian, linear.bias, linear.dependent, linear.reduced), manifold, limit,
+        )
     if not spent.finished:
         return None
+    if isinstance(on_manifold, int):
+        return on_manifold
     with timed(profile, "simplify"):
-        if schur is None:
+        if on_manifold is not None:
             # tidy, then the reduction modulo the constraints (the dearer step): where the budget runs out in the
             # reduction, the tidied result is kept
-            on_manifold = [manifold.substitute(value) for value in raw]
-            if limit is not None and (size := _operations(on_manifold)) > limit:
-                return size
             tidied = [_simplified(pool, lambda v=value: tidy(v), lambda v=value: v) for value in on_manifold]
             solved = [_simplified(pool, lambda v=value: manifold.reduce(v, kin.q), lambda v=value: v) for value in tidied]
             limits = [
@@ -360,6 +369,22 @@ def _explicit_solution(
         limit_accelerations=tuple(limits[:n]),
         limit_multipliers=tuple(limits[n:]),
     )
+
+
+def _on_manifold(results: Iterable[tuple[int, sympy.Expr]], manifold: Manifold, limit: int | None) -> list[sympy.Expr] | int:
+    """The solve's results written on the manifold, in order; or, as soon as they pass `limit` operations, the count so far.
+
+    The results come as the route finds them: past the bound the later ones are not solved at all (the four-bar's
+    multipliers, whose cancellations were most of a solve that was then discarded).
+    """
+    values: dict[int, sympy.Expr] = {}
+    total = 0
+    for index, value in results:
+        values[index] = manifold.substitute(value)
+        total += operation_count(values[index])
+        if limit is not None and total > limit:
+            return total
+    return [values[index] for index in range(len(values))]
 
 
 def _assemble(

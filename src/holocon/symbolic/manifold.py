@@ -4,7 +4,9 @@ results on the manifold (dependent velocities and coordinates eliminated, polyno
 
 from __future__ import annotations
 
+import cmath
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -14,10 +16,11 @@ from holocon.errors import SystemFileError
 from holocon.model import System
 from holocon.symbolic.kinematics import Kinematics
 from holocon.symbolic.linear import solve_linear
-from holocon.symbolic.rank import GenericValues
+from holocon.symbolic.rank import RANK_SEED, GenericValues, complex_value_at, generic_point
 from holocon.symbolic.simplify import reduce_modulo, tidy
 
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
+DETERMINANT_TOLERANCE = 1e-9  # relative difference of a block's determinant at two points that shows it varies
 
 
 @dataclass(frozen=True)
@@ -140,11 +143,56 @@ def _eliminated(
 
 
 def _determinant_free_of(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol]) -> bool:
-    """Whether det(block) is free of the coordinates."""
+    """Whether det(block) is free of the coordinates (ruled out in floating point first, exactly where it may be)."""
+    if _determinant_varies(block, coordinates):
+        # the symbolic determinant and its cancellation were most of the rigid triangle's derive (20 blocks)
+        return False
     determinant = sympy.cancel(block.det())
     if determinant.has(*coordinates) and determinant.has(sympy.sin, sympy.cos):
         determinant = sympy.trigsimp(determinant)
     return not determinant.has(*coordinates)
+
+
+def _determinant_varies(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol]) -> bool:
+    """Whether det(block) takes clearly different values at two generic points that differ in the coordinates only.
+
+    True proves the determinant depends on the coordinates; False (equal values, or a point where an entry is not
+    finite) decides nothing, and the exact test follows.
+    """
+    symbols = block.free_symbols
+    moved = {q for q in coordinates if q in symbols}
+    if not moved:
+        return False
+    first = generic_point(symbols)
+    second = {**first, **generic_point(moved, seed=RANK_SEED + 1)}
+    try:
+        values = [_determinant_value(block, point) for point in (first, second)]
+    except (TypeError, ValueError, OverflowError, ZeroDivisionError):
+        return False
+    (one, one_scale), (two, two_scale) = values
+    if not all(cmath.isfinite(value) for value in (one, two, one_scale, two_scale)):
+        return False
+    return abs(one - two) > DETERMINANT_TOLERANCE * max(one_scale, two_scale)
+
+
+def _determinant_value(block: sympy.Matrix, point: dict[sympy.Symbol, sympy.Rational]) -> tuple[complex, float]:
+    """det(block) at the point in complex floating point, and the scale of its rounding (the product of the rows' largest entries)."""
+    known: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
+    rows = [[complex_value_at(block[i, j], point, known) for j in range(block.cols)] for i in range(block.rows)]
+    scale = math.prod(max((abs(value) for value in row), default=0.0) for row in rows)
+    determinant = 1 + 0j
+    for column in range(len(rows)):  # Gaussian elimination with partial pivoting
+        pivot = max(range(column, len(rows)), key=lambda r: abs(rows[r][column]))
+        if rows[pivot][column] == 0:
+            return 0j, scale
+        if pivot != column:
+            rows[column], rows[pivot] = rows[pivot], rows[column]
+            determinant = -determinant
+        determinant *= rows[column][column]
+        for r in range(column + 1, len(rows)):
+            factor = rows[r][column] / rows[column][column]
+            rows[r] = [a - factor * b for a, b in zip(rows[r], rows[column])]
+    return determinant, scale
 
 
 def dependent_columns(manifold: Manifold, kin: Kinematics) -> tuple[int, ...] | None:

@@ -16,7 +16,7 @@ RANK_SEED = 20261213  # of the pseudo-random points of the generic rank tests (d
 POINT_ATTEMPTS = 3  # points tried before the rank test falls back to sympy's arithmetic
 
 
-def _generic_point(symbols: set[sympy.Symbol], seed: int = RANK_SEED) -> dict[sympy.Symbol, sympy.Rational]:
+def generic_point(symbols: set[sympy.Symbol], seed: int = RANK_SEED) -> dict[sympy.Symbol, sympy.Rational]:
     """A deterministic pseudo-random rational point, for generic rank tests."""
     rng = random.Random(seed)
     return {symbol: sympy.Rational(rng.randint(11, 97), rng.randint(7, 31)) for symbol in sorted(symbols, key=lambda s: s.name)}
@@ -35,10 +35,10 @@ class GenericValues:
         symbols = matrix.free_symbols
         for attempt in range(POINT_ATTEMPTS):
             # a point where an entry is singular (1/(x - c) at x = c) is not generic: take the next one
-            point = _generic_point(symbols, seed=RANK_SEED + attempt)
+            point = generic_point(symbols, seed=RANK_SEED + attempt)
             values: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
             try:
-                rows = [[_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
+                rows = [[complex_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
             except (TypeError, ValueError, OverflowError, ZeroDivisionError):
                 continue
             if all(cmath.isfinite(value) for row in rows for value in row):
@@ -75,7 +75,7 @@ _COMPLEX_FUNCTIONS: Mapping[type, Callable[[complex], complex]] = {
 }
 
 
-def _value_at(expr: sympy.Expr, point: Mapping[sympy.Symbol, sympy.Rational], values: dict[sympy.Expr, complex]) -> complex:
+def complex_value_at(expr: sympy.Expr, point: Mapping[sympy.Symbol, sympy.Rational], values: dict[sympy.Expr, complex]) -> complex:
     """An expression's value at the point, in complex floating point, each distinct subexpression once.
 
     A walk over the tree with Python's cmath: sympy's xreplace + evalf cost ~1 ms an entry, which made
@@ -87,19 +87,19 @@ def _value_at(expr: sympy.Expr, point: Mapping[sympy.Symbol, sympy.Rational], va
     if expr.is_number and not expr.has(sympy.Function):
         value = complex(expr.evalf(20)) if not expr.is_Rational else complex(expr.p / expr.q)
     elif expr.is_Add:
-        value = sum((_value_at(arg, point, values) for arg in expr.args), 0j)
+        value = sum((complex_value_at(arg, point, values) for arg in expr.args), 0j)
     elif expr.is_Mul:
         value = 1 + 0j
         for arg in expr.args:
-            value *= _value_at(arg, point, values)
+            value *= complex_value_at(arg, point, values)
     elif expr.is_Pow:
         base, exponent = expr.args
         value = (
-            _value_at(base, point, values) ** int(exponent) if exponent.is_Integer
-            else _value_at(base, point, values) ** _value_at(exponent, point, values)
+            complex_value_at(base, point, values) ** int(exponent) if exponent.is_Integer
+            else complex_value_at(base, point, values) ** complex_value_at(exponent, point, values)
         )
     elif type(expr) in _COMPLEX_FUNCTIONS:
-        value = _COMPLEX_FUNCTIONS[type(expr)](_value_at(expr.args[0], point, values))
+        value = _COMPLEX_FUNCTIONS[type(expr)](complex_value_at(expr.args[0], point, values))
     else:
         value = complex(expr.xreplace(point).evalf(20))
     values[expr] = value

@@ -5,7 +5,7 @@ and explicit_estimate, the bound on the terms they would build (see holocon.symb
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import sympy
@@ -107,13 +107,20 @@ def reduced_solve(
 
 def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
     """Accelerations then Lambda_k by the reduced route: only the (n - m) x (n - m) system is solved, in the field."""
+    found = dict(_reduced_in_order(reduced))
+    return [found[index] for index in range(len(found))]
+
+
+def _reduced_in_order(reduced: ReducedSolve) -> Iterator[tuple[int, sympy.Expr]]:
+    """The reduced route's results as they are found: (index among accelerations then Lambda_k, value), lazily."""
     field = reduced.mass.domain
     if over_integers(field) and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE:
-        accelerations, multipliers = _solve_reduced_over_one_denominator(reduced)
+        found: Iterable[tuple[int, FracElement]] = _reduced_over_one_denominator(reduced)
     else:
         accelerations, multipliers = _solve_reduced_in_field(reduced)
-    values = [*accelerations, *multipliers]
-    return list(reduced.to_matrix(DomainMatrix([[value] for value in values], (len(values), 1), field)))  # Dummies back
+        found = enumerate([*accelerations, *multipliers])
+    for index, value in found:
+        yield index, reduced.to_matrix(DomainMatrix([[value]], (1, 1), field))[0, 0]  # Dummies back
 
 
 def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:
@@ -136,25 +143,31 @@ def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:
     return [row[0] for row in accelerations.to_list()], [row[0] for row in multipliers.to_list()]
 
 
-def _solve_reduced_over_one_denominator(reduced: ReducedSolve) -> tuple[list[FracElement], list[FracElement]]:
-    """The reduced route with one cancellation per result: the field's elimination cancels after every operation
-    (a gcd each: half of the double Atwood machine's derive). The small reduced system is solved by its adjugate
-    over the polynomials (rows cleared of their denominators), the dependent accelerations and the residual of the
-    dependent rows are sums over one denominator, each result is cancelled once."""
+def _reduced_over_one_denominator(reduced: ReducedSolve) -> Iterator[tuple[int, FracElement]]:
+    """The reduced route with one cancellation per result, each result yielded as soon as it is cancelled.
+
+    The field's elimination cancels after every operation (a gcd each: half of the double Atwood machine's derive).
+    The small reduced system is solved by its adjugate over the polynomials (rows cleared of their denominators), the
+    dependent accelerations and the residual of the dependent rows are sums over one denominator, each result is
+    cancelled once. Yielded one by one so that a caller with a size bound can stop before the later cancellations.
+    """
     field = reduced.mass.domain.field
     ring = field.ring
     (independent,) = adjugate_solve(reduced.reduced_matrix.to_list(), [[row[0] for row in reduced.reduced_rhs.to_list()]], ring)
     n = len(reduced.independent) + len(reduced.dependent)
-    pairs: list = [None] * n
+    accelerations: list = [None] * n
     for i, value in zip(reduced.independent, independent):
-        pairs[i] = value
+        accelerations[i] = field.new(*value)
+        yield i, accelerations[i]
+
     def pair(fraction: FracElement) -> tuple[PolyElement, PolyElement]:
         return fraction.numer, fraction.denom
 
     map_rows, offsets = reduced.dependent_map.to_list(), reduced.dependent_offset.to_list()
     for i, row, (offset,) in zip(reduced.dependent, map_rows, offsets):
-        pairs[i] = rational.sum_of_products([*((pair(a), value) for a, value in zip(row, independent)), (pair(offset),)], ring)
-    accelerations = [field.new(*value) for value in pairs]
+        terms = [*((pair(a), value) for a, value in zip(row, independent)), (pair(offset),)]
+        accelerations[i] = field.new(*rational.sum_of_products(terms, ring))
+        yield i, accelerations[i]
     # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
     mass, forcing = reduced.mass.to_list(), reduced.forcing.to_list()
     residual = [
@@ -165,8 +178,8 @@ def _solve_reduced_over_one_denominator(reduced: ReducedSolve) -> tuple[list[Fra
         inverse = reduced.block_t.inv().to_list()  # J_d^T, free of the coordinates' determinant: a small inverse
     except (DMNonInvertibleMatrixError, ZeroDivisionError):
         raise DerivationError("the constraint block of the dependent coordinates is singular") from None
-    multipliers = [field.new(*rational.sum_of_products([(pair(c), value) for c, value in zip(row, residual)], ring)) for row in inverse]
-    return accelerations, multipliers
+    for k, row in enumerate(inverse):
+        yield n + k, field.new(*rational.sum_of_products([(pair(c), value) for c, value in zip(row, residual)], ring))
 
 
 def _solve_schur(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
@@ -322,18 +335,19 @@ def term_counts(matrix: sympy.Matrix) -> list[list[int]]:
 
 def explicit_estimate(
     mass: sympy.Matrix, forcing: Sequence[sympy.Expr], jacobian: sympy.Matrix, bias: Sequence[sympy.Expr],
-    dependent: Sequence[int] | None,
+    dependent: Sequence[int] | None, reduced: ReducedSolve | None = None,
 ) -> int:
     """Estimated terms of the exact solve: permanent of the term counts of the matrix solved, times its largest right side.
 
-    `dependent`: the columns of a coordinate-free block J_d (the reduced route), or None (the full system).
+    `dependent`: the columns of a coordinate-free block J_d (the reduced route), or None (the full system);
+    `reduced`: that route's reduced_solve where the caller has it already (it is the solve's first half).
     Cramer's rule writes every unknown as det(matrix with one column replaced) / det(matrix), whose
     expanded terms the permanent bounds: this is the size the exact solve and its cancellation must build.
     """
     forcing = sympy.Matrix(list(forcing))
     bias = sympy.Matrix(list(bias)) if len(bias) else sympy.zeros(0, 1)
     if dependent is not None and jacobian.rows:
-        reduced = reduced_solve(mass, forcing, jacobian, bias, dependent)
+        reduced = reduced_solve(mass, forcing, jacobian, bias, dependent) if reduced is None else reduced
         matrix, rhs = reduced.matrix, reduced.rhs
     elif jacobian.rows:
         matrix, rhs = augmented_matrix(mass, jacobian), sympy.Matrix.vstack(forcing, -bias)
@@ -354,8 +368,19 @@ def solve_exactly(
     """
     if route == "full" or not jacobian.rows:
         return _solve_augmented(mass, forcing, jacobian, bias)
-    if dependent is not None:
-        return _solve_reduced(reduced_solve(mass, forcing, jacobian, bias, dependent))
-    if jacobian.rows >= 2 and mass.is_diagonal():
-        return _solve_schur(mass, forcing, jacobian, bias)
-    return _solve_augmented(mass, forcing, jacobian, bias)
+    found = dict(solved_in_order(mass, forcing, jacobian, bias, dependent))
+    return [found[index] for index in range(len(found))]
+
+
+def solved_in_order(
+    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix,
+    dependent: Sequence[int] | None, reduced: ReducedSolve | None = None,
+) -> Iterator[tuple[int, sympy.Expr]]:
+    """solve_exactly's results as (index, value) pairs, lazily where the route finds them one by one (the reduced
+    route); `reduced`: that route's reduced_solve where the caller has it already."""
+    if jacobian.rows and dependent is not None:
+        yield from _reduced_in_order(reduced or reduced_solve(mass, forcing, jacobian, bias, dependent))
+    elif jacobian.rows >= 2 and mass.is_diagonal():
+        yield from enumerate(_solve_schur(mass, forcing, jacobian, bias))
+    else:
+        yield from enumerate(_solve_augmented(mass, forcing, jacobian, bias))

@@ -22,7 +22,7 @@ from sympy.polys.rings import PolyElement, PolyRing
 
 from holocon.io.expr import as_expr
 from holocon.symbolic import rational
-from holocon.symbolic.calculus import expanded_size, operation_count
+from holocon.symbolic.calculus import _OperationCounter, expanded_size, operation_count
 from holocon.symbolic.rational import as_fraction
 
 CANCEL_MAX_OPS = 4000  # above this, results are kept as solved (cancel itself gets slow)
@@ -368,7 +368,10 @@ def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] |
     """
     known = known or {}
     distinct = list(dict.fromkeys(candidates))
-    ops = [known[candidate] if candidate in known else operation_count(candidate) for candidate in distinct]
+    # one memo of counted subtrees for all candidates: they are rewritings of one expression and share most of
+    # their parts (a fraction's denominator in its content form, the groups of a collected numerator)
+    counter = _OperationCounter()
+    ops = [known[candidate] if candidate in known else counter.count(as_expr(candidate)) for candidate in distinct]
     fewest = min(ops)
     tied = [candidate for candidate, count in zip(distinct, ops) if count == fewest]
     return tied[0] if len(tied) == 1 else min(tied, key=lambda candidate: len(str(candidate)))
