@@ -30,7 +30,7 @@ from holocon.errors import EXIT_OK, EXIT_SYSTEM, HoloconError, UsageError
 from holocon.escape import one_line, terminal
 from holocon.limits import MAX_BATCH_CELLS, MAX_BATCH_SIZE, MAX_RUNS, LimitError, check_count, check_seed, worker_limit
 from holocon.model import System
-from holocon.settings import Integration, SweepSettings
+from holocon.settings import ENGINES, Integration, SweepSettings
 
 if TYPE_CHECKING:
     from holocon.analysis.sweep import SweepBatches, SweepPlan
@@ -68,8 +68,9 @@ class SweepOutputs:
 
 def _sweep_settings(
     t_end: float, samples: int, rtol: float, atol: float, batch_size: int, jobs: int | None, scheduler: str | None,
+    engine: str = "dop853",
 ) -> SweepSettings:
-    return SweepSettings(Integration(t_end, samples, rtol, atol), batch_size, jobs, scheduler)
+    return SweepSettings(Integration(t_end, samples, rtol, atol), batch_size, jobs, scheduler, engine)
 
 
 plan_options = bundle(
@@ -94,6 +95,9 @@ sweep_settings_options = bundle(
                       " process; with --scheduler local, one worker per core]."),
     click.option("--scheduler", default=None, metavar="ADDRESS",
                  help="Send the batches to a running dask.distributed scheduler (tcp://HOST:8786), or 'local' for a LocalCluster."),
+    click.option("--engine", type=click.Choice(list(ENGINES)), default="dop853", show_default=True,
+                 help="How each run is integrated: numpy-batched DOP853, or the same method compiled with numba"
+                      " (pip install 'holocon[fast]'; compiled once per process, the rows agree to 1e-8)."),
 )
 sweep_output_options = bundle(
     "outputs", SweepOutputs,
@@ -162,6 +166,8 @@ def sweep_command(
     if outputs.plot is not None:
         _plot(system, swept, result, metric, outputs.plot)
     total = swept.size()
+    if not quiet and result.engine != "dop853":
+        click.echo(f"{file}: note: engine {result.engine}, compiled in {result.compile_seconds:.1f} s", err=True)
     if not quiet and result.noted:
         click.echo(f"{file}: note: {result.noted} of {total} runs have a note in their message column (how the initial state was made consistent)", err=True)
     if result.failures:
@@ -211,7 +217,7 @@ def _execute(
     try:
         with _Progress(show, system.name) as progress:
             return engine.execute(
-                system, swept, outputs=written, engine=engine.Engine(settings.jobs, settings.scheduler), batch_size=settings.batch_size,
+                system, swept, outputs=written, engine=engine.Engine(settings.jobs, settings.scheduler, numeric=settings.engine), batch_size=settings.batch_size,
                 use_cache=use_cache, keep=outputs.plot is not None, progress=progress.update if show else None,
             )
     except UsageError as error:

@@ -22,6 +22,7 @@ from holocon.defaults import (
 from holocon.errors import UsageError
 from holocon.limits import MAX_BATCH_SIZE, MAX_SAMPLES, check_count, check_samples, worker_limit
 
+ENGINES = ("dop853", "compiled")  # sweep integration engines: numpy-batched DOP853, or holocon.numeric.compiled (numba)
 FRAME_MS = 40  # 25 frames per second; GIF delays are whole hundredths of a second, so 40 ms is exact
 MAX_FRAMES = 500  # 20 s of animation at 25 frames per second; longer motions play faster instead
 
@@ -91,8 +92,10 @@ class SweepSettings:
     batch_size: int = DEFAULT_BATCH_SIZE  # runs integrated together (the results do not depend on it)
     jobs: int | None = None  # local worker processes (0: one per core; None: in this process)
     scheduler: str | None = None  # a dask.distributed scheduler's address, or "local" for a LocalCluster
+    engine: str = "dop853"  # one of ENGINES (the rows agree to 1e-8 whatever the engine)
 
     def __post_init__(self) -> None:
+        _choice("engine", self.engine, ENGINES)
         if not isinstance(self.run, Integration):
             raise UsageError(f"`run` must be an Integration record, got {self.run!r}")
         object.__setattr__(self, "batch_size", check_count(

@@ -371,6 +371,7 @@ class BatchRows:
     first: int  # the index of its first run
     columns: Mapping[str, list]
     trajectories: Mapping[str, Any] | None = None  # long format: run, t, q, dot(q), lambda_k as numpy arrays
+    compile_seconds: float = 0.0  # the compiled engine's compile time in the process that computed the batch
 
     @property
     def runs(self) -> list[int]:
@@ -393,6 +394,7 @@ class Prepared:
     system: System
     model: NumericModel
     constraints: ConstraintFunctions
+    compiled: Any = None  # holocon.numeric.compiled.CompiledModel with the compiled engine, else None
     # consistent initial states by (parameters, initial values): they do not depend on mu, and a grid over mu
     # repeats them in every batch (a pure function of its key, so the memo changes no result)
     initial_states: dict = field(default_factory=dict, compare=False, repr=False)
@@ -405,17 +407,23 @@ class SystemPayload:
     text: str
     source: str
     use_cache: bool = True
+    numeric: str = "dop853"  # the integration engine: one of holocon.settings.ENGINES
 
 
-def prepare(system: System, use_cache: bool = True) -> Prepared:
-    """Derive (through the disk cache) and generate the numeric functions once."""
+def prepare(system: System, use_cache: bool = True, numeric: str = "dop853") -> Prepared:
+    """Derive (through the disk cache) and generate the numeric functions once (and compile them for the compiled engine)."""
     from holocon.io.cache import cached_derive
     from holocon.numeric.ensemble import constraint_functions
     from holocon.numeric.model import build_numeric_model
 
     derivation = cached_derive(system, use_cache=use_cache, explicit=False)
     model = build_numeric_model(system, derivation)
-    return Prepared(system, model, constraint_functions(system))
+    compiled = None
+    if numeric == "compiled":
+        from holocon.numeric.compiled import compile_model
+
+        compiled = compile_model(model)
+    return Prepared(system, model, constraint_functions(system), compiled)
 
 
 @functools.lru_cache(maxsize=4)
@@ -423,7 +431,7 @@ def prepared_from_payload(payload: SystemPayload) -> Prepared:
     """The prepared system of a payload, built once per process (a worker's cache of its numeric model)."""
     from holocon.io.load import load_system_text
 
-    return prepare(load_system_text(payload.text, payload.source), payload.use_cache)
+    return prepare(load_system_text(payload.text, payload.source), payload.use_cache, payload.numeric)
 
 
 def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with_trajectories: bool) -> BatchRows:
@@ -488,7 +496,12 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
             mu=mu_array[good], p=np.ascontiguousarray(p_array[:, good]),
             q0=np.array(q0)[good].T.copy(), qd0=np.array(qd0)[good].T.copy(),
         )
-        result = integrate_batch(model, batch, times, rtol=settings.rtol, atol=settings.atol, constraints=prepared.constraints)
+        if prepared.compiled is not None:
+            from holocon.numeric.compiled import integrate_batch_compiled
+
+            result = integrate_batch_compiled(prepared.compiled, batch, times, rtol=settings.rtol, atol=settings.atol)
+        else:
+            result = integrate_batch(model, batch, times, rtol=settings.rtol, atol=settings.atol, constraints=prepared.constraints)
         q[:, :, good], qd[:, :, good], lam[:, :, good] = result.q, result.qd, result.multipliers
         position[good], velocity[good] = result.position_residual, result.velocity_residual
         reached[good] = result.reached
@@ -547,7 +560,8 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
             trajectories[f"dot({name})"] = qd[steps, i, slots]
         for k, name in enumerate(system.multiplier_names):
             trajectories[name] = lam[steps, k, slots]
-    return BatchRows(runs[0].index if runs else 0, columns, trajectories)
+    compile_seconds = prepared.compiled.compile_seconds if prepared.compiled is not None else 0.0
+    return BatchRows(runs[0].index if runs else 0, columns, trajectories, compile_seconds)
 
 
 def _worker_batch(payload: SystemPayload, plan: SweepPlan, runs: Sequence[Run], with_trajectories: bool) -> BatchRows:
@@ -602,6 +616,7 @@ class Engine:
     jobs: int | None = None
     scheduler: str | None = None  # None, "local" or an address such as tcp://10.0.0.5:8786
     client: object | None = None  # a dask.distributed.Client to use as is (tests, notebooks)
+    numeric: str = "dop853"  # how each batch is integrated: holocon.settings.ENGINES (the rows agree to 1e-8)
 
     @property
     def distributed(self) -> bool:
@@ -609,13 +624,13 @@ class Engine:
         return self.client is not None or self.scheduler is not None or self.jobs not in (None, 1)
 
 
-def _payload(system: System, use_cache: bool) -> SystemPayload:
+def _payload(system: System, use_cache: bool, numeric: str = "dop853") -> SystemPayload:
     if not system.text:
         raise UsageError(
             f"'{system.name}' has no file text, so it cannot be sent to workers",
             "load it with holocon.load_system or load_system_text, or run the sweep in this process",
         )
-    return SystemPayload(system.text, system.source, use_cache)
+    return SystemPayload(system.text, system.source, use_cache, numeric)
 
 
 def run_batches(
@@ -628,7 +643,7 @@ def run_batches(
         return
     work = itertools.chain([first], work)
     if not engine.distributed:
-        prepared = prepared_from_payload(_payload(system, use_cache)) if system.text else prepare(system, use_cache)
+        prepared = prepared_from_payload(_payload(system, use_cache, engine.numeric)) if system.text else prepare(system, use_cache, engine.numeric)
         for runs in work:
             yield compute_batch(prepared, plan, runs, with_trajectories)
         return
@@ -649,7 +664,7 @@ def _dask_batches(
     import contextlib
     import logging
 
-    payload = _payload(system, use_cache)
+    payload = _payload(system, use_cache, engine.numeric)
     with contextlib.ExitStack() as stack:
         client = engine.client
         if client is None:
@@ -876,6 +891,8 @@ class SweepBatches:
     failures: int
     computed: int
     noted: int  # runs that succeeded with a note (how their initial state was made consistent)
+    engine: str = "dop853"  # the integration engine (Engine.numeric)
+    compile_seconds: float = 0.0  # the compiled engine's compile time: the largest of the processes that ran batches
 
 
 def execute(
@@ -918,6 +935,7 @@ def execute(
     failures = sum(batch.failures() for batch in done)
     noted = sum(batch.noted() for batch in done)
     completed = len(finished)
+    compile_seconds = 0.0
     with contextlib.ExitStack() as stack:
         trajectory_writer = TrajectoryWriter(outputs.trajectories, system, stack) if outputs.trajectories is not None else None
         stream = outputs.stream
@@ -928,6 +946,7 @@ def execute(
         if progress is not None:
             progress(completed, total)
         for rows in run_batches(system, plan, work, engine, outputs.trajectories is not None or keep_trajectories, use_cache):
+            compile_seconds = max(compile_seconds, rows.compile_seconds)
             failures += rows.failures()
             noted += rows.noted()
             completed += len(rows.runs)
@@ -950,7 +969,7 @@ def execute(
         write_parquet(outputs.output, columns, kept, key)
         shutil.rmtree(parts_directory(outputs.output), ignore_errors=True)
     kept.sort(key=lambda batch: batch.first)
-    return SweepBatches(tuple(columns), tuple(kept) if keep else (), failures, todo, noted)
+    return SweepBatches(tuple(columns), tuple(kept) if keep else (), failures, todo, noted, engine.numeric, compile_seconds)
 
 
 def data_frame(result: SweepBatches) -> pandas.DataFrame:

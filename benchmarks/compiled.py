@@ -1,0 +1,218 @@
+"""Which compiled engine: heyoka.py's batch mode, holocon's numba engine and the numpy DOP853 engine, per run.
+
+    python benchmarks/compiled.py [--runs 1024] [--chain-runs 200] [--repeats 3] [--no-heyoka]
+
+pendulum: systems/pendulum.yaml over sqrt(runs) initial angles x sqrt(runs) values of mu (benchmarks/sweep.py's
+grid), t in [0, 10], 101 samples, rtol 1e-10 / atol 1e-12 (holocon's defaults; heyoka's tol 1e-10):
+  - dop853:   holocon.numeric.ensemble.integrate_batch in batches of 512 (the default sweep engine)
+  - compiled: holocon.numeric.compiled.integrate_batch_compiled (numba; the same method, projection included)
+  - heyoka:   heyoka.taylor_adaptive_batch (SIMD batch mode, propagate_grid) on holocon's explicit Cartesian
+              accelerations (the index-1 system solved symbolically), no projection
+10-chain: benchmarks/chain.py's 10-link chain in mass-matrix form (20 coordinates, 10 constraints), chain-runs
+  values of mu, same times and tolerances: dop853 against compiled (heyoka cannot take the implicit form).
+
+Setup (derivation, code generation, compilation, heyoka's JIT) is timed apart from the runs. Repeats are
+interleaved; the table gives medians of wall time and of CPU time (getrusage) per run. Prints one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+REPO = HERE.parent
+
+from chain import chain_yaml
+
+TIMES = np.linspace(0.0, 10.0, 101)
+
+
+def cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def timed(function: Callable[[], object]) -> tuple[float, float, object]:
+    """Wall and CPU seconds of one call, and its result."""
+    wall, used = time.perf_counter(), cpu()
+    result = function()
+    return time.perf_counter() - wall, cpu() - used, result
+
+
+def prepared(text: str, source: str):
+    from holocon.analysis.sweep import prepare
+    from holocon.io.load import load_system_text
+
+    return prepare(load_system_text(text.encode("utf-8"), source), use_cache=False)
+
+
+def pendulum_batch(prep, runs: int):
+    """The pendulum grid as a BatchInput (initial states made consistent once per angle)."""
+    from holocon.numeric.ensemble import BatchInput
+    from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
+
+    system, model = prep.system, prep.model
+    side = round(runs**0.5)
+    xs, mus = np.sin(np.linspace(0.05, 1.5, side)), np.linspace(0.0, 1.0, side)
+    values = parameter_values(system, {})
+    p = np.array([values[parameter.name] for parameter in system.parameters])
+    states = [consistent_initial_state(model, p, initial_values(system, values, {"x": float(x)}), ["x"]) for x in xs]
+    q0 = np.array([state.q for state in states for _ in mus]).T.copy()
+    qd0 = np.array([state.qd for state in states for _ in mus]).T.copy()
+    mu = np.tile(mus, side)
+    return BatchInput(mu, np.repeat(p[:, None], side * side, axis=1), q0, qd0)
+
+
+def chain_batch(prep, runs: int):
+    from holocon.numeric.ensemble import BatchInput
+    from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
+
+    system, model = prep.system, prep.model
+    values = parameter_values(system, {})
+    p = np.array([values[parameter.name] for parameter in system.parameters])
+    state = consistent_initial_state(model, p, initial_values(system, values, {}), [])
+    return BatchInput(np.linspace(0.0, 0.5, runs), np.repeat(p[:, None], runs, axis=1),
+                      np.repeat(state.q[:, None], runs, axis=1), np.repeat(state.qd[:, None], runs, axis=1))
+
+
+def run_dop853(prep, batch, size: int = 512):
+    from holocon.numeric.ensemble import BatchInput, integrate_batch
+
+    finals = []
+    for start in range(0, batch.mu.shape[0], size):
+        part = slice(start, start + size)
+        piece = BatchInput(batch.mu[part], np.ascontiguousarray(batch.p[:, part]), np.ascontiguousarray(batch.q0[:, part]),
+                           np.ascontiguousarray(batch.qd0[:, part]))
+        finals.append(integrate_batch(prep.model, piece, TIMES, constraints=prep.constraints).q[-1])
+    return np.concatenate(finals, axis=1)
+
+
+def run_compiled(compiled, batch):
+    from holocon.numeric.compiled import integrate_batch_compiled
+
+    return integrate_batch_compiled(compiled, batch, TIMES).q[-1]
+
+
+def heyoka_pendulum(prep):
+    """heyoka's batch integrator on the pendulum's explicit accelerations (x, y, vx, vy; pars mu, m, l, g)."""
+    import heyoka as hy
+    import sympy
+
+    from holocon.symbolic.derive import augmented_matrix, derive
+
+    system = prep.system
+    derivation = derive(system, explicit=False)
+    n = len(system.coordinates)
+    augmented = augmented_matrix(derivation.mass_matrix, derivation.constraint_jacobian)
+    right = sympy.Matrix([*derivation.forcing, *(-c for c in derivation.constraint_bias)])
+    accelerations = [sympy.simplify(e) for e in augmented.LUsolve(right)[:n]]
+    q, qd = list(system.coordinates), list(system.velocities)
+    x, y, vx, vy = hy.make_vars("x", "y", "vx", "vy")
+    symbols = {q[0]: x, q[1]: y, qd[0]: vx, qd[1]: vy, system.mu: hy.par[0]}
+    for index, parameter in enumerate(system.parameters, start=1):
+        symbols[parameter.symbol] = hy.par[index]
+    ax, ay = (hy.from_sympy(e, s_dict=symbols) for e in accelerations)
+    width = hy.recommended_simd_size()
+    started = time.perf_counter()
+    integrator = hy.taylor_adaptive_batch([(x, vx), (y, vy), (vx, ax), (vy, ay)], np.zeros((4, width)), tol=1e-10,
+                                          pars=np.zeros((1 + len(system.parameters), width)))
+    return integrator, width, time.perf_counter() - started
+
+
+def run_heyoka(integrator, width: int, batch):
+    count = batch.mu.shape[0]
+    finals = np.empty((2, count))
+    grid = np.repeat(TIMES[:, None], width, axis=1)
+    for start in range(0, count, width):
+        part = slice(start, min(start + width, count))
+        used = part.stop - part.start
+        integrator.set_time(0.0)
+        state = np.zeros((4, width))
+        pars = np.zeros_like(integrator.pars)
+        state[:2, :used], state[2:, :used] = batch.q0[:, part], batch.qd0[:, part]
+        pars[0, :used], pars[1:, :used] = batch.mu[part], batch.p[:, part]
+        state[:, used:], pars[:, used:] = state[:, :1], pars[:, :1]
+        integrator.state[:] = state
+        integrator.pars[:] = pars
+        out = integrator.propagate_grid(grid)[-1]
+        finals[:, part] = out[-1, :2, :used]
+    return finals
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=1024)
+    parser.add_argument("--chain-runs", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--no-heyoka", action="store_true")
+    args = parser.parse_args()
+
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    from holocon.numeric.compiled import compile_model
+
+    pendulum = prepared((REPO / "systems" / "pendulum.yaml").read_text(), "pendulum.yaml")
+    chain = prepared(chain_yaml(10), "chain-10.yaml")
+    setup = {}
+    wall, used, compiled_pendulum = timed(lambda: compile_model(pendulum.model))
+    setup["compiled pendulum compile"] = (wall, used)
+    wall, used, compiled_chain = timed(lambda: compile_model(chain.model))
+    setup["compiled 10-chain compile"] = (wall, used)
+    heyoka = None
+    if not args.no_heyoka:
+        wall, used, heyoka = timed(lambda: heyoka_pendulum(pendulum))
+        setup["heyoka pendulum (derive + from_sympy + JIT)"] = (wall, used)
+    p_batch, c_batch = pendulum_batch(pendulum, args.runs), chain_batch(chain, args.chain_runs)
+    cases: dict[str, Callable[[], np.ndarray]] = {
+        "pendulum dop853": lambda: run_dop853(pendulum, p_batch),
+        "pendulum compiled": lambda: run_compiled(compiled_pendulum, p_batch),
+        "10-chain dop853": lambda: run_dop853(chain, c_batch),
+        "10-chain compiled": lambda: run_compiled(compiled_chain, c_batch),
+    }
+    if heyoka is not None:
+        cases["pendulum heyoka"] = lambda: run_heyoka(heyoka[0], heyoka[1], p_batch)
+    counts = {name: (p_batch if name.startswith("pendulum") else c_batch).mu.shape[0] for name in cases}
+    walls: dict[str, list[float]] = {name: [] for name in cases}
+    cpus: dict[str, list[float]] = {name: [] for name in cases}
+    finals: dict[str, np.ndarray] = {}
+    for _ in range(args.repeats):
+        for name, case in cases.items():
+            wall, used, finals[name] = timed(case)
+            walls[name].append(wall)
+            cpus[name].append(used)
+    per_run = {name: (statistics.median(walls[name]) / counts[name], statistics.median(cpus[name]) / counts[name]) for name in cases}
+    print(f"{'case':<28} {'runs':>6} {'wall ms/run':>12} {'cpu ms/run':>11}")
+    for name in cases:
+        print(f"{name:<28} {counts[name]:>6} {1e3 * per_run[name][0]:>12.4f} {1e3 * per_run[name][1]:>11.4f}")
+    for name, (wall, used) in setup.items():
+        print(f"setup: {name}: {wall:.2f} s wall, {used:.2f} s cpu")
+    agreement = {
+        "pendulum compiled vs dop853": float(np.max(np.abs(finals["pendulum compiled"] - finals["pendulum dop853"]))),
+        "10-chain compiled vs dop853": float(np.max(np.abs(finals["10-chain compiled"] - finals["10-chain dop853"]))),
+    }
+    if heyoka is not None:
+        agreement["pendulum heyoka vs dop853"] = float(np.max(np.abs(finals["pendulum heyoka"] - finals["pendulum dop853"])))
+    ratios = {
+        "pendulum dop853 / compiled": per_run["pendulum dop853"][0] / per_run["pendulum compiled"][0],
+        "10-chain dop853 / compiled": per_run["10-chain dop853"][0] / per_run["10-chain compiled"][0],
+    }
+    if heyoka is not None:
+        ratios["pendulum compiled / heyoka"] = per_run["pendulum compiled"][0] / per_run["pendulum heyoka"][0]
+    for name, value in {**agreement, **ratios}.items():
+        print(f"{name}: {value:.3g}")
+    print(json.dumps({"per_run_wall_cpu_s": per_run, "setup_wall_cpu_s": setup, "max_abs_final_difference": agreement, "ratios": ratios}))
+
+
+if __name__ == "__main__":
+    main()

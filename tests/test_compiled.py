@@ -1,0 +1,127 @@
+"""The compiled engine (numba): agreement with the DOP853 engine, batch independence, projection, failures per run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba", reason="the compiled engine needs numba (pip install '.[fast]'); .ci/run installs it")
+pytestmark = pytest.mark.slow  # each system compiles for about 20 s of CPU
+
+from conftest import SYSTEMS_DIR
+
+from holocon.analysis.sweep import Engine, Settings, execute, make_plan, prepare
+from holocon.errors import UsageError
+from holocon.io.load import load_system
+from holocon.numeric.compiled import integrate_batch_compiled
+from holocon.numeric.ensemble import BatchInput, integrate_batch
+from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
+from holocon.settings import SweepSettings
+
+TIMES = np.linspace(0.0, 2.0, 21)
+# shipped systems with motion: Cartesian (diagonal M) with one and two constraints, a rolling disk, and a
+# linkage whose M is full (the mass-matrix form with its dense solve)
+SYSTEMS = ("pendulum", "double-pendulum", "disk", "four-bar")
+
+
+@pytest.fixture(scope="module", params=SYSTEMS)
+def prepared(request):
+    system = load_system(SYSTEMS_DIR / f"{request.param}.yaml")
+    return prepare(system, use_cache=False, numeric="compiled")
+
+
+def _batch(prepared, mus, overrides=None) -> BatchInput:
+    """Runs from the file's initial state at the given mu, with per-run parameter overrides."""
+    system, model = prepared.system, prepared.model
+    ps, states = [], []
+    for i in range(len(mus)):
+        values = parameter_values(system, (overrides or {}).get(i, {}))
+        p = np.array([values[parameter.name] for parameter in system.parameters])
+        ps.append(p)
+        states.append(consistent_initial_state(model, p, initial_values(system, values, {}), []))
+    return BatchInput(np.array(mus, dtype=float), np.array(ps).T.copy(), np.array([s.q for s in states]).T.copy(),
+                      np.array([s.qd for s in states]).T.copy())
+
+
+MUS = [0.0, 0.05, 0.1, 0.2, 0.35, 0.5]
+
+
+def _part(batch: BatchInput, runs: slice) -> BatchInput:
+    return BatchInput(batch.mu[runs], np.ascontiguousarray(batch.p[:, runs]), np.ascontiguousarray(batch.q0[:, runs]),
+                      np.ascontiguousarray(batch.qd0[:, runs]))
+
+
+def test_agrees_with_the_dop853_engine(prepared):
+    batch = _batch(prepared, MUS)
+    reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints)
+    result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
+    assert result.messages == reference.messages == ("",) * len(MUS)
+    assert np.ptp(result.q[-1], axis=1).max() > 1e-3  # the runs move, and differently
+    for ours, theirs in ((result.q, reference.q), (result.qd, reference.qd), (result.multipliers, reference.multipliers)):
+        assert np.all(np.abs(ours - theirs) <= 1e-8 * np.maximum(1.0, np.abs(theirs)))
+    assert (result.reached == len(TIMES)).all()
+    assert prepared.compiled.compile_seconds > 0
+
+
+def test_output_is_byte_identical_whatever_the_batch(prepared):
+    batch = _batch(prepared, MUS)
+    whole = integrate_batch_compiled(prepared.compiled, batch, TIMES)
+    pieces = [integrate_batch_compiled(prepared.compiled, _part(batch, runs), TIMES) for runs in (slice(0, 1), slice(1, 4), slice(4, 6))]
+    for name in ("q", "qd", "multipliers"):
+        joined = np.concatenate([getattr(piece, name) for piece in pieces], axis=2)
+        assert joined.tobytes() == getattr(whole, name).tobytes()
+    for name in ("position_residual", "velocity_residual", "steps", "evaluations"):
+        assert np.concatenate([getattr(piece, name) for piece in pieces]).tobytes() == getattr(whole, name).tobytes()
+
+
+def test_projection_keeps_the_residuals_small(prepared):
+    model = prepared.model
+    if not model.m:
+        pytest.skip("no constraints")
+    batch = _batch(prepared, MUS)
+    result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
+    # measured independently, by the model's numpy functions on the stored samples
+    for sample, t in enumerate(TIMES):
+        for run in range(len(MUS)):
+            position, velocity = model.residuals(float(t), result.q[sample][:, run], result.qd[sample][:, run], batch.p[:, run])
+            assert np.abs(position).max() <= 1e-8 and np.abs(velocity).max() <= 1e-8
+    assert result.position_residual.max() < 1e-6  # drift between samples, before each projection
+
+
+def test_a_failing_run_is_reported_alone():
+    prepared = prepare(load_system(SYSTEMS_DIR / "pendulum.yaml"), use_cache=False, numeric="compiled")
+    batch = _batch(prepared, [0.1, 0.1, 0.1], {1: {"m": 0.0}})  # no mass: [M -J^T; J 0] is singular
+    result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
+    reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints)
+    assert result.messages[0] == result.messages[2] == ""
+    assert "singular" in result.messages[1] and result.messages == reference.messages
+    assert result.ok.tolist() == [True, False, True]
+    assert np.isnan(result.q[1:, :, 1]).all() and np.isfinite(result.q[:, :, [0, 2]]).all()
+    assert result.q[:, :, 0].tobytes() == integrate_batch_compiled(prepared.compiled, _part(batch, slice(0, 1)), TIMES).q[:, :, 0].tobytes()
+
+
+def test_the_sweep_rows_agree_and_name_the_engine():
+    system = load_system(SYSTEMS_DIR / "double-pendulum.yaml")
+    plan = make_plan(system, mu=[0.0, 0.1, 0.2, 0.3, 0.4], settings=Settings(2.0, 11))
+    compiled = [execute(system, plan, engine=Engine(numeric="compiled"), batch_size=size, use_cache=False) for size in (2, 5)]
+    reference = execute(system, plan, batch_size=5, use_cache=False)
+    assert compiled[0].engine == "compiled" and compiled[0].compile_seconds > 0 and reference.engine == "dop853"
+
+    def rows(result):
+        return {column: [value for batch in result.rows for value in batch.columns[column]] for column in result.columns}
+
+    first, second, theirs = rows(compiled[0]), rows(compiled[1]), rows(reference)
+    assert repr(first) == repr(second)  # the same numbers (NaN included), batch size 2 or 5
+    for column in result_columns(first):
+        assert np.allclose(first[column], theirs[column], rtol=1e-8, atol=1e-8, equal_nan=True), column
+    assert first["status"] == ["ok"] * 5
+
+
+def result_columns(rows: dict) -> list[str]:
+    """The numeric columns of a sweep's rows."""
+    return [column for column, values in rows.items() if all(isinstance(value, float) for value in values)]
+
+
+def test_an_unknown_engine_is_refused():
+    with pytest.raises(UsageError, match="engine"):
+        SweepSettings(engine="rk4")
