@@ -42,6 +42,19 @@ def run_python(code: str, *, cwd: Path | str | None = REPO, env: Mapping[str, st
                           env={**os.environ, **(env or {})}, timeout=timeout, check=False)
 
 
+def solve_noting_sympy(cache: Path, *args: str) -> subprocess.CompletedProcess:
+    """`holocon solve ARGS` in a fresh interpreter that writes 'SYMPY [...]' (the sympy modules loaded) at exit."""
+    script = (
+        "import sys, atexit\n"
+        "atexit.register(lambda: sys.stderr.write('SYMPY ' + str(sorted(m for m in sys.modules if m == 'sympy' or m.startswith('sympy.'))[:3]) + '\\n'))\n"
+        "from holocon.cli import main\n"
+        f"sys.argv = ['holocon', 'solve', *{list(args)!r}]\n"
+        "main()\n"
+    )
+    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache)}
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, cwd=REPO, env=env, timeout=300, check=False)
+
+
 def invoke(*args: str, input: str | bytes | None = None, catch_exceptions: bool = True) -> Result:
     """`holocon ARGS` in this process through click's CliRunner (fast; no real terminal, pipes or signals)."""
     from holocon.cli import main  # on first use, so that importing this module loads no command

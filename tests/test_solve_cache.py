@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers import REPO, run_holocon
+from helpers import REPO, run_holocon, solve_noting_sympy
 
 pytestmark = pytest.mark.slow  # each test runs `holocon solve` as real processes, twice
 
@@ -59,19 +59,6 @@ def test_numeric_only_system_and_no_cache(tmp_path: Path) -> None:
     assert events(log) == before
 
 
-def _no_sympy_solve(cache: Path, *args: str) -> subprocess.CompletedProcess:
-    """A solve in a fresh interpreter that reports whether sympy was imported (sys.modules at exit)."""
-    script = (
-        "import sys, atexit\n"
-        "atexit.register(lambda: sys.stderr.write('SYMPY ' + str(sorted(m for m in sys.modules if m == 'sympy' or m.startswith('sympy.'))[:3]) + '\\n'))\n"
-        "from holocon.cli import main\n"
-        f"sys.argv = ['holocon', 'solve', *{list(args)!r}]\n"
-        "main()\n"
-    )
-    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache)}
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, cwd=REPO, env=env, timeout=300, check=False)
-
-
 def test_a_cached_solve_imports_numpy_and_scipy_but_not_sympy(tmp_path: Path) -> None:
     """The second solve of a file runs from the cached source text: sympy never enters sys.modules."""
     cache = tmp_path / "cache"
@@ -80,13 +67,13 @@ def test_a_cached_solve_imports_numpy_and_scipy_but_not_sympy(tmp_path: Path) ->
                  ["pendulum", "--t-end", "1", "--samples", "5", "--format", "csv", "--set", "g=9.5"],
                  ["pendulum", "--t-end", "1", "--samples", "5", "--format", "json"],
                  ["disk", "--mu", "0.1", "--samples", "5", "--format", "jsonl"]):
-        first = _no_sympy_solve(cache, *args)
+        first = solve_noting_sympy(cache, *args)
         assert first.returncode == 0, first.stderr.decode()
         system = "disk" if args[0].startswith("-") else args[0]  # solve's default system is the disk
         if system not in seen:  # the first run of a file derives, with sympy
             assert "SYMPY ['sympy'" in first.stderr.decode()
         seen.add(system)
-        second = _no_sympy_solve(cache, *args)
+        second = solve_noting_sympy(cache, *args)
         assert second.returncode == 0, second.stderr.decode()
         assert "SYMPY []" in second.stderr.decode(), second.stderr.decode()
         assert second.stdout == first.stdout  # and prints exactly what the first run printed

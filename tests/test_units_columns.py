@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from helpers import REPO, invoke
+from helpers import invoke, solve_noting_sympy
 
 from holocon.io.load import load_system
 from holocon.numeric.integrate import solve
@@ -152,31 +149,18 @@ def test_system_info_carries_the_units_through_json(files: tuple[Path, Path]) ->
         SystemInfo.from_json(damaged)
 
 
-def _no_sympy_solve(cache: Path, *args: str) -> subprocess.CompletedProcess:
-    """A solve in a fresh interpreter that reports whether sympy was imported (as tests/test_solve_cache.py does)."""
-    script = (
-        "import sys, atexit\n"
-        "atexit.register(lambda: sys.stderr.write('SYMPY ' + str(sorted(m for m in sys.modules if m == 'sympy' or m.startswith('sympy.'))[:3]) + '\\n'))\n"
-        "from holocon.cli import main\n"
-        f"sys.argv = ['holocon', 'solve', *{list(args)!r}]\n"
-        "main()\n"
-    )
-    env = {**os.environ, "HOLOCON_CACHE_DIR": str(cache)}
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, cwd=REPO, env=env, timeout=300, check=False)
-
-
 @pytest.mark.slow
 def test_a_cached_solve_prints_the_same_units_without_sympy(files: tuple[Path, Path], tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     args = [str(files[0]), "-f", "csv", "--t-end", "1", "--samples", "4", "-q"]
-    first = _no_sympy_solve(cache, *args)
+    first = solve_noting_sympy(cache, *args)
     assert first.returncode == 0, first.stderr.decode()
     assert "SYMPY ['sympy'" in first.stderr.decode()
-    second = _no_sympy_solve(cache, *args)
+    second = solve_noting_sympy(cache, *args)
     assert second.returncode == 0, second.stderr.decode()
     assert "SYMPY []" in second.stderr.decode(), second.stderr.decode()
     assert second.stdout == first.stdout
     assert second.stdout.decode().splitlines()[0] == UNITS_HEADER
     # the table's units come from the cache too
-    table = _no_sympy_solve(cache, *args[:1], "--t-end", "1", "--samples", "4", "-q")
+    table = solve_noting_sympy(cache, *args[:1], "--t-end", "1", "--samples", "4", "-q")
     assert "SYMPY []" in table.stderr.decode() and "x [m]" in table.stdout.decode()

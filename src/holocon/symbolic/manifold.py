@@ -16,7 +16,7 @@ from holocon.errors import SystemFileError
 from holocon.model import System
 from holocon.symbolic.kinematics import Kinematics
 from holocon.symbolic.linear import solve_linear
-from holocon.symbolic.rank import RANK_SEED, GenericValues, complex_value_at, generic_point
+from holocon.symbolic.rank import RANK_SEED, GenericValues, float_determinant, generic_point, values_at
 from holocon.symbolic.simplify import reduce_modulo, tidy
 
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
@@ -165,34 +165,15 @@ def _determinant_varies(block: sympy.Matrix, coordinates: Sequence[sympy.Symbol]
         return False
     first = generic_point(symbols)
     second = {**first, **generic_point(moved, seed=RANK_SEED + 1)}
-    try:
-        values = [_determinant_value(block, point) for point in (first, second)]
-    except (TypeError, ValueError, OverflowError, ZeroDivisionError):
+    values = [values_at(block, point) for point in (first, second)]
+    if values[0] is None or values[1] is None:
         return False
-    (one, one_scale), (two, two_scale) = values
+    # the rounding's scale: the product of the rows' largest entries
+    one_scale, two_scale = (math.prod(max((abs(value) for value in row), default=0.0) for row in rows) for rows in values)
+    one, two = (float_determinant(rows) for rows in values)
     if not all(cmath.isfinite(value) for value in (one, two, one_scale, two_scale)):
         return False
     return abs(one - two) > DETERMINANT_TOLERANCE * max(one_scale, two_scale)
-
-
-def _determinant_value(block: sympy.Matrix, point: dict[sympy.Symbol, sympy.Rational]) -> tuple[complex, float]:
-    """det(block) at the point in complex floating point, and the scale of its rounding (the product of the rows' largest entries)."""
-    known: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
-    rows = [[complex_value_at(block[i, j], point, known) for j in range(block.cols)] for i in range(block.rows)]
-    scale = math.prod(max((abs(value) for value in row), default=0.0) for row in rows)
-    determinant = 1 + 0j
-    for column in range(len(rows)):  # Gaussian elimination with partial pivoting
-        pivot = max(range(column, len(rows)), key=lambda r: abs(rows[r][column]))
-        if rows[pivot][column] == 0:
-            return 0j, scale
-        if pivot != column:
-            rows[column], rows[pivot] = rows[pivot], rows[column]
-            determinant = -determinant
-        determinant *= rows[column][column]
-        for r in range(column + 1, len(rows)):
-            factor = rows[r][column] / rows[column][column]
-            rows[r] = [a - factor * b for a, b in zip(rows[r], rows[column])]
-    return determinant, scale
 
 
 def dependent_columns(manifold: Manifold, kin: Kinematics) -> tuple[int, ...] | None:

@@ -36,12 +36,8 @@ class GenericValues:
         for attempt in range(POINT_ATTEMPTS):
             # a point where an entry is singular (1/(x - c) at x = c) is not generic: take the next one
             point = generic_point(symbols, seed=RANK_SEED + attempt)
-            values: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
-            try:
-                rows = [[complex_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
-            except (TypeError, ValueError, OverflowError, ZeroDivisionError):
-                continue
-            if all(cmath.isfinite(value) for row in rows for value in row):
+            rows = values_at(matrix, point)
+            if rows is not None:
                 return cls(matrix, point, rows)
         return cls(matrix, point, None)
 
@@ -58,6 +54,33 @@ class GenericValues:
             except TypeError:  # still undefined there (nan): the symbolic rank, slow but sure
                 return block.rank(simplify=True)
         return _float_rank([[self.rows[i][j] for j in columns] for i in rows])
+
+
+def values_at(matrix: sympy.Matrix, point: Mapping[sympy.Symbol, sympy.Rational]) -> list[list[complex]] | None:
+    """The matrix's entries at the point in complex floating point, or None where one is not finite there."""
+    values: dict[sympy.Expr, complex] = {symbol: complex(value.p / value.q) for symbol, value in point.items()}
+    try:
+        rows = [[complex_value_at(matrix[i, j], point, values) for j in range(matrix.cols)] for i in range(matrix.rows)]
+    except (TypeError, ValueError, OverflowError, ZeroDivisionError):
+        return None
+    return rows if all(cmath.isfinite(value) for row in rows for value in row) else None
+
+
+def float_determinant(rows: list[list[complex]]) -> complex:
+    """The determinant of a square matrix of values, by Gaussian elimination with partial pivoting (rows are changed)."""
+    determinant = 1 + 0j
+    for column in range(len(rows)):
+        pivot = max(range(column, len(rows)), key=lambda r: abs(rows[r][column]))
+        if rows[pivot][column] == 0:
+            return 0j
+        if pivot != column:
+            rows[column], rows[pivot] = rows[pivot], rows[column]
+            determinant = -determinant
+        determinant *= rows[column][column]
+        for r in range(column + 1, len(rows)):
+            factor = rows[r][column] / rows[column][column]
+            rows[r] = [a - factor * b for a, b in zip(rows[r], rows[column])]
+    return determinant
 
 
 def generic_rank(matrix: sympy.Matrix) -> int:
