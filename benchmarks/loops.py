@@ -2,6 +2,7 @@
 
     python benchmarks/loops.py --runs 5                  # the four-bar, the slider-crank, then every systems/*.yaml
     python benchmarks/loops.py --runs 5 --only-loops     # the two loops alone
+    python benchmarks/loops.py --base /tmp/head systems/slider-crank.yaml    # also with a `git worktree` of HEAD
 
 The conventions are benchmarks/run.py's (its compare, timed-process and holocon helpers are reused): every
 command is a fresh process, the commands are interleaved round by round (import sympy, file 1, file 2, ...),
@@ -54,10 +55,17 @@ def files(only_loops: bool) -> list[str]:
     return list(LOOPS) + ([] if only_loops else others)
 
 
-def table(runs: int, env: dict[str, str], only_loops: bool) -> list[str]:
-    """Markdown rows: median wall and CPU seconds, their ratios to import sympy, the form and parts given up."""
+def table(runs: int, env: dict[str, str], only_loops: bool, base: Path | None = None, chosen: Sequence[str] = ()) -> list[str]:
+    """Markdown rows: median wall and CPU seconds, their ratios to import sympy, the form and parts given up.
+
+    base: another checkout (a `git worktree` of HEAD), whose holocon (its src/ first on the path) runs each file
+    too, interleaved with this checkout's; chosen: these files instead of the default list.
+    """
     commands = {"import sympy": [PYTHON, "-c", "import sympy"]}
-    commands.update({name: holocon("derive", name, "--format", "json") for name in files(only_loops)})
+    for name in chosen or files(only_loops):
+        if base is not None:
+            commands[f"{name} (base)"] = ["env", f"PYTHONPATH={base / 'src'}", *holocon("derive", name, "--format", "json")]
+        commands[name] = holocon("derive", name, "--format", "json")
     results = compare(commands, runs, env, measure=measured)
     floor_wall = statistics.median(sample[0] for sample in results["import sympy"])
     floor_cpu = statistics.median(sample[2] for sample in results["import sympy"])
@@ -86,13 +94,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5, help="counted rounds (after one warm-up round)")
     parser.add_argument("--only-loops", action="store_true", help="the four-bar and the slider-crank only")
+    parser.add_argument("--base", type=Path, help="another checkout (e.g. a worktree of HEAD) to run each file with too")
+    parser.add_argument("files", nargs="*", help="these system files only")
     arguments = parser.parse_args()
     environment = {key: value for key, value in os.environ.items() if key not in ("PYTHONDONTWRITEBYTECODE",)}
     environment.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
     with tempfile.TemporaryDirectory(prefix="holocon-loops-") as scratch:
         environment["HOLOCON_CACHE_DIR"] = scratch
         load = os.getloadavg()[0]
-        lines = table(arguments.runs, environment, arguments.only_loops)
+        lines = table(arguments.runs, environment, arguments.only_loops, arguments.base, arguments.files)
         print(f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after; {arguments.runs} counted rounds\n")
         print("\n".join(lines))
 

@@ -5,8 +5,8 @@
 For each system file (default: systems/*.yaml and benchmarks/systems/*.yaml) it derives in a fresh interpreter
 with this checkout's holocon and, with --base, with the holocon of another checkout (a `git worktree add DIR
 HEAD`), and prints the operation counts (holocon.symbolic.calculus.operation_count, equal to sympy.count_ops) of
-the accelerations, multipliers and constraint forces as stored (expanded) and as printed (through the file's
-definitions where that is shorter). It also builds the plain hand derivation of the rotating ellipse with sympy
+the accelerations, multipliers, constraint forces and mu -> 0 limits as stored (expanded) and as printed (through
+the file's definitions where that is shorter); a file whose stored or printed count grew is listed at the end. It also builds the plain hand derivation of the rotating ellipse with sympy
 alone: Lagrange with one multiplier, the constraint differentiated twice, the linear system solved by LU,
 nothing simplified.
 """
@@ -35,10 +35,13 @@ except Exception as error:
     print(json.dumps({"error": f"{type(error).__name__}: {error}"[:200]}))
     raise SystemExit(0)
 shorter = getattr(derivation, "abbreviated", {})
+system, limit = derivation.system, derivation.mu_zero
 groups = {"accelerations": derivation.accelerations, "multipliers": derivation.multipliers,
-          "constraint_forces": derivation.constraint_forces}
-names = {"accelerations": derivation.system.coordinate_names, "multipliers": derivation.system.multiplier_names,
-         "constraint_forces": derivation.system.coordinate_names}
+          "constraint_forces": derivation.constraint_forces, "mu_zero": (*limit.accelerations, *limit.multipliers)}
+names = {"accelerations": system.coordinate_names, "multipliers": system.multiplier_names,
+         "constraint_forces": system.coordinate_names,
+         "mu_zero": [f"accelerations.{q}" for q in system.coordinate_names][:len(limit.accelerations)]
+         + [f"multipliers.{k}" for k in system.multiplier_names][:len(limit.multipliers)]}
 result = {"form": derivation.form}
 for group, values in groups.items():
     result[group] = sum(operation_count(value) for value in values)
@@ -85,8 +88,8 @@ def main() -> None:
     parser.add_argument("files", nargs="*", type=Path)
     options = parser.parse_args()
     files = options.files or sorted((REPO / "systems").glob("*.yaml")) + sorted((REPO / "benchmarks" / "systems").glob("*.yaml"))
-    columns = ("accelerations", "multipliers", "constraint_forces")
-    print("| system | " + " | ".join(f"{c} before | {c} after (printed)" for c in columns) + " |")
+    columns = ("accelerations", "multipliers", "constraint_forces", "mu_zero")
+    print("| system | " + " | ".join(f"{c} before (printed) | {c} after (printed)" for c in columns) + " |")
     print("|---|" + "---|---|" * len(columns))
     worse = []
     for path in files:
@@ -98,9 +101,12 @@ def main() -> None:
         cells = []
         for column in columns:
             old = before.get(column, "error" if "error" in before else "-")
+            printed = before.get(column + "_printed")
             new = f"{after[column]} ({after[column + '_printed']})" if column in after else "error"
-            cells += [str(old), new]
-            if isinstance(old, int) and column in after and after[column] > old:
+            cells += [f"{old} ({printed})" if printed is not None else str(old), new]
+            if isinstance(old, int) and column in after and (
+                after[column] > old or (printed is not None and after[column + "_printed"] > printed)
+            ):
                 worse.append(f"{path.stem} {column}")
         print(f"| {path.stem} | " + " | ".join(cells) + " |", flush=True)
     print()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 import shutil
 import textwrap
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import sympy
@@ -13,7 +13,7 @@ from sympy.printing.pretty.pretty import PrettyPrinter
 from sympy.printing.pretty.stringpict import prettyForm
 
 from holocon.escape import terminal
-from holocon.io.expr import as_expr, to_text
+from holocon.io.expr import as_expr, text_printer, to_text
 from holocon.model import Derivation
 from holocon.render.sections import (
     Block,
@@ -38,6 +38,7 @@ NOTE_STYLE = "dim"
 INDENT = "  "
 PLAIN_WIDTH = 100  # prose is wrapped here; expressions stay on one line, greppable
 NOTE_COLUMN = 72  # notes are aligned after bodies up to this wide
+Printer = Callable[[sympy.Expr], str]  # to_text, or one document's remembering text_printer()
 
 
 def clean_text(text: str) -> str:
@@ -55,31 +56,31 @@ def _prose(row: Relation | Line) -> str | None:
     return None
 
 
-def _plain_value(value: sympy.Expr | str | tuple[sympy.Expr, ...] | UnitMark) -> str:
+def _plain_value(value: sympy.Expr | str | tuple[sympy.Expr, ...] | UnitMark, text: Printer = to_text) -> str:
     if isinstance(value, UnitMark):
         return f" [{value.text}]"
     if isinstance(value, str):
         return clean_text(value)
     if isinstance(value, tuple):
-        return ", ".join(to_text(item) for item in value) if value else "(none)"
-    return to_text(value)
+        return ", ".join(text(item) for item in value) if value else "(none)"
+    return text(value)
 
 
-def _plain_lhs(lhs: sympy.Expr | Label | Entry) -> str:
+def _plain_lhs(lhs: sympy.Expr | Label | Entry, text: Printer = to_text) -> str:
     if isinstance(lhs, Entry):
-        return f"{lhs.base}[{','.join(str(i) if isinstance(i, int) else to_text(i) for i in lhs.indices)}]"
-    return f"{lhs.base}_{lhs.index.name}" if isinstance(lhs, Label) else to_text(lhs)
+        return f"{lhs.base}[{','.join(str(i) if isinstance(i, int) else text(i) for i in lhs.indices)}]"
+    return f"{lhs.base}_{lhs.index.name}" if isinstance(lhs, Label) else text(lhs)
 
 
-def _plain_row(row: Relation | Line, tag_width: int) -> tuple[str, str]:
+def _plain_row(row: Relation | Line, tag_width: int, text: Printer = to_text) -> tuple[str, str]:
     """A row as (body, note); the note is printed aligned after the body."""
     prose = _prose(row)
     if prose is not None:
         return textwrap.fill(prose, PLAIN_WIDTH, initial_indent=INDENT, subsequent_indent=INDENT), ""
     if isinstance(row, Line):
-        return INDENT + "".join(_plain_value(part) for part in row.parts), ""
-    tag = f"{to_text(row.tag)}:".ljust(tag_width + 2) if row.tag is not None else ""
-    lhs, rhs = _plain_lhs(row.lhs), _plain_value(row.rhs)
+        return INDENT + "".join(_plain_value(part, text) for part in row.parts), ""
+    tag = f"{text(row.tag)}:".ljust(tag_width + 2) if row.tag is not None else ""
+    lhs, rhs = _plain_lhs(row.lhs, text), _plain_value(row.rhs, text)
     # a number takes its unit after it (m = 0.3 kg); an expression, which may run for a thousand characters,
     # has it after the name, where it is read first (ddot(x) [m/s^2] = ...), as in a CSV header
     if row.unit and unit_after_value(row):
@@ -89,14 +90,15 @@ def _plain_row(row: Relation | Line, tag_width: int) -> tuple[str, str]:
     return f"{INDENT}{tag}{lhs} = {rhs}", clean_text(row.note)
 
 
-def _tag_width(block: Block) -> int:
-    tags = [len(to_text(row.tag)) for row in block.rows if isinstance(row, Relation) and row.tag is not None]
+def _tag_width(block: Block, text: Printer = to_text) -> int:
+    tags = [len(text(row.tag)) for row in block.rows if isinstance(row, Relation) and row.tag is not None]
     return max(tags, default=0)
 
 
-def plain_block(block: Block) -> str:
-    """One section as plain ASCII lines: the title underlined, then one row a line."""
-    rows = [_plain_row(row, _tag_width(block)) for row in block.rows]
+def plain_block(block: Block, text: Printer = to_text) -> str:
+    """One section as plain ASCII lines: the title underlined, then one row a line (`text` prints expressions)."""
+    width = _tag_width(block, text)
+    rows = [_plain_row(row, width, text) for row in block.rows]
     # Notes line up after the short bodies only: one long expression must not push every note (and pad every
     # line with spaces) hundreds of columns to the right. A longer body has its note right after it.
     column = max((len(body) for body, note in rows if note and len(body) <= NOTE_COLUMN), default=0)
@@ -192,7 +194,10 @@ def render_derivation(
     """The derivation as a readable report: plain ASCII, or unicode with ANSI styling when `styled`."""
     chosen = blocks(derivation, sections)
     if not styled:
-        return "\n".join(plain_block(block) for block in chosen)
+        # one remembering printer for the report: the reduced system and the mu -> 0 limit print the
+        # accelerations and their denominators again (benchmarks/README.md, "Session 10, H1")
+        text = text_printer()
+        return "\n".join(plain_block(block, text) for block in chosen)
     columns = width or shutil.get_terminal_size((100, 24)).columns
     console, buffer = _console(columns)
     for block in chosen:

@@ -18,10 +18,11 @@ from dataclasses import dataclass
 
 import sympy
 from sympy.polys.fields import FracElement
+from sympy.polys.rings import PolyElement
 
 from holocon.model import Derivation, System, frozen_mapping
 from holocon.symbolic.calculus import expanded_size, operation_count, within
-from holocon.symbolic.rational import in_one_field, in_own_field
+from holocon.symbolic.rational import in_one_field, in_own_field, polynomials
 from holocon.symbolic.simplify import (
     CANCEL_MAX_TERMS,
     PYTHAGOREAN_SQUARES,
@@ -30,6 +31,7 @@ from holocon.symbolic.simplify import (
     collected_by_trig,
     shortest,
     tidy,
+    tidy_collects,
 )
 
 MAX_GROUP = 3  # definitions inverted together (a rotation of 2 or 3 coordinates)
@@ -141,7 +143,10 @@ def abbreviate(expr: sympy.Expr, rules: Rewriting, substituted: Sequence[FracEle
             # the form with the fewest terms is the one written out: tidying every substitution and every
             # identity's variant was four times the time, for results at most a few operations shorter
             fewest = min(fractions, key=lambda fraction: len(fraction.numer) + len(fraction.denom))
-            candidates += [tidy(fewest.as_expr(), fewest), collected_by_trig(fewest)]
+            written = fewest.as_expr()
+            candidates.append(tidy(written, fewest))
+            if not tidy_collects(written, fewest):  # else tidy's result is already at most as long as this one
+                candidates.append(collected_by_trig(fewest))
     if not effort.finished:
         return None
     best = shortest(candidates, {expr: ops})
@@ -169,11 +174,14 @@ def shared_fractions(values: Sequence[sympy.Expr], rules: Rewriting) -> dict[sym
 
     A derivation's results share their large parts (the solve's common denominator, the substituted coordinates):
     one field and one memo of converted nodes for all of them is cheaper than a conversion per result; each fraction
-    is then taken into the field of its own generators, which makes it the one as_fraction gives.
+    is then taken into the field of its own generators, which makes it the one as_fraction gives. The images are
+    composed into each result's polynomials where they can be (_composed_fractions), else substituted and converted.
     """
-    items = [(value, index, value.xreplace(dict(substitution)))
-             for value in dict.fromkeys(values) if not value.is_Atom and operation_count(value) <= MAX_OPS
-             for index, substitution in enumerate(rules.substitutions)]
+    kept = [value for value in dict.fromkeys(values) if not value.is_Atom and operation_count(value) <= MAX_OPS]
+    composed = _composed_fractions(kept, rules)
+    if composed is not None:
+        return composed
+    items = [(value, index, value.xreplace(dict(substitution))) for value in kept for index, substitution in enumerate(rules.substitutions)]
     items = [item for item in items if _convertible(item[2])]
     if not items:
         return None
@@ -184,6 +192,75 @@ def shared_fractions(values: Sequence[sympy.Expr], rules: Rewriting) -> dict[sym
     for (value, index, _), fraction in zip(items, converted[1]):
         shared[value][index] = in_own_field(fraction)
     return shared
+
+
+def _composed_fractions(values: Sequence[sympy.Expr], rules: Rewriting) -> dict[sympy.Expr, list[FracElement | None]] | None:
+    """shared_fractions by composing polynomials: each value converted once, the coordinates' images put in there.
+
+    Building each substituted result as a sympy expression and converting that was most of shared_fractions; the
+    fractions are the same (lowest terms over ZZ in the same ordered generators is one pair up to the sign, which
+    the field's cancel fixes). None where a replaced coordinate sits inside another generator (sin(x)), an image
+    is no polynomial, or the conversion does not take the values: shared_fractions then substitutes.
+    """
+    values = [value for value in values if _convertible(value)]  # the others abbreviate converts (or not) itself
+    if not values:
+        return None
+    images = [image for substitution in rules.substitutions for image in substitution.values()]
+    converted = polynomials([*values, *images])  # not cancelled: the composed fractions are, once
+    if converted is None:
+        return None
+    field, pairs = converted
+    ring = field.ring
+    index = {symbol: i for i, symbol in enumerate(ring.symbols)}
+    replaced = {symbol for substitution in rules.substitutions for symbol in substitution}
+    if any(not generator.is_Symbol and generator.free_symbols & replaced for generator in ring.symbols):
+        return None
+    images_cancelled = [field.new(numerator, denominator) for numerator, denominator in pairs[len(values):]]
+    if any(image.denom != ring.one for image in images_cancelled):
+        return None
+    image_polynomials = iter(image.numer for image in images_cancelled)
+    replacements = [
+        {index[symbol]: polynomial for symbol, polynomial in zip(substitution, image_polynomials) if symbol in index}
+        for substitution in rules.substitutions
+    ]
+    shared: dict[sympy.Expr, list[FracElement | None]] = {}
+    for value, (value_numerator, value_denominator) in zip(values, pairs):
+        shared[value] = []
+        for replacement in replacements:
+            numerator = _composed(value_numerator, replacement, CANCEL_MAX_TERMS)
+            denominator = None if numerator is None else _composed(value_denominator, replacement, CANCEL_MAX_TERMS - len(numerator))
+            # past the bound the substituted result is left unconverted, as _convertible leaves it
+            shared[value].append(None if denominator is None else in_own_field(field.new(numerator, denominator)))
+    return shared
+
+
+def _composed(poly: PolyElement, replacements: Mapping[int, PolyElement], bound: int) -> PolyElement | None:
+    """poly with generator i replaced by replacements[i] at once; None past `bound` terms before collecting."""
+    if not replacements:
+        return poly
+    ring = poly.ring
+    groups: dict[tuple[int, ...], dict[tuple[int, ...], object]] = {}
+    for monomial, coefficient in poly.terms():
+        key = tuple(monomial[i] for i in replacements)
+        rest = list(monomial)
+        for i in replacements:
+            rest[i] = 0
+        groups.setdefault(key, {})[tuple(rest)] = coefficient
+    powers: dict[tuple[int, int], PolyElement] = {}
+    products: list[tuple[PolyElement, PolyElement]] = []
+    size = 0
+    for key, group in groups.items():
+        product = ring.one
+        for i, exponent in zip(replacements, key):
+            if exponent:
+                if (i, exponent) not in powers:
+                    powers[i, exponent] = replacements[i] ** exponent
+                product = product * powers[i, exponent]
+        size += len(product) * len(group)
+        if size > bound:
+            return None
+        products.append((product, ring.from_dict(group)))
+    return sum((product * rest for product, rest in products), ring.zero)
 
 
 def _variants(fraction: FracElement) -> list[FracElement]:
@@ -199,22 +276,65 @@ def _variants(fraction: FracElement) -> list[FracElement]:
 def abbreviations(
     system: System,
     named: Mapping[str, sympy.Expr],
+    limits: Mapping[str, str] | None = None,
+    sums: Mapping[str, Sequence[tuple[str, sympy.Expr]]] | None = None,
 ) -> Mapping[str, sympy.Expr]:
-    """The named results that are shorter written through the definitions, in those forms (key -> rewritten form)."""
+    """The named results that are shorter written through the definitions, in those forms (key -> rewritten form).
+
+    Results formed from others are rewritten from those others' rewritten forms, where they all have one, instead
+    of on their own (which converted, cancelled and tidied the same fractions again); kept where shorter than as
+    given. limits: key -> the key of the result it is the mu = 0 value of (the definitions do not hold mu); sums:
+    key -> (key, factor) pairs, the result being the sum of those results times their factors (the constraint
+    forces, sum_k lambda_k df_k/dq_i).
+    """
     rules = rewriting(system)
     if rules is None:
         return frozen_mapping()
+    limits = {key: source for key, source in (limits or {}).items() if key in named and source in named}
+    sums = {key: terms for key, terms in (sums or {}).items() if key in named and key not in limits}
+    formed = set(limits) | set(sums)
+    limits = {key: source for key, source in limits.items() if source not in formed}
+    sums = {key: terms for key, terms in sums.items() if all(source in named and source not in formed for source, _ in terms)}
+    shorter: dict[str, sympy.Expr] = {}
+    if not _rewrite_all(rules, {key: value for key, value in named.items() if key not in limits and key not in sums}, shorter):
+        return frozen_mapping()
+    left = {}
+    for key in named:
+        if key in limits and named[key] == named[limits[key]]:  # free of mu: its own limit
+            if limits[key] in shorter:
+                shorter[key] = shorter[limits[key]]
+        elif key in limits and limits[key] in shorter:
+            _keep_shorter(shorter, key, tidy(shorter[limits[key]].xreplace({system.mu: 0})), named[key])
+        elif key in sums and all(source in shorter for source, _ in sums[key]):
+            terms = [shorter[source] * (abbreviate(factor, rules) or factor) for source, factor in sums[key]]
+            _keep_shorter(shorter, key, tidy(sympy.Add(*terms)), named[key])
+        elif key in formed:
+            left[key] = named[key]
+    if not _rewrite_all(rules, left, shorter):
+        return frozen_mapping()
+    return frozen_mapping({key: shorter[key] for key in named if key in shorter})
+
+
+def _keep_shorter(shorter: dict[str, sympy.Expr], key: str, rewritten: sympy.Expr, value: sympy.Expr) -> None:
+    """shorter[key] = rewritten where it has fewer operations than the value as given."""
+    if operation_count(rewritten) < operation_count(value):
+        shorter[key] = rewritten
+
+
+def _rewrite_all(rules: Rewriting, named: Mapping[str, sympy.Expr], shorter: dict[str, sympy.Expr]) -> bool:
+    """Put into `shorter` the named results that are shorter through the definitions; False past the effort bound."""
+    if not named:
+        return True
     with within(SECONDS_PER_RESULT) as effort:
         shared = shared_fractions(list(named.values()), rules)
     if not effort.finished:  # as one result past its bound: the expanded forms are printed
-        return frozen_mapping()
+        return False
     shared = shared or {}
-    shorter = {}
     for key, value in named.items():
         rewritten = abbreviate(value, rules, shared.get(value))
         if rewritten is not None:
             shorter[key] = rewritten
-    return frozen_mapping(shorter)
+    return True
 
 
 def derivation_results(accelerations: Sequence[sympy.Expr], multipliers: Sequence[sympy.Expr], constraint_forces: Sequence[sympy.Expr],
@@ -240,4 +360,10 @@ def with_abbreviations(derivation: Derivation) -> Derivation:
         derivation.accelerations, derivation.multipliers, derivation.constraint_forces, limit.accelerations, limit.multipliers,
         derivation.system,
     )
-    return dataclasses.replace(derivation, abbreviated=abbreviations(derivation.system, named))
+    system, jacobian = derivation.system, derivation.constraint_jacobian
+    limits = {key: key.removeprefix("mu_zero.") for key in named if key.startswith("mu_zero.")}
+    sums = {
+        f"constraint_forces.{q}": [(f"multipliers.{k}", jacobian[row, i]) for row, k in enumerate(system.multiplier_names) if jacobian[row, i] != 0]
+        for i, q in enumerate(system.coordinate_names)
+    }
+    return dataclasses.replace(derivation, abbreviated=abbreviations(system, named, limits, sums))

@@ -195,7 +195,7 @@ def _light(expr: sympy.Expr) -> sympy.Expr:
     if expanded_size(expr, LIGHT_MAX_EXPANDED_WORK + 1) * symbols > LIGHT_MAX_EXPANDED_WORK:
         return expr
     cancelled, fraction = cancel_fraction(expr)
-    return shortest([expr, cancelled, factor_terms(cancelled, fraction)])
+    return shortest([expr, cancelled, factor_terms(cancelled, fraction)], {expr: ops})
 
 
 def _cheap(expr: sympy.Expr) -> sympy.Expr:
@@ -588,7 +588,11 @@ def _reduced(
         q_ind, qd_ind, qdd_ind = reduction.kinematics.q, reduction.kinematics.qd, reduction.kinematics.qdd
         lagrangian0 = effort.light(reduction.lagrangian0)
         forces = [effort.light(force) for force in reduction.forces]
-        e = [effort.light(ei) for ei in lagrange_expressions(lagrangian0, reduction.kinematics, mu)]
+        if not system.constraints and mu == system.mu:
+            # the reduced equations are derive's own, E_i = exp(-mu t) lhs_i (expanded): simplified, not formed again
+            e = [effort.light(equation.lhs / grow) for equation in derivation.equations]
+        else:
+            e = [effort.light(ei) for ei in lagrange_expressions(lagrangian0, reduction.kinematics, mu)]
         equations = tuple(Equation(q, grow * ei, grow * force) for q, ei, force in zip(q_ind, e, forces))
         n = len(q_ind)
         implicit, estimate = False, 0
@@ -677,7 +681,8 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
     constraints = put(sympy.Add(*[
         sympy.expand(-sympy.exp(-mu * t) * lam, deep=False) * ft for lam, ft in zip(multipliers, explicit)
     ]))
-    explicit_time = put(-sympy.diff(lagrangian0, t))
+    explicit_rate = sympy.diff(lagrangian0, t)
+    explicit_time = put(-explicit_rate)
     remainder = sympy.Integer(0)
     difference = energy - h0
     if not quadratic and sympy.expand(difference) != 0:
@@ -690,7 +695,9 @@ def _energy(derivation: Derivation, effort: Effort | None = None) -> EnergyBalan
     def grouped(expr: sympy.Expr) -> sympy.Expr:
         return by_growth(expr, t, mu, light, expand_products)
 
-    h_explicit = grouped(put(-sympy.diff(grow * lagrangian0, t)))
+    # -dL/dt = -exp(mu t) (mu L0 + dL0/dt), grouped as it stands: by_growth simplifies its coefficient, and a
+    # simplification of the whole product before it was a second one of the same terms
+    h_explicit = grouped((-grow * (mu * lagrangian0 + explicit_rate)).xreplace(on_manifold))
     h_forces = grouped(grow * forces)
     h_constraints = grouped(put(-constraint_sum))
     return EnergyBalance(

@@ -350,8 +350,10 @@ def _explicit_solution(
             # reduction, the tidied result is kept
             tidied = [_simplified(pool, lambda v=value: tidy(v), lambda v=value: v) for value in on_manifold]
             solved = [_simplified(pool, lambda v=value: manifold.reduce(v, kin.q), lambda v=value: v) for value in tidied]
+            # a result free of mu is its own limit, already simplified (the kinematic accelerations of a driven loop)
             limits = [
-                _simplified(pool, lambda v=value: tidy(v.subs(mu_symbol, 0)), lambda v=value: v.subs(mu_symbol, 0)) for value in solved
+                _simplified(pool, lambda v=value: tidy(v.subs(mu_symbol, 0)), lambda v=value: v.subs(mu_symbol, 0))
+                if value.has(mu_symbol) else value for value in solved
             ]
             sums = [sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0)) for i in range(n)]
             scaled_forces = [_simplified(pool, lambda v=value: tidy(v), lambda v=value: v) for value in sums]

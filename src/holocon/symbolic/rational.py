@@ -34,7 +34,7 @@ class _Unsupported(Exception):
 
 def as_fraction(expr: sympy.Expr) -> tuple[FracField, FracElement]:
     """expr in lowest terms in sympy's field of rational functions of its generators: sfield(expr), faster."""
-    converted = _polynomials([expr])
+    converted = polynomials([expr])
     if converted is None:
         return sfield(expr)
     field, ((numerator, denominator),) = converted
@@ -49,14 +49,14 @@ def as_fraction(expr: sympy.Expr) -> tuple[FracField, FracElement]:
 def in_one_field(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[FracElement]] | None:
     """The expressions as fractions in lowest terms of one field over ZZ (sfield's generators of them all), or None
     where one holds what this conversion does not take (floats, I, radicals, number symbols, non-commutative parts)."""
-    converted = _polynomials(exprs)
+    converted = polynomials(exprs)
     if converted is None:
         return None
     field, pairs = converted
     return field, [field.new(numerator, denominator) for numerator, denominator in pairs]
 
 
-def _polynomials(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[tuple[PolyElement, PolyElement]]] | None:
+def polynomials(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[tuple[PolyElement, PolyElement]]] | None:
     """The field of the expressions' generators and each one's numerator and denominator there (not cancelled)."""
     generators: dict[sympy.Expr, None] = {}
     forms: dict[tuple[sympy.Expr, bool], object] = {}  # (node, inside an atom's expansion) -> its form

@@ -84,6 +84,14 @@ def tidy(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy.Expr:
 COLLECT_MAX_TERMS = 2000  # numerator terms above which tidy does not group them by their sines and cosines
 
 
+def tidy_collects(expr: sympy.Expr, fraction: FracElement) -> bool:
+    """Whether tidy(expr, fraction) (expr = fraction.as_expr()) has collected_by_trig(fraction) among its candidates."""
+    if expr.is_Atom or len(fraction.numer) > COLLECT_MAX_TERMS:
+        return False
+    ops = operation_count(expr)
+    return ops <= CANCEL_MAX_OPS and not (ops <= FACTOR_MAX_OPS and expr.has(sympy.tan, sympy.cot))
+
+
 def collected_by_trig(fraction: FracElement) -> sympy.Expr:
     """The numerator as a sum over its monomials in the trigonometric generators, each coefficient in its content form.
 
