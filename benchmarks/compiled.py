@@ -8,10 +8,14 @@ grid), t in [0, 10], 101 samples, rtol 1e-10 / atol 1e-12 (holocon's defaults; h
   - compiled: holocon.numeric.compiled.integrate_batch_compiled (numba; the same method, projection included)
   - heyoka:   heyoka.taylor_adaptive_batch (SIMD batch mode, propagate_grid) on holocon's explicit Cartesian
               accelerations (the index-1 system solved symbolically), no projection
+double-pendulum: systems/double-pendulum.yaml (Cartesian, 4 coordinates, 2 constraints) from its initial state over
+  `runs` values of mu in [0, 0.5], the three engines as for the pendulum.
 10-chain: benchmarks/chain.py's 10-link chain in mass-matrix form (20 coordinates, 10 constraints), chain-runs
   values of mu, same times and tolerances: dop853 against compiled (heyoka cannot take the implicit form).
 
-Setup (derivation, code generation, compilation, heyoka's JIT) is timed apart from the runs. Repeats are
+Setup (derivation, code generation, compilation, heyoka's JIT) is timed apart from the runs: the first compilation
+in a process includes the model-independent integrator's, later ones only the model's functions. Last, a one-off
+`holocon solve FILE --t-end 10` process (cache warm) is timed against what the compiled engine would add to it. Repeats are
 interleaved; the table gives medians of wall time and of CPU time (getrusage) per run. Prints one JSON line.
 """
 
@@ -22,6 +26,7 @@ import json
 import resource
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -103,8 +108,8 @@ def run_compiled(compiled, batch):
     return integrate_batch_compiled(compiled, batch, TIMES).q[-1]
 
 
-def heyoka_pendulum(prep):
-    """heyoka's batch integrator on the pendulum's explicit accelerations (x, y, vx, vy; pars mu, m, l, g)."""
+def heyoka_system(prep):
+    """heyoka's batch integrator on a system's explicit accelerations (state q, qd; pars mu, then the parameters)."""
     import heyoka as hy
     import sympy
 
@@ -117,36 +122,51 @@ def heyoka_pendulum(prep):
     right = sympy.Matrix([*derivation.forcing, *(-c for c in derivation.constraint_bias)])
     accelerations = [sympy.simplify(e) for e in augmented.LUsolve(right)[:n]]
     q, qd = list(system.coordinates), list(system.velocities)
-    x, y, vx, vy = hy.make_vars("x", "y", "vx", "vy")
-    symbols = {q[0]: x, q[1]: y, qd[0]: vx, qd[1]: vy, system.mu: hy.par[0]}
+    positions = hy.make_vars(*(f"q{k}" for k in range(n)))
+    speeds = hy.make_vars(*(f"v{k}" for k in range(n)))
+    positions, speeds = ([positions] if n == 1 else list(positions)), ([speeds] if n == 1 else list(speeds))
+    symbols = {**dict(zip(q, positions)), **dict(zip(qd, speeds)), system.mu: hy.par[0]}
     for index, parameter in enumerate(system.parameters, start=1):
         symbols[parameter.symbol] = hy.par[index]
-    ax, ay = (hy.from_sympy(e, s_dict=symbols) for e in accelerations)
+    equations = [*zip(positions, speeds), *zip(speeds, (hy.from_sympy(e, s_dict=symbols) for e in accelerations))]
     width = hy.recommended_simd_size()
     started = time.perf_counter()
-    integrator = hy.taylor_adaptive_batch([(x, vx), (y, vy), (vx, ax), (vy, ay)], np.zeros((4, width)), tol=1e-10,
+    integrator = hy.taylor_adaptive_batch(equations, np.zeros((2 * n, width)), tol=1e-10,
                                           pars=np.zeros((1 + len(system.parameters), width)))
     return integrator, width, time.perf_counter() - started
 
 
 def run_heyoka(integrator, width: int, batch):
-    count = batch.mu.shape[0]
-    finals = np.empty((2, count))
+    count, n = batch.mu.shape[0], batch.q0.shape[0]
+    finals = np.empty((n, count))
     grid = np.repeat(TIMES[:, None], width, axis=1)
     for start in range(0, count, width):
         part = slice(start, min(start + width, count))
         used = part.stop - part.start
         integrator.set_time(0.0)
-        state = np.zeros((4, width))
+        state = np.zeros((2 * n, width))
         pars = np.zeros_like(integrator.pars)
-        state[:2, :used], state[2:, :used] = batch.q0[:, part], batch.qd0[:, part]
+        state[:n, :used], state[n:, :used] = batch.q0[:, part], batch.qd0[:, part]
         pars[0, :used], pars[1:, :used] = batch.mu[part], batch.p[:, part]
         state[:, used:], pars[:, used:] = state[:, :1], pars[:, :1]
         integrator.state[:] = state
         integrator.pars[:] = pars
         out = integrator.propagate_grid(grid)[-1]
-        finals[:, part] = out[-1, :2, :used]
+        finals[:, part] = out[-1, :n, :used]
     return finals
+
+
+def solve_seconds(path: Path) -> tuple[float, float]:
+    """Wall and CPU seconds of one `holocon solve FILE --t-end 10` process (the cache warmed by a first run)."""
+    import subprocess
+
+    command = [sys.executable, "-m", "holocon", "solve", str(path), "--t-end", "10", "--samples", "101", "-f", "json"]
+    subprocess.run(command, check=True, capture_output=True)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall = time.perf_counter()
+    subprocess.run(command, check=True, capture_output=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.perf_counter() - wall, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
 
 
 def main() -> None:
@@ -163,26 +183,34 @@ def main() -> None:
     from holocon.numeric.compiled import compile_model
 
     pendulum = prepared((REPO / "systems" / "pendulum.yaml").read_text(), "pendulum.yaml")
+    double = prepared((REPO / "systems" / "double-pendulum.yaml").read_text(), "double-pendulum.yaml")
     chain = prepared(chain_yaml(10), "chain-10.yaml")
     setup = {}
+    # the first compilation in a process includes the model-independent integrator's; the others are the model's alone
     wall, used, compiled_pendulum = timed(lambda: compile_model(pendulum.model))
-    setup["compiled pendulum compile"] = (wall, used)
+    setup["compiled pendulum compile (first: integrator + model)"] = (wall, used)
+    wall, used, compiled_double = timed(lambda: compile_model(double.model))
+    setup["compiled double-pendulum compile"] = (wall, used)
     wall, used, compiled_chain = timed(lambda: compile_model(chain.model))
     setup["compiled 10-chain compile"] = (wall, used)
-    heyoka = None
+    wall, used, _ = timed(lambda: compile_model(pendulum.model))
+    setup["compiled pendulum compile (again)"] = (wall, used)
+    heyoka = {}
     if not args.no_heyoka:
-        wall, used, heyoka = timed(lambda: heyoka_pendulum(pendulum))
-        setup["heyoka pendulum (derive + from_sympy + JIT)"] = (wall, used)
-    p_batch, c_batch = pendulum_batch(pendulum, args.runs), chain_batch(chain, args.chain_runs)
-    cases: dict[str, Callable[[], np.ndarray]] = {
-        "pendulum dop853": lambda: run_dop853(pendulum, p_batch),
-        "pendulum compiled": lambda: run_compiled(compiled_pendulum, p_batch),
-        "10-chain dop853": lambda: run_dop853(chain, c_batch),
-        "10-chain compiled": lambda: run_compiled(compiled_chain, c_batch),
-    }
-    if heyoka is not None:
-        cases["pendulum heyoka"] = lambda: run_heyoka(heyoka[0], heyoka[1], p_batch)
-    counts = {name: (p_batch if name.startswith("pendulum") else c_batch).mu.shape[0] for name in cases}
+        for name, prep in (("pendulum", pendulum), ("double-pendulum", double)):
+            wall, used, heyoka[name] = timed(lambda prep=prep: heyoka_system(prep))
+            setup[f"heyoka {name} (derive + from_sympy + JIT)"] = (wall, used)
+    batches = {"pendulum": pendulum_batch(pendulum, args.runs), "double-pendulum": chain_batch(double, args.runs),
+               "10-chain": chain_batch(chain, args.chain_runs)}
+    systems = {"pendulum": (pendulum, compiled_pendulum), "double-pendulum": (double, compiled_double), "10-chain": (chain, compiled_chain)}
+    cases: dict[str, Callable[[], np.ndarray]] = {}
+    for name, (prep, compiled) in systems.items():
+        batch = batches[name]
+        cases[f"{name} dop853"] = lambda prep=prep, batch=batch: run_dop853(prep, batch)
+        cases[f"{name} compiled"] = lambda compiled=compiled, batch=batch: run_compiled(compiled, batch)
+        if name in heyoka:
+            cases[f"{name} heyoka"] = lambda name=name, batch=batch: run_heyoka(heyoka[name][0], heyoka[name][1], batch)
+    counts = {name: batches[name.rsplit(" ", 1)[0]].mu.shape[0] for name in cases}
     walls: dict[str, list[float]] = {name: [] for name in cases}
     cpus: dict[str, list[float]] = {name: [] for name in cases}
     finals: dict[str, np.ndarray] = {}
@@ -197,21 +225,32 @@ def main() -> None:
         print(f"{name:<28} {counts[name]:>6} {1e3 * per_run[name][0]:>12.4f} {1e3 * per_run[name][1]:>11.4f}")
     for name, (wall, used) in setup.items():
         print(f"setup: {name}: {wall:.2f} s wall, {used:.2f} s cpu")
-    agreement = {
-        "pendulum compiled vs dop853": float(np.max(np.abs(finals["pendulum compiled"] - finals["pendulum dop853"]))),
-        "10-chain compiled vs dop853": float(np.max(np.abs(finals["10-chain compiled"] - finals["10-chain dop853"]))),
-    }
-    if heyoka is not None:
-        agreement["pendulum heyoka vs dop853"] = float(np.max(np.abs(finals["pendulum heyoka"] - finals["pendulum dop853"])))
-    ratios = {
-        "pendulum dop853 / compiled": per_run["pendulum dop853"][0] / per_run["pendulum compiled"][0],
-        "10-chain dop853 / compiled": per_run["10-chain dop853"][0] / per_run["10-chain compiled"][0],
-    }
-    if heyoka is not None:
-        ratios["pendulum compiled / heyoka"] = per_run["pendulum compiled"][0] / per_run["pendulum heyoka"][0]
+    agreement, ratios = {}, {}
+    for name in systems:
+        agreement[f"{name} compiled vs dop853"] = float(np.max(np.abs(finals[f"{name} compiled"] - finals[f"{name} dop853"])))
+        ratios[f"{name} dop853 / compiled (cpu)"] = per_run[f"{name} dop853"][1] / per_run[f"{name} compiled"][1]
+        if name in heyoka:
+            agreement[f"{name} heyoka vs dop853"] = float(np.max(np.abs(finals[f"{name} heyoka"] - finals[f"{name} dop853"])))
+            ratios[f"{name} compiled / heyoka (cpu)"] = per_run[f"{name} compiled"][1] / per_run[f"{name} heyoka"][1]
     for name, value in {**agreement, **ratios}.items():
         print(f"{name}: {value:.3g}")
-    print(json.dumps({"per_run_wall_cpu_s": per_run, "setup_wall_cpu_s": setup, "max_abs_final_difference": agreement, "ratios": ratios}))
+    # a one-off 10 s solve: the current (cached, scipy DOP853) process against compiling in that process first
+    single = {}
+    for name, path, compiled_name in (("pendulum", REPO / "systems" / "pendulum.yaml", "pendulum compiled"),
+                                      ("10-chain", None, "10-chain compiled")):
+        if path is None:
+            path = Path(tempfile.mkdtemp()) / "chain-10.yaml"
+            path.write_text(chain_yaml(10))
+        wall, used = solve_seconds(path)
+        first = setup["compiled pendulum compile (first: integrator + model)"][1]
+        model_only = setup["compiled pendulum compile (again)" if name == "pendulum" else "compiled 10-chain compile"][1]
+        single[name] = {"holocon solve process cpu s": used, "holocon solve process wall s": wall,
+                        "compiled engine: compile (first in process) + one run, cpu s": first + per_run[compiled_name][1],
+                        "compiled engine: model compile alone, cpu s": model_only}
+        print(f"single 10 s solve, {name}: holocon solve {wall:.2f} s wall / {used:.2f} s cpu; compiled engine would add "
+              f"{first:.2f} s cpu of compilation (model alone {model_only:.2f} s) to save at most the solve's integration")
+    print(json.dumps({"per_run_wall_cpu_s": per_run, "setup_wall_cpu_s": setup, "max_abs_final_difference": agreement,
+                      "ratios": ratios, "single_solve": single}))
 
 
 if __name__ == "__main__":

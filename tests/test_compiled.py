@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 pytest.importorskip("numba", reason="the compiled engine needs numba (pip install '.[fast]'); .ci/run installs it")
-pytestmark = pytest.mark.slow  # each system compiles for about 20 s of CPU
+pytestmark = pytest.mark.slow  # the integrator compiles once per process (a few s of CPU), then about 1 s per system
 
 from conftest import SYSTEMS_DIR
 
 from holocon.analysis.sweep import Engine, Settings, execute, make_plan, prepare
 from holocon.errors import UsageError
 from holocon.io.load import load_system
-from holocon.numeric.compiled import integrate_batch_compiled
+from holocon.numeric.compiled import _integrator, _no_pattern, _plan_arrays, compile_model, integrate_batch_compiled
 from holocon.numeric.ensemble import BatchInput, integrate_batch
 from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
 from holocon.settings import SweepSettings
@@ -125,3 +125,66 @@ def result_columns(rows: dict) -> list[str]:
 def test_an_unknown_engine_is_refused():
     with pytest.raises(UsageError, match="engine"):
         SweepSettings(engine="rk4")
+
+
+def test_one_integrator_serves_every_model():
+    import numba
+
+    first, second = (prepare(load_system(SYSTEMS_DIR / f"{name}.yaml"), use_cache=False, numeric="compiled") for name in SYSTEMS[:2])
+    again = compile_model(first.model)
+    # the model's functions are arguments of one fixed type: another model must not specialise the integrator again
+    assert len(_integrator(numba).overloads) == 1
+    assert again.functions[0] is not first.compiled.functions[0]  # each call compiles its model's functions anew
+    batch = _batch(first, MUS[:2])
+    assert integrate_batch_compiled(again, batch, TIMES).q.tobytes() == integrate_batch_compiled(first.compiled, batch, TIMES).q.tobytes()
+    assert integrate_batch_compiled(second.compiled, _batch(second, MUS[:2]), TIMES).ok.all()
+
+
+def test_the_elimination_plan_covers_the_whole_pattern(prepared):
+    """The plan is ensemble's (J's mirror included), so the pattern solve, not the dense fallback, solves a regular system."""
+    model = prepared.model
+    size = model.n + model.m
+    arrays = _plan_arrays(model)
+    rows, columns = np.concatenate([arrays[0], arrays[2]]), np.concatenate([arrays[1], arrays[3]])
+    assert sorted(rows * size + columns) == sorted(int(i) for i in model.pattern)
+    filled = set(arrays[14].tolist())
+    assert {int(i) for i in model.pattern} <= filled and {i * (size + 1) for i in range(size)} <= filled
+    # the elimination on the filled entries alone reproduces numpy's solve of the whole matrix at the initial state
+    batch = _batch(prepared, [0.1])
+    q, qd, p = batch.q0[:, 0], batch.qd0[:, 0], batch.p[:, 0]
+    values = np.array([float(np.asarray(v)) for v in model.dynamics(0.0, q, qd, 0.1, p)])
+    matrix = np.zeros(size * size)
+    count = len(model.nonzero)
+    matrix[model.nonzero] = values[:count]
+    matrix[model.mirror] = -values[count - len(model.mirror) : count]
+    expected = np.linalg.solve(matrix.reshape(size, size), values[count:])
+    work = np.zeros(size * size)
+    work[sorted(filled)] = matrix[sorted(filled)]
+    work = work.reshape(size, size)
+    b = values[count:].copy()
+    for k, i, start, stop in zip(arrays[6], arrays[7], arrays[8][:-1], arrays[8][1:]):
+        factor = work[i, k] / work[k, k]
+        work[i, arrays[9][start:stop]] -= factor * work[k, arrays[9][start:stop]]
+        b[i] -= factor * b[k]
+    x = np.zeros(size)
+    for i in range(size - 1, -1, -1):
+        columns = arrays[11][arrays[10][i] : arrays[10][i + 1]]
+        x[i] = (b[i] - work[i, columns] @ x[columns]) / work[i, i]
+    assert np.allclose(x, expected, rtol=1e-10, atol=1e-12)
+    if model.m:  # and the compiled engine's multipliers at the first sample are that solve's
+        result = integrate_batch_compiled(prepared.compiled, batch, np.array([0.0]))
+        assert np.allclose(result.multipliers[0][:, 0], expected[model.n :], rtol=1e-10, atol=1e-12)
+
+
+def test_the_straight_line_elimination_is_the_loops_bit_for_bit(prepared):
+    import dataclasses
+
+    import numba
+
+    compiled = prepared.compiled
+    assert compiled.unrolled == 1  # the shipped systems' plans are small enough to be unrolled
+    loops = dataclasses.replace(compiled, pattern=_no_pattern(numba), unrolled=0)
+    batch = _batch(prepared, MUS)
+    ours, theirs = integrate_batch_compiled(compiled, batch, TIMES), integrate_batch_compiled(loops, batch, TIMES)
+    for name in ("q", "qd", "multipliers", "position_residual", "evaluations"):
+        assert getattr(ours, name).tobytes() == getattr(theirs, name).tobytes()

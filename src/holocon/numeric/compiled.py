@@ -1,21 +1,23 @@
 """The compiled sweep engine: holocon.numeric.ensemble's integration, run by run in machine code (numba).
 
 The model's generated source (holocon.numeric.model: the dynamics output of [M -J^T; J 0], the constraint
-values, J's nonzero entries and df/dt) is validated as always, rewritten into functions that write into an
-output array (`_kernel_source`: list unpacking becomes indexing, the returned list becomes stores) and compiled
-by numba together with an integrator that follows holocon.numeric.ensemble step for step: scipy's DOP853
-coefficients, initial-step rule, error norm and step-size control, restarted at every sample from the state
-projected onto the manifold (the same Gauss-Newton and minimum-norm velocity steps), the same sparse Gaussian
-elimination on the matrix's pattern with the same pivot test, falling back to partial pivoting. Every run is
-integrated alone in the compiled loop, so a run's numbers cannot depend on its batch, the batch size or the
-worker count; failures are per run. The explicit form (no constraints) and the mass-matrix form go through the
-same kernel: with m = 0 the dense solve is M qdd = b + Q.
+values, J's nonzero entries and df/dt) is validated as always, rewritten into functions that write through
+raw pointers (`_kernel_source`: list unpacking becomes indexing, the returned list becomes stores) and compiled
+by numba with fixed signatures. The integrator (`_integrator`) does not depend on the model: it is compiled once
+per process and takes the model's functions as function pointers and its sparsity pattern and elimination plan
+as index arrays, so a further system costs only its own four small functions. It follows
+holocon.numeric.ensemble step for step: scipy's DOP853 coefficients, initial-step rule, error norm and
+step-size control, restarted at every sample from the state projected onto the manifold (the same Gauss-Newton
+and minimum-norm velocity steps), ensemble.accelerations' elimination on the whole pattern of [M -J^T; J 0]
+(J's mirror included) with the same pivot test, falling back to partial pivoting. Every run is integrated alone
+in the compiled loop, so a run's numbers cannot depend on its batch, the batch size or the worker count;
+failures are per run. The explicit form (no constraints) and the mass-matrix form go through the same code: with
+m = 0 the solve is M qdd = b + Q.
 
-Nothing compiled is cached across processes (numba's cache is off): each process compiles once per system
-and reports the time (`CompiledModel.compile_seconds`). numba is an optional dependency (`pip install
-'holocon[fast]'`); without it, asking for this engine is a UsageError.
+Nothing compiled is cached across processes (numba's cache is off): each process compiles the integrator once
+and each system's functions once, and reports the time (`CompiledModel.compile_seconds`). numba is an optional
+dependency (`pip install 'holocon[fast]'`); without it, asking for this engine is a UsageError.
 """
-
 from __future__ import annotations
 
 import ast
@@ -47,6 +49,9 @@ _COLLAPSED = "the step size collapsed (required step size is less than spacing b
 _MANIFOLD = "the state left the constraint manifold (the projection failed or the state is not finite)"
 _REASONS = ("", _SINGULAR, _COLLAPSED, _MANIFOLD)  # the kernel's status codes 1, 2, 3
 _KERNEL_FUNCTIONS = ("dynamics", "constraints", "jacobian", "constraint_rate")
+# statements of a straight-line elimination at most (`_pattern_source`): numba's compile time grows with them (a
+# 10-chain's plan, over this bound, would compile for longer than its loops save in a sweep of a thousand runs)
+PATTERN_STATEMENTS = 300
 
 
 def numba_available() -> bool:
@@ -98,8 +103,18 @@ def _kernel_source(source: str, name: str) -> str:
     return ast.unparse(ast.fix_missing_locations(ast.Module(body=[function], type_ignores=[])))
 
 
+def _signatures(numba: types.ModuleType) -> tuple[object, object, object]:
+    """numba signatures of the compiled model functions: dynamics (t, q, qd, mu, p, out), the constraints' (t, q, p, out), pattern (values, x).
+
+    The vectors are raw pointers to float64, not arrays: an array passed through a function pointer is
+    reference-counted at every call (two atomic operations per array, which dominated a small system's run time).
+    """
+    f8, i8, pointer = numba.types.float64, numba.types.int64, numba.types.CPointer(numba.types.float64)
+    return i8(f8, pointer, pointer, f8, pointer, pointer), i8(f8, pointer, pointer, pointer), i8(pointer, pointer)
+
+
 def _compile_function(numba: types.ModuleType, source: str, name: str) -> Callable:
-    """The rewritten function, executed with numpy's elementwise functions only and compiled by numba (no disk cache)."""
+    """The rewritten function, executed with numpy's elementwise functions only and compiled now by numba (no disk cache)."""
     namespace: dict[str, object] = {"__builtins__": {}}
     namespace.update({function: getattr(np, function) for function in FUNCTION_NAMES})
     namespace.update({"pi": np.pi, "e": np.e})
@@ -108,41 +123,54 @@ def _compile_function(numba: types.ModuleType, source: str, name: str) -> Callab
     # so no module code runs (the source is holocon's validated arithmetic, rewritten to fill `_out`)
     module = compile(_kernel_source(source, name), f"<holocon compiled {name}>", "exec")
     code = next(const for const in module.co_consts if isinstance(const, types.CodeType) and const.co_name == f"_{name}")
-    return numba.njit(cache=False, error_model="numpy")(types.FunctionType(code, namespace, f"_{name}"))
+    dynamics, constraint, _ = _signatures(numba)
+    # an explicit signature compiles it here, once, and gives the integrator a function pointer of a fixed type
+    return numba.njit(dynamics if name == "dynamics" else constraint, cache=False, error_model="numpy")(
+        types.FunctionType(code, namespace, f"_{name}"))
 
 
 @dataclass(frozen=True)
 class CompiledModel:
-    """A numeric model's compiled integrator, with the index arrays it reads and the time its compilation took."""
+    """A numeric model's compiled functions, the index arrays the integrator reads and the time its compilation took."""
 
     model: NumericModel
-    kernel: Callable
-    arrays: tuple[np.ndarray, ...]  # the pattern, the elimination plan and the DOP853 tableau, frozen into the kernel
-    compile_seconds: float
+    functions: tuple[Callable, ...]  # dynamics, constraints, jacobian, constraint_rate (numba, explicit signatures)
+    pattern: Callable  # the straight-line elimination (`_pattern_source`), or a placeholder where `unrolled` is 0
+    unrolled: int  # 1 where `pattern` is the model's elimination, 0 where the integrator's loops run the plan
+    arrays: tuple[np.ndarray, ...]  # the pattern's rows and columns and the elimination plan (`_plan_arrays`)
+    compile_seconds: float  # this model's functions, plus the integrator where this call compiled it (once per process)
 
 
 def _plan_arrays(model: NumericModel) -> tuple[np.ndarray, ...]:
     """The dynamics output's layout and ensemble's elimination plan as flat integer arrays (CSR-like for the column lists)."""
     size = model.n + model.m
-    nonzero = tuple(int(i) for i in model.nonzero)
-    operations, back = elimination_plan(nonzero, size)
+    # ensemble.accelerations' plan: on the whole pattern, J's mirror (-J^T, not generated) included; the plan of the
+    # generated entries alone never eliminated into the -J^T columns, failed the pivot test at every evaluation of
+    # a constrained system and left every solve to the dense fallback
+    pattern = tuple(int(i) for i in model.pattern)
+    operations, back = elimination_plan(pattern, size)
     op_k = np.array([k for k, _, _ in operations], dtype=np.int64)
     op_i = np.array([i for _, i, _ in operations], dtype=np.int64)
     op_start = np.cumsum([0, *(len(columns) for _, _, columns in operations)]).astype(np.int64)
     op_cols = np.array([j for _, _, columns in operations for j in columns], dtype=np.int64)
     back_start = np.cumsum([0, *(len(columns) for columns in back)]).astype(np.int64)
     back_cols = np.array([j for columns in back for j in columns], dtype=np.int64)
-    scale_positions = np.array(sorted(set(nonzero)), dtype=np.int64)
+    scale_positions = np.array(sorted(set(pattern)), dtype=np.int64)
     structure = model._solver.structure
-    return (
-        np.asarray(model.nonzero, dtype=np.int64), np.asarray(structure.mirror, dtype=np.int64), scale_positions,
-        op_k, op_i, op_start, op_cols, back_start, back_cols,
-        np.asarray(structure.j_rows, dtype=np.int64), np.asarray(structure.j_cols, dtype=np.int64),
-    )
+    # flat positions split into rows and columns here: a runtime integer division per entry and evaluation was a
+    # large part of a small system's solve
+    positions = [np.asarray(array, dtype=np.int64) for array in (model.nonzero, structure.mirror, scale_positions)]
+    split = [part for flat in positions for part in (flat // size, flat % size)]
+    # every entry the elimination reads or writes: the pattern, its fill-in and the diagonal (the pivots)
+    filled = sorted({*pattern, *(i * size + j for _, i, columns in operations for j in columns), *(i * (size + 1) for i in range(size))})
+    return tuple(np.ascontiguousarray(array, dtype=np.int64) for array in (
+        *split, op_k, op_i, op_start, op_cols, back_start, back_cols, structure.j_rows, structure.j_cols, filled,
+    ))
 
 
+@functools.cache
 def _tableau() -> tuple[np.ndarray, ...]:
-    """scipy's DOP853 coefficients with the zero entries dropped, as (start, index, value) arrays per row."""
+    """scipy's DOP853 coefficients with the zero entries dropped: c, then (start, index, value) of A and of the weights B, E5, E3."""
     from scipy.integrate._ivp import dop853_coefficients as coefficients
 
     stages = coefficients.N_STAGES
@@ -160,21 +188,65 @@ def _tableau() -> tuple[np.ndarray, ...]:
 
 
 def compile_model(model: NumericModel) -> CompiledModel:
-    """Compile the model's functions and the integrator (numba, in this process only) and time it."""
+    """Compile the model's functions (and, first in a process, the integrator) with numba, in this process only, and time it."""
     numba = _require_numba()
     if model.code is None:
         raise UsageError("the compiled engine needs a numeric model built from generated source")
     started = time.perf_counter()
-    functions = [_compile_function(numba, model.code.sources[name], name) for name in _KERNEL_FUNCTIONS]
-    arrays = (*_plan_arrays(model), *_tableau())
-    kernel = _make_kernel(numba, *functions, model.n, model.m, len(model.nonzero) + model.n + model.m, arrays)
-    compiled = CompiledModel(model, kernel, arrays, 0.0)
-    # the first call compiles (numba types the arguments then): one run over one short interval
-    _call(compiled, BatchInput(np.zeros(1), np.zeros((len(model.info.parameters), 1)), np.zeros((model.n, 1)), np.zeros((model.n, 1))),
-          np.array([0.0, 1e-3]), DEFAULT_RTOL, DEFAULT_ATOL)
-    import dataclasses
+    _integrator(numba)
+    functions = tuple(_compile_function(numba, model.code.sources[name], name) for name in _KERNEL_FUNCTIONS)
+    arrays = _plan_arrays(model)
+    source = _pattern_source(model.n + model.m, len(model.nonzero) + model.n + model.m, arrays)
+    pattern = _no_pattern(numba) if source is None else _compile_pattern(numba, source)
+    return CompiledModel(model, functions, pattern, int(source is not None), arrays, time.perf_counter() - started)
 
-    return dataclasses.replace(compiled, compile_seconds=time.perf_counter() - started)
+
+def _pattern_source(size: int, outputs: int, arrays: tuple[np.ndarray, ...]) -> str | None:
+    """The integrator's `eliminate` for this plan as straight-line code on local scalars; None past PATTERN_STATEMENTS.
+
+    The same operations in the same order (so the same numbers, bit for bit), with the plan's indices as constants:
+    no index arrays, no work matrix in memory. A large plan stays with the loops, whose compile time does not grow.
+    """
+    (nonzero_row, nonzero_col, mirror_row, mirror_col, scale_row, scale_col, op_k, op_i, op_start, op_cols, back_start,
+     back_cols, _, _, filled) = (array.tolist() for array in arrays)
+    j_count = outputs - size
+    first = j_count - len(mirror_row)
+    entry = {position: "0.0" for position in filled}
+    for k, (i, j) in enumerate(zip(nonzero_row, nonzero_col)):
+        entry[i * size + j] = f"_v[{k}]"
+    for k, (i, j) in enumerate(zip(mirror_row, mirror_col)):
+        entry[i * size + j] = f"-_v[{first + k}]"
+    lines = [f"w{position} = {value}" for position, value in entry.items()]
+    lines += ["scale = 0.0", *(f"scale = max(scale, abs(w{i * size + j}))" for i, j in zip(scale_row, scale_col))]
+    lines += [f"b{i} = _v[{j_count + i}]" for i in range(size)]
+    for o, (k, i) in enumerate(zip(op_k, op_i)):
+        lines.append(f"factor = w{i * size + k} / w{k * size + k}")
+        lines += [f"w{i * size + j} = w{i * size + j} - factor * w{k * size + j}" for j in op_cols[op_start[o] : op_start[o + 1]]]
+        lines.append(f"b{i} = b{i} - factor * b{k}")
+    lines.append("good = 1")
+    for i in range(size - 1, -1, -1):
+        lines += [f"if not abs(w{i * (size + 1)}) > 1e-12 * scale:", "    good = 0", f"total = b{i}"]
+        lines += [f"total = total - w{i * size + j} * x{j}" for j in back_cols[back_start[i] : back_start[i + 1]]]
+        lines.append(f"x{i} = total / w{i * (size + 1)}")
+    lines += [f"_x[{i}] = x{i}" for i in range(size)]
+    lines += [line for i in range(size) for line in (f"if not isfinite(x{i}):", "    good = 0")]
+    if len(lines) > PATTERN_STATEMENTS:
+        return None
+    return "def _pattern(_v, _x):\n" + "".join(f"    {line}\n" for line in lines) + "    return good\n"
+
+
+def _compile_pattern(numba: types.ModuleType, source: str) -> Callable:
+    """`_pattern_source`'s function (holocon's own arithmetic on the plan's constants), compiled now by numba."""
+    namespace: dict[str, object] = {"__builtins__": {}, "abs": abs, "max": max, "isfinite": np.isfinite}
+    module = compile(source, "<holocon compiled pattern>", "exec")
+    code = next(const for const in module.co_consts if isinstance(const, types.CodeType) and const.co_name == "_pattern")
+    return numba.njit(_signatures(numba)[2], cache=False, error_model="numpy")(types.FunctionType(code, namespace, "_pattern"))
+
+
+@functools.cache
+def _no_pattern(numba: types.ModuleType) -> Callable:
+    """The placeholder `pattern` of a model whose plan runs in the integrator's loops (never called there)."""
+    return _compile_pattern(numba, "def _pattern(_v, _x):\n    return 0\n")
 
 
 def _call(compiled: CompiledModel, batch: BatchInput, times: np.ndarray, rtol: float, atol: float) -> tuple[np.ndarray, ...]:
@@ -189,11 +261,13 @@ def _call(compiled: CompiledModel, batch: BatchInput, times: np.ndarray, rtol: f
     residuals = np.zeros((2, count))
     if not count:
         return q_out, qd_out, lam_out, status, failed_at, counters, residuals
+    sizes = np.array([n, m, len(compiled.model.nonzero) + n + m, compiled.unrolled], dtype=np.int64)
     with np.errstate(all="ignore"):
-        compiled.kernel(
+        _integrator(_require_numba())(
+            *compiled.functions, compiled.pattern, sizes, compiled.arrays,
             np.ascontiguousarray(times, dtype=float), np.ascontiguousarray(batch.mu, dtype=float),
-            np.ascontiguousarray(batch.p, dtype=float).reshape(-1, count), np.ascontiguousarray(batch.q0, dtype=float),
-            np.ascontiguousarray(batch.qd0, dtype=float), float(rtol), float(atol),
+            np.ascontiguousarray(np.ascontiguousarray(batch.p, dtype=float).reshape(-1, count)),
+            np.ascontiguousarray(batch.q0, dtype=float), np.ascontiguousarray(batch.qd0, dtype=float), float(rtol), float(atol),
             q_out, qd_out, lam_out, status, failed_at, counters, residuals,
         )
     return q_out, qd_out, lam_out, status, failed_at, counters, residuals
@@ -202,7 +276,7 @@ def _call(compiled: CompiledModel, batch: BatchInput, times: np.ndarray, rtol: f
 def integrate_batch_compiled(
     compiled: CompiledModel, batch: BatchInput, times: np.ndarray, *, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
 ) -> BatchResult:
-    """holocon.numeric.ensemble.integrate_batch's result, computed by the compiled kernel run by run."""
+    """holocon.numeric.ensemble.integrate_batch's result, computed by the compiled integrator run by run."""
     q_out, qd_out, lam_out, status, failed_at, counters, residuals = _call(compiled, batch, times, rtol, atol)
     messages = tuple(
         "" if code == 0 else f"the integration failed at t = {float(when):.6g}: {_REASONS[code]}"
@@ -215,21 +289,33 @@ def integrate_batch_compiled(
     )
 
 
-def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Callable, jacobian: Callable, rate: Callable,
-                 n: int, m: int, outputs: int, arrays: tuple[np.ndarray, ...]) -> Callable:
-    """The compiled integrator of one model: every run of a batch, one after the other (see the module docstring).
+@functools.cache
+def _integrator(numba: types.ModuleType) -> Callable:
+    """The model-independent integrator, compiled once per process (see the module docstring).
 
-    The pattern, the elimination plan and the tableau are closure constants, frozen into the machine code: passed
-    as arguments, every call paid for their reference counts (measured: 8 x the time per run of the pendulum).
+    The model enters as function pointers of fixed signatures (`_signatures`) and index arrays, so one compiled
+    integrator serves every model: a new system costs only the compilation of its own four small functions.
     """
-    (nonzero, mirror, scale_positions, op_k, op_i, op_start, op_cols, back_start, back_cols, j_rows, j_cols,
-     c, a_start, a_index, a_value, w_start, w_index, w_value) = arrays
-    njit = functools.partial(numba.njit, cache=False, error_model="numpy")  # IEEE results, as numpy gives, not ZeroDivisionError
-    size = n + m
-    width = 2 * n
-    j_count = outputs - size  # generated matrix entries; J's are the last `mirror` of them
+    # IEEE results, as numpy gives, not ZeroDivisionError; the helpers are never called from Python, so they get
+    # no CPython or C wrapper (each wrapper is lowered and optimised too)
+    njit = functools.partial(numba.njit, cache=False, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
+    nb = numba.types
     iterations, tolerance = PROJECTION_ITERATIONS, POSITION_TOLERANCE
+    # the tableau is model-independent: as closure constants it is frozen into the machine code, where the stage sums
+    # unroll (read from argument arrays, they were a large part of a small system's time per evaluation)
+    c, a_start, a_index, a_value, w_start, w_index, w_value = _tableau()
     safety, min_factor, max_factor, exponent = SAFETY, MIN_FACTOR, MAX_FACTOR, ERROR_EXPONENT
+
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def data(typing_context: object, array: object) -> tuple[object, Callable]:
+        """A C-contiguous array's data pointer (no reference counting; the array must outlive its use)."""
+
+        def codegen(context: object, builder: object, signature: object, arguments: tuple) -> object:
+            return context.make_array(signature.args[0])(context, builder, arguments[0]).data
+
+        return nb.CPointer(array.dtype)(array), codegen
 
     @njit
     def pymin(a: float, b: float) -> float:
@@ -240,89 +326,108 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
         return b if b > a else a  # noqa: FURB136
 
     @njit
-    def dense_solve(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> bool:
-        """Gaussian elimination with partial pivoting (a and b are overwritten); False where a pivot is zero or x not finite."""
-        s = b.shape[0]
+    def dense_solve(s: int, a: object, b: object, x: object) -> bool:
+        """Gaussian elimination with partial pivoting on the row-major s x s `a` (a and b are overwritten); False where a pivot is zero or x not finite."""
         for k in range(s):
-            best, row = abs(a[k, k]), k
+            best, row = abs(a[k * s + k]), k
             for i in range(k + 1, s):
-                if abs(a[i, k]) > best:
-                    best, row = abs(a[i, k]), i
+                if abs(a[i * s + k]) > best:
+                    best, row = abs(a[i * s + k]), i
             if not best > 0.0:
                 return False
             if row != k:
                 for j in range(s):
-                    a[k, j], a[row, j] = a[row, j], a[k, j]
+                    a[k * s + j], a[row * s + j] = a[row * s + j], a[k * s + j]
                 b[k], b[row] = b[row], b[k]
             for i in range(k + 1, s):
-                factor = a[i, k] / a[k, k]
+                factor = a[i * s + k] / a[k * s + k]
                 if factor != 0.0:
                     for j in range(k + 1, s):
-                        a[i, j] -= factor * a[k, j]
+                        a[i * s + j] -= factor * a[k * s + j]
                     b[i] -= factor * b[k]
         for i in range(s - 1, -1, -1):
             total = b[i]
             for j in range(i + 1, s):
-                total = total - a[i, j] * x[j]
-            x[i] = total / a[i, i]
+                total = total - a[i * s + j] * x[j]
+            x[i] = total / a[i * s + i]
         for i in range(s):
             if not np.isfinite(x[i]):
                 return False
         return True
 
-    @njit(inline="always")
-    def solve(t, q, qd, mu, p, values, matrix, work, right, b, x) -> bool:
-        """[qdd; Lambda] into x at one state: ensemble.eliminate's pattern elimination, else partial pivoting."""
-        dynamics(t, q, qd, mu, p, values)
-        # explicit loops, never slice assignment (numba's slice-assignment lowering alone took 30 s to compile)
-        # nor reshape (a call per use: it was most of a 3 x 3 solve's time)
-        for i in range(size):
-            for j in range(size):
-                matrix[i, j] = 0.0
-        for k in range(nonzero.shape[0]):
-            matrix[nonzero[k] // size, nonzero[k] % size] = values[k]
-        first = j_count - mirror.shape[0]
-        for k in range(mirror.shape[0]):
-            matrix[mirror[k] // size, mirror[k] % size] = -values[first + k]
+    @njit
+    def eliminate(plan, counts, size, j_count, values, work, b, x) -> bool:
+        """ensemble.eliminate for one run on raw pointers: the pattern's elimination and pivot test; False where it fails."""
+        (nonzero_row, nonzero_col, mirror_row, mirror_col, scale_row, scale_col, op_k, op_i, op_start, op_cols, back_start,
+         back_cols, filled) = plan
+        nonzeros, mirrors, scales, operations, fills, _ = counts
+        # the pattern's entries only (fill-in and diagonal included: all the elimination reads), never all size^2
+        for k in range(fills):
+            work[filled[k]] = 0.0
+        for k in range(nonzeros):
+            work[nonzero_row[k] * size + nonzero_col[k]] = values[k]
+        first = j_count - mirrors
+        for k in range(mirrors):
+            work[mirror_row[k] * size + mirror_col[k]] = -values[first + k]
         scale = 0.0
-        for k in range(scale_positions.shape[0]):
-            scale = max(scale, abs(matrix[scale_positions[k] // size, scale_positions[k] % size]))
+        for k in range(scales):
+            scale = max(scale, abs(work[scale_row[k] * size + scale_col[k]]))
         for i in range(size):
-            right[i] = values[j_count + i]
-            b[i] = right[i]
-            for j in range(size):
-                work[i, j] = matrix[i, j]
-        for o in range(op_k.shape[0]):
+            b[i] = values[j_count + i]
+        for o in range(operations):
             k, i = op_k[o], op_i[o]
-            factor = work[i, k] / work[k, k]
+            factor = work[i * size + k] / work[k * size + k]
             for c in range(op_start[o], op_start[o + 1]):
                 j = op_cols[c]
-                work[i, j] -= factor * work[k, j]
+                work[i * size + j] -= factor * work[k * size + j]
             b[i] -= factor * b[k]
         good = True
         for i in range(size - 1, -1, -1):
-            pivot = work[i, i]
+            pivot = work[i * size + i]
             if not abs(pivot) > 1e-12 * scale:
                 good = False
             total = b[i]
             for c in range(back_start[i], back_start[i + 1]):
                 j = back_cols[c]
-                total = total - work[i, j] * x[j]
+                total = total - work[i * size + j] * x[j]
             x[i] = total / pivot
         if good:
             for i in range(size):
                 if not np.isfinite(x[i]):
                     good = False
-        if good:
-            return True
-        for i in range(size):
-            b[i] = right[i]
-            for j in range(size):
-                work[i, j] = matrix[i, j]
-        return dense_solve(work, b, x)
+        return good
 
     @njit
-    def minimum_norm(jac, right, step, gram, weights) -> bool:
+    def solve(dynamics, pattern, plan, counts, size, j_count, t, q, qd, mu, p, buffers) -> bool:
+        """[qdd; Lambda] into x at one state: the pattern's elimination, else partial pivoting.
+
+        Every vector and matrix here is a raw pointer (matrices row-major): arrays passed to a function that is
+        called at every evaluation were reference-counted at every call, a large part of a small system's run time.
+        The elimination is the model's straight-line `pattern` function where it has one (`_pattern_source`).
+        """
+        nonzero_row, nonzero_col, mirror_row, mirror_col = plan[0], plan[1], plan[2], plan[3]
+        nonzeros, mirrors, unrolled = counts[0], counts[1], counts[5]
+        values, work, b, x = buffers
+        dynamics(t, q, qd, mu, p, values)
+        if unrolled:
+            if pattern(values, x) == 1:
+                return True
+        elif eliminate(plan, counts, size, j_count, values, work, b, x):
+            return True
+        # the whole matrix, for partial pivoting
+        first = j_count - mirrors
+        for i in range(size * size):
+            work[i] = 0.0
+        for k in range(nonzeros):
+            work[nonzero_row[k] * size + nonzero_col[k]] = values[k]
+        for k in range(mirrors):
+            work[mirror_row[k] * size + mirror_col[k]] = -values[first + k]
+        for i in range(size):
+            b[i] = values[j_count + i]
+        return dense_solve(size, work, b, x)
+
+    @njit
+    def minimum_norm(n, m, jac, right, step, gram, weights, rhs) -> bool:
         """J^T (J J^T)^-1 right into step; False where J J^T is singular."""
         for a in range(m):
             for c in range(m):
@@ -330,8 +435,9 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
                 for j in range(1, n):
                     total = total + jac[a, j] * jac[c, j]
                 gram[a, c] = total
-        rhs = right.copy()
-        if not dense_solve(gram, rhs, weights):
+        for k in range(m):
+            rhs[k] = right[k]
+        if not dense_solve(m, data(gram), data(rhs), data(weights)):
             return False
         for j in range(n):
             total = jac[0, j] * weights[0]
@@ -341,8 +447,8 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
         return True
 
     @njit
-    def fill_jacobian(t, q, p, entries, jac) -> None:
-        jacobian(t, q, p, entries)
+    def fill_jacobian(jacobian, j_rows, j_cols, t, q, p, entries, jac) -> None:
+        jacobian(t, data(q), data(p), data(entries))
         for k in range(jac.shape[0]):
             for j in range(jac.shape[1]):
                 jac[k, j] = 0.0
@@ -350,11 +456,12 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
             jac[j_rows[k], j_cols[k]] = entries[k]
 
     @njit
-    def project(t, q, qd, p, f, entries, rates, jac, gram, weights, step, residual) -> bool:
+    def project(constraints, jacobian, rate, j_rows, j_cols, n, m, t, q, qd, p, f, entries, rates, jac, gram, weights,
+                step, residual, rhs) -> bool:
         """ensemble.project for one run: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm)."""
         ok = True
         for _ in range(iterations):
-            constraints(t, q, p, f)
+            constraints(t, data(q), data(p), data(f))
             largest, biggest = 0.0, 0.0
             for k in range(m):
                 largest = max(largest, abs(f[k]))
@@ -362,48 +469,71 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
                 biggest = max(biggest, abs(q[j]))
             if largest <= tolerance * max(1.0, biggest):
                 break
-            fill_jacobian(t, q, p, entries, jac)
-            if not minimum_norm(jac, f[:m], step, gram, weights):
+            fill_jacobian(jacobian, j_rows, j_cols, t, q, p, entries, jac)
+            if not minimum_norm(n, m, jac, f, step, gram, weights, rhs):
                 ok = False
                 break
             for j in range(n):
                 q[j] = q[j] - step[j]
-        fill_jacobian(t, q, p, entries, jac)
-        rate(t, q, p, rates)
+        fill_jacobian(jacobian, j_rows, j_cols, t, q, p, entries, jac)
+        rate(t, data(q), data(p), data(rates))
         for k in range(m):
             total = jac[k, 0] * qd[0]
             for j in range(1, n):
                 total = total + jac[k, j] * qd[j]
             residual[k] = total + rates[k]
-        if not minimum_norm(jac, residual, step, gram, weights):
+        if not minimum_norm(n, m, jac, residual, step, gram, weights, rhs):
             return False
         for j in range(n):
             qd[j] = qd[j] - step[j]
         return ok
 
-    @njit
-    def kernel(times, mu_all, p_all, q0, qd0, rtol, atol, q_out, qd_out, lam_out, status, failed_at, counters, residuals):
+    dynamics_type, constraint_type, pattern_type = (nb.FunctionType(signature) for signature in _signatures(numba))
+    vector, indices = nb.float64[::1], nb.int64[::1]
+    signature = nb.void(
+        dynamics_type, constraint_type, constraint_type, constraint_type, pattern_type, indices, nb.UniTuple(indices, 15),
+        vector, vector, nb.float64[:, ::1], nb.float64[:, ::1], nb.float64[:, ::1], nb.float64, nb.float64,
+        nb.float64[:, :, ::1], nb.float64[:, :, ::1], nb.float64[:, :, ::1], indices, vector, nb.int64[:, ::1], nb.float64[:, ::1],
+    )
+
+    @numba.njit(signature, cache=False, error_model="numpy")
+    def kernel(dynamics, constraints, jacobian, rate, pattern, sizes, plan, times, mu_all, p_all, q0, qd0, rtol, atol,
+               q_out, qd_out, lam_out, status, failed_at, counters, residuals):
+        n, m, outputs = sizes[0], sizes[1], sizes[2]
+        mirror_row, j_rows, j_cols = plan[2], plan[12], plan[13]
+        # the plan's pointers stay valid: `plan` is an argument, alive for the whole call
+        pointers = (data(plan[0]), data(plan[1]), data(plan[2]), data(plan[3]), data(plan[4]), data(plan[5]), data(plan[6]),
+                    data(plan[7]), data(plan[8]), data(plan[9]), data(plan[10]), data(plan[11]), data(plan[14]))
+        counts = (plan[0].shape[0], plan[2].shape[0], plan[4].shape[0], plan[6].shape[0], plan[14].shape[0], sizes[3])
+        size, width = n + m, 2 * n
+        j_count = outputs - size  # generated matrix entries; J's are the last `mirror` of them
         count, samples = mu_all.shape[0], times.shape[0]
         stages_count = c.shape[0]
         values = np.empty(outputs)
-        matrix = np.empty((size, size))
         work = np.empty((size, size))
-        right = np.empty(size)
         b = np.empty(size)
         x = np.empty(size)
         stages = np.empty((stages_count + 1, width))
         y, y_new, y_stage, f0 = np.empty(width), np.empty(width), np.empty(width), np.empty(width)
+        # views made once: a slice per evaluation costs a reference-counted array each time
+        q, qd, q_stage, qd_stage = y[:n], y[n:], y_stage[:n], y_stage[n:]
         fm = np.empty(max(m, 1))
         rates = np.empty(max(m, 1))
-        entries = np.empty(max(mirror.shape[0], 1))
+        entries = np.empty(max(mirror_row.shape[0], 1))
         jac = np.zeros((max(m, 1), n))
         gram = np.empty((max(m, 1), max(m, 1)))
         weights = np.empty(max(m, 1))
         step = np.empty(n)
         residual = np.empty(max(m, 1))
+        rhs = np.empty(max(m, 1))
+        p = np.empty(p_all.shape[0])
         for run in range(count):
+            # taken in the loop, so that these arrays are live (not freed) wherever the pointers are used
+            buffers = (data(values), data(work), data(b), data(x))
+            q_pointer, qd_pointer, q_stage_pointer, qd_stage_pointer, p_pointer = data(q), data(qd), data(q_stage), data(qd_stage), data(p)
             mu = mu_all[run]
-            p = p_all[:, run].copy()
+            for k in range(p_all.shape[0]):
+                p[k] = p_all[k, run]
             for j in range(n):
                 y[j] = q0[j, run]
                 y[n + j] = qd0[j, run]
@@ -419,7 +549,7 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
                     # ensemble._start_interval: f at the start and scipy's initial step
                     t = start
                     evaluations += 1
-                    if not solve(t, y[:n], y[n:], mu, p, values, matrix, work, right, b, x):
+                    if not solve(dynamics, pattern, pointers, counts, size, j_count, t, q_pointer, qd_pointer, mu, p_pointer, buffers):
                         code, when = 1, t
                         break
                     for j in range(n):
@@ -437,7 +567,7 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
                     for j in range(width):
                         y_stage[j] = y[j] + h0 * f0[j]
                     evaluations += 1
-                    if not solve(t + h0, y_stage[:n], y_stage[n:], mu, p, values, matrix, work, right, b, x):
+                    if not solve(dynamics, pattern, pointers, counts, size, j_count, t + h0, q_stage_pointer, qd_stage_pointer, mu, p_pointer, buffers):
                         code, when = 1, t + h0
                         break
                     d2 = 0.0
@@ -483,7 +613,7 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
                                         total = total + stages[a_index[k], j] * a_value[k]
                                     y_stage[j] = y[j] + total * h
                             evaluations += 1
-                            if not solve(t_stage, y_stage[:n], y_stage[n:], mu, p, values, matrix, work, right, b, x):
+                            if not solve(dynamics, pattern, pointers, counts, size, j_count, t_stage, q_stage_pointer, qd_stage_pointer, mu, p_pointer, buffers):
                                 code, when = 1, t_stage
                                 break
                             for j in range(n):
@@ -525,12 +655,11 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
                     if code:
                         break
                 # ensemble._record: residuals before the projection, the projection, the state and the multipliers
-                q, qd = y[:n], y[n:]
                 ok = True
                 if sample > 0 and m > 0:
-                    constraints(end, q, p, fm)
-                    fill_jacobian(end, q, p, entries, jac)
-                    rate(end, q, p, rates)
+                    constraints(end, data(q), data(p), data(fm))
+                    fill_jacobian(jacobian, j_rows, j_cols, end, q, p, entries, jac)
+                    rate(end, data(q), data(p), data(rates))
                     largest, fastest = 0.0, 0.0
                     for k in range(m):
                         largest = max(largest, abs(fm[k]))
@@ -540,14 +669,15 @@ def _make_kernel(numba: types.ModuleType, dynamics: Callable, constraints: Calla
                         fastest = max(fastest, abs(total + rates[k]))
                     position_residual = pymax(position_residual, largest)
                     velocity_residual = pymax(velocity_residual, fastest)
-                    ok = project(end, q, qd, p, fm, entries, rates, jac, gram, weights, step, residual)
+                    ok = project(constraints, jacobian, rate, j_rows, j_cols, n, m, end, q, qd, p, fm, entries, rates, jac,
+                                 gram, weights, step, residual, rhs)
                 for j in range(width):
                     if not np.isfinite(y[j]):
                         ok = False
                 if not ok:
                     code, when = 3, end
                     break
-                regular = solve(end, q, qd, mu, p, values, matrix, work, right, b, x)
+                regular = solve(dynamics, pattern, pointers, counts, size, j_count, end, q_pointer, qd_pointer, mu, p_pointer, buffers)
                 for j in range(n):
                     q_out[sample, j, run] = y[j]
                     qd_out[sample, j, run] = y[n + j]
