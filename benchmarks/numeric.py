@@ -2,6 +2,8 @@
 
     python benchmarks/numeric.py --part layouts                  # time per accelerations() call, n = 2..100
     python benchmarks/numeric.py --part scaling --runs 5         # cached solve of chain-10/40/100, whole process
+    python benchmarks/numeric.py --part scaling --sizes 10,100 --baseline HEAD   # the same, this tree against HEAD
+    python benchmarks/numeric.py --part evaluation --sizes 10,100 --baseline HEAD   # per evaluation and integration, in process
     python benchmarks/numeric.py --part cached --runs 5          # cached 8-chain solve vs LagrangesMethod pipeline
     python benchmarks/numeric.py --part shipped --runs 5 --baseline REV   # shipped systems: this tree vs REV
     python benchmarks/numeric.py --part all --busy               # everything, with and without a busy core
@@ -9,7 +11,8 @@
 Whole-process numbers use benchmarks/run.py's harness: commands interleaved round by round, a warm-up
 round first (it also fills the scratch cache, so every counted holocon run is a cached solve), medians.
 `--busy` repeats each part while a second process keeps one core busy (`python -c "while True: pass"`,
-started and stopped by this script). Peak memory is the child's ru_maxrss (os.wait4).
+started and stopped by this script). Peak memory and CPU time are the child's (os.wait4); the whole-process
+numbers are run with OMP_NUM_THREADS=OPENBLAS_NUM_THREADS=1.
 """
 
 from __future__ import annotations
@@ -35,22 +38,19 @@ from lagrange import chain_residual
 from run import PYTHON, WARMUP, compare, machine
 
 
-def run_process(command: Sequence[str], env: dict[str, str]) -> tuple[float, str, float]:
-    """Wall time, stdout and peak resident memory (MiB) of one process."""
-    started = time.perf_counter()
-    process = subprocess.Popen(list(command), stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=REPO, text=True)
-    out, err = process.communicate()
-    elapsed = time.perf_counter() - started
-    if process.returncode != 0:
-        raise RuntimeError(f"{' '.join(command)} failed ({process.returncode}):\n{err.strip()[-2000:]}")
-    return elapsed, out, _peak_mib(command, env) if "--memory" in sys.argv else float("nan")
-
-
-def _peak_mib(command: Sequence[str], env: dict[str, str]) -> float:
-    """ru_maxrss of one more run of the command (os.wait4 gives it per child)."""
-    process = subprocess.Popen(list(command), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=REPO)
-    _, _, usage = os.wait4(process.pid, 0)
-    return usage.ru_maxrss / 1024
+def run_process(command: Sequence[str], env: dict[str, str]) -> tuple[float, str, float, float]:
+    """Wall time, stdout, peak resident memory (MiB) and CPU time (user + system, s) of one process (os.wait4)."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        started = time.perf_counter()
+        process = subprocess.Popen(list(command), stdout=out, stderr=err, env=env, cwd=REPO)
+        _, status, usage = os.wait4(process.pid, 0)
+        elapsed = time.perf_counter() - started
+        process.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        if process.returncode != 0:
+            raise RuntimeError(f"{' '.join(command)} failed ({process.returncode}):\n{err.read().decode().strip()[-2000:]}")
+        return elapsed, out.read().decode(), usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime
 
 
 def interleaved(commands: dict[str, Sequence[str]], runs: int, env: dict[str, str]) -> dict[str, list[tuple[float, str, float]]]:
@@ -58,8 +58,12 @@ def interleaved(commands: dict[str, Sequence[str]], runs: int, env: dict[str, st
     return compare(commands, runs, env, measure=run_process)
 
 
-def median(samples: list[tuple[float, str, float]]) -> float:
+def median(samples: list[tuple[float, str, float, float]]) -> float:
     return statistics.median(sample[0] for sample in samples)
+
+
+def median_cpu(samples: list[tuple[float, str, float, float]]) -> float:
+    return statistics.median(sample[3] for sample in samples)
 
 
 @contextmanager
@@ -162,25 +166,101 @@ print(json.dumps({"n": base.n, "m": base.m, "auto": auto, "agree": agree,
     return lines
 
 
-def part_scaling(sizes: Sequence[int], runs: int, directory: Path, env: dict[str, str]) -> list[str]:
-    """Cached solves of the n-chain over [0, 10] with the defaults, whole process, interleaved."""
-    commands = {n: solve_command(chain_file(directory, n)) for n in sizes}
-    results = interleaved({str(n): command for n, command in commands.items()}, runs, env)
-    base = median(results[str(sizes[0])])
+def part_scaling(sizes: Sequence[int], runs: int, directory: Path, env: dict[str, str], baseline: str | None = None) -> list[str]:
+    """Cached solves of the n-chain over [0, 10] with the defaults, whole process, interleaved (with `baseline`: that git
+    revision's tree too, in the same rounds, each tree with its own cache)."""
+    trees = {"this tree": env, **({f"{baseline}": baseline_env(baseline, directory, env)} if baseline else {})}
+    commands = {f"{tree}|{n}": (solve_command(chain_file(directory, n)), tree_env) for tree, tree_env in trees.items() for n in sizes}
+    results: dict[str, list] = {name: [] for name in commands}
+    for round_ in range(runs + WARMUP):
+        for name, (command, tree_env) in commands.items():
+            outcome = run_process(command, tree_env)
+            if round_ >= WARMUP:
+                results[name].append(outcome)
     lines = [
-        f"| chain | coordinates + constraints | cached solve (s) | / chain-{sizes[0]} | rhs evaluations | steps | layout | max residual | peak memory (MiB) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        (f"| tree | chain | coordinates + constraints | wall (s) | / chain-{sizes[0]} | CPU (s) | / chain-{sizes[0]} | rhs evaluations"
+         " | steps | layout | max residual | peak memory (MiB) |"),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for n in sizes:
-        samples = results[str(n)]
-        output = samples[-1][1]
-        diagnostics = json.loads(output)["diagnostics"]
-        memory = statistics.median(s[2] for s in samples)
-        lines.append(
-            f"| {n} | {3 * n} | {median(samples):.2f} | {median(samples) / base:.2f} | {diagnostics['rhs_evaluations']} |"
-            f" {diagnostics['steps']} | {diagnostics['linear_algebra']} | {residual_of(output, n):.1e} | {memory:.0f} |"
-        )
+    for tree in trees:
+        first = results[f"{tree}|{sizes[0]}"]
+        for n in sizes:
+            samples = results[f"{tree}|{n}"]
+            output = samples[-1][1]
+            diagnostics = json.loads(output)["diagnostics"]
+            memory = statistics.median(s[2] for s in samples)
+            lines.append(
+                f"| {tree} | {n} | {3 * n} | {median(samples):.2f} | {median(samples) / median(first):.2f} | {median_cpu(samples):.2f}"
+                f" | {median_cpu(samples) / median_cpu(first):.2f} | {diagnostics['rhs_evaluations']} | {diagnostics['steps']}"
+                f" | {diagnostics['linear_algebra']} | {residual_of(output, n):.1e} | {memory:.0f} |"
+            )
     return lines
+
+
+EVALUATION_SCRIPT = r'''
+import json, sys, time
+import numpy as np
+import scipy.integrate  # imported by the first solve: 0.7 s that is start-up, not integration
+from holocon.numeric.cached import cached_model
+from holocon.numeric.integrate import single_threaded_blas, solve
+path, calls = sys.argv[1], int(sys.argv[2])
+model = cached_model(path)
+p = [float(parameter.value) for parameter in model.info.parameters]
+y = np.random.default_rng(1).uniform(-1, 1, 2 * model.n)
+evaluate, solve_values = model.evaluator(0.1, p), model._solver.solve
+with single_threaded_blas():
+    values = evaluate(0.0, y)
+    started = time.process_time()
+    for _ in range(calls):
+        evaluate(0.0, y)
+    evaluation = (time.process_time() - started) / calls
+    started = time.process_time()
+    for _ in range(calls):
+        solve_values(values)
+    linear = (time.process_time() - started) / calls
+started, wall = time.process_time(), time.perf_counter()
+solution = solve(model.info, model=model, method="numeric", use_cache=True)
+print(json.dumps({"evaluate_us": 1e6 * evaluation, "solve_us": 1e6 * linear, "integration_cpu": time.process_time() - started,
+                  "integration_wall": time.perf_counter() - wall, "evaluations": solution.diagnostics["rhs_evaluations"]}))
+'''
+
+
+def part_evaluation(sizes: Sequence[int], runs: int, directory: Path, env: dict[str, str], baseline: str | None) -> list[str]:
+    """In process, CPU time: one dynamics evaluation and one linear solve of the cached n-chain model (the integrator's
+    two calls per evaluation), and the whole integration of a solve without start-up; this tree against `baseline`,
+    processes interleaved round by round, medians."""
+    trees = {"this tree": env, **({f"{baseline}": baseline_env(baseline, directory, env)} if baseline else {})}
+    results: dict[tuple[str, int], list[dict]] = {(tree, n): [] for tree in trees for n in sizes}
+    for tree, tree_env in trees.items():  # fill each tree's cache
+        for n in sizes:
+            run_process(solve_command(chain_file(directory, n), "--t-end", "0.01"), tree_env)
+    for _ in range(runs):
+        for n in sizes:
+            for tree, tree_env in trees.items():
+                _, out, _, _ = run_process([PYTHON, "-c", EVALUATION_SCRIPT, str(chain_file(directory, n)), "2000"], tree_env)
+                results[(tree, n)].append(json.loads(out.strip().splitlines()[-1]))
+    lines = ["| tree | chain | evaluate (us CPU) | solve (us CPU) | integration CPU (s) | integration wall (s) | evaluations | CPU per evaluation, all in (us) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for tree in trees:
+        for n in sizes:
+            rows = results[(tree, n)]
+            middle = {key: statistics.median(row[key] for row in rows) for key in rows[0]}
+            lines.append(f"| {tree} | {n} | {middle['evaluate_us']:.1f} | {middle['solve_us']:.1f} | {middle['integration_cpu']:.2f}"
+                         f" | {middle['integration_wall']:.2f} | {middle['evaluations']:.0f} | {1e6 * middle['integration_cpu'] / middle['evaluations']:.1f} |")
+    return lines
+
+
+def baseline_env(baseline: str, directory: Path, env: dict[str, str]) -> dict[str, str]:
+    """The environment that runs holocon from a `git archive` of `baseline` (extracted once into the scratch directory)."""
+    old = directory / "baseline"
+    if not old.exists():
+        old.mkdir()
+        archive = subprocess.run(["git", "archive", baseline, "src", "cli", "systems"], capture_output=True, cwd=REPO, check=True)
+        subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True)
+        # the installed package maps holocon.cli onto cli/; give the old tree the same layout on its path
+        (old / "src" / "holocon" / "cli").symlink_to(old / "cli")
+        (old / "src" / "holocon" / "systems").exists() or (old / "src" / "holocon" / "systems").symlink_to(old / "systems")
+    return {**env, "PYTHONPATH": str(old / "src"), "HOLOCON_CACHE_DIR": str(directory / "baseline-cache")}
 
 
 def part_cached(runs: int, directory: Path, env: dict[str, str]) -> list[str]:
@@ -215,17 +295,7 @@ SHIPPED = ("disk", "pendulum", "double-pendulum", "spherical", "spinning-hoop", 
 def part_shipped(runs: int, baseline: str | None, directory: Path, env: dict[str, str]) -> list[str]:
     """Cached solves of shipped systems with the defaults: this tree against a checkout of `baseline` (git rev)."""
     lines = ["| system | this tree (s) | baseline (s) | ratio | method |", "|---|---|---|---|---|"]
-    old_env = None
-    if baseline:
-        old = directory / "baseline"
-        if not old.exists():
-            old.mkdir()
-            archive = subprocess.run(["git", "archive", baseline, "src", "cli", "systems"], capture_output=True, cwd=REPO, check=True)
-            subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True)
-            # the installed package maps holocon.cli onto cli/; give the old tree the same layout on its path
-            (old / "src" / "holocon" / "cli").symlink_to(old / "cli")
-            (old / "src" / "holocon" / "systems").exists() or (old / "src" / "holocon" / "systems").symlink_to(old / "systems")
-        old_env = {**env, "PYTHONPATH": str(old / "src"), "HOLOCON_CACHE_DIR": str(directory / "baseline-cache")}
+    old_env = baseline_env(baseline, directory, env) if baseline else None
     for name in SHIPPED:
         command = [PYTHON, "-m", "holocon", "solve", name, "--quiet", "--format", "json"]
         if old_env is None:
@@ -247,19 +317,20 @@ def part_shipped(runs: int, baseline: str | None, directory: Path, env: dict[str
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--part", choices=("all", "layouts", "scaling", "cached", "shipped"), default="all")
+    parser.add_argument("--part", choices=("all", "layouts", "scaling", "evaluation", "cached", "shipped"), default="all")
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--sizes", default="10,40,100", help="chain sizes for --part scaling")
     parser.add_argument("--layout-sizes", default="2,4,6,8,10,12,15,20,30,40,60,100")
     parser.add_argument("--baseline", default=None, help="git revision to compare the shipped systems against")
     parser.add_argument("--busy", action="store_true", help="also run each part with one core kept busy")
-    parser.add_argument("--memory", action="store_true", help="also measure peak memory (one more run per sample)")
+    parser.add_argument("--memory", action="store_true", help="accepted for older command lines: peak memory is always measured now")
     parser.add_argument("--cache-dir", default=None, help="a scratch cache to reuse between invocations (default: a new one)")
     arguments = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(arguments.cache_dir or scratch)
         directory.mkdir(parents=True, exist_ok=True)
-        env = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}, "HOLOCON_CACHE_DIR": str(directory / "cache")}
+        env = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}, "HOLOCON_CACHE_DIR": str(directory / "cache"),
+               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
         out: list[str] = []
         for busy in (False, True) if arguments.busy else (False,):
             condition = "one core kept busy by a second process" if busy else "no extra load from this benchmark"
@@ -270,7 +341,11 @@ def main() -> None:
                 if arguments.part in ("all", "scaling"):
                     sizes = [int(s) for s in arguments.sizes.split(",")]
                     out += [f"### cached solve of the n-chain over [0, 10], defaults ({condition}; {arguments.runs} runs)", "",
-                            *part_scaling(sizes, arguments.runs, directory, env), ""]
+                            *part_scaling(sizes, arguments.runs, directory, env, arguments.baseline), ""]
+                if arguments.part in ("all", "evaluation"):
+                    sizes = [int(s) for s in arguments.sizes.split(",")]
+                    out += [f"### one evaluation and one solve of the n-chain, and its integration, in process ({condition}; {arguments.runs} runs)",
+                            "", *part_evaluation(sizes, arguments.runs, directory, env, arguments.baseline), ""]
                 if arguments.part in ("all", "cached"):
                     out += [f"### cached 8-chain solve against the LagrangesMethod pipeline ({condition}; {arguments.runs} runs)", "",
                             *part_cached(arguments.runs, directory, env), ""]

@@ -67,3 +67,20 @@ def slow_cases(
 ) -> list[Any]:
     """Parameters for pytest.mark.parametrize: the cases whose key is in `slow` marked slow, the others left quick."""
     return [pytest.param(value, marks=pytest.mark.slow) if key(value) in slow else value for value in values]
+
+
+def assert_evaluator_is_the_generated_code(system: Any, model: Any, p: Any, seed: int, points: int) -> None:
+    """A model's single-state evaluator (and the one read back from its JSON) gives the full generated dynamics' numbers."""
+    import numpy as np
+
+    from holocon.numeric.model import NumericCode, model_from_code
+
+    again = model_from_code(NumericCode.checked(model.code.to_json()), system)
+    rng = np.random.default_rng(seed)
+    parameters = (p * rng.uniform(0.5, 1.5, p.shape)).tolist()
+    for mu in (0.0, 0.3):
+        for candidate in (model, again):
+            evaluate = candidate.evaluator(mu, parameters)
+            for t, y in zip(rng.uniform(0, 5, points), rng.standard_normal((points, 2 * model.n))):
+                expected = model.dynamics_values(float(t), y[: model.n].tolist(), y[model.n :].tolist(), mu, parameters)
+                assert np.allclose(evaluate(float(t), y), expected, rtol=1e-14, atol=1e-14)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import SYSTEM_FILES, SYSTEM_IDS, derived, loaded
-from helpers import slow_cases
+from helpers import assert_evaluator_is_the_generated_code, slow_cases
 
 from holocon.numeric.integrate import consistent_initial_state, initial_values, parameter_values
 from holocon.numeric.model import build_numeric_model
@@ -285,15 +285,7 @@ def test_a_long_chain_computes_its_affine_entries_as_one_sparse_product() -> Non
     assert model.code.linear is not None and len(model.code.linear.positions) >= LINEAR_SPLIT_MIN_ENTRIES
     # M's diagonal, J's 4 entries per rod (2 for the first, fixed at the origin), b + Q; the bias c stays generated
     assert len(model.code.linear.positions) == model.n + (4 * 30 - 2) + model.n
-    again = model_from_code(NumericCode.checked(model.code.to_json()), system)
-    rng = np.random.default_rng(11)
-    parameters = (p * rng.uniform(0.5, 1.5, p.shape)).tolist()
-    for mu in (0.0, 0.3):
-        for candidate in (model, again):
-            evaluate = candidate.evaluator(mu, parameters)
-            for t, y in zip(rng.uniform(0, 5, 4), rng.standard_normal((4, 2 * model.n))):
-                expected = model.dynamics_values(float(t), y[: model.n].tolist(), y[model.n :].tolist(), mu, parameters)
-                assert np.allclose(evaluate(float(t), y), expected, rtol=1e-14, atol=1e-14)
+    assert_evaluator_is_the_generated_code(system, model, p, seed=11, points=4)
     assert _chain_model(3)[1].code.linear is None  # small: generated arithmetic alone is faster
 
 

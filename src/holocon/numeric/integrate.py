@@ -74,6 +74,7 @@ STIFF_EVALUATIONS = 50_000  # evaluations over the interval, extrapolated, that 
 STIFF_STEP = 1e-7  # a step below this fraction of the interval calls for one too
 STIFF_RATIO = 2.5  # h rho at or above this: the step size is bounded by stability (DOP853's limit is ~3-6)
 STIFF_INTEGRATOR = "LSODA"  # measured: 40x fewer evaluations than Radau or BDF on the stiff spring at rtol 1e-10
+EXPLICIT_RUNGE_KUTTA = ("DOP853", "RK45", "RK23")  # scipy methods whose steps call solver.fun alone
 
 # --------------------------------------------------------------------------------------------- numerics
 
@@ -142,7 +143,7 @@ def _integrate(
 ) -> _Path:
     """One OdeSolver run over [times[0], times[-1]], projected where the residuals grow (see the module docstring)."""
     plot = np.asarray(plot_times, dtype=float) if plot_times is not None else np.zeros(0)
-    run = _Run(model, mu, p, times, plot, rtol, atol, integrator, float(times[0]), float(times[-1]))
+    run = _Run(model, mu, p, times, plot, rtol, atol, integrator, float(times[0]), float(times[-1]), tuple(p.tolist()))
     with single_threaded_blas(), np.errstate(all="ignore"):
         return _integrate_steps(run, state)
 
@@ -161,6 +162,9 @@ class _Run:
     integrator: str  # "auto" or a scipy method name
     t0: float
     t_end: float
+    # p as Python floats, converted once: the generated functions take them so, and the residuals of every step
+    # would otherwise convert the 100-chain's 201 parameters again each time
+    floats: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -216,7 +220,7 @@ class _RightHandSide:
 
 def _residuals(run: _Run, rhs: _RightHandSide, t: float, y: np.ndarray) -> tuple[float, float]:
     """|f| relative to max(1, |q|) and |J qd + df/dt| relative to max(1, |qd|) at (t, y)."""
-    model, p, n = run.model, run.p, run.model.n
+    model, p, n = run.model, run.floats, run.model.n
     if not model.m:
         return 0.0, 0.0
     q, qd = y[:n], y[n:]
@@ -256,7 +260,7 @@ class _Samples:
             t = float(times[self.next_sample])
             y = y_new if t == t_new else interpolant(t)
             drift = drift.measured(*(_residuals(run, rhs, t, y) if t != t_new else (0.0, 0.0)))
-            q, qd = project(run.model, t, y[:n], y[n:], run.p) if run.model.m else (y[:n], y[n:])
+            q, qd = project(run.model, t, y[:n], y[n:], run.floats) if run.model.m else (y[:n], y[n:])
             drift = drift.corrected(float(np.abs(np.concatenate([q, qd]) - y).max()))
             self.q[self.next_sample], self.qd[self.next_sample] = q, qd
             self.next_sample += 1
@@ -271,7 +275,13 @@ def _start(run: _Run, method: str, rhs: _RightHandSide, t: float, y: np.ndarray,
     options: dict[str, Any] = {"rtol": run.rtol, "atol": run.atol}
     if first_step is not None:
         options["first_step"] = min(first_step, run.t_end - t)
-    return _solver_class(method)(rhs, t, y, run.t_end, **options)
+    solver = _solver_class(method)(rhs, t, y, run.t_end, **options)
+    if method in EXPLICIT_RUNGE_KUTTA:
+        # scipy's wrapper around rhs counts calls and converts the result with numpy.asarray; rhs counts its own
+        # calls and returns a new float array of y's shape, so the Runge-Kutta steps call it directly (the same
+        # numbers, two Python calls fewer per evaluation). Stiff methods keep the wrapper they were built with.
+        solver.fun = rhs
+    return solver
 
 
 def _projection_threshold(method: str) -> float:
@@ -305,7 +315,7 @@ def _integrate_steps(run: _Run, state: InitialState) -> _Path:
     try:
         try:
             # inside the try: with an affine part, its coefficients are evaluated here, once per solve
-            rhs = _RightHandSide(model, model.evaluator(run.mu, run.p.tolist()))  # Python floats: twice as fast as numpy's
+            rhs = _RightHandSide(model, model.evaluator(run.mu, list(run.floats)))  # Python floats: twice as fast as numpy's
         except (ZeroDivisionError, OverflowError) as error:
             raise _not_evaluable(run.t0, error) from None
         solver = _start(run, method, rhs, run.t0, np.concatenate([state.q, state.qd]), None)
@@ -327,7 +337,7 @@ def _integrate_steps(run: _Run, state: InitialState) -> _Path:
             drift = drift.measured(f_res, g_res)
             restart_with: str | None = None
             if max(f_res, g_res) > _projection_threshold(method):
-                q, qd = project(model, t_new, y_new[:n], y_new[n:], run.p)
+                q, qd = project(model, t_new, y_new[:n], y_new[n:], run.floats)
                 y_projected = np.concatenate([q, qd])
                 drift = drift.corrected(float(np.abs(y_projected - y_new).max()), projections=1)
                 restart_with, y_new = method, y_projected

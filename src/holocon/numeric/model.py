@@ -24,6 +24,8 @@ measured on the 100-chain. Each bias c_k keeps its constraint's grouping where t
 Where many entries are affine in the state with coefficients of mu and p alone (Cartesian systems: M, J of
 distance constraints, b + Q), a single state's dynamics computes those as one sparse product per call and
 generates only the others (`LinearPart`, `NumericModel.evaluator`); the full function stays for arrays of states.
+Of those others, entries that are one formula of different state entries (a long chain's biases) are generated
+once as a function of arrays over a gather (`RepeatedGroup`, `repeated_groups`).
 
 The linear system of every step is solved by the cheapest of three layouts (`choose_layout`, measured in
 benchmarks/numeric.py):
@@ -509,6 +511,12 @@ def _positional_printer(names: Mapping[object, str]) -> object:
 
 CODE_FUNCTIONS = ("dynamics", "constraints", "jacobian", "constraint_rate", "energy", "potential")
 SPLIT_FUNCTIONS = ("linear", "nonlinear")  # present together, with NumericCode.linear (see LinearPart)
+REPEATED_PREFIX = "repeated_"  # the sources of NumericCode.repeated's templates: repeated_0, repeated_1, ...
+# Measured on the n-chain's bias (in process, a loaded machine): the rods' template took 8 us over its gathered
+# arrays whatever their length, where generated Python arithmetic costs about 0.2 us per bias (19-26 us for the
+# 100-chain's): below about 30 members a group stays in the generated code.
+REPEATED_MIN_ENTRIES = 32
+MAX_REPEATED_GROUPS = 64  # bounds the sources a cached entry may hold
 # Measured on the n-chain (one dynamics output per call, in process): with 78 affine entries (10-chain) the split
 # took 13.0 against 11.9 us, with 158 (20-chain) 18.5 against 22.2, with 318 (40-chain) 27 against 40 and with
 # 798 (100-chain) 58 against 107 us: the break-even is near 100 entries.
@@ -530,6 +538,9 @@ class LinearPart:
     rows: tuple[int, ...]  # for each coefficient: its entry, an index into positions
     columns: tuple[int, ...]  # for each coefficient: its index in y = (q, qd)
     state: tuple[int, ...] = ()  # the indices in y of the state the other entries read (the chain's bias: dot(q) only)
+    # the indices in p of the parameters they read (None: all); unpacking the 100-chain's 201 unread ones cost more
+    # than its one remaining generated entry
+    parameters: tuple[int, ...] | None = None
 
     def others(self, outputs: int) -> list[int]:
         """The indices of the dynamics output's other entries (the generated ones), increasing."""
@@ -537,18 +548,113 @@ class LinearPart:
 
     def to_json(self) -> dict[str, list[int]]:
         """Plain JSON data."""
-        return {"positions": list(self.positions), "rows": list(self.rows), "columns": list(self.columns), "state": list(self.state)}
+        return {"positions": list(self.positions), "rows": list(self.rows), "columns": list(self.columns), "state": list(self.state),
+                **({} if self.parameters is None else {"parameters": list(self.parameters)})}
 
     @classmethod
-    def from_json(cls, data: Mapping[str, Any], outputs: int, states: int) -> LinearPart:
+    def from_json(cls, data: Mapping[str, Any], outputs: int, states: int, parameter_count: int) -> LinearPart:
         """The inverse of to_json; ValueError on an index out of range (a stored entry is never trusted)."""
         positions = tuple(int(i) for i in data["positions"])
         rows, columns = tuple(int(i) for i in data["rows"]), tuple(int(i) for i in data["columns"])
         state = tuple(int(i) for i in data["state"])
+        parameters = None if data.get("parameters") is None else tuple(int(i) for i in data["parameters"])
         if len(rows) != len(columns) or any(not 0 <= i < outputs for i in positions) or list(positions) != sorted(set(positions)) \
-                or any(not 0 <= r < len(positions) for r in rows) or any(not 0 <= c < states for c in (*columns, *state)):
+                or any(not 0 <= r < len(positions) for r in rows) or any(not 0 <= c < states for c in (*columns, *state)) \
+                or any(not 0 <= k < parameter_count for k in parameters or ()):
             raise ValueError("linear part out of range")
-        return cls(positions, rows, columns, state)
+        return cls(positions, rows, columns, state, parameters)
+
+
+@dataclass(frozen=True)
+class RepeatedGroup:
+    """Entries of the dynamics output that are one expression (a template) of different state entries and parameters.
+
+    A long chain's biases are the same formula for every rod: generated as one function of arrays, template(t, L, mu)
+    with L[j] the j-th leaf of every member, gathered from w = (q, qd, p), they cost a handful of numpy operations per
+    call instead of Python arithmetic per entry. Its source is NumericCode.sources[REPEATED_PREFIX + index].
+    """
+
+    positions: tuple[int, ...]  # indices into the dynamics output, one per member (in the order of the members)
+    leaves: tuple[tuple[int, ...], ...]  # for each leaf of the template: each member's index into w = (q, qd, p)
+
+    def to_json(self) -> dict[str, list]:
+        """Plain JSON data."""
+        return {"positions": list(self.positions), "leaves": [list(leaf) for leaf in self.leaves]}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], outputs: int, arguments: int) -> RepeatedGroup:
+        """The inverse of to_json; ValueError on an index out of range or leaves of another length than the members."""
+        positions = tuple(int(i) for i in data["positions"])
+        leaves = tuple(tuple(int(i) for i in leaf) for leaf in data["leaves"])
+        if not positions or len(set(positions)) != len(positions) or any(not 0 <= i < outputs for i in positions) \
+                or any(len(leaf) != len(positions) or any(not 0 <= i < arguments for i in leaf) for leaf in leaves):
+            raise ValueError("repeated group out of range")
+        return cls(positions, leaves)
+
+
+def repeated_groups(entries: Sequence[Any], leaves: Sequence[Any], minimum: int = REPEATED_MIN_ENTRIES) -> list[tuple[Any, list[int], list[list[int]]]]:
+    """Groups of `entries` that are one template in placeholder symbols: (template, member indices, leaf index lists).
+
+    Each entry's symbols among `leaves` are numbered in a traversal whose order does not depend on their names
+    (commutative arguments sorted by a digest of their shape), then replaced by placeholders L0, L1, ...; entries
+    with the same resulting expression form a group when there are at least `minimum` of them. Substituting a
+    member's own leaves back gives the entry itself, so a group is exact by construction. Linear in the size of
+    the entries (one traversal and one xreplace each).
+    """
+    import hashlib
+
+    import sympy
+
+    index = {symbol: k for k, symbol in enumerate(leaves)}
+    digests: dict[Any, bytes] = {}
+
+    def digest(expr: Any) -> bytes:
+        known = digests.get(expr)
+        if known is not None:
+            return known
+        if expr in index:
+            text = b"leaf"
+        elif not expr.args:
+            text = b"atom:" + str(expr).encode()
+        else:
+            children = [digest(arg) for arg in expr.args]
+            if expr.is_Add or expr.is_Mul:
+                children.sort()
+            text = type(expr).__name__.encode() + b"(" + b",".join(children) + b")"
+        digests[expr] = result = hashlib.blake2b(text, digest_size=12).digest()
+        return result
+
+    placeholders = sympy.symbols(f"L0:{max(len(leaves), 1)}", real=True)
+    found: dict[Any, tuple[list[int], list[list[int]]]] = {}
+    for position, entry in enumerate(entries):
+        entry = sympy.Integer(entry) if isinstance(entry, int) else entry  # a plain 0 among the derived entries
+        order: list[Any] = []
+        seen: set[Any] = set()
+        stack = [entry]
+        try:
+            while stack:  # preorder, children in digest order (ties keep sympy's order)
+                expr = stack.pop()
+                if expr in index:
+                    if expr not in seen:
+                        seen.add(expr)
+                        order.append(expr)
+                    continue
+                children = list(expr.args)
+                if expr.is_Add or expr.is_Mul:
+                    children.sort(key=digest)
+                stack.extend(reversed(children))
+        except RecursionError:  # digest recurses: an entry nested deeper than Python allows stays generated code
+            continue
+        if not order:
+            continue
+        template = entry.xreplace({symbol: placeholders[k] for k, symbol in enumerate(order)})
+        members, columns = found.setdefault(template, ([], [[] for _ in order]))
+        members.append(position)
+        for column, symbol in zip(columns, order):
+            column.append(index[symbol])
+    groups = [(template, members, columns) for template, (members, columns) in found.items() if len(members) >= minimum]
+    groups.sort(key=lambda group: group[1][0])
+    return groups[:MAX_REPEATED_GROUPS]
 
 
 @dataclass(frozen=True)
@@ -560,6 +666,7 @@ class NumericCode:
     nonzero: tuple[int, ...]  # flat (n + m)^2 positions of the generated entries of M, then of J (row by row)
     conservative: bool
     linear: LinearPart | None = None  # with sources "linear" and "nonlinear": the faster form of one state's dynamics
+    repeated: tuple[RepeatedGroup, ...] = ()  # with linear: entries computed by templates (sources repeated_0, ...)
 
     def read_as(self, source: str) -> NumericCode:
         """The same code for the same text read under another name (messages and positions name `source`)."""
@@ -571,7 +678,8 @@ class NumericCode:
     def to_json(self) -> str:
         """The JSON text the cache stores."""
         return json.dumps({"info": self.info.to_json(), "sources": dict(self.sources), "nonzero": list(self.nonzero),
-                           "conservative": self.conservative, "linear": None if self.linear is None else self.linear.to_json()},
+                           "conservative": self.conservative, "linear": None if self.linear is None else self.linear.to_json(),
+                           "repeated": [group.to_json() for group in self.repeated]},
                           sort_keys=True)
 
     @classmethod
@@ -587,7 +695,12 @@ class NumericCode:
         """Parse (not execute) a stored NumericCode; ValueError/KeyError/TypeError on anything malformed."""
         data = json.loads(text)
         sources = {str(key): str(value) for key, value in data["sources"].items()}
-        if any(name not in sources for name in CODE_FUNCTIONS) or any(key not in (*CODE_FUNCTIONS, *SPLIT_FUNCTIONS, "initial") for key in sources):
+        stored_groups = data.get("repeated", [])
+        if type(stored_groups) is not list or len(stored_groups) > MAX_REPEATED_GROUPS:
+            raise ValueError("unexpected repeated groups")
+        templates = tuple(f"{REPEATED_PREFIX}{k}" for k in range(len(stored_groups)))
+        if any(name not in sources for name in (*CODE_FUNCTIONS, *templates)) \
+                or any(key not in (*CODE_FUNCTIONS, *SPLIT_FUNCTIONS, "initial", *templates) for key in sources):
             raise ValueError("unexpected set of functions")
         nonzero = tuple(int(index) for index in data["nonzero"])
         info = SystemInfo.from_json(data["info"])
@@ -597,8 +710,14 @@ class NumericCode:
         split = data["linear"]
         if (split is None) != all(name not in sources for name in SPLIT_FUNCTIONS) or (split is not None and not all(name in sources for name in SPLIT_FUNCTIONS)):
             raise ValueError("the linear part and its functions go together")
-        linear = None if split is None else LinearPart.from_json(split, len(nonzero) + size, 2 * n)
-        return cls(info, sources, nonzero, bool(data["conservative"]), linear)
+        linear = None if split is None else LinearPart.from_json(split, len(nonzero) + size, 2 * n, len(info.parameters))
+        outputs, arguments = len(nonzero) + size, 2 * n + len(info.parameters)
+        repeated = tuple(RepeatedGroup.from_json(group, outputs, arguments) for group in stored_groups)
+        if repeated:
+            taken = [i for group in repeated for i in group.positions]
+            if linear is None or len(set(taken)) != len(taken) or set(taken) & set(linear.positions):
+                raise ValueError("repeated groups must be disjoint and beside a linear part")
+        return cls(info, sources, nonzero, bool(data["conservative"]), linear, repeated)
 
 
 def generate_code(system: System, derivation: Derivation | None = None) -> NumericCode:
@@ -655,16 +774,24 @@ def generate_code(system: System, derivation: Derivation | None = None) -> Numer
     if len(linear.positions) >= LINEAR_SPLIT_MIN_ENTRIES:
         import dataclasses
 
-        rest = [outputs[i] for i in linear.others(len(outputs))]
-        read = set().union(*(expr.free_symbols for expr in rest))
+        others = linear.others(len(outputs))
+        found = repeated_groups([outputs[i] for i in others], [*state_symbols, *p])
+        repeated = tuple(RepeatedGroup(tuple(others[k] for k in members), tuple(map(tuple, columns))) for _, members, columns in found)
+        for k, (template, _, columns) in enumerate(found):
+            placeholders = sympy.symbols(f"L0:{len(columns)}", real=True)
+            sources[f"{REPEATED_PREFIX}{k}"] = generate_source([t, list(placeholders), mu], template)
+        grouped = {i for group in repeated for i in group.positions}
+        rest = [outputs[i] for i in others if i not in grouped]
+        read = set().union(*(getattr(expr, "free_symbols", set()) for expr in rest))
         state = tuple(k for k, symbol in enumerate(state_symbols) if symbol in read)
-        linear = dataclasses.replace(linear, state=state)
+        parameters = tuple(k for k, symbol in enumerate(p) if symbol in read)
+        linear = dataclasses.replace(linear, state=state, parameters=parameters)
         # the trailing 0 keeps lambdify's list a list when it has one entry or none
         sources["linear"] = generate_source([mu, p], [*coefficients, 0], shared=False)
-        sources["nonlinear"] = generate_source([t, [state_symbols[k] for k in state], mu, p], [*rest, 0])
+        sources["nonlinear"] = generate_source([t, [state_symbols[k] for k in state], mu, [p[k] for k in parameters]], [*rest, 0])
     else:
-        linear = None
-    return NumericCode(system_info(system), sources, tuple(i * (n + m) + j for i, j in nonzero), conservative, linear)
+        linear, repeated = None, ()
+    return NumericCode(system_info(system), sources, tuple(i * (n + m) + j for i, j in nonzero), conservative, linear, repeated)
 
 
 def affine_part(outputs: Sequence[Any], time: Any, state: Sequence[Any]) -> tuple[LinearPart, list]:
@@ -791,14 +918,21 @@ class _Solver:
         s = self.structure = _structure(nonzero, n, m)
         self.count, self.j_start = s.count, s.j_start
         if s.diagonal is not None:
-            # one gather per step for everything taken from the output by index: M_ii at J's columns, b + Q at
-            # J's columns, and the right factor of each product in S (measured: each numpy call costs
+            # one gather per step for everything taken from the output by index: M_ii at J's columns, then the
+            # right factor of each product in S and of each term of J M^-1 (b + Q) (measured: each numpy call costs
             # ~2 us here whatever its size, which dominates the 10-chain's solve)
             j_count = len(s.j_rows)
-            self.gather = np.concatenate([s.diagonal[s.j_cols], s.count + s.j_cols, s.j_start + s.pair_right])
-            self.gather_split = (j_count, 2 * j_count)
+            self.gather = np.concatenate([s.diagonal[s.j_cols], s.j_start + s.pair_right, s.count + s.j_cols])
+            self.j_count = j_count
+            # the left factors (entries of J M^-1) of those products: one multiplication and one bincount give S's
+            # entries and J M^-1 (b + Q) together, each sum over the same terms in the same order as two would
+            self.left = np.concatenate([s.pair_left, np.arange(j_count, dtype=np.intp)])
+            self.space = m * m  # the slots of S's entries before J M^-1 (b + Q)'s; the band layout's are fewer
             # M's diagonal is the first n outputs when generated row by row: a slice (a view), not a gather
             self.diagonal_slice = bool(np.array_equal(s.diagonal, np.arange(n)))
+            # the products off S's diagonal, and their mirrored slots (dense Schur layout), once instead of per step
+            self.off_diagonal = np.flatnonzero(s.pair_slot != s.pair_mirror)
+            self.mirror_slot = s.pair_mirror[self.off_diagonal]
         if layout == "banded":
             from scipy.linalg import lapack
 
@@ -807,13 +941,15 @@ class _Solver:
                 # tridiagonal S: LAPACK dptsv on its diagonal (slots 0..m-1) and subdiagonal (m..2m-2), a
                 # third of dpbsv's time per call at m = 100 (3.7 against 11 us, measured)
                 self.band_slot = (s_rows - s_cols) * m + s_cols
-                self.band_size = 2 * m
+                self.space = 2 * m
                 self.ptsv = lapack.dptsv
             else:
                 # lower band storage ab[k - l, l] = S[k, l], laid out column-major so that LAPACK gets it without a copy
                 self.band_slot = s_cols * (s.bandwidth + 1) + (s_rows - s_cols)
-                self.band_size = (s.bandwidth + 1) * m
+                self.space = (s.bandwidth + 1) * m
                 self.pbsv = lapack.dpbsv
+        if s.diagonal is not None:
+            self.slot = np.concatenate([self.band_slot if layout == "banded" else s.pair_slot, self.space + s.j_rows])
 
     def jacobian_times(self, values: np.ndarray, vector: np.ndarray) -> np.ndarray:
         """J @ vector, from J's entries in a dynamics output."""
@@ -835,23 +971,23 @@ class _Solver:
         forcing = values[count : count + n]
         bias = values[count + n :]
         gathered = values[self.gather]
-        first, second = self.gather_split
+        first, space = self.j_count, self.space
         scaled = j / gathered[:first]  # the entries of J M^-1
-        products = scaled[s.pair_left] * gathered[second:]
-        right = bias - np.bincount(s.j_rows, scaled * gathered[first:second], minlength=m)
+        products = scaled[self.left] * gathered[first:]
+        sums = np.bincount(self.slot, products, minlength=space + m)
+        right = bias - sums[space:]
         if self.layout == "banded":
-            band = np.bincount(self.band_slot, products, minlength=self.band_size)
             if s.bandwidth <= 1:
                 # positional overwrite flags (d, e, b): 2.2 against 3.2 us with keywords at m = 40, measured
-                _, _, multipliers, info = self.ptsv(band[:m], band[m : 2 * m - 1], right, 1, 1, 1)
+                _, _, multipliers, info = self.ptsv(sums[:m], sums[m : 2 * m - 1], right, 1, 1, 1)
             else:
-                _, multipliers, info = self.pbsv(band.reshape(m, s.bandwidth + 1).T, right, lower=1, overwrite_ab=1, overwrite_b=1)
+                band = sums[:space].reshape(m, s.bandwidth + 1).T
+                _, multipliers, info = self.pbsv(band, right, lower=1, overwrite_ab=1, overwrite_b=1)
             if info != 0:
                 raise np.linalg.LinAlgError("the Schur complement is not positive definite")
         else:
-            schur = np.bincount(s.pair_slot, products, minlength=m * m)
-            off = s.pair_slot != s.pair_mirror
-            schur += np.bincount(s.pair_mirror[off], products[off], minlength=m * m)
+            schur = sums[:space]
+            schur += np.bincount(self.mirror_slot, products[self.off_diagonal], minlength=space)
             multipliers = np.linalg.solve(schur.reshape(m, m), right)
         mass = values[:n] if self.diagonal_slice else values[s.diagonal]
         qdd = (forcing + np.bincount(s.j_cols, j * multipliers[s.j_rows], minlength=n)) / mass
@@ -881,6 +1017,7 @@ class NumericModel:
     initial: Callable[..., list] | None = None  # (p) -> the file's initial values, in info.initial_keys order
     linear: Callable[..., list] | None = None  # (mu, p) -> code.linear's coefficients, then its constants
     nonlinear: Callable[..., list] | None = None  # (t, q, qd, mu, p) -> the other entries of the dynamics output
+    repeated: tuple[Callable, ...] = ()  # code.repeated's templates: (t, L, mu) -> one group's entries
     _solver: Any = field(default=None, repr=False, compare=False)
     _floats: Any = field(default=None, repr=False, compare=False)  # {"dynamics" | "constraints": _Floats}
 
@@ -926,17 +1063,39 @@ class NumericModel:
         if split is None:
             return lambda t, y: floats(dynamics(t, y[:n].tolist(), y[n:].tolist(), mu, p))
         values = np.asarray(self.linear(mu, p)[:-1], dtype=float)
-        coefficients, constants = values[: len(split.rows)], values[len(split.rows) :]
-        rows, columns = np.array(split.rows, dtype=np.intp), np.array(split.columns, dtype=np.intp)
         linear_positions = np.array(split.positions, dtype=np.intp)
-        other_positions = np.array(split.others(floats.size), dtype=np.intp)
-        nonlinear, other = self.nonlinear, _Floats(len(other_positions) + 1)
         count, size, read = len(linear_positions), floats.size, np.array(split.state, dtype=np.intp)
+        groups = self.code.repeated
+        grouped = {i for group in groups for i in group.positions}
+        other_positions = np.array([i for i in split.others(size) if i not in grouped], dtype=np.intp)
+        nonlinear, other, scalar = self.nonlinear, _Floats(len(other_positions) + 1), len(other_positions) > 0
+        read_parameters = list(p) if split.parameters is None else [p[k] for k in split.parameters]
+        # One gather from w = (q, qd, p, 1) feeds the sparse product and every template. Each entry's constant is
+        # a last term times the 1 at the end of w: bincount adds terms in order from 0, so an entry is still
+        # (its terms' sum) + constant, the same number as a separate addition, with two numpy calls fewer.
+        one = 2 * n + len(p)
+        rows = np.concatenate([np.array(split.rows, dtype=np.intp), np.arange(count, dtype=np.intp)])
+        gather = np.concatenate([np.array(split.columns, dtype=np.intp), np.full(count, one, dtype=np.intp),
+                                 np.array([i for group in groups for leaf in group.leaves for i in leaf], dtype=np.intp)])
+        products = len(rows)
+        tail = np.array([*p, 1.0], dtype=float)
+        plan, start = [], products
+        for function, group in zip(self.repeated, groups):
+            stop = start + len(group.leaves) * len(group.positions)
+            plan.append((function, np.array(group.positions, dtype=np.intp), start, stop, len(group.leaves)))
+            start = stop
+        first = int(linear_positions[0]) if count else 0
+        contiguous = count > 0 and bool(np.array_equal(linear_positions, np.arange(first, first + count)))
+        target = slice(first, first + count) if contiguous else linear_positions
 
         def evaluate(t: float, y: np.ndarray) -> np.ndarray:
             output = np.empty(size)
-            output[other_positions] = other(nonlinear(t, y[read].tolist(), mu, p))[:-1]
-            output[linear_positions] = np.bincount(rows, coefficients * y[columns], minlength=count) + constants
+            if scalar:
+                output[other_positions] = other(nonlinear(t, y[read].tolist(), mu, read_parameters))[:-1]
+            leaves = np.concatenate((y, tail))[gather]
+            output[target] = np.bincount(rows, values * leaves[:products], minlength=count)
+            for function, positions, begin, end, width in plan:
+                output[positions] = function(t, leaves[begin:end].reshape(width, -1), mu)
             return output
 
         return evaluate
@@ -998,6 +1157,7 @@ def model_from_code(code: NumericCode, system: System | SystemInfo | None = None
     functions = {name: function_from_source(code.sources[name], name) for name in CODE_FUNCTIONS}
     initial = function_from_source(code.sources["initial"], "initial") if "initial" in code.sources else None
     split = {name: function_from_source(code.sources[name], name) for name in SPLIT_FUNCTIONS if name in code.sources}
+    repeated = tuple(function_from_source(code.sources[f"{REPEATED_PREFIX}{k}"], "repeated") for k in range(len(code.repeated)))
     info = code.info
     return NumericModel(
         system=info if system is None else system,
@@ -1008,6 +1168,7 @@ def model_from_code(code: NumericCode, system: System | SystemInfo | None = None
         code=code,
         layout=layout,
         initial=initial,
+        repeated=repeated,
         **split,
         **functions,
     )

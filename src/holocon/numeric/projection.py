@@ -9,6 +9,7 @@ depend on the batch it is in: the two agree to rounding, not bit for bit, and ke
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,8 +21,10 @@ PROJECTION_ITERATIONS = 8  # Gauss-Newton steps onto f(q, t) = 0 at most
 POSITION_TOLERANCE = 1e-15  # |f| relative to max(1, |q|) at which the position steps stop
 
 
-def project(model: NumericModel, t: float, q: np.ndarray, qd: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The nearest state on the manifold: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm)."""
+def project(model: NumericModel, t: float, q: np.ndarray, qd: np.ndarray, p: np.ndarray | Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest state on the manifold: Gauss-Newton on f(q, t) = 0, then qd onto J qd + df/dt = 0 (minimum norm).
+
+    p: a vector, or the same numbers as Python floats (what the generated functions convert a vector to anyway)."""
     if not model.m:
         return q, qd
     q = q.copy()
