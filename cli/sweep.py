@@ -197,7 +197,7 @@ def _plan(
                 raise UsageError(f"--metric {metric}: no such numeric column", f"use one of: {', '.join(c for c in columns if c not in ('status', 'message'))}")
         elif metric is not None:
             raise UsageError("--metric only chooses what --plot draws", "add --plot FILE.png")
-        engine.check_stored(system, swept, len(columns), outputs.output_format == "parquet" or outputs.plot is not None, False)
+        engine.check_stored(system, swept, len(columns), outputs.plot is not None, False)  # Parquet is assembled from parts
     except LimitError as error:
         usage_exit(error.for_option(_limit_option(error, plan, values, settings.run.samples)), file)
     except UsageError as error:

@@ -73,8 +73,8 @@ CASES = [
     (["sweep", "pendulum", "--mu", "0:1:3", "--batch-size", "0"], "--batch-size", "at least 1"),
     (["sweep", "pendulum", "--mu", "0:1:3", "--random", "2", "--seed", "-1"], "--seed", "from 0 to"),
     (["sweep", "pendulum", "--mu", "0:1:3", "--random", "2", "--seed", str(2**64)], "--seed", "from 0 to"),
-    # rows kept in memory (Parquet) for a 10**6-run grid of a system with many columns
-    (["sweep", "double-pendulum", "--mu", "0:1:1000", "--set", "g=1:2:1000", "-o", "rows.parquet"], "--mu 0:1:1000", "20,000,000"),
+    # rows kept in memory (a plot; Parquet is streamed) for a 10**6-run grid of a system with many columns
+    (["sweep", "double-pendulum", "--mu", "0:1:1000", "--set", "g=1:2:1000", "--plot", "rows.png"], "--mu 0:1:1000", "20,000,000"),
     # linearize --sweep-param N (click's bound, already present)
     (["linearize", "shaken-pendulum", "--floquet", "--sweep-param", "nu=20:150:100000", "--plot", "k.png"], "--sweep-param", "10000"),
     (["linearize", "shaken-pendulum", "--floquet", "--sweep-param", "nu=20:150:0", "--plot", "k.png"], "--sweep-param", "10000"),

@@ -176,8 +176,11 @@ def sweep(
     client: object | None = None,
     progress: Callable[[int, int], None] | None = None,
     use_cache: bool = True,
+    engine: str = "dop853",
 ) -> SweepResult:
     """Solve `system` for every combination of the given values (a grid, zipped pairs or random draws): rows, samples."""
+    # engine: "dop853" (numpy-batched, the default) or "compiled" (numba, `pip install 'holocon[fast]'`), as
+    # `holocon sweep --engine`; the result says which ran and, for "compiled", the seconds its compilation took.
     from holocon.analysis.sweep import (
         Engine,
         Settings,
@@ -188,15 +191,20 @@ def sweep(
         trajectory_dataset,
     )
     from holocon.defaults import DEFAULT_BATCH_SIZE
+    from holocon.errors import UsageError
+    from holocon.settings import ENGINES
 
+    if engine not in ENGINES:
+        raise UsageError(f"`engine` must be one of {', '.join(ENGINES)}, got {engine!r}")
     loaded = as_system(system)
     plan = make_plan(
         loaded, mu=mu, parameters=parameters, initial=initial, zipped=zipped, random=random, seed=seed,
         settings=Settings(float(t_end), int(samples), float(rtol), float(atol)),
     )
     result = execute(
-        loaded, plan, engine=Engine(jobs, scheduler, client),
+        loaded, plan, engine=Engine(jobs, scheduler, client, numeric=engine),
         batch_size=DEFAULT_BATCH_SIZE if batch_size is None else batch_size, use_cache=use_cache,
         keep_trajectories=trajectories, progress=progress,
     )
-    return SweepResult(data_frame(result), trajectory_dataset(loaded, plan, result) if trajectories else None)
+    trajectory = trajectory_dataset(loaded, plan, result) if trajectories else None
+    return SweepResult(data_frame(result), trajectory, result.engine, result.compile_seconds)

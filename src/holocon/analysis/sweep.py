@@ -135,15 +135,7 @@ class SweepPlan:
             yield from zip(*(axis.values for axis in self.axes))
             return
         if self.combine == "random":
-            import numpy as np
-
-            rng = np.random.default_rng(self.seed)
-            columns = []
-            for axis in self.axes:
-                if axis.bounds is not None:
-                    columns.append(rng.uniform(axis.bounds[0], axis.bounds[1], int(self.count or 0)))
-                else:
-                    columns.append(rng.choice(np.array(axis.values, dtype=float), int(self.count or 0)))
+            columns = _random_columns(self)
             for i in range(int(self.count or 0)):
                 yield tuple(float(column[i]) for column in columns)
             return
@@ -156,16 +148,53 @@ class SweepPlan:
     def iter_runs(self) -> Iterator[Run]:
         """Every run of the sweep, one at a time."""
         for index, values in enumerate(self.iter_values()):
-            mu = None
-            parameters, initial = [], []
-            for axis, value in zip(self.axes, values):
-                if axis.kind == "mu":
-                    mu = value
-                elif axis.kind == "parameter":
-                    parameters.append((axis.name, value))
-                else:
-                    initial.append((axis.name, value))
-            yield Run(index, mu, tuple(parameters), tuple(initial))
+            yield self._run(index, values)
+
+    def runs_at(self, indices: Iterable[int]) -> list[Run]:
+        """The runs of these indices, as iter_runs makes them (a worker's batch travels as its indices)."""
+        if self.combine == "random":
+            columns = _random_columns(self)
+            return [self._run(i, tuple(float(column[i]) for column in columns)) for i in indices]
+        sizes = [len(axis.values) for axis in self.axes]
+        runs = []
+        for i in indices:
+            if self.combine == "zip":
+                runs.append(self._run(i, tuple(axis.values[i] for axis in self.axes)))
+                continue
+            positions, rest = [], i
+            for size in reversed(sizes):  # the last axis varies fastest, as itertools.product
+                rest, position = divmod(rest, size)
+                positions.append(position)
+            runs.append(self._run(i, tuple(axis.values[k] for axis, k in zip(self.axes, reversed(positions)))))
+        return runs
+
+    def _run(self, index: int, values: tuple[float, ...]) -> Run:
+        """The run of one index and its swept values."""
+        mu = None
+        parameters, initial = [], []
+        for axis, value in zip(self.axes, values):
+            if axis.kind == "mu":
+                mu = value
+            elif axis.kind == "parameter":
+                parameters.append((axis.name, value))
+            else:
+                initial.append((axis.name, value))
+        return Run(index, mu, tuple(parameters), tuple(initial))
+
+
+@functools.lru_cache(maxsize=2)
+def _random_columns(plan: SweepPlan) -> tuple[Any, ...]:
+    """The drawn values of a random plan, one array per axis (what iter_values draws), made once per process."""
+    import numpy as np
+
+    rng = np.random.default_rng(plan.seed)
+    columns = []
+    for axis in plan.axes:
+        if axis.bounds is not None:
+            columns.append(rng.uniform(axis.bounds[0], axis.bounds[1], int(plan.count or 0)))
+        else:
+            columns.append(rng.choice(np.array(axis.values, dtype=float), int(plan.count or 0)))
+    return tuple(columns)
 
 
 def parse_number(text: str, what: str) -> float:
@@ -439,27 +468,44 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
     import numpy as np
 
     from holocon.numeric.ensemble import BatchInput, energy_drift, integrate_batch
-    from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
+    from holocon.numeric.initial import consistent_initial_states, initial_values, parameter_values
 
     system, model = prepared.system, prepared.model
     settings = plan.settings
     n, m = model.n, model.m
     order = [parameter.name for parameter in system.parameters]
-    states = prepared.initial_states
+    # a state's key leaves out mu alone, so only a grid over mu meets a key again in a later batch: any other sweep
+    # remembers nothing past its batch (a 1000 x 1000 grid of initial values would hold 10**6 states)
+    repeats = plan.combine == "grid" and any(axis.kind == "mu" for axis in plan.axes)
+    states = prepared.initial_states if repeats else {}
     if len(states) > MAX_REMEMBERED_STATES:
         states.clear()
-    mus, ps, q0, qd0, notes = [], [], [], [], []
-    usable = []
+    # the batch's new initial states are made together (consistent_initial_states: the same states, to the bit)
+    keyed: list[tuple[tuple, np.ndarray] | HoloconError] = []
+    pending: dict[tuple, tuple[np.ndarray, dict[str, float], list[str]]] = {}
     for run in runs:
         try:
             values = parameter_values(system, dict(run.parameters))
             p = np.array([values[name] for name in order], dtype=float)
             key = (tuple(p.tolist()), run.initial)
-            if key not in states:
+            if key not in states and key not in pending:
                 try:
-                    states[key] = consistent_initial_state(model, p, initial_values(system, values, dict(run.initial)), [name for name, _ in run.initial])
+                    pending[key] = (p, initial_values(system, values, dict(run.initial)), [name for name, _ in run.initial])
                 except HoloconError as error:
                     states[key] = error
+            keyed.append((key, p))
+        except HoloconError as error:
+            keyed.append(error)
+    if pending:
+        made = consistent_initial_states(model, *(list(column) for column in zip(*pending.values())))
+        states.update(zip(pending, made))
+    mus, ps, q0, qd0, notes = [], [], [], [], []
+    usable = []
+    for run, entry in zip(runs, keyed):
+        try:
+            if isinstance(entry, HoloconError):
+                raise entry
+            key, p = entry
             state = states[key]
             if isinstance(state, HoloconError):
                 raise state
@@ -564,9 +610,19 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
     return BatchRows(runs[0].index if runs else 0, columns, trajectories, compile_seconds)
 
 
-def _worker_batch(payload: SystemPayload, plan: SweepPlan, runs: Sequence[Run], with_trajectories: bool) -> BatchRows:
-    """The task a Dask worker runs: its cached numeric model applied to one batch."""
-    return compute_batch(prepared_from_payload(payload), plan, runs, with_trajectories)
+def _worker_batch(payload: SystemPayload, plan: SweepPlan, indices: Sequence[int], with_trajectories: bool) -> BatchRows:
+    """The task a Dask worker runs: its cached numeric model applied to one batch (the runs of these indices)."""
+    return compute_batch(prepared_from_payload(payload), plan, plan.runs_at(indices), with_trajectories)
+
+
+def _indices(runs: Sequence[Run]) -> Sequence[int]:
+    """A batch's run indices as they travel: a range where they are consecutive (a few bytes, not the runs).
+
+    The scheduler holds what a task was sent with; 512 runs with their values were about 0.2 MB a batch.
+    """
+    first = runs[0].index if runs else 0
+    consecutive = all(run.index == first + k for k, run in enumerate(runs))
+    return range(first, first + len(runs)) if consecutive else tuple(run.index for run in runs)
 
 
 def batches(runs: Iterable[Run], size: int) -> Iterator[list[Run]]:
@@ -685,6 +741,7 @@ def _dask_batches(
         from dask.distributed import as_completed
 
         shared = client.scatter(payload, broadcast=True, hash=False)
+        shared_plan = client.scatter(plan, broadcast=True, hash=False)  # once, not with every batch
         workers = max(1, len(client.scheduler_info().get("workers", {})))
         window = 4 * workers
         pending = iter(enumerate(work))
@@ -692,14 +749,14 @@ def _dask_batches(
         results: dict[int, BatchRows] = {}
         futures = as_completed()
         for index, runs in itertools.islice(pending, window):
-            futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{token}"))
+            futures.add(client.submit(_worker_batch, shared, shared_plan, _indices(runs), with_trajectories, pure=False, key=f"holocon-sweep-{index}-{token}"))
         next_index = 0
         for future in futures:
             rows = future.result()
             future.release()
             results[_index_of(future.key)] = rows
             for index, runs in itertools.islice(pending, 1):
-                futures.add(client.submit(_worker_batch, shared, plan, runs, with_trajectories, pure=False, key=f"holocon-sweep-{index}-{token}"))
+                futures.add(client.submit(_worker_batch, shared, shared_plan, _indices(runs), with_trajectories, pure=False, key=f"holocon-sweep-{index}-{token}"))
             while next_index in results:
                 yield results.pop(next_index)
                 next_index += 1
@@ -819,13 +876,31 @@ def write_part(output: Path, columns: Sequence[str], rows: BatchRows, key: str) 
         pq.write_table(arrow_table(columns, [rows], key), temporary)
 
 
-def write_parquet(path: Path, columns: Sequence[str], rows: Sequence[BatchRows], key: str) -> None:
-    """All rows, in run order, in row groups of a fixed size (so the bytes do not depend on the batches)."""
+def assemble_parquet(path: Path, columns: Sequence[str], key: str, total: int, group_rows: int = OUTPUT_ROWS_PER_GROUP) -> None:
+    """The part files, in run order, as one Parquet file in row groups of a fixed size (so the bytes do not depend on the
+    batches), one row group in memory at a time: the same bytes as pq.write_table of all the rows."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    ordered = sorted(rows, key=lambda batch: batch.first)
-    with replacing(path) as temporary:
-        pq.write_table(arrow_table(columns, ordered, key), temporary, row_group_size=OUTPUT_ROWS_PER_GROUP)
+    schema = _arrow_schema(columns).with_metadata({"holocon.analysis.sweep": key})
+    parts = sorted(parts_directory(path).glob("runs-*.parquet"))  # named by their first run, zero-padded: run order
+    pending: list[Any] = []
+    count = written = 0
+    with replacing(path) as temporary, pq.ParquetWriter(temporary, schema) as writer:
+        for part in parts:
+            table = pq.read_table(part, schema=schema)
+            pending.append(table)
+            count += table.num_rows
+            while count >= group_rows or (part == parts[-1] and count):
+                joined = pa.concat_tables(pending).combine_chunks()
+                group = joined.slice(0, group_rows)
+                writer.write_table(group, row_group_size=group_rows)
+                written += group.num_rows
+                pending = [joined.slice(group.num_rows)] if joined.num_rows > group.num_rows else []
+                count = joined.num_rows - group.num_rows
+        if written != total:
+            raise HoloconError(f"the sweep's part files in {parts_directory(path)} hold {written:,} runs, not {total:,}",
+                               "run the sweep again without `resume`")
 
 
 class TrajectoryWriter:
@@ -914,7 +989,7 @@ def execute(
     columns = row_columns(system, plan)
     labels = column_labels(system, plan, columns)  # units in the CSV header only: JSON and Parquet keys stay plain
     total = plan.size()
-    check_stored(system, plan, len(columns), keep or (outputs.output is not None and outputs.output_format == "parquet"), keep_trajectories)
+    check_stored(system, plan, len(columns), keep, keep_trajectories)  # a Parquet output is assembled from its parts on disk
     batch_size = batch_runs(system, plan, batch_size)
     key = fingerprint(system, plan)
     parquet = outputs.output is not None and outputs.output_format == "parquet"
@@ -925,13 +1000,16 @@ def execute(
         if outputs.trajectories is not None:
             raise UsageError("`resume` cannot be combined with `trajectories`", "the trajectories of earlier batches are not kept")
         done = read_done(outputs.output, columns, key)
+        if done and not parts_directory(outputs.output).is_dir():  # resumed from the finished file: its rows become parts
+            for batch in done:
+                write_part(outputs.output, columns, batch, key)
     elif parquet and parts_directory(outputs.output).is_dir():
         shutil.rmtree(parts_directory(outputs.output))
     finished = {run for batch in done for run in batch.runs}
     # made batch by batch: a 10**6-run grid is never held as a list of runs
     work = batches((run for run in plan.iter_runs() if run.index not in finished), batch_size)
     todo = total - len(finished)
-    kept: list[BatchRows] = list(done) if (keep or parquet) else []
+    kept: list[BatchRows] = list(done) if keep else []
     failures = sum(batch.failures() for batch in done)
     noted = sum(batch.noted() for batch in done)
     completed = len(finished)
@@ -957,7 +1035,7 @@ def execute(
                 trajectory_writer.add(rows)
             if parquet:
                 write_part(outputs.output, columns, rows, key)
-            if keep or parquet:
+            if keep:
                 kept.append(rows if keep_trajectories else BatchRows(rows.first, rows.columns))
             if progress is not None:
                 progress(completed, total)
@@ -966,7 +1044,7 @@ def execute(
         if trajectory_writer is not None:
             trajectory_writer.flush()
     if parquet:
-        write_parquet(outputs.output, columns, kept, key)
+        assemble_parquet(outputs.output, columns, key, total)
         shutil.rmtree(parts_directory(outputs.output), ignore_errors=True)
     kept.sort(key=lambda batch: batch.first)
     return SweepBatches(tuple(columns), tuple(kept) if keep else (), failures, todo, noted, engine.numeric, compile_seconds)
@@ -1014,6 +1092,8 @@ class SweepResult:
 
     runs: pandas.DataFrame  # indexed by run, with the columns of `holocon sweep`'s rows
     trajectories: xarray.Dataset | None = None  # over (run, t); None unless sweep(..., trajectories=True)
+    engine: str = "dop853"  # the integration engine that ran (sweep(..., engine=...))
+    compile_seconds: float = 0.0  # the compiled engine's compile time (the largest of the processes that ran batches)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SweepResult):

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from holocon.errors import SolveError, SystemFileError, UsageError
+from holocon.errors import HoloconError, SolveError, SystemFileError, UsageError
 from holocon.numeric.model import NumericModel, SystemInfo
 
 if TYPE_CHECKING:
@@ -41,6 +41,8 @@ FEASIBLE_TOLERANCE = 1e-9
 BISECTIONS = 30
 FEASIBLE_ITERATIONS = 30
 MAX_DIAGNOSED_CONSTRAINTS = 12
+# consistent_initial_states runs at most about this many Jacobian entries of Newton problems at once
+BATCH_NEWTON_CELLS = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -212,17 +214,26 @@ def _newton(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int]
     return q if np.all(np.isfinite(f)) and np.abs(f).max() <= 1e-11 * max(1.0, float(np.abs(q).max())) else None
 
 
-def _roots(model: NumericModel, t: float, guess: np.ndarray, columns: Sequence[int], p: np.ndarray) -> list[np.ndarray]:
-    """Distinct solutions for `columns` from several starting points (the constraints may allow several)."""
-    scale = max(1.0, float(np.abs(guess).max(initial=0.0)))
+def _scale(q: np.ndarray) -> float:
+    """The scale of a state: its largest magnitude, at least 1."""
+    return max(1.0, float(np.abs(q).max(initial=0.0)))
+
+
+def _starts(guess: np.ndarray, columns: Sequence[int]) -> list[np.ndarray]:
+    """The starting values of `columns` from which _roots runs Newton (a grid of levels, or pseudo-random points)."""
+    scale = _scale(guess)
     levels = sorted({0.0, 1.0, -1.0, scale, -scale})
     if len(columns) <= 4:
-        starts = [np.array(point) for point in itertools.product(levels, repeat=len(columns))]
-    else:
-        rng = np.random.default_rng(7)
-        starts = [np.zeros(len(columns))] + [rng.uniform(-scale, scale, len(columns)) for _ in range(300)]
+        return [np.array(point) for point in itertools.product(levels, repeat=len(columns))]
+    rng = np.random.default_rng(7)
+    return [np.zeros(len(columns))] + [rng.uniform(-scale, scale, len(columns)) for _ in range(300)]
+
+
+def _roots(model: NumericModel, t: float, guess: np.ndarray, columns: Sequence[int], p: np.ndarray) -> list[np.ndarray]:
+    """Distinct solutions for `columns` from several starting points (the constraints may allow several)."""
+    scale = _scale(guess)
     found: list[np.ndarray] = []
-    for start in starts:
+    for start in _starts(guess, columns):
         q = guess.copy()
         q[list(columns)] = start
         root = _newton(model, t, q, columns, p)
@@ -494,21 +505,35 @@ def consistent_initial_state(
     PROJECTION_TOLERANCE of their scale, else refused, naming the violated constraint: as the caller's UsageError
     when `overrides` (the names of the values the caller gave, not the file) includes one of them.
     """
+    q, qd, given, unknown, preferred = _layout(model, values)
+    if not model.m:
+        return InitialState(q, qd)
+    subset = _solvable_subset(model, unknown, preferred, t, q, p)
+    roots = _roots(model, t, q, subset, p) if subset else []
+    return _finish(model, p, values, overrides, t, q, qd, given, preferred, subset, roots)
+
+
+def _layout(model: NumericModel, values: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray, list[int], list[int], list[int]]:
+    """q and qd from the values (0 where not given), the given and unknown coordinates, and the dependent ones."""
+    names = model.info.coordinate_names
+    q = np.array([values.get(name, 0.0) for name in names], dtype=float)
+    qd = np.array([values.get(f"dot({name})", 0.0) for name in names], dtype=float)
+    given = [i for i, name in enumerate(names) if name in values]
+    unknown = [i for i in range(model.n) if i not in given]
+    independent = model.info.independent_names
+    preferred = [i for i, name in enumerate(names) if independent is not None and name not in independent]
+    return q, qd, given, unknown, preferred
+
+
+def _finish(
+    model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str], t: float, q: np.ndarray,
+    qd: np.ndarray, given: Sequence[int], preferred: Sequence[int], subset: list[int] | None, roots: list[np.ndarray],
+) -> InitialState:
+    """consistent_initial_state from its position roots on: the choice among them (or the projection), then the velocities."""
     system = model.info
     names = system.coordinate_names
     n, m = model.n, model.m
-    q = np.array([values.get(name, 0.0) for name in names], dtype=float)
-    qd = np.array([values.get(f"dot({name})", 0.0) for name in names], dtype=float)
-    if not m:
-        return InitialState(q, qd)
     warnings: list[str] = []
-    given = [i for i, name in enumerate(names) if name in values]
-    unknown = [i for i in range(n) if i not in given]
-    independent = system.independent_names
-    preferred = [i for i, name in enumerate(names) if independent is not None and name not in independent]
-
-    subset = _solvable_subset(model, unknown, preferred, t, q, p)
-    roots = _roots(model, t, q, subset, p) if subset else []
     if roots:
         scale = max(1.0, float(np.abs(q).max(initial=0.0)))
         roots = [_tidy(root, subset, lambda trial: _residual(model, t, trial, p), scale) for root in roots]
@@ -557,3 +582,309 @@ def consistent_initial_state(
                 + ", ".join(f"dot({names[i]}) = {qd[i]:.12g}" for i in given_v)
             )
     return InitialState(q, qd, tuple(warnings))
+
+
+# ----------------------------------------------------------------------------- many initial states at once
+# consistent_initial_state of a batch of runs, its Newton iterations done together: the generated functions on
+# arrays of states and the least-squares steps as one stacked LAPACK call. Every operation is the one the
+# single-run code does, elementwise, so the states are the same to the bit; a run for which this path cannot
+# vouch (a non-finite value, where the single-run code could raise; a tangency, which _snapped resolves; a
+# failing least-squares solve) is computed by consistent_initial_state itself.
+
+
+def consistent_initial_states(
+    model: NumericModel, ps: Sequence[np.ndarray], values: Sequence[Mapping[str, float]],
+    overrides: Sequence[Sequence[str]], t: float = 0.0,
+) -> list[InitialState | HoloconError]:
+    """consistent_initial_state of each run (parameters ps[r], values[r], overrides[r]): its state or the HoloconError it raises."""
+    results: list[InitialState | HoloconError | None] = [None] * len(values)
+    groups: dict[frozenset[str], list[int]] = {}
+    for r, given in enumerate(values):
+        groups.setdefault(frozenset(given), []).append(r)
+    for members in groups.values():
+        layouts = [_layout(model, values[r]) for r in members]
+        found = _batch_roots(model, t, members, layouts, ps) if model.m else {}
+        for r, (q, qd, given, _, preferred) in zip(members, layouts):
+            try:
+                if not model.m:
+                    results[r] = InitialState(q, qd)
+                elif r in found:
+                    subset, roots = found[r]
+                    results[r] = _finish(model, ps[r], values[r], overrides[r], t, q, qd, given, preferred, subset, roots)
+                else:
+                    results[r] = consistent_initial_state(model, ps[r], values[r], overrides[r], t)
+            except HoloconError as error:
+                results[r] = error
+    return results  # type: ignore[return-value]
+
+
+def _batch_roots(
+    model: NumericModel, t: float, members: Sequence[int], layouts: Sequence[tuple], ps: Sequence[np.ndarray],
+) -> dict[int, tuple[list[int] | None, list[np.ndarray]]]:
+    """The position subset and merged roots of each run this path can vouch for, as consistent_initial_state finds them."""
+    evaluate = _Evaluator(model, t)
+    unknown, preferred = layouts[0][3], layouts[0][4]
+    q = np.array([layout[0] for layout in layouts], dtype=float).reshape(len(members), model.n)
+    p = np.array([ps[r] for r in members], dtype=float).reshape(len(members), -1)
+    subsets, doubtful = _batch_subsets(model, evaluate, unknown, preferred, q, p)
+    found: dict[int, tuple[list[int] | None, list[np.ndarray]]] = {}
+    by_subset: dict[tuple[int, ...], list[int]] = {}
+    for slot, subset in enumerate(subsets):
+        if doubtful[slot]:
+            continue
+        if subset is None:
+            found[members[slot]] = (None, [])
+        else:
+            by_subset.setdefault(tuple(subset), []).append(slot)
+    # a stack of Newton problems holds their Jacobians (problems x m x n): runs are taken a slice at a time
+    per_run = len(_starts(q[0], range(model.m))) * model.m * model.n if len(q) else 1
+    step = max(1, BATCH_NEWTON_CELLS // per_run)
+    pieces = [(subset, slots[i : i + step]) for subset, slots in by_subset.items() for i in range(0, len(slots), step)]
+    for subset, slots in pieces:
+        columns = list(subset)
+        owners, starts = [], []
+        for slot in slots:
+            for start in _starts(q[slot], columns):
+                trial = q[slot].copy()
+                trial[columns] = start
+                owners.append(slot)
+                starts.append(trial)
+        owner = np.array(owners, dtype=np.intp)
+        roots, ok, unsure = _batch_newton(evaluate, np.array(starts), p[owner], columns)
+        unsure |= _tangent(evaluate, roots, p[owner], columns, ok & ~unsure)
+        bad = set(owner[unsure].tolist())
+        per_slot: dict[int, list[np.ndarray]] = {slot: [] for slot in slots if slot not in bad}
+        for k in np.flatnonzero(ok):
+            slot = int(owner[k])
+            if slot in per_slot:
+                per_slot[slot].append(roots[k])
+        distinct: dict[int, list[np.ndarray]] = {}
+        for slot, converged in per_slot.items():
+            first: dict[tuple[float, ...], np.ndarray] = {}
+            for root in converged:  # the first of equal roots, as _roots keeps it (-0.0 equals 0.0 in both)
+                first.setdefault(tuple(root.tolist()), root)
+            distinct[slot] = list(first.values())
+        for slot, merged in _batch_merged(evaluate, distinct, p, q).items():
+            found[members[slot]] = (columns, merged)
+    return found
+
+
+def _batch_residuals(evaluate: _Evaluator, states: list[np.ndarray], p: np.ndarray) -> list[float]:
+    """_residual of each state (p: its parameters' row), in one evaluation."""
+    if not states:
+        return []
+    f = evaluate.constraints(np.array(states), p)
+    finite = np.isfinite(f).all(axis=1)
+    return [float(value) if ok else math.inf for value, ok in zip(np.abs(np.where(finite[:, None], f, 0.0)).max(axis=1, initial=0.0), finite)]
+
+
+def _batch_merged(evaluate: _Evaluator, roots: Mapping[int, list[np.ndarray]], p: np.ndarray, q: np.ndarray) -> dict[int, list[np.ndarray]]:
+    """_merged of each run's roots (runs by their row in p and q), the residuals of all runs evaluated together."""
+    slots = list(roots)
+    flat = [(slot, root) for slot in slots for root in roots[slot]]
+    residual = iter(_batch_residuals(evaluate, [root for _, root in flat], p[[slot for slot, _ in flat]]))
+    plans: dict[int, list[tuple[list[np.ndarray], list[float]]]] = {}
+    means: list[tuple[int, np.ndarray]] = []
+    for slot in slots:
+        found, scale = roots[slot], _scale(q[slot])
+        own = [next(residual) for _ in found]
+        clusters: list[list[int]] = []  # _merged's clustering, on the same distances
+        for index, root in enumerate(found):
+            near = [cluster for cluster in clusters if any(np.abs(root - found[j]).max() <= MERGE_DISTANCE * scale for j in cluster)]
+            clusters = [cluster for cluster in clusters if cluster not in near] + [sorted([index, *(j for cluster in near for j in cluster)])]
+        plans[slot] = []
+        for cluster in sorted(clusters):
+            members = [found[j] for j in cluster]
+            options, values = list(members), [own[j] for j in cluster]
+            if len(members) > 1:
+                options.append(np.mean(members, axis=0))
+                means.append((slot, options[-1]))
+            plans[slot].append((options, values))
+    mean_residuals = iter(_batch_residuals(evaluate, [mean for _, mean in means], p[[slot for slot, _ in means]]))
+    merged: dict[int, list[np.ndarray]] = {}
+    for slot in slots:
+        chosen = []
+        for options, values in plans[slot]:
+            if len(options) > len(values):
+                values = [*values, next(mean_residuals)]
+            chosen.append(options[min(range(len(options)), key=values.__getitem__)])  # the first smallest, as min() takes
+        merged[slot] = chosen
+    return merged
+
+
+class _Evaluator:
+    """The constraints and the Jacobian of many states (rows) at once, with the single-state code's numbers."""
+
+    def __init__(self, model: NumericModel, t: float) -> None:
+        self.model, self.t = model, t
+        code = model.code
+        self.arrays = code is not None and all(_elementwise(code.sources[name]) for name in ("constraints", "jacobian"))
+        structure = model._solver.structure  # where the generated J entries sit in the m x n matrix
+        self.rows, self.cols = structure.j_rows, structure.j_cols
+
+    def _values(self, function: Callable, q: np.ndarray, p: np.ndarray, size: int) -> np.ndarray:
+        """(states, size) outputs; NaN rows where a state's evaluation raised (the single-state code would raise too)."""
+        count = len(q)
+        if self.arrays:
+            with np.errstate(all="ignore"):
+                out = function(self.t, list(np.ascontiguousarray(q.T)), list(np.ascontiguousarray(p.T)))
+                return np.array([np.broadcast_to(np.asarray(v, dtype=float), (count,)) for v in out]).reshape(size, count).T.copy()
+        result = np.full((count, size), np.nan)
+        for k in range(count):
+            try:
+                result[k] = np.asarray(function(self.t, q[k].tolist(), p[k].tolist()), dtype=float).reshape(size)
+            except (ArithmeticError, ValueError, TypeError):
+                pass
+        return result
+
+    def constraints(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """f, (states, m)."""
+        return self._values(self.model.constraints, q, p, self.model.m)
+
+    def jacobian(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """J, (states, m, n)."""
+        entries = self._values(self.model.jacobian, q, p, len(self.rows))
+        matrices = np.zeros((len(q), self.model.m, self.model.n))
+        matrices[:, self.rows, self.cols] = entries
+        return matrices
+
+
+def _elementwise(source: str) -> bool:
+    """Whether generated code computes the same numbers on arrays as on Python floats: no `**` and no `power`
+    or `array` call (Python's float power is C pow, numpy's has fast paths for some exponents); +, -, *, / are
+    IEEE either way and numpy's functions run the same loop on one value as on many."""
+    import ast
+
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Pow) or (isinstance(node, ast.Name) and node.id in ("power", "array")):
+            return False
+    return True
+
+
+def _over_one(values: np.ndarray) -> np.ndarray:
+    """max(1.0, v) elementwise as Python's max takes it (1.0 unless v > 1.0, so NaN gives 1.0)."""
+    return np.where(values > 1.0, values, 1.0)
+
+
+def _batch_subsets(
+    model: NumericModel, evaluate: _Evaluator, unknown: Sequence[int], preferred: Sequence[int], q: np.ndarray, p: np.ndarray,
+) -> tuple[list[list[int] | None], np.ndarray]:
+    """_solvable_subset of every run, and which runs it cannot vouch for (a non-finite Jacobian at a trial point)."""
+    count, m = len(q), model.m
+    rng = np.random.default_rng(20261213)  # the points of _numeric_full_rank: the same draws for every subset
+    blocks, doubtful = [], np.zeros(count, dtype=bool)
+    for _ in range(3):
+        point = q.copy()
+        point[:, list(unknown)] = rng.uniform(-1.3, 1.7, size=len(unknown))
+        matrices = evaluate.jacobian(point, p)
+        doubtful |= ~np.isfinite(matrices).all(axis=(1, 2))
+        blocks.append(matrices)
+    chosen: list[list[int] | None] = [None] * count
+    if len(unknown) < m:
+        return chosen, doubtful
+    ordered = [i for i in preferred if i in unknown] + [i for i in unknown if i not in preferred]
+    open_ = np.flatnonzero(~doubtful)
+    for number, subset in enumerate(itertools.combinations(ordered, m)):
+        if number > 200 or not open_.size:
+            break
+        full = np.zeros(len(open_), dtype=bool)
+        for matrices in blocks:
+            full |= _stacked_full_row_rank(matrices[open_][:, :, list(subset)])
+        for slot in open_[full]:
+            chosen[int(slot)] = list(subset)
+        open_ = open_[~full]
+    return chosen, doubtful
+
+
+def _stacked_full_row_rank(blocks: np.ndarray) -> np.ndarray:
+    """_full_row_rank of each block of a stack of finite blocks."""
+    rows = blocks.shape[1]
+    full = blocks.any(axis=2).all(axis=1)
+    if full.any():
+        picked = blocks[full]
+        values = np.linalg.svd(picked, compute_uv=False)
+        tolerance = 1e-9 * _over_one(np.abs(picked).max(axis=(1, 2)))
+        full[full] = np.count_nonzero(values > tolerance[:, None], axis=-1) == rows
+    return full
+
+
+def _stacked_lstsq(blocks: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.linalg.lstsq(blocks[k], right[k], rcond=None)[0] for every k, and where it failed (LinAlgError)."""
+    rcond = np.finfo(float).eps * max(blocks.shape[1:])
+    try:
+        from numpy.linalg import _umath_linalg  # lstsq's own gufunc: the same LAPACK call per block, stacked
+
+        with np.errstate(call=_raise_linalg, invalid="call", over="ignore", divide="ignore", under="ignore"):
+            solution = _umath_linalg.lstsq(blocks, right[:, :, None], rcond, signature="ddd->ddid")[0][:, :, 0]
+        return solution, np.zeros(len(blocks), dtype=bool)
+    except (ImportError, AttributeError, TypeError, np.linalg.LinAlgError):
+        pass
+    solution, failed = np.zeros((len(blocks), blocks.shape[2])), np.zeros(len(blocks), dtype=bool)
+    for k in range(len(blocks)):
+        try:
+            solution[k] = np.linalg.lstsq(blocks[k], right[k], rcond=None)[0]
+        except np.linalg.LinAlgError:
+            failed[k] = True
+    return solution, failed
+
+
+def _raise_linalg(error: object, flag: object) -> None:
+    raise np.linalg.LinAlgError("least squares did not converge")
+
+
+def _batch_newton(
+    evaluate: _Evaluator, q: np.ndarray, p: np.ndarray, columns: list[int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """_newton from every row of q: the final states, which converged, and which this path cannot vouch for."""
+    q = q.copy()
+    count = len(q)
+    ok, unsure = np.zeros(count, dtype=bool), np.zeros(count, dtype=bool)
+    active, stopped = np.arange(count), []
+    for _ in range(NEWTON_ITERATIONS):
+        if not active.size:
+            break
+        f = evaluate.constraints(q[active], p[active])
+        finite = np.isfinite(f).all(axis=1)
+        unsure[active[~finite]] = True
+        active, f = active[finite], f[finite]
+        scale = _over_one(np.abs(q[active]).max(axis=1, initial=0.0))
+        done = np.abs(f).max(axis=1) <= 1e-14 * scale
+        ok[active[done]] = True
+        active, f, scale = active[~done], f[~done], scale[~done]
+        block = evaluate.jacobian(q[active], p[active])[:, :, columns]
+        finite = np.isfinite(block).all(axis=(1, 2))
+        unsure[active[~finite]] = True
+        active, f, scale, block = active[finite], f[finite], scale[finite], block[finite]
+        step, failed = _stacked_lstsq(block, -f) if active.size else (np.zeros((0, len(columns))), np.zeros(0, dtype=bool))
+        unsure[active[failed]] = True
+        active, step, scale = active[~failed], step[~failed], scale[~failed]
+        moved = q[active]
+        moved[:, columns] += step
+        q[active] = moved
+        small = np.abs(step).max(axis=1) <= 1e-15 * scale
+        stopped.append(active[small])
+        active = active[~small]
+    last = np.concatenate([active, *stopped]).astype(np.intp)
+    if last.size:
+        f = evaluate.constraints(q[last], p[last])
+        finite = np.isfinite(f).all(axis=1)
+        unsure[last[~finite]] = True
+        size = np.abs(np.where(finite[:, None], f, 0.0)).max(axis=1)
+        ok[last[finite & (size <= 1e-11 * _over_one(np.abs(q[last]).max(axis=1)))]] = True
+    return q, ok & ~unsure, unsure
+
+
+def _tangent(evaluate: _Evaluator, roots: np.ndarray, p: np.ndarray, columns: list[int], which: np.ndarray) -> np.ndarray:
+    """Roots where _snapped would act (J[:, columns] nearly singular) or cannot be vouched for (non-finite J)."""
+    result = np.zeros(len(roots), dtype=bool)
+    picked = np.flatnonzero(which)
+    if not picked.size:
+        return result
+    block = evaluate.jacobian(roots[picked], p[picked])[:, :, columns]
+    finite = np.isfinite(block).all(axis=(1, 2))
+    result[picked[~finite]] = True
+    good = picked[finite]
+    if good.size:
+        values = np.linalg.svd(block[finite], compute_uv=False)
+        result[good] = ~(values.min(axis=1) > SNAP_CONDITION * _over_one(values.max(axis=1)))
+    return result
