@@ -22,6 +22,7 @@ from holocon.io.cache import (
     cache_key,
     cached_derive,
     clear_cache,
+    fingerprinted_sources,
     read_entry,
     write_entry,
 )
@@ -205,3 +206,18 @@ def test_a_repeated_cli_derive_skips_the_derivation(tmp_path: Path) -> None:
     cleared = run_cli("cache", "clear", cache=cache)
     assert cleared.returncode == 0 and "removed 1 entry" in cleared.stdout.decode()
     assert cache_info(cache).entries == 0
+
+
+def test_the_code_fingerprint_covers_every_stage_that_shapes_a_result() -> None:
+    """Every module of the stages before rendering is hashed (it once hashed only io/, its own folder); render/ is not."""
+    import holocon
+
+    package = Path(holocon.__file__).resolve().parent
+    hashed = {path.relative_to(package).as_posix() for path in fingerprinted_sources()}
+    for stage in ("io", "symbolic", "numeric", "analysis"):
+        modules = {path.relative_to(package).as_posix() for path in (package / stage).glob("*.py")}
+        assert modules, stage
+        assert modules - {"io/cache.py"} <= hashed, stage
+    assert {"model.py", "io/load.py", "symbolic/derive.py", "numeric/model.py"} <= hashed
+    assert not any(name.startswith("render/") for name in hashed)
+    assert "io/cache.py" not in hashed

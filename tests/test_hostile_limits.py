@@ -57,6 +57,16 @@ def _without_description(text: str) -> str:
     return head + rest.split("coordinates:")[0].split("\n", 4)[-1] + "coordinates:" + rest.split("coordinates:", 1)[1]
 
 
+BROKEN_TAIL = "broken: [\n"  # invalid YAML at the end of a file: reported only by a reader that gets there
+
+
+def test_the_broken_tail_is_reported_when_it_is_reached() -> None:
+    """The control for the tests below that end their files in BROKEN_TAIL: read to the end, it is an error."""
+    error = _refusal(_shapes(3) + BROKEN_TAIL)
+    assert error.message.startswith("invalid YAML: ")
+    assert error.position.line == len((_shapes(3) + BROKEN_TAIL).splitlines()) + 1
+
+
 def _shapes(n: int) -> str:
     return PENDULUM + DRAW + "  - rod: [p, b]\n" * n
 
@@ -211,13 +221,15 @@ def _run(*args: str, cwd: Path, timeout: float = 20) -> subprocess.CompletedProc
 
 @pytest.mark.slow
 def test_100000_levels_of_nesting_are_refused_quickly(tmp_path: Path) -> None:
-    """The issue's case: `check` used to take over a minute; now the scanner stops at level 21."""
+    """The issue's case: `check` used to take over a minute; now the scanner stops at level 21.
+
+    The file ends in broken YAML: a reader that went on past level 21 would report that instead, so the refusal
+    shows that nothing after the 21st bracket was read (a deterministic stand-in for "quickly").
+    """
     path = tmp_path / "deep.yaml"
-    path.write_text(PENDULUM + "extra: " + "[" * 100_000 + "]" * 100_000 + "\n")
-    start = time.monotonic()
+    path.write_text(PENDULUM + "extra: " + "[" * 100_000 + "]" * 100_000 + "\n" + BROKEN_TAIL)
     with pytest.raises(SystemFileError, match=r"nested more than 20 levels deep \(limit 20\)"):
         load_system(path)
-    assert time.monotonic() - start < 1  # in process: well under a second
     result = _run("check", str(path), cwd=tmp_path)
     assert result.returncode == 1
     assert result.stdout == ""
@@ -245,11 +257,9 @@ def test_1500_levels_with_animate_are_refused_without_traceback(tmp_path: Path, 
 def test_14000_shapes_are_refused_quickly(tmp_path: Path) -> None:
     """The issue's case (minutes before): refused at shape 201, while the YAML is still being read."""
     path = tmp_path / "shapes.yaml"
-    path.write_text(_shapes(14_000))
-    start = time.monotonic()
+    path.write_text(_shapes(14_000) + BROKEN_TAIL)  # as above: the broken end is never reached
     with pytest.raises(SystemFileError) as caught:
         load_system(path)
-    assert time.monotonic() - start < 1
     assert caught.value.message == "more than 200 shapes in 'draw' (limit 200)"
     assert (caught.value.position.line, caught.value.position.column) == (_line_of(path.read_text(), "  - rod:") + 200, 5)
     result = _run("check", str(path), cwd=tmp_path)

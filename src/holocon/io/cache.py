@@ -54,7 +54,7 @@ ENTRY_SUFFIX = ".entry"
 ENV_DIR = "HOLOCON_CACHE_DIR"
 ENV_LOG = "HOLOCON_CACHE_LOG"
 MAX_HEADER = 512
-NOT_IN_DERIVATION = ("render/", "cache.py", "budget.py", "__main__.py")  # output and plumbing only
+NOT_IN_DERIVATION = ("render/", "io/cache.py", "budget.py", "__main__.py")  # output and plumbing only
 
 
 class UnfaithfulEntry(Exception):
@@ -82,15 +82,19 @@ def cache_dir(environ: Mapping[str, str] | None = None) -> Path:
     return base / "holocon"
 
 
+def fingerprinted_sources() -> tuple[Path, ...]:
+    """holocon's library sources that a cached result depends on (the whole package but output and plumbing)."""
+    package = Path(__file__).resolve().parent.parent  # holocon/, not this module's io/ folder
+    # A deny-list rather than an allow-list: a module added later counts until it is known not to matter.
+    return tuple(path for path in sorted(package.rglob("*.py")) if not path.relative_to(package).as_posix().startswith(NOT_IN_DERIVATION))
+
+
 @functools.lru_cache(maxsize=1)
 def code_fingerprint() -> str:
     """sha256 over holocon's library sources: a development edit to the engine invalidates old entries."""
-    package = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
-    # A deny-list rather than an allow-list: a module added later counts until it is known not to matter.
-    for path in sorted(package.rglob("*.py")):
-        if path.relative_to(package).as_posix().startswith(NOT_IN_DERIVATION):
-            continue
+    for path in fingerprinted_sources():
         digest.update(path.relative_to(package).as_posix().encode() + b"\0")
         digest.update(path.read_bytes() + b"\0")
     return digest.hexdigest()
