@@ -42,6 +42,12 @@ EXIT_STATUS_HELP = (
 )
 
 
+
+def summary_help(name: str, limit: int) -> str:
+    """A command's listed help from SUMMARIES, shortened as click shortens a loaded command's own help."""
+    # click's public way to shorten a help text (click.utils.make_default_short_help is deprecated in click 8.4)
+    return click.Command(name, help=SUMMARIES[name]).get_short_help_str(limit)
+
 class LazyGroup(click.Group):
     """A group whose commands' modules are imported when a command is looked up, not at start-up (click's lazy group).
 
@@ -81,7 +87,7 @@ class LazyGroup(click.Group):
                     continue
                 rows.append((name, self.commands[name].get_short_help_str(limit)))
             else:
-                rows.append((name, click.utils.make_default_short_help(SUMMARIES[name], limit)))
+                rows.append((name, summary_help(name, limit)))
         with formatter.section("Commands"):
             formatter.write_dl(rows)
 

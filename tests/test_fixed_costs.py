@@ -7,7 +7,7 @@ import sys
 
 import click
 import pytest
-from holocon.cli.app import COMMANDS, SUMMARIES, main
+from holocon.cli.app import COMMANDS, SUMMARIES, main, summary_help
 
 from holocon.io.load import load_system
 from holocon.symbolic.abbreviate import _fraction, abbreviate, derivation_results, rewriting, shared_fractions
@@ -52,7 +52,7 @@ def test_summaries_are_the_commands_own_first_paragraphs() -> None:
         command = main.get_command(context, name)
         assert command is not None and not command.hidden
         for limit in (20, 45, 70, 200):
-            assert click.utils.make_default_short_help(SUMMARIES[name], limit) == command.get_short_help_str(limit), name
+            assert summary_help(name, limit) == command.get_short_help_str(limit), name
 
 
 @pytest.mark.parametrize("width", [50, 80, 120])
