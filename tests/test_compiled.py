@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("numba", reason="the compiled engine needs numba (pip install '.[fast]'); .ci/run installs it")
 pytestmark = pytest.mark.slow  # the integrator compiles once per process (a few s of CPU), then about 1 s per system
 
-from conftest import SYSTEMS_DIR
+from conftest import SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
 
 from holocon.analysis.sweep import Engine, Settings, execute, make_plan, prepare
 from holocon.errors import UsageError
@@ -188,3 +188,19 @@ def test_the_straight_line_elimination_is_the_loops_bit_for_bit(prepared):
     ours, theirs = integrate_batch_compiled(compiled, batch, TIMES), integrate_batch_compiled(loops, batch, TIMES)
     for name in ("q", "qd", "multipliers", "position_residual", "evaluations"):
         assert getattr(ours, name).tobytes() == getattr(theirs, name).tobytes()
+
+
+@pytest.mark.parametrize("path", SYSTEM_FILES, ids=SYSTEM_IDS)
+def test_every_shipped_system_agrees_with_the_dop853_engine(path):
+    """Issue 25's check on every shipped file, from its initial state at three mu: 1e-8, the same messages."""
+    prepared = prepare(load_system(path), use_cache=False, numeric="compiled")
+    batch = _batch(prepared, [0.0, 0.1, 0.3])
+    reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints)
+    result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
+    assert (reference.reached == len(TIMES)).all()  # every run moves through the whole interval: the check is not empty
+    assert result.messages == reference.messages
+    assert (result.reached == reference.reached).all()
+    for ours, theirs in ((result.q, reference.q), (result.qd, reference.qd), (result.multipliers, reference.multipliers)):
+        finite = np.isfinite(theirs)
+        assert (np.isfinite(ours) == finite).all()
+        assert np.all(np.abs(ours[finite] - theirs[finite]) <= 1e-8 * np.maximum(1.0, np.abs(theirs[finite])))
