@@ -275,18 +275,23 @@ def _residual(model: NumericModel, t: float, q: np.ndarray, p: np.ndarray) -> fl
     return float(np.abs(f).max(initial=0.0)) if np.all(np.isfinite(f)) else math.inf
 
 
+def _clusters(roots: Sequence[np.ndarray], scale: float) -> list[list[int]]:
+    """The roots' indices grouped where they lie closer than MERGE_DISTANCE (transitively), clusters in sorted order."""
+    clusters: list[list[int]] = []  # indices into roots, in the order they were found
+    for index, root in enumerate(roots):
+        near = [cluster for cluster in clusters if any(np.abs(root - roots[j]).max() <= MERGE_DISTANCE * scale for j in cluster)]
+        clusters = [cluster for cluster in clusters if cluster not in near] + [sorted([index, *(j for cluster in near for j in cluster)])]
+    return sorted(clusters)
+
+
 def _merged(model: NumericModel, t: float, roots: list[np.ndarray], p: np.ndarray, scale: float) -> list[np.ndarray]:
     """One root for each cluster of roots closer than MERGE_DISTANCE: the member or the mean that fits best.
 
     Where the constraints are tangent (x = l on a pendulum: y**2 = 0) Newton stops about sqrt(eps) from the
     double root, on either side; their mean is the root itself (y = 0 exactly), not two roots to choose from.
     """
-    clusters: list[list[int]] = []  # indices into roots, in the order they were found
-    for index, root in enumerate(roots):
-        near = [cluster for cluster in clusters if any(np.abs(root - roots[j]).max() <= MERGE_DISTANCE * scale for j in cluster)]
-        clusters = [cluster for cluster in clusters if cluster not in near] + [sorted([index, *(j for cluster in near for j in cluster)])]
     chosen = []
-    for cluster in sorted(clusters):
+    for cluster in _clusters(roots, scale):
         members = [roots[j] for j in cluster]
         options = [*members, np.mean(members, axis=0)] if len(members) > 1 else members
         chosen.append(min(options, key=lambda q: _residual(model, t, q, p)))
@@ -688,12 +693,8 @@ def _batch_merged(evaluate: _Evaluator, roots: Mapping[int, list[np.ndarray]], p
     for slot in slots:
         found, scale = roots[slot], _scale(q[slot])
         own = [next(residual) for _ in found]
-        clusters: list[list[int]] = []  # _merged's clustering, on the same distances
-        for index, root in enumerate(found):
-            near = [cluster for cluster in clusters if any(np.abs(root - found[j]).max() <= MERGE_DISTANCE * scale for j in cluster)]
-            clusters = [cluster for cluster in clusters if cluster not in near] + [sorted([index, *(j for cluster in near for j in cluster)])]
         plans[slot] = []
-        for cluster in sorted(clusters):
+        for cluster in _clusters(found, scale):
             members = [found[j] for j in cluster]
             options, values = list(members), [own[j] for j in cluster]
             if len(members) > 1:
