@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import sys
@@ -94,3 +95,14 @@ def test_a_cached_derivation_prints_the_reduced_energies_as_a_fresh_one(tmp_path
     assert fresh.returncode == first.returncode == again.returncode == 0, fresh.stderr
     assert fresh.stdout == first.stdout == again.stdout
     assert "T = dot(th1)**2*l1**2*(m1 + m2 + m3)/2" in again.stdout
+
+
+def test_the_form_note_reads_the_estimate_derive_measured() -> None:
+    """derive() stores its size estimate; the note built from it is the one measured again from the matrices."""
+    derivation = derive(load_system(SYSTEMS_DIR / "four-bar.yaml"))
+    assert derivation.form == "mass_matrix" and derivation.explicit_terms is not None
+    assert implicit_reason(derivation) == implicit_reason(dataclasses.replace(derivation, explicit_terms=None))
+    requested = derive(load_system(SYSTEMS_DIR / "pendulum.yaml"), explicit=False)
+    assert requested.explicit_terms is not None
+    assert implicit_reason(requested).endswith("mass-matrix form requested")
+    assert implicit_reason(requested) == implicit_reason(dataclasses.replace(requested, explicit_terms=None))

@@ -169,6 +169,7 @@ class Derivation:
     constraint_bias: tuple[sympy.Expr, ...] = ()  # c_k = d^2 f_k/dt^2 at qdd = 0
     solve_budget: float | None = None  # the CPU seconds an exact solve ran past (the form is then "mass_matrix"), else None
     explicit_operations: int | None = None  # the solved form's size that made derive keep the mass-matrix form, else None
+    explicit_terms: int | None = None  # explicit_estimate of the exact solve where derive measured it (the form note reads it)
     # results written through the file's definitions where shorter (holocon.symbolic.abbreviate), keyed
     # "accelerations.q", "multipliers.lambda_k", "constraint_forces.q", "mu_zero.accelerations.q", ...; the
     # fields above keep the expanded forms

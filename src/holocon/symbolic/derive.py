@@ -101,14 +101,15 @@ def _forcing(system: System, kin: Kinematics, equations_e: Sequence[sympy.Expr])
 
 def implicit_reason(derivation: Derivation) -> str:
     """Why a derivation is in the mass-matrix form: the estimate above its bound, or a request."""
-    system = derivation.system
-    kin = Kinematics.of(system)
-    manifold = Manifold(derivation.independent, dict(derivation.dependent_velocities), {}, ())
-    dependent = dependent_columns(manifold, kin)
-    estimate = explicit_estimate(
-        derivation.mass_matrix, derivation.forcing, derivation.constraint_jacobian, derivation.constraint_bias, dependent,
-    )
-    route = "the reduced equations" if dependent is not None else "the linear system"
+    route = "the reduced equations" if derivation.dependent_velocities else "the linear system"
+    estimate = derivation.explicit_terms
+    if estimate is None:  # a record built outside derive()
+        kin = Kinematics.of(derivation.system)
+        manifold = Manifold(derivation.independent, dict(derivation.dependent_velocities), {}, ())
+        estimate = explicit_estimate(
+            derivation.mass_matrix, derivation.forcing, derivation.constraint_jacobian, derivation.constraint_bias,
+            dependent_columns(manifold, kin),
+        )
     if derivation.explicit_operations is not None:
         return (
             f"the exact solve of {route} gives accelerations and multipliers of at least {derivation.explicit_operations:,} operations,"
@@ -188,9 +189,9 @@ def derive(
         # half is built once, for the estimate and the solve
         if explicit is not False and dependent is not None and jacobian.rows:
             linear = dataclasses.replace(linear, reduced=reduced_solve(mass0, forcing, jacobian, sympy.Matrix(linear.constraint_bias), dependent))
-        within_bound = explicit is not False and explicit_estimate(
-            mass0, forcing, jacobian, linear.constraint_bias, dependent, linear.reduced,
-        ) <= EXPLICIT_MAX_TERMS
+        # measured even where the mass-matrix form is requested: its note gives the estimate
+        estimate = explicit_estimate(mass0, forcing, jacobian, linear.constraint_bias, dependent, linear.reduced)
+        within_bound = explicit is not False and estimate <= EXPLICIT_MAX_TERMS
     forced = explicit is True
     if explicit is None:
         explicit = within_bound
@@ -205,8 +206,7 @@ def derive(
         else:
             solution = solved
     derivation = _assemble(system, kin, linear, equations_e, multiplier_symbols, momenta0, solution, agrees, explicit, ran_past)
-    if too_long is not None:
-        derivation = dataclasses.replace(derivation, explicit_operations=too_long)
+    derivation = dataclasses.replace(derivation, explicit_operations=too_long, explicit_terms=estimate)
     with timed(profile, "simplify"):
         derivation = _abbreviated(derivation, pool)
     if profile is not None and pool.exhausted:
@@ -458,5 +458,6 @@ def with_mu(derivation: Derivation, mu: float) -> Derivation:
         constraint_bias=derivation.constraint_bias,
         solve_budget=derivation.solve_budget,
         explicit_operations=derivation.explicit_operations,
+        explicit_terms=derivation.explicit_terms,
         abbreviated=frozen_mapping({key: put(value) for key, value in derivation.abbreviated.items()}),
     )
