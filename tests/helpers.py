@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
-from collections.abc import Callable, Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,17 @@ def run_holocon(
         [sys.executable, "-m", "holocon", *args], input=stdin, capture_output=True, text=text, cwd=cwd, env=environment,
         timeout=timeout, check=False,
     )
+
+
+@contextlib.contextmanager
+def working_directory(path: Path) -> Iterator[Path]:
+    """Run the block in `path` (for CliRunner tests that write relative files; click 8.4 deprecates isolated_filesystem)."""
+    before = Path.cwd()
+    os.chdir(path)
+    try:
+        yield path
+    finally:
+        os.chdir(before)
 
 
 def run_python(code: str, *, cwd: Path | str | None = REPO, env: Mapping[str, str] | None = None,

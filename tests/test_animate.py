@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import PENDULUM_TEXT, SYSTEMS_DIR
-from helpers import run_holocon
+from helpers import run_holocon, working_directory
 from holocon.cli import main
 from PIL import Image
 
@@ -154,7 +154,7 @@ def _close(pixel: tuple[int, ...], colour: tuple[int, int, int]) -> bool:
 @pytest.mark.slow
 def test_speed_sets_the_frames_and_a_rounded_speed_is_noted(tmp_path: Path) -> None:
     runner = CliRunner()
-    with runner.isolated_filesystem(temp_dir=tmp_path):
+    with working_directory(tmp_path):
         result = runner.invoke(main, ["solve", "pendulum", "--animate", "fast.gif", "--t-end", "2", "--speed", "4", "--no-cache"])
         assert result.exit_code == 0, result.output
         assert Image.open("fast.gif").n_frames == 13  # 2 s at 4x: 12.5 intervals of 40 ms, rounded to 12
@@ -173,7 +173,7 @@ def test_speed_sets_the_frames_and_a_rounded_speed_is_noted(tmp_path: Path) -> N
 )
 def test_animate_usage_errors_exit_2_and_write_nothing(tmp_path: Path, args: list[str], message: str) -> None:
     runner = CliRunner()
-    with runner.isolated_filesystem(temp_dir=tmp_path) as folder:
+    with working_directory(tmp_path) as folder:
         Path("f.yaml").write_text(PENDULUM_TEXT)
         result = runner.invoke(main, ["solve", *args, "--no-cache"])
         assert result.exit_code == 2, result.output
@@ -191,7 +191,7 @@ def test_animate_usage_errors_exit_2_and_write_nothing(tmp_path: Path, args: lis
 )
 def test_what_is_not_finite_fails_at_its_position_and_writes_nothing(tmp_path: Path, draw: str, message: str) -> None:
     runner = CliRunner()
-    with runner.isolated_filesystem(temp_dir=tmp_path) as folder:
+    with working_directory(tmp_path) as folder:
         Path("f.yaml").write_text(PENDULUM_TEXT + draw)
         result = runner.invoke(main, ["solve", "f.yaml", "--animate", "out.gif", "--no-cache", "-q"])
         assert result.exit_code == 1, result.output
@@ -202,7 +202,7 @@ def test_what_is_not_finite_fails_at_its_position_and_writes_nothing(tmp_path: P
 @pytest.mark.slow
 def test_several_files_get_one_gif_each(tmp_path: Path) -> None:
     runner = CliRunner()
-    with runner.isolated_filesystem(temp_dir=tmp_path) as folder:
+    with working_directory(tmp_path) as folder:
         result = runner.invoke(main, ["solve", "pendulum", "disk", "--animate", "out.gif", "--t-end", "0.2", "--no-cache", "-q", "-f", "csv"])
         assert result.exit_code == 0, result.output
         written = sorted(path.name for path in Path(folder).iterdir())

@@ -8,9 +8,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 from helpers import invoke as invoke_cli
-from helpers import run_holocon
+from helpers import run_holocon, working_directory
 
 
 def holocon(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -121,7 +120,7 @@ def test_latex_standalone_compiles(tmp_path):
 
 
 @pytest.mark.slow
-def test_every_linearize_json_key_is_in_the_reference():
+def test_every_linearize_json_key_is_in_the_reference(tmp_path: Path) -> None:
     import re
 
     from holocon.io.load import load_system
@@ -131,7 +130,7 @@ def test_every_linearize_json_key_is_in_the_reference():
     for args in (["pendulum"], ["spinning-hoop"], ["shaken-pendulum", "--floquet", "--about", "x=0", "--about", "y=0.55"],
                  ["shaken-pendulum", "--floquet", "--about", "x=0", "--about", "y=0.55", "--sweep-param", "nu=90:100:2",
                   "--plot", "unused.png"]):
-        with CliRunner().isolated_filesystem():
+        with working_directory(tmp_path):
             result = invoke("linearize", *args, "--format", "json")
             assert result.exit_code == 0, result.output
         keys |= _document_keys(json.loads(result.stdout), _data_names(load_system(args[0])), set())

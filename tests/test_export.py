@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import REPO, run_holocon
+from helpers import REPO, run_holocon, working_directory
 
 from holocon.errors import EXIT_USAGE
 from holocon.io.cache import cached_derive
@@ -435,7 +435,7 @@ def test_the_c_header_never_overwrites_a_file_holocon_did_not_write(tmp_path: Pa
     from holocon.cli import main
 
     runner = CliRunner()
-    with runner.isolated_filesystem(temp_dir=tmp_path) as folder:
+    with working_directory(tmp_path) as folder:
         Path("model.h").write_text("/* my own header */\n")
         refused = runner.invoke(main, ["export", "caldirola-kanai", "--lang", "c", "-o", "model.c"])
         assert refused.exit_code == EXIT_USAGE, refused.output
