@@ -11,7 +11,7 @@ import bisect
 import keyword
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
 from functools import cached_property
 from importlib import resources
@@ -455,8 +455,9 @@ class _Reader:
         self.names: dict[str, sympy.Expr] = {}
         self.kinds: dict[str, str] = {}
         self.declared: dict[str, SourcePosition | None] = {}
-        self.velocities: dict[str, sympy.Expr] = {}
-        self.accelerations: dict[str, sympy.Expr] = {}
+        self.velocities: dict[str, sympy.Expr] = {}  # the coordinates' dot(q)
+        self.accelerations: dict[str, sympy.Expr] = {}  # the coordinates' ddot(q)
+        self.rates: _Rates | None = None  # the definitions' dot() and ddot(), set by _read_definitions
         self.units: dict[str, Unit] = {}  # name -> its declared unit (`unit:` of a parameter, the `units:` mapping)
         self.unit_nodes: dict[str, yaml.Node] = {}  # name -> the node that declared its unit
         self.mu_unit: tuple[Unit, yaml.Node] | None = None  # the unit `mu: {value, unit}` was given in
@@ -475,7 +476,13 @@ class _Reader:
         return default if node is None or _is_null(node) else _scalar(node, self.context, f"'{key}'")
 
     def namespace(self) -> Namespace:
-        return Namespace(dict(self.names), dict(self.velocities), dict(self.accelerations), dict(self.kinds))
+        if self.rates is None:
+            return Namespace(dict(self.names), dict(self.velocities), dict(self.accelerations), dict(self.kinds))
+        defined = tuple(self.rates.values)  # those read so far: a definition may not use a later one's rate
+        return Namespace(
+            dict(self.names), _RateView(self.velocities, self.rates, 1, defined),
+            _RateView(self.accelerations, self.rates, 2, defined), dict(self.kinds),
+        )
 
     def declare(self, name: str, node: yaml.Node, kind: str, reserved: set[str]) -> None:
         context = self.context
@@ -827,6 +834,52 @@ def _unit_fields(
     return check_units(reader, time_name, coordinates, parameters, definitions)
 
 
+class _Rates:
+    """The definitions' rates dot(d) and ddot(d), each differentiated when an expression first uses it.
+
+    Most are never used (a rotating frame's u, v, the crank pin's xp, yp inside other definitions): sympy.diff of
+    each definition, twice, was most of loading a file with definitions.
+    """
+
+    def __init__(self, derivative: Callable[[sympy.Expr], sympy.Expr]) -> None:
+        self.derivative = derivative
+        self.values: dict[str, sympy.Expr] = {}  # name -> the definition's expression, in reading order
+        self.known: dict[tuple[str, int], sympy.Expr] = {}  # (name, order) -> its rate, once computed
+
+    def rate(self, name: str, order: int) -> sympy.Expr:
+        """d/dt (order 1) or d^2/dt^2 (order 2) of one definition along the motion."""
+        key = (name, order)
+        if key not in self.known:
+            inner = self.values[name] if order == 1 else self.rate(name, order - 1)
+            self.known[key] = self.derivative(inner)
+        return self.known[key]
+
+
+class _RateView(Mapping[str, sympy.Expr]):
+    """A namespace's dot() (order 1) or ddot() (order 2) table: the coordinates' symbols, then the definitions' rates."""
+
+    def __init__(self, coordinates: Mapping[str, sympy.Expr], rates: _Rates, order: int, defined: tuple[str, ...]) -> None:
+        self.coordinates, self.rates, self.order = dict(coordinates), rates, order
+        self.defined = frozenset(defined)
+        self.names = (*self.coordinates, *(name for name in defined if name not in self.coordinates))
+
+    def __getitem__(self, name: str) -> sympy.Expr:
+        if name in self.coordinates:
+            return self.coordinates[name]
+        if name in self.defined:
+            return self.rates.rate(name, self.order)
+        raise KeyError(name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.coordinates or name in self.defined
+
+
 def _read_definitions(
     reader: _Reader, reserved: set[str], derivative: Callable[[sympy.Expr], sympy.Expr]
 ) -> tuple[tuple[str, sympy.Expr], ...]:
@@ -834,6 +887,7 @@ def _read_definitions(
     node = reader.node("definitions")
     if node is None or _is_null(node):
         return ()
+    reader.rates = _Rates(derivative)
     items = _items(node, context, "'definitions'")
     later = {name for name, _, _ in items}
     definitions = []
@@ -865,8 +919,7 @@ def _read_definitions(
                 "definitions are substituted where they are used: build it from fewer or smaller ones",
             )
         reader.names[name] = value
-        reader.velocities[name] = derivative(value)
-        reader.accelerations[name] = derivative(reader.velocities[name])
+        reader.rates.values[name] = value
         definitions.append((name, value))
     return tuple(definitions)
 

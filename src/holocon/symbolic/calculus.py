@@ -49,8 +49,16 @@ def second_derivative_at_rest(
     velocity = dict(zip(coordinates, velocities))
     moving = set(coordinates) | {time}
     zero = sympy.Integer(0)
+    # a subtree that recurs (sin(w*t) in a rotating frame's u and v) and a function's own derivatives are formed once
+    known: dict[sympy.Expr, tuple[sympy.Expr, sympy.Expr, sympy.Expr] | None] = {}
+    outer_derivatives: dict[type, tuple[sympy.Dummy, sympy.Expr, sympy.Expr]] = {}
 
     def jet(node: sympy.Expr) -> tuple[sympy.Expr, sympy.Expr, sympy.Expr] | None:
+        if node not in known:
+            known[node] = carried(node)
+        return known[node]
+
+    def carried(node: sympy.Expr) -> tuple[sympy.Expr, sympy.Expr, sympy.Expr] | None:
         if node in velocity:
             return node, velocity[node], zero
         if node == time:
@@ -71,10 +79,12 @@ def second_derivative_at_rest(
             (u, u1, u2), n = parts[0], node.exp
             return node, n * u ** (n - 1) * u1, n * u ** (n - 1) * u2 + n * (n - 1) * u ** (n - 2) * u1**2
         if isinstance(node, sympy.Function) and len(node.args) == 1:
-            (u, u1, u2), x = parts[0], sympy.Dummy("x")
-            outer = node.func(x)
-            slope = sympy.diff(outer, x)
-            curvature = sympy.diff(slope, x)
+            u, u1, u2 = parts[0]
+            if node.func not in outer_derivatives:
+                x = sympy.Dummy("x")
+                slope = sympy.diff(node.func(x), x)
+                outer_derivatives[node.func] = (x, slope, sympy.diff(slope, x))
+            x, slope, curvature = outer_derivatives[node.func]
             return node, slope.xreplace({x: u}) * u1, curvature.xreplace({x: u}) * u1**2 + slope.xreplace({x: u}) * u2
         return None
 

@@ -47,7 +47,7 @@ from holocon.io.expr import exact_number
 from holocon.io.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 from holocon.symbolic.abbreviate import with_abbreviations
-from holocon.symbolic.calculus import derivative_matrix, operation_count
+from holocon.symbolic.calculus import derivative_matrix, operation_count, second_derivative_at_rest
 from holocon.symbolic.kinematics import (  # noqa: F401  (re-exported)
     Kinematics,
     Reduction,
@@ -283,14 +283,22 @@ class _Solution:
 
 
 def _constraint_bias(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> sympy.Matrix:
-    """c_k = d/dt(J_k qd + df_k/dt) at qdd = 0, from the small Jacobian entries rather than f_k itself."""
+    """c_k = d^2 f_k/dt^2 at qdd = 0: carried up f_k's tree (second_derivative_at_rest), else d/dt(J_k qd + df_k/dt).
+
+    sympy.diff of the Jacobian entries asks the assumptions system about every power of every node (most of the
+    rotating ellipse's equations step). Both give one polynomial in the velocities (the derivation stores it
+    expanded), and the solve converts c into its field: the results are the same.
+    """
     n, t = len(kin.q), kin.time
     if not system.constraints:
         return sympy.zeros(0, 1)
-    return sympy.Matrix([
-        sum((kin.d_dt_at_rest(jacobian[k, i]) * kin.qd[i] for i in range(n) if jacobian[k, i] != 0), kin.d_dt_at_rest(sympy.diff(f, t)))
-        for k, f in enumerate(system.constraints)
-    ])
+    rows = []
+    for k, f in enumerate(system.constraints):
+        carried = second_derivative_at_rest(f, t, kin.q, kin.qd)
+        rows.append(carried if carried is not None else sum(
+            (kin.d_dt_at_rest(jacobian[k, i]) * kin.qd[i] for i in range(n) if jacobian[k, i] != 0), kin.d_dt_at_rest(sympy.diff(f, t)),
+        ))
+    return sympy.Matrix(rows)
 
 
 def _equations_over_growth(
