@@ -99,3 +99,34 @@ def test_a_stored_group_is_checked_before_it_is_used(chain: tuple, change: str) 
         data["sources"][f"{REPEATED_PREFIX}1"] = data["sources"][f"{REPEATED_PREFIX}0"]
     with pytest.raises(ValueError):
         NumericCode.from_json(json.dumps(data))
+
+
+def test_an_entrys_constant_added_after_its_terms_gives_the_numbers_of_the_constant_as_a_last_term(chain: tuple) -> None:
+    """The affine entries equal a bincount with each constant as a last term times 1 (the previous form) bit for bit."""
+    _, model, p = chain
+    split = model.code.linear
+    rng = np.random.default_rng(3)
+    for mu in (0.0, 0.4):
+        parameters = (p * rng.uniform(0.5, 1.5, p.shape)).tolist()
+        coefficients = np.asarray(model.linear(mu, parameters)[:-1], dtype=float)  # the terms' factors, then the constants
+        count = len(split.positions)
+        rows = np.concatenate([np.array(split.rows, dtype=np.intp), np.arange(count)])
+        evaluate = model.evaluator(mu, parameters)
+        for t, y in zip(rng.uniform(0, 5, 3), rng.standard_normal((3, 2 * model.n))):
+            leaves = np.concatenate([y[list(split.columns)], np.ones(count)])
+            expected = np.bincount(rows, coefficients * leaves, minlength=count)
+            assert np.array_equal(evaluate(float(t), y)[list(split.positions)], expected)
+
+
+def test_a_right_hand_side_written_into_a_row_is_the_returned_one(chain: tuple) -> None:
+    """The linear solve's qdd written into a given array (a stepper's row) equals the one it returns otherwise, exactly."""
+    _, model, p = chain
+    rng = np.random.default_rng(4)
+    evaluate = model.evaluator(0.2, p.tolist())
+    for y in rng.standard_normal((3, 2 * model.n)):
+        values = evaluate(0.3, y)
+        qdd, multipliers = model._solver.solve(values)
+        row = np.full(2 * model.n, np.nan)
+        written, again = model._solver.solve(values, row[model.n :])
+        assert written.base is row and np.array_equal(row[model.n :], qdd) and np.array_equal(again, multipliers)
+        assert np.isnan(row[: model.n]).all()

@@ -112,9 +112,11 @@ def single_threaded_blas() -> contextlib.AbstractContextManager:
 
 
 def _solver_class(name: str) -> type:
-    from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+    from scipy.integrate import BDF, LSODA, RK23, RK45, Radau
 
-    return {"DOP853": DOP853, "RK45": RK45, "RK23": RK23, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}[name]
+    from holocon.numeric.stepper import LeanDOP853  # scipy's DOP853, its steps with fewer calls (the same numbers)
+
+    return {"DOP853": LeanDOP853, "RK45": RK45, "RK23": RK23, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}[name]
 
 
 def _spectral_radius(rhs: Callable[[float, np.ndarray], np.ndarray], t: float, y: np.ndarray, f0: np.ndarray) -> float:
@@ -188,10 +190,10 @@ class _Drift:
 class _RightHandSide:
     """d(q, qd)/dt for the solver; counts its evaluations and keeps the latest (FSAL methods reuse it for residuals)."""
 
-    __slots__ = ("evaluations", "last_t", "last_values", "last_y", "n", "solve_values", "values", "zeros")
+    __slots__ = ("evaluations", "last_t", "last_values", "last_y", "n", "size", "solve_values", "values", "zeros")
 
     def __init__(self, model: NumericModel, values: Callable[[float, np.ndarray], Any]) -> None:
-        self.n = model.n
+        self.n, self.size = model.n, 2 * model.n
         self.values = values  # the dynamics evaluator for the run's mu and parameters
         self.solve_values = model._solver.solve
         self.zeros = np.zeros(model.n)
@@ -200,14 +202,18 @@ class _RightHandSide:
         self.last_y: np.ndarray | None = None
         self.last_values: Any = None
 
-    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+    def __call__(self, t: float, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """d(q, qd)/dt at (t, y), written into `out` when given (a stage row of the stepper: no copy) and returned."""
         self.evaluations += 1
         try:
             values = self.values(t, y)
         except (ZeroDivisionError, OverflowError) as error:
             raise _not_evaluable(t, error) from None
+        n = self.n
+        result = np.empty(self.size) if out is None else out
+        result[:n] = y[n:]
         try:
-            qdd, _ = self.solve_values(values)
+            qdd, _ = self.solve_values(values, result[n:])
         except np.linalg.LinAlgError:
             raise _IntegrationFailure(t, "the equations of motion are singular here (the augmented matrix [M -J^T; J 0] cannot be inverted)") from None
         # qdd . 0 is 0 exactly when every entry is finite and NaN otherwise: one call instead of isfinite and all
@@ -215,7 +221,7 @@ class _RightHandSide:
         if not math.isfinite(qdd.dot(self.zeros)):
             raise _IntegrationFailure(t, "the accelerations are not finite (a singular or overflowing expression)")
         self.last_t, self.last_y, self.last_values = t, y, values
-        return np.concatenate((y[self.n:], qdd))
+        return result
 
 
 def _residuals(run: _Run, rhs: _RightHandSide, t: float, y: np.ndarray) -> tuple[float, float]:
@@ -281,6 +287,8 @@ def _start(run: _Run, method: str, rhs: _RightHandSide, t: float, y: np.ndarray,
         # calls and returns a new float array of y's shape, so the Runge-Kutta steps call it directly (the same
         # numbers, two Python calls fewer per evaluation). Stiff methods keep the wrapper they were built with.
         solver.fun = rhs
+        if hasattr(solver, "fills_rows"):  # holocon's DOP853: rhs writes each inner stage straight into its row of K
+            solver.fills_rows = True
     return solver
 
 

@@ -521,6 +521,7 @@ MAX_REPEATED_GROUPS = 64  # bounds the sources a cached entry may hold
 # took 13.0 against 11.9 us, with 158 (20-chain) 18.5 against 22.2, with 318 (40-chain) 27 against 40 and with
 # 798 (100-chain) 58 against 107 us: the break-even is near 100 entries.
 LINEAR_SPLIT_MIN_ENTRIES = 120
+FEW_ENTRIES = 8  # generated entries beside the split's up to which the evaluation sets them one by one
 
 
 @dataclass(frozen=True)
@@ -956,8 +957,8 @@ class _Solver:
         s = self.structure
         return np.bincount(s.j_rows, values[self.j_start : self.count] * vector[s.j_cols], minlength=self.m)
 
-    def solve(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """qdd and Lambda from one dynamics output (a float array)."""
+    def solve(self, values: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """qdd and Lambda from one dynamics output (a float array); qdd written into `out` when given (and returned)."""
         n, m, count = self.n, self.m, self.count
         s = self.structure
         if self.layout == "dense":
@@ -966,6 +967,9 @@ class _Solver:
             matrix[self.nonzero] = values[:count]
             matrix[s.mirror] = -values[self.j_start : count]
             solution = np.linalg.solve(matrix.reshape(size, size), values[count:])
+            if out is not None:
+                out[...] = solution[:n]
+                return out, solution[n:]
             return solution[:n], solution[n:]
         j = values[self.j_start : count]
         forcing = values[count : count + n]
@@ -990,7 +994,7 @@ class _Solver:
             schur += np.bincount(self.mirror_slot, products[self.off_diagonal], minlength=space)
             multipliers = np.linalg.solve(schur.reshape(m, m), right)
         mass = values[:n] if self.diagonal_slice else values[s.diagonal]
-        qdd = (forcing + np.bincount(s.j_cols, j * multipliers[s.j_rows], minlength=n)) / mass
+        qdd = np.divide(forcing + np.bincount(s.j_cols, j * multipliers[s.j_rows], minlength=n), mass, out=out)
         return qdd, multipliers
 
 
@@ -1067,35 +1071,48 @@ class NumericModel:
         count, size, read = len(linear_positions), floats.size, np.array(split.state, dtype=np.intp)
         groups = self.code.repeated
         grouped = {i for group in groups for i in group.positions}
-        other_positions = np.array([i for i in split.others(size) if i not in grouped], dtype=np.intp)
-        nonlinear, other, scalar = self.nonlinear, _Floats(len(other_positions) + 1), len(other_positions) > 0
+        others = [i for i in split.others(size) if i not in grouped]
+        other_positions = np.array(others, dtype=np.intp)
+        nonlinear, other = self.nonlinear, _Floats(len(others) + 1)
         read_parameters = list(p) if split.parameters is None else [p[k] for k in split.parameters]
-        # One gather from w = (q, qd, p, 1) feeds the sparse product and every template. Each entry's constant is
-        # a last term times the 1 at the end of w: bincount adds terms in order from 0, so an entry is still
-        # (its terms' sum) + constant, the same number as a separate addition, with two numpy calls fewer.
-        one = 2 * n + len(p)
-        rows = np.concatenate([np.array(split.rows, dtype=np.intp), np.arange(count, dtype=np.intp)])
-        gather = np.concatenate([np.array(split.columns, dtype=np.intp), np.full(count, one, dtype=np.intp),
-                                 np.array([i for group in groups for leaf in group.leaves for i in leaf], dtype=np.intp)])
-        products = len(rows)
-        tail = np.array([*p, 1.0], dtype=float)
-        plan, start = [], products
+        # Each entry is (its terms' sum, which bincount adds in order from 0) + its constant, added after the
+        # bincount: the same two roundings as with the constant as a last term, without gathering a 1 for every
+        # entry (the 100-chain's 798 constants were a third of the gather and the products). Entries without
+        # terms are 0 + constant either way.
+        terms = len(split.rows)
+        coefficients, constants = values[:terms], values[terms:]
+        rows = np.array(split.rows, dtype=np.intp)
+        width = 2 * n
+        template_leaves = [i for group in groups for leaf in group.leaves for i in leaf]
+        gather = np.array([*split.columns, *template_leaves], dtype=np.intp)
+        # w = (q, qd, p) only when a template reads a parameter; else the gather reads y itself (no concatenation)
+        tail = np.array(p, dtype=float) if any(i >= width for i in template_leaves) else None
+        plan, start = [], terms
         for function, group in zip(self.repeated, groups):
             stop = start + len(group.leaves) * len(group.positions)
-            plan.append((function, np.array(group.positions, dtype=np.intp), start, stop, len(group.leaves)))
+            plan.append((function, _index_or_slice(group.positions), start, stop, len(group.leaves)))
             start = stop
-        first = int(linear_positions[0]) if count else 0
-        contiguous = count > 0 and bool(np.array_equal(linear_positions, np.arange(first, first + count)))
-        target = slice(first, first + count) if contiguous else linear_positions
+        target = _index_or_slice(split.positions)
+        # a few generated entries are set one by one from Python floats: a fancy assignment from a packed array
+        # costs several numpy calls for the 100-chain's single remaining entry
+        one_by_one = len(others) <= FEW_ENTRIES
 
         def evaluate(t: float, y: np.ndarray) -> np.ndarray:
             output = np.empty(size)
-            if scalar:
+            if one_by_one:
+                if others:
+                    for i, value in zip(others, nonlinear(t, y[read].tolist(), mu, read_parameters)):
+                        output[i] = value
+            else:
                 output[other_positions] = other(nonlinear(t, y[read].tolist(), mu, read_parameters))[:-1]
-            leaves = np.concatenate((y, tail))[gather]
-            output[target] = np.bincount(rows, values * leaves[:products], minlength=count)
-            for function, positions, begin, end, width in plan:
-                output[positions] = function(t, leaves[begin:end].reshape(width, -1), mu)
+            leaves = (y if tail is None else np.concatenate((y, tail)))[gather]
+            sums = np.bincount(rows, coefficients * leaves[:terms], minlength=count)
+            if type(target) is slice:
+                np.add(sums, constants, out=output[target])
+            else:
+                output[target] = sums + constants
+            for function, positions, begin, end, members in plan:
+                output[positions] = function(t, leaves[begin:end].reshape(members, -1), mu)
             return output
 
         return evaluate
@@ -1144,6 +1161,14 @@ class _Floats:
         except (struct.error, TypeError):  # not numbers, or not as many (arrays of states): numpy's conversion
             return np.asarray(values, dtype=float).reshape(-1)
         return array
+
+
+def _index_or_slice(positions: Sequence[int]) -> slice | np.ndarray:
+    """Increasing consecutive positions as a slice (an assignment through a view), others as an index array."""
+    first = positions[0] if len(positions) else 0
+    if list(positions) == list(range(first, first + len(positions))):
+        return slice(first, first + len(positions))
+    return np.array(positions, dtype=np.intp)
 
 
 def plain(vector: Vector) -> Vector | list:
