@@ -8,7 +8,11 @@ x1, x2 of that grid is consistent (|x2 - x1| <= l2 = 1), so the runs measure the
 of failures. While it runs, the resident memory of the whole process tree (the command, its Dask nanny and worker
 processes) is sampled with psutil every 0.2 s; progress is read from the part files a Parquet sweep writes as its
 batches finish. Prints one line per size, a JSON line, and the time of 1000 x 1000 runs extrapolated linearly
-from the two largest sizes (an extrapolation, labelled so: nothing here runs 10^6 runs unless --sizes 1000).
+from the two largest sizes (an extrapolation, labelled so: nothing here runs 10^6 runs unless --sizes 1000). Per
+process (the command, which hosts the Dask scheduler; each nanny; each worker) it also reports the resident size when
+a quarter of the runs are done and its peak after that, until every run's part file is written and with the
+assembly of the Parquet file from its parts (one row group in memory at a time): the growth with the number of
+runs, start-up excluded.
 """
 
 from __future__ import annotations
@@ -38,19 +42,25 @@ def command(size: int, args: argparse.Namespace, output: Path) -> list[str]:
 
 def tree_rss(process) -> int:
     """Resident bytes of a process and all its descendants (those that vanish meanwhile count 0)."""
+    return sum(process_rss(process).values())
+
+
+def process_rss(process) -> dict[str, int]:
+    """Resident bytes of the command's process and of each descendant, by role ("command", "nanny-PID", "worker-PID")."""
     import psutil
 
-    total = 0
     try:
         members = [process, *process.children(recursive=True)]
     except psutil.NoSuchProcess:
-        return 0
+        return {}
+    found = {}
     for member in members:
         try:
-            total += member.memory_info().rss
+            role = "command" if member.pid == process.pid else ("nanny" if member.children() else "worker")
+            found[f"{role}-{member.pid}" if role != "command" else role] = member.memory_info().rss
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             pass
-    return total
+    return found
 
 
 def runs_done(output: Path) -> int:
@@ -74,15 +84,30 @@ def measure(size: int, args: argparse.Namespace, directory: Path) -> dict[str, o
     child = subprocess.Popen(command(size, args, output), env=environment, stderr=subprocess.PIPE, text=True)
     process = psutil.Process(child.pid)
     peak, samples, shown = 0, [], started
+    # per process: its resident size when a quarter of the runs are done and its peak after (growth with the runs)
+    quarter: dict[str, int] = {}
+    peaks: dict[str, int] = {}
+    at_end: dict[str, int] = {}  # the peaks once every run's part is written: what follows is the assembly
+    done = 0
     while child.poll() is None:
-        rss = tree_rss(process)
+        by_process = process_rss(process)
+        rss = sum(by_process.values())
         peak = max(peak, rss)
+        for name, value in by_process.items():
+            peaks[name] = max(peaks.get(name, 0), value)
         now = time.perf_counter()
         samples.append((round(now - started, 1), rss))
+        if now - shown >= args.every or not quarter or not at_end:
+            done = runs_done(output)
+            if not quarter and done >= size * size // 4:
+                quarter = dict(by_process)
+                peaks = dict(by_process)
+            if quarter and not at_end and done >= size * size:
+                at_end = dict(peaks)
         if now - shown >= args.every:
             shown = now
-            print(f"  N={size}: {runs_done(output):,}/{size * size:,} runs, {now - started:.0f} s, {rss / 2**20:.0f} MiB now,"
-                  f" {peak / 2**20:.0f} MiB peak", file=sys.stderr, flush=True)
+            print(f"  N={size}: {done:,}/{size * size:,} runs, {now - started:.0f} s, {rss / 2**20:.0f} MiB now,"
+                  f" {peak / 2**20:.0f} MiB peak, load {os.getloadavg()[0]:.1f}", file=sys.stderr, flush=True)
         time.sleep(0.2)
     wall = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -98,6 +123,10 @@ def measure(size: int, args: argparse.Namespace, directory: Path) -> dict[str, o
         "cpu_seconds": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
         "peak_tree_rss_mib": peak / 2**20, "rows": rows, "failed": failed, "stderr": errors.strip()[-500:],
         "rss_median_mib": sorted(rss for _, rss in samples)[len(samples) // 2] / 2**20 if samples else None,
+        "rss_at_quarter_mib": {name: value / 2**20 for name, value in quarter.items()},
+        "peak_after_quarter_mib": {name: value / 2**20 for name, value in peaks.items() if name in quarter},
+        "peak_until_all_parts_mib": {name: value / 2**20 for name, value in at_end.items() if name in quarter},
+        "load_average_end": os.getloadavg(),
     }
 
 
@@ -123,6 +152,10 @@ def main() -> None:
                   f" {1e3 * result['wall_seconds'] / result['runs']:.3f} ms/run wall, peak {result['peak_tree_rss_mib']:.0f} MiB"
                   f" (median {result['rss_median_mib'] or 0:.0f}), exit {result['exit_status']}, rows {result['rows']}, failed {result['failed']}",
                   flush=True)
+            for label, peaks in (("until every part is written", result["peak_until_all_parts_mib"]), ("with the assembly", result["peak_after_quarter_mib"])):
+                growth = {name: peaks[name] - value for name, value in result["rss_at_quarter_mib"].items() if name in peaks}
+                print(f"  peak growth after a quarter of the runs, {label}, MiB: "
+                      + ", ".join(f"{name} {value:+.1f}" for name, value in sorted(growth.items())), flush=True)
             if result["exit_status"]:
                 print(result["stderr"], file=sys.stderr)
     summary: dict[str, object] = {"engine": args.engine, "jobs": args.jobs, "format": args.format, "t_end": args.t_end, "results": results}

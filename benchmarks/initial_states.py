@@ -10,6 +10,7 @@ whether the two ways gave the same bits (states, warnings, errors). Cases:
   pendulum  x in [-0.95, 0.95]
   failures  double-pendulum x1 in [-1, 1] x x2 in [-1.5, 1.5]: about 40 % of the runs fail and are diagnosed,
             which both ways do one run at a time
+  rotating-ellipse  x in [-0.65, 0.65] (a Jacobian with `**`: two roots each)
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def cases(side: int) -> dict[str, tuple[str, dict[str, list[float]]]]:
         "double-pendulum-1d": ("double-pendulum", {"x1": grid(0.3, 0.9, side * side)}),
         "pendulum": ("pendulum", {"x": grid(-0.95, 0.95, side * side)}),
         "failures": ("double-pendulum", {"x1": grid(-1.0, 1.0, max(2, side // 2)), "x2": grid(-1.5, 1.5, max(2, side // 2))}),
+        "rotating-ellipse": ("rotating-ellipse", {"x": grid(-0.65, 0.65, side * side)}),
     }
 
 

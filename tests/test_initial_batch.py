@@ -4,6 +4,7 @@ consistent_initial_state gives it (the same bits, the same warnings, the same er
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -13,9 +14,17 @@ import holocon
 from holocon.errors import HoloconError
 from holocon.io.load import load_system
 from holocon.numeric.initial import (
+    MERGE_DISTANCE,
+    TIDY_ULPS,
+    TIDY_ZERO,
+    _array_pow,
+    _batch_function,
+    _clusters,
     _elementwise,
     _Evaluator,
+    _far_roundings,
     _stacked_lstsq,
+    _tidy_candidates,
     consistent_initial_state,
     consistent_initial_states,
     initial_values,
@@ -72,12 +81,122 @@ def test_batched_states_are_the_single_run_states_to_the_bit(name: str) -> None:
         assert any(not isinstance(state, HoloconError) and state.warnings for state in singles)
 
 
-def test_code_with_powers_is_evaluated_one_state_at_a_time() -> None:
+def test_only_power_and_array_calls_are_evaluated_one_state_at_a_time() -> None:
     assert _elementwise("def f(_a0, a, b):\n    return [a[0]*a[1] - 2.0/b[0], sin(a[0])]\n")
     assert not _elementwise("def f(_a0, a, b):\n    return [a[0]**1.5]\n")
-    assert not _elementwise("def f(_a0, a, b):\n    return [power(a[0], 3.0)]\n")
     assert _Evaluator(_model("double-pendulum")[1], 0.0).arrays
-    assert not _Evaluator(_model("helix")[1], 0.0).arrays  # its Jacobian has a power
+    evaluator = _Evaluator(_model("helix")[1], 0.0)  # its Jacobian has a power: rewritten, on arrays
+    assert evaluator.arrays and evaluator.functions["jacobian"] is not evaluator.model.jacobian
+    assert _batch_function(lambda *_: None, "def f(_a0, a, b):\n    return [power(a[0], 3.0)]\n") is None
+
+
+def test_array_powers_are_pythons_float_powers_to_the_bit() -> None:
+    # numpy's power takes x*x, 1/x and sqrt for 2, -1 and 0.5, Python's float power C pow: about 1 in 1000
+    # results differ in the last bit; _array_pow is C pow on every element, NaN where Python raises or is complex
+    rng = np.random.default_rng(25)
+    x = np.concatenate([rng.uniform(-3.0, 3.0, 20_000), np.exp(rng.uniform(-30.0, 30.0, 20_000)), [0.0, -0.0, 1.0]])
+    for exponent in (2.0, 3.0, -1.0, 0.5, -2.0, 1.5, -0.5, 0.0):
+        expected = []
+        for value in x.tolist():
+            try:
+                power = value ** exponent
+            except ZeroDivisionError:
+                power = math.nan
+            expected.append(power if isinstance(power, float) else math.nan)
+        assert _array_pow(x, exponent).tobytes() == np.array(expected).tobytes(), exponent
+    assert _array_pow(2.0, x[:3]).tobytes() == np.array([2.0 ** v for v in x[:3].tolist()]).tobytes()
+
+
+POWERS = """
+name: powers
+coordinates: [x, y, z]
+parameters:
+  a: {value: 1.0}
+  c: {value: 0.7}
+potential: y + z
+kinetic: (dot(x)**2 + dot(y)**2 + dot(z)**2)/2
+constraints:
+  - x**3 + y**2 = a
+  - sqrt(y**2 + c) + z**3/c - c/x + (x**2 + c)**1.5/100 + sin(z/c)/10 = 1
+initial:
+  x: 0.5
+"""
+
+
+def test_batched_states_with_powers_roots_tangencies_and_failures_are_the_single_run_states() -> None:
+    system = holocon.load_system_text(POWERS)
+    model = build_numeric_model(system)
+    sources = model.code.sources["constraints"] + model.code.sources["jacobian"]
+    assert all(power in sources for power in ("**3.0", "**(-1.0)", "**(3.0/2.0)", "sqrt("))
+    evaluator = _Evaluator(model, 0.0)
+    assert evaluator.functions["constraints"] is not model.constraints  # rewritten, not one state at a time
+    # two roots y = +-sqrt(1 - x**3) where x < 1, a tangency at x = 1 (y = 0: the single-run code's), no root beyond
+    xs = [-0.9, 0.2, 0.77, 0.999, 1.0, 1.3]
+    ps, values, overrides = [], [], []
+    for c in (0.7, 1.9):
+        numbers = parameter_values(system, {"c": c})
+        for x, velocity in itertools.product(xs, ({}, {"dot(x)": 0.3})):
+            ps.append(np.array([numbers[parameter.name] for parameter in system.parameters]))
+            values.append(initial_values(system, numbers, {"x": x, **velocity}))
+            overrides.append(["x", *velocity])
+    singles = [_one(model, p, v, o) for p, v, o in zip(ps, values, overrides)]
+    batched = consistent_initial_states(model, ps, values, overrides)
+    assert [_same(a, b) for a, b in zip(singles, batched)] == [True] * len(singles)
+    assert any(isinstance(state, HoloconError) for state in singles)
+    assert any(not isinstance(state, HoloconError) and "several initial positions" in " ".join(state.warnings) for state in singles)
+    assert sum(not isinstance(state, HoloconError) for state in singles) >= len(singles) // 2
+
+
+def _candidates_formatting_all(value: float, scale: float) -> list[float]:
+    """_tidy's candidates as first written: all 15 roundings formatted, then filtered."""
+    candidates = [0.0] if abs(value) <= TIDY_ZERO * scale else []
+    candidates += [float(f"{value:.{digits}g}") for digits in range(1, 16)]
+    tried = []
+    for candidate in candidates:
+        if candidate == value:
+            break
+        if candidate and abs(candidate - value) > TIDY_ULPS * math.ulp(value):
+            continue
+        tried.append(candidate)
+    return tried
+
+
+def test_roundings_skipped_unformatted_are_those_the_ulp_test_skips() -> None:
+    rng = np.random.default_rng(11)
+    values = [*rng.uniform(-2.0, 2.0, 400).tolist(), *(np.exp(rng.uniform(-700.0, 700.0, 200)) * rng.choice([-1.0, 1.0], 200)).tolist()]
+    for digits in range(1, 16):  # short decimals and values a few ulps from them, where the roundings are tried
+        for value in rng.uniform(-3.0, 3.0, 25).tolist():
+            near = float(f"{value:.{digits}g}")
+            for _ in range(int(rng.integers(0, 40))):
+                near = math.nextafter(near, math.inf if rng.random() < 0.5 else -math.inf)
+            values.append(near)
+    values += [10.0 ** k * sign for k in range(-300, 301, 23) for sign in (1.0, -1.0, 1.0 + 2e-16)] + [2.0 ** k for k in range(-1000, 1001, 37)]
+    values += [0.0, -0.0, 1e-15, 5e-324, 1.7976931348623157e308, math.inf]
+    far = _far_roundings(values)
+    assert far.shape == (len(values), 12) and far.any() and not far.all()
+    for scale in (1.0, 1e20):
+        assert [_tidy_candidates(value, scale, skip) for value, skip in zip(values, far.tolist())] == [
+            _candidates_formatting_all(value, scale) for value in values]
+    assert any(_candidates_formatting_all(value, 1.0) for value in values)  # some roundings are tried at all
+
+
+def _clusters_one_by_one(roots, scale):
+    """_clusters as first written: each root joins every cluster it is near, in the order found."""
+    clusters = []
+    for index, root in enumerate(roots):
+        near = [c for c in clusters if any(np.abs(root - roots[j]).max() <= MERGE_DISTANCE * scale for j in c)]
+        clusters = [c for c in clusters if c not in near] + [sorted([index, *(j for c in near for j in c)])]
+    return sorted(clusters)
+
+
+def test_clusters_are_the_transitive_groups_of_near_roots() -> None:
+    rng = np.random.default_rng(8)
+    for trial in range(200):
+        centres = rng.uniform(-1.0, 1.0, size=(int(rng.integers(1, 5)), 3))
+        roots = [centres[int(rng.integers(len(centres)))] + rng.uniform(-1.2e-6, 1.2e-6, 3) * (trial % 3) for _ in range(int(rng.integers(1, 12)))]
+        assert _clusters(roots, 1.0) == _clusters_one_by_one(roots, 1.0)
+    chain = [np.array([0.9e-6 * k, 0.0]) for k in (0, 3, 1, 2)]  # near only through each other
+    assert _clusters(chain, 1.0) == [[0, 1, 2, 3]] and _clusters([], 1.0) == []
 
 
 def test_stacked_least_squares_is_numpys_lstsq_block_by_block() -> None:

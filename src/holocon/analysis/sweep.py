@@ -468,7 +468,7 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
     import numpy as np
 
     from holocon.numeric.ensemble import BatchInput, energy_drift, integrate_batch
-    from holocon.numeric.initial import consistent_initial_states, initial_values, parameter_values
+    from holocon.numeric.initial import consistent_initial_states, parameter_values
 
     system, model = prepared.system, prepared.model
     settings = plan.settings
@@ -483,6 +483,8 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
     # the batch's new initial states are made together (consistent_initial_states: the same states, to the bit)
     keyed: list[tuple[tuple, np.ndarray] | HoloconError] = []
     pending: dict[tuple, tuple[np.ndarray, dict[str, float], list[str]]] = {}
+    # the file's initial values depend on the parameters alone: evaluated (by sympy) once per parameter row
+    from_file: dict[tuple, dict[str, float] | HoloconError] = {}
     for run in runs:
         try:
             values = parameter_values(system, dict(run.parameters))
@@ -490,7 +492,7 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
             key = (tuple(p.tolist()), run.initial)
             if key not in states and key not in pending:
                 try:
-                    pending[key] = (p, initial_values(system, values, dict(run.initial)), [name for name, _ in run.initial])
+                    pending[key] = (p, _initial_values(system, values, dict(run.initial), from_file, key[0]), [name for name, _ in run.initial])
                 except HoloconError as error:
                     states[key] = error
             keyed.append((key, p))
@@ -608,6 +610,25 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
             trajectories[name] = lam[steps, k, slots]
     compile_seconds = prepared.compiled.compile_seconds if prepared.compiled is not None else 0.0
     return BatchRows(runs[0].index if runs else 0, columns, trajectories, compile_seconds)
+
+
+def _initial_values(
+    system: System, parameters: Mapping[str, float], given: Mapping[str, float], from_file: dict[tuple, dict[str, float] | HoloconError],
+    row: tuple,
+) -> dict[str, float]:
+    """initial_values(system, parameters, given), the file's values taken from `from_file` (by parameter row) once made."""
+    from holocon.numeric.initial import check_names, initial_values
+
+    check_names(system, {}, given)  # initial_values' first refusal, before the file's values
+    if row not in from_file:
+        try:
+            from_file[row] = initial_values(system, parameters)
+        except HoloconError as error:
+            from_file[row] = error
+    values = from_file[row]
+    if isinstance(values, HoloconError):
+        raise values
+    return {**values, **{key: float(value) for key, value in given.items()}}
 
 
 def _worker_batch(payload: SystemPayload, plan: SweepPlan, indices: Sequence[int], with_trajectories: bool) -> BatchRows:

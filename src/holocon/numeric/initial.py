@@ -7,8 +7,10 @@ off the manifold by rounding are projected, anything further is refused, naming 
 
 from __future__ import annotations
 
+import ast
 import itertools
 import math
+import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -178,13 +180,17 @@ def _first_full_rank(
     """The first m of the unknown indices (preferred ones first, at most 201 subsets tried) whose block has rank m."""
     if len(unknown) < m:
         return None
-    ordered = [i for i in preferred if i in unknown] + [i for i in unknown if i not in preferred]
-    for count, subset in enumerate(itertools.combinations(ordered, m)):
+    for count, subset in enumerate(itertools.combinations(_ordered(unknown, preferred), m)):
         if count > 200:
             break
         if full_rank(list(subset)):
             return list(subset)
     return None
+
+
+def _ordered(unknown: Sequence[int], preferred: Sequence[int]) -> list[int]:
+    """The unknown indices, preferred ones first: _first_full_rank takes its subsets of m in this order."""
+    return [i for i in preferred if i in unknown] + [i for i in unknown if i not in preferred]
 
 
 def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Sequence[int], t: float, base: np.ndarray, p: np.ndarray) -> list[int] | None:
@@ -277,11 +283,23 @@ def _residual(model: NumericModel, t: float, q: np.ndarray, p: np.ndarray) -> fl
 
 def _clusters(roots: Sequence[np.ndarray], scale: float) -> list[list[int]]:
     """The roots' indices grouped where they lie closer than MERGE_DISTANCE (transitively), clusters in sorted order."""
-    clusters: list[list[int]] = []  # indices into roots, in the order they were found
-    for index, root in enumerate(roots):
-        near = [cluster for cluster in clusters if any(np.abs(root - roots[j]).max() <= MERGE_DISTANCE * scale for j in cluster)]
-        clusters = [cluster for cluster in clusters if cluster not in near] + [sorted([index, *(j for cluster in near for j in cluster)])]
-    return sorted(clusters)
+    if not roots:
+        return []
+    stacked = np.array(roots)
+    near = np.abs(stacked[:, None, :] - stacked[None, :, :]).max(axis=2, initial=0.0) <= MERGE_DISTANCE * scale
+    # the transitive closure: each index joins the smallest index it reaches, until nothing changes
+    label = np.arange(len(roots))
+    while True:
+        reached = np.where(near, label[None, :], len(roots)).min(axis=1)
+        joined = np.minimum(label, reached)
+        joined = joined[joined]
+        if np.array_equal(joined, label):
+            break
+        label = joined
+    clusters: dict[int, list[int]] = {}
+    for index, first in enumerate(label.tolist()):
+        clusters.setdefault(first, []).append(index)
+    return sorted(clusters.values())
 
 
 def _merged(model: NumericModel, t: float, roots: list[np.ndarray], p: np.ndarray, scale: float) -> list[np.ndarray]:
@@ -305,20 +323,56 @@ def _tidy(values: np.ndarray, indices: Sequence[int], residual: Callable[[np.nda
     values = values.copy()
     allowed = residual(values)
     for i in indices:
-        value = float(values[i])
-        candidates = [0.0] if abs(value) <= TIDY_ZERO * scale else []
-        candidates += [float(f"{value:.{digits}g}") for digits in range(1, 16)]
-        for candidate in candidates:
-            if candidate == value:
-                break
-            if candidate and abs(candidate - value) > TIDY_ULPS * math.ulp(value):
-                continue
+        for candidate in _tidy_candidates(float(values[i]), scale):
             trial = values.copy()
             trial[i] = candidate
             if residual(trial) < allowed:  # strictly: a rounding the constraints cannot tell apart is not kept
                 values, allowed = trial, residual(trial)
                 break
     return values
+
+
+def _tidy_candidates(value: float, scale: float, far: Sequence[bool] = ()) -> list[float]:
+    """The roundings of one value _tidy tries, in its order: 0 near 0, then 1 to 15 significant digits, those
+    within TIDY_ULPS ulps, up to the first that is the value itself.
+
+    far[d - 1]: the rounding to d digits is farther than TIDY_ULPS ulps for certain (_far_roundings), so the
+    test below would skip it: it is skipped without being formatted.
+    """
+    tried = []
+    near_zero = abs(value) <= TIDY_ZERO * scale
+    for digits in range(0 if near_zero else 1, 16):
+        if not near_zero and digits <= len(far) and far[digits - 1]:
+            continue
+        candidate = 0.0 if digits == 0 else float(f"{value:.{digits}g}")
+        if candidate == value:
+            break
+        if candidate and abs(candidate - value) > TIDY_ULPS * math.ulp(value):
+            continue
+        tried.append(candidate)
+    return tried
+
+
+FAR_DIGITS = 12  # _far_roundings looks at the roundings to 1 to FAR_DIGITS digits
+
+
+def _far_roundings(values: Sequence[float]) -> np.ndarray:
+    """(values, FAR_DIGITS): whether the rounding of each value to d digits lies more than TIDY_ULPS ulps from it
+    for certain.
+
+    From the value's 17 significant digits (within half a unit of the 17th): its distance to the nearest decimal
+    of d digits is the tail after the d-th digit, to within that half unit. An ulp is less than 22.2 units of
+    the 17th digit, and the rounded decimal is within an ulp of its float: a tail more than (TIDY_ULPS + 2) * 23
+    units from either end is farther than TIDY_ULPS ulps.
+    """
+    usable = [math.isfinite(value) and value != 0.0 for value in values]
+    digits17 = np.array([int(f"{abs(value):.16e}".partition("e")[0].replace(".", "")) if ok else 0
+                         for value, ok in zip(values, usable)], dtype=np.int64)
+    widths = 10 ** (17 - np.arange(1, FAR_DIGITS + 1, dtype=np.int64))
+    tails = digits17[:, None] % widths[None, :]
+    far = np.minimum(tails, widths[None, :] - tails) > (TIDY_ULPS + 2) * 23
+    far[~np.array(usable, dtype=bool)] = False
+    return far
 
 
 def _describe_constraint(system: SystemInfo, k: int) -> str:
@@ -533,16 +587,31 @@ def _layout(model: NumericModel, values: Mapping[str, float]) -> tuple[np.ndarra
 def _finish(
     model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str], t: float, q: np.ndarray,
     qd: np.ndarray, given: Sequence[int], preferred: Sequence[int], subset: list[int] | None, roots: list[np.ndarray],
+    tidied: tuple[list[np.ndarray], list[float]] | None = None,
 ) -> InitialState:
-    """consistent_initial_state from its position roots on: the choice among them (or the projection), then the velocities."""
+    """consistent_initial_state from its position roots on: the choice among them (or the projection), then the velocities.
+
+    tidied: the roots already tidied (_tidy) and their potential energies, as consistent_initial_states makes them.
+    """
+    q, warnings = _positions(model, p, overrides, t, q, given, subset, roots, tidied)
+    return _velocities(model, p, values, overrides, t, q, qd, subset, preferred, warnings)
+
+
+def _positions(
+    model: NumericModel, p: np.ndarray, overrides: Sequence[str], t: float, q: np.ndarray, given: Sequence[int],
+    subset: list[int] | None, roots: list[np.ndarray], tidied: tuple[list[np.ndarray], list[float]] | None,
+) -> tuple[np.ndarray, list[str]]:
+    """_finish's positions: the root of lowest potential energy (or the given values projected), with the warnings."""
     system = model.info
     names = system.coordinate_names
-    n, m = model.n, model.m
     warnings: list[str] = []
     if roots:
-        scale = max(1.0, float(np.abs(q).max(initial=0.0)))
-        roots = [_tidy(root, subset, lambda trial: _residual(model, t, trial, p), scale) for root in roots]
-        energies = [float(model.potential(t, root, p)) for root in roots]
+        if tidied is None:
+            scale = max(1.0, float(np.abs(q).max(initial=0.0)))
+            roots = [_tidy(root, subset, lambda trial: _residual(model, t, trial, p), scale) for root in roots]
+            energies = [float(model.potential(t, root, p)) for root in roots]
+        else:
+            roots, energies = tidied
         lowest = min(energies)
         tolerance = 1e-9 * max(1.0, abs(lowest))
         candidates = [root for root, energy in zip(roots, energies) if energy <= lowest + tolerance]
@@ -560,12 +629,36 @@ def _finish(
         q, note = _project_given(model, t, q, given, p, names, overrides, subset)
         if note:
             warnings.append(note)
+    return q, warnings
 
-    jacobian = model.jacobian_matrix(t, q, p)
-    rate = model.rate_values(t, q, p)
+
+def _velocity_unknowns(model: NumericModel, values: Mapping[str, float]) -> tuple[list[int], list[int]]:
+    """The coordinates whose velocities are given, and the others."""
+    names = model.info.coordinate_names
     given_v = [i for i, name in enumerate(names) if f"dot({name})" in values]
-    unknown_v = [i for i in range(n) if i not in given_v]
-    chosen_v = _first_full_rank(unknown_v, (subset or []) + preferred, m, lambda cols: _full_row_rank(jacobian[:, cols]))
+    return given_v, [i for i in range(model.n) if i not in given_v]
+
+
+def _velocities(
+    model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str], t: float, q: np.ndarray,
+    qd: np.ndarray, subset: list[int] | None, preferred: Sequence[int], warnings: list[str],
+    measured: tuple[np.ndarray, np.ndarray, bool] | None = None,
+) -> InitialState:
+    """_finish's velocities at the positions q: dependent ones solved, given ones projected or refused.
+
+    measured: J and df/dt at q and whether the first velocity subset has full rank, as consistent_initial_states
+    evaluates them for many runs together.
+    """
+    system = model.info
+    names = system.coordinate_names
+    n, m = model.n, model.m
+    jacobian, rate, first_full = measured if measured is not None else (model.jacobian_matrix(t, q, p), model.rate_values(t, q, p), False)
+    given_v, unknown_v = _velocity_unknowns(model, values)
+    order = (subset or []) + list(preferred)
+    if first_full:  # the first subset _first_full_rank tries, known to have full rank
+        chosen_v: list[int] | None = _ordered(unknown_v, order)[:m]
+    else:
+        chosen_v = _first_full_rank(unknown_v, order, m, lambda cols: _full_row_rank(jacobian[:, cols]))
     if chosen_v is not None:
         others = [i for i in range(n) if i not in chosen_v]
         qd[chosen_v] = np.linalg.solve(jacobian[:, chosen_v], -(rate + jacobian[:, others] @ qd[others]))
@@ -590,11 +683,12 @@ def _finish(
 
 
 # ----------------------------------------------------------------------------- many initial states at once
-# consistent_initial_state of a batch of runs, its Newton iterations done together: the generated functions on
-# arrays of states and the least-squares steps as one stacked LAPACK call. Every operation is the one the
-# single-run code does, elementwise, so the states are the same to the bit; a run for which this path cannot
-# vouch (a non-finite value, where the single-run code could raise; a tangency, which _snapped resolves; a
-# failing least-squares solve) is computed by consistent_initial_state itself.
+# consistent_initial_state of a batch of runs, its Newton iterations, roundings, energies and velocity inputs
+# done together: the generated functions on arrays of states (each `**` as C pow per element, _batch_function)
+# and the least-squares steps as one stacked LAPACK call. Every operation is the one the single-run code does,
+# elementwise, so the states are the same to the bit; a run for which this path cannot vouch (a non-finite
+# value, where the single-run code could raise; a tangency, which _snapped resolves; a failing least-squares
+# solve) is computed by consistent_initial_state itself.
 
 
 def consistent_initial_states(
@@ -609,18 +703,55 @@ def consistent_initial_states(
     for members in groups.values():
         layouts = [_layout(model, values[r]) for r in members]
         found = _batch_roots(model, t, members, layouts, ps) if model.m else {}
+        tidied = _batch_tidied(model, t, found, {r: layout[0] for r, layout in zip(members, layouts)}, ps) if found else {}
+        placed: dict[int, tuple[np.ndarray, list[str]]] = {}
         for r, (q, qd, given, _, preferred) in zip(members, layouts):
             try:
                 if not model.m:
                     results[r] = InitialState(q, qd)
                 elif r in found:
                     subset, roots = found[r]
-                    results[r] = _finish(model, ps[r], values[r], overrides[r], t, q, qd, given, preferred, subset, roots)
+                    placed[r] = _positions(model, ps[r], overrides[r], t, q, given, subset, roots, tidied.get(r))
                 else:
                     results[r] = consistent_initial_state(model, ps[r], values[r], overrides[r], t)
             except HoloconError as error:
                 results[r] = error
+        measured = _batch_velocity_inputs(model, t, placed, found, layouts[0][4], values, ps) if placed else {}
+        for r, (_, qd, _, _, preferred) in zip(members, layouts):
+            if r in placed:
+                try:
+                    q, warnings = placed[r]
+                    results[r] = _velocities(model, ps[r], values[r], overrides[r], t, q, qd, found[r][0], preferred, warnings, measured.get(r))
+                except HoloconError as error:
+                    results[r] = error
     return results  # type: ignore[return-value]
+
+
+def _batch_velocity_inputs(
+    model: NumericModel, t: float, placed: Mapping[int, tuple[np.ndarray, list[str]]],
+    found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]], preferred: Sequence[int],
+    values: Sequence[Mapping[str, float]], ps: Sequence[np.ndarray],
+) -> dict[int, tuple[np.ndarray, np.ndarray, bool]]:
+    """_velocities' J and df/dt at each run's positions and whether its first velocity subset has full rank, all
+    runs' together (the runs of one group give the same values: the same unknown velocities)."""
+    evaluate = _Evaluator(model, t)
+    runs = list(placed)
+    q = np.array([placed[r][0] for r in runs], dtype=float)
+    p = np.array([ps[r] for r in runs], dtype=float).reshape(len(runs), len(ps[runs[0]]))
+    jacobians, rates = evaluate.jacobian(q, p), evaluate.rates(q, p)
+    finite = np.isfinite(jacobians).all(axis=(1, 2)) & np.isfinite(rates).all(axis=1)
+    by_columns: dict[tuple[int, ...], list[int]] = {}
+    for slot, r in enumerate(runs):
+        unknown_v = _velocity_unknowns(model, values[r])[1]
+        first = _ordered(unknown_v, (found[r][0] or []) + list(preferred))[: model.m]
+        if finite[slot] and len(unknown_v) >= model.m:
+            by_columns.setdefault(tuple(first), []).append(slot)
+    measured: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
+    for columns, slots in by_columns.items():
+        full = _stacked_full_row_rank(jacobians[slots][:, :, list(columns)])
+        for slot, ok in zip(slots, full.tolist()):
+            measured[runs[slot]] = (jacobians[slot].copy(), rates[slot].copy(), bool(ok))  # fresh arrays, as the single-run code's
+    return measured
 
 
 def _batch_roots(
@@ -674,6 +805,58 @@ def _batch_roots(
     return found
 
 
+def _batch_tidied(
+    model: NumericModel, t: float, found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]], guesses: Mapping[int, np.ndarray],
+    ps: Sequence[np.ndarray],
+) -> dict[int, tuple[list[np.ndarray], list[float]]]:
+    """_finish's tidied roots and their potential energies for each run with roots, every run's together."""
+    evaluate = _Evaluator(model, t)
+    owners = [r for r, (subset, roots) in found.items() if subset and roots]
+    items = [(root, found[r][0], _scale(guesses[r]), ps[r]) for r in owners for root in found[r][1]]
+    if not items:
+        return {}
+    tidy = _batch_tidy(evaluate, items)  # type: ignore[arg-type]
+    energies = evaluate.potentials(np.array(tidy), np.array([item[3] for item in items], dtype=float))
+    result: dict[int, tuple[list[np.ndarray], list[float]]] = {}
+    position = 0
+    for r in owners:
+        count = len(found[r][1])
+        roots, values = tidy[position : position + count], energies[position : position + count].tolist()
+        if not all(math.isfinite(value) for value in values):  # where Python floats and numpy may part (overflow)
+            values = [float(model.potential(t, root, ps[r])) for root in roots]
+        result[r] = (roots, values)
+        position += count
+    return result
+
+
+def _batch_tidy(evaluate: _Evaluator, items: Sequence[tuple[np.ndarray, Sequence[int], float, np.ndarray]]) -> list[np.ndarray]:
+    """_tidy of each (values, indices, scale, parameters), _residual its measure: one index of every item at a
+    time, the residuals of all their trial roundings evaluated together."""
+    values = [item[0].copy() for item in items]
+    if not items:
+        return values
+    p = np.array([item[3] for item in items], dtype=float).reshape(len(items), -1)
+    allowed = _batch_residuals(evaluate, values, p)
+    for position in range(max(len(item[1]) for item in items)):
+        trials, owners = [], []
+        here = [k for k, item in enumerate(items) if position < len(item[1])]
+        far = _far_roundings([float(values[k][items[k][1][position]]) for k in here]).tolist()
+        for k, skip in zip(here, far):
+            _, indices, scale, _ = items[k]
+            i = indices[position]
+            for candidate in _tidy_candidates(float(values[k][i]), scale, skip):
+                trial = values[k].copy()
+                trial[i] = candidate
+                trials.append(trial)
+                owners.append(k)
+        settled: set[int] = set()
+        for trial, k, residual in zip(trials, owners, _batch_residuals(evaluate, trials, p[owners])):
+            if k not in settled and residual < allowed[k]:  # the first rounding that fits better, as _tidy breaks there
+                values[k], allowed[k] = trial, residual
+                settled.add(k)
+    return values
+
+
 def _batch_residuals(evaluate: _Evaluator, states: list[np.ndarray], p: np.ndarray) -> list[float]:
     """_residual of each state (p: its parameters' row), in one evaluation."""
     if not states:
@@ -719,47 +902,124 @@ class _Evaluator:
     def __init__(self, model: NumericModel, t: float) -> None:
         self.model, self.t = model, t
         code = model.code
-        self.arrays = code is not None and all(_elementwise(code.sources[name]) for name in ("constraints", "jacobian"))
+        self.functions = {
+            name: _batch_function(getattr(model, name), code.sources[name]) if code is not None and name in code.sources else None
+            for name in ("constraints", "jacobian", "potential", "constraint_rate")
+        }
+        self.arrays = self.functions["constraints"] is not None and self.functions["jacobian"] is not None
         structure = model._solver.structure  # where the generated J entries sit in the m x n matrix
         self.rows, self.cols = structure.j_rows, structure.j_cols
 
-    def _values(self, function: Callable, q: np.ndarray, p: np.ndarray, size: int) -> np.ndarray:
+    def _values(self, name: str, q: np.ndarray, p: np.ndarray, size: int) -> np.ndarray:
         """(states, size) outputs; NaN rows where a state's evaluation raised (the single-state code would raise too)."""
-        count = len(q)
-        if self.arrays:
+        count, function = len(q), self.functions[name]
+        if function is not None:
             with np.errstate(all="ignore"):
                 out = function(self.t, list(np.ascontiguousarray(q.T)), list(np.ascontiguousarray(p.T)))
                 return np.array([np.broadcast_to(np.asarray(v, dtype=float), (count,)) for v in out]).reshape(size, count).T.copy()
+        single = getattr(self.model, name)
         result = np.full((count, size), np.nan)
         for k in range(count):
             try:
-                result[k] = np.asarray(function(self.t, q[k].tolist(), p[k].tolist()), dtype=float).reshape(size)
+                result[k] = np.asarray(single(self.t, q[k].tolist(), p[k].tolist()), dtype=float).reshape(size)
             except (ArithmeticError, ValueError, TypeError):
                 pass
         return result
 
     def constraints(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """f, (states, m)."""
-        return self._values(self.model.constraints, q, p, self.model.m)
+        return self._values("constraints", q, p, self.model.m)
+
+    def rates(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """df/dt, (states, m)."""
+        return self._values("constraint_rate", q, p, self.model.m)
+
+    def potentials(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """float(model.potential(t, q, p)) of each state (consistent_initial_state passes arrays, not lists)."""
+        function = self.functions["potential"]
+        if function is None or not len(q):
+            return np.array([float(self.model.potential(self.t, state, row)) for state, row in zip(q, p)])
+        with np.errstate(all="ignore"):
+            value = function(self.t, list(np.ascontiguousarray(q.T)), list(np.ascontiguousarray(p.T)))
+        return np.broadcast_to(np.asarray(value, dtype=float), (len(q),)).copy()
 
     def jacobian(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """J, (states, m, n)."""
-        entries = self._values(self.model.jacobian, q, p, len(self.rows))
+        entries = self._values("jacobian", q, p, len(self.rows))
         matrices = np.zeros((len(q), self.model.m, self.model.n))
         matrices[:, self.rows, self.cols] = entries
         return matrices
 
 
 def _elementwise(source: str) -> bool:
-    """Whether generated code computes the same numbers on arrays as on Python floats: no `**` and no `power`
-    or `array` call (Python's float power is C pow, numpy's has fast paths for some exponents); +, -, *, / are
-    IEEE either way and numpy's functions run the same loop on one value as on many."""
-    import ast
+    """Whether generated code computes the same numbers on arrays as on Python floats as it stands: no `**`
+    (numpy's power takes x*x, 1/x and sqrt for the exponents 2, -1 and 0.5 where Python's calls C pow) and no
+    `power` or `array` call; +, -, *, / are IEEE either way and numpy's functions run the same loop on one
+    value as on many."""
+    tree = ast.parse(source)
+    return not any(isinstance(node, ast.Pow) for node in ast.walk(tree)) and _array_safe(tree)
 
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Pow) or (isinstance(node, ast.Name) and node.id in ("power", "array")):
+
+def _array_safe(tree: ast.AST) -> bool:
+    """No `power` or `array` call (numpy on scalars there, not Python floats) and no `**=`."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name) and node.id in ("power", "array"):
+            return False
+        if isinstance(node, ast.AugAssign) and isinstance(node.op, ast.Pow):
             return False
     return True
+
+
+def _c_pow(base: object, exponent: object) -> float:
+    """base ** exponent as Python floats compute it (C pow; numpy's float64 scalars call the same pow), NaN
+    where Python raises or gives a complex number: the single-state code cannot be vouched for there."""
+    try:
+        value = base ** exponent  # type: ignore[operator]
+    except (ArithmeticError, ValueError, TypeError):
+        return math.nan
+    return float(value) if isinstance(value, (float, int)) else math.nan
+
+
+_C_POW = np.frompyfunc(_c_pow, 2, 1)
+
+
+def _array_pow(base: object, exponent: object) -> np.ndarray:
+    """_c_pow elementwise on arrays (Python floats in, one C pow each): the bits of the single-state `**`."""
+    return np.asarray(_C_POW(base, exponent), dtype=float)
+
+
+_POW_NAME = "_holocon_c_pow"
+
+
+class _PowCalls(ast.NodeTransformer):
+    """Every `a ** b` written as a call of _array_pow."""
+
+    def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
+        self.generic_visit(node)
+        if isinstance(node.op, ast.Pow):
+            return ast.copy_location(ast.Call(ast.Name(_POW_NAME, ast.Load()), [node.left, node.right], []), node)
+        return node
+
+
+def _batch_function(function: Callable, source: str) -> Callable | None:
+    """The generated function to call on arrays of states with the single-state numbers: itself where it is
+    elementwise, its `**` evaluated by _array_pow where it has powers, None where neither holds."""
+    tree = ast.parse(source)
+    if not _array_safe(tree) or not isinstance(getattr(function, "__globals__", None), dict):
+        return None
+    if not any(isinstance(node, ast.Pow) for node in ast.walk(tree)):
+        return function
+    tree = ast.fix_missing_locations(_PowCalls().visit(tree))
+    definitions = [node for node in tree.body if isinstance(node, ast.FunctionDef)]
+    if len(definitions) != 1:
+        return None
+    # the validated source's own names (numpy's elementary functions, no builtins), and the exact power
+    namespace = {**function.__globals__, _POW_NAME: _array_pow}
+    # as numeric.model builds its functions: the function is made from its compiled body, no module code runs
+    module = compile(tree, "<holocon batch>", "exec")
+    name = definitions[0].name
+    body = next(const for const in module.co_consts if isinstance(const, types.CodeType) and const.co_name == name)
+    return types.FunctionType(body, namespace, name)
 
 
 def _over_one(values: np.ndarray) -> np.ndarray:
