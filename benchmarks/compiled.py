@@ -6,6 +6,8 @@ pendulum: systems/pendulum.yaml over sqrt(runs) initial angles x sqrt(runs) valu
 grid), t in [0, 10], 101 samples, rtol 1e-10 / atol 1e-12 (holocon's defaults; heyoka's tol 1e-10):
   - dop853:   holocon.numeric.ensemble.integrate_batch in batches of 512 (the default sweep engine)
   - compiled: holocon.numeric.compiled.integrate_batch_compiled (numba; the same method, projection included)
+  (both: one DOP853 integration over [0, 10] per run, samples from its dense output; evaluations, steps and
+  projections per run are printed too)
   - heyoka:   heyoka.taylor_adaptive_batch (SIMD batch mode, propagate_grid) on holocon's explicit Cartesian
               accelerations (the index-1 system solved symbolically), no projection
 double-pendulum: systems/double-pendulum.yaml (Cartesian, 4 coordinates, 2 constraints) from its initial state over
@@ -234,6 +236,17 @@ def main() -> None:
             ratios[f"{name} compiled / heyoka (cpu)"] = per_run[f"{name} compiled"][1] / per_run[f"{name} heyoka"][1]
     for name, value in {**agreement, **ratios}.items():
         print(f"{name}: {value:.3g}")
+    # the work per run, counted (the same for both holocon engines: they take the same steps)
+    from holocon.numeric.compiled import integrate_batch_compiled
+
+    work = {}
+    for name, (_, compiled) in systems.items():
+        result = integrate_batch_compiled(compiled, batches[name], TIMES)
+        projections = getattr(result, "projections", np.zeros(1))  # absent before session 11
+        work[name] = {"evaluations": float(result.evaluations.mean()), "steps": float(result.steps.mean()),
+                      "projections": float(projections.mean())}
+        print(f"{name} per run: {work[name]['evaluations']:.0f} evaluations, {work[name]['steps']:.0f} steps, "
+              f"{work[name]['projections']:.2f} projections (means)")
     # a one-off 10 s solve: the current (cached, scipy DOP853) process against compiling in that process first
     single = {}
     for name, path, compiled_name in (("pendulum", REPO / "systems" / "pendulum.yaml", "pendulum compiled"),
@@ -250,7 +263,7 @@ def main() -> None:
         print(f"single 10 s solve, {name}: holocon solve {wall:.2f} s wall / {used:.2f} s cpu; compiled engine would add "
               f"{first:.2f} s cpu of compilation (model alone {model_only:.2f} s) to save at most the solve's integration")
     print(json.dumps({"per_run_wall_cpu_s": per_run, "setup_wall_cpu_s": setup, "max_abs_final_difference": agreement,
-                      "ratios": ratios, "single_solve": single}))
+                      "ratios": ratios, "single_solve": single, "work_per_run": work}))
 
 
 if __name__ == "__main__":

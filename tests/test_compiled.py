@@ -57,8 +57,12 @@ def test_agrees_with_the_dop853_engine(prepared):
     result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
     assert result.messages == reference.messages == ("",) * len(MUS)
     assert np.ptp(result.q[-1], axis=1).max() > 1e-3  # the runs move, and differently
+    # the same accepted steps, dense-output stages and projections: the same method, operation for operation
+    for name in ("steps", "evaluations", "projections", "reached"):
+        assert getattr(result, name).tolist() == getattr(reference, name).tolist(), name
     for ours, theirs in ((result.q, reference.q), (result.qd, reference.qd), (result.multipliers, reference.multipliers)):
-        assert np.all(np.abs(ours - theirs) <= 1e-8 * np.maximum(1.0, np.abs(theirs)))
+        # only the constraint functions' rounding differs (generated code against sympy's lambdify): measured <= 3e-15
+        assert np.all(np.abs(ours - theirs) <= 1e-12 * np.maximum(1.0, np.abs(theirs)))
     assert (result.reached == len(TIMES)).all()
     assert prepared.compiled.compile_seconds > 0
 
@@ -70,8 +74,36 @@ def test_output_is_byte_identical_whatever_the_batch(prepared):
     for name in ("q", "qd", "multipliers"):
         joined = np.concatenate([getattr(piece, name) for piece in pieces], axis=2)
         assert joined.tobytes() == getattr(whole, name).tobytes()
-    for name in ("position_residual", "velocity_residual", "steps", "evaluations"):
+    for name in ("position_residual", "velocity_residual", "steps", "evaluations", "projections"):
         assert np.concatenate([getattr(piece, name) for piece in pieces]).tobytes() == getattr(whole, name).tobytes()
+
+
+def test_a_drifting_run_is_projected_the_same_way_by_both_engines(prepared):
+    """At a loose tolerance the constraints drift past holocon solve's bound during the integration: both engines project
+    and restart at the same steps, keep every sample on the manifold, and do so whatever the batch."""
+    model = prepared.model
+    if not model.m:
+        pytest.skip("no constraints")
+    batch = _batch(prepared, MUS)
+    options = {"rtol": 1e-6, "atol": 1e-8}
+    reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints, **options)
+    result = integrate_batch_compiled(prepared.compiled, batch, TIMES, **options)
+    assert result.ok.all()
+    # every curved constraint drifts past the bound at this tolerance; a linear one (the disk's rolling) is kept by any
+    # Runge-Kutta method to rounding, and never needs a projection
+    drifts = reference.position_residual.max() > 1e-12
+    assert (result.projections.sum() > 0) == drifts
+    for name in ("steps", "evaluations", "projections"):
+        assert getattr(result, name).tolist() == getattr(reference, name).tolist(), name
+    for ours, theirs in ((result.q, reference.q), (result.qd, reference.qd), (result.multipliers, reference.multipliers)):
+        assert np.all(np.abs(ours - theirs) <= 1e-10 * np.maximum(1.0, np.abs(theirs)))
+    for sample, t in enumerate(TIMES):
+        for run in range(len(MUS)):
+            position, velocity = model.residuals(float(t), result.q[sample][:, run], result.qd[sample][:, run], batch.p[:, run])
+            assert np.abs(position).max() <= 1e-8 and np.abs(velocity).max() <= 1e-8
+    pieces = [integrate_batch_compiled(prepared.compiled, _part(batch, runs), TIMES, **options) for runs in (slice(0, 2), slice(2, 6))]
+    for name in ("q", "qd", "multipliers", "projections", "position_residual"):
+        assert np.concatenate([getattr(piece, name) for piece in pieces], axis=-1).tobytes() == getattr(result, name).tobytes()
 
 
 def test_projection_keeps_the_residuals_small(prepared):
@@ -200,7 +232,11 @@ def test_every_shipped_system_agrees_with_the_dop853_engine(path):
     assert (reference.reached == len(TIMES)).all()  # every run moves through the whole interval: the check is not empty
     assert result.messages == reference.messages
     assert (result.reached == reference.reached).all()
+    # the same steps (and projections, and dense-output stages) on every shipped system
+    for name in ("steps", "evaluations", "projections"):
+        assert getattr(result, name).tolist() == getattr(reference, name).tolist(), name
     for ours, theirs in ((result.q, reference.q), (result.qd, reference.qd), (result.multipliers, reference.multipliers)):
         finite = np.isfinite(theirs)
         assert (np.isfinite(ours) == finite).all()
-        assert np.all(np.abs(ours[finite] - theirs[finite]) <= 1e-8 * np.maximum(1.0, np.abs(theirs[finite])))
+        # issue 25 asks for 1e-8; measured at most 7e-12 (the shaken pendulum's 900 steps and 10 projections)
+        assert np.all(np.abs(ours[finite] - theirs[finite]) <= 1e-10 * np.maximum(1.0, np.abs(theirs[finite])))

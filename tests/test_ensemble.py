@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from conftest import SYSTEMS_DIR
@@ -42,19 +44,92 @@ def _state(result, run):
 
 @pytest.mark.slow
 def test_every_run_agrees_with_an_individual_solve(pendulum) -> None:
+    """holocon solve's policy (one integration, dense output, projection past its bound): the same steps, every sample to ~1e-13."""
     system, model, constraints = pendulum
     rng = np.random.default_rng(5)
     xs, mus = rng.uniform(-0.95, 0.95, 12), rng.choice([0.0, 0.05, 0.2, 0.7], 12)
     times = np.linspace(0.0, 10.0, 21)
     result = integrate_batch(model, _batch(system, model, mus, xs), times, constraints=constraints)
     assert result.ok.all()
+    deviations = []
     for run in range(12):
         reference = solve(system, mu=mus[run], initial={"x": xs[run]}, method="numeric", samples=21, model=model)
-        expected = np.array([reference.samples[key][-1] for key in ("x", "y", "dot(x)", "dot(y)")])
-        assert np.abs(_state(result, run) - expected).max() <= 1e-8 * np.abs(expected).max()
+        expected = np.array([reference.samples[key] for key in ("x", "y", "dot(x)", "dot(y)")]).T
+        ours = np.concatenate([result.q[:, :, run], result.qd[:, :, run]], axis=1)
+        deviations.append(np.abs(ours - expected).max() / np.abs(expected).max())
+        # the error estimate is a sum that cancels to ~1e-10 of its terms: numpy's order of additions against scipy's BLAS
+        # moves h by ~1e-7 relative, so a projection can fall one step apart, moving the state by the drift it removes
+        assert abs(result.steps[run] - reference.diagnostics["steps"]) <= 1
+        assert abs(result.projections[run] - reference.diagnostics["projections"]) <= 1
         lam = np.array(reference.samples["lambda_1"])
-        assert np.abs(result.multipliers[:, 0, run] - lam).max() <= 1e-8 * np.abs(lam).max()
+        assert np.abs(result.multipliers[:, 0, run] - lam).max() <= 1e-9 * np.abs(lam).max()
         assert result.position_residual[run] <= 1e-8
+    assert max(deviations) <= 1e-9
+    # restarted at every sample, every run was ~1e-10 apart; now most share holocon solve's motion to rounding
+    assert np.median(deviations) <= 1e-12
+
+
+def test_a_drifting_run_is_projected_during_the_integration_and_survives(pendulum) -> None:
+    """At a loose tolerance the rod's length drifts past holocon solve's bound within a few steps: projected and restarted
+    there as holocon solve does (the same steps and projections), every stored sample on the manifold."""
+    system, model, constraints = pendulum
+    xs, mus = np.array([0.3, 0.8, -0.6]), np.array([0.0, 0.2, 0.05])
+    times = np.linspace(0.0, 10.0, 41)
+    options = {"rtol": 1e-6, "atol": 1e-8}
+    batch = _batch(system, model, mus, xs)
+    result = integrate_batch(model, batch, times, constraints=constraints, **options)
+    assert result.ok.all() and (result.reached == len(times)).all()
+    assert (result.projections >= 5).all()
+    for run in range(3):
+        reference = solve(system, mu=mus[run], initial={"x": xs[run]}, method="numeric", samples=41, t_end=10.0, model=model, **options)
+        # measured: the same counts; one apart is the rounding of the error estimate (see the test above)
+        assert abs(result.steps[run] - reference.diagnostics["steps"]) <= 1
+        assert abs(result.projections[run] - reference.diagnostics["projections"]) <= 1
+        expected = np.array([reference.samples[key] for key in ("x", "y", "dot(x)", "dot(y)")]).T
+        ours = np.concatenate([result.q[:, :, run], result.qd[:, :, run]], axis=1)
+        assert np.abs(ours - expected).max() <= 1e-9 * np.abs(expected).max()
+        # measured independently, by the model's numpy functions on the stored samples
+        for sample, t in enumerate(times):
+            position, velocity = model.residuals(float(t), result.q[sample][:, run], result.qd[sample][:, run], batch.p[:, run])
+            assert np.abs(position).max() <= 1e-8 and np.abs(velocity).max() <= 1e-8
+    # the drift measured before the projections is reported (it is what made them necessary)
+    assert (result.position_residual > 1e-10).all()
+    # and a run's projections do not depend on its batch
+    alone = integrate_batch(model, _batch(system, model, mus[1:2], xs[1:2]), times, constraints=constraints, **options)
+    assert alone.q[:, :, 0].tobytes() == result.q[:, :, 1].tobytes()
+    assert (alone.projections[0], alone.evaluations[0]) == (result.projections[1], result.evaluations[1])
+
+
+def test_the_samples_do_not_steer_the_integration(pendulum) -> None:
+    """One integration over [0, t_end]: the steps are the same for any sample grid, a sample the same bits on every grid
+    that has it, and the sample at t_end the step's end state (the 2-sample grid interpolates nothing)."""
+    system, model, constraints = pendulum
+    batch = _batch(system, model, [0.1, 0.0], [0.5, -0.9])
+    fine, coarse, ends = (integrate_batch(model, batch, np.linspace(0.0, 4.0, count), constraints=constraints) for count in (41, 5, 2))
+    assert (fine.steps == coarse.steps).all() and (coarse.steps == ends.steps).all()
+    assert (fine.evaluations > coarse.evaluations).all()  # the extra stages of the dense output, only for steps with a sample
+    assert fine.q[::10].tobytes() == coarse.q.tobytes() and fine.qd[::10].tobytes() == coarse.qd.tobytes()
+    assert ends.q[-1].tobytes() == coarse.q[-1].tobytes()
+    # 12 per attempt, 2 for the first step, 1 per restart: no dense output at all, where every sample ends a step
+    assert ((ends.evaluations - 2 - ends.projections) % 12 == 0).all() and (ends.evaluations >= 12 * ends.steps).all()
+
+
+def test_fewer_evaluations_than_a_restart_at_every_sample(pendulum) -> None:
+    """The pendulum with benchmarks/sweep.py's sample spacing (0.1), counted: the same engine restarted at each sample (the
+    former policy, chained interval by interval from the projected samples) needs far more evaluations."""
+    system, model, constraints = pendulum
+    batch = _batch(system, model, [0.0, 0.3], [0.4, 0.95])
+    times = np.linspace(0.0, 5.0, 51)
+    continuous = integrate_batch(model, batch, times, constraints=constraints)
+    restarted = np.zeros(2, dtype=np.intp)
+    q, qd = batch.q0, batch.qd0
+    for start, end in itertools.pairwise(times):
+        piece = integrate_batch(model, BatchInput(batch.mu, batch.p, q, qd), np.array([start, end]), constraints=constraints)
+        restarted += piece.evaluations
+        q, qd = np.ascontiguousarray(piece.q[-1]), np.ascontiguousarray(piece.qd[-1])
+    assert continuous.ok.all()
+    assert (restarted > 1.3 * continuous.evaluations).all()
+    assert np.abs(q - continuous.q[-1]).max() < 1e-8  # the same motion either way
 
 
 @pytest.mark.slow
@@ -83,6 +158,8 @@ def test_a_run_does_not_depend_on_its_batch(pendulum) -> None:
         assert np.array_equal(alone.qd[:, :, 0], together.qd[:, :, run])
         assert np.array_equal(alone.multipliers[:, :, 0], together.multipliers[:, :, run], equal_nan=True)
         assert alone.steps[0] == together.steps[run]
+        assert (alone.projections[0], alone.evaluations[0]) == (together.projections[run], together.evaluations[run])
+        assert alone.position_residual[0] == together.position_residual[run]
     # error control per run: the run with mu = 2 takes its own steps, the others theirs
     assert len(set(together.steps.tolist())) > 1
 

@@ -7,9 +7,11 @@ by numba with fixed signatures. The integrator (`_integrator`) does not depend o
 per process and takes the model's functions as function pointers and its sparsity pattern and elimination plan
 as index arrays, so a further system costs only its own four small functions. It follows
 holocon.numeric.ensemble step for step: scipy's DOP853 coefficients, initial-step rule, error norm and
-step-size control, restarted at every sample from the state projected onto the manifold (the same Gauss-Newton
-and minimum-norm velocity steps), ensemble.accelerations' elimination on the whole pattern of [M -J^T; J 0]
-(J's mirror included) with the same pivot test, falling back to partial pivoting. Every run is integrated alone
+step-size control over the whole interval, samples from the dense output (the same 3 extra stages, only for
+a step with a sample inside) projected for output, the same residual bound after every step with a
+projection and restart where it is exceeded (the same Gauss-Newton and minimum-norm velocity steps),
+ensemble.accelerations' elimination on the whole pattern of [M -J^T; J 0] (J's mirror included) with the same
+pivot test, falling back to partial pivoting: the same accepted steps, evaluations and projections. Every run is integrated alone
 in the compiled loop, so a run's numbers cannot depend on its batch, the batch size or the worker count;
 failures are per run. The explicit form (no constraints) and the mass-matrix form go through the same code: with
 m = 0 the solve is M qdd = b + Q.
@@ -41,6 +43,7 @@ from holocon.numeric.ensemble import (
     BatchResult,
     elimination_plan,
 )
+from holocon.numeric.integrate import PROJECTION_THRESHOLD
 from holocon.numeric.model import CONSTANT_NAMES, FUNCTION_NAMES, NumericModel, validate_source
 from holocon.numeric.projection import POSITION_TOLERANCE, PROJECTION_ITERATIONS
 from holocon.settings import ENGINES  # noqa: F401  (the engine names, re-exported)
@@ -187,6 +190,24 @@ def _tableau() -> tuple[np.ndarray, ...]:
     return (np.asarray(coefficients.C[:stages], dtype=float), *a, *weights)
 
 
+@functools.cache
+def _dense_tableau() -> tuple[np.ndarray, ...]:
+    """The dense output's coefficients, zero entries dropped: c of the 3 extra stages, (start, index, value) of their A rows and of D."""
+    from scipy.integrate._ivp import dop853_coefficients as coefficients
+
+    stages, extended = coefficients.N_STAGES, coefficients.N_STAGES_EXTENDED
+
+    def rows(matrix: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        start = np.cumsum([0, *(sum(1 for v in row if v != 0) for row in matrix)]).astype(np.int64)
+        index = np.array([j for row in matrix for j, v in enumerate(row) if v != 0], dtype=np.int64)
+        value = np.array([float(v) for row in matrix for v in row if v != 0], dtype=float)
+        return start, index, value
+
+    extra = rows([[float(coefficients.A[s, j]) for j in range(s)] for s in range(stages + 1, extended)])
+    d = rows([[float(v) for v in row] for row in coefficients.D])
+    return (np.asarray(coefficients.C[stages + 1 : extended], dtype=float), *extra, *d)
+
+
 def compile_model(model: NumericModel) -> CompiledModel:
     """Compile the model's functions (and, first in a process, the integrator) with numba, in this process only, and time it."""
     numba = _require_numba()
@@ -257,7 +278,7 @@ def _call(compiled: CompiledModel, batch: BatchInput, times: np.ndarray, rtol: f
     lam_out = np.full((samples, m, count), np.nan)
     status = np.zeros(count, dtype=np.int64)
     failed_at = np.zeros(count)
-    counters = np.zeros((3, count), dtype=np.int64)  # reached, steps, evaluations
+    counters = np.zeros((4, count), dtype=np.int64)  # reached, steps, evaluations, projections
     residuals = np.zeros((2, count))
     if not count:
         return q_out, qd_out, lam_out, status, failed_at, counters, residuals
@@ -286,6 +307,7 @@ def integrate_batch_compiled(
         times=np.asarray(times, dtype=float), q=q_out, qd=qd_out, multipliers=lam_out,
         position_residual=residuals[0], velocity_residual=residuals[1], reached=counters[0].astype(np.intp),
         messages=messages, steps=counters[1].astype(np.intp), evaluations=counters[2].astype(np.intp),
+        projections=counters[3].astype(np.intp),
     )
 
 
@@ -304,6 +326,8 @@ def _integrator(numba: types.ModuleType) -> Callable:
     # the tableau is model-independent: as closure constants it is frozen into the machine code, where the stage sums
     # unroll (read from argument arrays, they were a large part of a small system's time per evaluation)
     c, a_start, a_index, a_value, w_start, w_index, w_value = _tableau()
+    e_c, e_start, e_index, e_value, d_start, d_index, d_value = _dense_tableau()
+    threshold = PROJECTION_THRESHOLD
     safety, min_factor, max_factor, exponent = SAFETY, MIN_FACTOR, MAX_FACTOR, ERROR_EXPONENT
 
     from numba.extending import intrinsic
@@ -488,6 +512,21 @@ def _integrator(numba: types.ModuleType) -> Callable:
             qd[j] = qd[j] - step[j]
         return ok
 
+    @njit
+    def residuals(constraints, jacobian, rate, j_rows, j_cols, n, m, t, q, qd, p, fm, entries, rates, jac) -> tuple[float, float]:
+        """max |f| and max |J qd + df/dt| at one state (ensemble._residuals)."""
+        constraints(t, data(q), data(p), data(fm))
+        fill_jacobian(jacobian, j_rows, j_cols, t, q, p, entries, jac)
+        rate(t, data(q), data(p), data(rates))
+        largest, fastest = 0.0, 0.0
+        for k in range(m):
+            largest = max(largest, abs(fm[k]))
+            total = jac[k, 0] * qd[0]
+            for j in range(1, n):
+                total = total + jac[k, j] * qd[j]
+            fastest = max(fastest, abs(total + rates[k]))
+        return largest, fastest
+
     dynamics_type, constraint_type, pattern_type = (nb.FunctionType(signature) for signature in _signatures(numba))
     vector, indices = nb.float64[::1], nb.int64[::1]
     signature = nb.void(
@@ -498,7 +537,7 @@ def _integrator(numba: types.ModuleType) -> Callable:
 
     @numba.njit(signature, cache=False, error_model="numpy")
     def kernel(dynamics, constraints, jacobian, rate, pattern, sizes, plan, times, mu_all, p_all, q0, qd0, rtol, atol,
-               q_out, qd_out, lam_out, status, failed_at, counters, residuals):
+               q_out, qd_out, lam_out, status, failed_at, counters, residuals_out):
         n, m, outputs = sizes[0], sizes[1], sizes[2]
         mirror_row, j_rows, j_cols = plan[2], plan[12], plan[13]
         # the plan's pointers stay valid: `plan` is an argument, alive for the whole call
@@ -513,10 +552,13 @@ def _integrator(numba: types.ModuleType) -> Callable:
         work = np.empty((size, size))
         b = np.empty(size)
         x = np.empty(size)
-        stages = np.empty((stages_count + 1, width))
+        stages = np.empty((stages_count + 1 + e_c.shape[0], width))  # the step's stages, f at its end, the dense output's
+        dense = np.empty((7, width))  # the interpolant's rows F
         y, y_new, y_stage, f0 = np.empty(width), np.empty(width), np.empty(width), np.empty(width)
+        y_old, y_sample = np.empty(width), np.empty(width)
         # views made once: a slice per evaluation costs a reference-counted array each time
         q, qd, q_stage, qd_stage = y[:n], y[n:], y_stage[:n], y_stage[n:]
+        q_sample, qd_sample = y_sample[:n], y_sample[n:]
         fm = np.empty(max(m, 1))
         rates = np.empty(max(m, 1))
         entries = np.empty(max(mirror_row.shape[0], 1))
@@ -527,10 +569,12 @@ def _integrator(numba: types.ModuleType) -> Callable:
         residual = np.empty(max(m, 1))
         rhs = np.empty(max(m, 1))
         p = np.empty(p_all.shape[0])
+        start, end = times[0], times[samples - 1]
         for run in range(count):
             # taken in the loop, so that these arrays are live (not freed) wherever the pointers are used
             buffers = (data(values), data(work), data(b), data(x))
             q_pointer, qd_pointer, q_stage_pointer, qd_stage_pointer, p_pointer = data(q), data(qd), data(q_stage), data(qd_stage), data(p)
+            q_sample_pointer, qd_sample_pointer = data(q_sample), data(qd_sample)
             mu = mu_all[run]
             for k in range(p_all.shape[0]):
                 p[k] = p_all[k, run]
@@ -539,19 +583,34 @@ def _integrator(numba: types.ModuleType) -> Callable:
                 y[n + j] = qd0[j, run]
             evaluations = 0
             steps = 0
+            projections = 0
             code = 0
             when = 0.0
             position_residual, velocity_residual = 0.0, 0.0
-            for sample in range(samples):
-                end = times[sample]
-                if sample > 0:
-                    start = times[sample - 1]
-                    # ensemble._start_interval: f at the start and scipy's initial step
-                    t = start
-                    evaluations += 1
-                    if not solve(dynamics, pattern, pointers, counts, size, j_count, t, q_pointer, qd_pointer, mu, p_pointer, buffers):
-                        code, when = 1, t
-                        break
+            # ensemble.integrate_batch's first sample: the initial state as given, and its multipliers
+            t = start
+            finite = True
+            for j in range(width):
+                if not np.isfinite(y[j]):
+                    finite = False
+            if not finite:
+                code, when = 3, t
+            else:
+                regular = solve(dynamics, pattern, pointers, counts, size, j_count, t, q_pointer, qd_pointer, mu, p_pointer, buffers)
+                for j in range(n):
+                    q_out[0, j, run] = y[j]
+                    qd_out[0, j, run] = y[n + j]
+                for k in range(m):
+                    lam_out[0, k, run] = x[n + k] * np.exp(mu * t) if regular else np.nan
+                counters[0, run] = 1
+            following = 1  # the first sample not yet taken
+            h_abs, h, t_old = 0.0, 0.0, t
+            if code == 0 and samples > 1:
+                # ensemble._start: f at the start and scipy's initial step over the whole interval
+                evaluations += 1
+                if not solve(dynamics, pattern, pointers, counts, size, j_count, t, q_pointer, qd_pointer, mu, p_pointer, buffers):
+                    code, when = 1, t
+                else:
                     for j in range(n):
                         f0[j] = y[n + j]
                         f0[n + j] = x[j]
@@ -569,7 +628,6 @@ def _integrator(numba: types.ModuleType) -> Callable:
                     evaluations += 1
                     if not solve(dynamics, pattern, pointers, counts, size, j_count, t + h0, q_stage_pointer, qd_stage_pointer, mu, p_pointer, buffers):
                         code, when = 1, t + h0
-                        break
                     d2 = 0.0
                     for j in range(width):
                         s = atol + abs(y[j]) * rtol
@@ -582,36 +640,89 @@ def _integrator(numba: types.ModuleType) -> Callable:
                     else:
                         h1 = (0.01 / pymax(d1, d2)) ** (1 / 8)
                     h_abs = pymin(pymin(100 * h0, h1), length)
-                    rejected = False
-                    while t < end:
-                        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
-                        if rejected and h_abs < min_step:
-                            code, when = 2, t
+                rejected = False
+                while code == 0 and t < end:
+                    min_step = 10 * abs(np.nextafter(t, np.inf) - t)
+                    if rejected and h_abs < min_step:
+                        code, when = 2, t
+                        break
+                    if not rejected and h_abs < min_step:
+                        h_abs = min_step
+                    t_new = end if t + h_abs > end else t + h_abs  # noqa: FURB136 - ensemble's np.where, exactly
+                    h = t_new - t
+                    for j in range(width):
+                        stages[0, j] = f0[j]
+                    for s_index in range(1, stages_count + 1):
+                        last = s_index == stages_count
+                        if last:
+                            t_stage = t_new
+                            for j in range(width):
+                                total = stages[w_index[0], j] * w_value[0]
+                                for k in range(1, w_start[1]):
+                                    total = total + stages[w_index[k], j] * w_value[k]
+                                y_new[j] = y[j] + h * total
+                                y_stage[j] = y_new[j]
+                        else:
+                            t_stage = t + c[s_index] * h
+                            for j in range(width):
+                                first = a_start[s_index]
+                                total = stages[a_index[first], j] * a_value[first]
+                                for k in range(first + 1, a_start[s_index + 1]):
+                                    total = total + stages[a_index[k], j] * a_value[k]
+                                y_stage[j] = y[j] + total * h
+                        evaluations += 1
+                        if not solve(dynamics, pattern, pointers, counts, size, j_count, t_stage, q_stage_pointer, qd_stage_pointer, mu, p_pointer, buffers):
+                            code, when = 1, t_stage
                             break
-                        if not rejected and h_abs < min_step:
-                            h_abs = min_step
-                        t_new = end if t + h_abs > end else t + h_abs  # noqa: FURB136 - ensemble's np.where, exactly
-                        h = t_new - t
-                        for j in range(width):
-                            stages[0, j] = f0[j]
-                        for s_index in range(1, stages_count + 1):
-                            last = s_index == stages_count
-                            if last:
-                                t_stage = t_new
-                                for j in range(width):
-                                    total = stages[w_index[0], j] * w_value[0]
-                                    for k in range(1, w_start[1]):
-                                        total = total + stages[w_index[k], j] * w_value[k]
-                                    y_new[j] = y[j] + h * total
-                                    y_stage[j] = y_new[j]
-                            else:
-                                t_stage = t + c[s_index] * h
-                                for j in range(width):
-                                    first = a_start[s_index]
-                                    total = stages[a_index[first], j] * a_value[first]
-                                    for k in range(first + 1, a_start[s_index + 1]):
-                                        total = total + stages[a_index[k], j] * a_value[k]
-                                    y_stage[j] = y[j] + total * h
+                        for j in range(n):
+                            stages[s_index, j] = y_stage[n + j]
+                            stages[s_index, n + j] = x[j]
+                    if code:
+                        break
+                    err5, err3 = 0.0, 0.0
+                    for j in range(width):
+                        s = atol + max(abs(y[j]), abs(y_new[j])) * rtol
+                        total = stages[w_index[w_start[1]], j] * w_value[w_start[1]]
+                        for k in range(w_start[1] + 1, w_start[2]):
+                            total = total + stages[w_index[k], j] * w_value[k]
+                        total = total / s
+                        err5 += total * total
+                        total = stages[w_index[w_start[2]], j] * w_value[w_start[2]]
+                        for k in range(w_start[2] + 1, w_start[3]):
+                            total = total + stages[w_index[k], j] * w_value[k]
+                        total = total / s
+                        err3 += total * total
+                    if err5 == 0.0 and err3 == 0.0:
+                        error = 0.0
+                    else:
+                        error = abs(h) * err5 / np.sqrt((err5 + 0.01 * err3) * width)
+                    if not error < 1.0:
+                        h_abs = h_abs * pymax(min_factor, safety * error**exponent)
+                        rejected = True
+                        continue
+                    factor = max_factor if error == 0.0 else pymin(max_factor, safety * error**exponent)
+                    if rejected:
+                        factor = pymin(1.0, factor)
+                    h_abs = h_abs * factor
+                    t_old, t = t, t_new
+                    for j in range(width):
+                        y_old[j] = y[j]
+                        y[j] = y_new[j]
+                        f0[j] = stages[stages_count, j]
+                    steps += 1
+                    rejected = False
+                    # ensemble._take_samples: the samples in (t_old, t] from the dense output, measured and projected
+                    if following < samples and times[following] < t:
+                        # ensemble._dense_output: the extra stages, then the interpolant's rows
+                        for e in range(e_c.shape[0]):
+                            s_index = stages_count + 1 + e
+                            t_stage = t_old + e_c[e] * h
+                            for j in range(width):
+                                first = e_start[e]
+                                total = stages[e_index[first], j] * e_value[first]
+                                for k in range(first + 1, e_start[e + 1]):
+                                    total = total + stages[e_index[k], j] * e_value[k]
+                                y_stage[j] = y_old[j] + total * h
                             evaluations += 1
                             if not solve(dynamics, pattern, pointers, counts, size, j_count, t_stage, q_stage_pointer, qd_stage_pointer, mu, p_pointer, buffers):
                                 code, when = 1, t_stage
@@ -621,74 +732,90 @@ def _integrator(numba: types.ModuleType) -> Callable:
                                 stages[s_index, n + j] = x[j]
                         if code:
                             break
-                        err5, err3 = 0.0, 0.0
                         for j in range(width):
-                            s = atol + max(abs(y[j]), abs(y_new[j])) * rtol
-                            total = stages[w_index[w_start[1]], j] * w_value[w_start[1]]
-                            for k in range(w_start[1] + 1, w_start[2]):
-                                total = total + stages[w_index[k], j] * w_value[k]
-                            total = total / s
-                            err5 += total * total
-                            total = stages[w_index[w_start[2]], j] * w_value[w_start[2]]
-                            for k in range(w_start[2] + 1, w_start[3]):
-                                total = total + stages[w_index[k], j] * w_value[k]
-                            total = total / s
-                            err3 += total * total
-                        if err5 == 0.0 and err3 == 0.0:
-                            error = 0.0
-                        else:
-                            error = abs(h) * err5 / np.sqrt((err5 + 0.01 * err3) * width)
-                        if error < 1.0:
-                            factor = max_factor if error == 0.0 else pymin(max_factor, safety * error**exponent)
-                            if rejected:
-                                factor = pymin(1.0, factor)
-                            h_abs = h_abs * factor
-                            t = t_new
+                            delta = y[j] - y_old[j]
+                            dense[0, j] = delta
+                            dense[1, j] = h * stages[0, j] - delta
+                            dense[2, j] = 2 * delta - h * (stages[stages_count, j] + stages[0, j])
+                            for row in range(4):
+                                first = d_start[row]
+                                total = stages[d_index[first], j] * d_value[first]
+                                for k in range(first + 1, d_start[row + 1]):
+                                    total = total + stages[d_index[k], j] * d_value[k]
+                                dense[3 + row, j] = h * total
+                    while following < samples and times[following] <= t:
+                        t_sample = times[following]
+                        if t_sample == t:
                             for j in range(width):
-                                y[j] = y_new[j]
-                                f0[j] = stages[stages_count, j]
-                            steps += 1
-                            rejected = False
+                                y_sample[j] = y[j]
                         else:
-                            h_abs = h_abs * pymax(min_factor, safety * error**exponent)
-                            rejected = True
-                    if code:
-                        break
-                # ensemble._record: residuals before the projection, the projection, the state and the multipliers
-                ok = True
-                if sample > 0 and m > 0:
-                    constraints(end, data(q), data(p), data(fm))
-                    fill_jacobian(jacobian, j_rows, j_cols, end, q, p, entries, jac)
-                    rate(end, data(q), data(p), data(rates))
-                    largest, fastest = 0.0, 0.0
-                    for k in range(m):
-                        largest = max(largest, abs(fm[k]))
-                        total = jac[k, 0] * qd[0]
-                        for j in range(1, n):
-                            total = total + jac[k, j] * qd[j]
-                        fastest = max(fastest, abs(total + rates[k]))
+                            # ensemble._interpolate: scipy's Dop853DenseOutput, the same operations in the same order
+                            fraction = (t_sample - t_old) / h
+                            for j in range(width):
+                                total = 0.0
+                                for row in range(7):
+                                    total = total + dense[6 - row, j]
+                                    total = total * fraction if row % 2 == 0 else total * (1 - fraction)
+                                y_sample[j] = total + y_old[j]
+                        ok = True
+                        if m > 0:
+                            largest, fastest = residuals(constraints, jacobian, rate, j_rows, j_cols, n, m, t_sample, q_sample,
+                                                         qd_sample, p, fm, entries, rates, jac)
+                            position_residual = pymax(position_residual, largest)
+                            velocity_residual = pymax(velocity_residual, fastest)
+                            ok = project(constraints, jacobian, rate, j_rows, j_cols, n, m, t_sample, q_sample, qd_sample, p, fm,
+                                         entries, rates, jac, gram, weights, step, residual, rhs)
+                        for j in range(width):
+                            if not np.isfinite(y_sample[j]):
+                                ok = False
+                        if not ok:
+                            code, when = 3, t_sample
+                            break
+                        regular = solve(dynamics, pattern, pointers, counts, size, j_count, t_sample, q_sample_pointer,
+                                        qd_sample_pointer, mu, p_pointer, buffers)
+                        for j in range(n):
+                            q_out[following, j, run] = y_sample[j]
+                            qd_out[following, j, run] = y_sample[n + j]
+                        for k in range(m):
+                            lam_out[following, k, run] = x[n + k] * np.exp(mu * t_sample) if regular else np.nan
+                        following += 1
+                        counters[0, run] = following
+                    if code or m == 0 or not t < end:
+                        continue
+                    # ensemble._control_drift: holocon solve's residual bound after the step; a projection restarts there
+                    largest, fastest = residuals(constraints, jacobian, rate, j_rows, j_cols, n, m, t, q, qd, p, fm, entries, rates, jac)
                     position_residual = pymax(position_residual, largest)
                     velocity_residual = pymax(velocity_residual, fastest)
-                    ok = project(constraints, jacobian, rate, j_rows, j_cols, n, m, end, q, qd, p, fm, entries, rates, jac,
-                                 gram, weights, step, residual, rhs)
-                for j in range(width):
-                    if not np.isfinite(y[j]):
-                        ok = False
-                if not ok:
-                    code, when = 3, end
-                    break
-                regular = solve(dynamics, pattern, pointers, counts, size, j_count, end, q_pointer, qd_pointer, mu, p_pointer, buffers)
-                for j in range(n):
-                    q_out[sample, j, run] = y[j]
-                    qd_out[sample, j, run] = y[n + j]
-                for k in range(m):
-                    lam_out[sample, k, run] = x[n + k] * np.exp(mu * end) if regular else np.nan
-                counters[0, run] = sample + 1
+                    biggest, quickest = 0.0, 0.0
+                    for j in range(n):
+                        biggest = max(biggest, abs(y[j]))
+                        quickest = max(quickest, abs(y[n + j]))
+                    if not pymax(largest / pymax(1.0, biggest), fastest / pymax(1.0, quickest)) > threshold:
+                        continue
+                    ok = project(constraints, jacobian, rate, j_rows, j_cols, n, m, t, q, qd, p, fm, entries, rates, jac, gram,
+                                 weights, step, residual, rhs)
+                    for j in range(width):
+                        if not np.isfinite(y[j]):
+                            ok = False
+                    if not ok:
+                        code, when = 3, t
+                        break
+                    evaluations += 1
+                    if not solve(dynamics, pattern, pointers, counts, size, j_count, t, q_pointer, qd_pointer, mu, p_pointer, buffers):
+                        code, when = 1, t
+                        break
+                    for j in range(n):
+                        f0[j] = y[n + j]
+                        f0[n + j] = x[j]
+                    h_abs = pymin(h, end - t)
+                    rejected = False
+                    projections += 1
             status[run] = code
             failed_at[run] = when
             counters[1, run] = steps
             counters[2, run] = evaluations
-            residuals[0, run] = position_residual
-            residuals[1, run] = velocity_residual
+            counters[3, run] = projections
+            residuals_out[0, run] = position_residual
+            residuals_out[1, run] = velocity_residual
 
     return kernel

@@ -4,14 +4,22 @@ The numeric model's functions are evaluated on arrays of states (one array per c
 run) and the index-1 linear systems [M -J^T; J 0] [qdd; Lambda] = [b + Q; -c] of all the runs are solved
 together (Gaussian elimination vectorised over the runs, on the matrix's sparsity pattern). The method is
 scipy's DOP853 (its coefficients, initial-step rule, error norm and step-size control, with holocon.numeric.integrate's
-rtol/atol defaults), restarted at every sample time from the state projected onto the constraint manifold
-there (holocon.numeric.projection's Gauss-Newton and minimum-norm velocity steps); the runs agree with
-holocon.numeric.integrate to about 1e-10 relative. Every run keeps its own t, h and accept/reject decision; the runs
-merely advance in lockstep iterations. Error control is therefore per run (each run's own norm, never a
+rtol/atol defaults) and the policy holocon solve's (holocon.numeric.integrate): one integration per run over
+[times[0], times[-1]], each step clipped to the end; after every accepted step the constraint residuals are
+measured and, where one exceeds PROJECTION_THRESHOLD (relative to max(1, |q|), resp. |qd|), the state is projected
+onto the manifold (holocon.numeric.projection's Gauss-Newton and minimum-norm velocity steps) and the run
+restarts there (f evaluated anew, the first step the last step's size), counted in `projections`. The samples
+come from DOP853's 7th-order dense output (scipy's 3 extra stages, evaluated only for a step with a sample
+inside it; a sample at a step's end is that end state) and are projected for output only: the projected
+sample never feeds back into the integration, so the steps do not depend on the sample times. The runs
+agree with holocon.numeric.integrate to rounding (~1e-13) except where a residual close to the bound makes
+one of them project a step earlier (then ~1e-10: the step sizes differ at ~1e-7 relative, the rounding of
+an error estimate that cancels). Every run keeps its own t, h and accept/reject decision; the runs merely
+advance in lockstep iterations. Error control is therefore per run (each run's own norm, never a
 norm across runs), and a run's result does not depend on which other runs share its batch: every
 operation here is elementwise over runs (no reductions across them, no BLAS calls that mix them), so the
 numbers are the same for a batch of 1 or of 1000. Runs that fail (a singular matrix, a non-finite state,
-a step-size collapse) leave the batch with their message; the others go on.
+a step-size collapse, a failed projection) leave the batch with their message; the others go on.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import numpy as np
 
 from holocon.defaults import DEFAULT_ATOL, DEFAULT_RTOL
 from holocon.model import System
+from holocon.numeric.integrate import PROJECTION_THRESHOLD
 from holocon.numeric.model import NumericModel
 from holocon.numeric.projection import POSITION_TOLERANCE, PROJECTION_ITERATIONS
 
@@ -80,12 +89,13 @@ class BatchResult:
     q: np.ndarray  # (S, n, B), NaN after a failure
     qd: np.ndarray  # (S, n, B)
     multipliers: np.ndarray  # (S, m, B), lambda_k (not the scaled Lambda_k)
-    position_residual: np.ndarray  # (B,) max |f| over the samples, before each projection
-    velocity_residual: np.ndarray  # (B,) max |J qd + df/dt|
+    position_residual: np.ndarray  # (B,) max |f| over the samples and steps, measured before any projection
+    velocity_residual: np.ndarray  # (B,) max |J qd + df/dt|, the same way
     reached: np.ndarray  # (B,) samples reached (S for a run that succeeded)
     messages: tuple[str, ...]  # "" for a run that succeeded, else why it failed
-    steps: np.ndarray  # (B,) accepted steps
+    steps: np.ndarray  # (B,) accepted steps (a failed run's: to where its integration stopped)
     evaluations: np.ndarray  # (B,) right-hand side evaluations
+    projections: np.ndarray  # (B,) projections during the integration, each a restart (the samples' are not counted)
 
     @property
     def ok(self) -> np.ndarray:
@@ -93,9 +103,12 @@ class BatchResult:
         return np.array([not message for message in self.messages], dtype=bool)
 
 
-def _entries(values: Sequence, count: int) -> list[np.ndarray]:
-    """Generated entries as arrays of `count` runs (constant entries come back as scalars)."""
-    return [np.broadcast_to(np.asarray(value, dtype=float), (count,)) for value in values]
+def _stacked(values: Sequence, count: int) -> np.ndarray:
+    """Generated entries as one (entries, count) array; a constant entry comes back as a scalar, and the assignment broadcasts it."""
+    stacked = np.empty((len(values), count))
+    for row, value in enumerate(values):
+        stacked[row] = value
+    return stacked
 
 
 def stacked_solve(matrices: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,6 +250,11 @@ class _Dop853:
         self.b = [(j, float(coefficients.B[j])) for j in range(stages) if coefficients.B[j] != 0]
         self.e5 = [(j, float(coefficients.E5[j])) for j in range(stages + 1) if coefficients.E5[j] != 0]
         self.e3 = [(j, float(coefficients.E3[j])) for j in range(stages + 1) if coefficients.E3[j] != 0]
+        # the dense output's 3 extra stages (stage s from the first s) and its 4 rows of D
+        self.extended = coefficients.N_STAGES_EXTENDED
+        self.extra = [(s, float(coefficients.C[s]), [(j, float(coefficients.A[s, j])) for j in range(s) if coefficients.A[s, j] != 0])
+                      for s in range(stages + 1, self.extended)]
+        self.d = [[(j, float(row[j])) for j in range(self.extended) if row[j] != 0] for row in coefficients.D]
 
 
 def _combine(terms: Sequence[tuple[int, float]], stages: np.ndarray) -> np.ndarray:
@@ -257,6 +275,31 @@ class _Runs:
     rejected: np.ndarray  # the current step has been rejected at least once
 
 
+@dataclass(frozen=True)
+class _Step:
+    """The accepted steps of one attempt: which runs (positions in `runs`), from where, to where, and their stages."""
+
+    index: np.ndarray  # (k,) positions in `runs`
+    t_old: np.ndarray
+    t_new: np.ndarray
+    y_old: np.ndarray  # (2n, k)
+    y_new: np.ndarray
+    stages: np.ndarray  # (13, 2n, k): the 12 stages and f at the new state
+
+
+@dataclass
+class _Outputs:
+    """What integrate_batch fills in, run by run (columns: all the batch's runs)."""
+
+    q: np.ndarray  # (S, n, B)
+    qd: np.ndarray
+    lam: np.ndarray  # (S, m, B)
+    position_residual: np.ndarray  # (B,)
+    velocity_residual: np.ndarray
+    next_sample: np.ndarray  # (B,) the first sample not yet taken
+    projections: np.ndarray  # (B,)
+
+
 def integrate_batch(
     model: NumericModel,
     batch: BatchInput,
@@ -266,7 +309,7 @@ def integrate_batch(
     atol: float = DEFAULT_ATOL,
     constraints: ConstraintFunctions,
 ) -> BatchResult:
-    """Integrate every run of the batch over the sample times (DOP853 per interval, projection at each sample).
+    """Integrate every run of the batch over [times[0], times[-1]] (one DOP853 integration, samples from its dense output).
 
     `constraints` are constraint_functions(system) of the model's system.
     """
@@ -274,12 +317,12 @@ def integrate_batch(
     n, m = model.n, model.m
     count = batch.mu.shape[0]
     samples = len(times)
-    q_out = np.full((samples, n, count), np.nan)
-    qd_out = np.full((samples, n, count), np.nan)
-    lam_out = np.full((samples, m, count), np.nan)
-    position_residual = np.zeros(count)
-    velocity_residual = np.zeros(count)
-    reached = np.zeros(count, dtype=np.intp)
+    times = np.asarray(times, dtype=float)
+    out = _Outputs(
+        q=np.full((samples, n, count), np.nan), qd=np.full((samples, n, count), np.nan), lam=np.full((samples, m, count), np.nan),
+        position_residual=np.zeros(count), velocity_residual=np.zeros(count), next_sample=np.ones(count, dtype=np.intp),
+        projections=np.zeros(count, dtype=np.intp),
+    )
     steps = np.zeros(count, dtype=np.intp)
     evaluations = np.zeros(count, dtype=np.intp)
     messages = [""] * count
@@ -297,37 +340,34 @@ def integrate_batch(
         return np.concatenate([y[n:], qdd]), ok
 
     y = np.concatenate([batch.q0, batch.qd0]).astype(float)
+    everyone = np.arange(count)
     with np.errstate(all="ignore"):  # once here: a failing run's NaN and inf are expected, and reported per run
-        _record(model, constraints, batch, np.arange(count), float(times[0]), y, q_out, qd_out, lam_out, 0, alive, fail)
-        reached[alive] = 1
-        for sample in range(1, samples):
-            start, end = float(times[sample - 1]), float(times[sample])
-            runs = np.flatnonzero(alive)
-            if not len(runs):
-                break
-            state = _start_interval(method, rhs, runs, start, end, y[:, runs], rtol, atol, fail)
-            active = alive[runs].copy()
+        start, end = float(times[0]), float(times[-1])
+        stored = _record(model, constraints, batch, everyone, np.full(count, start), np.zeros(count, dtype=np.intp), y, out, measure=False)
+        fail(everyone[~stored], np.full(count, start)[~stored], _MANIFOLD)
+        out.next_sample[~alive] = 0
+        runs = np.flatnonzero(alive)
+        if samples > 1 and len(runs):
+            state = _start(rhs, runs, start, end, y[:, runs], rtol, atol, fail)
             while True:
-                active &= alive[runs] & (state.t < end)
+                active = alive[runs] & (state.t < end)
                 if not active.any():
                     break
-                _attempt(method, rhs, runs, active, state, end, rtol, atol, fail, steps)
-            y[:, runs] = state.y
-            _record(model, constraints, batch, runs[alive[runs]], end, y, q_out, qd_out, lam_out, sample, alive, fail,
-                    position_residual, velocity_residual)
-            reached[runs[alive[runs]]] = sample + 1
+                step = _attempt(method, rhs, runs, active, state, end, rtol, atol, fail, steps)
+                if len(step.index):
+                    _take_samples(method, rhs, runs[step.index], step, times, out, alive, fail)
+                    _control_drift(model, constraints, batch, rhs, runs, step, state, end, out, alive, fail)
+            _finish_samples(model, constraints, batch, times, out, alive, messages)
+    reached = np.where(alive, samples, np.minimum(out.next_sample, samples))
     return BatchResult(
-        times=np.asarray(times, dtype=float), q=q_out, qd=qd_out, multipliers=lam_out,
-        position_residual=position_residual, velocity_residual=velocity_residual, reached=reached,
-        messages=tuple(messages), steps=steps, evaluations=evaluations,
+        times=times, q=out.q, qd=out.qd, multipliers=out.lam,
+        position_residual=out.position_residual, velocity_residual=out.velocity_residual, reached=reached.astype(np.intp),
+        messages=tuple(messages), steps=steps, evaluations=evaluations, projections=out.projections,
     )
 
 
-def _start_interval(
-    method: _Dop853, rhs: Callable, runs: np.ndarray, start: float, end: float, y: np.ndarray, rtol: float, atol: float,
-    fail: Callable,
-) -> _Runs:
-    """f at the start and scipy's initial step (Hairer, Norsett & Wanner II.4), per run, as solve_ivp does for each interval."""
+def _start(rhs: Callable, runs: np.ndarray, start: float, end: float, y: np.ndarray, rtol: float, atol: float, fail: Callable) -> _Runs:
+    """f at the start and scipy's initial step over the whole interval (Hairer, Norsett & Wanner II.4), per run."""
     t = np.full(len(runs), start)
     f, ok = rhs(runs, t, y)
     fail(runs[~ok], t[~ok], _SINGULAR)
@@ -346,12 +386,13 @@ def _start_interval(
 
 
 _SINGULAR = "the equations of motion are singular here or not finite (the augmented matrix [M -J^T; J 0] cannot be inverted)"
+_MANIFOLD = "the state left the constraint manifold (the projection failed or the state is not finite)"
 
 
 def _attempt(
     method: _Dop853, rhs: Callable, runs: np.ndarray, active: np.ndarray, state: _Runs, end: float, rtol: float, atol: float,
     fail: Callable, steps: np.ndarray,
-) -> None:
+) -> _Step:
     """One step attempt of every active run, each with its own h; accepted or rejected run by run."""
     index = np.flatnonzero(active)
     ids = runs[index]
@@ -364,7 +405,7 @@ def _attempt(
     collapsed = rejected & (h_abs < min_step)
     if collapsed.any():
         fail(ids[collapsed], t[collapsed], "the step size collapsed (required step size is less than spacing between numbers)")
-    t_new = np.where(t + h_abs > end, end, t + h_abs)
+    t_new = np.where(t + h_abs > end, end, t + h_abs)  # clipped to the end, as scipy's t_bound
     h = t_new - t
     stages = np.empty((method.stages + 1, *y.shape))
     stages[0] = f
@@ -398,6 +439,146 @@ def _attempt(
     state.y[:, taken] = y_new[:, accepted]
     state.f[:, taken] = f_new[:, accepted]
     steps[ids[accepted]] += 1
+    return _Step(taken, t[accepted], t_new[accepted], y[:, accepted], y_new[:, accepted], stages[:, :, accepted])
+
+
+def _dense_output(method: _Dop853, rhs: Callable, ids: np.ndarray, step: _Step, fail: Callable) -> tuple[np.ndarray, np.ndarray]:
+    """scipy's DOP853 dense output of these steps: the 3 extra stages and the 7 interpolant rows F (7, 2n, k), and which runs had them."""
+    h = step.t_new - step.t_old
+    stages = np.empty((method.extended, *step.y_old.shape))
+    stages[: method.stages + 1] = step.stages
+    good = np.ones(len(ids), dtype=bool)
+    for s, c, terms in method.extra:
+        t = step.t_old + c * h
+        stages[s], ok = rhs(ids, t, step.y_old + _combine(terms, stages[:s]) * h)
+        if not ok.all():
+            fail(ids[~ok], t[~ok], _SINGULAR)
+            good &= ok
+    delta = step.y_new - step.y_old
+    f_old, f_new = stages[0], stages[method.stages]
+    rows = [delta, h * f_old - delta, 2 * delta - h * (f_new + f_old)]
+    rows += [h * _combine(terms, stages) for terms in method.d]
+    return np.array(rows), good
+
+
+def _interpolate(rows: np.ndarray, t_old: np.ndarray, t_new: np.ndarray, y_old: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """scipy's Dop853DenseOutput at t (one time per run), the same operations in the same order."""
+    x = (t - t_old) / (t_new - t_old)
+    y = np.zeros_like(y_old)
+    for i, row in enumerate(rows[::-1]):
+        y = y + row
+        y = y * x if i % 2 == 0 else y * (1 - x)
+    return y + y_old
+
+
+def _take_samples(method: _Dop853, rhs: Callable, ids: np.ndarray, step: _Step, times: np.ndarray, out: _Outputs, alive: np.ndarray,
+                  fail: Callable) -> None:
+    """The samples in (t_old, t_new] of every accepted step, stored as they come from the dense output (the step's end state at t_new).
+
+    They are measured and projected later, all runs of a sample together (`_finish_samples`): the projected sample
+    never feeds back, and a projection per step and subset of runs cost several times the integration.
+    """
+    last = len(times) - 1
+    pending = alive[ids] & (out.next_sample[ids] <= last)
+    pending &= times[np.minimum(out.next_sample[ids], last)] <= step.t_new
+    if not pending.any():
+        return
+    # the extra stages only for steps with a sample strictly inside: one at the step's end is the end state itself
+    inside = pending & (times[np.minimum(out.next_sample[ids], last)] < step.t_new)
+    rows = np.zeros((7, *step.y_old.shape))
+    if inside.any():
+        where = np.flatnonzero(inside)
+        part = _Step(where, step.t_old[where], step.t_new[where], step.y_old[:, where], step.y_new[:, where], step.stages[:, :, where])
+        rows[:, :, where], _ = _dense_output(method, rhs, ids[where], part, fail)
+    n = out.q.shape[1]
+    while True:
+        pending &= alive[ids] & (out.next_sample[ids] <= last)
+        pending &= times[np.minimum(out.next_sample[ids], last)] <= step.t_new
+        if not pending.any():
+            return
+        where = np.flatnonzero(pending)
+        sample = out.next_sample[ids[where]]
+        t = times[sample]
+        t_new = step.t_new[where]
+        interpolated = _interpolate(rows[:, :, where], step.t_old[where], t_new, step.y_old[:, where], t)
+        y = np.where(t == t_new, step.y_new[:, where], interpolated)
+        # advanced indices on the first and last axes: the selection's shape is (runs, n)
+        out.q[sample, :, ids[where]], out.qd[sample, :, ids[where]] = y[:n].T, y[n:].T
+        out.next_sample[ids[where]] = sample + 1
+
+
+def _finish_samples(
+    model: NumericModel, constraints: ConstraintFunctions, batch: BatchInput, times: np.ndarray, out: _Outputs, alive: np.ndarray,
+    messages: list[str],
+) -> None:
+    """Every stored sample measured, projected and given its multipliers, sample by sample over the runs that reached it.
+
+    A projection that fails fails its run there, whatever came after it in the integration (the compiled engine,
+    which projects each sample as it comes, stops there): the run keeps the samples before it.
+    """
+    good = np.ones(out.q.shape[2], dtype=bool)  # no sample projection has failed
+    for sample in range(1, len(times)):
+        runs = np.flatnonzero(good & (out.next_sample > sample))
+        if not len(runs):
+            break
+        y = np.concatenate([out.q[sample][:, runs], out.qd[sample][:, runs]])
+        stored = _record(model, constraints, batch, runs, np.full(len(runs), float(times[sample])), np.full(len(runs), sample), y, out,
+                         measure=True)
+        for run in runs[~stored]:
+            # the first failure in time: whatever the integration met later is not reported
+            messages[run] = f"the integration failed at t = {float(times[sample]):.6g}: {_MANIFOLD}"
+            alive[run] = good[run] = False
+            out.next_sample[run] = sample
+    failed = np.flatnonzero(~good)
+    for run in failed:
+        for array in (out.q, out.qd, out.lam):
+            array[out.next_sample[run] :, :, run] = np.nan
+
+
+def _control_drift(
+    model: NumericModel, constraints: ConstraintFunctions, batch: BatchInput, rhs: Callable, runs: np.ndarray, step: _Step,
+    state: _Runs, end: float, out: _Outputs, alive: np.ndarray, fail: Callable,
+) -> None:
+    """holocon solve's drift control after each accepted step: residuals measured, and where one exceeds PROJECTION_THRESHOLD a projection and a restart."""
+    if not model.m:
+        return
+    keep = alive[runs[step.index]] & (step.t_new < end)
+    index, t, y = step.index[keep], step.t_new[keep], step.y_new[:, keep]
+    if not len(index):
+        return
+    ids, n = runs[index], model.n
+    q, qd, p = y[:n], y[n:], batch.p[:, ids]
+    position, velocity = _residuals(model, constraints, t, q, qd, p)
+    out.position_residual[ids] = _python_max(out.position_residual[ids], position)
+    out.velocity_residual[ids] = _python_max(out.velocity_residual[ids], velocity)
+    relative = _python_max(position / _python_max(1.0, np.abs(q).max(axis=0)), velocity / _python_max(1.0, np.abs(qd).max(axis=0)))
+    drifted = relative > PROJECTION_THRESHOLD
+    if not drifted.any():
+        return
+    index, ids, t = index[drifted], ids[drifted], t[drifted]
+    q, qd, ok = project(model, constraints, t, q[:, drifted], qd[:, drifted], p[:, drifted])
+    ok &= np.isfinite(q).all(axis=0) & np.isfinite(qd).all(axis=0)
+    fail(ids[~ok], t[~ok], _MANIFOLD)
+    index, ids, t = index[ok], ids[ok], t[ok]
+    projected = np.concatenate([q[:, ok], qd[:, ok]])
+    f, regular = rhs(ids, t, projected)
+    fail(ids[~regular], t[~regular], _SINGULAR)
+    # holocon solve's restart: a new solver from the projected state, its first step the last step's size
+    length = (step.t_new - step.t_old)[keep][drifted][ok]
+    state.y[:, index], state.f[:, index] = projected, f
+    state.h[index] = _python_min(length, end - t)
+    state.rejected[index] = False
+    out.projections[ids] += 1
+
+
+def _residuals(
+    model: NumericModel, constraints: ConstraintFunctions, t: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """max |f| and max |J qd + df/dt| per run (absolute)."""
+    count = t.shape[0]
+    f = np.abs(_stacked(constraints.values(t, q, p), count)).max(axis=0)
+    g = np.abs(_matvec(_jacobian(model, constraints, t, q, p), qd) + _stacked(constraints.rate(t, q, p), count)).max(axis=0)
+    return f, g
 
 
 def project(
@@ -416,7 +597,7 @@ def project(
     done = np.zeros(count, dtype=bool)
     with np.errstate(all="ignore"):
         for _ in range(PROJECTION_ITERATIONS):
-            f = np.array(_entries(constraints.values(t, q, p), count))
+            f = _stacked(constraints.values(t, q, p), count)
             scale = np.maximum(1.0, np.abs(q).max(axis=0))
             done |= np.abs(f).max(axis=0) <= POSITION_TOLERANCE * scale
             if done.all():
@@ -425,7 +606,7 @@ def project(
             ok &= solved | done
             q = np.where(done | ~solved, q, q - step)
         jacobian = _jacobian(model, constraints, t, q, p)
-        residual = _matvec(jacobian, qd) + np.array(_entries(constraints.rate(t, q, p), count))
+        residual = _matvec(jacobian, qd) + _stacked(constraints.rate(t, q, p), count)
         step, solved = _minimum_norm(model, constraints, t, q, p, residual, jacobian)
     ok &= solved
     return q, np.where(solved, qd - step, qd), ok
@@ -433,7 +614,7 @@ def project(
 
 def _jacobian(model: NumericModel, constraints: ConstraintFunctions, t: np.ndarray, q: np.ndarray, p: np.ndarray) -> np.ndarray:
     """J as (m, n, B)."""
-    return np.array(_entries(constraints.jacobian(t, q, p), t.shape[0])).reshape(model.m, model.n, t.shape[0])
+    return _stacked(constraints.jacobian(t, q, p), t.shape[0]).reshape(model.m, model.n, t.shape[0])
 
 
 def _minimum_norm(
@@ -465,33 +646,34 @@ def _squared_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _record(
-    model: NumericModel, constraints: ConstraintFunctions, batch: BatchInput, runs: np.ndarray, time: float, y: np.ndarray,
-    q_out: np.ndarray, qd_out: np.ndarray, lam_out: np.ndarray, sample: int, alive: np.ndarray, fail: Callable,
-    position_residual: np.ndarray | None = None, velocity_residual: np.ndarray | None = None,
-) -> None:
-    """Measure the residuals at a sample, project onto the manifold, and store the state and the multipliers."""
+    model: NumericModel, constraints: ConstraintFunctions, batch: BatchInput, runs: np.ndarray, t: np.ndarray, sample: np.ndarray,
+    y: np.ndarray, out: _Outputs, *, measure: bool,
+) -> np.ndarray:
+    """Store a sample of each run (its own time and sample index): residuals measured, projected (where `measure`), multipliers.
+
+    Returns which runs' samples could be stored (the others' projection failed or their state is not finite).
+    """
     if not len(runs):
-        return
+        return np.ones(0, dtype=bool)
     n = model.n
-    t = np.full(len(runs), time)
-    q, qd, p = y[:n, runs], y[n:, runs], batch.p[:, runs]
-    if position_residual is not None and model.m:
+    q, qd, p = y[:n], y[n:], batch.p[:, runs]
+    ok = np.ones(len(runs), dtype=bool)
+    if measure and model.m:
         with np.errstate(all="ignore"):
-            f = np.abs(np.array(_entries(constraints.values(t, q, p), len(runs)))).max(axis=0)
-            g = np.abs(_matvec(_jacobian(model, constraints, t, q, p), qd) + np.array(_entries(constraints.rate(t, q, p), len(runs)))).max(axis=0)
-        position_residual[runs] = _python_max(position_residual[runs], f)
-        velocity_residual[runs] = _python_max(velocity_residual[runs], g)
-    q, qd, ok = project(model, constraints, t, q, qd, p) if position_residual is not None else (q, qd, np.ones(len(runs), dtype=bool))
+            position, velocity = _residuals(model, constraints, t, q, qd, p)
+        out.position_residual[runs] = _python_max(out.position_residual[runs], position)
+        out.velocity_residual[runs] = _python_max(out.velocity_residual[runs], velocity)
+        q, qd, ok = project(model, constraints, t, q, qd, p)
     finite = ok & np.isfinite(q).all(axis=0) & np.isfinite(qd).all(axis=0)
-    fail(runs[~finite], t[~finite], "the state left the constraint manifold (the projection failed or the state is not finite)")
-    y[:n, runs], y[n:, runs] = q, qd
     _, scaled, regular = accelerations(model, t, q, qd, batch.mu[runs], p)
     keep = runs[finite]
-    q_out[sample][:, keep] = q[:, finite]
-    qd_out[sample][:, keep] = qd[:, finite]
+    # advanced indices on the first and last axes: the selection's shape is (runs, n)
+    out.q[sample[finite], :, keep] = q[:, finite].T
+    out.qd[sample[finite], :, keep] = qd[:, finite].T
     with np.errstate(all="ignore"):
-        lam = np.where(regular, scaled * np.exp(batch.mu[runs] * time), np.nan)
-    lam_out[sample][:, keep] = lam[:, finite]
+        lam = np.where(regular, scaled * np.exp(batch.mu[runs] * t), np.nan)
+    out.lam[sample[finite], :, keep] = lam[:, finite].T
+    return finite
 
 
 def energy_drift(model: NumericModel, times: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray) -> np.ndarray:
