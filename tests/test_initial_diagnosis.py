@@ -118,3 +118,37 @@ def test_values_rounded_only_where_the_constraint_gives_them() -> None:
     assert consistent_initial_state(model, p, {"x": 0.6}).q[1] == -0.8  # Newton gives -0.8000000000000009
     assert consistent_initial_state(model, p, {"x": 0.28}).q[1] == -0.96
     assert consistent_initial_state(model, p, {"x": 0.5}).q[1] == -math.sqrt(0.75)  # kept to the last digit
+
+
+BEAD = """\
+name: b
+coordinates: [x, y]
+parameters: {m: 1, g: 9.81}
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: m*g*y
+constraints:
+"""
+
+
+def test_a_constraint_python_cannot_evaluate_at_a_trial_point_is_diagnosed_not_an_internal_error(tmp_path: Path) -> None:
+    """A division by zero or a complex power at a point the diagnosis tries counts as no value there, as in a batch."""
+    cases = {
+        "  - y - 1/x\ninitial: {x: 1, y: 2}\n": "with y = 2, x must be 0.5; with x = 1, y must be 1",
+        "  - y - x**(3/2)\ninitial: {x: -1, y: 1}\n": "the initial values violate constraint 1",
+    }
+    for number, (tail, message) in enumerate(cases.items()):
+        path = tmp_path / f"b{number}.yaml"
+        path.write_text(BEAD + tail)
+        result = invoke("solve", str(path), "--samples", "2")
+        assert result.exit_code == 1, result.output
+        assert "internal error" not in result.output and message in result.output
+        assert result.output.startswith(f"{path}:8:1: error: ")
+
+
+def test_the_model_gives_nan_where_python_cannot_evaluate_a_constraint() -> None:
+    model = build_numeric_model(load_system_text(BEAD + "  - y - 1/x + (y - 3)**(3/2)\n"))
+    p = np.array([1.0, 9.81])
+    assert np.isnan(model.constraint_values(0.0, np.array([0.0, 4.0]), p)).all()  # 1/0
+    assert np.isnan(model.constraint_values(0.0, np.array([1.0, 2.0]), p)).all()  # (-1)**1.5 is complex in Python
+    assert np.isnan(model.jacobian_matrix(0.0, np.array([0.0, 4.0]), p)).any()
+    assert np.isfinite(model.constraint_values(0.0, np.array([1.0, 4.0]), p)).all()
