@@ -152,3 +152,17 @@ def test_the_model_gives_nan_where_python_cannot_evaluate_a_constraint() -> None
     assert np.isnan(model.constraint_values(0.0, np.array([1.0, 2.0]), p)).all()  # (-1)**1.5 is complex in Python
     assert np.isnan(model.jacobian_matrix(0.0, np.array([0.0, 4.0]), p)).any()
     assert np.isfinite(model.constraint_values(0.0, np.array([1.0, 4.0]), p)).all()
+
+
+def test_a_newton_run_off_to_infinity_is_no_root(tmp_path: Path) -> None:
+    """y - 1/x = 0 with y = 2: from the usual starts Newton runs to x -> -1e15, where f is still 2 but small
+    against |x|; that is refused by solve and by a sweep's batch alike, not taken as an initial state."""
+    path = tmp_path / "b.yaml"
+    path.write_text(BEAD + "  - y - 1/x\ninitial: {y: 2}\n")
+    result = invoke("solve", str(path), "--samples", "2")
+    assert result.exit_code == 1 and "no initial state meeting the constraints was found" in result.output
+    swept = invoke("sweep", str(path), "--initial", "y=1:2:2", "--t-end", "0.1", "-f", "jsonl")
+    rows = [json.loads(line) for line in swept.stdout.splitlines() if line.startswith("{")]
+    assert [row["status"] for row in rows] == ["ok", "failed"]
+    assert "no initial state meeting the constraints was found" in rows[1]["message"]
+    assert abs(rows[0]["x"] * rows[0]["y"] - 1) < 1e-9  # y = 1 has its root (x = 1) and keeps it

@@ -37,6 +37,7 @@ SNAP_DISTANCE = 1e-6
 # scale, where the rounded value fits the constraints better than the unrounded one.
 TIDY_ULPS = 10
 TIDY_ZERO = 1e-14
+ROOT_TOLERANCE = 1e-11  # |f| of an accepted Newton root, relative to its scale
 # The diagnosis of initial values no state fits: a constraint residual below this (times the scale) is met;
 # the bounds it reports are found by this many bisections; a smallest failing set is sought among this many.
 FEASIBLE_TOLERANCE = 1e-9
@@ -200,6 +201,25 @@ def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Seq
 
 def _newton(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray | None:
     """Gauss-Newton on f(q, t) = 0 moving only `columns` (minimum-norm steps); None if it does not converge."""
+    root = _newton_iterations(model, t, q, columns, p)
+    if root is None or not _small_for_its_terms(model.constraint_values(t, root, p), model.jacobian_matrix(t, root, p), root):
+        return None
+    return root
+
+
+def _small_for_its_terms(f: np.ndarray, jacobian: np.ndarray, q: np.ndarray) -> np.ndarray | bool:
+    """Whether every |f_k| <= ROOT_TOLERANCE max(1, sum_i |df_k/dq_i q_i|), per state for stacked arguments.
+
+    Newton's own tests scale by the largest |q|, which grows without bound where it runs off to infinity along
+    a flattening constraint (y - 1/x = 0 with y given: x -> -1e15, f still 2); sum_i |df_k/dq_i q_i| is the size
+    of the constraint's terms where they are powers of q, and stays small there.
+    """
+    with np.errstate(all="ignore"):
+        terms = np.abs(jacobian * q[..., None, :]).sum(axis=-1)
+        return np.all(np.abs(f) <= ROOT_TOLERANCE * np.maximum(1.0, terms), axis=-1)
+
+
+def _newton_iterations(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray | None:
     q = q.copy()
     columns = list(columns)
     for _ in range(NEWTON_ITERATIONS):
@@ -217,7 +237,7 @@ def _newton(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int]
         if np.abs(step).max() <= 1e-15 * scale:
             break
     f = model.constraint_values(t, q, p)
-    return q if np.all(np.isfinite(f)) and np.abs(f).max() <= 1e-11 * max(1.0, float(np.abs(q).max())) else None
+    return q if np.all(np.isfinite(f)) and np.abs(f).max() <= ROOT_TOLERANCE * max(1.0, float(np.abs(q).max())) else None
 
 
 def _scale(q: np.ndarray) -> float:
@@ -1131,7 +1151,12 @@ def _batch_newton(
         finite = np.isfinite(f).all(axis=1)
         unsure[last[~finite]] = True
         size = np.abs(np.where(finite[:, None], f, 0.0)).max(axis=1)
-        ok[last[finite & (size <= 1e-11 * _over_one(np.abs(q[last]).max(axis=1)))]] = True
+        ok[last[finite & (size <= ROOT_TOLERANCE * _over_one(np.abs(q[last]).max(axis=1)))]] = True
+    accepted = np.flatnonzero(ok & ~unsure)
+    if accepted.size:  # _newton's last test; a root that fails it is the single-run code's to refuse
+        roots = q[accepted]
+        small = _small_for_its_terms(evaluate.constraints(roots, p[accepted]), evaluate.jacobian(roots, p[accepted]), roots)
+        unsure[accepted[~small]] = True
     return q, ok & ~unsure, unsure
 
 
