@@ -201,10 +201,11 @@ def _solvable_subset(model: NumericModel, unknown: Sequence[int], preferred: Seq
 
 def _newton(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray | None:
     """Gauss-Newton on f(q, t) = 0 moving only `columns` (minimum-norm steps); None if it does not converge."""
-    root = _newton_iterations(model, t, q, columns, p)
-    if root is None or not _small_for_its_terms(model.constraint_values(t, root, p), model.jacobian_matrix(t, root, p), root):
+    found = _newton_iterations(model, t, q, columns, p)
+    if found is None:
         return None
-    return root
+    root, f = found
+    return root if _small_for_its_terms(f, model.jacobian_matrix(t, root, p), root) else None
 
 
 def _small_for_its_terms(f: np.ndarray, jacobian: np.ndarray, q: np.ndarray) -> np.ndarray | bool:
@@ -219,7 +220,10 @@ def _small_for_its_terms(f: np.ndarray, jacobian: np.ndarray, q: np.ndarray) -> 
         return np.all(np.abs(f) <= ROOT_TOLERANCE * np.maximum(1.0, terms), axis=-1)
 
 
-def _newton_iterations(model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray | None:
+def _newton_iterations(
+    model: NumericModel, t: float, q: np.ndarray, columns: Sequence[int], p: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """_newton's iterations under its scaled tests: the root and f there, or None."""
     q = q.copy()
     columns = list(columns)
     for _ in range(NEWTON_ITERATIONS):
@@ -228,7 +232,7 @@ def _newton_iterations(model: NumericModel, t: float, q: np.ndarray, columns: Se
             return None
         scale = max(1.0, float(np.abs(q).max(initial=0.0)))
         if np.abs(f).max() <= 1e-14 * scale:
-            return q
+            return q, f
         block = model.jacobian_matrix(t, q, p)[:, columns]
         if not np.all(np.isfinite(block)):
             return None
@@ -237,7 +241,7 @@ def _newton_iterations(model: NumericModel, t: float, q: np.ndarray, columns: Se
         if np.abs(step).max() <= 1e-15 * scale:
             break
     f = model.constraint_values(t, q, p)
-    return q if np.all(np.isfinite(f)) and np.abs(f).max() <= ROOT_TOLERANCE * max(1.0, float(np.abs(q).max())) else None
+    return (q, f) if np.all(np.isfinite(f)) and np.abs(f).max() <= ROOT_TOLERANCE * max(1.0, float(np.abs(q).max())) else None
 
 
 def _scale(q: np.ndarray) -> float:
@@ -1120,6 +1124,7 @@ def _batch_newton(
     q = q.copy()
     count = len(q)
     ok, unsure = np.zeros(count, dtype=bool), np.zeros(count, dtype=bool)
+    final = np.full((count, evaluate.model.m), np.nan)  # f at each row's last state, for _newton's last test
     active, stopped = np.arange(count), []
     for _ in range(NEWTON_ITERATIONS):
         if not active.size:
@@ -1131,6 +1136,7 @@ def _batch_newton(
         scale = _over_one(np.abs(q[active]).max(axis=1, initial=0.0))
         done = np.abs(f).max(axis=1) <= 1e-14 * scale
         ok[active[done]] = True
+        final[active[done]] = f[done]
         active, f, scale = active[~done], f[~done], scale[~done]
         block = evaluate.jacobian(q[active], p[active])[:, :, columns]
         finite = np.isfinite(block).all(axis=(1, 2))
@@ -1150,12 +1156,13 @@ def _batch_newton(
         f = evaluate.constraints(q[last], p[last])
         finite = np.isfinite(f).all(axis=1)
         unsure[last[~finite]] = True
+        final[last] = f
         size = np.abs(np.where(finite[:, None], f, 0.0)).max(axis=1)
         ok[last[finite & (size <= ROOT_TOLERANCE * _over_one(np.abs(q[last]).max(axis=1)))]] = True
     accepted = np.flatnonzero(ok & ~unsure)
     if accepted.size:  # _newton's last test; a root that fails it is the single-run code's to refuse
         roots = q[accepted]
-        small = _small_for_its_terms(evaluate.constraints(roots, p[accepted]), evaluate.jacobian(roots, p[accepted]), roots)
+        small = _small_for_its_terms(final[accepted], evaluate.jacobian(roots, p[accepted]), roots)
         unsure[accepted[~small]] = True
     return q, ok & ~unsure, unsure
 
