@@ -1127,16 +1127,16 @@ class NumericModel:
         """J as an m x n array."""
         s = self._solver.structure
         matrix = np.zeros((self.m, self.n))
-        matrix[s.j_rows, s.j_cols] = _real_or_nan(self.jacobian, t, q, p, len(s.j_rows))
+        matrix[s.j_rows, s.j_cols] = _real_or_nan(self.jacobian, _as_floats, t, q, p, len(s.j_rows))
         return matrix
 
     def constraint_values(self, t: float, q: Vector, p: Vector) -> Vector:
         """f as a vector."""
-        return self._floats["constraints"](_real_or_nan(self.constraints, t, q, p, self.m)).reshape(self.m)
+        return _real_or_nan(self.constraints, self._floats["constraints"], t, q, p, self.m).reshape(self.m)
 
     def rate_values(self, t: float, q: Vector, p: Vector) -> Vector:
         """df/dt as a vector."""
-        return self._floats["constraints"](_real_or_nan(self.constraint_rate, t, q, p, self.m)).reshape(self.m)
+        return _real_or_nan(self.constraint_rate, self._floats["constraints"], t, q, p, self.m).reshape(self.m)
 
     def initial_values(self, p: Vector) -> dict[str, float] | None:
         """The file's initial values at parameters p, or None when they are not plain numbers of the parameters."""
@@ -1146,17 +1146,26 @@ class NumericModel:
         return {key: float(value) for key, value in zip(self.info.initial_keys, values)}
 
 
-def _real_or_nan(function: Callable, t: float, q: Vector, p: Vector, size: int) -> Sequence[float] | np.ndarray:
-    """function(t, q, p), with NaN for what Python's arithmetic cannot give a real number here: every entry after a
-    division by zero or an overflow, an entry that is complex (a negative number to a fractional power). A batch of
-    states evaluated by numpy is not finite there either, and every caller treats a non-finite value as no value."""
+def _real_or_nan(
+    function: Callable, convert: Callable[[Sequence[float]], np.ndarray], t: float, q: Vector, p: Vector, size: int,
+) -> np.ndarray:
+    """convert(function(t, q, p)), with NaN for what Python's arithmetic cannot give a real number here: every entry
+    after a division by zero or an overflow, an entry that is complex (a negative number to a fractional power). A
+    batch of states evaluated by numpy is not finite there either, and every caller treats a non-finite value as no
+    value. Entries are looked at only when the conversion refuses them, off the integrator's path."""
     try:
         values = function(t, plain(q), plain(p))
     except ArithmeticError:
         return np.full(size, np.nan)
-    if any(isinstance(value, complex) for value in values):
-        return [value if not isinstance(value, complex) else math.nan for value in values]
-    return values
+    try:
+        return convert(values)
+    except TypeError:  # a complex entry
+        return np.array([math.nan if isinstance(value, complex) else value for value in values], dtype=float)
+
+
+def _as_floats(values: Sequence[float]) -> np.ndarray:
+    """A generated function's list of numbers as a float array (TypeError for a complex entry)."""
+    return np.asarray(values, dtype=float)
 
 
 class _Floats:
