@@ -42,11 +42,11 @@ EXIT_STATUS_HELP = (
 )
 
 
-
 def summary_help(name: str, limit: int) -> str:
     """A command's listed help from SUMMARIES, shortened as click shortens a loaded command's own help."""
     # click's public way to shorten a help text (click.utils.make_default_short_help is deprecated in click 8.4)
     return click.Command(name, help=SUMMARIES[name]).get_short_help_str(limit)
+
 
 class LazyGroup(click.Group):
     """A group whose commands' modules are imported when a command is looked up, not at start-up (click's lazy group).
