@@ -107,7 +107,7 @@ def test_a_tie_in_potential_energy_is_said(tmp_path: Path) -> None:
     result = invoke("solve", str(path), "--samples", "2")
     assert result.exit_code == 0
     assert result.output.splitlines()[0] == (
-        f"{path}: warning: the constraints allow several initial positions; took x = -1 over x = 1"
+        f"{path}: warning: the constraints allow several initial positions with y = 0 (not given); took x = -1 over x = 1"
         " (a tie: equal potential energy); give x in the initial values to choose"
     )
 

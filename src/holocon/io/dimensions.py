@@ -215,6 +215,15 @@ class _Checker:
         ordered = sorted(set(bare), key=lambda name: (name not in self.coordinates, bare.index(name)))
         return f"did you mean dot({ordered[0]})?"
 
+    def unit_hint(self, term: _Term) -> str | None:
+        """'check the units of m (kg), g (m/s)': the term's parameters with their declared units."""
+        names = dict.fromkeys(
+            name.id for name in _bare_names(term.node) if name.id not in self.derivatives and self.names.get(name.id) is not None
+        )
+        if not names:
+            return None
+        return "check the units of " + ", ".join(f"{name} ({self.names[name].text})" for name in names)  # type: ignore[union-attr]
+
     def power(self, node: ast.BinOp) -> _Value:
         base = self.unit_of(node.left)
         try:
@@ -428,7 +437,7 @@ def _check_energy(reader: _Reader, checker: _Checker) -> Unit | None:
                 break
         if energy is not None:
             break
-    for site, _ in parsed:
+    for (key, site), _ in zip(sites, parsed):
         tree = checker.parse(site)
         for term in checker.terms(tree):
             try:
@@ -440,9 +449,11 @@ def _check_energy(reader: _Reader, checker: _Checker) -> Unit | None:
             found = value.unit
             if found.dimension != ENERGY.dimension:
                 expected = energy or ENERGY
+                hint = checker.dot_hint(term, found, expected)
+                if hint and key == "potential":  # a potential holds no velocities: a time too many is a parameter's unit
+                    hint = checker.unit_hint(term)
                 raise checker.error(
-                    term, f"the term {_shown(term.text)} has dimension {found.text}, expected {_energy_description(energy)}",
-                    checker.dot_hint(term, found, expected),
+                    term, f"the term {_shown(term.text)} has dimension {found.text}, expected {_energy_description(energy)}", hint,
                 )
             if energy is not None and not found.same_scale(energy):
                 raise checker.error(

@@ -26,6 +26,8 @@ if TYPE_CHECKING:
 # Given initial values may be off the manifold by rounding (x = 0.5, y = -0.866 for a unit rod):
 # a projection that moves them by at most this fraction of their scale is accepted with a warning.
 PROJECTION_TOLERANCE = 1e-3
+# positions a whole number of turns apart agree to rounding of the angle (about 1e-16 of its size per operation)
+SAME_STATE_TOLERANCE = 1e-9
 NEWTON_ITERATIONS = 60
 # Newton stops about sqrt(eps) from a double root (a tangency): roots this close (times the scale) are one.
 MERGE_DISTANCE = 1e-6
@@ -269,9 +271,44 @@ def _roots(model: NumericModel, t: float, guess: np.ndarray, columns: Sequence[i
         root = _newton(model, t, q, columns, p)
         if root is not None:
             root = _snapped(model, t, root, columns, p, scale)
+            root = _wrapped(model, t, root, guess, columns, p)
             if not any(np.array_equal(root, other) for other in found):
                 found.append(root)
     return _merged(model, t, found, p, scale)
+
+
+def _wrapped(model: NumericModel, t: float, root: np.ndarray, centre: np.ndarray, columns: Sequence[int], p: np.ndarray) -> np.ndarray:
+    """root with each column that acts as an angle turned back to within half a turn of centre."""
+    # Newton from a far start lands on the same assembly whole turns away: one position, not several to choose
+    # from. A column acts as an angle where a whole number of turns changes neither the constraint values, the
+    # potential nor the accelerations (tested, so that no coordinate is assumed to be one).
+    wrapped = root
+    for j in columns:
+        turns = round(float(wrapped[j] - centre[j]) / (2 * math.pi))
+        if turns == 0:
+            continue
+        trial = wrapped.copy()
+        trial[j] -= turns * 2 * math.pi
+        if _same_state(model, t, wrapped, trial, p):
+            wrapped = trial
+    return wrapped
+
+
+def _same_state(model: NumericModel, t: float, q: np.ndarray, other: np.ndarray, p: np.ndarray) -> bool:
+    """Whether two positions are physically one: equal constraint values, potential and accelerations (to rounding)."""
+    ones = np.ones(model.n)
+    with np.errstate(all="ignore"):
+        pairs = [
+            (model.constraint_values(t, q, p), model.constraint_values(t, other, p)),
+            (np.atleast_1d(model.potential(t, q, p)), np.atleast_1d(model.potential(t, other, p))),
+            (np.concatenate(model.accelerations(t, q, ones, 0.0, p)), np.concatenate(model.accelerations(t, other, ones, 0.0, p))),
+        ]
+    scale = _scale(q)
+    return all(
+        np.all(np.isfinite(a)) and np.all(np.isfinite(b))
+        and bool(np.all(np.abs(a - b) <= SAME_STATE_TOLERANCE * scale * np.maximum(1.0, np.abs(a))))
+        for a, b in pairs
+    )
 
 
 def _snapped(model: NumericModel, t: float, root: np.ndarray, columns: Sequence[int], p: np.ndarray, scale: float) -> np.ndarray:
@@ -399,6 +436,17 @@ def _far_roundings(values: Sequence[float]) -> np.ndarray:
     return far
 
 
+def _nearest_state(
+    model: NumericModel, t: float, guess: np.ndarray, p: np.ndarray, projected: np.ndarray | None
+) -> np.ndarray | None:
+    """A state on the constraints near `guess`: the independent coordinates kept where Newton can, else `projected`."""
+    independent = model.info.independent_names
+    names = model.info.coordinate_names
+    dependent = [i for i, name in enumerate(names) if independent is not None and name not in independent]
+    kept = _newton(model, t, guess, dependent, p) if dependent else None
+    return kept if kept is not None else projected
+
+
 def _describe_constraint(system: SystemInfo, k: int) -> str:
     return f"constraint {k + 1} ({system.constraint_texts[k]} = 0)"
 
@@ -416,6 +464,12 @@ def _project_given(
     if moved > PROJECTION_TOLERANCE * scale:
         free = list(subset) if subset else [i for i in range(model.n) if i not in given]
         message, hint, culprits = _diagnose(model, t, guess, free, p, names, overrides, given)
+        nearest = _nearest_state(model, t, guess, p, projected) if hint is None else None
+        if nearest is not None:
+            # Guessed values (a loop's dependent angles, to pick its assembly) are the usual cause: a consistent
+            # state near them, to the digits the projection needs, can be pasted into the file.
+            state = ", ".join(f"{names[i]} = {nearest[i]:.16g}" for i in given)
+            hint = f"use the consistent state nearby, {state}"
         _refuse(system, message, any(names[i] in overrides for i in culprits), hint, over_determined=subset is None)
     if moved <= 1e-12 * scale:
         return projected, ""  # consistent to double precision already: nothing worth a warning
@@ -621,6 +675,14 @@ def _finish(
     return _velocities(model, p, values, overrides, t, q, qd, subset, preferred, warnings)
 
 
+def _in_constraints(model: NumericModel, t: float, q: np.ndarray, i: int, p: np.ndarray) -> bool:
+    """Whether moving coordinate i changes the constraint values (a finite move: at y = 0, y**2 has no slope)."""
+    moved = q.copy()
+    moved[i] += 0.5 * _scale(q)
+    with np.errstate(all="ignore"):
+        return not np.array_equal(model.constraint_values(t, q, p), model.constraint_values(t, moved, p))
+
+
 def _positions(
     model: NumericModel, p: np.ndarray, overrides: Sequence[str], t: float, q: np.ndarray, given: Sequence[int],
     subset: list[int] | None, roots: list[np.ndarray], tidied: tuple[list[np.ndarray], list[float]] | None,
@@ -644,8 +706,12 @@ def _positions(
             state = lambda root: ", ".join(f"{names[i]} = {root[i]:.6g}" for i in subset)
             others = "; ".join(state(root) for root in roots if root is not chosen)
             why = f"over {others} (a tie: equal potential energy)" if len(candidates) > 1 else f"(lowest potential energy) over {others}"
+            # the coordinates set to 0 decide which positions there are: a user who meant one of them to be solved
+            # (a pendulum's height left out) sees why the choice looks odd
+            zeroed = [names[i] for i in range(model.n) if i not in given and i not in subset and _in_constraints(model, t, chosen, i, p)]
+            held = f" with {', '.join(f'{name} = 0' for name in zeroed)} (not given)" if zeroed else ""
             warnings.append(
-                f"the constraints allow several initial positions; took {state(chosen)} {why};"
+                f"the constraints allow several initial positions{held}; took {state(chosen)} {why};"
                 f" give {', '.join(names[i] for i in subset)} in the initial values to choose"
             )
         q = chosen
@@ -817,7 +883,7 @@ def _batch_roots(
         for k in np.flatnonzero(ok):
             slot = int(owner[k])
             if slot in per_slot:
-                per_slot[slot].append(roots[k])
+                per_slot[slot].append(_wrapped(model, t, roots[k], q[slot], columns, np.asarray(ps[members[slot]], dtype=float)))
         distinct: dict[int, list[np.ndarray]] = {}
         for slot, converged in per_slot.items():
             first: dict[tuple[float, ...], np.ndarray] = {}
