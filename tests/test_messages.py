@@ -151,3 +151,15 @@ def test_strings_and_names_keep_their_old_messages(tmp_path: Path) -> None:
     assert "strings are not allowed in expressions" in check(tmp_path, HEAD + "kinetic: m*'abc'\n" + CONSTRAINT)
     output = check(tmp_path, HEAD + "kinetic: m*gg*dot(x)**2\n" + CONSTRAINT)
     assert output.endswith("hint: did you mean 'g'? Or declare 'gg' under parameters, coordinates or definitions.")
+
+
+def test_a_name_in_a_constant_is_not_sent_to_be_declared(tmp_path: Path) -> None:
+    # mu and parameter values are constants: declaring the name (a parameter called t is refused) cannot help
+    damped = check(tmp_path, HEAD + "mu: 0.02*t\n" + KINETIC + "potential: m*g*y\n" + CONSTRAINT + "initial:\n  x: 0.5\n")
+    assert damped.splitlines() == [
+        "f.yaml:4:10: error: in 'mu': unknown name 't'",
+        ("  hint: 'mu' must be a number or a constant expression such as pi/6, without names; what changes in time"
+         " belongs in the Lagrangian or the forces"),
+    ]
+    value = check(tmp_path, "name: bead\ncoordinates: [x, y]\nparameters: {m: 1, l: 1, g: 2*m}\n" + KINETIC + CONSTRAINT)
+    assert value.splitlines()[1] == "  hint: the value of parameter 'g' must be a number or a constant expression such as pi/6, without names"

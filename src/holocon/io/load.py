@@ -420,7 +420,16 @@ def _refuse_yaml_accidents(text: str, node: yaml.Node, namespace: Namespace, con
 
 def _constant(node: yaml.Node, context: _Context, what: str, namespace: Namespace | None = None) -> sympy.Expr:
     """A number or constant expression (pi/6, 1e-3), optionally using parameters."""
-    value = _expression(node, namespace or Namespace({}), context, what)
+    try:
+        value = _expression(node, namespace or Namespace({}), context, what)
+    except SystemFileError as error:
+        if namespace is not None or "unknown name" not in error.message:
+            raise
+        # no name can be declared for a constant (a parameter named t is refused): say what the value may hold
+        hint = f"{what} must be a number or a constant expression such as pi/6, without names"
+        if "'t'" in error.message:
+            hint += "; what changes in time belongs in the Lagrangian or the forces"
+        raise SystemFileError(error.message, error.position, hint) from None
     if not value.is_number and namespace is None:
         raise context.error(node, f"{what} must be a number or a constant expression such as pi/6")
     if value.is_number:
