@@ -40,12 +40,14 @@ def tidy(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy.Expr:
     expr = as_expr(expr)
     if expr.is_Atom:
         return expr
-    ops = operation_count(expr)
+    # one memo of counted subtrees for the input, its cancelled form and every candidate: they share their parts
+    counter = _OperationCounter()
+    ops = counter.count(expr)
     if ops > CANCEL_MAX_OPS:
         return expr
     cancelled, fraction = (expr, fraction) if fraction is not None else cancel_fraction(expr)
     candidates = [expr, cancelled, factor_terms(cancelled, fraction)]
-    small = ops if cancelled is expr else operation_count(cancelled)
+    small = ops if cancelled is expr else counter.count(cancelled)
     if small <= FACTOR_MAX_OPS:
         fraction = fraction or _as_fraction(cancelled)
         if fraction is None or len(fraction.denom.terms()) == 1:
@@ -78,7 +80,7 @@ def tidy(expr: sympy.Expr, fraction: FracElement | None = None) -> sympy.Expr:
                 candidates.append(collected_by_trig(rewritten))
     if fraction is not None and len(fraction.numer) <= COLLECT_MAX_TERMS:
         candidates.append(collected_by_trig(fraction))
-    return shortest(candidates, {expr: ops, cancelled: small})
+    return shortest(candidates, {expr: ops, cancelled: small}, counter)
 
 
 COLLECT_MAX_TERMS = 2000  # numerator terms above which tidy does not group them by their sines and cosines
@@ -368,17 +370,20 @@ def _secant_square(expr: sympy.Expr) -> sympy.Expr:
     return (sympy.cos(u) if isinstance(square.base, sympy.tan) else sympy.sin(u)) ** -2
 
 
-def shortest(candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] | None = None) -> sympy.Expr:
+def shortest(
+    candidates: Sequence[sympy.Expr], known: Mapping[sympy.Expr, int] | None = None, counter: _OperationCounter | None = None,
+) -> sympy.Expr:
     """The candidate with the fewest operations, ties going to the shortest text, then to the first.
 
-    `known` holds operation counts already computed. The text is printed only for ties between
-    different expressions: printing every candidate was a fifth of tidy's time on the disk.
+    `known` holds operation counts already computed, `counter` the memo they were counted with (where the caller
+    has one). The text is printed only for ties between different expressions: printing every candidate was a
+    fifth of tidy's time on the disk.
     """
     known = known or {}
     distinct = list(dict.fromkeys(candidates))
     # one memo of counted subtrees for all candidates: they are rewritings of one expression and share most of
     # their parts (a fraction's denominator in its content form, the groups of a collected numerator)
-    counter = _OperationCounter()
+    counter = counter or _OperationCounter()
     ops = [known[candidate] if candidate in known else counter.count(as_expr(candidate)) for candidate in distinct]
     fewest = min(ops)
     tied = [candidate for candidate, count in zip(distinct, ops) if count == fewest]
