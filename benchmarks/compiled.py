@@ -1,4 +1,4 @@
-"""Which compiled engine: heyoka.py's batch mode, holocon's numba engine and the numpy DOP853 engine, per run.
+"""Which compiled engine: heyoka.py's batch mode, holocon's numba and Taylor engines and the numpy DOP853 engine, per run.
 
     python benchmarks/compiled.py [--runs 1024] [--chain-runs 200] [--repeats 3] [--no-heyoka]
 
@@ -6,6 +6,8 @@ pendulum: systems/pendulum.yaml over sqrt(runs) initial angles x sqrt(runs) valu
 grid), t in [0, 10], 101 samples, rtol 1e-10 / atol 1e-12 (holocon's defaults; heyoka's tol 1e-10):
   - dop853:   holocon.numeric.ensemble.integrate_batch in batches of 512 (the default sweep engine)
   - compiled: holocon.numeric.compiled.integrate_batch_compiled (numba; the same method, projection included)
+  - taylor:   holocon.numeric.taylor.integrate_batch_taylor (heyoka's batch mode on the equations eliminated from
+              holocon's generated source; residual check at the samples, restarts, every sample projected)
   (both: one DOP853 integration over [0, 10] per run, samples from its dense output; evaluations, steps and
   projections per run are printed too)
   - heyoka:   heyoka.taylor_adaptive_batch (SIMD batch mode, propagate_grid) on holocon's explicit Cartesian
@@ -13,7 +15,8 @@ grid), t in [0, 10], 101 samples, rtol 1e-10 / atol 1e-12 (holocon's defaults; h
 double-pendulum: systems/double-pendulum.yaml (Cartesian, 4 coordinates, 2 constraints) from its initial state over
   `runs` values of mu in [0, 0.5], the three engines as for the pendulum.
 10-chain: benchmarks/chain.py's 10-link chain in mass-matrix form (20 coordinates, 10 constraints), chain-runs
-  values of mu, same times and tolerances: dop853 against compiled (heyoka cannot take the implicit form).
+  values of mu, same times and tolerances: dop853 against compiled and taylor (heyoka alone cannot take the implicit
+  form; the taylor engine eliminates it symbolically, in compact mode past taylor.COMPACT_OPERATIONS).
 
 Setup (derivation, code generation, compilation, heyoka's JIT) is timed apart from the runs: the first compilation
 in a process includes the model-independent integrator's, later ones only the model's functions. Last, a one-off
@@ -110,8 +113,11 @@ def run_compiled(compiled, batch):
     return integrate_batch_compiled(compiled, batch, TIMES).q[-1]
 
 
-def heyoka_system(prep):
-    """heyoka's batch integrator on a system's explicit accelerations (state q, qd; pars mu, then the parameters)."""
+def heyoka_system(prep, width: int | None = None):
+    """heyoka's batch integrator on a system's explicit accelerations (state q, qd; pars mu, then the parameters).
+
+    width: the SIMD batch size (heyoka's recommended_simd_size() by default, the taylor engine's).
+    """
     import heyoka as hy
     import sympy
 
@@ -131,11 +137,17 @@ def heyoka_system(prep):
     for index, parameter in enumerate(system.parameters, start=1):
         symbols[parameter.symbol] = hy.par[index]
     equations = [*zip(positions, speeds), *zip(speeds, (hy.from_sympy(e, s_dict=symbols) for e in accelerations))]
-    width = hy.recommended_simd_size()
+    width = width or hy.recommended_simd_size()
     started = time.perf_counter()
     integrator = hy.taylor_adaptive_batch(equations, np.zeros((2 * n, width)), tol=1e-10,
                                           pars=np.zeros((1 + len(system.parameters), width)))
     return integrator, width, time.perf_counter() - started
+
+
+def run_taylor(model, prep, batch):
+    from holocon.numeric.taylor import integrate_batch_taylor
+
+    return integrate_batch_taylor(model, batch, TIMES, constraints=prep.constraints).q[-1]
 
 
 def run_heyoka(integrator, width: int, batch):
@@ -176,7 +188,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1024)
     parser.add_argument("--chain-runs", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--no-heyoka", action="store_true")
+    parser.add_argument("--no-heyoka", action="store_true", help="skip heyoka's column and the taylor engine's")
     args = parser.parse_args()
 
     from threadpoolctl import threadpool_limits
@@ -197,8 +209,19 @@ def main() -> None:
     setup["compiled 10-chain compile"] = (wall, used)
     wall, used, _ = timed(lambda: compile_model(pendulum.model))
     setup["compiled pendulum compile (again)"] = (wall, used)
-    heyoka = {}
+    heyoka, taylor = {}, {}
     if not args.no_heyoka:
+        from holocon.numeric.taylor import build_taylor
+
+        for name, prep in (("pendulum", pendulum), ("double-pendulum", double), ("10-chain", chain)):
+            # the equations from the generated source, then heyoka's JIT of the integrator, the grid checks and the samples
+            wall, used, taylor[name] = timed(lambda prep=prep: build_taylor(prep.model))
+            built = timed(lambda name=name: taylor[name].integrator(1e-10))
+            checked = timed(lambda name=name: taylor[name].function("checks"))
+            sampled = timed(lambda name=name: taylor[name].function("samples"))
+            setup[f"taylor {name} (equations + JIT)"] = (wall + built[0] + checked[0] + sampled[0],
+                                                         used + built[1] + checked[1] + sampled[1])
+            setup[f"taylor {name}: JIT of the samples function alone"] = sampled[:2]
         for name, prep in (("pendulum", pendulum), ("double-pendulum", double)):
             wall, used, heyoka[name] = timed(lambda prep=prep: heyoka_system(prep))
             setup[f"heyoka {name} (derive + from_sympy + JIT)"] = (wall, used)
@@ -210,6 +233,8 @@ def main() -> None:
         batch = batches[name]
         cases[f"{name} dop853"] = lambda prep=prep, batch=batch: run_dop853(prep, batch)
         cases[f"{name} compiled"] = lambda compiled=compiled, batch=batch: run_compiled(compiled, batch)
+        if name in taylor:
+            cases[f"{name} taylor"] = lambda name=name, prep=prep, batch=batch: run_taylor(taylor[name], prep, batch)
         if name in heyoka:
             cases[f"{name} heyoka"] = lambda name=name, batch=batch: run_heyoka(heyoka[name][0], heyoka[name][1], batch)
     counts = {name: batches[name.rsplit(" ", 1)[0]].mu.shape[0] for name in cases}
@@ -231,6 +256,11 @@ def main() -> None:
     for name in systems:
         agreement[f"{name} compiled vs dop853"] = float(np.max(np.abs(finals[f"{name} compiled"] - finals[f"{name} dop853"])))
         ratios[f"{name} dop853 / compiled (cpu)"] = per_run[f"{name} dop853"][1] / per_run[f"{name} compiled"][1]
+        if name in taylor:
+            agreement[f"{name} taylor vs dop853"] = float(np.max(np.abs(finals[f"{name} taylor"] - finals[f"{name} dop853"])))
+            ratios[f"{name} dop853 / taylor (cpu)"] = per_run[f"{name} dop853"][1] / per_run[f"{name} taylor"][1]
+        if name in taylor and name in heyoka:
+            ratios[f"{name} taylor / heyoka (cpu)"] = per_run[f"{name} taylor"][1] / per_run[f"{name} heyoka"][1]
         if name in heyoka:
             agreement[f"{name} heyoka vs dop853"] = float(np.max(np.abs(finals[f"{name} heyoka"] - finals[f"{name} dop853"])))
             ratios[f"{name} compiled / heyoka (cpu)"] = per_run[f"{name} compiled"][1] / per_run[f"{name} heyoka"][1]
@@ -247,6 +277,12 @@ def main() -> None:
                       "projections": float(projections.mean())}
         print(f"{name} per run: {work[name]['evaluations']:.0f} evaluations, {work[name]['steps']:.0f} steps, "
               f"{work[name]['projections']:.2f} projections (means)")
+        if name in taylor:
+            from holocon.numeric.taylor import integrate_batch_taylor
+
+            result = integrate_batch_taylor(taylor[name], batches[name], TIMES, constraints=systems[name][0].constraints)
+            work[f"{name} taylor"] = {"steps": float(result.steps.mean()), "projections": float(result.projections.mean())}
+            print(f"{name} taylor per run: {result.steps.mean():.1f} Taylor steps, {result.projections.mean():.2f} restarts (means)")
     # a one-off 10 s solve: the current (cached, scipy DOP853) process against compiling in that process first
     single = {}
     for name, path, compiled_name in (("pendulum", REPO / "systems" / "pendulum.yaml", "pendulum compiled"),
@@ -260,6 +296,11 @@ def main() -> None:
         single[name] = {"holocon solve process cpu s": used, "holocon solve process wall s": wall,
                         "compiled engine: compile (first in process) + one run, cpu s": first + per_run[compiled_name][1],
                         "compiled engine: model compile alone, cpu s": model_only}
+        if name in taylor:
+            single[name]["taylor engine: equations + JIT + one run, cpu s"] = (
+                setup[f"taylor {name} (equations + JIT)"][1] + per_run[f"{name} taylor"][1])
+            print(f"single 10 s solve, {name}: the taylor engine would take {single[name]['taylor engine: equations + JIT + one run, cpu s']:.2f} s"
+                  " cpu (equations, JIT, one run)")
         print(f"single 10 s solve, {name}: holocon solve {wall:.2f} s wall / {used:.2f} s cpu; compiled engine would add "
               f"{first:.2f} s cpu of compilation (model alone {model_only:.2f} s) to save at most the solve's integration")
     print(json.dumps({"per_run_wall_cpu_s": per_run, "setup_wall_cpu_s": setup, "max_abs_final_difference": agreement,

@@ -96,8 +96,9 @@ sweep_settings_options = bundle(
     click.option("--scheduler", default=None, metavar="ADDRESS",
                  help="Send the batches to a running dask.distributed scheduler (tcp://HOST:8786), or 'local' for a LocalCluster."),
     click.option("--engine", type=click.Choice(list(ENGINES)), default="dop853", show_default=True,
-                 help="How each run is integrated: numpy-batched DOP853, or the same method compiled with numba"
-                      " (pip install 'holocon[fast]'; compiled once per process, the rows agree to 1e-8)."),
+                 help="How each run is integrated: numpy-batched DOP853, the same method compiled with numba, or"
+                      " heyoka's Taylor method in SIMD batches, projected at a grid of check times (pip install"
+                      " 'holocon[fast]'; compiled once per process, the rows agree to 1e-8)."),
 )
 sweep_output_options = bundle(
     "outputs", SweepOutputs,

@@ -134,7 +134,7 @@ def test_sweep_names_its_engine_and_refuses_an_unknown_one() -> None:
     result = holocon.sweep("pendulum", initial={"x": [0.2]}, **SHORT)
     assert (result.engine, result.compile_seconds) == ("dop853", 0.0)
     assert inspect.signature(holocon.sweep).parameters["engine"].default == "dop853"
-    with pytest.raises(holocon.UsageError, match="`engine` must be one of dop853, compiled, got 'rk4'"):
+    with pytest.raises(holocon.UsageError, match="`engine` must be one of dop853, compiled, taylor, got 'rk4'"):
         holocon.sweep("pendulum", initial={"x": [0.2]}, engine="rk4", **SHORT)
 
 

@@ -179,8 +179,8 @@ def sweep(
     engine: str = "dop853",
 ) -> SweepResult:
     """Solve `system` for every combination of the given values (a grid, zipped pairs or random draws): rows, samples."""
-    # engine: "dop853" (numpy-batched, the default) or "compiled" (numba, `pip install 'holocon[fast]'`), as
-    # `holocon sweep --engine`; the result says which ran and, for "compiled", the seconds its compilation took.
+    # engine: "dop853" (numpy-batched, the default), "compiled" (numba) or "taylor" (heyoka.py; both `pip install
+    # 'holocon[fast]'`), as `holocon sweep --engine`; the result says which ran and the seconds its compilation took.
     from holocon.analysis.sweep import (
         Engine,
         Settings,

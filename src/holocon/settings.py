@@ -22,7 +22,7 @@ from holocon.defaults import (
 from holocon.errors import UsageError
 from holocon.limits import MAX_BATCH_SIZE, MAX_SAMPLES, check_count, check_samples, worker_limit
 
-ENGINES = ("dop853", "compiled")  # sweep integration engines: numpy-batched DOP853, or holocon.numeric.compiled (numba)
+ENGINES = ("dop853", "compiled", "taylor")  # sweep engines: numpy DOP853, numba (numeric.compiled), heyoka (numeric.taylor)
 FRAME_MS = 40  # 25 frames per second; GIF delays are whole hundredths of a second, so 40 ms is exact
 MAX_FRAMES = 500  # 20 s of animation at 25 frames per second; longer motions play faster instead
 

@@ -423,7 +423,7 @@ class Prepared:
     system: System
     model: NumericModel
     constraints: ConstraintFunctions
-    compiled: Any = None  # holocon.numeric.compiled.CompiledModel with the compiled engine, else None
+    compiled: Any = None  # numeric.compiled.CompiledModel (compiled engine), numeric.taylor.TaylorModel (taylor), else None
     # consistent initial states by (parameters, initial values): they do not depend on mu, and a grid over mu
     # repeats them in every batch (a pure function of its key, so the memo changes no result)
     initial_states: dict = field(default_factory=dict, compare=False, repr=False)
@@ -452,6 +452,10 @@ def prepare(system: System, use_cache: bool = True, numeric: str = "dop853") -> 
         from holocon.numeric.compiled import compile_model
 
         compiled = compile_model(model)
+    elif numeric == "taylor":
+        from holocon.numeric.taylor import build_taylor
+
+        compiled = build_taylor(model)  # heyoka's JIT runs at the first batch, for the sweep's rtol
     return Prepared(system, model, constraint_functions(system), compiled)
 
 
@@ -546,8 +550,13 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
         )
         if prepared.compiled is not None:
             from holocon.numeric.compiled import integrate_batch_compiled
+            from holocon.numeric.taylor import TaylorModel, integrate_batch_taylor
 
-            result = integrate_batch_compiled(prepared.compiled, batch, times, rtol=settings.rtol, atol=settings.atol)
+            if isinstance(prepared.compiled, TaylorModel):
+                result = integrate_batch_taylor(prepared.compiled, batch, times, rtol=settings.rtol, atol=settings.atol,
+                                                constraints=prepared.constraints)
+            else:
+                result = integrate_batch_compiled(prepared.compiled, batch, times, rtol=settings.rtol, atol=settings.atol)
         else:
             result = integrate_batch(model, batch, times, rtol=settings.rtol, atol=settings.atol, constraints=prepared.constraints)
         q[:, :, good], qd[:, :, good], lam[:, :, good] = result.q, result.qd, result.multipliers
