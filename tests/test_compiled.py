@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 pytest.importorskip("numba", reason="the compiled engine needs numba (pip install '.[fast]'); .ci/run installs it")
-pytestmark = pytest.mark.slow  # the integrator compiles once per process (a few s of CPU), then about 1 s per system
+# the integrator compiles once per process (a few s of CPU), then about 1 s per system: xdist_group keeps every
+# compiling test on one worker under the README's `--dist loadgroup`
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("numba")]
 
 from conftest import SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
 

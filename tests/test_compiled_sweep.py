@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 pytest.importorskip("numba", reason="the compiled engine needs numba (pip install '.[fast]'); .ci/run installs it")
-# each process that integrates compiles the integrator and the system (about 10 s of CPU): one in process, two workers
-pytestmark = pytest.mark.slow
+# each process that integrates compiles the integrator and the system (about 10 s of CPU): one in process (the
+# worker that runs tests/test_compiled.py too, through xdist_group), two workers
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("numba")]
 
 from conftest import SYSTEMS_DIR
 

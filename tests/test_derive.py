@@ -405,10 +405,13 @@ def test_a_lagrangian_that_involves_mu_does_not_agree_with_its_natural_limit(kin
     assert derive(load_system_text(plain)).mu_zero.agrees_with_natural_lagrangian is True
 
 
-REDUCED_ROUTE = [
-    path for path in SYSTEM_FILES
-    if derived(str(path)).dependent_velocities and derived(str(path)).form == "explicit"
-]
+# The shipped systems that take the reduced route, written out so that collecting the tests derives nothing (every
+# worker collects them); the test after the next one checks that this is the list derive's choices give.
+REDUCED_ROUTE_NAMES = (
+    "atwood", "cone", "cylinders", "disk", "double-atwood", "helix", "hoop", "rotating-parabola", "rotating-wire",
+    "slider-crank", "sphere", "spinning-hoop", "spring-incline", "varying-length", "yoyo",
+)
+REDUCED_ROUTE = [path for path in SYSTEM_FILES if path.stem in REDUCED_ROUTE_NAMES]
 
 
 @pytest.mark.slow
@@ -436,7 +439,8 @@ def test_reduced_route_equals_the_full_solve(path: Path) -> None:
 
 
 def test_every_shipped_system_with_a_coordinate_free_block_takes_the_reduced_route() -> None:
-    names = {path.stem for path in REDUCED_ROUTE}
+    names = {path.stem for path in SYSTEM_FILES if derived(str(path)).dependent_velocities and derived(str(path)).form == "explicit"}
+    assert names == set(REDUCED_ROUTE_NAMES)
     # linear in the dependent coordinates (rolling, pulleys, rotating wires), or the helix's y and x
     assert {"disk", "atwood", "double-atwood", "helix", "rotating-parabola", "yoyo", "cylinders"} <= names
     assert not names & {"pendulum", "double-pendulum", "spherical", "circling-pivot"}  # no coordinate-free block

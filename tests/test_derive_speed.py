@@ -50,11 +50,14 @@ def test_reduced_results_come_one_by_one_and_agree_with_the_whole_system() -> No
     assert [index for index, _ in found][:3] == [0, 1, 2]  # the accelerations before the multipliers
     routed = solve_exactly(*args)
     assert routed == [value for _, value in sorted(found, key=lambda pair: pair[0])]
-    full = solve_exactly(*args, route="full")
     point = {symbol: sympy.Rational(17 + 3 * k, 11) for k, symbol in enumerate(sorted(linear.mass.free_symbols
              | linear.forcing.free_symbols | linear.jacobian.free_symbols | linear.bias.free_symbols, key=str))}
-    for mine, reference in zip(routed, full):  # the reduced route against the whole augmented system, exactly
-        assert sympy.nsimplify(sympy.N((mine - reference).xreplace(point), 30), tolerance=1e-20) == 0
+    # the whole augmented system solved exactly at the point (solving it symbolically first costs minutes of CPU;
+    # tests/test_derive.py solves it whole on smaller systems)
+    at = (matrix.xreplace(point) for matrix in (linear.mass, linear.forcing, linear.jacobian, linear.bias))
+    full = solve_exactly(*at, None, route="full")
+    for mine, reference in zip(routed, full, strict=True):  # the reduced route against the whole system, exactly
+        assert sympy.nsimplify(sympy.N(mine.xreplace(point) - reference, 30), tolerance=1e-20) == 0
 
 
 def test_a_shared_reduced_solve_gives_the_same_estimate() -> None:

@@ -18,7 +18,9 @@ import re
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -188,27 +190,44 @@ def _import_python(code: str, directory: Path) -> dict:
     return json.loads(result.stdout)
 
 
+@pytest.fixture(scope="module")
+def plain_built(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, bool | None], Any]:
+    """The plain export imported (Python) or compiled (C, Fortran) once per language and form: each case's reference."""
+    folder = tmp_path_factory.mktemp("plain")
+
+    @functools.cache
+    def built(language: str, explicit: bool | None) -> Any:
+        code, directory = _export(PLAIN, language, explicit), folder / f"{language}-{explicit}"
+        if language == "python":
+            return _import_python(code, directory)
+        return _compile_c(code, directory) if language == "c" else _compile_fortran(code, directory)
+
+    return built
+
+
 @pytest.mark.parametrize("explicit", [None, False], ids=["explicit", "mass-matrix"])
 @pytest.mark.parametrize("language", LANGUAGES)
 @pytest.mark.parametrize("case", list(HOSTILE))
-def test_hostile_text_stays_in_comments_and_literals(case: str, language: str, explicit: bool | None, tmp_path: Path) -> None:
+def test_hostile_text_stays_in_comments_and_literals(
+    case: str, language: str, explicit: bool | None, tmp_path: Path, plain_built: Callable[[str, bool | None], Any],
+) -> None:
     """Title, description and parameter descriptions: the real compiler (or importer) sees the plain export's code."""
     text = HOSTILE[case]
     code, plain = _export(text, language, explicit), _export(PLAIN, language, explicit)
     _assert_comments_are_sealed(code, plain, language)
     if language == "python":
         assert code.split("\n")[0] == plain.split("\n")[0] and code.split("\n")[1] == plain.split("\n")[1]  # PEP 263 lines
-        result, reference = _import_python(code, tmp_path / "hostile"), _import_python(plain, tmp_path / "plain")
+        result, reference = _import_python(code, tmp_path / "hostile"), plain_built(language, explicit)
         assert result["title"] == text
         assert {key: result[key] for key in ("rhs", "multipliers", "residuals")} == {
             key: reference[key] for key in ("rhs", "multipliers", "residuals")}
         assert np.isfinite(result["rhs"]).all()
     elif language == "c":
         preprocessed, symbols = _compile_c(code, tmp_path / "hostile")
-        assert (preprocessed, symbols) == _compile_c(plain, tmp_path / "plain")
+        assert (preprocessed, symbols) == plain_built(language, explicit)
         assert symbols == sorted(f"hostile_{name}" for name in ("multipliers", "residuals", "rhs"))
     elif language == "fortran":
-        assert _compile_fortran(code, tmp_path / "hostile") == _compile_fortran(plain, tmp_path / "plain")
+        assert _compile_fortran(code, tmp_path / "hostile") == plain_built(language, explicit)
 
 
 def test_text_in_comments_is_kept_readable() -> None:

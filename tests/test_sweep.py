@@ -18,6 +18,7 @@ from holocon.analysis.sweep import Engine, Outputs, Settings, execute, make_plan
 from holocon.errors import UsageError
 from holocon.io.load import load_system
 from holocon.numeric.integrate import solve
+from holocon.numeric.model import build_numeric_model
 
 pytestmark = pytest.mark.slow  # sweeps through batches, dask clusters and killed workers
 
@@ -77,8 +78,10 @@ def test_rows_agree_with_individual_solves(pendulum) -> None:
     assert len(frame) == 200 and (frame["status"] == "ok").all()
     assert frame["constraint_residual"].max() <= 1e-8
     keys = ["x", "y", "dot(x)", "dot(y)"]
+    model = build_numeric_model(pendulum)  # the one `solve` builds for itself on each call, built once
     for run in frame.index:
-        reference = solve(pendulum, mu=frame.at[run, "mu"], initial={"x": frame.at[run, "initial.x"]}, method="numeric", samples=11)
+        reference = solve(pendulum, mu=frame.at[run, "mu"], initial={"x": frame.at[run, "initial.x"]}, method="numeric",
+                          samples=11, model=model)
         expected = np.array([reference.samples[key][-1] for key in keys])
         got = frame.loc[run, keys].to_numpy(dtype=float)
         assert np.abs(got - expected).max() <= 1e-8 * np.abs(expected).max()
