@@ -6,7 +6,7 @@ import contextlib
 import os
 import subprocess
 import sys
-from collections.abc import Callable, Collection, Iterable, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -96,3 +96,52 @@ def assert_evaluator_is_the_generated_code(system: Any, model: Any, p: Any, seed
             for t, y in zip(rng.uniform(0, 5, points), rng.standard_normal((points, 2 * model.n))):
                 expected = model.dynamics_values(float(t), y[: model.n].tolist(), y[model.n :].tolist(), mu, parameters)
                 assert np.allclose(evaluate(float(t), y), expected, rtol=1e-14, atol=1e-14)
+
+
+def derived_values(derivation: Any, t: float, mu: float, q: Sequence[float], qdot: Sequence[float], digits: int = 30,
+                   ) -> tuple[list[float], list[float]]:
+    """holocon's accelerations and lambda_k at a state: its explicit expressions, or its mass-matrix form solved."""
+    import math
+
+    import numpy
+    import sympy
+
+    system = derivation.system
+    point: dict[Any, Any] = {system.time: sympy.Float(t, digits), system.mu: sympy.Float(mu, digits)}
+    point.update({parameter.symbol: sympy.Float(parameter.value, digits) for parameter in system.parameters})
+    for symbol, rate, value, speed in zip(system.coordinates, system.velocities, q, qdot, strict=True):
+        point[symbol], point[rate] = sympy.Float(value, digits), sympy.Float(speed, digits)
+
+    def number(expr: Any) -> float:
+        value = sympy.sympify(expr).xreplace(point).evalf(digits)
+        assert not value.free_symbols, f"{value} is not a number"
+        return float(value)
+
+    if derivation.form == "explicit":
+        return [number(x) for x in derivation.accelerations], [number(x) for x in derivation.multipliers]
+    n, m = derivation.mass_matrix.rows, derivation.constraint_jacobian.rows
+    mass = numpy.array([[number(derivation.mass_matrix[i, j]) for j in range(n)] for i in range(n)])
+    jacobian = numpy.array([[number(derivation.constraint_jacobian[k, i]) for i in range(n)] for k in range(m)]).reshape(m, n)
+    matrix = numpy.block([[mass, -jacobian.T], [jacobian, numpy.zeros((m, m))]])
+    rhs = numpy.concatenate([[number(f) for f in derivation.forcing], [-number(c) for c in derivation.constraint_bias]])
+    solution = numpy.linalg.solve(matrix, rhs)
+    grow = math.exp(mu * t)  # the mass-matrix form's Lambda_k = lambda_k exp(-mu t)
+    return list(solution[:n]), [float(value) * grow for value in solution[n:]]
+
+
+def file_state_batch(prepared: Any, mus: Sequence[float], overrides: Mapping[int, Mapping[str, float]] | None = None) -> Any:
+    """A sweep engine's BatchInput: runs from the file's initial state at the given mu, with per-run parameter overrides."""
+    import numpy as np
+
+    from holocon.numeric.ensemble import BatchInput
+    from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
+
+    system, model = prepared.system, prepared.model
+    ps, states = [], []
+    for i in range(len(mus)):
+        values = parameter_values(system, (overrides or {}).get(i, {}))
+        p = np.array([values[parameter.name] for parameter in system.parameters])
+        ps.append(p)
+        states.append(consistent_initial_state(model, p, initial_values(system, values, {}), []))
+    return BatchInput(np.array(mus, dtype=float), np.array(ps).T.copy(), np.array([s.q for s in states]).T.copy(),
+                      np.array([s.qd for s in states]).T.copy())

@@ -30,7 +30,7 @@ import mpmath
 import numpy
 import pytest
 import sympy
-from helpers import REPO
+from helpers import REPO, derived_values
 from scipy.integrate import solve_ivp
 from sympy import Function, Matrix, Rational, Symbol, asin, cos, diff, sin
 
@@ -398,30 +398,6 @@ def _derivation(name: str) -> Derivation:
     return derive(_system(name))
 
 
-def _holocon_values(derivation: Derivation, state: State) -> tuple[list[float], list[float]]:
-    """holocon's accelerations and lambda_k at a state: its explicit expressions, or its mass-matrix form solved."""
-    system = derivation.system
-    point: dict[sympy.Basic, sympy.Expr] = {system.time: sympy.Float(state.t, DIGITS), system.mu: sympy.Float(state.mu, DIGITS)}
-    point.update({parameter.symbol: sympy.Float(parameter.value, DIGITS) for parameter in system.parameters})
-    for i, (q, qd) in enumerate(zip(system.coordinates, system.velocities)):
-        point[q], point[qd] = sympy.Float(state.q[i], DIGITS), sympy.Float(state.qdot[i], DIGITS)
-
-    def number(expr: sympy.Expr) -> float:
-        value = sympy.sympify(expr).xreplace(point).evalf(DIGITS)
-        assert not value.free_symbols, f"{value} is not a number"
-        return float(value)
-
-    if derivation.form == "explicit":
-        return [number(x) for x in derivation.accelerations], [number(x) for x in derivation.multipliers]
-    n, k = derivation.mass_matrix.rows, derivation.constraint_jacobian.rows
-    mass = numpy.array([[number(derivation.mass_matrix[i, j]) for j in range(n)] for i in range(n)])
-    jacobian = numpy.array([[number(derivation.constraint_jacobian[r, i]) for i in range(n)] for r in range(k)]).reshape(k, n)
-    matrix = numpy.block([[mass, -jacobian.T], [jacobian, numpy.zeros((k, k))]])
-    rhs = numpy.concatenate([[number(f) for f in derivation.forcing], [-number(x) for x in derivation.constraint_bias]])
-    solution = numpy.linalg.solve(matrix, rhs)
-    return list(solution[:n]), [float(x) * math.exp(state.mu * state.t) for x in solution[n:]]
-
-
 def _worst(name: str, spec: Spec, points: int) -> float:
     """The largest relative difference of holocon's accelerations and multipliers from the route's, over random states."""
     system = _system(name)
@@ -430,7 +406,7 @@ def _worst(name: str, spec: Spec, points: int) -> float:
     worst = 0.0
     for _ in range(points):
         state = _minimal_state(spec, system, rng) if spec.parametrization is not None else _loop_state(spec, system, rng)
-        accelerations, multipliers = _holocon_values(_derivation(name), state)
+        accelerations, multipliers = derived_values(_derivation(name), state.t, state.mu, state.q, state.qdot, DIGITS)
         assert len(multipliers) == len(state.multipliers)
         for got, want in zip([*accelerations, *multipliers], [*state.qddot, *state.multipliers]):
             worst = max(worst, abs(got - want) / max(1.0, abs(want)))

@@ -32,9 +32,8 @@ from pathlib import Path
 
 import numpy
 import pytest
-import sympy
 from conftest import SYSTEMS_DIR, derived, loaded
-from helpers import invoke
+from helpers import derived_values, invoke
 from scipy.integrate import solve_ivp
 
 import holocon
@@ -286,30 +285,9 @@ def _slider_crank() -> SliderCrank:
 
 
 def _holocon_values(derivation, state: Mapping[str, float], t: float, mu: float) -> tuple[list[float], list[float]]:
-    """holocon's accelerations and lambda_k at a state: its explicit expressions, or its mass-matrix form solved."""
-    system = derivation.system
-    point: dict[sympy.Basic, sympy.Expr] = {system.time: sympy.Float(t, 30), system.mu: sympy.Float(mu, 30)}
-    for parameter in system.parameters:
-        point[parameter.symbol] = sympy.Float(parameter.value, 30)
-    for name, q, qd in zip(system.coordinate_names, system.coordinates, system.velocities):
-        point[q] = sympy.Float(state[name], 30)
-        point[qd] = sympy.Float(state[f"dot({name})"], 30)
-
-    def number(expr: sympy.Expr) -> float:
-        value = sympy.sympify(expr).xreplace(point).evalf(30)
-        assert not value.free_symbols, f"{value} is not a number"
-        return float(value)
-
-    if derivation.form == "explicit":
-        return [number(a) for a in derivation.accelerations], [number(lam) for lam in derivation.multipliers]
-    n, m = derivation.mass_matrix.rows, derivation.constraint_jacobian.rows
-    mass = numpy.array([[number(derivation.mass_matrix[i, j]) for j in range(n)] for i in range(n)])
-    jacobian = numpy.array([[number(derivation.constraint_jacobian[k, i]) for i in range(n)] for k in range(m)])
-    matrix = numpy.block([[mass, -jacobian.T], [jacobian, numpy.zeros((m, m))]])
-    rhs = numpy.concatenate([[number(f) for f in derivation.forcing], [-number(c) for c in derivation.constraint_bias]])
-    solution = numpy.linalg.solve(matrix, rhs)
-    grow = math.exp(mu * t)
-    return list(solution[:n]), [float(value) * grow for value in solution[n:]]
+    """holocon's accelerations and lambda_k at a state given by name."""
+    names = derivation.system.coordinate_names
+    return derived_values(derivation, t, mu, [state[name] for name in names], [state[f"dot({name})"] for name in names])
 
 
 def _derivation(path: Path, form: str):

@@ -11,13 +11,13 @@ pytest.importorskip("numba", reason="the compiled engine needs numba (pip instal
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("numba")]
 
 from conftest import SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
+from helpers import file_state_batch
 
 from holocon.analysis.sweep import Engine, Settings, execute, make_plan, prepare
 from holocon.errors import UsageError
 from holocon.io.load import load_system
 from holocon.numeric.compiled import _integrator, _no_pattern, _plan_arrays, compile_model, integrate_batch_compiled
 from holocon.numeric.ensemble import BatchInput, integrate_batch
-from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
 from holocon.settings import SweepSettings
 
 TIMES = np.linspace(0.0, 2.0, 21)
@@ -32,19 +32,6 @@ def prepared(request):
     return prepare(system, use_cache=False, numeric="compiled")
 
 
-def _batch(prepared, mus, overrides=None) -> BatchInput:
-    """Runs from the file's initial state at the given mu, with per-run parameter overrides."""
-    system, model = prepared.system, prepared.model
-    ps, states = [], []
-    for i in range(len(mus)):
-        values = parameter_values(system, (overrides or {}).get(i, {}))
-        p = np.array([values[parameter.name] for parameter in system.parameters])
-        ps.append(p)
-        states.append(consistent_initial_state(model, p, initial_values(system, values, {}), []))
-    return BatchInput(np.array(mus, dtype=float), np.array(ps).T.copy(), np.array([s.q for s in states]).T.copy(),
-                      np.array([s.qd for s in states]).T.copy())
-
-
 MUS = [0.0, 0.05, 0.1, 0.2, 0.35, 0.5]
 
 
@@ -54,7 +41,7 @@ def _part(batch: BatchInput, runs: slice) -> BatchInput:
 
 
 def test_agrees_with_the_dop853_engine(prepared):
-    batch = _batch(prepared, MUS)
+    batch = file_state_batch(prepared, MUS)
     reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints)
     result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
     assert result.messages == reference.messages == ("",) * len(MUS)
@@ -70,7 +57,7 @@ def test_agrees_with_the_dop853_engine(prepared):
 
 
 def test_output_is_byte_identical_whatever_the_batch(prepared):
-    batch = _batch(prepared, MUS)
+    batch = file_state_batch(prepared, MUS)
     whole = integrate_batch_compiled(prepared.compiled, batch, TIMES)
     pieces = [integrate_batch_compiled(prepared.compiled, _part(batch, runs), TIMES) for runs in (slice(0, 1), slice(1, 4), slice(4, 6))]
     for name in ("q", "qd", "multipliers"):
@@ -86,7 +73,7 @@ def test_a_drifting_run_is_projected_the_same_way_by_both_engines(prepared):
     model = prepared.model
     if not model.m:
         pytest.skip("no constraints")
-    batch = _batch(prepared, MUS)
+    batch = file_state_batch(prepared, MUS)
     options = {"rtol": 1e-6, "atol": 1e-8}
     reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints, **options)
     result = integrate_batch_compiled(prepared.compiled, batch, TIMES, **options)
@@ -112,7 +99,7 @@ def test_projection_keeps_the_residuals_small(prepared):
     model = prepared.model
     if not model.m:
         pytest.skip("no constraints")
-    batch = _batch(prepared, MUS)
+    batch = file_state_batch(prepared, MUS)
     result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
     # measured independently, by the model's numpy functions on the stored samples
     for sample, t in enumerate(TIMES):
@@ -124,7 +111,7 @@ def test_projection_keeps_the_residuals_small(prepared):
 
 def test_a_failing_run_is_reported_alone():
     prepared = prepare(load_system(SYSTEMS_DIR / "pendulum.yaml"), use_cache=False, numeric="compiled")
-    batch = _batch(prepared, [0.1, 0.1, 0.1], {1: {"m": 0.0}})  # no mass: [M -J^T; J 0] is singular
+    batch = file_state_batch(prepared, [0.1, 0.1, 0.1], {1: {"m": 0.0}})  # no mass: [M -J^T; J 0] is singular
     result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
     reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints)
     assert result.messages[0] == result.messages[2] == ""
@@ -169,9 +156,9 @@ def test_one_integrator_serves_every_model():
     # the model's functions are arguments of one fixed type: another model must not specialise the integrator again
     assert len(_integrator(numba).overloads) == 1
     assert again.functions[0] is not first.compiled.functions[0]  # each call compiles its model's functions anew
-    batch = _batch(first, MUS[:2])
+    batch = file_state_batch(first, MUS[:2])
     assert integrate_batch_compiled(again, batch, TIMES).q.tobytes() == integrate_batch_compiled(first.compiled, batch, TIMES).q.tobytes()
-    assert integrate_batch_compiled(second.compiled, _batch(second, MUS[:2]), TIMES).ok.all()
+    assert integrate_batch_compiled(second.compiled, file_state_batch(second, MUS[:2]), TIMES).ok.all()
 
 
 def test_the_elimination_plan_covers_the_whole_pattern(prepared):
@@ -184,7 +171,7 @@ def test_the_elimination_plan_covers_the_whole_pattern(prepared):
     filled = set(arrays[14].tolist())
     assert {int(i) for i in model.pattern} <= filled and {i * (size + 1) for i in range(size)} <= filled
     # the elimination on the filled entries alone reproduces numpy's solve of the whole matrix at the initial state
-    batch = _batch(prepared, [0.1])
+    batch = file_state_batch(prepared, [0.1])
     q, qd, p = batch.q0[:, 0], batch.qd0[:, 0], batch.p[:, 0]
     values = np.array([float(np.asarray(v)) for v in model.dynamics(0.0, q, qd, 0.1, p)])
     matrix = np.zeros(size * size)
@@ -218,7 +205,7 @@ def test_the_straight_line_elimination_is_the_loops_bit_for_bit(prepared):
     compiled = prepared.compiled
     assert compiled.unrolled == 1  # the shipped systems' plans are small enough to be unrolled
     loops = dataclasses.replace(compiled, pattern=_no_pattern(numba), unrolled=0)
-    batch = _batch(prepared, MUS)
+    batch = file_state_batch(prepared, MUS)
     ours, theirs = integrate_batch_compiled(compiled, batch, TIMES), integrate_batch_compiled(loops, batch, TIMES)
     for name in ("q", "qd", "multipliers", "position_residual", "evaluations"):
         assert getattr(ours, name).tobytes() == getattr(theirs, name).tobytes()
@@ -228,7 +215,7 @@ def test_the_straight_line_elimination_is_the_loops_bit_for_bit(prepared):
 def test_every_shipped_system_agrees_with_the_dop853_engine(path):
     """Issue 25's check on every shipped file, from its initial state at three mu: 1e-8, the same messages."""
     prepared = prepare(load_system(path), use_cache=False, numeric="compiled")
-    batch = _batch(prepared, [0.0, 0.1, 0.3])
+    batch = file_state_batch(prepared, [0.0, 0.1, 0.3])
     reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints)
     result = integrate_batch_compiled(prepared.compiled, batch, TIMES)
     assert (reference.reached == len(TIMES)).all()  # every run moves through the whole interval: the check is not empty

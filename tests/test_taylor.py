@@ -10,13 +10,13 @@ import pytest
 pytest.importorskip("heyoka", reason="the taylor engine needs heyoka (pip install '.[fast]'); .ci/run installs it")
 
 from conftest import SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
+from helpers import file_state_batch
 
 import holocon
 from holocon.analysis.sweep import Engine, Outputs, Settings, execute, make_plan, prepare
 from holocon.errors import UsageError
 from holocon.io.load import load_system, load_system_text
 from holocon.numeric.ensemble import BatchInput, _residuals, accelerations, integrate_batch, project
-from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
 from holocon.numeric.taylor import (
     CHECK_INTERVALS,
     build_taylor,
@@ -35,19 +35,6 @@ MUS = [0.0, 0.05, 0.1, 0.2, 0.35, 0.5]
 def pendulum():
     """The pendulum prepared for the taylor engine (heyoka's JIT for it: a fraction of a second)."""
     return prepare(load_system(SYSTEMS_DIR / "pendulum.yaml"), use_cache=False, numeric="taylor")
-
-
-def _batch(prepared, mus, overrides=None) -> BatchInput:
-    """Runs from the file's initial state at the given mu, with per-run parameter overrides."""
-    system, model = prepared.system, prepared.model
-    ps, states = [], []
-    for i in range(len(mus)):
-        values = parameter_values(system, (overrides or {}).get(i, {}))
-        p = np.array([values[parameter.name] for parameter in system.parameters])
-        ps.append(p)
-        states.append(consistent_initial_state(model, p, initial_values(system, values, {}), []))
-    return BatchInput(np.array(mus, dtype=float), np.array(ps).T.copy(), np.array([s.q for s in states]).T.copy(),
-                      np.array([s.qd for s in states]).T.copy())
 
 
 def _part(batch: BatchInput, runs) -> BatchInput:
@@ -84,7 +71,7 @@ def test_the_check_grid_keeps_the_samples_and_bounds_the_interval():
 
 
 def test_agrees_with_the_dop853_engine(pendulum):
-    batch = _batch(pendulum, MUS)
+    batch = file_state_batch(pendulum, MUS)
     reference = integrate_batch(pendulum.model, batch, TIMES, constraints=pendulum.constraints)
     result = integrate_batch_taylor(pendulum.compiled, batch, TIMES, constraints=pendulum.constraints)
     assert result.messages == reference.messages == ("",) * len(MUS)
@@ -98,7 +85,7 @@ def test_agrees_with_the_dop853_engine(pendulum):
 
 def test_output_is_byte_identical_whatever_the_batch(pendulum):
     """Lanes of one SIMD batch are independent: alone, in other company or padded, a run gets the same bits."""
-    batch = _batch(pendulum, MUS + [0.7, 0.9, 1.2])
+    batch = file_state_batch(pendulum, MUS + [0.7, 0.9, 1.2])
     whole = integrate_batch_taylor(pendulum.compiled, batch, TIMES, constraints=pendulum.constraints)
     for runs in ([4], [8, 1, 0], list(range(9))[::-1]):
         part = integrate_batch_taylor(pendulum.compiled, _part(batch, runs), TIMES, constraints=pendulum.constraints)
@@ -118,7 +105,7 @@ def test_the_compiled_projection_is_ensemble_project(name):
     prepared = prepare(load_system(SYSTEMS_DIR / f"{name}.yaml"), use_cache=False, numeric="taylor")
     model, taylor = prepared.model, prepared.compiled
     n, m = model.n, model.m
-    batch = _batch(prepared, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7])
+    batch = file_state_batch(prepared, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7])
     count = batch.mu.shape[0]
     rng = np.random.default_rng(25)
     offsets = np.array([1e-9, 1e-6, 0.0, 1e-9, 1e-6, 0.0, 1e-9, 0.0])
@@ -169,7 +156,7 @@ def test_a_columns_bits_do_not_depend_on_its_place_in_the_call():
 
 def test_a_drifting_run_is_projected_and_restarted(pendulum):
     """At a loose tolerance the residuals pass the bound between checks: restarts from projected states, residuals kept small."""
-    batch = _batch(pendulum, [0.0, 0.2])
+    batch = file_state_batch(pendulum, [0.0, 0.2])
     times = np.linspace(0.0, 10.0, 6)  # few samples: the check grid's intermediate rows do the checking
     loose = integrate_batch_taylor(pendulum.compiled, batch, times, rtol=1e-6, constraints=pendulum.constraints)
     assert loose.messages == ("", "") and (loose.projections > 0).all()
@@ -187,7 +174,7 @@ def test_a_drifting_run_is_projected_and_restarted(pendulum):
 
 def test_a_failing_run_is_reported_alone(pendulum):
     """A run with a zero mass (M's pivot is zero) fails at the start in its own row; the others are as if alone."""
-    batch = _batch(pendulum, [0.0, 0.1, 0.2], overrides={1: {"m": 0.0}})
+    batch = file_state_batch(pendulum, [0.0, 0.1, 0.2], overrides={1: {"m": 0.0}})
     result = integrate_batch_taylor(pendulum.compiled, batch, TIMES, constraints=pendulum.constraints)
     assert result.messages[0] == result.messages[2] == ""
     assert result.messages[1].startswith("the integration failed at t = 0: ") and "singular" in result.messages[1]
@@ -276,7 +263,7 @@ def test_holocon_sweep_takes_the_engine() -> None:
 def test_every_shipped_system_agrees_with_the_dop853_engine(path):
     """Issue 25's check on every shipped file, from its initial state at three mu: 1e-8, the same messages."""
     prepared = prepare(load_system(path), use_cache=False, numeric="taylor")
-    batch = _batch(prepared, [0.0, 0.1, 0.3])
+    batch = file_state_batch(prepared, [0.0, 0.1, 0.3])
     reference = integrate_batch(prepared.model, batch, TIMES, constraints=prepared.constraints)
     result = integrate_batch_taylor(prepared.compiled, batch, TIMES, constraints=prepared.constraints)
     assert (reference.reached == len(TIMES)).all()  # every run moves through the whole interval: the check is not empty
