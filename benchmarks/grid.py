@@ -1,6 +1,6 @@
 """An N x N grid sweep of the double pendulum through the command line: wall time, CPU time and peak memory.
 
-    python benchmarks/grid.py [--sizes 100 200] [--jobs 2] [--engine dop853] [--format parquet] [--t-end 10]
+    python benchmarks/grid.py [--sizes 100 200] [--jobs 2] [--engine dop853|compiled|taylor] [--format parquet] [--t-end 10]
 
 Each size runs `holocon sweep double-pendulum --initial x1=-0.45:0.45:N --initial x2=-0.5:0.5:N --t-end 10
 --samples 2 --jobs 2 -o FILE` (end state only: the rows; 2 samples, the start and the end) in a subprocess. Every
@@ -134,7 +134,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 200])
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--engine", choices=("dop853", "compiled"), default="dop853")
+    parser.add_argument("--engine", choices=("dop853", "compiled", "taylor"), default="dop853")
     parser.add_argument("--format", choices=("parquet", "csv"), default="parquet")
     parser.add_argument("--t-end", type=float, default=10.0)
     parser.add_argument("--every", type=float, default=10.0, help="Seconds between progress lines.")
