@@ -94,3 +94,18 @@ def test_a_wrong_unit_in_the_potential_names_the_parameters_units(tmp_path: Path
     assert result.exit_code != 0
     assert "hint: check the units of m (kg), g (m/s)" in result.output
     assert "dot(" not in result.output.split("hint:")[1]
+
+
+def test_a_singular_position_is_not_shown_to_be_the_same_turned() -> None:
+    # at the pendulum's pivot J = 0 and the accelerations cannot be solved: the comparison says "not the same"
+    # (the root is then kept as found) instead of stopping the initial-state search with an internal error
+    import numpy as np
+
+    from holocon.io.load import load_system
+    from holocon.numeric.initial import _same_state
+    from holocon.numeric.model import build_numeric_model
+
+    model = build_numeric_model(load_system("pendulum"))
+    p = np.array([parameter.value for parameter in model.info.parameters])
+    assert _same_state(model, 0.0, np.array([0.6, -0.8]), np.array([0.6, -0.8]), p)
+    assert not _same_state(model, 0.0, np.zeros(2), np.array([2 * math.pi, 0.0]), p)

@@ -297,12 +297,15 @@ def _wrapped(model: NumericModel, t: float, root: np.ndarray, centre: np.ndarray
 def _same_state(model: NumericModel, t: float, q: np.ndarray, other: np.ndarray, p: np.ndarray) -> bool:
     """Whether two positions are physically one: equal constraint values, potential and accelerations (to rounding)."""
     ones = np.ones(model.n)
-    with np.errstate(all="ignore"):
-        pairs = [
-            (model.constraint_values(t, q, p), model.constraint_values(t, other, p)),
-            (np.atleast_1d(model.potential(t, q, p)), np.atleast_1d(model.potential(t, other, p))),
-            (np.concatenate(model.accelerations(t, q, ones, 0.0, p)), np.concatenate(model.accelerations(t, other, ones, 0.0, p))),
-        ]
+    try:
+        with np.errstate(all="ignore"):
+            pairs = [
+                (model.constraint_values(t, q, p), model.constraint_values(t, other, p)),
+                (np.atleast_1d(model.potential(t, q, p)), np.atleast_1d(model.potential(t, other, p))),
+                (np.concatenate(model.accelerations(t, q, ones, 0.0, p)), np.concatenate(model.accelerations(t, other, ones, 0.0, p))),
+            ]
+    except (ArithmeticError, ValueError, TypeError, np.linalg.LinAlgError):
+        return False  # a singular position or one Python cannot evaluate: not shown to be the same, so kept apart
     scale = _scale(q)
     return all(
         np.all(np.isfinite(a)) and np.all(np.isfinite(b))

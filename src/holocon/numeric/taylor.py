@@ -308,6 +308,7 @@ def _sample_expressions(hy: types.ModuleType, model: NumericModel, q: list, qd: 
                     total = total + jacobian[a, k] * jacobian[b, k]
                 gram_pattern.append(a * m + b)
                 gram_entries.append(total)
+
     def minus_step(values: list, right: list) -> tuple[list, list]:
         """values - J^T (J J^T)^-1 right, and J J^T's pivots."""
         weights, gram_pivots = eliminate(gram_entries, right, gram_pattern, m) if m else ([], [])
