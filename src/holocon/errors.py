@@ -9,6 +9,11 @@ EXIT_SYSTEM = 1  # a system could not be processed: invalid content, failed deri
 EXIT_USAGE = 2  # the command line itself is wrong
 
 
+def counted(count: int, noun: str) -> str:
+    """`count` and the noun, plural unless the count is 1 ("1 constraint", "2 constraints", "0 constraints")."""
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
+
 class HoloconError(Exception):
     """Base class of every error holocon reports to a user (never a traceback)."""
 

@@ -689,7 +689,33 @@ def _syntax_error(error: SyntaxError, source: _Source) -> ExpressionError:
         detail = f"'{token}' is not a number"
     elif detail.startswith("invalid syntax"):
         detail = "invalid syntax"
+        adjacent = _adjacent_operands(source.text, column)
+        if adjacent is not None:
+            # Python points at the start of the expression it could not read: the second operand is the mistake
+            column, first, second = adjacent
+            if first == "dot" and second.isidentifier():
+                detail, hint = f"'dot {second}' without parentheses", f"write dot({second})"
+            else:
+                detail, hint = f"an operator is missing between '{first}' and '{second}'", "write * for a product"
     return ExpressionError(f"syntax error: {detail}", source.at(column), hint)
+
+
+def _adjacent_operands(text: str, start: int) -> tuple[int, str, str] | None:
+    """The first two operands side by side without an operator (`dot x`, `2 x`) from column `start` on:
+    the second one's column and both texts."""
+    import io
+    import tokenize
+
+    previous: tokenize.TokenInfo | None = None
+    try:
+        for token in tokenize.generate_tokens(io.StringIO(text).readline):
+            operand = token.type in (tokenize.NAME, tokenize.NUMBER)
+            if operand and previous is not None and token.start[1] >= start and not keyword.iskeyword(previous.string):
+                return token.start[1], previous.string, token.string
+            previous = token if operand or token.string == ")" else None
+    except (tokenize.TokenError, SyntaxError):
+        pass
+    return None
 
 
 def parse_expression(text: str, namespace: Namespace) -> sympy.Expr:

@@ -20,7 +20,7 @@ from pathlib import Path
 import sympy
 import yaml
 
-from holocon.errors import ExpressionError, SourcePosition, SystemFileError
+from holocon.errors import ExpressionError, SourcePosition, SystemFileError, counted
 from holocon.escape import one_line
 from holocon.io.expr import (
     CONSTANTS,
@@ -249,6 +249,30 @@ def _entry_limit(path: tuple[str, ...]) -> tuple[int, str]:
     return MAX_ENTRIES, "entries in a list or mapping"
 
 
+def _indentation(line: str) -> int:
+    """The number of leading spaces and tabs of a line."""
+    return len(line) - len(line.lstrip(" \t"))
+
+
+def _yaml_hint(text: str, index: int, problem: str) -> str | None:
+    """What a newcomer likely did for PyYAML's commonest complaints about layout: a tab, or a line indented off."""
+    lines = text[:index].split("\n")
+    here = lines[-1] + text[index:].split("\n", 1)[0]
+    above = next((line for line in reversed(lines[:-1]) if line.strip() and not line.lstrip().startswith("#")), None)
+    if "'\\t'" in problem:  # PyYAML quotes the character it found
+        return "indent with spaces, not tabs (YAML does not allow tabs in indentation)"
+    if above is None:
+        return None
+    if problem.startswith("mapping values are not allowed"):
+        if _indentation(here) > _indentation(above) and not above.rstrip().endswith(":"):
+            # PyYAML reads the deeper line as the continuation of the value above, then finds a key in it
+            return "this line is indented deeper than the line above it, whose key already has a value: indent it like that key"
+        return "a value that holds ': ' must be quoted, or each key goes on its own line"
+    if problem.startswith("expected <block end>") and _indentation(here) < _indentation(above):
+        return "this line's indentation matches no key above it: indent the keys of one mapping equally"
+    return None
+
+
 def _compose(text: str, context: _Context) -> yaml.Node:
     loader: _GuardedLoader | None = None
     try:
@@ -257,7 +281,8 @@ def _compose(text: str, context: _Context) -> yaml.Node:
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         position = context.place(mark.index) if mark else SourcePosition(context.source, 1, 1)
-        raise SystemFileError(f"invalid YAML: {error.problem or error.context}", position) from None
+        hint = _yaml_hint(text, mark.index, error.problem or "") if mark else None
+        raise SystemFileError(f"invalid YAML: {error.problem or error.context}", position, hint) from None
     except yaml.reader.ReaderError as error:
         raise SystemFileError(
             f"invalid character {chr(error.character)!r} (U+{error.character:04X}) in the file"
@@ -987,7 +1012,7 @@ def _read_constraints(
         # At most n constraints can be independent. n independent ones (m == n) are refused by the
         # derivation, which first names any redundant or contradictory one. Counted before any is read.
         raise context.error(
-            entries[n], f"{m} constraints for {n} coordinates: more constraints than coordinates",
+            entries[n], f"{m} constraints for {counted(n, 'coordinate')}: more constraints than coordinates",
             f"at most {n - 1} independent constraints leave some motion; remove the redundant or contradictory ones",
         )
     for index, entry in enumerate(entries):
@@ -1046,7 +1071,8 @@ def _read_independent(reader: _Reader, coordinates: tuple[sympy.Symbol, ...], co
     expected = len(coordinates) - constraint_count
     if len(chosen) != expected:
         raise context.error(
-            node, f"'independent' lists {len(chosen)} coordinates; {len(coordinates)} coordinates with {constraint_count} constraints leave {expected}",
+            node, f"'independent' lists {counted(len(chosen), 'coordinate')}; {counted(len(coordinates), 'coordinate')} with"
+            f" {counted(constraint_count, 'constraint')} leave {expected}",
             f"list exactly {expected}",
         )
     return tuple(chosen)

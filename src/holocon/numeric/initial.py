@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from holocon.errors import HoloconError, SolveError, SystemFileError, UsageError
-from holocon.numeric.model import NumericModel, SystemInfo
+from holocon.numeric.model import NumericModel, SystemInfo, plain
 
 if TYPE_CHECKING:
     from holocon.model import System
@@ -461,9 +461,14 @@ def _project_given(
     """Project over-determined positions onto the manifold; refuse if that moves given values beyond rounding,
     saying which constraint cannot be met and which values make it so (_diagnose)."""
     system = model.info
-    projected = _newton(model, t, guess, range(model.n), p)
     scale = max(1.0, float(np.abs(guess).max()))
-    moved = float(np.abs(projected - guess)[list(given)].max(initial=0.0)) if projected is not None else math.inf
+    shift = lambda state: float(np.abs(state - guess)[list(given)].max(initial=0.0)) if state is not None else math.inf
+    columns = _projection_columns(model, t, guess, p) if subset is None else None
+    # moving only m coordinates keeps the others exactly as written (x = 0.2 stays 0.2, y takes the rounding)
+    projected = _newton(model, t, guess, columns, p) if columns else None
+    if shift(projected) > PROJECTION_TOLERANCE * scale:
+        projected = _newton(model, t, guess, range(model.n), p)
+    moved = shift(projected)
     if moved > PROJECTION_TOLERANCE * scale:
         free = list(subset) if subset else [i for i in range(model.n) if i not in given]
         message, hint, culprits = _diagnose(model, t, guess, free, p, names, overrides, given)
@@ -481,6 +486,26 @@ def _project_given(
         + ", ".join(f"{names[i]} = {projected[i]:.12g}" for i in given)
     )
     return projected, note
+
+
+def _projection_columns(model: NumericModel, t: float, q: np.ndarray, p: np.ndarray) -> list[int] | None:
+    """The m coordinates a projection of over-determined values moves: the declared dependent ones where their
+    block is invertible, else those the constraints are most sensitive to (QR with column pivoting), so that
+    the move is small; None where the Jacobian at q has no invertible block."""
+    import scipy.linalg
+
+    with np.errstate(all="ignore"):
+        jacobian = model.jacobian_matrix(t, q, p)
+    if not np.isfinite(jacobian).all():
+        return None
+    independent = model.info.independent_names
+    if independent is not None:
+        dependent = [i for i, name in enumerate(model.info.coordinate_names) if name not in independent]
+        if _full_row_rank(jacobian[:, dependent]):
+            return dependent
+    pivots = scipy.linalg.qr(jacobian, mode="r", pivoting=True)[1]
+    columns = sorted(int(i) for i in pivots[: model.m])
+    return columns if _full_row_rank(jacobian[:, columns]) else None
 
 
 def _feasible(
@@ -647,7 +672,7 @@ def consistent_initial_state(
     """
     q, qd, given, unknown, preferred = _layout(model, values)
     if not model.m:
-        return InitialState(q, qd)
+        return _unconstrained(model, p, t, q, qd)
     subset = _solvable_subset(model, unknown, preferred, t, q, p)
     roots = _roots(model, t, q, subset, p) if subset else []
     return _finish(model, p, values, overrides, t, q, qd, given, preferred, subset, roots)
@@ -772,7 +797,61 @@ def _velocities(
                 f"initial velocities projected onto the velocity constraints (moved by {moved:.2g}): "
                 + ", ".join(f"dot({names[i]}) = {qd[i]:.12g}" for i in given_v)
             )
-    return InitialState(q, qd, tuple(warnings))
+    note = _inertia_warning(model, p, t, q, qd, jacobian)
+    return InitialState(q, qd, tuple([*warnings, note] if note else warnings))
+
+
+def _unconstrained(model: NumericModel, p: np.ndarray, t: float, q: np.ndarray, qd: np.ndarray) -> InitialState:
+    """The initial state of a system without constraints: the values as given, with the inertia warning."""
+    note = _inertia_warning(model, p, t, q, qd, np.zeros((0, model.n)))
+    return InitialState(q, qd, (note,) if note else ())
+
+
+def _inertia_warning(model: NumericModel, p: np.ndarray, t: float, q: np.ndarray, qd: np.ndarray, jacobian: np.ndarray) -> str | None:
+    """A warning where the kinetic energy is negative for some velocities the constraints allow (a sign typo
+    makes oscillations grow exponentially), naming the coordinate where one alone carries it."""
+    n = model.n
+    try:
+        with np.errstate(all="ignore"):
+            values = model.dynamics_values(t, q.tolist(), qd.tolist(), 0.0, plain(p))
+    except (ArithmeticError, ValueError):
+        return None  # the integrator reports a state it cannot evaluate, with its own message
+    rows, columns = np.divmod(model.nonzero, n + model.m)
+    inside = rows < n
+    mass = np.zeros((n, n))
+    mass[rows[inside], columns[inside]] = values[: len(model.nonzero)][inside]
+    if not np.isfinite(mass).all():
+        return None
+    mass = (mass + mass.T) / 2
+    try:
+        np.linalg.cholesky(mass)
+        return None  # positive definite: the common case, settled by one factorization
+    except np.linalg.LinAlgError:
+        pass
+    # only velocities the constraints allow matter: a coordinate without inertia that they fix is fine
+    basis = np.eye(n)
+    if model.m:
+        _, singular, right = np.linalg.svd(jacobian)
+        rank = int((singular > 1e-12 * max(1.0, float(singular.max(initial=0.0)))).sum())
+        basis = right[rank:].T
+    if not basis.shape[1]:
+        return None
+    eigenvalues, vectors = np.linalg.eigh(basis.T @ mass @ basis)
+    if eigenvalues[0] >= -1e-12 * max(1.0, float(np.abs(eigenvalues).max())):
+        return None
+    direction = basis @ vectors[:, 0]
+    direction = direction / direction[int(np.argmax(np.abs(direction)))]
+    names = model.info.coordinate_names
+    moving = [i for i in range(n) if abs(direction[i]) > 1e-9]
+    where = (
+        f"for motion along {names[moving[0]]} alone" if len(moving) == 1
+        else "for some velocities (" + ", ".join(f"dot({names[i]}) = {direction[i]:.3g}" for i in moving) + ")"
+    )
+    checked = "the kinetic terms of 'lagrangian'" if "lagrangian" in model.info.positions else "'kinetic'"
+    return (
+        f"the kinetic energy is negative {where} at the initial state (the mass matrix is not positive definite),"
+        f" so a motion that should oscillate may grow exponentially: check the sign of {checked}"
+    )
 
 
 # ----------------------------------------------------------------------------- many initial states at once
@@ -801,7 +880,7 @@ def consistent_initial_states(
         for r, (q, qd, given, _, preferred) in zip(members, layouts):
             try:
                 if not model.m:
-                    results[r] = InitialState(q, qd)
+                    results[r] = _unconstrained(model, ps[r], t, q, qd)
                 elif r in found:
                     subset, roots = found[r]
                     placed[r] = _positions(model, ps[r], overrides[r], t, q, given, subset, roots, tidied.get(r))
