@@ -128,6 +128,16 @@ def pythagorean(expr: sympy.Expr) -> sympy.Expr:
     return expr if rewritten == expr else sympy.expand(rewritten)
 
 
+def at_value(expr: sympy.Expr, symbol: sympy.Symbol, value: int | sympy.Rational) -> sympy.Expr:
+    """expr with a number put in for a symbol: expr.subs(symbol, value), the same expression, by one walk.
+
+    For a symbol that is no bound variable (mu in results built of sums, products, powers and functions) subs
+    rebuilds what xreplace rebuilds, but asks every node's _eval_subs first and caches each step: the mu = 0
+    limits' subs were most of their tidy's time on the rotating ellipse.
+    """
+    return expr.xreplace({symbol: sympy.Integer(value) if isinstance(value, int) else value})
+
+
 def expanded_size(expr: sympy.Expr, cap: int = 10**9) -> int:
     """An estimate of the terms of expr over a common denominator, numerator plus denominator (capped at `cap`).
 

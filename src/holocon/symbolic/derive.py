@@ -47,7 +47,7 @@ from holocon.io.expr import exact_number
 from holocon.io.load import as_system
 from holocon.model import Derivation, Equation, MuZero, System, frozen_mapping
 from holocon.symbolic.abbreviate import with_abbreviations
-from holocon.symbolic.calculus import derivative_matrix, operation_count, second_derivative_at_rest
+from holocon.symbolic.calculus import at_value, derivative_matrix, operation_count, second_derivative_at_rest
 from holocon.symbolic.kinematics import (  # noqa: F401  (re-exported)
     Kinematics,
     Reduction,
@@ -360,7 +360,7 @@ def _explicit_solution(
             solved = [_simplified(pool, lambda v=value: manifold.reduce(v, kin.q), lambda v=value: v) for value in tidied]
             # a result free of mu is its own limit, already simplified (the kinematic accelerations of a driven loop)
             limits = [
-                _simplified(pool, lambda v=value: tidy(v.subs(mu_symbol, 0)), lambda v=value: v.subs(mu_symbol, 0))
+                _simplified(pool, lambda v=value: tidy(at_value(v, mu_symbol, 0)), lambda v=value: at_value(v, mu_symbol, 0))
                 if value.has(mu_symbol) else value for value in solved
             ]
             sums = [sum((solved[n + k] * jacobian[k, i] for k in range(m)), sympy.Integer(0)) for i in range(n)]
@@ -443,7 +443,7 @@ def with_mu(derivation: Derivation, mu: float) -> Derivation:
     value = exact_number(mu)
 
     def put(expr: sympy.Expr) -> sympy.Expr:
-        return expr.subs(symbol, value)
+        return at_value(expr, symbol, value)
 
     return Derivation(
         system=derivation.system,

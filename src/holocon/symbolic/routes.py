@@ -17,7 +17,7 @@ from sympy.polys.rings import PolyElement
 
 from holocon.errors import DerivationError
 from holocon.symbolic import rational
-from holocon.symbolic.calculus import expanded_size, permanent_size
+from holocon.symbolic.calculus import at_value, expanded_size, permanent_size
 from holocon.symbolic.linear import (
     ADJUGATE_MAX_SIZE,
     adjugate_solve,
@@ -216,7 +216,7 @@ class SchurSolution:
         """free_i + sum_k J_ki Lambda_k / M_ii with the given Lambda_k expressions (mu = 0 first where mu is given)."""
         def text(fraction: FracElement) -> sympy.Expr:
             value = fraction.as_expr()
-            return value.subs(mu, 0) if mu is not None else value
+            return at_value(value, mu, 0) if mu is not None else value
 
         return [
             text(free) + sum((text(weight) * multiplier for weight, multiplier in zip(weights, multipliers) if weight), sympy.Integer(0))
@@ -304,7 +304,7 @@ def schur_results(schur: SchurSolution, mu: sympy.Symbol) -> tuple[list[sympy.Ex
     multipliers = [tidy_fraction(value) for value in schur.multipliers]
     at_zero = [_limit_mu(value, mu) for value in schur.multipliers]
     limit_multipliers = [
-        tidy_fraction(limit) if limit is not None else tidy(value.subs(mu, 0)) for limit, value in zip(at_zero, multipliers)
+        tidy_fraction(limit) if limit is not None else tidy(at_value(value, mu, 0)) for limit, value in zip(at_zero, multipliers)
     ]
     accelerations, limit_accelerations = [], []
     for value, total, limit_total in zip(schur.accelerations, schur.sums(multipliers), schur.sums(limit_multipliers, mu)):
@@ -313,7 +313,7 @@ def schur_results(schur: SchurSolution, mu: sympy.Symbol) -> tuple[list[sympy.Ex
         # the limit takes the same form, so that it is the acceleration at mu = 0 off the manifold too
         limit = _limit_mu(value, mu) if acceleration is not total else None
         limit_accelerations.append(
-            limit_total if acceleration is total else tidy_fraction(limit) if limit is not None else tidy(acceleration.subs(mu, 0))
+            limit_total if acceleration is total else tidy_fraction(limit) if limit is not None else tidy(at_value(acceleration, mu, 0))
         )
     return accelerations + multipliers, limit_accelerations + limit_multipliers
 
@@ -324,7 +324,7 @@ def schur_plain(schur: SchurSolution, mu: sympy.Symbol) -> tuple[list[sympy.Expr
     limits = []
     for fraction, value in zip((*schur.accelerations, *schur.multipliers), values):
         limit = _limit_mu(fraction, mu)
-        limits.append(limit.as_expr() if limit is not None else value.subs(mu, 0))
+        limits.append(limit.as_expr() if limit is not None else at_value(value, mu, 0))
     return values, limits
 
 
