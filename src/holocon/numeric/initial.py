@@ -443,9 +443,7 @@ def _nearest_state(
     model: NumericModel, t: float, guess: np.ndarray, p: np.ndarray, projected: np.ndarray | None
 ) -> np.ndarray | None:
     """A state on the constraints near `guess`: the independent coordinates kept where Newton can, else `projected`."""
-    independent = model.info.independent_names
-    names = model.info.coordinate_names
-    dependent = [i for i, name in enumerate(names) if independent is not None and name not in independent]
+    dependent = _declared_dependent(model.info)
     kept = _newton(model, t, guess, dependent, p) if dependent else None
     return kept if kept is not None else projected
 
@@ -498,11 +496,9 @@ def _projection_columns(model: NumericModel, t: float, q: np.ndarray, p: np.ndar
         jacobian = model.jacobian_matrix(t, q, p)
     if not np.isfinite(jacobian).all():
         return None
-    independent = model.info.independent_names
-    if independent is not None:
-        dependent = [i for i, name in enumerate(model.info.coordinate_names) if name not in independent]
-        if _full_row_rank(jacobian[:, dependent]):
-            return dependent
+    dependent = _declared_dependent(model.info)
+    if dependent and _full_row_rank(jacobian[:, dependent]):
+        return dependent
     pivots = scipy.linalg.qr(jacobian, mode="r", pivoting=True)[1]
     columns = sorted(int(i) for i in pivots[: model.m])
     return columns if _full_row_rank(jacobian[:, columns]) else None
@@ -678,6 +674,12 @@ def consistent_initial_state(
     return _finish(model, p, values, overrides, t, q, qd, given, preferred, subset, roots)
 
 
+def _declared_dependent(system: SystemInfo) -> list[int]:
+    """The coordinates the file's `independent:` leaves dependent (none where it has no `independent:`)."""
+    independent = system.independent_names
+    return [i for i, name in enumerate(system.coordinate_names) if independent is not None and name not in independent]
+
+
 def _layout(model: NumericModel, values: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray, list[int], list[int], list[int]]:
     """q and qd from the values (0 where not given), the given and unknown coordinates, and the dependent ones."""
     names = model.info.coordinate_names
@@ -685,9 +687,7 @@ def _layout(model: NumericModel, values: Mapping[str, float]) -> tuple[np.ndarra
     qd = np.array([values.get(f"dot({name})", 0.0) for name in names], dtype=float)
     given = [i for i, name in enumerate(names) if name in values]
     unknown = [i for i in range(model.n) if i not in given]
-    independent = model.info.independent_names
-    preferred = [i for i, name in enumerate(names) if independent is not None and name not in independent]
-    return q, qd, given, unknown, preferred
+    return q, qd, given, unknown, _declared_dependent(model.info)
 
 
 def _finish(
