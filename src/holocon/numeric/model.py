@@ -361,12 +361,13 @@ def _namespace() -> dict[str, object]:
     return names
 
 
-def function_from_source(source: str, label: str = "generated") -> Callable:
-    """The function a validated generated source defines, executed with numpy's functions and nothing else."""
+def function_from_source(source: str, label: str = "generated", namespace: dict[str, object] | None = None) -> Callable:
+    """The function a validated generated source defines, executed with numpy's functions (or `namespace`'s) and nothing else."""
     # The function is made from its compiled body alone (no module is run): a validated, closure-free
-    # function of arithmetic whose only globals are numpy's elementary functions.
+    # function of arithmetic whose only globals are numpy's elementary functions, or another library's versions of
+    # FUNCTION_NAMES (the Taylor engine's heyoka expressions)
     body = _compiled(source).replace(co_filename=f"<holocon {label}>")
-    return types.FunctionType(body, _namespace(), body.co_name)
+    return types.FunctionType(body, _namespace() if namespace is None else namespace, body.co_name)
 
 
 _OPENERS = frozenset({"=", "(", "[", ","})

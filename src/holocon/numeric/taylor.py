@@ -57,7 +57,7 @@ from holocon.numeric.ensemble import (
     project,
 )
 from holocon.numeric.integrate import PROJECTION_THRESHOLD
-from holocon.numeric.model import CONSTANT_NAMES, FUNCTION_NAMES, NumericModel, _compiled
+from holocon.numeric.model import CONSTANT_NAMES, FUNCTION_NAMES, NumericModel, function_from_source
 from holocon.numeric.projection import POSITION_TOLERANCE, PROJECTION_ITERATIONS
 
 # the check grid has at least this many intervals over [t0, t_end] (an end-state sweep's two samples included): the
@@ -73,15 +73,6 @@ _STEP_LIMIT = f"the Taylor integrator took more than {MAX_STEPS:,} steps (heyoka
 _RENAMED = {"arcsin": "asin", "arccos": "acos", "arctan": "atan", "arctan2": "atan2", "arcsinh": "asinh",
             "arccosh": "acosh", "arctanh": "atanh"}
 _MISSING = frozenset({"abs", "sign", "array"})  # no smooth heyoka equivalent: the engine refuses them
-
-
-def heyoka_available() -> bool:
-    """Whether heyoka imports here (the Taylor engine's optional dependency)."""
-    try:
-        import heyoka  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def _require_heyoka() -> types.ModuleType:
@@ -161,7 +152,6 @@ class TaylorModel:
 
     model: NumericModel
     equations: tuple  # ((variable, right side), ...): q' = qd, qd' = qdd
-    parameters: int  # heyoka's pars: mu, then the model's parameters
     checks: tuple  # expressions of the state: f (m), J qd + df/dt (m), the elimination's pivots (n + m)
     # expressions of a sample's state (rows: sample_layout): f (m), the pivots of J J^T (m), the elimination's pivots
     # (n + m), the Gauss-Newton step's position q - J^T (J J^T)^-1 f (n), the projected velocity
@@ -239,11 +229,6 @@ class TaylorModel:
             out = function(padded(y), pars=padded(pars), time=padded(t))
         return out[:, :count] if order is not None else out
 
-    def evaluate_checks(self, y: np.ndarray, t: np.ndarray, mu: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """`checks` at states y (2n, K), column k at time t[k] with mu[k] and p[:, k]: (len(checks), K)."""
-        function = self.function("checks")
-        pars = np.ascontiguousarray(np.concatenate([mu[None], p])[: function.nparams]) if function.nparams else None
-        return self.evaluate("checks", y, t, pars)
 
 
 def _operations(expressions: Sequence[Any]) -> int:
@@ -259,8 +244,8 @@ def build_taylor(model: NumericModel) -> TaylorModel:
     started = time.perf_counter()
     n, size = model.n, model.n + model.m
     parameters = 1 + len(model.info.parameters)
-    code = _compiled(model.code.sources["dynamics"])  # validated: plain arithmetic and FUNCTION_NAMES calls only
-    dynamics = types.FunctionType(code, _namespace(hy), code.co_name)
+    # validated: plain arithmetic and FUNCTION_NAMES calls only
+    dynamics = function_from_source(model.code.sources["dynamics"], "taylor dynamics", _namespace(hy))
     q = list(hy.make_vars(*(f"q{k}" for k in range(n)))) if n > 1 else [hy.make_vars("q0")]
     qd = list(hy.make_vars(*(f"v{k}" for k in range(n)))) if n > 1 else [hy.make_vars("v0")]
     p = [hy.par[k] for k in range(1, parameters)]
@@ -281,7 +266,7 @@ def build_taylor(model: NumericModel) -> TaylorModel:
         velocity[row] = velocity[row] + entry * qd[column]
     checks = _expressions(hy, [*f, *velocity, *pivots])
     samples = _sample_expressions(hy, model, q, qd, f, j_entries, velocity, pivots, solution[n:])
-    return TaylorModel(model, tuple(equations), parameters, tuple(checks), tuple(samples), time.perf_counter() - started)
+    return TaylorModel(model, tuple(equations), tuple(checks), tuple(samples), time.perf_counter() - started)
 
 
 def _sample_expressions(hy: types.ModuleType, model: NumericModel, q: list, qd: list, f: list, j_entries: list,
@@ -337,9 +322,7 @@ def _source_values(hy: types.ModuleType, source: str, q: list, p: list, count: i
     """A generated (t, q, p) function's output on heyoka expressions (an empty list where the system has none)."""
     if not count:
         return []
-    code = _compiled(source)
-    function = types.FunctionType(code, _namespace(hy), code.co_name)
-    values = function(hy.time, q, p)
+    values = function_from_source(source, "taylor", _namespace(hy))(hy.time, q, p)
     return list(values) if isinstance(values, (list, tuple)) else [values]
 
 
