@@ -1013,7 +1013,7 @@ def _read_constraints(
         # derivation, which first names any redundant or contradictory one. Counted before any is read.
         raise context.error(
             entries[n], f"{m} constraints for {counted(n, 'coordinate')}: more constraints than coordinates",
-            f"at most {n - 1} independent constraints leave some motion; remove the redundant or contradictory ones",
+            f"at most {counted(n - 1, 'independent constraint')} can leave some motion; remove the redundant or contradictory ones",
         )
     for index, entry in enumerate(entries):
         what = f"constraint {index + 1}"

@@ -8,7 +8,7 @@ from typing import NoReturn
 
 import sympy
 
-from holocon.errors import SystemFileError
+from holocon.errors import SystemFileError, counted
 from holocon.model import System
 from holocon.symbolic.linear import augmented_matrix
 from holocon.symbolic.rank import GenericValues, generic_rank
@@ -22,7 +22,7 @@ def check_solvable(system: System, mass: sympy.Matrix, jacobian: sympy.Matrix) -
         _raise_dependent_constraint(system, jacobian, values)
     if m >= n:
         raise SystemFileError(
-            f"{m} independent constraints for {n} coordinates fix every coordinate: there is no motion left",
+            f"{counted(m, 'independent constraint')} for {counted(n, 'coordinate')}: every coordinate is fixed, no motion is left",
             system.position(f"constraints.{m - 1}"),
             "a system needs fewer independent constraints than coordinates: remove a constraint or add a coordinate",
         )
