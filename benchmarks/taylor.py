@@ -1,6 +1,7 @@
 """The Taylor engine's costs: where a pendulum run's time goes, the check grid's interval, heyoka's JIT by chain size.
 
     python benchmarks/taylor.py [--part breakdown|widths|checks|jit|compact|all] [--runs 1024] [--repeats 5] [--links 10,20]
+    python benchmarks/taylor.py --part against --base OTHER/src/holocon/numeric/taylor.py [--repeats 11]
 
 breakdown: benchmarks/compiled.py's pendulum grid (t in [0, 10], 101 samples, rtol 1e-10): the whole
   integrate_batch_taylor, its heyoka propagation alone, its grid check, its samples, ensemble.project on the
@@ -12,6 +13,10 @@ checks: an end-state sweep (samples at 0 and 10 only) for several CHECK_INTERVAL
   cost per run, restarts per run, the largest residuals measured.
 jit: benchmarks/chain.py's n-chains: derivation, equations from the source, JIT of the integrator and the checks.
 compact: heyoka's default mode against compact mode (JIT and 40 runs) for the double pendulum and the 10-chain.
+against: another version of holocon/numeric/taylor.py (e.g. a `git worktree add /tmp/base HEAD` copy), loaded beside
+  this tree's: interleaved CPU and wall per run of both on the pendulum grid, its end-state sweep, the double pendulum
+  (1,024 runs) and the 10-chain (40), with bare heyoka's column, and whether every output has the same bits; then
+  the bits of every shipped system from its initial state at five mu (26 samples over [0, 2], and an end state).
 Medians of interleaved repeats, CPU seconds (time.process_time) per run. Set OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1.
 """
 
@@ -50,23 +55,34 @@ def breakdown(runs: int, repeats: int) -> None:
     p = batch.p[:, run_of]
     pars = model.pars("samples", batch, ids, len(TIMES) - 1)
 
+    sample_of_row = np.full(len(grid), -1)
+    sample_of_row[rows] = np.arange(len(rows))
+
     def fresh() -> object:
         book = taylor._Runs(states=np.full((4, len(grid), count), np.nan), failed_row=np.full(count, len(grid)),
                             steps=np.zeros(count, dtype=np.intp), projections=np.zeros(count, dtype=np.intp),
-                            position=np.zeros(count), velocity=np.zeros(count))
+                            position=np.zeros(count), velocity=np.zeros(count), sample_of_row=sample_of_row)
         book.states[:, 0] = y0
         return book
 
     checked = fresh()
     taylor._check(model, batch, grid, 0, ids, states.copy(), outcomes, checked, [""] * count, pendulum.constraints)
+    stored = checked.values.copy()  # the check's samples values: _samples projects them in place
+
+    def sampled() -> object:
+        checked.values = stored.copy()
+        return taylor._samples(model, pendulum.constraints, batch, TIMES, rows, checked, [""] * count)
+
     cases = {
         "whole integrate_batch_taylor": lambda: taylor.integrate_batch_taylor(model, batch, TIMES, constraints=pendulum.constraints),
         "heyoka propagation (_propagate)": lambda: taylor._propagate(model, 1e-10, batch, grid, 0, ids, y0),
-        "grid check (_check)": lambda: taylor._check(model, batch, grid, 0, ids, states.copy(), outcomes, fresh(), [""] * count,
+        "grid check (_check, with the samples function)": lambda: taylor._check(model, batch, grid, 0, ids, states.copy(), outcomes, fresh(), [""] * count,
                                                      pendulum.constraints),
-        "samples (_samples)": lambda: taylor._samples(model, pendulum.constraints, batch, TIMES, rows, checked, [""] * count),
+        "samples (_samples)": sampled,
+        "  copy of the check's values (in the row above)": lambda: stored.copy(),
         "  of which ensemble.project": lambda: project(pendulum.model, pendulum.constraints, t, flat[:2], flat[2:], p),
-        "  the checks cfunc (samples' states)": lambda: model.evaluate_checks(flat, t, batch.mu[run_of], p),
+        "  the checks cfunc (samples' states)": lambda: model.evaluate("checks", flat, t, model.pars("checks", batch, ids, len(TIMES) - 1)),
+        "  states copy (in the check's row)": lambda: states.copy(),
         "  of which the samples cfunc": lambda: model.evaluate("samples", flat, t, pars),
         "heyoka column (compiled.py)": lambda: run_heyoka(integrator, width, batch),
     }
@@ -87,9 +103,9 @@ def breakdown(runs: int, repeats: int) -> None:
     evaluations: list[int] = []
     function = model.evaluate
 
-    def counting(name, y, *arguments):
+    def counting(name, y, *arguments, **options):
         evaluations.append(y.shape[1])
-        return function(name, y, *arguments)
+        return function(name, y, *arguments, **options)
 
     object.__setattr__(model, "evaluate", counting)  # count the columns of each Gauss-Newton evaluation
     slow = taylor.project_compiled(model, t, pars, flat.copy(), values, np.ones(pairs, dtype=bool))
@@ -190,9 +206,88 @@ def compact(runs: int) -> None:
                   f"{1e3 * (done - again) / runs:.3f} ms/run (cpu)")
 
 
+def against(base: str, repeats: int) -> None:
+    """This tree's taylor.py against `base` (a path to another taylor.py), interleaved, and their outputs' bits."""
+    import importlib.util
+
+    from holocon.numeric import taylor as ours
+
+    spec = importlib.util.spec_from_file_location("taylor_base", base)
+    theirs = importlib.util.module_from_spec(spec)
+    sys.modules["taylor_base"] = theirs  # dataclasses look their module up by name
+    spec.loader.exec_module(theirs)
+    pendulum = prepared((REPO / "systems" / "pendulum.yaml").read_text(), "pendulum.yaml")
+    double = prepared((REPO / "systems" / "double-pendulum.yaml").read_text(), "double-pendulum.yaml")
+    chain = prepared(chain_yaml(10), "chain-10.yaml")
+    setups = [("pendulum (1024)", pendulum, pendulum_batch(pendulum, 1024), TIMES),
+              ("pendulum end state (1024)", pendulum, pendulum_batch(pendulum, 1024), np.array([0.0, 10.0])),
+              ("double pendulum (1024)", double, chain_batch(double, 1024), TIMES), ("10-chain (40)", chain, chain_batch(chain, 40), TIMES)]
+    cases = {}
+    for label, prep, batch, times in setups:
+        for tag, module in (("base", theirs), ("ours", ours)):
+            model = module.build_taylor(prep.model)
+            cases[label, tag] = (lambda module=module, model=model, prep=prep, batch=batch, times=times:
+                                 module.integrate_batch_taylor(model, batch, times, constraints=prep.constraints), batch.mu.shape[0])
+    integrator, width, _ = heyoka_system(pendulum)
+    cases["pendulum (1024)", "bare heyoka"] = (lambda: run_heyoka(integrator, width, setups[0][2]), 1024)
+    results = {key: case() for key, (case, _) in cases.items()}
+    cpu: dict = {key: [] for key in cases}
+    wall: dict = {key: [] for key in cases}
+    for _ in range(repeats):
+        for key, (case, count) in cases.items():
+            started, used = time.perf_counter(), time.process_time()
+            case()
+            cpu[key].append(1e3 * (time.process_time() - used) / count)
+            wall[key].append(1e3 * (time.perf_counter() - started) / count)
+    print(f"{'case':<28} {'base cpu':>9} {'ours cpu':>9} {'ours/base':>9} {'base wall':>9} {'ours wall':>9}  outputs")
+    for label, *_ in setups:
+        base_cpu, our_cpu = statistics.median(cpu[label, "base"]), statistics.median(cpu[label, "ours"])
+        a, b = results[label, "base"], results[label, "ours"]
+        differ = [name for name in ("q", "qd", "multipliers", "position_residual", "velocity_residual", "reached", "steps",
+                                    "projections", "messages") if np.asarray(getattr(a, name)).tobytes() != np.asarray(getattr(b, name)).tobytes()]
+        print(f"{label:<28} {base_cpu:>9.4f} {our_cpu:>9.4f} {our_cpu / base_cpu:>9.3f} {statistics.median(wall[label, 'base']):>9.4f} "
+              f"{statistics.median(wall[label, 'ours']):>9.4f}  {'same bits' if not differ else 'differ: ' + ', '.join(differ)}")
+    bare = statistics.median(cpu["pendulum (1024)", "bare heyoka"])
+    print(f"bare heyoka pendulum {bare:.4f} ms/run cpu; pendulum ours / bare {statistics.median(cpu['pendulum (1024)', 'ours']) / bare:.3f}, "
+          f"base / bare {statistics.median(cpu['pendulum (1024)', 'base']) / bare:.3f}")
+    # every shipped system from its initial state at five mu, on a 26-sample grid (the check grid is the sample grid)
+    # and an end-state sweep (a refined one): the outputs whose bits differ, with the largest relative difference
+    from holocon.analysis.sweep import prepare
+    from holocon.io.load import load_system
+
+    for path in sorted((REPO / "systems").glob("*.yaml")):
+        prep = prepare(load_system(path), use_cache=False)
+        batch = _file_batch(prep, [0.0, 0.1, 0.3, 0.6, 1.0])
+        for times in (np.linspace(0.0, 2.0, 26), np.array([0.0, 2.0])):
+            a, b = (module.integrate_batch_taylor(module.build_taylor(prep.model), batch, times, constraints=prep.constraints)
+                    for module in (theirs, ours))
+            differ = []
+            for name in ("q", "qd", "multipliers", "position_residual", "velocity_residual", "reached", "steps", "projections", "messages"):
+                x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+                if x.tobytes() != y.tobytes():
+                    with np.errstate(all="ignore"):
+                        size = np.nanmax(np.abs(x - y) / np.abs(x)) if x.dtype.kind == "f" else float("nan")
+                    differ.append(f"{name} ({size:.1e} relative)")
+            print(f"{path.stem:<20} {len(times):>3} samples: {'same bits' if not differ else 'differ: ' + ', '.join(differ)}")
+
+
+def _file_batch(prep, mus: list[float]):
+    """The system's file state (made consistent) at several mu, as a BatchInput."""
+    from holocon.numeric.ensemble import BatchInput
+    from holocon.numeric.initial import consistent_initial_state, initial_values, parameter_values
+
+    values = parameter_values(prep.system, {})
+    p = np.array([values[parameter.name] for parameter in prep.system.parameters])
+    state = consistent_initial_state(prep.model, p, initial_values(prep.system, values, {}), [])
+    count = len(mus)
+    return BatchInput(np.array(mus), np.repeat(p[:, None], count, axis=1), np.repeat(state.q[:, None], count, axis=1),
+                      np.repeat(state.qd[:, None], count, axis=1))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--part", choices=["breakdown", "widths", "checks", "jit", "compact", "all"], default="all")
+    parser.add_argument("--part", choices=["breakdown", "widths", "checks", "jit", "compact", "against", "all"], default="all")
+    parser.add_argument("--base", help="--part against: the other taylor.py")
     parser.add_argument("--runs", type=int, default=1024)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--links", default="10,20")
@@ -207,6 +302,10 @@ def main() -> None:
         jit([int(size) for size in args.links.split(",")])
     if args.part in ("compact", "all"):
         compact(40)
+    if args.part == "against":
+        if not args.base:
+            parser.error("--part against needs --base")
+        against(args.base, args.repeats)
 
 
 if __name__ == "__main__":

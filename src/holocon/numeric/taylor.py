@@ -15,18 +15,21 @@ integrated `hy.recommended_simd_size()` at a time (a partial last batch padded w
 with propagate_grid over a check grid: the sample times, refined so that [t0, t_end] has at least
 CHECK_INTERVALS intervals. At every grid time, before any projection, the constraint residuals (from the
 model's constraint sources) and the elimination's pivots are evaluated by a heyoka compiled function over all
-the (time, run) pairs at once; where a residual exceeds PROJECTION_THRESHOLD (relative, the other engines'
-bound after each step) the run is projected there and restarted from the projected state in a later batch
-(counted in `projections`): the engine's equivalent of a projection during the integration, checked at the
-grid rather than after every step. A pivot that is not positive, a non-finite state or a heyoka outcome other
-than reaching the end fails the run in its own row (heyoka stops a whole SIMD batch when one lane fails: its
-runs are then integrated again one by one, each in a batch of its own copies). The samples are projected for
-output by the DOP853 engine's `project` algorithm compiled into a second heyoka function (its Gauss-Newton
+the (time, run) pairs at once: where the check grid is the sample grid, by the samples function below (it has
+those rows too, and its values are kept for the output's projection: one call per propagation), on a refined
+grid by the checks function (and the samples function at the sample rows); where a residual exceeds
+PROJECTION_THRESHOLD (relative, the other engines' bound after each step) the run is projected there and restarted
+from the projected state in a later batch (counted in `projections`): the engine's equivalent of a projection during the
+integration, checked at the grid rather than after every step. A pivot that is not positive, a non-finite state or
+a heyoka outcome other than reaching the end fails the run in its own row (heyoka stops a whole SIMD batch when
+one lane fails: its runs are then integrated again one by one, each in a batch of its own copies). The samples are
+projected for output by the DOP853 engine's `project` algorithm compiled into a second heyoka function (its Gauss-Newton
 position step, its velocity step, J J^T's pivots and the eliminated Lambda at the projected state), all
-(sample, run) pairs in one call per Gauss-Newton step (`project_compiled`); a sample it cannot stand for goes to
-`project` itself. heyoka's lanes are independent, its compiled functions are called on whole SIMD batches (a
-partial batch's scalar code can differ in the last bit) and every numpy operation here is elementwise over runs,
-so a run's numbers do not depend on the batch, the batch size or the worker count.
+(sample, run) pairs in one call per Gauss-Newton step after the check's (`project_compiled`); a sample it cannot
+stand for goes to `project` itself. Compiled functions run on the calling thread (`batch_parallel=False`).
+heyoka's lanes are independent, its compiled functions are called on whole SIMD batches (a partial batch's
+scalar code can differ in the last bit) and every numpy operation here is elementwise over runs, so a run's
+numbers do not depend on the batch, the batch size or the worker count.
 `steps` (and `evaluations`: one Taylor series per step) are heyoka's per-lane step counts.
 
 heyoka's JIT compilation happens in the process that integrates, once per system and tolerance, and is timed
@@ -153,7 +156,7 @@ class TaylorModel:
     model: NumericModel
     equations: tuple  # ((variable, right side), ...): q' = qd, qd' = qdd
     checks: tuple  # expressions of the state: f (m), J qd + df/dt (m), the elimination's pivots (n + m)
-    # expressions of a sample's state (rows: sample_layout): f (m), the pivots of J J^T (m), the elimination's pivots
+    # expressions of a sample's state (rows: sample_layout): f (m), J qd + df/dt (m), the pivots of J J^T (m), the elimination's pivots
     # (n + m), the Gauss-Newton step's position q - J^T (J J^T)^-1 f (n), the projected velocity
     # qd - J^T (J J^T)^-1 (J qd + df/dt) (n), Lambda at (q, projected qd) (m), Lambda at (q, qd) (m)
     samples: tuple
@@ -204,12 +207,15 @@ class TaylorModel:
         own = np.concatenate([batch.mu[None, runs], batch.p[:, runs]])[:nparams]
         return np.tile(own, (1, repeats)) if repeats > 1 else np.ascontiguousarray(own)
 
-    def evaluate(self, name: str, y: np.ndarray, t: np.ndarray | None, pars: np.ndarray | None) -> np.ndarray:
+    def evaluate(self, name: str, y: np.ndarray, t: np.ndarray | None, pars: np.ndarray | None,
+                 out: np.ndarray | None = None) -> np.ndarray:
         """`checks` or `samples` at states y (2n, K), column k at time t[k] with pars[:, k]: (len(expressions), K).
 
         t may be None where the function does not depend on time. The columns are padded to whole SIMD batches
         (copies of the first): heyoka evaluates a partial batch's columns by scalar code, whose sin or cos can differ
         from the SIMD code's in the last bit, and a column's bits must not depend on where it falls in the call.
+        `out`, if given, receives the values (heyoka writes into it directly where it is contiguous and no padding
+        is needed) and is returned.
         """
         function = self.function(name)
         count = y.shape[1]
@@ -221,13 +227,21 @@ class TaylorModel:
                 return None
             return np.ascontiguousarray(values[..., order] if order is not None else values)
 
-        # heyoka spreads a call on many columns over its threads (hy.set_nthreads is process-wide: left alone); each
-        # column's numbers are the same either way
-        if not function.is_time_dependent:
-            out = function(padded(y), pars=padded(pars))
-        else:
-            out = function(padded(y), pars=padded(pars), time=padded(t))
-        return out[:, :count] if order is not None else out
+        # one thread per call (heyoka would spread a call on many columns over its pool, which costs more CPU than it
+        # saves wall time here and competes with a sweep's other workers); each column's numbers are the same either way
+        options: dict[str, Any] = {"pars": padded(pars), "batch_parallel": False}
+        if function.is_time_dependent:
+            options["time"] = padded(t)
+        direct = out is not None and order is None and out.flags.c_contiguous and out.shape == (function.nouts, count)
+        if direct:
+            options["outputs"] = out
+        values = function(padded(y), **options)
+        if order is not None:
+            values = values[:, :count]
+        if out is None or direct:
+            return values
+        out[...] = values
+        return out
 
 
 
@@ -310,7 +324,7 @@ def _sample_expressions(hy: types.ModuleType, model: NumericModel, q: list, qd: 
     projected, gram_pivots = minus_step(qd, velocity)
     multipliers = _expressions(hy, multipliers)
     substituted = list(hy.subs(multipliers, {f"v{k}": value for k, value in enumerate(_expressions(hy, projected))})) if m else []
-    return _expressions(hy, [*f, *gram_pivots, *pivots, *stepped, *projected, *substituted, *multipliers])
+    return _expressions(hy, [*f, *velocity, *gram_pivots, *pivots, *stepped, *projected, *substituted, *multipliers])
 
 
 def _expressions(hy: types.ModuleType, values: Sequence[Any]) -> list:
@@ -348,6 +362,11 @@ class _Runs:
     projections: np.ndarray
     position: np.ndarray  # (B,) max residuals at the checked rows
     velocity: np.ndarray
+    sample_of_row: np.ndarray  # (G,) the sample at each grid row, -1 between samples
+    # (len(samples), S, B): the samples function at each sample's stored state, evaluated where the check measured it
+    values: np.ndarray | None = None
+    # heyoka's pars of the samples function at those (S * B) columns, where the first check's call had the same ones
+    sample_pars: np.ndarray | None = None
 
 
 def _propagate(taylor: TaylorModel, tol: float, batch: BatchInput, grid: np.ndarray, start: int, runs: np.ndarray,
@@ -357,7 +376,6 @@ def _propagate(taylor: TaylorModel, tol: float, batch: BatchInput, grid: np.ndar
     width = integrator.batch_size
     count = len(runs)
     states = np.empty((y0.shape[0], len(grid) - start, count))
-    steps = np.zeros(count, dtype=np.intp)
     outcomes = ["time_limit"] * count
     lanes = np.repeat(grid[start:, None], width, axis=1)
     clock = np.full(width, grid[start])
@@ -369,28 +387,33 @@ def _propagate(taylor: TaylorModel, tol: float, batch: BatchInput, grid: np.ndar
     padded_y = np.ascontiguousarray(y0[:, order])
     padded_pars = np.ascontiguousarray(np.concatenate([batch.mu[None, runs[order]], batch.p[:, runs[order]]])[: pars.shape[0]])
 
-    def propagate(columns: slice | np.ndarray, y: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, list]:
+    reached = _require_heyoka().taylor_outcome.time_limit
+
+    def propagate(columns: slice | np.ndarray) -> tuple[np.ndarray, list]:
         integrator.set_time(clock)
-        state[:] = y[:, columns]
+        state[:] = padded_y[:, columns]
         if pars.shape[0]:
-            pars[:] = p[:, columns]
+            pars[:] = padded_pars[:, columns]
         _, out = integrator.propagate_grid(lanes, max_steps=MAX_STEPS)
         return out, integrator.propagate_res
 
+    counted: list[int] = []  # every run's steps in run order, assigned once after the loop
     for first in range(0, count, width):
         used = min(width, count - first)
-        out, results = propagate(slice(first, first + width), padded_y, padded_pars)
-        if all(result[0].name == "time_limit" for result in results):
+        out, results = propagate(slice(first, first + width))
+        # the outcome enum compared, not its name (a slow property, read once per lane and batch)
+        if [result[0] for result in results].count(reached) == width:
             states[:, :, first : first + used] = out[:, :, :used].transpose(1, 0, 2)
-            steps[first : first + used] = [result[3] for result in results[:used]]
+            counted.extend([result[3] for result in results[:used]])
             continue
         # heyoka stops every lane of a batch where one lane fails: each run of it again alone (a batch of its copies),
         # so that a failure is reported in the failing run's row only and the others' numbers do not depend on it
         for run in range(first, first + used):
-            out, results = propagate(np.full(width, run), padded_y, padded_pars)
+            out, results = propagate(np.full(width, run))
             states[:, :, run] = out[:, :, 0].T
-            steps[run], outcomes[run] = results[0][3], results[0][0].name
-    return states, steps, outcomes
+            counted.append(results[0][3])
+            outcomes[run] = results[0][0].name
+    return states, np.array(counted, dtype=np.intp).reshape(count), outcomes
 
 
 def integrate_batch_taylor(
@@ -402,18 +425,27 @@ def integrate_batch_taylor(
     `constraints` are constraint_functions(system) of the model's system.
     """
     del atol  # heyoka's tolerance is one number (the module docstring)
-    model = taylor.model
-    n = model.n
-    count = batch.mu.shape[0]
     times = np.asarray(times, dtype=float)
+    runs, messages = _integrate(taylor, batch, times, rtol, constraints)
+    return _samples(taylor, constraints, batch, times, check_grid(times)[1], runs, messages)
+
+
+def _integrate(taylor: TaylorModel, batch: BatchInput, times: np.ndarray, rtol: float,
+               constraints: ConstraintFunctions) -> tuple[_Runs, list[str]]:
+    """Every run propagated over the check grid and checked there, restarts included: the book and the messages so far."""
+    n = taylor.model.n
+    count = batch.mu.shape[0]
     grid, sample_rows = check_grid(times)
     rows = len(grid)
-    runs = _Runs(states=np.full((2 * n, rows, count), np.nan),
+    sample_of_row = np.full(rows, -1, dtype=np.intp)
+    sample_of_row[sample_rows] = np.arange(len(sample_rows))
+    # the first propagation (every run from row 0) replaces the states wholesale: nothing to fill
+    runs = _Runs(states=np.empty((2 * n, rows, count)),
                  failed_row=np.full(count, rows, dtype=np.intp), steps=np.zeros(count, dtype=np.intp),
-                 projections=np.zeros(count, dtype=np.intp), position=np.zeros(count), velocity=np.zeros(count))
+                 projections=np.zeros(count, dtype=np.intp), position=np.zeros(count), velocity=np.zeros(count),
+                 sample_of_row=sample_of_row)
     messages = [""] * count
     y0 = np.concatenate([batch.q0, batch.qd0]).astype(float)
-    runs.states[:, 0] = y0
     pending = [(0, np.arange(count), y0)]  # (start row, runs, their states there)
     with taylor.lock, np.errstate(all="ignore"):
         while pending:
@@ -433,7 +465,7 @@ def integrate_batch_taylor(
                     _, others, their = pending[same]
                     pending[same] = (row, np.concatenate([others, chosen]), np.concatenate([their, projected], axis=1))
             pending.sort(key=lambda item: item[0])
-    return _samples(taylor, constraints, batch, times, sample_rows, runs, messages)
+    return runs, messages
 
 
 def _check(taylor: TaylorModel, batch: BatchInput, grid: np.ndarray, start: int, ids: np.ndarray, states: np.ndarray,
@@ -443,37 +475,44 @@ def _check(taylor: TaylorModel, batch: BatchInput, grid: np.ndarray, start: int,
     width, rows, count = states.shape
     n, m = model.n, model.m
     flat = states.reshape(width, rows * count)  # column r * count + c: grid row start + r of run c
-    t = np.repeat(grid[start:], count) if taylor.function("checks").is_time_dependent else None
-    values = taylor.evaluate("checks", flat, t, taylor.pars("checks", batch, ids, rows))
-    # a NaN pivot is not > 0 either
-    bad = ~np.isfinite(flat).all(axis=0) | ~(values[2 * m : 3 * m + n] > 0).all(axis=0)
+    f, g, pivots = _measure(taylor, batch, grid, start, ids, states, runs)
+    largest_q, largest_qd = np.abs(flat[:n]).max(axis=0), np.abs(flat[n:]).max(axis=0)
+    # a NaN or an infinity anywhere in a column's state shows in its maxima; a NaN pivot is not > 0 either
+    bad = ~(np.isfinite(largest_q) & np.isfinite(largest_qd) & (pivots > 0).all(axis=0))
     exceeded = np.zeros((rows, count), dtype=bool)
     position = velocity = np.zeros((rows, count))
     if m:
-        position, velocity = np.abs(values[:m]).max(axis=0), np.abs(values[m : 2 * m]).max(axis=0)
-        relative = np.maximum(position / np.maximum(1.0, np.abs(flat[:n]).max(axis=0)),
-                              velocity / np.maximum(1.0, np.abs(flat[n:]).max(axis=0)))
+        position, velocity = np.abs(f).max(axis=0), np.abs(g).max(axis=0)
+        relative = np.maximum(position / np.maximum(1.0, largest_q), velocity / np.maximum(1.0, largest_qd))
         exceeded = (relative > PROJECTION_THRESHOLD).reshape(rows, count)
         position, velocity = position.reshape(rows, count), velocity.reshape(rows, count)
         # neither the start (measured where it was made, before its projection) nor the end (nothing to restart)
         exceeded[0] = exceeded[-1] = False
     bad = bad.reshape(rows, count)
-    first_bad = np.where(bad.any(axis=0), bad.argmax(axis=0), rows)
-    first_exceeded = np.where(exceeded.any(axis=0), exceeded.argmax(axis=0), rows)
+    # the usual propagation: no row bad or exceeded, every run vouched for to the end (no per-row searches)
+    clean = not bad.any() and not exceeded.any()
+    if clean:
+        first_bad = first_exceeded = np.full(count, rows)
+    else:
+        first_bad = np.where(bad.any(axis=0), bad.argmax(axis=0), rows)
+        first_exceeded = np.where(exceeded.any(axis=0), exceeded.argmax(axis=0), rows)
     restart = first_exceeded < first_bad
     # the last row this propagation vouches for: the exceeding row (its sample is projected, and the run restarts
     # from that projection), else the row before the first bad one
     last = np.where(restart, first_exceeded, np.minimum(first_bad, rows) - 1)
     index = np.arange(rows)[:, None]
-    keep = (index >= 1) & (index <= last[None, :])
     # the rows past `last` are overwritten by the restart, or past the failing row (never read)
     if start == 0 and count == runs.states.shape[2]:
         runs.states = states  # the first propagation of every run: its start row is runs.states[:, 0] already
     else:
         runs.states[:, start + 1 :, ids] = states[:, 1:]
     with np.errstate(invalid="ignore"):
-        runs.position[ids] = np.maximum(runs.position[ids], np.where(keep & np.isfinite(position), position, 0.0).max(axis=0))
-        runs.velocity[ids] = np.maximum(runs.velocity[ids], np.where(keep & np.isfinite(velocity), velocity, 0.0).max(axis=0))
+        for largest, measured in ((runs.position, position), (runs.velocity, velocity)):
+            if clean and rows > 1 and np.isfinite(measured).all():  # every row but the start kept: a plain max
+                kept = measured[1:].max(axis=0)
+            else:
+                kept = np.where((index >= 1) & (index <= last[None, :]) & np.isfinite(measured), measured, 0.0).max(axis=0)
+            largest[ids] = np.maximum(largest[ids], kept)
     stopped = ~restart & (first_bad < rows)
     for c in np.flatnonzero(stopped).tolist():
         row = start + int(first_bad[c])
@@ -482,8 +521,8 @@ def _check(taylor: TaylorModel, batch: BatchInput, grid: np.ndarray, start: int,
         reason = _MANIFOLD if first_bad[c] == 0 and not finite else _reason(outcomes[c], finite)
         messages[ids[c]] = f"the integration failed at t = {float(grid[row]):.6g}: {reason}"
         runs.failed_row[ids[c]] = row
-    for c in np.flatnonzero(~restart & ~stopped).tolist():
-        if outcomes[c] != "time_limit":  # heyoka stopped the run at the end (no row is bad, the outcome says so)
+    for c in [c for c, outcome in enumerate(outcomes) if outcome != "time_limit"]:
+        if not restart[c] and not stopped[c]:  # heyoka stopped the run at the end (no row is bad, the outcome says so)
             messages[ids[c]] = f"the integration failed at t = {float(grid[-1]):.6g}: {_reason(outcomes[c], False)}"
             runs.failed_row[ids[c]] = len(grid) - 1
     projected: dict = {}
@@ -502,6 +541,54 @@ def _check(taylor: TaylorModel, batch: BatchInput, grid: np.ndarray, start: int,
     return projected
 
 
+def _measure(taylor: TaylorModel, batch: BatchInput, grid: np.ndarray, start: int, ids: np.ndarray, states: np.ndarray,
+             runs: _Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """f, J qd + df/dt and the pivots at a propagation's rows (columns r * count + c); stores the samples' values in runs.
+
+    Where the check grid is the sample grid (the usual case) the samples function (which has those rows too)
+    measures every row, and its values are kept for the output's projection: one compiled call per propagation.
+    On a refined grid the checks function measures every row (on the states as they are: picking the rows between
+    samples costs more than checking the sample rows twice) and the samples function the sample rows. A restart's
+    first row (its projected state, not the stored one) is measured but not kept.
+    """
+    n, m = taylor.model.n, taylor.model.m
+    rows, count = states.shape[1:]
+    layout = sample_layout(n, m)
+    local = np.flatnonzero(runs.sample_of_row[start:] >= 0)  # this propagation's rows that are samples
+    if len(local) < rows:
+        values = _evaluate_rows(taylor, "checks", batch, grid[start:], ids, states)
+        f, g, pivots = values[:m], values[m : 2 * m], values[2 * m :]
+        sampled = _evaluate_rows(taylor, "samples", batch, grid[start + local], ids, states[:, local])
+    else:
+        pars = taylor.pars("samples", batch, ids, rows)
+        sampled = _evaluate_rows(taylor, "samples", batch, grid[start:], ids, states, pars)
+        f, g, pivots = sampled[layout["f"]], sampled[layout["g"]], sampled[layout["pivots"]]
+        if start == 0:  # the first propagation: every run at every sample row, the columns _samples projects
+            runs.sample_pars = pars
+    sampled = sampled.reshape(len(sampled), len(local), count)
+    if start == 0 and count == runs.states.shape[2]:
+        runs.values = sampled  # the first propagation: every run, every sample row
+    else:
+        kept = local >= 1
+        samples = runs.sample_of_row[start + local[kept]]
+        runs.values[:, samples[:, None], ids[None, :]] = sampled[:, kept]
+    return f, g, pivots
+
+
+def _evaluate_rows(taylor: TaylorModel, name: str, batch: BatchInput, times: np.ndarray, ids: np.ndarray,
+                   states: np.ndarray, pars: np.ndarray | None = None) -> np.ndarray:
+    """`checks` or `samples` at states (2n, R, k) of runs ids at R times: (len(expressions), R * k), row-major columns.
+
+    `pars`: taylor.pars(name, batch, ids, R), where the caller has them.
+    """
+    count = len(ids)
+    t = np.repeat(times, count) if taylor.function(name).is_time_dependent else None
+    flat = states.reshape(states.shape[0], -1)  # a copy where states is a selection of rows
+    if pars is None:
+        pars = taylor.pars(name, batch, ids, len(times))
+    return taylor.evaluate(name, flat, t, pars)
+
+
 def _reason(outcome: str, finite: bool) -> str:
     """Why a run stopped at its first bad row: the pivot test where the state there is finite, else heyoka's outcome."""
     if finite and outcome != "step_limit":
@@ -511,7 +598,7 @@ def _reason(outcome: str, finite: bool) -> str:
 
 def sample_layout(n: int, m: int) -> dict[str, slice]:
     """The rows of `TaylorModel.samples`' output by name."""
-    sizes = {"f": m, "gram": m, "pivots": n + m, "stepped": n, "projected": n, "projected_multipliers": m, "multipliers": m}
+    sizes = {"f": m, "g": m, "gram": m, "pivots": n + m, "stepped": n, "projected": n, "projected_multipliers": m, "multipliers": m}
     layout, first = {}, 0
     for name, size in sizes.items():
         layout[name], first = slice(first, first + size), first + size
@@ -537,9 +624,12 @@ def project_compiled(taylor: TaylorModel, times: np.ndarray, pars: np.ndarray | 
             moving = int(np.count_nonzero(left))
             if not moving:
                 break
-            if 4 * moving >= len(left):  # most columns move (the usual case): whole rows, no gathers
-                np.copyto(y[:n], values[layout["stepped"]], where=left)
-                np.copyto(values, taylor.evaluate("samples", y, times, pars), where=left)
+            if 4 * moving >= len(left):  # most columns move (the usual case): whole rows, the others put back
+                still = np.flatnonzero(~left)
+                kept = values[:, still]
+                _copy_where(y[:n], values[layout["stepped"]], left)
+                taylor.evaluate("samples", y, times, pars, out=values)
+                values[:, still] = kept
             else:
                 columns = np.flatnonzero(left)
                 y[:n, columns] = values[layout["stepped"]][:, columns]
@@ -547,8 +637,22 @@ def project_compiled(taylor: TaylorModel, times: np.ndarray, pars: np.ndarray | 
                 values[:, columns] = taylor.evaluate("samples", y[:, columns], times[columns], some)
         usable = ((values[layout["gram"]] > 0).all(axis=0) & np.isfinite(values[layout["projected"]]).all(axis=0)
                   & np.isfinite(values[layout["projected_multipliers"]]).all(axis=0) & np.isfinite(y[:n]).all(axis=0))
-    np.copyto(y[n:], values[layout["projected"]], where=active & usable)
+    _copy_where(y[n:], values[layout["projected"]], active & usable)
     return active & ~usable
+
+
+def _copy_where(target: np.ndarray, source: np.ndarray, where: np.ndarray) -> None:
+    """np.copyto(target, source, where=where) for (k, K) rows and a (K,) mask: a masked copy is twice a plain one's cost.
+
+    Where most columns are copied, the rows are copied whole and the few others put back.
+    """
+    others = np.flatnonzero(~where)
+    if 4 * len(others) > len(where):
+        np.copyto(target, source, where=where)
+        return
+    kept = target[:, others]
+    target[...] = source
+    target[:, others] = kept
 
 
 def _row_max(rows: np.ndarray) -> np.ndarray:
@@ -561,7 +665,7 @@ def _row_max(rows: np.ndarray) -> np.ndarray:
 
 def _samples(taylor: TaylorModel, constraints: ConstraintFunctions, batch: BatchInput, times: np.ndarray,
              sample_rows: np.ndarray, runs: _Runs, messages: list[str]) -> BatchResult:
-    """Every reached sample projected and its multipliers, by the compiled samples function (all (sample, run) pairs at once).
+    """Every reached sample projected and its multipliers, from the samples function's values the check kept.
 
     Where that function cannot stand for ensemble.project (J J^T's pivots not positive, a non-finite result) the
     DOP853 engine's `project` projects the sample from its unprojected state, and the function is evaluated there.
@@ -570,37 +674,41 @@ def _samples(taylor: TaylorModel, constraints: ConstraintFunctions, batch: Batch
     n, m = model.n, model.m
     samples, count = len(times), batch.mu.shape[0]
     reached = np.searchsorted(sample_rows, runs.failed_row, side="left")  # the samples before a run's failing row
-    # every (sample, run) pair, sample-major: a run's samples past its failure are NaN or never stored
-    y = runs.states[:, sample_rows].reshape(2 * n, samples * count)
-    sample, run = np.repeat(np.arange(samples), count), np.tile(np.arange(count), samples)
-    t = times[sample]
+    # every (sample, run) pair, sample-major (a copy: the projection works in place): a run's samples past its
+    # failure are NaN or never stored
+    y = _rows(runs.states, sample_rows).reshape(2 * n, samples * count)
+    assert runs.values is not None  # the first propagation's check stored them
+    values = runs.values.reshape(len(taylor.samples), samples * count)
+    t = np.repeat(times, count)
+    index = np.arange(samples)[:, None]
     ok = np.ones(samples * count, dtype=bool)
     layout = sample_layout(n, m)
     with np.errstate(all="ignore"):
-        pars = taylor.pars("samples", batch, np.arange(count), samples)
-        values = taylor.evaluate("samples", y, t, pars)
         lam = values[layout["multipliers"]]
         if m and samples > 1:
             # the first sample is the initial state as given, as the other engines store it; past a run's failure
             # nothing is read
-            active = (sample > 0) & (sample < reached[run])
+            active = ((index > 0) & (index < reached[None, :])).reshape(-1)
+            pars = runs.sample_pars if runs.sample_pars is not None else taylor.pars("samples", batch, np.arange(count), samples)
             slow = np.flatnonzero(project_compiled(taylor, t, pars, y, values, active))
             lam = np.where(active, values[layout["projected_multipliers"]], lam)
             if len(slow):
-                y[:, slow] = runs.states[:, sample_rows[sample[slow]], run[slow]]
-                q, qd, ok[slow] = project(model, constraints, t[slow], y[:n, slow], y[n:, slow], batch.p[:, run[slow]])
+                sample, run = np.divmod(slow, count)
+                y[:, slow] = runs.states[:, sample_rows[sample], run]
+                q, qd, ok[slow] = project(model, constraints, t[slow], y[:n, slow], y[n:, slow], batch.p[:, run])
                 y[:n, slow], y[n:, slow] = q, qd
                 again = taylor.evaluate("samples", y[:, slow], t[slow], None if pars is None else pars[:, slow])
                 values[:, slow], lam[:, slow] = again, again[layout["multipliers"]]
         ok &= np.isfinite(y).all(axis=0)
         regular = (values[layout["pivots"]] > 0).all(axis=0)
-        multipliers = np.where(regular, lam * np.exp(batch.mu[run] * t), np.nan)
-    failed = (~ok).reshape(samples, count) & (np.arange(samples)[:, None] < reached[None, :])
+        # mu * t as the product (t * mu) of the sample times and the runs' mu: the same bits
+        multipliers = np.where(regular, lam * np.exp(times[:, None] * batch.mu[None, :]).reshape(-1), np.nan)
+    failed = (~ok).reshape(samples, count) & (index < reached[None, :])
     for c in np.flatnonzero(failed.any(axis=0)).tolist():
         s = int(failed[:, c].argmax())  # the first failed projection in time
         messages[c] = f"the integration failed at t = {float(times[s]):.6g}: {_MANIFOLD}"
         reached[c] = s
-    after = (np.arange(samples)[:, None] >= reached[None, :])[:, None, :]
+    after = (index >= reached[None, :])[:, None, :]
     q = np.where(after, np.nan, y[:n].reshape(n, samples, count).transpose(1, 0, 2))
     qd = np.where(after, np.nan, y[n:].reshape(n, samples, count).transpose(1, 0, 2))
     lam = np.where(after, np.nan, multipliers.reshape(m, samples, count).transpose(1, 0, 2))
@@ -609,3 +717,13 @@ def _samples(taylor: TaylorModel, constraints: ConstraintFunctions, batch: Batch
         reached=reached.astype(np.intp), messages=tuple(messages), steps=runs.steps, evaluations=runs.steps.copy(),
         projections=runs.projections,
     )
+
+
+def _rows(states: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """A copy of states[:, rows] ((2n, G, B)), by a slice where the rows are evenly spaced (check_grid's samples).
+
+    Picking rows of the middle axis by an index array is an order of magnitude slower than a strided copy.
+    """
+    if len(rows) > 1 and (np.diff(rows) == rows[1] - rows[0]).all() and rows[1] > rows[0]:
+        return states[:, int(rows[0]) : int(rows[-1]) + 1 : int(rows[1] - rows[0])].copy()
+    return states[:, rows]
