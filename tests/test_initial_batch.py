@@ -14,16 +14,20 @@ import holocon
 from holocon.errors import HoloconError
 from holocon.io.load import load_system
 from holocon.numeric.initial import (
+    FAR_DIGITS,
     MERGE_DISTANCE,
     TIDY_ULPS,
     TIDY_ZERO,
     _array_pow,
     _batch_function,
+    _batch_merged,
     _clusters,
     _elementwise,
     _Evaluator,
     _far_roundings,
+    _merged,
     _stacked_lstsq,
+    _tidy_candidate_pairs,
     _tidy_candidates,
     consistent_initial_state,
     consistent_initial_states,
@@ -55,6 +59,8 @@ def _same(single, batched) -> bool:
 # a second parameter row, velocities given, and a model whose Jacobian has `**` (evaluated one state at a time)
 CASES = {
     "double-pendulum": ({"x1": (0.3, 0.9), "x2": (0.5, 1.2)}, ({}, {"l2": 0.7})),  # x1 = 0.3, x2 = 1.2 fails at l2 = 0.7
+    # velocities given, the solved ones not 0: a stack of solves and roundings
+    "double-pendulum-moving": ({"x1": (-0.4, 0.2), "x2": (0.1,), "dot(x1)": (0.7, -0.2), "dot(x2)": (1.1,)}, ({},)),
     "pendulum": ({"x": (-1.2, -1.0, 0.2, 1.0), "dot(y)": (0.0, 0.5)}, ({},)),
     "helix": ({"z": (-1.0, 0.4)}, ({},)),
     "atwood": ({"y2": (-1.0, 0.5)}, ({}, {"m1": 2.0})),
@@ -63,7 +69,7 @@ CASES = {
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_batched_states_are_the_single_run_states_to_the_bit(name: str) -> None:
-    system, model = _model(name)
+    system, model = _model(name.removesuffix("-moving"))
     grid, parameter_sets = CASES[name]
     names = list(grid)
     ps, values, overrides = [], [], []
@@ -79,6 +85,47 @@ def test_batched_states_are_the_single_run_states_to_the_bit(name: str) -> None:
     if name in ("double-pendulum", "pendulum"):  # the grid covers both outcomes
         assert any(isinstance(state, HoloconError) for state in singles)
         assert any(not isinstance(state, HoloconError) and state.warnings for state in singles)
+    if name.endswith("-moving"):  # the solved velocities are not 0
+        assert all(not isinstance(state, HoloconError) and np.count_nonzero(state.qd) == 4 for state in singles)
+
+
+SPHERE = """
+name: sphere-held
+coordinates: [x, y, z]
+parameters:
+  l: {value: 1.0}
+potential: 9.81*y
+kinetic: (dot(x)**2 + dot(y)**2 + dot(z)**2)/2
+constraints:
+  - x**2 + y**2 + z**2 = l**2
+initial:
+  x: 0.5
+"""
+
+
+def test_batched_positions_name_the_coordinates_held_at_zero_and_ties_as_the_single_run() -> None:
+    # x alone given: y is solved (two roots), z held at 0, in the constraint: the warning names it; with a
+    # potential that does not tell the roots apart, a tie
+    system = holocon.load_system_text(SPHERE)
+    model = build_numeric_model(system)
+    ps, values, overrides = [], [], []
+    for l, x, velocity in itertools.product((1.0, 2.0), (-0.8, 0.0, 0.35, 0.999), ({}, {"dot(x)": -1.5}, {"dot(x)": -1.5, "dot(y)": 0.25})):
+        numbers = parameter_values(system, {"l": l})
+        ps.append(np.array([numbers[parameter.name] for parameter in system.parameters]))
+        values.append(initial_values(system, numbers, {"x": x, **velocity}))
+        overrides.append(["x", *velocity])
+    singles = [_one(model, p, v, o) for p, v, o in zip(ps, values, overrides)]
+    batched = consistent_initial_states(model, ps, values, overrides)
+    assert [_same(a, b) for a, b in zip(singles, batched)] == [True] * len(singles)
+    solved = [state for state in singles if not isinstance(state, HoloconError)]
+    assert all("with z = 0 (not given)" in state.warnings[0] and "a tie" not in state.warnings[0] for state in solved)
+    # dot(x) and dot(y) both given fix dot(y) too (dot(z) has no slope at z = 0): refused, projected or consistent
+    assert len(solved) == 2 * len(singles) // 3 and any(state.qd[1] != 0 for state in solved)
+    flat = holocon.load_system_text(SPHERE.replace("potential: 9.81*y", "potential: 0"))
+    model = build_numeric_model(flat)
+    tie = consistent_initial_states(model, ps[:2], values[:2], overrides[:2])
+    assert [_same(_one(model, p, v, o), state) for p, v, o, state in zip(ps[:2], values[:2], overrides[:2], tie)] == [True, True]
+    assert "a tie" in tie[0].warnings[0]
 
 
 def test_only_power_and_array_calls_are_evaluated_one_state_at_a_time() -> None:
@@ -173,10 +220,15 @@ def test_roundings_skipped_unformatted_are_those_the_ulp_test_skips() -> None:
     values += [10.0 ** k * sign for k in range(-300, 301, 23) for sign in (1.0, -1.0, 1.0 + 2e-16)] + [2.0 ** k for k in range(-1000, 1001, 37)]
     values += [0.0, -0.0, 1e-15, 5e-324, 1.7976931348623157e308, math.inf]
     far = _far_roundings(values)
-    assert far.shape == (len(values), 12) and far.any() and not far.all()
+    assert far.shape == (len(values), FAR_DIGITS) and far.any() and not far.all()
+    assert far[:, FAR_DIGITS - 1].any()  # the last digits looked at do rule roundings out
     for scale in (1.0, 1e20):
-        assert [_tidy_candidates(value, scale, skip) for value, skip in zip(values, far.tolist())] == [
-            _candidates_formatting_all(value, scale) for value in values]
+        expected = [_candidates_formatting_all(value, scale) for value in values]
+        assert [_tidy_candidates(value, scale, skip) for value, skip in zip(values, far.tolist())] == expected
+        # the batch's pairs: every value's roundings, in order, the same floats to the bit
+        owner, rounded = _tidy_candidate_pairs(values, [scale] * len(values))
+        pairs = [(k, candidate.hex()) for k, candidate in zip(owner.tolist(), rounded.tolist())]
+        assert pairs == [(k, candidate.hex()) for k, listed in enumerate(expected) for candidate in listed]
     assert any(_candidates_formatting_all(value, 1.0) for value in values)  # some roundings are tried at all
 
 
@@ -197,6 +249,45 @@ def test_clusters_are_the_transitive_groups_of_near_roots() -> None:
         assert _clusters(roots, 1.0) == _clusters_one_by_one(roots, 1.0)
     chain = [np.array([0.9e-6 * k, 0.0]) for k in (0, 3, 1, 2)]  # near only through each other
     assert _clusters(chain, 1.0) == [[0, 1, 2, 3]] and _clusters([], 1.0) == []
+
+
+def test_merged_roots_of_many_runs_are_each_runs_merged_roots() -> None:
+    # clusters of 1 to 12 members (np.mean over more than 8), roots a whole cluster apart, runs of 1 to 14 roots
+    system, model = _model("double-pendulum")
+    evaluator = _Evaluator(model, 0.0)
+    numbers = parameter_values(system, {})
+    p = np.array([numbers[parameter.name] for parameter in system.parameters])
+    rng = np.random.default_rng(12)
+    runs, guesses = [], []
+    for _ in range(60):
+        guess = np.array([rng.uniform(-0.4, 0.4), 0.0, rng.uniform(-0.4, 0.4), 0.0]) * rng.choice([1.0, 5.0])
+        centres = guess + rng.uniform(-1.0, 1.0, size=(int(rng.integers(1, 4)), 4))
+        roots = [centres[int(rng.integers(len(centres)))] + rng.uniform(-1.5e-6, 1.5e-6, 4) * rng.choice([0.0, 1.0])
+                 for _ in range(int(rng.integers(1, 15)))]
+        runs.append(roots)
+        guesses.append(guess)
+    slots = np.repeat(np.arange(len(runs)), [len(roots) for roots in runs])
+    merged = _batch_merged(evaluator, np.concatenate(runs), slots, np.tile(p, (len(runs), 1)), np.array(guesses))
+    for slot, (roots, guess) in enumerate(zip(runs, guesses)):
+        expected = _merged(model, 0.0, roots, p, max(1.0, float(np.abs(guess).max())))
+        assert [root.tobytes() for root in merged[slot]] == [root.tobytes() for root in expected]
+    assert any(len(merged[slot]) < len(runs[slot]) for slot in merged)  # some clusters did merge
+
+
+def test_stacked_products_are_each_blocks_product_to_the_bit() -> None:
+    # the batched velocities' J qd and its solve: one matmul and one solve call for the stack, the same numbers
+    rng = np.random.default_rng(3)
+    for m, k in [(1, 1), (1, 3), (2, 2), (3, 7), (5, 40), (40, 160)]:
+        blocks, vectors = rng.normal(size=(30, m, k)), rng.normal(size=(30, k))
+        vectors[rng.random(vectors.shape) < 0.4] = 0.0
+        vectors[rng.random(vectors.shape) < 0.2] = -0.0
+        expected = np.array([block @ vector for block, vector in zip(blocks, vectors)])
+        assert (blocks @ vectors[:, :, None])[:, :, 0].tobytes() == expected.tobytes()
+    squares, right = rng.normal(size=(30, 4, 4)), rng.normal(size=(30, 4))
+    from numpy.linalg import _umath_linalg
+
+    stacked = _umath_linalg.solve1(squares, right, signature="dd->d")
+    assert stacked.tobytes() == np.array([np.linalg.solve(a, b) for a, b in zip(squares, right)]).tobytes()
 
 
 def test_stacked_least_squares_is_numpys_lstsq_block_by_block() -> None:

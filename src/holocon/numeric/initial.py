@@ -417,7 +417,8 @@ def _tidy_candidates(value: float, scale: float, far: Sequence[bool] = ()) -> li
     return tried
 
 
-FAR_DIGITS = 12  # _far_roundings looks at the roundings to 1 to FAR_DIGITS digits
+# _far_roundings looks at the roundings to 1 to FAR_DIGITS digits: beyond 14, no rounding is ever far enough
+FAR_DIGITS = 14
 
 
 def _far_roundings(values: Sequence[float]) -> np.ndarray:
@@ -430,13 +431,65 @@ def _far_roundings(values: Sequence[float]) -> np.ndarray:
     units from either end is farther than TIDY_ULPS ulps.
     """
     usable = [math.isfinite(value) and value != 0.0 for value in values]
-    digits17 = np.array([int(f"{abs(value):.16e}".partition("e")[0].replace(".", "")) if ok else 0
-                         for value, ok in zip(values, usable)], dtype=np.int64)
+    # "d.dddddddddddddddd" (the 18 characters before the exponent) of each value, read as one array of digits
+    text = "".join([f"{abs(value):.16e}"[:18] if ok else "0.0000000000000000" for value, ok in zip(values, usable)])
+    characters = np.frombuffer(text.encode("ascii"), dtype=np.uint8).reshape(len(usable), 18)
+    digits = characters[:, [0, *range(2, 18)]].astype(np.int64) - ord("0")
+    digits17 = digits @ 10 ** np.arange(16, -1, -1, dtype=np.int64)
     widths = 10 ** (17 - np.arange(1, FAR_DIGITS + 1, dtype=np.int64))
     tails = digits17[:, None] % widths[None, :]
     far = np.minimum(tails, widths[None, :] - tails) > (TIDY_ULPS + 2) * 23
     far[~np.array(usable, dtype=bool)] = False
     return far
+
+
+def _tidy_candidate_pairs(values: Sequence[float], scales: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The roundings _tidy_candidates(values[k], scales[k]) tries, of every k: (the k of each, the rounding), by k
+    and in _tidy_candidates' order. Only the roundings _far_roundings cannot rule out are formatted."""
+    count = len(values)
+    array, scale = np.asarray(values, dtype=float).reshape(count), np.asarray(scales, dtype=float).reshape(count)
+    with np.errstate(all="ignore"):
+        magnitude = np.abs(array)
+        near_zero = magnitude <= TIDY_ZERO * scale
+        # where np.spacing is math.ulp: finite values below the largest binade (whose ulp numpy takes as inf)
+        plain = np.isfinite(array) & ~near_zero & (magnitude < 1e300)
+    owners: list[int] = []
+    found: list[float] = []
+    order: list[int] = []  # the number of digits of each rounding (0 for 0): _tidy_candidates' order
+    for k in np.flatnonzero(~plain).tolist():  # near 0 (0 is tried first), not finite, or huge: one at a time
+        listed = _tidy_candidates(values[k], scales[k])
+        owners += [k] * len(listed)
+        found += listed
+        order += range(len(listed))
+    picked = np.flatnonzero(plain)
+    settled = np.zeros(count, dtype=bool)
+    open_ = ~_far_roundings([values[k] for k in picked.tolist()])
+    for row, column in zip(*(index.tolist() for index in np.nonzero(open_))):  # in order of k, then of digits
+        k = int(picked[row])
+        if settled[k]:
+            continue
+        value = values[k]
+        candidate = float(f"{value:.{column + 1}g}")
+        if candidate == value:
+            settled[k] = True
+        elif not candidate or abs(candidate - value) <= TIDY_ULPS * math.ulp(value):
+            owners.append(k)
+            found.append(candidate)
+            order.append(column + 1)
+    # the roundings to FAR_DIGITS + 1 to 15 digits are never ruled out: formatted for every value not settled
+    for digits in range(FAR_DIGITS + 1, 16):
+        rest = picked[~settled[picked]]
+        rounded = np.array([float(f"{values[k]:.{digits}g}") for k in rest.tolist()], dtype=float)
+        exact = rounded == array[rest]
+        settled[rest[exact]] = True
+        with np.errstate(all="ignore"):
+            near = ~exact & ((rounded == 0) | (np.abs(rounded - array[rest]) <= TIDY_ULPS * np.spacing(magnitude[rest])))
+        owners += rest[near].tolist()
+        found += rounded[near].tolist()
+        order += [digits] * int(near.sum())
+    owner = np.array(owners, dtype=np.intp)
+    sequence = np.lexsort((np.array(order, dtype=np.intp), owner)) if owners else np.zeros(0, dtype=np.intp)
+    return owner[sequence], np.array(found, dtype=float)[sequence]
 
 
 def _nearest_state(
@@ -690,6 +743,18 @@ def _layout(model: NumericModel, values: Mapping[str, float]) -> tuple[np.ndarra
     return q, qd, given, unknown, _declared_dependent(model.info)
 
 
+def _group_layouts(model: NumericModel, values: Sequence[Mapping[str, float]]) -> list[tuple[np.ndarray, np.ndarray, list[int], list[int], list[int]]]:
+    """_layout of each of values (all with the same names): q and qd of each, the index lists shared."""
+    if not values:
+        return []
+    first = _layout(model, values[0])
+    names = model.info.coordinate_names
+    q = np.array([[given.get(name, 0.0) for name in names] for given in values], dtype=float).reshape(len(values), model.n)
+    dots = [f"dot({name})" for name in names]
+    qd = np.array([[given.get(name, 0.0) for name in dots] for given in values], dtype=float).reshape(len(values), model.n)
+    return [(q[k].copy(), qd[k].copy(), *first[2:]) for k in range(len(values))]
+
+
 def _finish(
     model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str], t: float, q: np.ndarray,
     qd: np.ndarray, given: Sequence[int], preferred: Sequence[int], subset: list[int] | None, roots: list[np.ndarray],
@@ -790,7 +855,8 @@ def _velocities(
         if moved > PROJECTION_TOLERANCE * scale:
             worst = int(np.argmax(np.abs(residual)))
             _refuse(system, f"the initial velocities violate the time derivative of {_describe_constraint(system, worst)}:"
-                    f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in overrides for i in given_v))
+                    f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in overrides for i in given_v),
+                    _consistent_velocities(model, jacobian, rate, qd, given_v, unknown_v, order))
         qd = qd - correction
         if moved > 1e-12 * scale:
             warnings.append(
@@ -799,6 +865,30 @@ def _velocities(
             )
     note = _inertia_warning(model, p, t, q, qd, jacobian)
     return InitialState(q, qd, tuple([*warnings, note] if note else warnings))
+
+
+def _consistent_velocities(
+    model: NumericModel, jacobian: np.ndarray, rate: np.ndarray, qd: np.ndarray, given_v: Sequence[int], unknown_v: Sequence[int],
+    order: Sequence[int],
+) -> str | None:
+    """The hint for given velocities that violate J qd + df/dt = 0: m velocities solved, the others kept (the
+    velocities not given first, then the given ones of the solved coordinates, then the rest), to 16 digits, so
+    that pasted they are a consistent state; None where no such choice has an invertible block."""
+    names = model.info.coordinate_names
+    candidates = [*unknown_v, *_ordered(given_v, order)]
+    columns = _first_full_rank(candidates, candidates, model.m, lambda cols: _full_row_rank(jacobian[:, cols]))
+    if columns is None or not any(i in given_v for i in columns):
+        return None
+    others = [i for i in range(model.n) if i not in columns]
+    solved = qd.copy()
+    with np.errstate(all="ignore"):
+        solved[columns] = np.linalg.solve(jacobian[:, columns], -(rate + jacobian[:, others] @ qd[others]))
+    if not np.isfinite(solved[columns]).all():
+        return None
+    # the solved velocities not given are listed too: left out, they would be 0 again (_velocities solves
+    # them only where they alone have an invertible block)
+    values = ", ".join(f"dot({names[i]}) = {solved[i]:.16g}" for i in sorted(columns))
+    return f"use {values}, consistent with the other initial values"
 
 
 def _unconstrained(model: NumericModel, p: np.ndarray, t: float, q: np.ndarray, qd: np.ndarray) -> InitialState:
@@ -869,28 +959,39 @@ def consistent_initial_states(
 ) -> list[InitialState | HoloconError]:
     """consistent_initial_state of each run (parameters ps[r], values[r], overrides[r]): its state or the HoloconError it raises."""
     results: list[InitialState | HoloconError | None] = [None] * len(values)
+    if not model.m:
+        for r, (p, given) in enumerate(zip(ps, values)):
+            try:
+                results[r] = _unconstrained(model, p, t, *_layout(model, given)[:2])
+            except HoloconError as error:
+                results[r] = error
+        return results  # type: ignore[return-value]
+    evaluate = _Evaluator(model, t)
     groups: dict[frozenset[str], list[int]] = {}
     for r, given in enumerate(values):
         groups.setdefault(frozenset(given), []).append(r)
     for members in groups.values():
-        layouts = [_layout(model, values[r]) for r in members]
-        found = _batch_roots(model, t, members, layouts, ps) if model.m else {}
-        tidied = _batch_tidied(model, t, found, {r: layout[0] for r, layout in zip(members, layouts)}, ps) if found else {}
-        placed: dict[int, tuple[np.ndarray, list[str]]] = {}
-        for r, (q, qd, given, _, preferred) in zip(members, layouts):
+        layouts = _group_layouts(model, [values[r] for r in members])
+        found = _batch_roots(evaluate, members, layouts, ps)
+        tidied = _batch_tidied(evaluate, found, {r: layout[0] for r, layout in zip(members, layouts)}, ps) if found else {}
+        placed = _batch_positions(evaluate, found, tidied, dict(zip(members, layouts)), ps) if tidied else {}
+        for r, (q, _, given, _, _) in zip(members, layouts):
+            if r in placed:
+                continue
             try:
-                if not model.m:
-                    results[r] = _unconstrained(model, ps[r], t, q, qd)
-                elif r in found:
+                if r in found:
                     subset, roots = found[r]
                     placed[r] = _positions(model, ps[r], overrides[r], t, q, given, subset, roots, tidied.get(r))
                 else:
                     results[r] = consistent_initial_state(model, ps[r], values[r], overrides[r], t)
             except HoloconError as error:
                 results[r] = error
-        measured = _batch_velocity_inputs(model, t, placed, found, layouts[0][4], values, ps) if placed else {}
+        measured = _batch_velocity_inputs(evaluate, placed, found, layouts[0][4], values, ps) if placed else {}
+        batched = _batch_velocities(evaluate, placed, found, measured, layouts[0][4], values, ps, dict(zip(members, layouts))) if placed else {}
         for r, (_, qd, _, _, preferred) in zip(members, layouts):
-            if r in placed:
+            if r in batched:
+                results[r] = batched[r]
+            elif r in placed:
                 try:
                     q, warnings = placed[r]
                     results[r] = _velocities(model, ps[r], values[r], overrides[r], t, q, qd, found[r][0], preferred, warnings, measured.get(r))
@@ -900,24 +1001,27 @@ def consistent_initial_states(
 
 
 def _batch_velocity_inputs(
-    model: NumericModel, t: float, placed: Mapping[int, tuple[np.ndarray, list[str]]],
+    evaluate: _Evaluator, placed: Mapping[int, tuple[np.ndarray, list[str]]],
     found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]], preferred: Sequence[int],
     values: Sequence[Mapping[str, float]], ps: Sequence[np.ndarray],
 ) -> dict[int, tuple[np.ndarray, np.ndarray, bool]]:
     """_velocities' J and df/dt at each run's positions and whether its first velocity subset has full rank, all
     runs' together (the runs of one group give the same values: the same unknown velocities)."""
-    evaluate = _Evaluator(model, t)
+    model = evaluate.model
     runs = list(placed)
     q = np.array([placed[r][0] for r in runs], dtype=float)
     p = np.array([ps[r] for r in runs], dtype=float).reshape(len(runs), len(ps[runs[0]]))
     jacobians, rates = evaluate.jacobian(q, p), evaluate.rates(q, p)
     finite = np.isfinite(jacobians).all(axis=(1, 2)) & np.isfinite(rates).all(axis=1)
     by_columns: dict[tuple[int, ...], list[int]] = {}
+    unknown_v = _velocity_unknowns(model, values[runs[0]])[1]  # the runs of a group have the same names given
+    firsts: dict[tuple[int, ...], tuple[int, ...]] = {}
     for slot, r in enumerate(runs):
-        unknown_v = _velocity_unknowns(model, values[r])[1]
-        first = _ordered(unknown_v, (found[r][0] or []) + list(preferred))[: model.m]
+        subset = tuple(found[r][0] or ())
+        if subset not in firsts:
+            firsts[subset] = tuple(_ordered(unknown_v, [*subset, *preferred])[: model.m])
         if finite[slot] and len(unknown_v) >= model.m:
-            by_columns.setdefault(tuple(first), []).append(slot)
+            by_columns.setdefault(firsts[subset], []).append(slot)
     measured: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
     for columns, slots in by_columns.items():
         full = _stacked_full_row_rank(jacobians[slots][:, :, list(columns)])
@@ -926,11 +1030,155 @@ def _batch_velocity_inputs(
     return measured
 
 
+def _batch_positions(
+    evaluate: _Evaluator, found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]],
+    tidied: Mapping[int, tuple[list[np.ndarray], list[float]]], layouts: Mapping[int, tuple], ps: Sequence[np.ndarray],
+) -> dict[int, tuple[np.ndarray, list[str]]]:
+    """_positions of the runs with roots (the one of lowest potential energy, and the warning where there are
+    several), runs with as many roots and the same subset together; a run with a non-finite energy or distance
+    is left to _positions."""
+    model, t = evaluate.model, evaluate.t
+    names = model.info.coordinate_names
+    groups: dict[tuple[int, tuple[int, ...]], list[int]] = {}
+    for r, (roots, energies) in tidied.items():
+        if all(math.isfinite(energy) for energy in energies):
+            groups.setdefault((len(roots), tuple(found[r][0] or ())), []).append(r)
+    placed: dict[int, tuple[np.ndarray, list[str]]] = {}
+    for (count, subset), runs in groups.items():
+        columns = list(subset)
+        roots = np.array([tidied[r][0] for r in runs], dtype=float).reshape(len(runs), count, model.n)
+        energies = np.array([tidied[r][1] for r in runs], dtype=float).reshape(len(runs), count)
+        guesses = np.array([layouts[r][0] for r in runs], dtype=float).reshape(len(runs), model.n)
+        lowest = energies.min(axis=1)
+        candidates = energies <= (lowest + 1e-9 * _over_one(np.abs(lowest)))[:, None]
+        distance = np.abs(roots[:, :, columns] - guesses[:, None, columns]).sum(axis=2)  # each root's sum, as alone
+        usable = np.isfinite(distance).all(axis=1)
+        chosen = np.where(candidates, distance, math.inf).argmin(axis=1)  # the first nearest candidate, as min() takes
+        ties = candidates.sum(axis=1) > 1
+        picked = roots[np.arange(len(runs)), chosen]
+        zeroed = _batch_zeroed(evaluate, picked, np.array([ps[r] for r in runs], dtype=float).reshape(len(runs), -1),
+                               [[i for i in range(model.n) if i not in layouts[r][2] and i not in subset] for r in runs]) if count > 1 else {}
+        # each root's "name = value, ..." (root j of run k at k * count + j)
+        texts = [f"{value:.6g}" for value in roots[:, :, columns].ravel().tolist()] if count > 1 else []
+        labels, width = [f"{names[i]} = " for i in columns], len(columns)
+        states = [", ".join(label + text for label, text in zip(labels, texts[w : w + width])) for w in range(0, len(texts), width)]
+        for k, r in enumerate(runs):
+            if not usable[k]:
+                continue
+            warnings: list[str] = []
+            if count > 1:
+                c_k = int(chosen[k])
+                others = "; ".join(states[k * count + j] for j in range(count) if j != c_k)
+                why = f"over {others} (a tie: equal potential energy)" if ties[k] else f"(lowest potential energy) over {others}"
+                held_names = zeroed.get(k)
+                if held_names is None:
+                    held_names = [names[i] for i in range(model.n) if i not in layouts[r][2] and i not in subset
+                                  and _in_constraints(model, t, picked[k], i, ps[r])]
+                held = f" with {', '.join(f'{name} = 0' for name in held_names)} (not given)" if held_names else ""
+                warnings.append(
+                    f"the constraints allow several initial positions{held}; took {states[k * count + c_k]} {why};"
+                    f" give {', '.join(names[i] for i in columns)} in the initial values to choose"
+                )
+            placed[r] = (picked[k].copy(), warnings)
+    return placed
+
+
+def _batch_zeroed(evaluate: _Evaluator, q: np.ndarray, p: np.ndarray, free: Sequence[Sequence[int]]) -> dict[int, list[str]]:
+    """For each state (row k) the names of the coordinates free[k] that _in_constraints finds in the constraints,
+    where the batch can vouch for it (finite constraint values); the others are left out, for _in_constraints."""
+    names = evaluate.model.info.coordinate_names
+    pairs = [(k, i) for k, listed in enumerate(free) for i in listed]
+    result: dict[int, list[str]] = {k: [] for k in range(len(q))}
+    if not pairs:
+        return result
+    rows = np.array([k for k, _ in pairs], dtype=np.intp)
+    moved = q[rows]
+    moved[np.arange(len(pairs)), [i for _, i in pairs]] += 0.5 * _over_one(np.abs(q[rows]).max(axis=1, initial=0.0))
+    before, after = evaluate.constraints(q, p)[rows], evaluate.constraints(moved, p[rows])
+    certain = np.isfinite(before).all(axis=1) & np.isfinite(after).all(axis=1)
+    changed = ~(before == after).all(axis=1)
+    for (k, i), sure, change in zip(pairs, certain.tolist(), changed.tolist()):
+        if not sure:
+            result.pop(k, None)
+        elif k in result and change:
+            result[k].append(names[i])
+    return result
+
+
+def _batch_velocities(
+    evaluate: _Evaluator, placed: Mapping[int, tuple[np.ndarray, list[str]]], found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]],
+    measured: Mapping[int, tuple[np.ndarray, np.ndarray, bool]], preferred: Sequence[int], values: Sequence[Mapping[str, float]],
+    ps: Sequence[np.ndarray], layouts: Mapping[int, tuple],
+) -> dict[int, InitialState]:
+    """_velocities of the runs whose first velocity subset has full rank (the dependent velocities solved, not
+    projected), all runs' together: the stacked solves, roundings and inertia checks of the single-run code."""
+    model = evaluate.model
+    by_columns: dict[tuple[int, ...], list[int]] = {}
+    firsts: dict[tuple[int, ...], tuple[int, ...]] = {}
+    for r, (_, _, first_full) in measured.items():
+        if first_full:
+            subset = tuple(found[r][0] or ())
+            if subset not in firsts:  # the runs of a group have the same names given: the same unknown velocities
+                firsts[subset] = tuple(_ordered(_velocity_unknowns(model, values[r])[1], [*subset, *preferred])[: model.m])
+            by_columns.setdefault(firsts[subset], []).append(r)
+    states: dict[int, InitialState] = {}
+    for columns, runs in by_columns.items():
+        chosen = list(columns)
+        others = [i for i in range(model.n) if i not in chosen]
+        jacobian = np.array([measured[r][0] for r in runs])
+        rate = np.array([measured[r][1] for r in runs])
+        qd = np.array([layouts[r][1] for r in runs], dtype=float)
+        # one matmul and one solve gufunc call for the stack: the same BLAS and LAPACK call for each block
+        right = -(rate + (jacobian[:, :, others] @ qd[:, others, None])[:, :, 0])
+        try:
+            from numpy.linalg import _umath_linalg
+
+            with np.errstate(call=_raise_linalg, invalid="call", over="ignore", divide="ignore", under="ignore"):
+                qd[:, chosen] = _umath_linalg.solve1(np.ascontiguousarray(jacobian[:, :, chosen]), right, signature="dd->d")
+        except (ImportError, AttributeError, TypeError, np.linalg.LinAlgError):
+            continue  # the single-run code solves (or raises) for each of these runs
+        scales = _over_one(np.abs(qd).max(axis=1, initial=0.0)).tolist()
+
+        def residuals(trials: np.ndarray, rows: np.ndarray, jacobian: np.ndarray = jacobian, rate: np.ndarray = rate) -> np.ndarray:
+            """The velocity residual max |J qd + df/dt| of each trial (its run's row of the stack)."""
+            return np.abs((jacobian[rows] @ trials[:, :, None])[:, :, 0] + rate[rows]).max(axis=1, initial=0.0)
+
+        tidied = _batch_tidy(residuals, qd, [chosen] * len(runs), np.array(scales))
+        q = np.array([placed[r][0] for r in runs])
+        p = np.array([ps[r] for r in runs], dtype=float).reshape(len(runs), -1)
+        notes = _batch_inertia(evaluate, q, np.array(tidied), p, jacobian)
+        for k, r in enumerate(runs):
+            note = notes[k] if notes is not None else _inertia_warning(model, ps[r], evaluate.t, placed[r][0], tidied[k], measured[r][0])
+            warnings = placed[r][1]
+            states[r] = InitialState(placed[r][0], tidied[k].copy(), tuple([*warnings, note] if note else warnings))
+    return states
+
+
+def _batch_inertia(evaluate: _Evaluator, q: np.ndarray, qd: np.ndarray, p: np.ndarray, jacobian: np.ndarray) -> list[str | None] | None:
+    """_inertia_warning of each state (rows), or None where the single-run code must decide: a mass matrix that
+    is not positive definite (the warning's search), or numbers this path cannot vouch for."""
+    model = evaluate.model
+    values = evaluate.dynamics(q, qd, p)
+    if values is None or not np.isfinite(values).all():
+        return None
+    n = model.n
+    rows, columns = np.divmod(model.nonzero, n + model.m)
+    inside = rows < n
+    mass = np.zeros((len(q), n, n))
+    mass[:, rows[inside], columns[inside]] = values[:, : len(model.nonzero)][:, inside]
+    mass = (mass + mass.transpose(0, 2, 1)) / 2
+    try:
+        np.linalg.cholesky(mass)  # each block factorized as alone: it fails where one is not positive definite
+    except np.linalg.LinAlgError:
+        return None
+    return [None] * len(q)
+
+
 def _batch_roots(
-    model: NumericModel, t: float, members: Sequence[int], layouts: Sequence[tuple], ps: Sequence[np.ndarray],
+    evaluate: _Evaluator, members: Sequence[int], layouts: Sequence[tuple], ps: Sequence[np.ndarray],
 ) -> dict[int, tuple[list[int] | None, list[np.ndarray]]]:
     """The position subset and merged roots of each run this path can vouch for, as consistent_initial_state finds them."""
-    evaluate = _Evaluator(model, t)
+    model, t = evaluate.model, evaluate.t
     unknown, preferred = layouts[0][3], layouts[0][4]
     q = np.array([layout[0] for layout in layouts], dtype=float).reshape(len(members), model.n)
     p = np.array([ps[r] for r in members], dtype=float).reshape(len(members), -1)
@@ -950,122 +1198,190 @@ def _batch_roots(
     pieces = [(subset, slots[i : i + step]) for subset, slots in by_subset.items() for i in range(0, len(slots), step)]
     for subset, slots in pieces:
         columns = list(subset)
-        owners, starts = [], []
-        for slot in slots:
-            for start in _starts(q[slot], columns):
-                trial = q[slot].copy()
-                trial[columns] = start
-                owners.append(slot)
-                starts.append(trial)
-        owner = np.array(owners, dtype=np.intp)
-        roots, ok, unsure = _batch_newton(evaluate, np.array(starts), p[owner], columns)
+        owner, trials = _batch_starts(q, slots, columns)
+        roots, ok, unsure = _batch_newton(evaluate, trials, p[owner], columns)
         unsure |= _tangent(evaluate, roots, p[owner], columns, ok & ~unsure)
-        bad = set(owner[unsure].tolist())
-        per_slot: dict[int, list[np.ndarray]] = {slot: [] for slot in slots if slot not in bad}
-        for k in np.flatnonzero(ok):
-            slot = int(owner[k])
-            if slot in per_slot:
-                per_slot[slot].append(_wrapped(model, t, roots[k], q[slot], columns, np.asarray(ps[members[slot]], dtype=float)))
-        distinct: dict[int, list[np.ndarray]] = {}
-        for slot, converged in per_slot.items():
-            first: dict[tuple[float, ...], np.ndarray] = {}
-            for root in converged:  # the first of equal roots, as _roots keeps it (-0.0 equals 0.0 in both)
-                first.setdefault(tuple(root.tolist()), root)
-            distinct[slot] = list(first.values())
-        for slot, merged in _batch_merged(evaluate, distinct, p, q).items():
-            found[members[slot]] = (columns, merged)
+        bad = np.zeros(len(q), dtype=bool)
+        bad[owner[unsure]] = True
+        kept = np.flatnonzero(ok & ~bad[owner])  # each slot's converged roots together, in the order of its starts
+        wrapped = _batch_wrapped(model, t, roots[kept], q[owner[kept]], columns, p[owner[kept]])
+        first = _first_distinct(wrapped, owner[kept])
+        merged = _batch_merged(evaluate, wrapped[first], owner[kept][first], p, q)
+        for slot in slots:
+            if not bad[slot]:
+                found[members[slot]] = (columns, merged.get(slot, []))
     return found
 
 
+def _batch_starts(q: np.ndarray, slots: Sequence[int], columns: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The Newton starts of _roots for each slot (its guess q[slot] with `columns` set to each of _starts), slot
+    by slot, and the slot of each."""
+    by_scale: dict[float, np.ndarray] = {}  # _starts depends on the guess through its scale alone
+    blocks = []
+    # _scale of each guess (max(1.0, v) takes 1.0 for NaN, as _over_one does)
+    for slot, scale in zip(slots, _over_one(np.abs(q[list(slots)]).max(axis=1, initial=0.0)).tolist()):
+        if scale not in by_scale:
+            by_scale[scale] = np.array(_starts(q[slot], columns), dtype=float).reshape(-1, len(columns))
+        blocks.append(by_scale[scale])
+    counts = np.array([len(block) for block in blocks], dtype=np.intp)
+    owner = np.repeat(np.asarray(slots, dtype=np.intp), counts)
+    trials = q[owner]
+    trials[:, columns] = np.concatenate(blocks)
+    return owner, trials
+
+
+def _batch_wrapped(
+    model: NumericModel, t: float, roots: np.ndarray, centres: np.ndarray, columns: list[int], parameters: np.ndarray,
+) -> np.ndarray:
+    """_wrapped of each root (row) about its centre, with its parameters (rows): only a root a half turn or more
+    from its centre in some column goes through _wrapped, which leaves the others as they are."""
+    roots = roots.copy()
+    if roots.size:
+        # round() and np.round both round half to even: the same turns, so the same roots are left alone
+        turns = np.round((roots[:, columns] - centres[:, columns]) / (2 * math.pi))
+        for k in np.flatnonzero((turns != 0).any(axis=1)).tolist():
+            roots[k] = _wrapped(model, t, roots[k], centres[k], columns, parameters[k])
+    return roots
+
+
+def _first_distinct(roots: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """The indices of the first of equal roots of each slot, in order (-0.0 equals 0.0, as _roots' array_equal takes it)."""
+    if not len(roots):
+        return np.zeros(0, dtype=np.intp)
+    key = roots + 0.0  # -0.0 + 0.0 is 0.0: equal roots get equal keys
+    order = np.lexsort([*key.T[::-1], slots])  # stable: among equal roots the first found comes first
+    key, owner = key[order], slots[order]
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = (owner[1:] != owner[:-1]) | (key[1:] != key[:-1]).any(axis=1)
+    return np.sort(order[new])
+
+
 def _batch_tidied(
-    model: NumericModel, t: float, found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]], guesses: Mapping[int, np.ndarray],
+    evaluate: _Evaluator, found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]], guesses: Mapping[int, np.ndarray],
     ps: Sequence[np.ndarray],
 ) -> dict[int, tuple[list[np.ndarray], list[float]]]:
     """_finish's tidied roots and their potential energies for each run with roots, every run's together."""
-    evaluate = _Evaluator(model, t)
+    model, t = evaluate.model, evaluate.t
     owners = [r for r, (subset, roots) in found.items() if subset and roots]
-    items = [(root, found[r][0], _scale(guesses[r]), ps[r]) for r in owners for root in found[r][1]]
-    if not items:
+    if not owners:
         return {}
-    tidy = _batch_tidy(evaluate, items)  # type: ignore[arg-type]
-    energies = evaluate.potentials(np.array(tidy), np.array([item[3] for item in items], dtype=float))
+    counts = [len(found[r][1]) for r in owners]
+    roots = np.array([root for r in owners for root in found[r][1]], dtype=float).reshape(sum(counts), model.n)
+    p = np.repeat(np.array([ps[r] for r in owners], dtype=float).reshape(len(owners), -1), counts, axis=0)
+    indices = [found[r][0] for r in owners for _ in found[r][1]]
+    scales = np.repeat(_over_one(np.abs(np.array([guesses[r] for r in owners])).max(axis=1, initial=0.0)), counts)  # _scale of each
+    tidy = _batch_tidy(lambda states, rows: _residual_array(evaluate, states, p[rows]), roots, indices, scales)  # type: ignore[arg-type]
+    energies = evaluate.potentials(tidy, p)
     result: dict[int, tuple[list[np.ndarray], list[float]]] = {}
     position = 0
-    for r in owners:
-        count = len(found[r][1])
-        roots, values = tidy[position : position + count], energies[position : position + count].tolist()
+    for r, count in zip(owners, counts):
+        mine, values = [root.copy() for root in tidy[position : position + count]], energies[position : position + count].tolist()
         if not all(math.isfinite(value) for value in values):  # where Python floats and numpy may part (overflow)
-            values = [float(model.potential(t, root, ps[r])) for root in roots]
-        result[r] = (roots, values)
+            values = [float(model.potential(t, root, ps[r])) for root in mine]
+        result[r] = (mine, values)
         position += count
     return result
 
 
-def _batch_tidy(evaluate: _Evaluator, items: Sequence[tuple[np.ndarray, Sequence[int], float, np.ndarray]]) -> list[np.ndarray]:
-    """_tidy of each (values, indices, scale, parameters), _residual its measure: one index of every item at a
-    time, the residuals of all their trial roundings evaluated together."""
-    values = [item[0].copy() for item in items]
-    if not items:
+def _batch_tidy(
+    residuals: Callable[[np.ndarray, np.ndarray], np.ndarray], values: np.ndarray, indices: Sequence[Sequence[int]], scales: np.ndarray,
+) -> np.ndarray:
+    """_tidy of each row of values (its indices and scale), residuals(states, their rows) its measure: one index
+    of every row at a time, the residuals of all their trial roundings evaluated together."""
+    values = values.copy()
+    if not len(values):
         return values
-    p = np.array([item[3] for item in items], dtype=float).reshape(len(items), -1)
-    allowed = _batch_residuals(evaluate, values, p)
-    for position in range(max(len(item[1]) for item in items)):
-        trials, owners = [], []
-        here = [k for k, item in enumerate(items) if position < len(item[1])]
-        far = _far_roundings([float(values[k][items[k][1][position]]) for k in here]).tolist()
-        for k, skip in zip(here, far):
-            _, indices, scale, _ = items[k]
-            i = indices[position]
-            for candidate in _tidy_candidates(float(values[k][i]), scale, skip):
-                trial = values[k].copy()
-                trial[i] = candidate
-                trials.append(trial)
-                owners.append(k)
-        settled: set[int] = set()
-        for trial, k, residual in zip(trials, owners, _batch_residuals(evaluate, trials, p[owners])):
-            if k not in settled and residual < allowed[k]:  # the first rounding that fits better, as _tidy breaks there
-                values[k], allowed[k] = trial, residual
-                settled.add(k)
+    allowed = np.asarray(residuals(values, np.arange(len(values))), dtype=float)
+    for position in range(max(len(listed) for listed in indices)):
+        here = np.array([k for k, listed in enumerate(indices) if position < len(listed)], dtype=np.intp)
+        column = np.array([indices[k][position] for k in here.tolist()], dtype=np.intp)
+        local, candidates = _tidy_candidate_pairs(values[here, column].tolist(), scales[here].tolist())
+        if not len(local):
+            continue
+        owner = here[local]
+        trials = values[owner]
+        trials[np.arange(len(owner)), column[local]] = candidates
+        fits = np.asarray(residuals(trials, owner), dtype=float)
+        better = np.flatnonzero(fits < allowed[owner])  # strictly: a rounding the constraints cannot tell apart is not kept
+        first = better[np.unique(owner[better], return_index=True)[1]]  # the first that fits better, as _tidy breaks there
+        values[owner[first]] = trials[first]
+        allowed[owner[first]] = fits[first]
     return values
 
 
-def _batch_residuals(evaluate: _Evaluator, states: list[np.ndarray], p: np.ndarray) -> list[float]:
-    """_residual of each state (p: its parameters' row), in one evaluation."""
-    if not states:
-        return []
-    f = evaluate.constraints(np.array(states), p)
+def _residual_array(evaluate: _Evaluator, states: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """_residual of each state (rows; p: its parameters' row), in one evaluation."""
+    if not len(states):
+        return np.zeros(0)
+    f = evaluate.constraints(states, p)
     finite = np.isfinite(f).all(axis=1)
-    return [float(value) if ok else math.inf for value, ok in zip(np.abs(np.where(finite[:, None], f, 0.0)).max(axis=1, initial=0.0), finite)]
+    return np.where(finite, np.abs(np.where(finite[:, None], f, 0.0)).max(axis=1, initial=0.0), math.inf)
 
 
-def _batch_merged(evaluate: _Evaluator, roots: Mapping[int, list[np.ndarray]], p: np.ndarray, q: np.ndarray) -> dict[int, list[np.ndarray]]:
-    """_merged of each run's roots (runs by their row in p and q), the residuals of all runs evaluated together."""
-    slots = list(roots)
-    flat = [(slot, root) for slot in slots for root in roots[slot]]
-    residual = iter(_batch_residuals(evaluate, [root for _, root in flat], p[[slot for slot, _ in flat]]))
-    plans: dict[int, list[tuple[list[np.ndarray], list[float]]]] = {}
-    means: list[tuple[int, np.ndarray]] = []
-    for slot in slots:
-        found, scale = roots[slot], _scale(q[slot])
-        own = [next(residual) for _ in found]
-        plans[slot] = []
-        for cluster in _clusters(found, scale):
-            members = [found[j] for j in cluster]
-            options, values = list(members), [own[j] for j in cluster]
-            if len(members) > 1:
-                options.append(np.mean(members, axis=0))
-                means.append((slot, options[-1]))
-            plans[slot].append((options, values))
-    mean_residuals = iter(_batch_residuals(evaluate, [mean for _, mean in means], p[[slot for slot, _ in means]]))
+# _batch_merged's distance tests hold at most about this many root pairs at once
+MERGE_PAIRS = 4_000_000
+
+
+def _batch_merged(evaluate: _Evaluator, roots: np.ndarray, slots: np.ndarray, p: np.ndarray, q: np.ndarray) -> dict[int, list[np.ndarray]]:
+    """_merged of each slot's distinct roots (rows of `roots`, each slot's together; runs by their row in p and
+    q), the clusters, means and residuals of all slots found together."""
+    if not len(roots):
+        return {}
+    residual = _residual_array(evaluate, roots, p[slots])
+    starts = np.flatnonzero(np.r_[True, slots[1:] != slots[:-1]])
+    counts = np.diff(np.r_[starts, len(slots)])
+    labels = np.zeros(len(roots), dtype=np.intp)  # each root's cluster: the index (in its slot) of its first member
+    widest = int(counts.max())
+    step = max(1, MERGE_PAIRS // (widest * widest))
+    for first in range(0, len(starts), step):
+        labels_of = _stacked_clusters(roots, starts[first : first + step], counts[first : first + step], q[slots[starts[first : first + step]]])
+        for start, count, row in zip(starts[first : first + step].tolist(), counts[first : first + step].tolist(), labels_of):
+            labels[start : start + count] = row[:count]
+    # the clusters, each slot's in the order of their first members, members in order
+    within = np.arange(len(roots)) - np.repeat(starts, counts)
+    cluster_of = slots.astype(np.int64) * (widest + 1) + labels
+    order = np.lexsort((within, cluster_of))
+    bounds = np.flatnonzero(np.r_[True, cluster_of[order][1:] != cluster_of[order][:-1]])
+    sizes = np.diff(np.r_[bounds, len(order)])
+    chosen: list[np.ndarray] = [roots[order[b]] for b in bounds.tolist()]
+    for size in np.unique(sizes[sizes > 1]).tolist():
+        which = np.flatnonzero(sizes == size)
+        members = order[bounds[which][:, None] + np.arange(size)[None, :]]  # (clusters, size)
+        stacked = roots[members]
+        if roots.shape[1] > 1:  # np.mean of each cluster's (size, n) array: the same sums in the same order
+            means = stacked.mean(axis=1)
+        else:  # a single column: np.mean sums it pairwise, as a batch along another axis would not
+            means = np.array([np.mean(list(block), axis=0) for block in stacked])
+        values = residual[members]
+        best = values.argmin(axis=1)  # the first smallest, as min() takes it
+        mean_values = _residual_array(evaluate, means, p[slots[members[:, 0]]])
+        smallest = values[np.arange(len(which)), best].tolist()
+        for i, (c, b) in enumerate(zip(which.tolist(), best.tolist())):
+            chosen[c] = means[i] if mean_values[i] < smallest[i] else stacked[i, b]
     merged: dict[int, list[np.ndarray]] = {}
-    for slot in slots:
-        chosen = []
-        for options, values in plans[slot]:
-            if len(options) > len(values):
-                values = [*values, next(mean_residuals)]
-            chosen.append(options[min(range(len(options)), key=values.__getitem__)])  # the first smallest, as min() takes
-        merged[slot] = chosen
+    for b, root in zip(bounds.tolist(), chosen):
+        merged.setdefault(int(slots[order[b]]), []).append(root)
     return merged
+
+
+def _stacked_clusters(roots: np.ndarray, starts: np.ndarray, counts: np.ndarray, guesses: np.ndarray) -> np.ndarray:
+    """_clusters' labels (the first index each root reaches through near roots) of several slots' roots, padded."""
+    width = int(counts.max())
+    index = starts[:, None] + np.arange(width)[None, :]
+    valid = np.arange(width)[None, :] < counts[:, None]
+    padded = roots[np.where(valid, index, 0)]  # (slots, width, n)
+    tolerance = MERGE_DISTANCE * _over_one(np.abs(guesses).max(axis=1, initial=0.0))
+    near = valid[:, :, None] & valid[:, None, :]
+    for j in range(roots.shape[1]):  # every column within the distance: the max over columns within it
+        near &= np.abs(padded[:, :, None, j] - padded[:, None, :, j]) <= tolerance[:, None, None]
+    label = np.broadcast_to(np.arange(width), (len(starts), width)).copy()
+    while True:
+        reached = np.where(near, label[:, None, :], width).min(axis=2)
+        joined = np.minimum(label, reached)
+        joined = np.take_along_axis(joined, joined, axis=1)
+        if np.array_equal(joined, label):
+            return label
+        label = joined
 
 
 class _Evaluator:
@@ -1078,6 +1394,7 @@ class _Evaluator:
             name: _batch_function(getattr(model, name), code.sources[name]) if code is not None and name in code.sources else None
             for name in ("constraints", "jacobian", "potential", "constraint_rate")
         }
+        self._dynamics: list[Callable | None] = []  # the dynamics' array form, made on first use (its source is the longest)
         self.arrays = self.functions["constraints"] is not None and self.functions["jacobian"] is not None
         structure = model._solver.structure  # where the generated J entries sit in the m x n matrix
         self.rows, self.cols = structure.j_rows, structure.j_cols
@@ -1114,6 +1431,23 @@ class _Evaluator:
         with np.errstate(all="ignore"):
             value = function(self.t, list(np.ascontiguousarray(q.T)), list(np.ascontiguousarray(p.T)))
         return np.broadcast_to(np.asarray(value, dtype=float), (len(q),)).copy()
+
+    def dynamics(self, q: np.ndarray, qd: np.ndarray, p: np.ndarray) -> np.ndarray | None:
+        """model.dynamics_values(t, q, qd, 0.0, p) of each state, (states, outputs); None where this path cannot
+        vouch for every run's numbers (no array form, or a division by zero or invalid operation on the way, where
+        Python floats raise)."""
+        if not self._dynamics:
+            code = self.model.code
+            self._dynamics.append(_batch_function(self.model.dynamics, code.sources["dynamics"]) if code is not None else None)
+        function = self._dynamics[0]
+        if function is None or not len(q):
+            return None
+        try:
+            with np.errstate(divide="raise", invalid="raise", over="ignore", under="ignore"):
+                out = function(self.t, list(np.ascontiguousarray(q.T)), list(np.ascontiguousarray(qd.T)), 0.0, list(np.ascontiguousarray(p.T)))
+        except (ArithmeticError, ValueError, TypeError):
+            return None
+        return np.array([np.broadcast_to(np.asarray(v, dtype=float), (len(q),)) for v in out]).T.copy()
 
     def jacobian(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """J, (states, m, n)."""
@@ -1273,32 +1607,34 @@ def _batch_newton(
     count = len(q)
     ok, unsure = np.zeros(count, dtype=bool), np.zeros(count, dtype=bool)
     final = np.full((count, evaluate.model.m), np.nan)  # f at each row's last state, for _newton's last test
-    active, stopped = np.arange(count), []
+    # the rows still iterating: their indices, states and parameters packed, each state written back as it leaves
+    active, state, rows, stopped = np.arange(count), q.copy(), p, []
     for _ in range(NEWTON_ITERATIONS):
         if not active.size:
             break
-        f = evaluate.constraints(q[active], p[active])
+        f = evaluate.constraints(state, rows)
         finite = np.isfinite(f).all(axis=1)
+        scale = _over_one(np.abs(state).max(axis=1, initial=0.0))
+        done = finite & (np.abs(f).max(axis=1) <= 1e-14 * scale)
         unsure[active[~finite]] = True
-        active, f = active[finite], f[finite]
-        scale = _over_one(np.abs(q[active]).max(axis=1, initial=0.0))
-        done = np.abs(f).max(axis=1) <= 1e-14 * scale
         ok[active[done]] = True
         final[active[done]] = f[done]
-        active, f, scale = active[~done], f[~done], scale[~done]
-        block = evaluate.jacobian(q[active], p[active])[:, :, columns]
-        finite = np.isfinite(block).all(axis=(1, 2))
-        unsure[active[~finite]] = True
-        active, f, scale, block = active[finite], f[finite], scale[finite], block[finite]
-        step, failed = _stacked_lstsq(block, -f) if active.size else (np.zeros((0, len(columns))), np.zeros(0, dtype=bool))
-        unsure[active[failed]] = True
-        active, step, scale = active[~failed], step[~failed], scale[~failed]
-        moved = q[active]
-        moved[:, columns] += step
-        q[active] = moved
+        going = finite & ~done
+        block = evaluate.jacobian(state[going], rows[going])[:, :, columns]
+        blocked = np.isfinite(block).all(axis=(1, 2))
+        unsure[active[going][~blocked]] = True
+        going[going] = blocked
+        step, failed = _stacked_lstsq(block[blocked], -f[going]) if going.any() else (np.zeros((0, len(columns))), np.zeros(0, dtype=bool))
+        unsure[active[going][failed]] = True
+        going[going] = ~failed
+        q[active[~going]] = state[~going]
+        active, state, rows, scale, step = active[going], state[going], rows[going], scale[going], step[~failed]
+        state[:, columns] += step
         small = np.abs(step).max(axis=1) <= 1e-15 * scale
+        q[active[small]] = state[small]
         stopped.append(active[small])
-        active = active[~small]
+        active, state, rows = active[~small], state[~small], rows[~small]
+    q[active] = state
     last = np.concatenate([active, *stopped]).astype(np.intp)
     if last.size:
         f = evaluate.constraints(q[last], p[last])
