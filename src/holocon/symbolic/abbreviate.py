@@ -22,7 +22,7 @@ from sympy.polys.rings import PolyElement
 
 from holocon.model import Derivation, System, frozen_mapping
 from holocon.symbolic.calculus import expanded_size, operation_count, within
-from holocon.symbolic.rational import in_one_field, in_own_field, polynomials
+from holocon.symbolic.rational import in_one_field, in_own_field, lowest_terms, polynomials
 from holocon.symbolic.simplify import (
     CANCEL_MAX_TERMS,
     PYTHAGOREAN_SQUARES,
@@ -215,7 +215,7 @@ def _composed_fractions(values: Sequence[sympy.Expr], rules: Rewriting) -> dict[
     replaced = {symbol for substitution in rules.substitutions for symbol in substitution}
     if any(not generator.is_Symbol and generator.free_symbols & replaced for generator in ring.symbols):
         return None
-    images_cancelled = [field.new(numerator, denominator) for numerator, denominator in pairs[len(values):]]
+    images_cancelled = [lowest_terms(field, numerator, denominator) for numerator, denominator in pairs[len(values):]]
     if any(image.denom != ring.one for image in images_cancelled):
         return None
     image_polynomials = iter(image.numer for image in images_cancelled)
@@ -230,7 +230,7 @@ def _composed_fractions(values: Sequence[sympy.Expr], rules: Rewriting) -> dict[
             numerator = _composed(value_numerator, replacement, CANCEL_MAX_TERMS)
             denominator = None if numerator is None else _composed(value_denominator, replacement, CANCEL_MAX_TERMS - len(numerator))
             # past the bound the substituted result is left unconverted, as _convertible leaves it
-            shared[value].append(None if denominator is None else in_own_field(field.new(numerator, denominator)))
+            shared[value].append(None if denominator is None else in_own_field(lowest_terms(field, numerator, denominator)))
     return shared
 
 

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from typing import TypeVar
 
 import sympy
+from sympy.polys.fields import FracElement
 
 from holocon.budget import Budgets, Pool, Profile, cpu_limit, timed
 from holocon.errors import DerivationError
@@ -70,10 +71,11 @@ from holocon.symbolic.routes import (  # noqa: F401  (re-exported)
     schur_results,
     solve_exactly,
     solve_schur_on_manifold,
+    solved_fractions_in_order,
     solved_in_order,
     term_counts,
 )
-from holocon.symbolic.simplify import reduced_lagrangian, shortest, tidy, tidy_fraction
+from holocon.symbolic.simplify import known_fraction, reduced_lagrangian, shortest, tidy, tidy_fraction
 from holocon.symbolic.solvability import check_solvable
 
 # The estimated terms of the exact solve (explicit_estimate) above which derive stops at the mass-matrix
@@ -345,18 +347,22 @@ def _explicit_solution(
             solve_schur_on_manifold(mass0, linear.forcing, jacobian, linear.bias, manifold.polynomial_constraints, manifold.state)
             if within_bound and linear.dependent is None and m >= 2 and mass0.is_diagonal() else None
         )
-        on_manifold = None if schur is not None else _on_manifold(
-            solved_in_order(mass0, linear.forcing, jacobian, linear.bias, linear.dependent, linear.reduced), manifold, limit,
+        found = None if schur is not None else _on_manifold_with_fractions(
+            solved_fractions_in_order(mass0, linear.forcing, jacobian, linear.bias, linear.dependent, linear.reduced), manifold, limit,
         )
     if not spent.finished:
         return None
-    if isinstance(on_manifold, int):
-        return on_manifold
+    if isinstance(found, int):
+        return found
     with timed(profile, "simplify"):
-        if on_manifold is not None:
+        if found is not None:
+            on_manifold, fractions = found
             # tidy, then the reduction modulo the constraints (the dearer step): where the budget runs out in the
-            # reduction, the tidied result is kept
-            tidied = [_simplified(pool, lambda v=value: tidy(v), lambda v=value: v) for value in on_manifold]
+            # reduction, the tidied result is kept; tidy starts from the solve's fraction where it is the value's
+            tidied = [
+                _simplified(pool, lambda v=value, f=fraction: tidy(v, known_fraction(v, f)), lambda v=value: v)
+                for value, fraction in zip(on_manifold, fractions)
+            ]
             solved = [_simplified(pool, lambda v=value: manifold.reduce(v, kin.q), lambda v=value: v) for value in tidied]
             # a result free of mu is its own limit, already simplified (the kinematic accelerations of a driven loop)
             limits = [
@@ -387,14 +393,25 @@ def _on_manifold(results: Iterable[tuple[int, sympy.Expr]], manifold: Manifold, 
     The results come as the route finds them: past the bound the later ones are not solved at all (the four-bar's
     multipliers, whose cancellations were most of a solve that was then discarded).
     """
+    found = _on_manifold_with_fractions(((index, value, None) for index, value in results), manifold, limit)
+    return found if isinstance(found, int) else found[0]
+
+
+def _on_manifold_with_fractions(
+    results: Iterable[tuple[int, sympy.Expr, FracElement | None]], manifold: Manifold, limit: int | None,
+) -> tuple[list[sympy.Expr], list[FracElement | None]] | int:
+    """_on_manifold of (index, value, fraction) results, with each value's fraction kept where the manifold leaves the
+    value as it is (else None)."""
     values: dict[int, sympy.Expr] = {}
+    fractions: dict[int, FracElement | None] = {}
     total = 0
-    for index, value in results:
+    for index, value, fraction in results:
         values[index] = manifold.substitute(value)
+        fractions[index] = fraction if values[index] is value else None
         total += operation_count(values[index])
         if limit is not None and total > limit:
             return total
-    return [values[index] for index in range(len(values))]
+    return [values[index] for index in range(len(values))], [fractions[index] for index in range(len(values))]
 
 
 def _assemble(

@@ -39,6 +39,14 @@ def solve_linear(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[sympy.Expr]:
 
 def solve_linear_columns(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[list[sympy.Expr]]:
     """solve_linear for each column of rhs, from one elimination: the solutions, column by column."""
+    return solve_linear_fractions(matrix, rhs)[0]
+
+
+def solve_linear_fractions(
+    matrix: sympy.Matrix, rhs: sympy.Matrix,
+) -> tuple[list[list[sympy.Expr]], list[list[FracElement]] | None]:
+    """solve_linear_columns, and each solution as the fraction of a field over ZZ it is the expression of, where the
+    solve ran in one with the functions as generators themselves (None where it did not: Dummies, other domains)."""
     (augmented,), to_matrix = in_one_field(matrix.row_join(rhs))
     domain = augmented.domain
     if over_integers(domain) and matrix.cols <= ADJUGATE_MAX_SIZE:
@@ -46,13 +54,20 @@ def solve_linear_columns(matrix: sympy.Matrix, rhs: sympy.Matrix) -> list[list[s
         # bound on Cramer's numerators, which are what this builds)
         n, rows = matrix.cols, augmented.to_list()
         pairs = adjugate_solve([row[:n] for row in rows], [[row[n + c] for row in rows] for c in range(rhs.cols)], domain.field.ring)
-        solution = DomainMatrix([[domain.field.new(*pair) for pair in column] for column in pairs], (rhs.cols, n), domain)
-        return [list(column) for column in to_matrix(solution).tolist()]  # to_matrix puts functions back for Dummies
+        fractions = [[rational.lowest_terms(domain.field, *pair) for pair in column] for column in pairs]
+        solution = DomainMatrix(fractions, (rhs.cols, n), domain)
+        expressions = [list(column) for column in to_matrix(solution).tolist()]  # to_matrix puts functions back for Dummies
+        return expressions, fractions if not has_dummies(domain.field.symbols) else None
     reduced, pivots = augmented.rref()
     if len(pivots) < matrix.cols or (pivots and pivots[-1] >= matrix.cols):
         raise DerivationError("the equations of motion are singular: no unique accelerations and multipliers")
     solution = to_matrix(reduced.extract(list(range(matrix.cols)), list(range(matrix.cols, matrix.cols + rhs.cols))))
-    return [list(solution[:, j]) for j in range(rhs.cols)]
+    return [list(solution[:, j]) for j in range(rhs.cols)], None
+
+
+def has_dummies(symbols: Sequence[sympy.Expr]) -> bool:
+    """Whether generators stand in for functions (Dummies, put back by to_matrix: the expressions are not as_expr's)."""
+    return any(isinstance(symbol, sympy.Dummy) for symbol in symbols)
 
 
 def augmented_matrix(mass: sympy.Matrix, jacobian: sympy.Matrix) -> sympy.Matrix:

@@ -13,6 +13,8 @@ non-commutative parts) sfield itself runs.
 
 from __future__ import annotations
 
+import math
+import random
 from collections.abc import Sequence
 
 import sympy
@@ -43,7 +45,7 @@ def as_fraction(expr: sympy.Expr) -> tuple[FracField, FracElement]:
         return sfield(expr)  # a number: sfield's field of no generators
     if len(used) < field.ngens:
         field, (numerator, denominator) = _restricted(field, used, (numerator, denominator))
-    return field, field.new(numerator, denominator)
+    return field, lowest_terms(field, numerator, denominator)
 
 
 def in_one_field(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[FracElement]] | None:
@@ -53,7 +55,7 @@ def in_one_field(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[FracEleme
     if converted is None:
         return None
     field, pairs = converted
-    return field, [field.new(numerator, denominator) for numerator, denominator in pairs]
+    return field, [lowest_terms(field, numerator, denominator) for numerator, denominator in pairs]
 
 
 def polynomials(exprs: Sequence[sympy.Expr]) -> tuple[FracField, list[tuple[PolyElement, PolyElement]]] | None:
@@ -96,6 +98,29 @@ def in_own_field(fraction: FracElement) -> FracElement:
         return fraction
     smaller, (numerator, denominator) = _restricted(field, used, (fraction.numer, fraction.denom))
     return smaller.raw_new(numerator, denominator)  # lowest terms and sign as they were: the order of the rest is kept
+
+
+def own_fraction(expr: sympy.Expr, fraction: FracElement) -> FracElement | None:
+    """as_fraction(expr)[1] for an expression that is fraction.as_expr(), from the fraction, or None where not shown.
+
+    A fraction in lowest terms is one pair of polynomials in a given field (the denominator's leading coefficient
+    positive), so where the generators the conversion would find in expr (its first pass) are, in its order, those
+    the fraction holds, that pair in the field of those generators is what as_fraction computes, without the ring
+    arithmetic of its second pass and the cancellation.
+    """
+    if not fraction.field.domain.is_ZZ:
+        return None
+    generators: dict[sympy.Expr, None] = {}
+    try:
+        _collect(expr, False, generators, {}, 0)
+    except (_Unsupported, RecursionError):
+        return None
+    own = in_own_field(fraction)
+    if own.field.symbols != _sort_gens(list(generators), opt=build_options((), {})):
+        return None
+    if own.denom.LC < 0:
+        return own.field.raw_new(-own.numer, -own.denom)
+    return own
 
 
 def _collect(expr: sympy.Expr, inside: bool, generators: dict, forms: dict, depth: int) -> None:
@@ -295,4 +320,119 @@ def linear_combination(terms: Sequence[Sequence[FracElement]], field: FracField)
                 product = product * factor
             total = total + product
         return total
-    return field.new(*sum_of_products([[(f.numer, f.denom) for f in factors] for factors in terms], field.ring))
+    return lowest_terms(field, *sum_of_products([[(f.numer, f.denom) for f in factors] for factors in terms], field.ring))
+
+
+def lowest_terms(field: FracField, numerator: PolyElement, denominator: PolyElement) -> FracElement:
+    """field.new(numerator, denominator), the gcd skipped where a test proves the parts coprime but for their terms.
+
+    Most of the derivations' quotients are in lowest terms already, or up to an integer and a monomial (the solve's
+    common denominator over 2 a**2 b**2 m): the gcd sympy's cancel computes for them was most of its time, and the
+    fraction in lowest terms with the denominator's leading coefficient positive is one pair, however it is found.
+    """
+    split = _coprime_but_terms(numerator, denominator) if field.domain.is_ZZ and denominator else None
+    if split is None:
+        return field.new(numerator, denominator)
+    (numerator_term, numerator_rest), (denominator_term, denominator_rest) = split
+    # the rests have no integer or monomial content, so the gcd of the parts is that of their terms
+    numerator_term, denominator_term = _cancel_terms(numerator_term, denominator_term)
+    numerator, denominator = numerator_term * numerator_rest, denominator_term * denominator_rest
+    if denominator.LC < 0:
+        numerator, denominator = -numerator, -denominator
+    return field.raw_new(numerator, denominator)
+
+
+def _cancel_terms(a: PolyElement, b: PolyElement) -> tuple[PolyElement, PolyElement]:
+    """Two terms (integer x monomial) divided by their gcd."""
+    ring = a.ring
+    (ma, ca), = a.terms()
+    (mb, cb), = b.terms()
+    common = math.gcd(int(ca), int(cb))
+    low = tuple(min(x, y) for x, y in zip(ma, mb))
+    return (
+        ring.from_dict({tuple(x - y for x, y in zip(ma, low)): ring.domain(int(ca) // common)}),
+        ring.from_dict({tuple(x - y for x, y in zip(mb, low)): ring.domain(int(cb) // common)}),
+    )
+
+
+# Arithmetic modulo a prime at a fixed point of pseudo-random residues, one per generator: see _coprime_but_terms.
+_PRIME = 2**31 - 1
+_POINT = tuple(random.Random(20261221).sample(range(2, _PRIME - 1), 64))
+
+
+def _coprime_but_terms(
+    numerator: PolyElement, denominator: PolyElement,
+) -> tuple[tuple[PolyElement, PolyElement], tuple[PolyElement, PolyElement]] | None:
+    """Each part as (integer content x monomial gcd, rest), where the rests are proven coprime; None where not proven.
+
+    A common factor h of the rests with degree d > 0 in a generator x divides both at every point of the other
+    generators, modulo a prime too: where the leading coefficient in x of one rest does not vanish there, neither does
+    h's, so the images, polynomials in x modulo the prime, share a factor of degree d. Images without a common factor,
+    for every generator that both rests hold, leave h free of every generator: a number, which divides both rests'
+    integer contents, 1 here. The test only ever skips a gcd that is 1; where it does not prove that, sympy's cancel
+    runs (an unlucky point costs time, never a wrong result).
+    """
+    if not numerator or len(numerator) + len(denominator) < 3:
+        return None  # a monomial part: the gcd is read off it by sympy's cancel already
+    ring = numerator.ring
+    numerator_term, numerator_rest = term_content(numerator)
+    denominator_term, denominator_rest = term_content(denominator)
+    if numerator_rest.is_ground or denominator_rest.is_ground:
+        return (numerator_term, numerator_rest), (denominator_term, denominator_rest)
+    numerator_degrees, denominator_degrees = numerator_rest.degrees(), denominator_rest.degrees()
+    shared = [i for i in range(ring.ngens) if numerator_degrees[i] > 0 and denominator_degrees[i] > 0]
+    if not shared:
+        return (numerator_term, numerator_rest), (denominator_term, denominator_rest)
+    point = [_POINT[i % len(_POINT)] + i // len(_POINT) for i in range(ring.ngens)]
+    images = [_images(part, degrees, point, shared) for part, degrees in ((numerator_rest, numerator_degrees),
+                                                                          (denominator_rest, denominator_degrees))]
+    for i in shared:
+        first, second = images[0][i], images[1][i]
+        if (first[-1] == 0 and second[-1] == 0) or not _coprime_modulo(first, second):
+            return None
+    return (numerator_term, numerator_rest), (denominator_term, denominator_rest)
+
+
+def _images(poly: PolyElement, degrees: Sequence[int], point: Sequence[int], shared: Sequence[int]) -> dict[int, list[int]]:
+    """For each generator in `shared`, poly at the point in all the others, modulo _PRIME: its coefficients, lowest first.
+
+    One pass over the terms: each term's value at the whole point, divided by its own generator's power there.
+    """
+    p = _PRIME
+    powers = [[pow(point[i], e, p) for e in range(degrees[i] + 1)] for i in range(len(point))]
+    inverse_powers = {i: [pow(point[i], -e, p) for e in range(degrees[i] + 1)] for i in shared}
+    images = {i: [0] * (degrees[i] + 1) for i in shared}
+    for monomial, coefficient in poly.items():
+        value = int(coefficient) % p
+        for i, e in enumerate(monomial):
+            if e:
+                value = value * powers[i][e] % p
+        for i in shared:
+            e = monomial[i]
+            images[i][e] = (images[i][e] + value * inverse_powers[i][e]) % p
+    return images
+
+
+def _coprime_modulo(a: Sequence[int], b: Sequence[int]) -> bool:
+    """Whether two polynomials modulo _PRIME (coefficients, lowest first) have a constant gcd, by Euclid's algorithm."""
+    p = _PRIME
+    a, b = _trimmed(list(a)), _trimmed(list(b))
+    if len(a) < len(b):
+        a, b = b, a
+    while b:
+        inverse = pow(b[-1], -1, p)
+        while len(a) >= len(b):
+            factor = a[-1] * inverse % p
+            shift = len(a) - len(b)
+            for k, c in enumerate(b):
+                a[shift + k] = (a[shift + k] - factor * c) % p
+            a = _trimmed(a)
+        a, b = b, a
+    return len(a) == 1
+
+
+def _trimmed(coefficients: list[int]) -> list[int]:
+    """The coefficients without zero leading ones."""
+    while coefficients and coefficients[-1] == 0:
+        coefficients.pop()
+    return coefficients

@@ -22,23 +22,32 @@ from holocon.symbolic.linear import (
     ADJUGATE_MAX_SIZE,
     adjugate_solve,
     augmented_matrix,
+    has_dummies,
     in_one_field,
     over_integers,
     solve_fraction_free,
-    solve_linear,
+    solve_linear_fractions,
 )
 from holocon.symbolic.simplify import quick_cancel, reduce_fraction, shortest, tidy, tidy_fraction
 
 
 def _solve_augmented(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
     """Accelerations then scaled multipliers Lambda_k, as exact rational functions (the full system at once)."""
+    return _augmented_fractions(mass, forcing, jacobian, bias)[0]
+
+
+def _augmented_fractions(
+    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix,
+) -> tuple[list[sympy.Expr], list[FracElement] | None]:
+    """_solve_augmented's results, and the fractions they are the expressions of where the solve has them."""
     m = jacobian.rows
     if m:
         matrix = augmented_matrix(mass, jacobian)
         rhs = sympy.Matrix.vstack(forcing, -bias)
     else:
         matrix, rhs = mass, forcing
-    return solve_linear(matrix, rhs)
+    (values,), fractions = solve_linear_fractions(matrix, rhs)
+    return values, fractions[0] if fractions is not None else None
 
 
 @dataclass(frozen=True)
@@ -123,6 +132,22 @@ def _reduced_in_order(reduced: ReducedSolve) -> Iterator[tuple[int, sympy.Expr]]
         yield index, reduced.to_matrix(DomainMatrix([[value]], (1, 1), field))[0, 0]  # Dummies back
 
 
+def _reduced_fractions_in_order(reduced: ReducedSolve) -> Iterator[tuple[int, sympy.Expr, FracElement | None]]:
+    """_reduced_in_order's results with the fractions they are the expressions of, where no Dummy stands in them."""
+    field = reduced.mass.domain
+    own = over_integers(field) and not has_dummies(field.field.symbols)
+    values = (
+        _reduced_over_one_denominator(reduced) if over_integers(field) and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE
+        else None
+    )
+    if values is None or not own:
+        for index, value in _reduced_in_order(reduced):
+            yield index, value, None
+        return
+    for index, value in values:
+        yield index, reduced.to_matrix(DomainMatrix([[value]], (1, 1), field))[0, 0], value
+
+
 def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:
     """The reduced route by the field's own elimination, which cancels after every operation."""
     try:
@@ -157,7 +182,7 @@ def _reduced_over_one_denominator(reduced: ReducedSolve) -> Iterator[tuple[int, 
     n = len(reduced.independent) + len(reduced.dependent)
     accelerations: list = [None] * n
     for i, value in zip(reduced.independent, independent):
-        accelerations[i] = field.new(*value)
+        accelerations[i] = rational.lowest_terms(field, *value)
         yield i, accelerations[i]
 
     def pair(fraction: FracElement) -> tuple[PolyElement, PolyElement]:
@@ -166,7 +191,7 @@ def _reduced_over_one_denominator(reduced: ReducedSolve) -> Iterator[tuple[int, 
     map_rows, offsets = reduced.dependent_map.to_list(), reduced.dependent_offset.to_list()
     for i, row, (offset,) in zip(reduced.dependent, map_rows, offsets):
         terms = [*((pair(a), value) for a, value in zip(row, independent)), (pair(offset),)]
-        accelerations[i] = field.new(*rational.sum_of_products(terms, ring))
+        accelerations[i] = rational.lowest_terms(field, *rational.sum_of_products(terms, ring))
         yield i, accelerations[i]
     # J^T Lambda = M qdd - (b + Q): the m rows of the dependent coordinates determine Lambda
     mass, forcing = reduced.mass.to_list(), reduced.forcing.to_list()
@@ -179,7 +204,7 @@ def _reduced_over_one_denominator(reduced: ReducedSolve) -> Iterator[tuple[int, 
     except (DMNonInvertibleMatrixError, ZeroDivisionError):
         raise DerivationError("the constraint block of the dependent coordinates is singular") from None
     for k, row in enumerate(inverse):
-        yield n + k, field.new(*rational.sum_of_products([(pair(c), value) for c, value in zip(row, residual)], ring))
+        yield n + k, rational.lowest_terms(field, *rational.sum_of_products([(pair(c), value) for c, value in zip(row, residual)], ring))
 
 
 def _solve_schur(mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix) -> list[sympy.Expr]:
@@ -267,7 +292,7 @@ def solve_schur_on_manifold(
     ]
     if field.domain.is_ZZ and m <= ADJUGATE_MAX_SIZE:
         (pairs,) = adjugate_solve(schur, [rhs], field.ring)
-        solved = [field.new(*pair) for pair in pairs]
+        solved = [rational.lowest_terms(field, *pair) for pair in pairs]
     else:
         domain = field.to_domain()
         try:
@@ -378,9 +403,22 @@ def solved_in_order(
 ) -> Iterator[tuple[int, sympy.Expr]]:
     """solve_exactly's results as (index, value) pairs, lazily where the route finds them one by one (the reduced
     route); `reduced`: that route's reduced_solve where the caller has it already."""
+    for index, value, _ in solved_fractions_in_order(mass, forcing, jacobian, bias, dependent, reduced):
+        yield index, value
+
+
+def solved_fractions_in_order(
+    mass: sympy.Matrix, forcing: sympy.Matrix, jacobian: sympy.Matrix, bias: sympy.Matrix,
+    dependent: Sequence[int] | None, reduced: ReducedSolve | None = None,
+) -> Iterator[tuple[int, sympy.Expr, FracElement | None]]:
+    """solved_in_order's results with the fraction of a field over ZZ each value is the expression of (as_expr), where
+    the route has it (None where not): a caller that converts the values into fractions again can start from these."""
     if jacobian.rows and dependent is not None:
-        yield from _reduced_in_order(reduced or reduced_solve(mass, forcing, jacobian, bias, dependent))
+        yield from _reduced_fractions_in_order(reduced or reduced_solve(mass, forcing, jacobian, bias, dependent))
     elif jacobian.rows >= 2 and mass.is_diagonal():
-        yield from enumerate(_solve_schur(mass, forcing, jacobian, bias))
+        for index, value in enumerate(_solve_schur(mass, forcing, jacobian, bias)):
+            yield index, value, None
     else:
-        yield from enumerate(_solve_augmented(mass, forcing, jacobian, bias))
+        values, fractions = _augmented_fractions(mass, forcing, jacobian, bias)
+        for index, value in enumerate(values):
+            yield index, value, fractions[index] if fractions is not None else None

@@ -151,6 +151,16 @@ def cancel_fraction(expr: sympy.Expr) -> tuple[sympy.Expr, FracElement | None]:
     return (fraction.as_expr(), fraction) if fraction is not None else (sympy.cancel(expr), None)
 
 
+def known_fraction(expr: sympy.Expr, fraction: FracElement | None) -> FracElement | None:
+    """cancel_fraction(expr)'s fraction, from a fraction that expr is the expression of (as_expr), where that is shown;
+    None where cancel_fraction would not give one or it is not shown (tidy then converts expr itself)."""
+    if fraction is None or expanded_size(expr, CANCEL_MAX_TERMS + 1) > CANCEL_MAX_TERMS or not has_denominator(expr):
+        return None
+    if expr.has(sympy.I):
+        return None
+    return rational.own_fraction(expr, fraction)
+
+
 def _as_fraction(expr: sympy.Expr) -> FracElement | None:
     """expr in sympy's sparse field of rational functions (functions of the state are generators), or None."""
     if expr.has(sympy.I):
@@ -344,7 +354,7 @@ def _pythagorean_fraction(fraction: FracElement, squares: Sequence[type]) -> Fra
         parts = [_rewrite_squares(part, index, identity) for part in parts]
     if parts[0] == fraction.numer and parts[1] == fraction.denom:
         return None
-    return fraction.field(parts[0]) / fraction.field(parts[1])
+    return rational.lowest_terms(fraction.field, parts[0], parts[1])
 
 
 def _rewrite_squares(poly: PolyElement, index: int, identity: PolyElement) -> PolyElement:
@@ -494,7 +504,7 @@ def reduce_fraction(fraction: FracElement, divisors: Sequence[PolyElement]) -> F
         return fraction
     if numerator == fraction.numer and denominator == fraction.denom:
         return fraction
-    return fraction.field.new(numerator, denominator)
+    return rational.lowest_terms(fraction.field, numerator, denominator)
 
 
 def has_denominator(expr: sympy.Expr) -> bool:
