@@ -18,6 +18,7 @@ from holocon.symbolic.kinematics import Kinematics
 from holocon.symbolic.linear import solve_linear
 from holocon.symbolic.rank import RANK_SEED, GenericValues, float_determinant, generic_point, values_at
 from holocon.symbolic.simplify import reduce_modulo, tidy
+from holocon.symbolic.trig_reduction import TrigonometricReduction, trigonometric_reduction
 
 MAX_DEPENDENT_CHOICES = 200  # coordinate subsets tried when choosing the dependent coordinates
 DETERMINANT_TOLERANCE = 1e-9  # relative difference of a block's determinant at two points that shows it varies
@@ -32,6 +33,8 @@ class Manifold:
     dependent_coordinates: dict[sympy.Symbol, sympy.Expr]
     polynomial_constraints: tuple[sympy.Expr, ...]  # f_k, with their velocity forms J qd (x*dot(x) + y*dot(y))
     state: tuple[sympy.Symbol, ...] = ()  # the generators of that reduction: coordinates, then velocities
+    # the time-dependent constraints with sines and cosines of time (and the time-free ones with them), where any
+    trigonometric: TrigonometricReduction | None = None
 
     def apply(self, expr: sympy.Expr, coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
         """Substitute eliminated velocities and coordinates, reduce modulo the constraints, tidy."""
@@ -50,9 +53,11 @@ class Manifold:
         return self.reduce(tidy(expr), coordinates)
 
     def reduce(self, expr: sympy.Expr, coordinates: Sequence[sympy.Symbol]) -> sympy.Expr:
-        """Reduce modulo the polynomial constraints, where there are any."""
+        """Reduce modulo the polynomial constraints, then modulo the time-dependent ones with them, where there are any."""
         if self.polynomial_constraints:
             expr = reduce_modulo(expr, self.polynomial_constraints, self.state or tuple(coordinates))
+        if self.trigonometric is not None:  # after the reduction above, and kept only where shorter than its result
+            expr = self.trigonometric.reduce(expr)
         return expr
 
 
@@ -74,7 +79,27 @@ def choose_manifold(system: System, kin: Kinematics, jacobian: sympy.Matrix) -> 
     # Their time derivatives vanish on the manifold too (x*dot(x) + y*dot(y) = 0 for the pendulum); where
     # dependent velocities were eliminated, reducing by these would bring them back.
     velocity_forms = () if velocities else tuple(sympy.expand(kin.d_dt(f)) for f in polynomial)
-    return Manifold(independent, velocities, coordinates, polynomial + velocity_forms, tuple(kin.q) + tuple(kin.qd))
+    trigonometric = trigonometric_reduction(remaining, kin, velocity_forms=not velocities)
+    if trigonometric is not None and _rotating_frame(system):
+        trigonometric = None
+    return Manifold(independent, velocities, coordinates, polynomial + velocity_forms, tuple(kin.q) + tuple(kin.qd), trigonometric)
+
+
+def _rotating_frame(system: System) -> bool:
+    """Whether a file's definition is linear in the coordinates with coefficients that vary in time (u = x cos(w t) + ...).
+
+    Results are printed through such definitions, and a remainder in the coordinates loses the rotation's structure
+    that the rewriting finds (the rotating ellipse's printed results grew, benchmarks/README.md, session 13 H3); a
+    frame that only moves (u = x - a cos(w t), the circling pivot) keeps it, and its printed results get shorter.
+    """
+    coordinates = system.coordinates
+    for _, expression in system.definitions:
+        present = [q for q in coordinates if expression.has(q)]
+        if present and expression.is_polynomial(*present):
+            poly = sympy.Poly(expression, *present)
+            if poly.total_degree() == 1 and any(c.has(system.time) for m, c in poly.terms() if any(m)):
+                return True
+    return False
 
 
 def _given_dependent(system: System, kin: Kinematics, values: GenericValues, m: int) -> tuple[int, ...]:
