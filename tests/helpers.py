@@ -145,3 +145,33 @@ def file_state_batch(prepared: Any, mus: Sequence[float], overrides: Mapping[int
         states.append(consistent_initial_state(model, p, initial_values(system, values, {}), []))
     return BatchInput(np.array(mus, dtype=float), np.array(ps).T.copy(), np.array([s.q for s in states]).T.copy(),
                       np.array([s.qd for s in states]).T.copy())
+
+
+def derive_linear_system(path: str | Path) -> tuple[Any, Any]:
+    """derive's linear system of a file as derive builds it (Lagrangian in its reduced form), and its Kinematics."""
+    import sympy
+
+    from holocon.io.load import load_system
+    from holocon.symbolic import derive as derive_module
+    from holocon.symbolic.kinematics import Kinematics, velocity_derivatives
+    from holocon.symbolic.manifold import choose_manifold, dependent_columns
+
+    system = derive_module._with_reduced_lagrangian(load_system(str(path)))
+    kin = Kinematics.of(system)
+    momenta0 = velocity_derivatives(system.lagrangian0, kin.qd)
+    mass, jacobian = derive_module._mass_and_jacobian(system, momenta0)
+    manifold = choose_manifold(system, kin, jacobian)
+    bias = derive_module._constraint_bias(system, kin, jacobian)
+    _, forcing, _ = derive_module._equations_over_growth(system, kin, momenta0, mass)
+    expanded = tuple(sympy.expand(entry) for entry in bias)
+    return derive_module._Linear(mass, forcing, jacobian, bias, expanded, manifold, dependent_columns(manifold, kin)), kin
+
+
+def batch_columns(batch: Any, runs: Any) -> Any:
+    """The runs `runs` of a sweep engine's BatchInput, as a BatchInput of their own (contiguous arrays)."""
+    import numpy as np
+
+    from holocon.numeric.ensemble import BatchInput
+
+    return BatchInput(batch.mu[runs], np.ascontiguousarray(batch.p[:, runs]), np.ascontiguousarray(batch.q0[:, runs]),
+                      np.ascontiguousarray(batch.qd0[:, runs]))

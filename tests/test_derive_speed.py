@@ -6,28 +6,16 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import sympy
+from helpers import derive_linear_system
 
 from holocon.io.load import load_system
 from holocon.symbolic import derive as derive_module
 from holocon.symbolic.derive import EXPLICIT_MAX_RATIO, derive, implicit_reason, linear_operations
 from holocon.symbolic.kinematics import Kinematics, velocity_derivatives
-from holocon.symbolic.manifold import _determinant_free_of, _determinant_varies, choose_manifold, dependent_columns
+from holocon.symbolic.manifold import _determinant_free_of, _determinant_varies, choose_manifold
 from holocon.symbolic.routes import explicit_estimate, reduced_solve, solve_exactly, solved_in_order
 
 x, y, q = sympy.symbols("x y q", real=True)
-
-
-def _linear_system(name: str) -> tuple[derive_module._Linear, Kinematics]:
-    """derive's linear system of a shipped file, as derive builds it (Lagrangian in its reduced form)."""
-    system = derive_module._with_reduced_lagrangian(load_system(f"systems/{name}.yaml"))
-    kin = Kinematics.of(system)
-    momenta0 = velocity_derivatives(system.lagrangian0, kin.qd)
-    mass, jacobian = derive_module._mass_and_jacobian(system, momenta0)
-    manifold = choose_manifold(system, kin, jacobian)
-    bias = derive_module._constraint_bias(system, kin, jacobian)
-    _, forcing, _ = derive_module._equations_over_growth(system, kin, momenta0, mass)
-    expanded = tuple(sympy.expand(entry) for entry in bias)
-    return derive_module._Linear(mass, forcing, jacobian, bias, expanded, manifold, dependent_columns(manifold, kin)), kin
 
 
 def test_determinant_test_rules_out_only_blocks_that_depend_on_the_coordinates() -> None:
@@ -42,7 +30,7 @@ def test_determinant_test_rules_out_only_blocks_that_depend_on_the_coordinates()
 
 
 def test_reduced_results_come_one_by_one_and_agree_with_the_whole_system() -> None:
-    linear, _ = _linear_system("four-bar")
+    linear, _ = derive_linear_system("systems/four-bar.yaml")
     assert linear.dependent is not None
     args = (linear.mass, linear.forcing, linear.jacobian, linear.bias, linear.dependent)
     found = list(solved_in_order(*args))
@@ -62,7 +50,7 @@ def test_reduced_results_come_one_by_one_and_agree_with_the_whole_system() -> No
 
 def test_a_shared_reduced_solve_gives_the_same_estimate() -> None:
     for name in ("double-atwood", "four-bar", "slider-crank"):
-        linear, _ = _linear_system(name)
+        linear, _ = derive_linear_system(f"systems/{name}.yaml")
         bias = sympy.Matrix(linear.constraint_bias)
         reduced = reduced_solve(linear.mass, linear.forcing, linear.jacobian, bias, linear.dependent)
         alone = explicit_estimate(linear.mass, linear.forcing, linear.jacobian, linear.constraint_bias, linear.dependent)
@@ -71,7 +59,7 @@ def test_a_shared_reduced_solve_gives_the_same_estimate() -> None:
 
 
 def test_the_size_bound_stops_the_solve_before_its_later_results() -> None:
-    linear, _ = _linear_system("four-bar")
+    linear, _ = derive_linear_system("systems/four-bar.yaml")
     taken: list[int] = []
 
     def counted() -> Iterator[tuple[int, sympy.Expr]]:

@@ -14,14 +14,11 @@ import random
 
 import pytest
 import sympy
+from helpers import derive_linear_system
 from sympy.polys.fields import FracField
 from sympy.polys.orderings import lex
 
-from holocon.io.load import load_system
-from holocon.symbolic import derive as derive_module
 from holocon.symbolic import rational
-from holocon.symbolic.kinematics import Kinematics, velocity_derivatives
-from holocon.symbolic.manifold import choose_manifold, dependent_columns
 from holocon.symbolic.routes import solved_fractions_in_order, solved_in_order
 from holocon.symbolic.simplify import _as_fraction, known_fraction, tidy
 
@@ -31,25 +28,12 @@ SYSTEMS = ("systems/rotating-ellipse.yaml", "systems/double-atwood.yaml", "syste
            "benchmarks/systems/flywheel-field.yaml", "systems/spinning-hoop.yaml")
 
 
-def _linear_system(path: str) -> derive_module._Linear:
-    """derive's linear system of a file, as derive builds it (Lagrangian in its reduced form)."""
-    system = derive_module._with_reduced_lagrangian(load_system(path))
-    kin = Kinematics.of(system)
-    momenta0 = velocity_derivatives(system.lagrangian0, kin.qd)
-    mass, jacobian = derive_module._mass_and_jacobian(system, momenta0)
-    manifold = choose_manifold(system, kin, jacobian)
-    bias = derive_module._constraint_bias(system, kin, jacobian)
-    _, forcing, _ = derive_module._equations_over_growth(system, kin, momenta0, mass)
-    expanded = tuple(sympy.expand(entry) for entry in bias)
-    return derive_module._Linear(mass, forcing, jacobian, bias, expanded, manifold, dependent_columns(manifold, kin))
-
-
 @pytest.fixture(scope="module")
 def solved() -> dict[str, list[tuple[int, sympy.Expr, object]]]:
     """Each system's solve results with their fractions (solved_fractions_in_order), computed once for the module."""
     found = {}
     for path in SYSTEMS:
-        linear = _linear_system(path)
+        linear = derive_linear_system(path)[0]
         found[path] = list(solved_fractions_in_order(linear.mass, linear.forcing, linear.jacobian, linear.bias, linear.dependent))
     return found
 
@@ -57,7 +41,7 @@ def solved() -> dict[str, list[tuple[int, sympy.Expr, object]]]:
 def test_the_fractions_come_with_the_values_of_the_solve_they_are_the_expressions_of(solved) -> None:
     with_fractions = 0
     for path, results in solved.items():
-        linear = _linear_system(path)
+        linear = derive_linear_system(path)[0]
         plain = list(solved_in_order(linear.mass, linear.forcing, linear.jacobian, linear.bias, linear.dependent))
         assert plain == [(index, value) for index, value, _ in results]
         for _, value, fraction in results:

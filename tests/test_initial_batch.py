@@ -55,6 +55,23 @@ def _same(single, batched) -> bool:
     return (single.q.tobytes(), single.qd.tobytes(), single.warnings) == (batched.q.tobytes(), batched.qd.tobytes(), batched.warnings)
 
 
+def _against_singles(system, model, runs) -> tuple[list, list, list, list]:
+    """Runs (parameter values, given values), each alone and all in one batch: asserts the same bits.
+
+    Returns the batch's parameter rows, values and overrides, and the single runs' states or errors.
+    """
+    ps, values, overrides = [], [], []
+    for parameters, given in runs:
+        numbers = parameter_values(system, parameters)
+        ps.append(np.array([numbers[parameter.name] for parameter in system.parameters]))
+        values.append(initial_values(system, numbers, given))
+        overrides.append(list(given))
+    singles = [_one(model, p, v, o) for p, v, o in zip(ps, values, overrides)]
+    batched = consistent_initial_states(model, ps, values, overrides)
+    assert [_same(a, b) for a, b in zip(singles, batched)] == [True] * len(singles)
+    return ps, values, overrides, singles
+
+
 # runs that succeed with a root choice, runs that fail (a diagnosis), tangencies (x = +-l: the single-run path),
 # a second parameter row, velocities given, and a model whose Jacobian has `**` (evaluated one state at a time)
 CASES = {
@@ -71,17 +88,8 @@ CASES = {
 def test_batched_states_are_the_single_run_states_to_the_bit(name: str) -> None:
     system, model = _model(name.removesuffix("-moving"))
     grid, parameter_sets = CASES[name]
-    names = list(grid)
-    ps, values, overrides = [], [], []
-    for parameters in parameter_sets:
-        numbers = parameter_values(system, parameters)
-        for point in itertools.product(*grid.values()):
-            ps.append(np.array([numbers[parameter.name] for parameter in system.parameters]))
-            values.append(initial_values(system, numbers, dict(zip(names, point))))
-            overrides.append(names)
-    singles = [_one(model, p, v, o) for p, v, o in zip(ps, values, overrides)]
-    batched = consistent_initial_states(model, ps, values, overrides)
-    assert [_same(a, b) for a, b in zip(singles, batched)] == [True] * len(singles)
+    runs = [(parameters, dict(zip(grid, point))) for parameters in parameter_sets for point in itertools.product(*grid.values())]
+    singles = _against_singles(system, model, runs)[3]
     if name in ("double-pendulum", "pendulum"):  # the grid covers both outcomes
         assert any(isinstance(state, HoloconError) for state in singles)
         assert any(not isinstance(state, HoloconError) and state.warnings for state in singles)
@@ -108,15 +116,9 @@ def test_batched_positions_name_the_coordinates_held_at_zero_and_ties_as_the_sin
     # potential that does not tell the roots apart, a tie
     system = holocon.load_system_text(SPHERE)
     model = build_numeric_model(system)
-    ps, values, overrides = [], [], []
-    for l, x, velocity in itertools.product((1.0, 2.0), (-0.8, 0.0, 0.35, 0.999), ({}, {"dot(x)": -1.5}, {"dot(x)": -1.5, "dot(y)": 0.25})):
-        numbers = parameter_values(system, {"l": l})
-        ps.append(np.array([numbers[parameter.name] for parameter in system.parameters]))
-        values.append(initial_values(system, numbers, {"x": x, **velocity}))
-        overrides.append(["x", *velocity])
-    singles = [_one(model, p, v, o) for p, v, o in zip(ps, values, overrides)]
-    batched = consistent_initial_states(model, ps, values, overrides)
-    assert [_same(a, b) for a, b in zip(singles, batched)] == [True] * len(singles)
+    velocities = ({}, {"dot(x)": -1.5}, {"dot(x)": -1.5, "dot(y)": 0.25})
+    runs = [({"l": l}, {"x": x, **velocity}) for l, x, velocity in itertools.product((1.0, 2.0), (-0.8, 0.0, 0.35, 0.999), velocities)]
+    ps, values, overrides, singles = _against_singles(system, model, runs)
     solved = [state for state in singles if not isinstance(state, HoloconError)]
     assert all("with z = 0 (not given)" in state.warnings[0] and "a tie" not in state.warnings[0] for state in solved)
     # dot(x) and dot(y) both given fix dot(y) too (dot(z) has no slope at z = 0): refused, projected or consistent
@@ -179,16 +181,8 @@ def test_batched_states_with_powers_roots_tangencies_and_failures_are_the_single
     assert evaluator.functions["constraints"] is not model.constraints  # rewritten, not one state at a time
     # two roots y = +-sqrt(1 - x**3) where x < 1, a tangency at x = 1 (y = 0: the single-run code's), no root beyond
     xs = [-0.9, 0.2, 0.77, 0.999, 1.0, 1.3]
-    ps, values, overrides = [], [], []
-    for c in (0.7, 1.9):
-        numbers = parameter_values(system, {"c": c})
-        for x, velocity in itertools.product(xs, ({}, {"dot(x)": 0.3})):
-            ps.append(np.array([numbers[parameter.name] for parameter in system.parameters]))
-            values.append(initial_values(system, numbers, {"x": x, **velocity}))
-            overrides.append(["x", *velocity])
-    singles = [_one(model, p, v, o) for p, v, o in zip(ps, values, overrides)]
-    batched = consistent_initial_states(model, ps, values, overrides)
-    assert [_same(a, b) for a, b in zip(singles, batched)] == [True] * len(singles)
+    runs = [({"c": c}, {"x": x, **velocity}) for c in (0.7, 1.9) for x, velocity in itertools.product(xs, ({}, {"dot(x)": 0.3}))]
+    singles = _against_singles(system, model, runs)[3]
     assert any(isinstance(state, HoloconError) for state in singles)
     assert any(not isinstance(state, HoloconError) and "several initial positions" in " ".join(state.warnings) for state in singles)
     assert sum(not isinstance(state, HoloconError) for state in singles) >= len(singles) // 2

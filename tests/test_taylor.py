@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("heyoka", reason="the taylor engine needs heyoka (pip install '.[fast]'); .ci/run installs it")
 
 from conftest import SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
-from helpers import file_state_batch
+from helpers import batch_columns, file_state_batch
 
 import holocon
 from holocon.analysis.sweep import Engine, Outputs, Settings, execute, make_plan, prepare
@@ -35,11 +35,6 @@ MUS = [0.0, 0.05, 0.1, 0.2, 0.35, 0.5]
 def pendulum():
     """The pendulum prepared for the taylor engine (heyoka's JIT for it: a fraction of a second)."""
     return prepare(load_system(SYSTEMS_DIR / "pendulum.yaml"), use_cache=False, numeric="taylor")
-
-
-def _part(batch: BatchInput, runs) -> BatchInput:
-    return BatchInput(batch.mu[runs], np.ascontiguousarray(batch.p[:, runs]), np.ascontiguousarray(batch.q0[:, runs]),
-                      np.ascontiguousarray(batch.qd0[:, runs]))
 
 
 def test_the_elimination_solves_the_augmented_system():
@@ -88,7 +83,7 @@ def test_output_is_byte_identical_whatever_the_batch(pendulum):
     batch = file_state_batch(pendulum, MUS + [0.7, 0.9, 1.2])
     whole = integrate_batch_taylor(pendulum.compiled, batch, TIMES, constraints=pendulum.constraints)
     for runs in ([4], [8, 1, 0], list(range(9))[::-1]):
-        part = integrate_batch_taylor(pendulum.compiled, _part(batch, runs), TIMES, constraints=pendulum.constraints)
+        part = integrate_batch_taylor(pendulum.compiled, batch_columns(batch, runs), TIMES, constraints=pendulum.constraints)
         for name in ("q", "qd", "multipliers"):
             assert getattr(part, name).tobytes() == getattr(whole, name)[:, :, runs].tobytes(), name
         for name in ("position_residual", "velocity_residual", "steps", "projections"):
@@ -179,7 +174,7 @@ def test_a_failing_run_is_reported_alone(pendulum):
     assert result.messages[0] == result.messages[2] == ""
     assert result.messages[1].startswith("the integration failed at t = 0: ") and "singular" in result.messages[1]
     assert result.reached.tolist() == [len(TIMES), 0, len(TIMES)] and np.isnan(result.q[:, :, 1]).all()
-    alone = integrate_batch_taylor(pendulum.compiled, _part(batch, [2]), TIMES, constraints=pendulum.constraints)
+    alone = integrate_batch_taylor(pendulum.compiled, batch_columns(batch, [2]), TIMES, constraints=pendulum.constraints)
     assert alone.q.tobytes() == result.q[:, :, [2]].tobytes()
     # a start state that is not finite: the DOP853 engine's message, the others unaffected
     broken = BatchInput(batch.mu, batch.p, batch.q0.copy(), batch.qd0)

@@ -8,11 +8,10 @@ import pytest
 pytest.importorskip("heyoka", reason="the taylor engine needs heyoka (pip install '.[fast]'); .ci/run installs it")
 
 from conftest import SYSTEMS_DIR
-from helpers import file_state_batch
+from helpers import batch_columns, file_state_batch
 
 from holocon.analysis.sweep import prepare
 from holocon.io.load import load_system
-from holocon.numeric.ensemble import BatchInput
 from holocon.numeric.taylor import (
     _copy_where,
     _integrate,
@@ -28,11 +27,6 @@ MUS = [0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.7]
 @pytest.fixture(scope="module")
 def pendulum():
     return prepare(load_system(SYSTEMS_DIR / "pendulum.yaml"), use_cache=False, numeric="taylor")
-
-
-def _part(batch: BatchInput, runs) -> BatchInput:
-    return BatchInput(batch.mu[runs], np.ascontiguousarray(batch.p[:, runs]), np.ascontiguousarray(batch.q0[:, runs]),
-                      np.ascontiguousarray(batch.qd0[:, runs]))
 
 
 @pytest.mark.parametrize("name", ["circling-pivot", "double-pendulum"])
@@ -84,7 +78,7 @@ def test_restarts_keep_the_output_independent_of_the_batch(pendulum):
     whole = integrate_batch_taylor(pendulum.compiled, batch, times, rtol=1e-6, constraints=pendulum.constraints)
     assert (whole.projections > 0).all()
     for runs in ([3], [6, 0, 2], [1, 4, 5]):
-        part = integrate_batch_taylor(pendulum.compiled, _part(batch, runs), times, rtol=1e-6, constraints=pendulum.constraints)
+        part = integrate_batch_taylor(pendulum.compiled, batch_columns(batch, runs), times, rtol=1e-6, constraints=pendulum.constraints)
         for name in ("q", "qd", "multipliers"):
             assert getattr(part, name).tobytes() == getattr(whole, name)[:, :, runs].tobytes(), name
         for name in ("position_residual", "velocity_residual", "steps", "projections"):
