@@ -776,6 +776,15 @@ def _in_constraints(model: NumericModel, t: float, q: np.ndarray, i: int, p: np.
         return not np.array_equal(model.constraint_values(t, q, p), model.constraint_values(t, moved, p))
 
 
+def _several_positions(zeroed: Sequence[str], chosen: str, others: Sequence[str], tie: bool, solved: Sequence[str]) -> str:
+    """The warning of a position chosen among several roots: the one taken, over which and why, and how to choose."""
+    listed = "; ".join(others)
+    why = f"over {listed} (a tie: equal potential energy)" if tie else f"(lowest potential energy) over {listed}"
+    held = f" with {', '.join(f'{name} = 0' for name in zeroed)} (not given)" if zeroed else ""
+    return (f"the constraints allow several initial positions{held}; took {chosen} {why};"
+            f" give {', '.join(solved)} in the initial values to choose")
+
+
 def _positions(
     model: NumericModel, p: np.ndarray, overrides: Sequence[str], t: float, q: np.ndarray, given: Sequence[int],
     subset: list[int] | None, roots: list[np.ndarray], tidied: tuple[list[np.ndarray], list[float]] | None,
@@ -797,16 +806,11 @@ def _positions(
         chosen = min(candidates, key=lambda root: float(np.abs(root[subset] - q[subset]).sum()))
         if len(roots) > 1:
             state = lambda root: ", ".join(f"{names[i]} = {root[i]:.6g}" for i in subset)
-            others = "; ".join(state(root) for root in roots if root is not chosen)
-            why = f"over {others} (a tie: equal potential energy)" if len(candidates) > 1 else f"(lowest potential energy) over {others}"
             # the coordinates set to 0 decide which positions there are: a user who meant one of them to be solved
             # (a pendulum's height left out) sees why the choice looks odd
             zeroed = [names[i] for i in range(model.n) if i not in given and i not in subset and _in_constraints(model, t, chosen, i, p)]
-            held = f" with {', '.join(f'{name} = 0' for name in zeroed)} (not given)" if zeroed else ""
-            warnings.append(
-                f"the constraints allow several initial positions{held}; took {state(chosen)} {why};"
-                f" give {', '.join(names[i] for i in subset)} in the initial values to choose"
-            )
+            warnings.append(_several_positions(zeroed, state(chosen), [state(root) for root in roots if root is not chosen],
+                                               len(candidates) > 1, [names[i] for i in subset]))
         q = chosen
     else:
         q, note = _project_given(model, t, q, given, p, names, overrides, subset)
@@ -1068,17 +1072,13 @@ def _batch_positions(
             warnings: list[str] = []
             if count > 1:
                 c_k = int(chosen[k])
-                others = "; ".join(states[k * count + j] for j in range(count) if j != c_k)
-                why = f"over {others} (a tie: equal potential energy)" if ties[k] else f"(lowest potential energy) over {others}"
                 held_names = zeroed.get(k)
                 if held_names is None:
                     held_names = [names[i] for i in range(model.n) if i not in layouts[r][2] and i not in subset
                                   and _in_constraints(model, t, picked[k], i, ps[r])]
-                held = f" with {', '.join(f'{name} = 0' for name in held_names)} (not given)" if held_names else ""
-                warnings.append(
-                    f"the constraints allow several initial positions{held}; took {states[k * count + c_k]} {why};"
-                    f" give {', '.join(names[i] for i in columns)} in the initial values to choose"
-                )
+                warnings.append(_several_positions(held_names, states[k * count + c_k],
+                                                   [states[k * count + j] for j in range(count) if j != c_k],
+                                                   bool(ties[k]), [names[i] for i in columns]))
             placed[r] = (picked[k].copy(), warnings)
     return placed
 

@@ -122,30 +122,21 @@ def _solve_reduced(reduced: ReducedSolve) -> list[sympy.Expr]:
 
 def _reduced_in_order(reduced: ReducedSolve) -> Iterator[tuple[int, sympy.Expr]]:
     """The reduced route's results as they are found: (index among accelerations then Lambda_k, value), lazily."""
-    field = reduced.mass.domain
-    if over_integers(field) and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE:
-        found: Iterable[tuple[int, FracElement]] = _reduced_over_one_denominator(reduced)
-    else:
-        accelerations, multipliers = _solve_reduced_in_field(reduced)
-        found = enumerate([*accelerations, *multipliers])
-    for index, value in found:
-        yield index, reduced.to_matrix(DomainMatrix([[value]], (1, 1), field))[0, 0]  # Dummies back
+    for index, value, _ in _reduced_fractions_in_order(reduced):
+        yield index, value
 
 
 def _reduced_fractions_in_order(reduced: ReducedSolve) -> Iterator[tuple[int, sympy.Expr, FracElement | None]]:
     """_reduced_in_order's results with the fractions they are the expressions of, where no Dummy stands in them."""
     field = reduced.mass.domain
-    own = over_integers(field) and not has_dummies(field.field.symbols)
-    values = (
-        _reduced_over_one_denominator(reduced) if over_integers(field) and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE
-        else None
-    )
-    if values is None or not own:
-        for index, value in _reduced_in_order(reduced):
-            yield index, value, None
-        return
-    for index, value in values:
-        yield index, reduced.to_matrix(DomainMatrix([[value]], (1, 1), field))[0, 0], value
+    if over_integers(field) and reduced.reduced_matrix.shape[0] <= ADJUGATE_MAX_SIZE:
+        found: Iterable[tuple[int, FracElement]] = _reduced_over_one_denominator(reduced)
+        own = not has_dummies(field.field.symbols)
+    else:
+        accelerations, multipliers = _solve_reduced_in_field(reduced)
+        found, own = enumerate([*accelerations, *multipliers]), False
+    for index, value in found:
+        yield index, reduced.to_matrix(DomainMatrix([[value]], (1, 1), field))[0, 0], value if own else None  # Dummies back
 
 
 def _solve_reduced_in_field(reduced: ReducedSolve) -> tuple[list, list]:
