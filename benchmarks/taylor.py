@@ -27,6 +27,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -171,16 +172,20 @@ def jit(links: list[int]) -> None:
         model.function("samples")
         sampled = time.process_time()
         # the first and second runs of 4 (one SIMD batch): any compilation heyoka defers to its first use shows as the difference
-        batch = chain_batch(prep, 4)
-        first = time.process_time()
-        taylor.integrate_batch_taylor(model, batch, TIMES, constraints=prep.constraints)
-        second = time.process_time()
-        taylor.integrate_batch_taylor(model, batch, TIMES, constraints=prep.constraints)
-        third = time.process_time()
+        first_run, again = _twice(taylor, model, prep, chain_batch(prep, 4))
         print(f"{size}-chain (n {prep.model.n}, m {prep.model.m}, {taylor._operations(model.equations)} operations, compact "
               f"{integrator.compact_mode}): derive {derived - started:.2f} s, equations {built - derived:.2f} s, JIT integrator "
-              f"{compiled - built:.2f} s, JIT checks {done - compiled:.2f} s, JIT samples {sampled - done:.2f} s; 4 runs: first {second - first:.2f} s, again "
-              f"{third - second:.2f} s (cpu)")
+              f"{compiled - built:.2f} s, JIT checks {done - compiled:.2f} s, JIT samples {sampled - done:.2f} s; 4 runs: first {first_run:.2f} s, again "
+              f"{again:.2f} s (cpu)")
+
+
+def _twice(taylor: Any, model: Any, prep: Any, batch: Any) -> tuple[float, float]:
+    """CPU seconds of a first and a second integration of the batch (compilation deferred to the first use shows)."""
+    started = time.process_time()
+    taylor.integrate_batch_taylor(model, batch, TIMES, constraints=prep.constraints)
+    between = time.process_time()
+    taylor.integrate_batch_taylor(model, batch, TIMES, constraints=prep.constraints)
+    return between - started, time.process_time() - between
 
 
 def compact(runs: int) -> None:
@@ -198,12 +203,9 @@ def compact(runs: int) -> None:
             model.function("checks")
             model.function("samples")
             compiled = time.process_time()
-            taylor.integrate_batch_taylor(model, batch, TIMES, constraints=prep.constraints)
-            again = time.process_time()
-            taylor.integrate_batch_taylor(model, batch, TIMES, constraints=prep.constraints)
-            done = time.process_time()
+            _, again = _twice(taylor, model, prep, batch)
             print(f"{name} {label} mode ({taylor._operations(model.equations)} operations): JIT {compiled - started:.2f} s, "
-                  f"{1e3 * (done - again) / runs:.3f} ms/run (cpu)")
+                  f"{1e3 * again / runs:.3f} ms/run (cpu)")
 
 
 def against(base: str, repeats: int) -> None:

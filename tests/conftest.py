@@ -14,7 +14,7 @@ from holocon.io.load import load_system
 from holocon.model import Derivation, System
 from holocon.symbolic.derive import derive
 
-__all__ = ["PENDULUM_TEXT", "REPO", "SYSTEMS_DIR", "SYSTEM_FILES", "SYSTEM_IDS", "derived", "loaded"]
+__all__ = ["PENDULUM_LENGTH_TEXT", "PENDULUM_TEXT", "REPO", "SYSTEMS_DIR", "SYSTEM_FILES", "SYSTEM_IDS", "derived", "loaded"]
 
 SYSTEM_FILES = sorted(SYSTEMS_DIR.glob("*.yaml"))
 SYSTEM_IDS = [path.stem for path in SYSTEM_FILES]
@@ -31,6 +31,17 @@ kinetic: m*(dot(x)**2 + dot(y)**2)/2
 potential: m*g*y
 constraints:
   - x**2 + y**2 = 1
+"""
+
+# The same pendulum with its length a parameter l, for the initial-state tests (values off the circle).
+PENDULUM_LENGTH_TEXT = """\
+name: p
+coordinates: [x, y]
+parameters: {m: 1, l: 1, g: 9.81}
+kinetic: m*(dot(x)**2 + dot(y)**2)/2
+potential: m*g*y
+constraints:
+  - x**2 + y**2 = l**2
 """
 
 

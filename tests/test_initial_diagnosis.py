@@ -9,21 +9,12 @@ import math
 from pathlib import Path
 
 import numpy as np
+from conftest import PENDULUM_LENGTH_TEXT
 from helpers import invoke
 
 from holocon.io.load import load_system, load_system_text
 from holocon.numeric.initial import consistent_initial_state
 from holocon.numeric.model import build_numeric_model
-
-PENDULUM = """\
-name: p
-coordinates: [x, y]
-parameters: {m: 1, l: 1, g: 9.81}
-kinetic: m*(dot(x)**2 + dot(y)**2)/2
-potential: m*g*y
-constraints:
-  - x**2 + y**2 = l**2
-"""
 
 
 def test_double_pendulum_names_the_second_rod_and_both_values() -> None:
@@ -47,7 +38,7 @@ def test_a_value_outside_the_constraint_gets_its_bound() -> None:
 
 def test_a_file_value_outside_the_constraint_is_a_file_error(tmp_path: Path) -> None:
     path = tmp_path / "p.yaml"
-    path.write_text(PENDULUM + "initial: {x: -2}\n")
+    path.write_text(PENDULUM_LENGTH_TEXT + "initial: {x: -2}\n")
     result = invoke("solve", str(path), "--samples", "2")
     assert result.exit_code == 1
     assert result.output == (
@@ -103,7 +94,7 @@ def test_a_tangency_gives_exact_zeros() -> None:
 
 def test_a_tie_in_potential_energy_is_said(tmp_path: Path) -> None:
     path = tmp_path / "p.yaml"
-    path.write_text(PENDULUM)
+    path.write_text(PENDULUM_LENGTH_TEXT)
     result = invoke("solve", str(path), "--samples", "2")
     assert result.exit_code == 0
     assert result.output.splitlines()[0] == (

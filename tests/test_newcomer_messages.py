@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import PENDULUM_LENGTH_TEXT
 from helpers import invoke
 
 from holocon.io.load import load_system
@@ -118,28 +119,29 @@ def test_a_count_of_one_takes_a_singular_noun(tmp_path: Path) -> None:
     )
 
 
-def test_a_tab_in_the_indentation_says_use_spaces(tmp_path: Path) -> None:
-    text = "name: s\ncoordinates: [x]\nparameters:\n\tm: 1\nkinetic: m*dot(x)**2/2\n"
-    assert _check(tmp_path, text) == (
-        "f.yaml:4:1: error: invalid YAML: found character '\\t' that cannot start any token\n"
-        "  hint: indent with spaces, not tabs (YAML does not allow tabs in indentation)"
-    )
+LAYOUT_MISTAKES = {
+    "a tab in the indentation says use spaces": (
+        "name: s\ncoordinates: [x]\nparameters:\n\tm: 1\nkinetic: m*dot(x)**2/2\n",
+        ("f.yaml:4:1: error: invalid YAML: found character '\\t' that cannot start any token\n"
+         "  hint: indent with spaces, not tabs (YAML does not allow tabs in indentation)"),
+    ),
+    "a line indented too deep says so": (
+        "name: s\ncoordinates: [x]\nparameters:\n  m: 1\n   l: 1\nkinetic: m*dot(x)**2/2\n",
+        ("f.yaml:5:5: error: invalid YAML: mapping values are not allowed here\n"
+         "  hint: this line is indented deeper than the line above it, whose key already has a value: indent it like that key"),
+    ),
+    "a line indented too little says so": (
+        "name: s\ncoordinates: [x]\nparameters:\n  m: 1\n l: 1\nkinetic: m*dot(x)**2/2\n",
+        ("f.yaml:5:2: error: invalid YAML: expected <block end>, but found '<block mapping start>'\n"
+         "  hint: this line's indentation matches no key above it: indent the keys of one mapping equally"),
+    ),
+}
 
 
-def test_a_line_indented_too_deep_says_so(tmp_path: Path) -> None:
-    text = "name: s\ncoordinates: [x]\nparameters:\n  m: 1\n   l: 1\nkinetic: m*dot(x)**2/2\n"
-    assert _check(tmp_path, text) == (
-        "f.yaml:5:5: error: invalid YAML: mapping values are not allowed here\n"
-        "  hint: this line is indented deeper than the line above it, whose key already has a value: indent it like that key"
-    )
-
-
-def test_a_line_indented_too_little_says_so(tmp_path: Path) -> None:
-    text = "name: s\ncoordinates: [x]\nparameters:\n  m: 1\n l: 1\nkinetic: m*dot(x)**2/2\n"
-    assert _check(tmp_path, text) == (
-        "f.yaml:5:2: error: invalid YAML: expected <block end>, but found '<block mapping start>'\n"
-        "  hint: this line's indentation matches no key above it: indent the keys of one mapping equally"
-    )
+@pytest.mark.parametrize("mistake", sorted(LAYOUT_MISTAKES))
+def test_a_yaml_layout_mistake_gets_a_hint_about_the_layout(tmp_path: Path, mistake: str) -> None:
+    text, expected = LAYOUT_MISTAKES[mistake]
+    assert _check(tmp_path, text) == expected
 
 
 HEAD = "name: s\ncoordinates: [x, y]\nparameters: {m: 1}\npotential: 0\n"
@@ -158,15 +160,6 @@ def test_a_missing_operator_points_at_the_second_operand(tmp_path: Path) -> None
     )
 
 
-PENDULUM = """\
-name: pendulum
-coordinates: [x, y]
-parameters: {m: 1, l: 1, g: 9.81}
-kinetic: m*(dot(x)**2 + dot(y)**2)/2
-potential: m*g*y
-constraints:
-  - x**2 + y**2 = l**2
-"""
 
 
 def _projected(tmp_path: Path, text: str, values: dict[str, float]) -> np.ndarray:
@@ -179,14 +172,14 @@ def _projected(tmp_path: Path, text: str, values: dict[str, float]) -> np.ndarra
 
 def test_a_projection_moves_only_the_coordinate_the_constraint_is_most_sensitive_to(tmp_path: Path) -> None:
     # |y| > |x|: moving y alone takes up the rounding with the smallest move, and x stays as written
-    q = _projected(tmp_path, PENDULUM, {"x": 0.5, "y": -0.866})
+    q = _projected(tmp_path, PENDULUM_LENGTH_TEXT, {"x": 0.5, "y": -0.866})
     assert q[0] == 0.5 and q[1] == pytest.approx(-np.sqrt(0.75), abs=1e-15)
 
 
 def test_a_projection_moves_the_declared_dependent_coordinate(tmp_path: Path) -> None:
     # |x| > |y| would pick x; `independent: [x]` keeps x and moves y
     values = {"x": 0.866, "y": -0.5}
-    unchosen = _projected(tmp_path, PENDULUM, values)
+    unchosen = _projected(tmp_path, PENDULUM_LENGTH_TEXT, values)
     assert unchosen[1] == -0.5 and unchosen[0] != 0.866
-    q = _projected(tmp_path, PENDULUM + "independent: [x]\n", values)
+    q = _projected(tmp_path, PENDULUM_LENGTH_TEXT + "independent: [x]\n", values)
     assert q[0] == 0.866 and q[1] == pytest.approx(-np.sqrt(1 - 0.866**2), abs=1e-15)
