@@ -26,9 +26,14 @@ if TYPE_CHECKING:
 # Given initial values may be off the manifold by rounding (x = 0.5, y = -0.866 for a unit rod):
 # a projection that moves them by at most this fraction of their scale is accepted with a warning.
 PROJECTION_TOLERANCE = 1e-3
+# Given velocities whose residual J qd + df/dt would move none of them by more than this fraction of their
+# scale are consistent to rounding: projected without a warning, or kept as they are where the velocities not
+# given take the rest (_given_velocities_kept).
+VELOCITY_ROUNDING = 1e-12
 # positions a whole number of turns apart agree to rounding of the angle (about 1e-16 of its size per operation)
 SAME_STATE_TOLERANCE = 1e-9
 NEWTON_ITERATIONS = 60
+MAX_SUBSETS = 201  # the subsets of m unknowns tried for an invertible block, in order (preferred ones first)
 # Newton stops about sqrt(eps) from a double root (a tangency): roots this close (times the scale) are one.
 MERGE_DISTANCE = 1e-6
 # At a tangency (the Jacobian block's singular values below SNAP_CONDITION of its largest), solved values
@@ -180,11 +185,11 @@ def _numeric_full_rank(model: NumericModel, columns: Sequence[int], t: float, ba
 def _first_full_rank(
     unknown: Sequence[int], preferred: Sequence[int], m: int, full_rank: Callable[[list[int]], bool]
 ) -> list[int] | None:
-    """The first m of the unknown indices (preferred ones first, at most 201 subsets tried) whose block has rank m."""
+    """The first m of the unknown indices (preferred ones first, at most MAX_SUBSETS tried) whose block has rank m."""
     if len(unknown) < m:
         return None
     for count, subset in enumerate(itertools.combinations(_ordered(unknown, preferred), m)):
-        if count > 200:
+        if count >= MAX_SUBSETS:
             break
         if full_rank(list(subset)):
             return list(subset)
@@ -831,7 +836,8 @@ def _velocities(
     qd: np.ndarray, subset: list[int] | None, preferred: Sequence[int], warnings: list[str],
     measured: tuple[np.ndarray, np.ndarray, bool] | None = None,
 ) -> InitialState:
-    """_finish's velocities at the positions q: dependent ones solved, given ones projected or refused.
+    """_finish's velocities at the positions q: dependent ones solved (_given_velocities_kept where no m of them
+    have an invertible block), given ones kept where those can meet the constraints, else projected or refused.
 
     measured: J and df/dt at q and whether the first velocity subset has full rank, as consistent_initial_states
     evaluates them for many runs together.
@@ -851,6 +857,8 @@ def _velocities(
         qd[chosen_v] = np.linalg.solve(jacobian[:, chosen_v], -(rate + jacobian[:, others] @ qd[others]))
         velocity_residual = lambda trial: float(np.abs(jacobian @ trial + rate).max(initial=0.0))
         qd = _tidy(qd, chosen_v, velocity_residual, max(1.0, float(np.abs(qd).max(initial=0.0))))
+    elif (kept := _given_velocities_kept(jacobian, rate, qd, given_v, unknown_v)) is not None:
+        qd = kept
     else:
         residual = jacobian @ qd + rate
         correction = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
@@ -862,13 +870,45 @@ def _velocities(
                     f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in overrides for i in given_v),
                     _consistent_velocities(model, jacobian, rate, qd, given_v, unknown_v, order))
         qd = qd - correction
-        if moved > 1e-12 * scale:
+        if moved > VELOCITY_ROUNDING * scale:
             warnings.append(
                 f"initial velocities projected onto the velocity constraints (moved by {moved:.2g}): "
                 + ", ".join(f"dot({names[i]}) = {qd[i]:.12g}" for i in given_v)
             )
     note = _inertia_warning(model, p, t, q, qd, jacobian)
     return InitialState(q, qd, tuple([*warnings, note] if note else warnings))
+
+
+def _given_velocities_kept(
+    jacobian: np.ndarray, rate: np.ndarray, qd: np.ndarray, given_v: Sequence[int], unknown_v: Sequence[int],
+) -> np.ndarray | None:
+    """qd with the velocities not given solved, the given ones kept to the bit, where no m of the unknown ones
+    have an invertible block but together they still meet J qd + df/dt = 0; None where they cannot.
+
+    Among the unknown velocities that fit, the smallest in the least-squares sense (the minimum-norm solution
+    over the unknown columns J involves; the others stay 0). They fit where what is left of the residual is
+    one the projection would pass without a word: removing it would move no given velocity by more than
+    VELOCITY_ROUNDING of the scale.
+    """
+    columns = [i for i in unknown_v if jacobian[:, i].any()]
+    if not columns:
+        return None  # nothing to cancel the residual with: the projection decides
+    others = [i for i in range(len(qd)) if i not in columns]
+    trial = qd.copy()
+    try:
+        with np.errstate(all="ignore"):
+            trial[columns] = np.linalg.lstsq(jacobian[:, columns], -(rate + jacobian[:, others] @ qd[others]), rcond=None)[0]
+        if not np.isfinite(trial).all():
+            return None
+        velocity_residual = lambda values: float(np.abs(jacobian @ values + rate).max(initial=0.0))
+        # the rounding the solved branch applies, for the same reason (0.8, not 0.8000000000000002); it takes a
+        # rounding only where the residual drops, so the solution stays the least-squares one to within 10 ulps
+        trial = _tidy(trial, columns, velocity_residual, max(1.0, float(np.abs(trial).max(initial=0.0))))
+        left = np.linalg.lstsq(jacobian, jacobian @ trial + rate, rcond=None)[0]
+    except np.linalg.LinAlgError:
+        return None  # least squares did not converge: the projection decides
+    moved = float(np.abs(left)[list(given_v)].max(initial=0.0))
+    return trial if moved <= VELOCITY_ROUNDING * max(1.0, float(np.abs(qd).max(initial=0.0))) else None
 
 
 def _consistent_velocities(
@@ -889,8 +929,8 @@ def _consistent_velocities(
         solved[columns] = np.linalg.solve(jacobian[:, columns], -(rate + jacobian[:, others] @ qd[others]))
     if not np.isfinite(solved[columns]).all():
         return None
-    # the solved velocities not given are listed too: left out, they would be 0 again (_velocities solves
-    # them only where they alone have an invertible block)
+    # the solved velocities not given are listed too, so that pasted the state is the one shown (left out, they
+    # would be solved again, as the smallest that fit: a consistent state too, but not this one)
     values = ", ".join(f"dot({names[i]}) = {solved[i]:.16g}" for i in sorted(columns))
     return f"use {values}, consistent with the other initial values"
 
@@ -1020,13 +1060,15 @@ def _batch_velocity_inputs(
     by_columns: dict[tuple[int, ...], list[int]] = {}
     unknown_v = _velocity_unknowns(model, values[runs[0]])[1]  # the runs of a group have the same names given
     firsts: dict[tuple[int, ...], tuple[int, ...]] = {}
+    measured: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
     for slot, r in enumerate(runs):
         subset = tuple(found[r][0] or ())
         if subset not in firsts:
             firsts[subset] = tuple(_ordered(unknown_v, [*subset, *preferred])[: model.m])
         if finite[slot] and len(unknown_v) >= model.m:
             by_columns.setdefault(firsts[subset], []).append(slot)
-    measured: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
+        elif finite[slot]:  # no m velocities to solve: _velocities goes to _given_velocities_kept
+            measured[r] = (jacobians[slot].copy(), rates[slot].copy(), False)
     for columns, slots in by_columns.items():
         full = _stacked_full_row_rank(jacobians[slots][:, :, list(columns)])
         for slot, ok in zip(slots, full.tolist()):
@@ -1111,7 +1153,8 @@ def _batch_velocities(
     ps: Sequence[np.ndarray], layouts: Mapping[int, tuple],
 ) -> dict[int, InitialState]:
     """_velocities of the runs whose first velocity subset has full rank (the dependent velocities solved, not
-    projected), all runs' together: the stacked solves, roundings and inertia checks of the single-run code."""
+    projected) or whose given velocities _given_velocities_kept keeps, all runs' together: the stacked solves,
+    roundings and inertia checks of the single-run code."""
     model = evaluate.model
     by_columns: dict[tuple[int, ...], list[int]] = {}
     firsts: dict[tuple[int, ...], tuple[int, ...]] = {}
@@ -1144,14 +1187,89 @@ def _batch_velocities(
             return np.abs((jacobian[rows] @ trials[:, :, None])[:, :, 0] + rate[rows]).max(axis=1, initial=0.0)
 
         tidied = _batch_tidy(residuals, qd, [chosen] * len(runs), np.array(scales))
-        q = np.array([placed[r][0] for r in runs])
-        p = np.array([ps[r] for r in runs], dtype=float).reshape(len(runs), -1)
-        notes = _batch_inertia(evaluate, q, np.array(tidied), p, jacobian)
-        for k, r in enumerate(runs):
-            note = notes[k] if notes is not None else _inertia_warning(model, ps[r], evaluate.t, placed[r][0], tidied[k], measured[r][0])
-            warnings = placed[r][1]
-            states[r] = InitialState(placed[r][0], tidied[k].copy(), tuple([*warnings, note] if note else warnings))
+        states.update(_batch_states(evaluate, runs, tidied, jacobian, placed, measured, ps))
+    rest = [r for r, (_, _, first_full) in measured.items() if not first_full]
+    kept = _batch_kept(evaluate, rest, found, measured, preferred, values, layouts) if rest else []
+    for runs, qd in kept:
+        states.update(_batch_states(evaluate, runs, qd, np.array([measured[r][0] for r in runs]), placed, measured, ps))
     return states
+
+
+def _batch_states(
+    evaluate: _Evaluator, runs: Sequence[int], qd: np.ndarray, jacobian: np.ndarray, placed: Mapping[int, tuple[np.ndarray, list[str]]],
+    measured: Mapping[int, tuple[np.ndarray, np.ndarray, bool]], ps: Sequence[np.ndarray],
+) -> dict[int, InitialState]:
+    """The InitialState of each run (row k of qd and jacobian) at its placed positions, with the inertia warning."""
+    model = evaluate.model
+    q = np.array([placed[r][0] for r in runs])
+    p = np.array([ps[r] for r in runs], dtype=float).reshape(len(runs), -1)
+    notes = _batch_inertia(evaluate, q, np.array(qd), p, jacobian)
+    states: dict[int, InitialState] = {}
+    for k, r in enumerate(runs):
+        note = notes[k] if notes is not None else _inertia_warning(model, ps[r], evaluate.t, placed[r][0], qd[k], measured[r][0])
+        warnings = placed[r][1]
+        states[r] = InitialState(placed[r][0], qd[k].copy(), tuple([*warnings, note] if note else warnings))
+    return states
+
+
+def _batch_kept(
+    evaluate: _Evaluator, runs: Sequence[int], found: Mapping[int, tuple[list[int] | None, list[np.ndarray]]],
+    measured: Mapping[int, tuple[np.ndarray, np.ndarray, bool]], preferred: Sequence[int], values: Sequence[Mapping[str, float]],
+    layouts: Mapping[int, tuple],
+) -> list[tuple[list[int], np.ndarray]]:
+    """_given_velocities_kept of the runs (of one group: the same names given) for which no velocity subset has
+    full rank, all runs' together: the runs it keeps and their velocities, by the columns solved. A run with a
+    full-rank subset after the first, or one it does not keep, is left to the single-run code."""
+    model = evaluate.model
+    m = model.m
+    given_v, unknown_v = _velocity_unknowns(model, values[runs[0]])
+    by_subset: dict[tuple[int, ...], list[int]] = {}
+    for r in runs:
+        by_subset.setdefault(tuple(found[r][0] or ()), []).append(r)
+    open_: list[int] = []
+    for subset, members in by_subset.items():
+        jacobians = np.array([measured[r][0] for r in members])
+        left = np.ones(len(members), dtype=bool)
+        # _first_full_rank's subsets after the first (which measured found short of full rank)
+        for number, columns in enumerate(itertools.combinations(_ordered(unknown_v, [*subset, *preferred]), m)):
+            if number >= MAX_SUBSETS or not left.any():
+                break
+            if number:
+                picked = np.flatnonzero(left)
+                left[picked[_stacked_full_row_rank(jacobians[picked][:, :, list(columns)])]] = False
+        open_ += [r for r, ok in zip(members, left.tolist()) if ok]
+    by_columns: dict[tuple[int, ...], list[int]] = {}
+    for r in open_:
+        involved = tuple(i for i in unknown_v if measured[r][0][:, i].any())
+        if involved:
+            by_columns.setdefault(involved, []).append(r)
+    result: list[tuple[list[int], np.ndarray]] = []
+    for involved, members in by_columns.items():
+        columns = list(involved)
+        others = [i for i in range(model.n) if i not in columns]
+        jacobian = np.array([measured[r][0] for r in members])
+        rate = np.array([measured[r][1] for r in members])
+        start = np.array([layouts[r][1] for r in members], dtype=float)
+        qd = start.copy()
+        right = -(rate + (jacobian[:, :, others] @ qd[:, others, None])[:, :, 0])
+        solution, failed = _stacked_lstsq(np.ascontiguousarray(jacobian[:, :, columns]), right)
+        qd[:, columns] = solution
+        good = np.flatnonzero(~failed & np.isfinite(qd).all(axis=1))
+        if not good.size:
+            continue
+        members, jacobian, rate, start, qd = [members[int(k)] for k in good], jacobian[good], rate[good], start[good], qd[good]
+
+        def residuals(trials: np.ndarray, rows: np.ndarray, jacobian: np.ndarray = jacobian, rate: np.ndarray = rate) -> np.ndarray:
+            """The velocity residual max |J qd + df/dt| of each trial (its run's row of the stack)."""
+            return np.abs((jacobian[rows] @ trials[:, :, None])[:, :, 0] + rate[rows]).max(axis=1, initial=0.0)
+
+        tidied = _batch_tidy(residuals, qd, [columns] * len(members), _over_one(np.abs(qd).max(axis=1, initial=0.0)))
+        correction, failed = _stacked_lstsq(jacobian, (jacobian @ tidied[:, :, None])[:, :, 0] + rate)
+        moved = np.abs(correction[:, list(given_v)]).max(axis=1, initial=0.0)
+        keep = ~failed & (moved <= VELOCITY_ROUNDING * _over_one(np.abs(start).max(axis=1, initial=0.0)))
+        if keep.any():
+            result.append(([r for r, ok in zip(members, keep.tolist()) if ok], tidied[keep]))
+    return result
 
 
 def _batch_inertia(evaluate: _Evaluator, q: np.ndarray, qd: np.ndarray, p: np.ndarray, jacobian: np.ndarray) -> list[str | None] | None:
@@ -1549,10 +1667,10 @@ def _batch_subsets(
     chosen: list[list[int] | None] = [None] * count
     if len(unknown) < m:
         return chosen, doubtful
-    ordered = [i for i in preferred if i in unknown] + [i for i in unknown if i not in preferred]
+    ordered = _ordered(unknown, preferred)
     open_ = np.flatnonzero(~doubtful)
     for number, subset in enumerate(itertools.combinations(ordered, m)):
-        if number > 200 or not open_.size:
+        if number >= MAX_SUBSETS or not open_.size:
             break
         full = np.zeros(len(open_), dtype=bool)
         for matrices in blocks:
