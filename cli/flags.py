@@ -37,6 +37,7 @@ FLAGS: Mapping[str, str] = {
     "atol": "--atol",
     "method": "--method",
     "integrator": "--integrator",
+    "evaluator": "--evaluator",
     "speed": "--speed",
     "animate": "--animate",
     "timeout": "--timeout",

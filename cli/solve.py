@@ -39,7 +39,7 @@ from holocon.cli.options import (
 )
 
 from holocon.budget import stage
-from holocon.defaults import INTEGRATORS, METHODS, PLOT_POINTS
+from holocon.defaults import EVALUATORS, INTEGRATORS, METHODS, PLOT_POINTS
 from holocon.errors import HoloconError, UsageError
 from holocon.escape import terminal
 from holocon.limits import MAX_SAMPLES, LimitError, check_count, check_solution_size, worker_limit
@@ -70,8 +70,8 @@ class SolveOutputs:
     speed: float | None
 
 
-def _solve_settings(t_end: float, samples: int, rtol: float, atol: float, method: str, integrator: str) -> SolveSettings:
-    return SolveSettings(t_end, samples, rtol, atol, method, integrator)
+def _solve_settings(t_end: float, samples: int, rtol: float, atol: float, method: str, integrator: str, evaluator: str) -> SolveSettings:
+    return SolveSettings(t_end, samples, rtol, atol, method, integrator, evaluator=evaluator)
 
 
 solve_settings_options = bundle(
@@ -81,6 +81,9 @@ solve_settings_options = bundle(
     click.option("--integrator", type=click.Choice(INTEGRATORS), default="auto", show_default=True,
                  help="auto: DOP853, switching to LSODA (BDF) where the system turns out stiff (noted in the diagnostics);"
                       " or a scipy method."),
+    click.option("--evaluator", type=click.Choice(EVALUATORS), default="auto", show_default=True,
+                 help="auto: numpy, then heyoka's compiled equations from the step where compiling pays for the rest"
+                      " (needs holocon[fast]; noted in the diagnostics); numpy or heyoka throughout."),
 )
 solve_output_options = bundle(
     "outputs", SolveOutputs,

@@ -62,6 +62,7 @@ def solve(
     integrator: str = "auto",
     plot_points: int = 0,
     use_cache: bool = True,
+    evaluator: str = "auto",
 ) -> Solution:
     """The motion for one mu: a consistent initial state, the closed form where one exists, DOP853 always."""
     # a parameter or initial value may be text with a unit ("80cm", "30deg"): it is read in the system's units
@@ -78,6 +79,7 @@ def solve(
     return integrate(
         target, mu=mu, parameters=parameters, initial=initial, t_end=t_end, samples=samples, method=method,
         rtol=rtol, atol=atol, integrator=integrator, plot_points=plot_points, model=model, use_cache=use_cache,
+        evaluator=evaluator,
     )
 
 

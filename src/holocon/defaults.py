@@ -6,6 +6,9 @@ METHODS = ("auto", "closed-form", "numeric")
 INTEGRATOR = "DOP853"
 # --integrator: auto is DOP853, switching to LSODA where stiffness shows (holocon.numeric.integrate); the others are scipy's.
 INTEGRATORS = ("auto", "DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
+# --evaluator: how a solve evaluates its equations; auto is numpy, then heyoka's compiled function from the step where
+# compiling pays for the rest (holocon.numeric.jit; heyoka is the optional `fast` extra)
+EVALUATORS = ("auto", "numpy", "heyoka")
 # Points per curve of --plot, from the integrator's dense output: more than a plot's width in pixels,
 # so curves are smooth whatever --samples is (which stays the number of table/CSV/JSON rows).
 PLOT_POINTS = 2001

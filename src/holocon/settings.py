@@ -16,6 +16,7 @@ from holocon.defaults import (
     DEFAULT_RTOL,
     DEFAULT_SAMPLES,
     DEFAULT_T_END,
+    EVALUATORS,
     INTEGRATORS,
     METHODS,
 )
@@ -64,16 +65,18 @@ class Integration:
 
 @dataclass(frozen=True)
 class SolveSettings(Integration):
-    """A solve's settings: the integration, the method (closed form or numbers), the integrator and the plot's points."""
+    """A solve's settings: the integration, the method (closed form or numbers), the integrator, the plot's points and the evaluator."""
 
     method: str = "auto"
     integrator: str = "auto"
     plot_points: int = 0  # points per curve from the dense output (0: no plot)
+    evaluator: str = "auto"  # how the equations are evaluated: one of EVALUATORS
 
     def __post_init__(self) -> None:
         super().__post_init__()
         _choice("method", self.method, METHODS)
         _choice("integrator", self.integrator, INTEGRATORS)
+        _choice("evaluator", self.evaluator, EVALUATORS)
         if self.plot_points:
             # a plot draws at least as finely as the samples: up to twice the samples' limit
             check_count("plot_points", self.plot_points, 2 * MAX_SAMPLES, "points", "every point of every curve is kept", minimum=2)

@@ -37,6 +37,7 @@ from holocon.defaults import (
     DEFAULT_RTOL,
     DEFAULT_SAMPLES,
     DEFAULT_T_END,
+    EVALUATORS,
     INTEGRATOR,
     INTEGRATORS,
     METHODS,
@@ -52,6 +53,8 @@ from holocon.numeric.initial import (  # noqa: F401  (re-exported: callers impor
     initial_values,
     parameter_values,
 )
+from holocon.numeric.jit import DECISION_STEPS, CompiledDerivative, Costs, compile_derivative
+from holocon.numeric.jit import costs as jit_costs
 from holocon.numeric.model import (
     NumericModel,
     SystemInfo,
@@ -141,11 +144,11 @@ def _spectral_radius(rhs: Callable[[float, np.ndarray], np.ndarray], t: float, y
 
 def _integrate(
     model: NumericModel, mu: float, p: np.ndarray, state: InitialState, times: np.ndarray, rtol: float, atol: float,
-    integrator: str = "auto", plot_times: np.ndarray | None = None,
+    integrator: str = "auto", plot_times: np.ndarray | None = None, evaluator: str = "auto",
 ) -> _Path:
     """One OdeSolver run over [times[0], times[-1]], projected where the residuals grow (see the module docstring)."""
     plot = np.asarray(plot_times, dtype=float) if plot_times is not None else np.zeros(0)
-    run = _Run(model, mu, p, times, plot, rtol, atol, integrator, float(times[0]), float(times[-1]), tuple(p.tolist()))
+    run = _Run(model, mu, p, times, plot, rtol, atol, integrator, float(times[0]), float(times[-1]), tuple(p.tolist()), evaluator)
     with single_threaded_blas(), np.errstate(all="ignore"):
         return _integrate_steps(run, state)
 
@@ -167,6 +170,7 @@ class _Run:
     # p as Python floats, converted once: the generated functions take them so, and the residuals of every step
     # would otherwise convert the 100-chain's 201 parameters again each time
     floats: tuple[float, ...] = ()
+    evaluator: str = "auto"  # one of EVALUATORS
 
 
 @dataclass(frozen=True)
@@ -188,9 +192,14 @@ class _Drift:
 
 
 class _RightHandSide:
-    """d(q, qd)/dt for the solver; counts its evaluations and keeps the latest (FSAL methods reuse it for residuals)."""
+    """d(q, qd)/dt for the solver; counts its evaluations and keeps the latest (FSAL methods reuse it for residuals).
 
-    __slots__ = ("evaluations", "last_t", "last_values", "last_y", "n", "size", "solve_values", "values", "zeros")
+    It evaluates with numpy (the dynamics output and the model's structured solve) until `compile` gives it a heyoka
+    compiled function (holocon.numeric.jit), and with numpy again after `uncompile`.
+    """
+
+    __slots__ = ("compile_seconds", "compiled", "compiled_from", "derivative", "evaluations", "function", "last_t", "last_values", "last_y", "n",
+                 "outputs", "pars", "returned_at", "size", "solve_values", "time_dependent", "values", "zeros")
 
     def __init__(self, model: NumericModel, values: Callable[[float, np.ndarray], Any]) -> None:
         self.n, self.size = model.n, 2 * model.n
@@ -201,27 +210,63 @@ class _RightHandSide:
         self.last_t: float | None = None
         self.last_y: np.ndarray | None = None
         self.last_values: Any = None
+        self.compiled: CompiledDerivative | None = None
+        self.compiled_from: int | None = None  # the evaluation count when the compiled function took over
+        self.compile_seconds = 0.0
+        self.returned_at: float | None = None  # the time at which the solve returned to numpy, if it did
+        # the compiled function's call, unpacked: positional arguments cost ~1 us less per call than keywords
+        self.function: Any = None
+        self.outputs, self.pars, self.time_dependent = np.zeros(0), None, False
+        self.derivative = self.outputs  # outputs[:2n]: (qd, qdd)
+
+    def compile(self, compiled: CompiledDerivative) -> None:
+        """Evaluate with `compiled` from now on."""
+        self.compiled, self.compiled_from, self.compile_seconds = compiled, self.evaluations, compiled.seconds
+        self.function, self.pars, self.time_dependent = compiled.function, compiled.pars, compiled.time_dependent
+        self.outputs = np.empty(compiled.size)
+        self.derivative = self.outputs[: self.size]
+        self.last_t = self.last_y = None
+
+    def uncompile(self, t: float) -> None:
+        """Evaluate with numpy from time t on."""
+        self.compiled, self.returned_at = None, t
+        self.last_t = self.last_y = None
 
     def __call__(self, t: float, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """d(q, qd)/dt at (t, y), written into `out` when given (a stage row of the stepper: no copy) and returned."""
         self.evaluations += 1
-        try:
-            values = self.values(t, y)
-        except (ZeroDivisionError, OverflowError) as error:
-            raise _not_evaluable(t, error) from None
         n = self.n
         result = np.empty(self.size) if out is None else out
-        result[:n] = y[n:]
-        try:
-            qdd, _ = self.solve_values(values, result[n:])
-        except np.linalg.LinAlgError:
-            raise _IntegrationFailure(t, "the equations of motion are singular here (the augmented matrix [M -J^T; J 0] cannot be inverted)") from None
+        if self.compiled is not None:
+            if self.time_dependent:
+                self.function(y, self.outputs, self.pars, t)
+            else:
+                self.function(y, self.outputs, self.pars)
+            result[...] = self.derivative
+            qdd, values = result[n:], self.outputs
+        else:
+            try:
+                values = self.values(t, y)
+            except (ZeroDivisionError, OverflowError) as error:
+                raise _not_evaluable(t, error) from None
+            result[:n] = y[n:]
+            try:
+                qdd, _ = self.solve_values(values, result[n:])
+            except np.linalg.LinAlgError:
+                raise _IntegrationFailure(t, "the equations of motion are singular here (the augmented matrix [M -J^T; J 0] cannot be inverted)") from None
         # qdd . 0 is 0 exactly when every entry is finite and NaN otherwise: one call instead of isfinite and all
         # (the method: 1.2 against 2.3 us for the @ operator, measured)
         if not math.isfinite(qdd.dot(self.zeros)):
             raise _IntegrationFailure(t, "the accelerations are not finite (a singular or overflowing expression)")
         self.last_t, self.last_y, self.last_values = t, y, values
         return result
+
+    def compiled_residuals(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """f, J qd + df/dt and the pivots at (t, y) from the compiled function's latest outputs, if they are at (t, y)."""
+        if self.compiled is None or self.last_t != t or self.last_y is not y:
+            return None
+        f, g, pivots = self.compiled.residual_slices()
+        return self.outputs[f], self.outputs[g], self.outputs[pivots]
 
 
 def _residuals(run: _Run, rhs: _RightHandSide, t: float, y: np.ndarray) -> tuple[float, float]:
@@ -230,10 +275,14 @@ def _residuals(run: _Run, rhs: _RightHandSide, t: float, y: np.ndarray) -> tuple
     if not model.m:
         return 0.0, 0.0
     q, qd = y[:n], y[n:]
-    f = model.constraint_values(t, q, p)
-    if rhs.last_t == t and rhs.last_y is y:  # the solver's latest evaluation: J qd from its values, no J built
+    compiled = rhs.compiled_residuals(t, y)
+    if compiled is not None:  # the compiled function's latest outputs are at this state
+        f, g, _ = compiled
+    elif rhs.last_t == t and rhs.last_y is y:  # the solver's latest evaluation: J qd from its values, no J built
+        f = model.constraint_values(t, q, p)
         g = model._solver.jacobian_times(rhs.last_values, qd) + model.rate_values(t, q, p)
     else:
+        f = model.constraint_values(t, q, p)
         g = model.jacobian_matrix(t, q, p) @ qd + model.rate_values(t, q, p)
     return (float(np.abs(f).max()) / max(1.0, float(np.abs(q).max())),
             float(np.abs(g).max()) / max(1.0, float(np.abs(qd).max())))
@@ -319,6 +368,9 @@ def _integrate_steps(run: _Run, state: InitialState) -> _Path:
     samples, drift = _Samples(run, state), _Drift()
     method = INTEGRATOR if run.integrator == "auto" else run.integrator
     notes: list[str] = []
+    # the evaluation count and time at the last look whether to compile; None once there is nothing more to look for
+    costs: Costs | None = None
+    looked: tuple[int, float] | None = (0, run.t0) if run.evaluator == "auto" else None
     steps, stiff_check_at = 0, 200
     try:
         try:
@@ -326,6 +378,8 @@ def _integrate_steps(run: _Run, state: InitialState) -> _Path:
             rhs = _RightHandSide(model, model.evaluator(run.mu, list(run.floats)))  # Python floats: twice as fast as numpy's
         except (ZeroDivisionError, OverflowError) as error:
             raise _not_evaluable(run.t0, error) from None
+        if run.evaluator == "heyoka":
+            rhs.compile(_compiled_or_refused(run))
         solver = _start(run, method, rhs, run.t0, np.concatenate([state.q, state.qd]), None)
         while solver.status == "running":
             message = solver.step()
@@ -349,6 +403,11 @@ def _integrate_steps(run: _Run, state: InitialState) -> _Path:
                 y_projected = np.concatenate([q, qd])
                 drift = drift.corrected(float(np.abs(y_projected - y_new).max()), projections=1)
                 restart_with, y_new = method, y_projected
+            if looked is not None and steps % DECISION_STEPS == 0 and method == INTEGRATOR and restart_with is None:
+                costs = jit_costs(model) if costs is None else costs
+                looked = _compile_if_it_pays(run, rhs, costs, looked, t_new) if costs is not None else None
+            elif rhs.compiled is not None and not _pivots_positive(rhs, t_new, y_new):
+                rhs.uncompile(t_new)
             watching = run.integrator == "auto" and method == INTEGRATOR and steps >= stiff_check_at
             if watching and _needs_stiffness_test(run, rhs, solver, t_new):
                 stiff_check_at = 2 * steps  # not stiff after all: look again much later
@@ -367,6 +426,35 @@ def _integrate_steps(run: _Run, state: InitialState) -> _Path:
     return _Path(samples.q, samples.qd, multipliers, _diagnostics(run, rhs, steps, drift, method, notes), dense_q, dense_qd)
 
 
+def _compile_if_it_pays(run: _Run, rhs: _RightHandSide, costs: Costs, looked: tuple[int, float], t: float) -> tuple[int, float] | None:
+    """Hand the rest of the solve to a compiled derivative where the evaluations' rate since the last look (`looked`:
+    the count and the time then), extrapolated to the end, pays for its compilation; returns this look's count and
+    time, or None once compiled (or not compilable). The recent rate, not the average: a motion that speeds up from
+    rest needs more steps later than its first ones."""
+    evaluations, since = looked
+    if not (t > since and costs.pays((rhs.evaluations - evaluations) * (run.t_end - t) / (t - since))):
+        return rhs.evaluations, t
+    compiled = compile_derivative(run.model, run.mu, run.floats)
+    if compiled is not None:
+        rhs.compile(compiled)
+    return None
+
+
+def _compiled_or_refused(run: _Run) -> CompiledDerivative:
+    """The compiled derivative `evaluator` heyoka asks for, or a UsageError saying why there is none."""
+    compiled = compile_derivative(run.model, run.mu, run.floats)
+    if compiled is None:
+        raise UsageError("`evaluator` heyoka needs heyoka (pip install 'holocon[fast]') and equations without abs() or sign()",
+                         "use `evaluator` auto or numpy")
+    return compiled
+
+
+def _pivots_positive(rhs: _RightHandSide, t: float, y: np.ndarray) -> bool:
+    """Whether the compiled elimination's pivots at the step's end are positive (true where they are not at hand)."""
+    latest = rhs.compiled_residuals(t, y)
+    return latest is None or bool(latest[2].min(initial=1.0) > 0)
+
+
 def _diagnostics(run: _Run, rhs: _RightHandSide, steps: int, drift: _Drift, method: str, notes: Sequence[str]) -> dict[str, object]:
     """What the integration reports: method, tolerances, work, residuals and projections."""
     diagnostics: dict[str, object] = {
@@ -383,7 +471,12 @@ def _diagnostics(run: _Run, rhs: _RightHandSide, steps: int, drift: _Drift, meth
         "projections": drift.projections,
         "max_projection_correction": drift.correction,
         "linear_algebra": run.model.layout,
+        "evaluator": "numpy" if rhs.compiled_from is None else "heyoka",
     }
+    if rhs.compiled_from is not None:
+        returned = "" if rhs.returned_at is None else f"; numpy again from t = {rhs.returned_at:.6g} (a pivot not positive)"
+        diagnostics["evaluator_note"] = (f"compiled by heyoka after {rhs.compiled_from} evaluations"
+                                         f" in {rhs.compile_seconds:.2f} s{returned}")
     if notes:
         diagnostics["stiffness_note"] = "; ".join(notes)
     return diagnostics
@@ -523,13 +616,15 @@ def solve(
     use_cache: bool = False,
     integrator: str = "auto",
     plot_points: int = 0,
+    evaluator: str = "auto",
 ) -> Solution:
     """Solve a system for one mu: consistent initial state, closed form where possible, DOP853 otherwise/as a check.
 
     `parameters` and `initial` override the file's values; an override that violates the constraints is the
     caller's mistake (UsageError), a file value that does is the file's (SystemFileError). `integrator` is
     "auto" (DOP853, LSODA where stiffness shows) or a scipy method name; `plot_points` > 0 also fills
-    Solution.dense with that many evenly spaced points from the dense output (for smooth plots).
+    Solution.dense with that many evenly spaced points from the dense output (for smooth plots). `evaluator` is
+    one of EVALUATORS (holocon.numeric.jit: numpy, heyoka's compiled function where it pays, or either throughout).
     `system` may be a SystemInfo with a model from the code cache: then nothing imports sympy unless the
     closed form is not cached.
     """
@@ -537,6 +632,8 @@ def solve(
         raise UsageError(f"unknown method '{method}'", f"use one of: {', '.join(METHODS)}")
     if integrator not in INTEGRATORS:
         raise UsageError(f"unknown integrator '{integrator}'", f"use one of: {', '.join(INTEGRATORS)}")
+    if evaluator not in EVALUATORS:
+        raise UsageError(f"unknown evaluator '{evaluator}'", f"use one of: {', '.join(EVALUATORS)}")
     if not t_end > 0 or not math.isfinite(t_end):
         raise UsageError(f"the end time must be a positive number, got {t_end!r}")
     samples = check_samples(samples)
@@ -560,7 +657,7 @@ def solve(
     if method == "closed-form" and closed.expressions is None:
         raise SolveError(f"no closed form for '{info.name}': {closed.reason}", "use `method` numeric or auto")
     use_closed = closed.expressions is not None and method != "numeric"
-    path = _integrate(model, mu, p, state, times, rtol, atol, integrator, plot_times) if method != "closed-form" else None
+    path = _integrate(model, mu, p, state, times, rtol, atol, integrator, plot_times, evaluator) if method != "closed-form" else None
 
     names = info.coordinate_names
     n = model.n

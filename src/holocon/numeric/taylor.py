@@ -250,12 +250,24 @@ def _operations(expressions: Sequence[Any]) -> int:
     return sum(len(str(item[1] if isinstance(item, tuple) else item)) for item in expressions) // 8
 
 
-def build_taylor(model: NumericModel) -> TaylorModel:
-    """The model's explicit equations on heyoka expressions (from the generated source, no sympy), timed."""
-    hy = _require_heyoka()
+@dataclass(frozen=True)
+class Equations:
+    """A numeric model's equations on heyoka expressions: the state variables, the eliminated solution and the checks."""
+
+    q: list  # the position variables q0..q(n-1)
+    qd: list  # the velocity variables v0..v(n-1)
+    p: list  # hy.par[1:]: the parameters (hy.par[0] is mu)
+    solution: list  # [qdd; Lambda] from the elimination
+    pivots: list  # the elimination's pivots (n + m), positive where M is positive definite and J has full rank
+    f: list  # the constraints (m)
+    j_entries: list  # J's nonzero entries, at the structure's j_rows and j_cols
+    velocity: list  # J qd + df/dt (m)
+
+
+def equations_on_expressions(hy: types.ModuleType, model: NumericModel) -> Equations:
+    """The model's generated sources executed on heyoka expressions and the index-1 system eliminated (no sympy)."""
     if model.code is None:
         raise UsageError("the taylor engine needs a numeric model built from generated source")
-    started = time.perf_counter()
     n, size = model.n, model.n + model.m
     parameters = 1 + len(model.info.parameters)
     # validated: plain arithmetic and FUNCTION_NAMES calls only
@@ -269,7 +281,6 @@ def build_taylor(model: NumericModel) -> TaylorModel:
         raise UsageError(f"the taylor engine cannot build this system's equations ({error}); use the compiled engine") from None
     entries, right = _pattern_values(model, values)
     solution, pivots = eliminate(entries, right, model.pattern, size)
-    equations = (*zip(q, qd), *zip(qd, _expressions(hy, solution[:n])))
     # the residuals from the model's own constraint sources (J's entries at their rows and columns), as the compiled engine
     f = _source_values(hy, model.code.sources["constraints"], q, p, model.m)
     j_entries = _source_values(hy, model.code.sources["jacobian"], q, p, len(model.mirror))
@@ -278,8 +289,18 @@ def build_taylor(model: NumericModel) -> TaylorModel:
     velocity: list[Any] = list(rate)
     for entry, row, column in zip(j_entries, structure.j_rows.tolist(), structure.j_cols.tolist()):
         velocity[row] = velocity[row] + entry * qd[column]
-    checks = _expressions(hy, [*f, *velocity, *pivots])
-    samples = _sample_expressions(hy, model, q, qd, f, j_entries, velocity, pivots, solution[n:])
+    return Equations(q, qd, p, solution, pivots, f, j_entries, velocity)
+
+
+def build_taylor(model: NumericModel) -> TaylorModel:
+    """The model's explicit equations on heyoka expressions (from the generated source, no sympy), timed."""
+    hy = _require_heyoka()
+    started = time.perf_counter()
+    e = equations_on_expressions(hy, model)
+    n = model.n
+    equations = (*zip(e.q, e.qd), *zip(e.qd, _expressions(hy, e.solution[:n])))
+    checks = _expressions(hy, [*e.f, *e.velocity, *e.pivots])
+    samples = _sample_expressions(hy, model, e.q, e.qd, e.f, e.j_entries, e.velocity, e.pivots, e.solution[n:])
     return TaylorModel(model, tuple(equations), tuple(checks), tuple(samples), time.perf_counter() - started)
 
 
