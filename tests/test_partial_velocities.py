@@ -101,13 +101,19 @@ def test_upper_velocities_off_the_first_rod_are_projected_or_refused_as_before()
 
 
 def test_a_lone_unknown_velocity_that_cannot_meet_both_rods_is_not_taken() -> None:
-    # dot(y2) alone unknown has a nonzero column (the second rod), but the first rod's residual is out of its reach
+    # dot(y2) alone unknown has a nonzero column (the second rod), but the first rod's residual is out of its reach:
+    # the given velocities are projected by what is theirs (1e-5), or refused naming the first rod
     system, model = _double()
     dy1 = _upper_velocity(system, model, 0.3, 0.8)
     given = {"x1": 0.3, "dot(x1)": 0.8, "dot(y1)": dy1 + 1e-5, "dot(x2)": 0.1}
     p, values = _inputs(system, given)
-    with pytest.raises(UsageError, match="violate the time derivative of constraint"):
-        consistent_initial_state(model, p, values, list(given))
+    projected = consistent_initial_state(model, p, values, list(given))
+    assert any("projected onto the velocity constraints (moved by 1e-05)" in note for note in projected.warnings)
+    assert np.abs(model.residuals(0.0, projected.q, projected.qd, p)[1]).max() <= 1e-12
+    far = {**given, "dot(y1)": dy1 + 0.1}
+    p, values = _inputs(system, far)
+    with pytest.raises(UsageError, match=r"violate the time derivative of constraint 1 .*: residual"):
+        consistent_initial_state(model, p, values, list(far))
     # with dot(y1) on the first rod, dot(y2) alone fits the second: kept, dot(y2) from the rod by hand
     exact = {**given, "dot(y1)": dy1}
     p, values = _inputs(system, exact)
@@ -164,11 +170,8 @@ def test_batched_states_are_the_single_run_states_to_the_bit(given: dict[str, tu
     singles = _against_singles(system, model, runs)[3]
     kept = singles[0::2]
     assert all(not isinstance(state, Exception) and not any("projected" in note for note in state.warnings) for state in kept)
-    # off the first rod: projected (the rods in line at x1 = 0.6) or refused, as before
-    assert all(isinstance(state, UsageError) or any("projected" in note for note in state.warnings) for state in singles[1::2])
-    assert any(isinstance(state, UsageError) for state in singles[1::2])
-    if "dot(x2)" not in given:
-        assert any(not isinstance(state, UsageError) for state in singles[1::2])
+    # 1e-5 off the first rod: projected by about that much (the unknown velocities take the second rod's residual)
+    assert all(not isinstance(state, UsageError) and any("projected" in note for note in state.warnings) for state in singles[1::2])
     assert all(math.isfinite(value) for state in kept for value in state.qd)
 
 

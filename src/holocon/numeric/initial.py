@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 PROJECTION_TOLERANCE = 1e-3
 # Given velocities whose residual J qd + df/dt would move none of them by more than this fraction of their
 # scale are consistent to rounding: projected without a warning, or kept as they are where the velocities not
-# given take the rest (_given_velocities_kept).
+# given take the rest (_completed_velocities).
 VELOCITY_ROUNDING = 1e-12
 # positions a whole number of turns apart agree to rounding of the angle (about 1e-16 of its size per operation)
 SAME_STATE_TOLERANCE = 1e-9
@@ -836,7 +836,7 @@ def _velocities(
     qd: np.ndarray, subset: list[int] | None, preferred: Sequence[int], warnings: list[str],
     measured: tuple[np.ndarray, np.ndarray, bool] | None = None,
 ) -> InitialState:
-    """_finish's velocities at the positions q: dependent ones solved (_given_velocities_kept where no m of them
+    """_finish's velocities at the positions q: dependent ones solved (_completed_velocities where no m of them
     have an invertible block), given ones kept where those can meet the constraints, else projected or refused.
 
     measured: J and df/dt at q and whether the first velocity subset has full rank, as consistent_initial_states
@@ -857,9 +857,12 @@ def _velocities(
         qd[chosen_v] = np.linalg.solve(jacobian[:, chosen_v], -(rate + jacobian[:, others] @ qd[others]))
         velocity_residual = lambda trial: float(np.abs(jacobian @ trial + rate).max(initial=0.0))
         qd = _tidy(qd, chosen_v, velocity_residual, max(1.0, float(np.abs(qd).max(initial=0.0))))
-    elif (kept := _given_velocities_kept(jacobian, rate, qd, given_v, unknown_v)) is not None:
-        qd = kept
+    elif (completed := _completed_velocities(jacobian, rate, qd, given_v, unknown_v)) is not None and completed[1]:
+        qd = completed[0]
     else:
+        # from the unknown velocities that fit best, where there are any: what is left is the given ones' own
+        # inconsistency, which the projection then moves (or the refusal names), not the zeros of the unknown ones
+        as_given, qd = qd, completed[0] if completed is not None else qd
         residual = jacobian @ qd + rate
         correction = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
         moved = float(np.abs(correction)[given_v].max(initial=0.0))
@@ -868,7 +871,7 @@ def _velocities(
             worst = int(np.argmax(np.abs(residual)))
             _refuse(system, f"the initial velocities violate the time derivative of {_describe_constraint(system, worst)}:"
                     f" residual {residual[worst]:.3g} at t = {t:g}", any(f"dot({names[i]})" in overrides for i in given_v),
-                    _consistent_velocities(model, jacobian, rate, qd, given_v, unknown_v, order))
+                    _consistent_velocities(model, jacobian, rate, as_given, given_v, unknown_v, order))
         qd = qd - correction
         if moved > VELOCITY_ROUNDING * scale:
             warnings.append(
@@ -879,11 +882,12 @@ def _velocities(
     return InitialState(q, qd, tuple([*warnings, note] if note else warnings))
 
 
-def _given_velocities_kept(
+def _completed_velocities(
     jacobian: np.ndarray, rate: np.ndarray, qd: np.ndarray, given_v: Sequence[int], unknown_v: Sequence[int],
-) -> np.ndarray | None:
-    """qd with the velocities not given solved, the given ones kept to the bit, where no m of the unknown ones
-    have an invertible block but together they still meet J qd + df/dt = 0; None where they cannot.
+) -> tuple[np.ndarray, bool] | None:
+    """qd with the velocities not given solved as well as they can be, the given ones kept to the bit, where no m
+    of the unknown ones have an invertible block; and whether they meet J qd + df/dt = 0 with the given ones (then
+    the state is kept). None where no unknown velocity is in a constraint or least squares fails.
 
     Among the unknown velocities that fit, the smallest in the least-squares sense (the minimum-norm solution
     over the unknown columns J involves; the others stay 0). They fit where what is left of the residual is
@@ -908,7 +912,7 @@ def _given_velocities_kept(
     except np.linalg.LinAlgError:
         return None  # least squares did not converge: the projection decides
     moved = float(np.abs(left)[list(given_v)].max(initial=0.0))
-    return trial if moved <= VELOCITY_ROUNDING * max(1.0, float(np.abs(qd).max(initial=0.0))) else None
+    return trial, moved <= VELOCITY_ROUNDING * max(1.0, float(np.abs(qd).max(initial=0.0)))
 
 
 def _consistent_velocities(
@@ -1067,7 +1071,7 @@ def _batch_velocity_inputs(
             firsts[subset] = tuple(_ordered(unknown_v, [*subset, *preferred])[: model.m])
         if finite[slot] and len(unknown_v) >= model.m:
             by_columns.setdefault(firsts[subset], []).append(slot)
-        elif finite[slot]:  # no m velocities to solve: _velocities goes to _given_velocities_kept
+        elif finite[slot]:  # no m velocities to solve: _velocities goes to _completed_velocities
             measured[r] = (jacobians[slot].copy(), rates[slot].copy(), False)
     for columns, slots in by_columns.items():
         full = _stacked_full_row_rank(jacobians[slots][:, :, list(columns)])
@@ -1153,7 +1157,7 @@ def _batch_velocities(
     ps: Sequence[np.ndarray], layouts: Mapping[int, tuple],
 ) -> dict[int, InitialState]:
     """_velocities of the runs whose first velocity subset has full rank (the dependent velocities solved, not
-    projected) or whose given velocities _given_velocities_kept keeps, all runs' together: the stacked solves,
+    projected) or whose given velocities _completed_velocities keeps, all runs' together: the stacked solves,
     roundings and inertia checks of the single-run code."""
     model = evaluate.model
     by_columns: dict[tuple[int, ...], list[int]] = {}
@@ -1217,7 +1221,7 @@ def _batch_kept(
     measured: Mapping[int, tuple[np.ndarray, np.ndarray, bool]], preferred: Sequence[int], values: Sequence[Mapping[str, float]],
     layouts: Mapping[int, tuple],
 ) -> list[tuple[list[int], np.ndarray]]:
-    """_given_velocities_kept of the runs (of one group: the same names given) for which no velocity subset has
+    """_completed_velocities of the runs (of one group: the same names given) for which no velocity subset has
     full rank, all runs' together: the runs it keeps and their velocities, by the columns solved. A run with a
     full-rank subset after the first, or one it does not keep, is left to the single-run code."""
     model = evaluate.model
