@@ -14,7 +14,7 @@ from holocon.io.load import load_system
 from holocon.model import Derivation, System
 from holocon.symbolic.derive import derive
 
-__all__ = ["PENDULUM_LENGTH_TEXT", "PENDULUM_TEXT", "REPO", "SYSTEMS_DIR", "SYSTEM_FILES", "SYSTEM_IDS", "derived", "loaded"]
+__all__ = ["ABS_SPRING_TEXT", "PENDULUM_LENGTH_TEXT", "PENDULUM_TEXT", "REPO", "SYSTEMS_DIR", "SYSTEM_FILES", "SYSTEM_IDS", "derived", "loaded"]
 
 SYSTEM_FILES = sorted(SYSTEMS_DIR.glob("*.yaml"))
 SYSTEM_IDS = [path.stem for path in SYSTEM_FILES]
@@ -42,6 +42,19 @@ kinetic: m*(dot(x)**2 + dot(y)**2)/2
 potential: m*g*y
 constraints:
   - x**2 + y**2 = l**2
+"""
+
+# A spring whose potential calls Abs: heyoka has no abs(), so its compiled engines refuse it by name.
+ABS_SPRING_TEXT = """\
+name: abs-spring
+coordinates: [x]
+parameters:
+  k: {value: 1.0}
+kinetic: dot(x)**2/2
+potential: k*Abs(x)**3
+initial:
+  x: 0.5
+  dot(x): 0
 """
 
 

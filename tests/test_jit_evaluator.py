@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("heyoka", reason="the heyoka evaluator needs heyoka (pip install '.[fast]'); .ci/run installs it")
 
-from conftest import SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
+from conftest import ABS_SPRING_TEXT, SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
 from helpers import invoke
 
 import holocon
@@ -19,18 +19,6 @@ from holocon.io.load import load_system, load_system_text
 from holocon.numeric.integrate import _compile_if_it_pays, _RightHandSide, _Run
 from holocon.numeric.jit import Costs, compile_derivative, costs
 from holocon.numeric.model import build_numeric_model
-
-ABS_SYSTEM = """\
-name: abs-spring
-coordinates: [x]
-parameters:
-  k: {value: 1.0}
-kinetic: dot(x)**2/2
-potential: k*Abs(x)**3
-initial:
-  x: 0.5
-  dot(x): 0
-"""
 
 # a sign typo: M = -m is negative, so the compiled elimination's pivot is too
 NEGATIVE_MASS = """\
@@ -134,7 +122,7 @@ def test_a_pivot_that_is_not_positive_returns_the_solve_to_numpy():
 
 
 def test_equations_heyoka_lacks_are_refused_for_heyoka_and_numpy_for_auto():
-    system = load_system_text(ABS_SYSTEM.encode("utf-8"), "abs-spring.yaml")
+    system = load_system_text(ABS_SPRING_TEXT.encode("utf-8"), "abs-spring.yaml")
     assert compile_derivative(build_numeric_model(system), 0.0, [1.0]) is None
     with pytest.raises(UsageError, match=r"heyoka needs heyoka .* and equations without abs\(\) or sign\(\)"):
         holocon.solve(system, evaluator="heyoka", t_end=1.0, use_cache=False)
@@ -162,7 +150,7 @@ def test_the_command_line_takes_the_evaluator():
 
 def test_the_command_line_names_its_flag_where_heyoka_cannot_take_the_equations(tmp_path):
     path = tmp_path / "abs-spring.yaml"
-    path.write_text(ABS_SYSTEM)
+    path.write_text(ABS_SPRING_TEXT)
     result = invoke("solve", str(path), "--evaluator", "heyoka", "--no-cache")
     assert result.exit_code != 0
     assert "--evaluator heyoka needs heyoka" in result.output and "use --evaluator auto or numpy" in result.output

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("heyoka", reason="the taylor engine needs heyoka (pip install '.[fast]'); .ci/run installs it")
 
-from conftest import SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
+from conftest import ABS_SPRING_TEXT, SYSTEM_FILES, SYSTEM_IDS, SYSTEMS_DIR
 from helpers import batch_columns, file_state_batch
 
 import holocon
@@ -185,21 +185,8 @@ def test_a_failing_run_is_reported_alone(pendulum):
     assert ours.q[:, :, 0].tobytes() == result.q[:, :, 0].tobytes()
 
 
-ABS_SYSTEM = """\
-name: abs-spring
-coordinates: [x]
-parameters:
-  k: {value: 1.0}
-kinetic: dot(x)**2/2
-potential: k*Abs(x)**3
-initial:
-  x: 0.5
-  dot(x): 0
-"""
-
-
 def test_a_function_heyoka_lacks_is_refused_by_name():
-    system = load_system_text(ABS_SYSTEM.encode("utf-8"), "abs-spring.yaml")
+    system = load_system_text(ABS_SPRING_TEXT.encode("utf-8"), "abs-spring.yaml")
     model = prepare(system, use_cache=False).model
     assert "abs(" in model.code.sources["dynamics"] or "sign(" in model.code.sources["dynamics"]
     with pytest.raises(UsageError, match=r"call (abs|sign)\(\), which heyoka does not have.*the compiled or the dop853 engine"):

@@ -1171,12 +1171,8 @@ def _batch_velocities(
     states: dict[int, InitialState] = {}
     for columns, runs in by_columns.items():
         chosen = list(columns)
-        others = [i for i in range(model.n) if i not in chosen]
-        jacobian = np.array([measured[r][0] for r in runs])
-        rate = np.array([measured[r][1] for r in runs])
-        qd = np.array([layouts[r][1] for r in runs], dtype=float)
         # one matmul and one solve gufunc call for the stack: the same BLAS and LAPACK call for each block
-        right = -(rate + (jacobian[:, :, others] @ qd[:, others, None])[:, :, 0])
+        jacobian, rate, qd, right = _stacked_velocity_system(model.n, chosen, runs, measured, layouts)
         try:
             from numpy.linalg import _umath_linalg
 
@@ -1197,6 +1193,19 @@ def _batch_velocities(
     for runs, qd in kept:
         states.update(_batch_states(evaluate, runs, qd, np.array([measured[r][0] for r in runs]), placed, measured, ps))
     return states
+
+
+def _stacked_velocity_system(
+    n: int, columns: Sequence[int], runs: Sequence[int], measured: Mapping[int, tuple[np.ndarray, np.ndarray, bool]],
+    layouts: Mapping[int, tuple],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The runs' J, df/dt and velocities stacked, and the right side -(df/dt + J qd) over the other columns that the
+    velocities at `columns` must meet."""
+    others = [i for i in range(n) if i not in columns]
+    jacobian = np.array([measured[r][0] for r in runs])
+    rate = np.array([measured[r][1] for r in runs])
+    qd = np.array([layouts[r][1] for r in runs], dtype=float)
+    return jacobian, rate, qd, -(rate + (jacobian[:, :, others] @ qd[:, others, None])[:, :, 0])
 
 
 def _batch_states(
@@ -1250,12 +1259,8 @@ def _batch_kept(
     result: list[tuple[list[int], np.ndarray]] = []
     for involved, members in by_columns.items():
         columns = list(involved)
-        others = [i for i in range(model.n) if i not in columns]
-        jacobian = np.array([measured[r][0] for r in members])
-        rate = np.array([measured[r][1] for r in members])
-        start = np.array([layouts[r][1] for r in members], dtype=float)
+        jacobian, rate, start, right = _stacked_velocity_system(model.n, columns, members, measured, layouts)
         qd = start.copy()
-        right = -(rate + (jacobian[:, :, others] @ qd[:, others, None])[:, :, 0])
         solution, failed = _stacked_lstsq(np.ascontiguousarray(jacobian[:, :, columns]), right)
         qd[:, columns] = solution
         good = np.flatnonzero(~failed & np.isfinite(qd).all(axis=1))
