@@ -214,7 +214,7 @@ class _RightHandSide:
         self.compiled_from: int | None = None  # the evaluation count when the compiled function took over
         self.compile_seconds = 0.0
         self.returned_at: float | None = None  # the time at which the solve returned to numpy, if it did
-        # the compiled function's call, unpacked: positional arguments cost ~1 us less per call than keywords
+        # the compiled function's call, unpacked and positional: heyoka's keyword arguments cost more per call
         self.function: Any = None
         self.outputs, self.pars, self.time_dependent = np.zeros(0), None, False
         self.derivative = self.outputs  # outputs[:2n]: (qd, qdd)

@@ -115,7 +115,8 @@ def compile_derivative(model: NumericModel, mu: float, p: Sequence[float]) -> Co
         return None
     n = model.n
     outputs = _expressions(hy, [*e.qd, *e.solution[:n], *e.f, *e.velocity, *e.pivots])
-    # opt_level 0 and one JIT thread: 0.53 s against 2.9 s for the 100-chain, for 19 against 10 us per call (benchmarks/README.md)
+    # opt_level 0 and one JIT thread: a fraction of the default's compile time for about twice its time per call, which
+    # pays sooner over the evaluations of one solve (benchmarks/README.md, "Session 14")
     function = hy.cfunc(outputs, [*e.q, *e.qd], compact_mode=True, opt_level=0, parjit=False)
     pars = np.array([mu, *p], dtype=float)[: function.nparams] if function.nparams else None
     return CompiledDerivative(function, pars, bool(function.is_time_dependent), n, model.m, time.perf_counter() - started)
