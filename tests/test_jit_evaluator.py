@@ -72,6 +72,16 @@ def test_the_diagnostics_name_the_evaluator_and_its_compile_time():
     assert compiled.diagnostics["evaluator_note"].endswith(" s")
 
 
+@pytest.mark.parametrize("integrator", ["RK45", "RK23", "Radau", "BDF", "LSODA"])
+def test_every_integrator_takes_the_compiled_equations(integrator):
+    """The implicit methods evaluate on the columns of a finite-difference Jacobian (not contiguous arrays)."""
+    options = {"t_end": 0.5, "samples": 3, "integrator": integrator, "use_cache": False}
+    compiled = holocon.solve("double-pendulum", evaluator="heyoka", **options)
+    reference = holocon.solve("double-pendulum", evaluator="numpy", **options)
+    assert compiled.diagnostics["evaluator"] == "heyoka"
+    assert _relative_difference(_columns(compiled), _columns(reference)) <= 1e-8
+
+
 def test_auto_keeps_numpy_where_compiling_cannot_pay():
     """The pendulum over [0, 10]: a few thousand evaluations, a compile worth more: auto's numbers are numpy's, bit for bit."""
     options = {"samples": 21, "method": "numeric", "use_cache": False}

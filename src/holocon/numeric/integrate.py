@@ -238,6 +238,8 @@ class _RightHandSide:
         n = self.n
         result = np.empty(self.size) if out is None else out
         if self.compiled is not None:
+            if not y.flags.c_contiguous:  # a column of the implicit methods' finite-difference Jacobian
+                y = np.ascontiguousarray(y)
             if self.time_dependent:
                 self.function(y, self.outputs, self.pars, t)
             else:
