@@ -503,7 +503,8 @@ def compute_batch(prepared: Prepared, plan: SweepPlan, runs: Sequence[Run], with
         except HoloconError as error:
             keyed.append(error)
     if pending:
-        made = consistent_initial_states(model, *(list(column) for column in zip(*pending.values())))
+        # a row reports an error's message alone: its hint's searches (the bounds a value would have to meet) are skipped
+        made = consistent_initial_states(model, *(list(column) for column in zip(*pending.values())), hints=False)
         states.update(zip(pending, made))
     mus, ps, q0, qd0, notes = [], [], [], [], []
     usable = []

@@ -512,10 +512,11 @@ def _describe_constraint(system: SystemInfo, k: int) -> str:
 
 def _project_given(
     model: NumericModel, t: float, guess: np.ndarray, given: Sequence[int], p: np.ndarray, names: Sequence[str],
-    overrides: Sequence[str], subset: Sequence[int] | None,
+    overrides: Sequence[str], subset: Sequence[int] | None, hints: bool = True,
 ) -> tuple[np.ndarray, str]:
     """Project over-determined positions onto the manifold; refuse if that moves given values beyond rounding,
-    saying which constraint cannot be met and which values make it so (_diagnose)."""
+    saying which constraint cannot be met and which values make it so (_diagnose; without `hints`, the refusal
+    keeps its message but not the hint's searches: the bounds to change a value to, a consistent state nearby)."""
     system = model.info
     scale = max(1.0, float(np.abs(guess).max()))
     shift = lambda state: float(np.abs(state - guess)[list(given)].max(initial=0.0)) if state is not None else math.inf
@@ -527,8 +528,8 @@ def _project_given(
     moved = shift(projected)
     if moved > PROJECTION_TOLERANCE * scale:
         free = list(subset) if subset else [i for i in range(model.n) if i not in given]
-        message, hint, culprits = _diagnose(model, t, guess, free, p, names, overrides, given)
-        nearest = _nearest_state(model, t, guess, p, projected) if hint is None else None
+        message, hint, culprits = _diagnose(model, t, guess, free, p, names, overrides, given, hints)
+        nearest = _nearest_state(model, t, guess, p, projected) if hint is None and hints else None
         if nearest is not None:
             # Guessed values (a loop's dependent angles, to pick its assembly) are the usual cause: a consistent
             # state near them, to the digits the projection needs, can be pasted into the file.
@@ -653,7 +654,7 @@ def _phrase(bound: tuple[str, float]) -> str:
 
 def _diagnose(
     model: NumericModel, t: float, guess: np.ndarray, free: Sequence[int], p: np.ndarray, names: Sequence[str],
-    overrides: Sequence[str], given: Sequence[int],
+    overrides: Sequence[str], given: Sequence[int], hints: bool = True,
 ) -> tuple[str, str | None, list[int]]:
     """Why no state meets the constraints with the fixed values: (message, hint, the values at fault).
 
@@ -695,7 +696,7 @@ def _diagnose(
     listed = [label(i) for i in involved]
     values = listed[0] if len(listed) == 1 else f"{', '.join(listed[:-1])} and {listed[-1]}"
     changes = []
-    for i in involved:
+    for i in involved if hints else ():  # the bounds are the hint's alone
         bound = _bound(model, t, guess, rows, i, free, p)
         if bound is not None:
             kept = ", ".join(f"{names[j]} = {guess[j]:.6g}" for j in involved if j != i)
@@ -715,21 +716,23 @@ def _refuse(system: SystemInfo, message: str, by_caller: bool, hint: str | None 
 
 
 def consistent_initial_state(
-    model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str] = (), t: float = 0.0
+    model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str] = (), t: float = 0.0,
+    hints: bool = True,
 ) -> InitialState:
     """Initial q and qd on the constraint manifold: given values kept, missing independent ones 0, dependent ones solved.
 
     Where the constraints allow several positions, the one of lowest potential energy is taken (a warning
     says so). Given values that over-determine the state are projected if that moves them by at most
     PROJECTION_TOLERANCE of their scale, else refused, naming the violated constraint: as the caller's UsageError
-    when `overrides` (the names of the values the caller gave, not the file) includes one of them.
+    when `overrides` (the names of the values the caller gave, not the file) includes one of them. Without `hints`
+    a refusal of the positions has the same message but a shorter hint (no searches for the values that would do).
     """
     q, qd, given, unknown, preferred = _layout(model, values)
     if not model.m:
         return _unconstrained(model, p, t, q, qd)
     subset = _solvable_subset(model, unknown, preferred, t, q, p)
     roots = _roots(model, t, q, subset, p) if subset else []
-    return _finish(model, p, values, overrides, t, q, qd, given, preferred, subset, roots)
+    return _finish(model, p, values, overrides, t, q, qd, given, preferred, subset, roots, hints=hints)
 
 
 def _declared_dependent(system: SystemInfo) -> list[int]:
@@ -763,13 +766,13 @@ def _group_layouts(model: NumericModel, values: Sequence[Mapping[str, float]]) -
 def _finish(
     model: NumericModel, p: np.ndarray, values: Mapping[str, float], overrides: Sequence[str], t: float, q: np.ndarray,
     qd: np.ndarray, given: Sequence[int], preferred: Sequence[int], subset: list[int] | None, roots: list[np.ndarray],
-    tidied: tuple[list[np.ndarray], list[float]] | None = None,
+    tidied: tuple[list[np.ndarray], list[float]] | None = None, hints: bool = True,
 ) -> InitialState:
     """consistent_initial_state from its position roots on: the choice among them (or the projection), then the velocities.
 
     tidied: the roots already tidied (_tidy) and their potential energies, as consistent_initial_states makes them.
     """
-    q, warnings = _positions(model, p, overrides, t, q, given, subset, roots, tidied)
+    q, warnings = _positions(model, p, overrides, t, q, given, subset, roots, tidied, hints)
     return _velocities(model, p, values, overrides, t, q, qd, subset, preferred, warnings)
 
 
@@ -792,7 +795,7 @@ def _several_positions(zeroed: Sequence[str], chosen: str, others: Sequence[str]
 
 def _positions(
     model: NumericModel, p: np.ndarray, overrides: Sequence[str], t: float, q: np.ndarray, given: Sequence[int],
-    subset: list[int] | None, roots: list[np.ndarray], tidied: tuple[list[np.ndarray], list[float]] | None,
+    subset: list[int] | None, roots: list[np.ndarray], tidied: tuple[list[np.ndarray], list[float]] | None, hints: bool = True,
 ) -> tuple[np.ndarray, list[str]]:
     """_finish's positions: the root of lowest potential energy (or the given values projected), with the warnings."""
     system = model.info
@@ -818,7 +821,7 @@ def _positions(
                                                len(candidates) > 1, [names[i] for i in subset]))
         q = chosen
     else:
-        q, note = _project_given(model, t, q, given, p, names, overrides, subset)
+        q, note = _project_given(model, t, q, given, p, names, overrides, subset, hints)
         if note:
             warnings.append(note)
     return q, warnings
@@ -1003,9 +1006,10 @@ def _inertia_warning(model: NumericModel, p: np.ndarray, t: float, q: np.ndarray
 
 def consistent_initial_states(
     model: NumericModel, ps: Sequence[np.ndarray], values: Sequence[Mapping[str, float]],
-    overrides: Sequence[Sequence[str]], t: float = 0.0,
+    overrides: Sequence[Sequence[str]], t: float = 0.0, hints: bool = True,
 ) -> list[InitialState | HoloconError]:
-    """consistent_initial_state of each run (parameters ps[r], values[r], overrides[r]): its state or the HoloconError it raises."""
+    """consistent_initial_state of each run (parameters ps[r], values[r], overrides[r]): its state or the HoloconError it
+    raises (`hints` as there: a sweep reports an error's message alone)."""
     results: list[InitialState | HoloconError | None] = [None] * len(values)
     if not model.m:
         for r, (p, given) in enumerate(zip(ps, values)):
@@ -1029,9 +1033,9 @@ def consistent_initial_states(
             try:
                 if r in found:
                     subset, roots = found[r]
-                    placed[r] = _positions(model, ps[r], overrides[r], t, q, given, subset, roots, tidied.get(r))
+                    placed[r] = _positions(model, ps[r], overrides[r], t, q, given, subset, roots, tidied.get(r), hints)
                 else:
-                    results[r] = consistent_initial_state(model, ps[r], values[r], overrides[r], t)
+                    results[r] = consistent_initial_state(model, ps[r], values[r], overrides[r], t, hints)
             except HoloconError as error:
                 results[r] = error
         measured = _batch_velocity_inputs(evaluate, placed, found, layouts[0][4], values, ps) if placed else {}
