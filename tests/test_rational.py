@@ -66,6 +66,9 @@ def test_as_fraction_takes_sfields_generators_of_exponentials() -> None:
         (sympy.exp(A * T) * X + Y) * sympy.exp(-2 * A * T) / (X**2 + Y**2),
         sympy.sqrt(X) ** 3 / X + X ** sympy.Rational(-3, 2),
         sympy.cos(X * (Y + 1)) * sympy.sin(2 * (X + Y)),
+        # a radical squared inside an argument: sfield expands once, leaving x*(a + x**2) unexpanded (hypothesis, CI)
+        sympy.exp(-X * sympy.sqrt(A + X**2) * (X + sympy.sqrt(A + X**2))),
+        sympy.sin(X * sympy.sqrt(A + X**2) * (X + sympy.sqrt(A + X**2))) + 1,
     ]:
         _same_as_sfield(expr)
 

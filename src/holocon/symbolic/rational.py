@@ -150,6 +150,10 @@ def _collect(expr: sympy.Expr, inside: bool, generators: dict, forms: dict, dept
     else:
         if depth >= MAX_EXPANSION_DEPTH or not expr.free_symbols:
             raise _Unsupported  # number symbols (pi, E, exp(1/2)): sympy's own arithmetic of numbers decides
+        if any(not power.exp.is_Integer and power.exp.is_Rational for arg in expr.args for power in arg.atoms(sympy.Pow)):
+            # a radical in an argument: squared by the expansion (sqrt(u)**2 -> u), it leaves a product that one more
+            # expansion would multiply out, and sfield expands once (exp(-x sqrt(u) (x + sqrt(u))))
+            raise _Unsupported
         numerator, denominator = (expr, sympy.Integer(1)) if inside else expr.as_numer_denom()
         if denominator != 1:  # exp(-x), x**(-1/2): a denominator, expanded as sfield expands it
             parts = (numerator.expand(), denominator.expand())
