@@ -1186,11 +1186,7 @@ def _batch_velocities(
             continue  # the single-run code solves (or raises) for each of these runs
         scales = _over_one(np.abs(qd).max(axis=1, initial=0.0)).tolist()
 
-        def residuals(trials: np.ndarray, rows: np.ndarray, jacobian: np.ndarray = jacobian, rate: np.ndarray = rate) -> np.ndarray:
-            """The velocity residual max |J qd + df/dt| of each trial (its run's row of the stack)."""
-            return np.abs((jacobian[rows] @ trials[:, :, None])[:, :, 0] + rate[rows]).max(axis=1, initial=0.0)
-
-        tidied = _batch_tidy(residuals, qd, [chosen] * len(runs), np.array(scales))
+        tidied = _batch_tidy(_velocity_residuals(jacobian, rate), qd, [chosen] * len(runs), np.array(scales))
         states.update(_batch_states(evaluate, runs, tidied, jacobian, placed, measured, ps))
     rest = [r for r, (_, _, first_full) in measured.items() if not first_full]
     kept = _batch_kept(evaluate, rest, found, measured, preferred, values, layouts) if rest else []
@@ -1210,6 +1206,11 @@ def _stacked_velocity_system(
     rate = np.array([measured[r][1] for r in runs])
     qd = np.array([layouts[r][1] for r in runs], dtype=float)
     return jacobian, rate, qd, -(rate + (jacobian[:, :, others] @ qd[:, others, None])[:, :, 0])
+
+
+def _velocity_residuals(jacobian: np.ndarray, rate: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """_batch_tidy's measure for velocities: max |J qd + df/dt| of each trial, with its run's row of the stacks."""
+    return lambda trials, rows: np.abs((jacobian[rows] @ trials[:, :, None])[:, :, 0] + rate[rows]).max(axis=1, initial=0.0)
 
 
 def _batch_states(
@@ -1272,11 +1273,7 @@ def _batch_kept(
             continue
         members, jacobian, rate, start, qd = [members[int(k)] for k in good], jacobian[good], rate[good], start[good], qd[good]
 
-        def residuals(trials: np.ndarray, rows: np.ndarray, jacobian: np.ndarray = jacobian, rate: np.ndarray = rate) -> np.ndarray:
-            """The velocity residual max |J qd + df/dt| of each trial (its run's row of the stack)."""
-            return np.abs((jacobian[rows] @ trials[:, :, None])[:, :, 0] + rate[rows]).max(axis=1, initial=0.0)
-
-        tidied = _batch_tidy(residuals, qd, [columns] * len(members), _over_one(np.abs(qd).max(axis=1, initial=0.0)))
+        tidied = _batch_tidy(_velocity_residuals(jacobian, rate), qd, [columns] * len(members), _over_one(np.abs(qd).max(axis=1, initial=0.0)))
         correction, failed = _stacked_lstsq(jacobian, (jacobian @ tidied[:, :, None])[:, :, 0] + rate)
         moved = np.abs(correction[:, list(given_v)]).max(axis=1, initial=0.0)
         keep = ~failed & (moved <= VELOCITY_ROUNDING * _over_one(np.abs(start).max(axis=1, initial=0.0)))

@@ -252,11 +252,11 @@ def _operations(expressions: Sequence[Any]) -> int:
 
 @dataclass(frozen=True)
 class Equations:
-    """A numeric model's equations on heyoka expressions: the state variables, the eliminated solution and the checks."""
+    """A numeric model's equations on heyoka expressions: the state variables, the eliminated solution and the checks
+    (mu is hy.par[0], the parameters hy.par[1:])."""
 
     q: list  # the position variables q0..q(n-1)
     qd: list  # the velocity variables v0..v(n-1)
-    p: list  # hy.par[1:]: the parameters (hy.par[0] is mu)
     solution: list  # [qdd; Lambda] from the elimination
     pivots: list  # the elimination's pivots (n + m), positive where M is positive definite and J has full rank
     f: list  # the constraints (m)
@@ -289,7 +289,7 @@ def equations_on_expressions(hy: types.ModuleType, model: NumericModel) -> Equat
     velocity: list[Any] = list(rate)
     for entry, row, column in zip(j_entries, structure.j_rows.tolist(), structure.j_cols.tolist()):
         velocity[row] = velocity[row] + entry * qd[column]
-    return Equations(q, qd, p, solution, pivots, f, j_entries, velocity)
+    return Equations(q, qd, solution, pivots, f, j_entries, velocity)
 
 
 def build_taylor(model: NumericModel) -> TaylorModel:
